@@ -1,0 +1,175 @@
+// tvz info FILE: what an input holds (grid, fields, dtype, value ranges, time steps).
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <limits>
+#include <nlohmann/json.hpp>
+
+#include "cli/common.hpp"
+#include "cli/progress.hpp"
+#include "formats/dataset.hpp"
+
+namespace tvz::cli {
+
+namespace {
+
+struct ComponentStats {
+  double min = std::numeric_limits<double>::infinity();
+  double max = -std::numeric_limits<double>::infinity();
+  double sum = 0, sum2 = 0;
+  uint64_t count = 0, non_finite = 0;
+  void add(float v) {
+    if (!std::isfinite(v)) {
+      ++non_finite;
+      return;
+    }
+    min = std::min<double>(min, v);
+    max = std::max<double>(max, v);
+    sum += v;
+    sum2 += static_cast<double>(v) * v;
+    ++count;
+  }
+  nlohmann::json to_json() const {
+    nlohmann::json j;
+    j["min"] = count ? min : NAN;
+    j["max"] = count ? max : NAN;
+    j["mean"] = count ? sum / static_cast<double>(count) : NAN;
+    j["rms"] = count ? std::sqrt(sum2 / static_cast<double>(count)) : NAN;
+    j["non_finite"] = non_finite;
+    return j;
+  }
+};
+
+const char* axis_names[3] = {"x", "y", "z"};
+
+void run_info(const std::string& path, bool as_json, bool ranges, int max_steps, const GlobalOptions& g) {
+  auto ds = unwrap(formats::open_dataset(path));
+  const auto& info = ds->info();
+  const auto& grid = info.grid;
+  nlohmann::json j;
+  j["path"] = path;
+  j["format"] = info.format;
+  j["dims"] = {grid.dims[0], grid.dims[1], grid.dims[2]};
+  j["voxels"] = grid.voxel_count();
+  j["grid"] = grid.rectilinear ? "rectilinear" : "uniform";
+  for (int a = 0; a < 3; ++a) {
+    nlohmann::json ax;
+    ax["lower"] = grid.lower(a);
+    ax["upper"] = grid.upper(a);
+    if (grid.rectilinear) {
+      double dmin = INFINITY, dmax = 0;
+      for (size_t i = 1; i < grid.coords[a].size(); ++i) {
+        const double d = grid.coords[a][i] - grid.coords[a][i - 1];
+        dmin = std::min(dmin, d);
+        dmax = std::max(dmax, d);
+      }
+      ax["spacing_min"] = grid.dims[a] > 1 ? dmin : 0.0;
+      ax["spacing_max"] = grid.dims[a] > 1 ? dmax : 0.0;
+    } else {
+      ax["spacing"] = grid.spacing[a];
+    }
+    j["axes"][axis_names[a]] = ax;
+  }
+  j["steps"] = info.times.size();
+  j["times"] = info.times;
+  j["fields"] = nlohmann::json::array();
+
+  // Ranges need a pass over the data: one (step, field) in memory at a time.
+  const size_t nsteps = max_steps > 0 ? std::min<size_t>(info.times.size(), static_cast<size_t>(max_steps))
+                                      : info.times.size();
+  std::vector<std::vector<ComponentStats>> stats(info.fields.size());
+  std::vector<double> max_magnitude(info.fields.size(), 0.0);
+  if (ranges) {
+    Progress progress("reading " + path, static_cast<double>(nsteps), "steps", g.quiet || as_json);
+    for (size_t s = 0; s < nsteps; ++s) {
+      for (size_t f = 0; f < info.fields.size(); ++f) {
+        auto data = unwrap(ds->read(s, f));
+        const int nc = data.components;
+        stats[f].resize(static_cast<size_t>(nc));
+        for (size_t i = 0; i < data.values.size(); i += static_cast<size_t>(nc)) {
+          double m2 = 0;
+          for (int c = 0; c < nc; ++c) {
+            const float v = data.values[i + static_cast<size_t>(c)];
+            stats[f][static_cast<size_t>(c)].add(v);
+            m2 += static_cast<double>(v) * v;
+          }
+          if (nc > 1 && std::isfinite(m2)) max_magnitude[f] = std::max(max_magnitude[f], std::sqrt(m2));
+        }
+      }
+      progress.update(static_cast<double>(s + 1));
+    }
+    progress.finish();
+  }
+  for (size_t f = 0; f < info.fields.size(); ++f) {
+    const auto& fi = info.fields[f];
+    nlohmann::json fj;
+    fj["name"] = fi.name;
+    fj["components"] = fi.components;
+    fj["dtype"] = formats::dtype_name(fi.stored);
+    fj["units"] = fi.units;
+    if (ranges) {
+      fj["ranges_over_steps"] = nsteps;
+      for (const auto& c : stats[f]) fj["component_stats"].push_back(c.to_json());
+      if (fi.components > 1) fj["max_magnitude"] = max_magnitude[f];
+    }
+    j["fields"].push_back(fj);
+  }
+
+  if (as_json) {
+    std::cout << j.dump(2) << "\n";
+    return;
+  }
+  std::printf("%s: %s\n", path.c_str(), info.format.c_str());
+  std::printf("  grid    %s, %lld x %lld x %lld = %lld samples\n", grid.rectilinear ? "rectilinear" : "uniform",
+              static_cast<long long>(grid.dims[0]), static_cast<long long>(grid.dims[1]),
+              static_cast<long long>(grid.dims[2]), static_cast<long long>(grid.voxel_count()));
+  for (int a = 0; a < 3; ++a) {
+    const auto& ax = j["axes"][axis_names[a]];
+    if (grid.rectilinear)
+      std::printf("  %s       [%s, %s], spacing %s .. %s\n", axis_names[a], format_double(grid.lower(a)).c_str(),
+                  format_double(grid.upper(a)).c_str(), format_double(ax["spacing_min"].get<double>()).c_str(),
+                  format_double(ax["spacing_max"].get<double>()).c_str());
+    else
+      std::printf("  %s       [%s, %s], spacing %s\n", axis_names[a], format_double(grid.lower(a)).c_str(),
+                  format_double(grid.upper(a)).c_str(), format_double(grid.spacing[a]).c_str());
+  }
+  std::printf("  steps   %zu", info.times.size());
+  if (!info.times.empty())
+    std::printf(", t = %s .. %s", format_double(info.times.front()).c_str(), format_double(info.times.back()).c_str());
+  std::printf("\n");
+  for (size_t f = 0; f < info.fields.size(); ++f) {
+    const auto& fi = info.fields[f];
+    std::printf("  field   %s: %s, %s%s%s\n", fi.name.c_str(), fi.components == 1 ? "scalar" : (std::to_string(fi.components) + "-vector").c_str(),
+                formats::dtype_name(fi.stored), fi.units.empty() ? "" : ", units ", fi.units.c_str());
+    if (!ranges) continue;
+    static const char* comp[3] = {"x", "y", "z"};
+    for (size_t c = 0; c < stats[f].size(); ++c) {
+      const auto& st = stats[f][c];
+      std::printf("          %s range [%s, %s], mean %s, rms %s", fi.components > 1 && c < 3 ? comp[c] : " ",
+                  format_double(st.min).c_str(), format_double(st.max).c_str(),
+                  format_double(st.count ? st.sum / static_cast<double>(st.count) : NAN).c_str(),
+                  format_double(st.count ? std::sqrt(st.sum2 / static_cast<double>(st.count)) : NAN).c_str());
+      if (st.non_finite) std::printf(", %llu NaN/Inf", static_cast<unsigned long long>(st.non_finite));
+      std::printf("\n");
+    }
+    if (fi.components > 1) std::printf("          max |%s| %s\n", fi.name.c_str(), format_double(max_magnitude[f]).c_str());
+    if (nsteps < info.times.size()) std::printf("          (ranges over the first %zu steps)\n", nsteps);
+  }
+}
+
+}  // namespace
+
+void add_info_command(CLI::App& app, GlobalOptions& g) {
+  auto* cmd = app.add_subcommand("info", "Describe an input file: grid, fields, dtype, value ranges, time steps");
+  auto path = std::make_shared<std::string>();
+  auto as_json = std::make_shared<bool>(false);
+  auto no_ranges = std::make_shared<bool>(false);
+  auto steps = std::make_shared<int>(0);
+  cmd->add_option("FILE", *path, "Input: dataset.json (raw + JSON), .nrrd/.nhdr, .dx, .vti, .vtr, .pvd, .vtk")->required();
+  cmd->add_flag("--json", *as_json, "Machine-readable JSON on stdout");
+  cmd->add_flag("--no-ranges", *no_ranges, "Headers only: do not read the data for value ranges");
+  cmd->add_option("--steps", *steps, "Compute ranges over the first N steps only (0: all)")->check(CLI::NonNegativeNumber);
+  cmd->callback([=, &g] { run_info(*path, *as_json, !*no_ranges, *steps, g); });
+}
+
+}  // namespace tvz::cli

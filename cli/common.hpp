@@ -1,0 +1,43 @@
+#pragma once
+// Shared by the subcommands: how failures become exit codes, and output helpers.
+//   exit 0  success
+//   exit 1  bad input or usage (message names the file, field or offset, and what was expected)
+//   exit 2  internal error
+#include <CLI/CLI.hpp>
+#include <stdexcept>
+#include <string>
+
+#include "core/status.hpp"
+
+namespace tvz::cli {
+
+// Bad input or usage: exit code 1.
+struct InputError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+struct GlobalOptions {
+  bool quiet = false;
+};
+
+// Throws InputError carrying the error's message (prefixed with the error code name).
+[[noreturn]] void throw_error(const Error& e);
+inline void check(const Status& s) {
+  if (!s.ok()) throw_error(s.error());
+}
+template <class T>
+T unwrap(Result<T> r) {
+  if (!r.ok()) throw_error(r.error());
+  return std::move(r).value();
+}
+
+// Human-readable byte count ("12.3 MB") and number with SI suffix.
+std::string format_bytes(double bytes);
+std::string format_double(double v, int significant = 6);
+
+// Registration of each subcommand (cmd_<name>.cpp).
+void add_info_command(CLI::App& app, GlobalOptions& g);
+void add_synth_command(CLI::App& app, GlobalOptions& g);
+void add_demo_command(CLI::App& app, GlobalOptions& g);
+
+}  // namespace tvz::cli

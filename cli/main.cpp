@@ -1,0 +1,41 @@
+// tvz: compressed multiresolution time-varying volumes. One binary, one subcommand per job.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <exception>
+
+#include "cli/common.hpp"
+#include "tvz/version.hpp"
+
+int main(int argc, char** argv) {
+  using namespace tvz::cli;
+  CLI::App app{
+      "tvz: compressed, multiresolution time-varying volume data (CFD time series).\n"
+      "Run `tvz demo` for an end-to-end example on built-in data; `tvz <command> --help` for each command.\n"
+      "Exit codes: 0 success, 1 bad input or usage, 2 internal error.",
+      "tvz"};
+  app.set_version_flag("--version", std::string("tvz ") + tvz::kVersion + " (archive format version " +
+                                        std::to_string(tvz::kFormatVersion) + ")");
+  GlobalOptions global;
+  app.add_flag("-q,--quiet", global.quiet, "No progress output")->configurable(false);
+  app.require_subcommand(1);
+  app.fallthrough();
+
+  add_info_command(app, global);
+  add_synth_command(app, global);
+  add_demo_command(app, global);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // --help and --version are "errors" with exit code 0 in CLI11.
+    const int rc = app.exit(e);
+    return rc == 0 ? 0 : 1;
+  } catch (const InputError& e) {
+    std::fprintf(stderr, "tvz: error: %s\n", e.what());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "tvz: internal error: %s\n", e.what());
+    return 2;
+  }
+  return 0;
+}

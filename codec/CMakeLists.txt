@@ -1,0 +1,1 @@
+add_library(tvz_codec INTERFACE)

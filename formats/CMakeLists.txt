@@ -1,0 +1,12 @@
+# formats: readers of outside formats, image output, and (later) the .tvz container.
+add_library(tvz_formats STATIC
+  dataset.cpp
+  io.cpp
+  raw_json.cpp
+  nrrd.cpp
+  opendx.cpp
+  vtk_xml.cpp
+  vtk_legacy.cpp
+  image.cpp
+)
+target_link_libraries(tvz_formats PUBLIC tvz_core PRIVATE ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR nlohmann_json::nlohmann_json)

@@ -1,0 +1,48 @@
+#pragma once
+// Byte-level helpers shared by the readers (internal to formats/). Every function checks sizes
+// before it allocates and reports failures as typed errors naming the file.
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/status.hpp"
+#include "formats/dataset.hpp"
+
+namespace tvz::formats {
+
+// Size of the file in bytes, or ErrorCode::io.
+Result<uint64_t> file_size(const std::string& path);
+
+// Whole file, refusing files larger than max_bytes (ErrorCode::too_large).
+Result<std::string> read_file(const std::string& path, uint64_t max_bytes);
+
+// `size` bytes at `offset`; ErrorCode::truncated if the file is shorter.
+Result<std::vector<uint8_t>> read_range(const std::string& path, uint64_t offset, uint64_t size);
+
+// Path of `name` relative to the folder of `base_file` (absolute names are returned unchanged).
+std::string resolve_relative(const std::string& base_file, const std::string& name);
+
+bool host_is_little_endian();
+
+// Converts `count` elements of type `t` at `src` (byte order swapped when `swap`) to float.
+// `src` needs count * dtype_size(t) bytes; no alignment is required.
+void convert_to_float(const uint8_t* src, DType t, bool swap, size_t count, float* dst);
+
+// Inflates a zlib (RFC 1950) stream, or a gzip (RFC 1952) stream when `gzip` is set, into
+// exactly `expected` bytes. Output larger or smaller than expected is an error (corrupt/
+// truncated), so a lying header can never make us allocate more than it declared.
+Result<std::vector<uint8_t>> inflate_exact(const uint8_t* src, size_t size, size_t expected,
+                                           bool gzip, std::string_view where);
+
+// Decodes RFC 4648 base64, skipping whitespace; ErrorCode::syntax on other characters.
+Result<std::vector<uint8_t>> decode_base64(std::string_view text, std::string_view where);
+
+// Checked a*b for non-negative values: false on overflow.
+bool mul_overflows(uint64_t a, uint64_t b, uint64_t* out);
+
+// Lower-cased copy; whitespace trimmed from both ends.
+std::string to_lower(std::string_view s);
+std::string_view trim(std::string_view s);
+
+}  // namespace tvz::formats

@@ -1,0 +1,2 @@
+add_library(tvz_preprocess INTERFACE)
+target_link_libraries(tvz_preprocess INTERFACE tvz_formats)

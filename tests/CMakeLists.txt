@@ -1,0 +1,43 @@
+# Every tests/unit/test_<name>.cpp is one GoogleTest executable linked against all libraries.
+# Tests whose name starts with test_gl_ get the ctest label `gl` (they need an OpenGL context).
+# The source folder is passed as TVZ_SOURCE_DIR so tests find committed fixtures, and the shared
+# data folder (../shared/data) as TVZ_SHARED_DATA_DIR: tests that use it skip when it is absent.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+add_library(tvz_test_support INTERFACE)
+target_link_libraries(tvz_test_support INTERFACE tvz_all GTest::gtest GTest::gtest_main)
+get_filename_component(TVZ_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" ABSOLUTE)
+target_compile_definitions(tvz_test_support INTERFACE
+  TVZ_SOURCE_DIR="${PROJECT_SOURCE_DIR}" TVZ_SHARED_DATA_DIR="${TVZ_SHARED_DATA_DIR}")
+
+file(GLOB unit_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_*.cpp)
+foreach(src IN LISTS unit_tests)
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE tvz_test_support)
+  if(name MATCHES "^test_gl_")
+    gtest_discover_tests(${name} PROPERTIES LABELS "gl" DISCOVERY_TIMEOUT 60)
+  else()
+    gtest_discover_tests(${name} PROPERTIES LABELS "unit" DISCOVERY_TIMEOUT 60)
+  endif()
+endforeach()
+
+# Fuzz targets: tests/fuzz/fuzz_<name>.cpp defines LLVMFuzzerTestOneInput. With TVZ_FUZZ they
+# become libFuzzer executables; in every build they are also linked with replay_main.cpp and the
+# saved corpus in tests/fuzz/corpus/<name>/ is replayed as an ordinary test (label `fuzz-replay`).
+file(GLOB fuzz_targets CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/fuzz_*.cpp)
+foreach(src IN LISTS fuzz_targets)
+  get_filename_component(name ${src} NAME_WE)
+  string(REGEX REPLACE "^fuzz_" "" short ${name})
+  add_executable(replay_${short} ${src} fuzz/replay_main.cpp)
+  target_link_libraries(replay_${short} PRIVATE tvz_all)
+  add_test(NAME fuzz_replay_${short}
+           COMMAND replay_${short} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/${short})
+  set_tests_properties(fuzz_replay_${short} PROPERTIES LABELS "unit;fuzz-replay")
+  if(TVZ_FUZZ)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE tvz_all)
+    target_link_options(${name} PRIVATE -fsanitize=fuzzer)
+  endif()
+endforeach()
