@@ -41,3 +41,7 @@ foreach(src IN LISTS fuzz_targets)
     target_link_options(${name} PRIVATE -fsanitize=fuzzer)
   endif()
 endforeach()
+
+# The command line end to end (exit codes, help, messages, JSON output, demo).
+add_test(NAME cli_end_to_end COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_end_to_end PROPERTIES LABELS "unit")

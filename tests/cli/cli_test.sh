@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# End-to-end checks of the tvz command line: exit codes, help, messages, JSON output.
+# Usage: cli_test.sh PATH/TO/tvz
+set -u
+tvz=$1
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+fails=0
+expect_rc() {  # expect_rc RC DESCRIPTION -- command...
+  local want=$1 what=$2; shift 3
+  "$@" >"$work/out" 2>"$work/err"
+  local rc=$?
+  if [[ $rc -ne $want ]]; then
+    echo "FAIL: $what: exit $rc, expected $want"; sed 's/^/  stdout: /' "$work/out" | head -5; sed 's/^/  stderr: /' "$work/err" | head -5
+    fails=$((fails + 1))
+  else
+    echo "ok: $what"
+  fi
+}
+expect_grep() {  # expect_grep FILE PATTERN DESCRIPTION
+  if ! grep -q -- "$2" "$work/$1"; then echo "FAIL: $3: '$2' not in $1"; sed 's/^/  /' "$work/$1" | head -5; fails=$((fails + 1)); else echo "ok: $3"; fi
+}
+
+expect_rc 0 "--version" -- "$tvz" --version
+expect_grep out "archive format version" "--version names the archive format version"
+expect_rc 0 "--help" -- "$tvz" --help
+for sub in info synth demo; do expect_rc 0 "$sub --help" -- "$tvz" "$sub" --help; done
+expect_rc 1 "no subcommand is a usage error" -- "$tvz"
+expect_rc 1 "unknown option is a usage error" -- "$tvz" info --frobnicate x
+expect_rc 1 "missing input file" -- "$tvz" info "$work/missing.json"
+expect_grep err "missing.json" "the message names the missing file"
+expect_rc 1 "unknown flow" -- "$tvz" synth channel -o "$work/x/d.json"
+expect_grep err "boundary-layer" "the message lists the valid flows"
+
+expect_rc 0 "synth lamb-oseen" -- "$tvz" synth lamb-oseen -o "$work/lo/dataset.json" --dims 8,9,10 --steps 2
+expect_rc 0 "info --json" -- "$tvz" info --json "$work/lo/dataset.json"
+if /usr/bin/python3 - "$work/out" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["dims"] == [8, 9, 10], j["dims"]
+assert j["grid"] == "rectilinear"
+assert j["steps"] == 2 and len(j["times"]) == 2
+f = j["fields"][0]
+assert f["name"] == "velocity" and f["components"] == 3 and f["dtype"] == "f32"
+assert len(f["component_stats"]) == 3 and f["max_magnitude"] > 0
+PY
+then echo "ok: info --json is valid JSON with the right content on stdout"; else echo "FAIL: info --json content"; fails=$((fails + 1)); fi
+expect_rc 0 "info text" -- "$tvz" info "$work/lo/dataset.json"
+expect_grep out "8 x 9 x 10" "info prints the dims"
+expect_grep err "steps" "progress goes to stderr"
+expect_rc 0 "info --quiet" -- "$tvz" --quiet info "$work/lo/dataset.json"
+if [[ -s "$work/err" ]]; then echo "FAIL: --quiet still wrote to stderr"; fails=$((fails + 1)); else echo "ok: --quiet is silent"; fi
+
+# A descriptor promising more data than the file holds: exit 1, message names the data file.
+printf '{"dims":[4,4,4],"fields":[{"name":"v"}],"steps":["s.raw"]}' > "$work/bad.json"
+head -c 100 /dev/zero > "$work/s.raw"
+expect_rc 1 "truncated data" -- "$tvz" info "$work/bad.json"
+expect_grep err "s.raw" "the message names the short file"
+expect_grep err "truncated" "the message carries the error code"
+
+expect_rc 0 "demo" -- "$tvz" --quiet demo -o "$work/demo"
+expect_grep out "velocity disturbance" "demo prints its table"
+[[ -f "$work/demo/udist_plane_step00.png" ]] && echo "ok: demo wrote images" || { echo "FAIL: demo images"; fails=$((fails + 1)); }
+
+if ((fails)); then echo "$fails check(s) failed"; exit 1; fi
+echo "all CLI checks passed"
