@@ -1,4 +1,4 @@
-# formats: readers of outside formats, image output, and (later) the .tvz container.
+# formats: readers and writers of outside formats, image output, and the .tvz container (FORMAT.md).
 add_library(tvz_formats STATIC
   dataset.cpp
   io.cpp
@@ -8,5 +8,6 @@ add_library(tvz_formats STATIC
   vtk_xml.cpp
   vtk_legacy.cpp
   image.cpp
+  archive.cpp
 )
-target_link_libraries(tvz_formats PUBLIC tvz_core PRIVATE ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR nlohmann_json::nlohmann_json)
+target_link_libraries(tvz_formats PUBLIC tvz_core PRIVATE ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR nlohmann_json::nlohmann_json PkgConfig::XXHASH)

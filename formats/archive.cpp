@@ -1,0 +1,654 @@
+// The .tvz container: writer (streaming, crash-safe, resumable) and validating reader.
+// formats/FORMAT.md is the normative description of every byte written here.
+#include "formats/archive.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <xxhash.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+
+#include "formats/io.hpp"
+
+namespace tvz::formats {
+
+namespace {
+
+constexpr uint8_t kMagic[8] = {0x89, 'T', 'V', 'Z', '\r', '\n', 0x1a, '\n'};
+constexpr size_t kHeaderBytes = 128;
+constexpr size_t kNodeBytes = 32;
+constexpr size_t kChunkBytes = 48;
+constexpr uint32_t kJournalRecordMagic = 0x4A5A5654;  // "TVZJ"
+constexpr uint8_t kJournalMagic[8] = {'T', 'V', 'Z', 'J', 'R', 'N', 'L', '1'};
+constexpr uint64_t kMaxMetadataBytes = 64ull << 20;
+
+// Little-endian field access (the format is little endian on every host).
+void put16(uint8_t* p, uint16_t v) { p[0] = uint8_t(v); p[1] = uint8_t(v >> 8); }
+void put32(uint8_t* p, uint32_t v) { for (int i = 0; i < 4; ++i) p[i] = uint8_t(v >> (8 * i)); }
+void put64(uint8_t* p, uint64_t v) { for (int i = 0; i < 8; ++i) p[i] = uint8_t(v >> (8 * i)); }
+uint16_t get16(const uint8_t* p) { return uint16_t(p[0] | p[1] << 8); }
+uint32_t get32(const uint8_t* p) { uint32_t v = 0; for (int i = 3; i >= 0; --i) v = v << 8 | p[i]; return v; }
+uint64_t get64(const uint8_t* p) { uint64_t v = 0; for (int i = 7; i >= 0; --i) v = v << 8 | p[i]; return v; }
+void putf(uint8_t* p, float f) { uint32_t u; std::memcpy(&u, &f, 4); put32(p, u); }
+float getf(const uint8_t* p) { uint32_t u = get32(p); float f; std::memcpy(&f, &u, 4); return f; }
+
+uint64_t hash(const uint8_t* p, size_t n) { return XXH64(p, n, 0); }
+
+void encode_node(const TimeNode& n, uint8_t* p) {
+  std::memset(p, 0, kNodeBytes);
+  put32(p, n.first_step); put32(p + 4, n.last_step); put32(p + 8, n.parent); put32(p + 12, n.flags);
+  putf(p + 16, n.temporal_error); putf(p + 20, n.spatial_error); put64(p + 24, n.reserved);
+}
+TimeNode decode_node(const uint8_t* p) {
+  TimeNode n;
+  n.first_step = get32(p); n.last_step = get32(p + 4); n.parent = get32(p + 8); n.flags = get32(p + 12);
+  n.temporal_error = getf(p + 16); n.spatial_error = getf(p + 20); n.reserved = get64(p + 24);
+  return n;
+}
+void encode_stats(const BlockStats& s, uint8_t* p) {
+  std::memset(p, 0, kBlockStatsBytes);
+  put16(p, s.min); put16(p + 2, s.max); put16(p + 4, s.mean); put16(p + 6, s.flags); p[8] = s.segments;
+  for (int i = 0; i < kHistogramSegments; ++i) {
+    p[12 + i] = s.segment_last_bin[i];
+    put16(p + 20 + 2 * i, s.segment_fraction[i]);
+  }
+}
+BlockStats decode_stats(const uint8_t* p) {
+  BlockStats s;
+  s.min = get16(p); s.max = get16(p + 2); s.mean = get16(p + 4); s.flags = get16(p + 6); s.segments = p[8];
+  for (int i = 0; i < kHistogramSegments; ++i) {
+    s.segment_last_bin[i] = p[12 + i];
+    s.segment_fraction[i] = get16(p + 20 + 2 * i);
+  }
+  return s;
+}
+
+Status write_all(int fd, const uint8_t* p, size_t n, uint64_t offset, const std::string& path) {
+  while (n > 0) {
+    const ssize_t w = ::pwrite(fd, p, n, static_cast<off_t>(offset));
+    if (w < 0) {
+      if (errno == EINTR) continue;
+      return {ErrorCode::io, path + ": write failed at offset " + std::to_string(offset) + ": " + std::strerror(errno)};
+    }
+    p += w;
+    n -= static_cast<size_t>(w);
+    offset += static_cast<uint64_t>(w);
+  }
+  return {};
+}
+
+Status sync(int fd, const std::string& path) {
+  if (::fsync(fd) != 0) return {ErrorCode::io, path + ": fsync failed: " + std::strerror(errno)};
+  return {};
+}
+
+// Layout fields as stored in the header (bytes 24..47) and hashed into the journal key.
+void encode_layout(const ArchiveLayout& l, uint32_t nodes, uint8_t* p) {
+  for (int a = 0; a < 3; ++a) put32(p + 4 * a, static_cast<uint32_t>(l.dims[a]));
+  p[12] = static_cast<uint8_t>(l.block_size);
+  p[13] = static_cast<uint8_t>(l.group_size);
+  p[14] = static_cast<uint8_t>(l.levels());
+  p[15] = 0;
+  put32(p + 16, static_cast<uint32_t>(l.fields));
+  put32(p + 20, nodes);
+}
+
+int64_t ceil_div(int64_t a, int64_t b) { return (a + b - 1) / b; }
+
+}  // namespace
+
+int ArchiveLayout::levels() const {
+  int n = 1;
+  for (int b = block_size; b > 1; b >>= 1) ++n;
+  return n;
+}
+std::array<int64_t, 3> ArchiveLayout::block_grid() const {
+  return {ceil_div(dims[0], block_size), ceil_div(dims[1], block_size), ceil_div(dims[2], block_size)};
+}
+int64_t ArchiveLayout::block_count() const {
+  const auto g = block_grid();
+  return g[0] * g[1] * g[2];
+}
+std::array<int64_t, 3> ArchiveLayout::group_grid() const {
+  const auto b = block_grid();
+  return {ceil_div(b[0], group_size), ceil_div(b[1], group_size), ceil_div(b[2], group_size)};
+}
+int64_t ArchiveLayout::group_count() const {
+  const auto g = group_grid();
+  return g[0] * g[1] * g[2];
+}
+
+Status validate_layout(const ArchiveLayout& l) {
+  if (l.block_size != 8 && l.block_size != 16 && l.block_size != 32)
+    return {ErrorCode::bad_argument, "block size " + std::to_string(l.block_size) + ", expected 8, 16 or 32"};
+  if (l.group_size < 1 || l.group_size > 16)
+    return {ErrorCode::bad_argument, "group size " + std::to_string(l.group_size) + ", expected 1..16"};
+  if (l.fields < 1 || l.fields > 64) return {ErrorCode::bad_argument, "field count must be 1..64"};
+  for (int a = 0; a < 3; ++a)
+    if (l.dims[a] < 1 || l.dims[a] > (int64_t{1} << 24))
+      return {ErrorCode::bad_dims, "archive dims must be 1..2^24 per axis"};
+  if (l.block_count() > (int64_t{1} << 28)) return {ErrorCode::bad_dims, "too many blocks"};
+  return {};
+}
+
+// ----------------------------------------------------------------------------------- writer
+
+ArchiveWriter::~ArchiveWriter() {
+  if (fd_ >= 0) ::close(fd_);
+  if (journal_fd_ >= 0) ::close(journal_fd_);
+}
+
+Status ArchiveWriter::open_files(bool truncate) {
+  const std::string partial = path_ + ".partial", journal = partial + ".journal";
+  const int flags = O_RDWR | O_CREAT | O_CLOEXEC | (truncate ? O_TRUNC : 0);
+  fd_ = ::open(partial.c_str(), flags, 0644);
+  if (fd_ < 0) return {ErrorCode::io, partial + ": cannot open for writing: " + std::strerror(errno)};
+  journal_fd_ = ::open(journal.c_str(), flags, 0644);
+  if (journal_fd_ < 0) return {ErrorCode::io, journal + ": cannot open for writing: " + std::strerror(errno)};
+  return {};
+}
+
+Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::create(const std::string& path, const ArchiveLayout& layout,
+                                                             std::string metadata_json) {
+  TVZ_TRY(validate_layout(layout));
+  std::unique_ptr<ArchiveWriter> w(new ArchiveWriter());
+  w->path_ = path;
+  w->layout_ = layout;
+  w->metadata_ = std::move(metadata_json);
+  w->metadata_hash_ = XXH64(w->metadata_.data(), w->metadata_.size(), 0);
+  TVZ_TRY(w->open_files(true));
+  // The header is written last (finish); until then its bytes are zero, so a partial file is
+  // never mistaken for an archive.
+  std::vector<uint8_t> zero(kHeaderBytes, 0);
+  TVZ_TRY(write_all(w->fd_, zero.data(), zero.size(), 0, path + ".partial"));
+  w->data_end_ = kHeaderBytes;
+  // Journal header: magic, layout, metadata hash, its own hash.
+  uint8_t jh[8 + 24 + 8 + 8] = {};
+  std::memcpy(jh, kJournalMagic, 8);
+  encode_layout(layout, 0, jh + 8);
+  put64(jh + 32, w->metadata_hash_);
+  put64(jh + 40, hash(jh, 40));
+  TVZ_TRY(write_all(w->journal_fd_, jh, sizeof jh, 0, path + ".partial.journal"));
+  TVZ_TRY(sync(w->journal_fd_, path));
+  return w;
+}
+
+Status ArchiveWriter::add_node(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks) {
+  if (finished_) return {ErrorCode::bad_argument, path_ + ": add_node after finish"};
+  const int levels = layout_.levels();
+  const int64_t nblocks = layout_.block_count();
+  if (blocks.size() != static_cast<size_t>(layout_.fields))
+    return {ErrorCode::bad_argument, path_ + ": node needs " + std::to_string(layout_.fields) + " fields of blocks"};
+  for (const auto& f : blocks) {
+    if (f.size() != static_cast<size_t>(nblocks))
+      return {ErrorCode::bad_argument, path_ + ": node needs " + std::to_string(nblocks) + " blocks per field"};
+    for (const auto& b : f) {
+      uint32_t prev = 0;
+      for (int l = 0; l < levels; ++l) {
+        if (b.level_ends[l] < prev || b.level_ends[l] > b.bytes.size())
+          return {ErrorCode::bad_argument, path_ + ": block level ends not increasing within the stream"};
+        prev = b.level_ends[l];
+      }
+      if (prev != b.bytes.size()) return {ErrorCode::bad_argument, path_ + ": last level end must be the stream size"};
+    }
+  }
+  const uint64_t node_data_start = data_end_;
+  const size_t first_chunk = chunks_.size();
+  const size_t index_start = index_.size();
+  index_.resize(index_start + static_cast<size_t>(layout_.fields * nblocks * levels));
+  const auto bg = layout_.block_grid();
+  const auto gg = layout_.group_grid();
+  const int G = layout_.group_size;
+  std::vector<uint8_t> chunk;
+  std::vector<int64_t> members;
+  for (int f = 0; f < layout_.fields; ++f) {
+    for (int64_t g = 0; g < layout_.group_count(); ++g) {
+      const int64_t gx = g % gg[0], gy = g / gg[0] % gg[1], gz = g / (gg[0] * gg[1]);
+      members.clear();
+      for (int64_t z = gz * G; z < std::min(bg[2], (gz + 1) * G); ++z)
+        for (int64_t y = gy * G; y < std::min(bg[1], (gy + 1) * G); ++y)
+          for (int64_t x = gx * G; x < std::min(bg[0], (gx + 1) * G); ++x) members.push_back((z * bg[1] + y) * bg[0] + x);
+      ChunkEntry e;
+      e.offset = data_end_;
+      chunk.clear();
+      for (int l = 0; l < levels; ++l) {
+        e.level_start[l] = static_cast<uint32_t>(chunk.size());
+        for (int64_t b : members) {
+          const auto& p = blocks[static_cast<size_t>(f)][static_cast<size_t>(b)];
+          const uint32_t s0 = l == 0 ? 0 : p.level_ends[l - 1], s1 = p.level_ends[l];
+          index_[index_start + static_cast<size_t>((f * nblocks + b) * levels + l)] =
+              static_cast<uint32_t>(chunk.size()) - e.level_start[l];
+          chunk.insert(chunk.end(), p.bytes.begin() + s0, p.bytes.begin() + s1);
+        }
+        if (chunk.size() > UINT32_MAX) return {ErrorCode::too_large, path_ + ": chunk larger than 4 GiB"};
+      }
+      e.size = chunk.size();
+      e.hash = hash(chunk.data(), chunk.size());
+      TVZ_TRY(write_all(fd_, chunk.data(), chunk.size(), data_end_, path_ + ".partial"));
+      data_end_ += chunk.size();
+      chunks_.push_back(e);
+    }
+  }
+  for (int f = 0; f < layout_.fields; ++f)
+    for (const auto& b : blocks[static_cast<size_t>(f)]) stats_.push_back(b.stats);
+  nodes_.push_back(node);
+  TVZ_TRY(sync(fd_, path_ + ".partial"));
+
+  // Journal record: the node, its chunk entries, index and stats, then the record's hash.
+  std::vector<uint8_t> rec(4 + 4 + 8 + 8 + kNodeBytes);
+  put32(rec.data(), kJournalRecordMagic);
+  put32(rec.data() + 4, static_cast<uint32_t>(nodes_.size() - 1));
+  put64(rec.data() + 8, node_data_start);
+  put64(rec.data() + 16, data_end_);
+  encode_node(node, rec.data() + 24);
+  for (size_t c = first_chunk; c < chunks_.size(); ++c) {
+    uint8_t b[kChunkBytes] = {};
+    put64(b, chunks_[c].offset); put64(b + 8, chunks_[c].size); put64(b + 16, chunks_[c].hash);
+    for (int l = 0; l < kArchiveMaxLevels; ++l) put32(b + 24 + 4 * l, chunks_[c].level_start[l]);
+    rec.insert(rec.end(), b, b + kChunkBytes);
+  }
+  for (size_t i = index_start; i < index_.size(); ++i) {
+    uint8_t b[4];
+    put32(b, index_[i]);
+    rec.insert(rec.end(), b, b + 4);
+  }
+  for (size_t i = stats_.size() - static_cast<size_t>(layout_.fields * nblocks); i < stats_.size(); ++i) {
+    uint8_t b[kBlockStatsBytes];
+    encode_stats(stats_[i], b);
+    rec.insert(rec.end(), b, b + kBlockStatsBytes);
+  }
+  uint8_t h[8];
+  put64(h, hash(rec.data(), rec.size()));
+  rec.insert(rec.end(), h, h + 8);
+  struct stat st{};
+  if (::fstat(journal_fd_, &st) != 0) return {ErrorCode::io, path_ + ".partial.journal: stat failed"};
+  TVZ_TRY(write_all(journal_fd_, rec.data(), rec.size(), static_cast<uint64_t>(st.st_size), path_ + ".partial.journal"));
+  return sync(journal_fd_, path_ + ".partial.journal");
+}
+
+Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::resume(const std::string& path, const ArchiveLayout& layout,
+                                                             std::string metadata_json) {
+  TVZ_TRY(validate_layout(layout));
+  const std::string partial = path + ".partial", jpath = partial + ".journal";
+  auto journal = read_file(jpath, uint64_t{1} << 34);
+  if (!journal) return Error{ErrorCode::io, jpath + ": no interrupted run to resume (" + journal.error().message + ")"};
+  const auto* j = reinterpret_cast<const uint8_t*>(journal->data());
+  const size_t jn = journal->size();
+  std::unique_ptr<ArchiveWriter> w(new ArchiveWriter());
+  w->path_ = path;
+  w->layout_ = layout;
+  w->metadata_ = std::move(metadata_json);
+  w->metadata_hash_ = XXH64(w->metadata_.data(), w->metadata_.size(), 0);
+  uint8_t expect[48] = {};
+  std::memcpy(expect, kJournalMagic, 8);
+  encode_layout(layout, 0, expect + 8);
+  put64(expect + 32, w->metadata_hash_);
+  put64(expect + 40, hash(expect, 40));
+  if (jn < 48 || std::memcmp(j, expect, 8) != 0 || get64(j + 40) != hash(j, 40))
+    return Error{ErrorCode::corrupt, jpath + ": not a tvz journal"};
+  if (std::memcmp(j, expect, 48) != 0)
+    return Error{ErrorCode::bad_argument, jpath + ": the interrupted run used other settings or input; start afresh without --resume"};
+  auto psize = file_size(partial);
+  if (!psize) return psize.error();
+  const int levels = layout.levels();
+  const int64_t nblocks = layout.block_count();
+  const size_t chunks_per_node = static_cast<size_t>(layout.fields * layout.group_count());
+  const size_t index_per_node = static_cast<size_t>(layout.fields * nblocks * levels);
+  const size_t stats_per_node = static_cast<size_t>(layout.fields * nblocks);
+  const size_t rec_size = 24 + kNodeBytes + chunks_per_node * kChunkBytes + index_per_node * 4 +
+                          stats_per_node * kBlockStatsBytes + 8;
+  w->data_end_ = kHeaderBytes;
+  size_t pos = 48;
+  size_t journal_valid_end = 48;
+  // Records whose hash or chunk checksums fail end the resumable prefix: the node is redone.
+  while (pos + rec_size <= jn) {
+    const uint8_t* r = j + pos;
+    if (get32(r) != kJournalRecordMagic || get32(r + 4) != w->nodes_.size() || get64(r + 8) != w->data_end_ ||
+        get64(r + rec_size - 8) != hash(r, rec_size - 8) || get64(r + 16) > *psize)
+      break;
+    std::vector<ChunkEntry> chunks(chunks_per_node);
+    bool ok = true;
+    for (size_t c = 0; c < chunks_per_node && ok; ++c) {
+      const uint8_t* b = r + 24 + kNodeBytes + c * kChunkBytes;
+      chunks[c].offset = get64(b);
+      chunks[c].size = get64(b + 8);
+      chunks[c].hash = get64(b + 16);
+      for (int l = 0; l < kArchiveMaxLevels; ++l) chunks[c].level_start[l] = get32(b + 24 + 4 * l);
+      auto bytes = read_range(partial, chunks[c].offset, chunks[c].size);
+      ok = bytes.ok() && hash(bytes->data(), bytes->size()) == chunks[c].hash;
+    }
+    if (!ok) break;
+    w->nodes_.push_back(decode_node(r + 24));
+    w->chunks_.insert(w->chunks_.end(), chunks.begin(), chunks.end());
+    const uint8_t* ix = r + 24 + kNodeBytes + chunks_per_node * kChunkBytes;
+    for (size_t i = 0; i < index_per_node; ++i) w->index_.push_back(get32(ix + 4 * i));
+    const uint8_t* st = ix + index_per_node * 4;
+    for (size_t i = 0; i < stats_per_node; ++i) w->stats_.push_back(decode_stats(st + i * kBlockStatsBytes));
+    w->data_end_ = get64(r + 16);
+    pos += rec_size;
+    journal_valid_end = pos;
+  }
+  TVZ_TRY(w->open_files(false));
+  if (::ftruncate(w->fd_, static_cast<off_t>(w->data_end_)) != 0 ||
+      ::ftruncate(w->journal_fd_, static_cast<off_t>(journal_valid_end)) != 0)
+    return Error{ErrorCode::io, partial + ": cannot truncate to the last complete node"};
+  return w;
+}
+
+Status ArchiveWriter::finish() {
+  if (finished_) return {ErrorCode::bad_argument, path_ + ": finish called twice"};
+  if (nodes_.empty()) return {ErrorCode::bad_argument, path_ + ": no nodes written"};
+  const int levels = layout_.levels();
+  std::vector<uint8_t> tail(metadata_.begin(), metadata_.end());
+  const uint64_t metadata_offset = data_end_;
+  const uint64_t nodes_offset = metadata_offset + metadata_.size();
+  for (const auto& n : nodes_) {
+    uint8_t b[kNodeBytes];
+    encode_node(n, b);
+    tail.insert(tail.end(), b, b + kNodeBytes);
+  }
+  const uint64_t chunks_offset = metadata_offset + tail.size();
+  for (const auto& c : chunks_) {
+    uint8_t b[kChunkBytes] = {};
+    put64(b, c.offset); put64(b + 8, c.size); put64(b + 16, c.hash);
+    for (int l = 0; l < kArchiveMaxLevels; ++l) put32(b + 24 + 4 * l, l < levels ? c.level_start[l] : 0);
+    tail.insert(tail.end(), b, b + kChunkBytes);
+  }
+  const uint64_t index_offset = metadata_offset + tail.size();
+  for (uint32_t v : index_) {
+    uint8_t b[4];
+    put32(b, v);
+    tail.insert(tail.end(), b, b + 4);
+  }
+  const uint64_t stats_offset = metadata_offset + tail.size();
+  for (const auto& s : stats_) {
+    uint8_t b[kBlockStatsBytes];
+    encode_stats(s, b);
+    tail.insert(tail.end(), b, b + kBlockStatsBytes);
+  }
+  const uint64_t tables_end = metadata_offset + tail.size();
+  TVZ_TRY(write_all(fd_, tail.data(), tail.size(), metadata_offset, path_ + ".partial"));
+
+  uint8_t h[kHeaderBytes] = {};
+  std::memcpy(h, kMagic, 8);
+  put32(h + 8, kArchiveFormatVersion);
+  put32(h + 12, kHeaderBytes);
+  put64(h + 16, tables_end);
+  encode_layout(layout_, static_cast<uint32_t>(nodes_.size()), h + 24);
+  put64(h + 48, metadata_offset);
+  put64(h + 56, metadata_.size());
+  put64(h + 64, nodes_offset);
+  put64(h + 72, chunks_offset);
+  put64(h + 80, index_offset);
+  put64(h + 88, stats_offset);
+  put64(h + 96, tables_end);
+  put64(h + 104, hash(tail.data(), tail.size()));
+  put64(h + 120, hash(h, 120));
+  TVZ_TRY(write_all(fd_, h, kHeaderBytes, 0, path_ + ".partial"));
+  if (::ftruncate(fd_, static_cast<off_t>(tables_end)) != 0) return {ErrorCode::io, path_ + ".partial: truncate failed"};
+  TVZ_TRY(sync(fd_, path_ + ".partial"));
+  ::close(fd_);
+  fd_ = -1;
+  std::error_code ec;
+  std::filesystem::rename(path_ + ".partial", path_, ec);
+  if (ec) return {ErrorCode::io, path_ + ": rename failed: " + ec.message()};
+  // Make the rename itself durable.
+  const auto dir = std::filesystem::absolute(path_).parent_path();
+  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd >= 0) {
+    ::fsync(dfd);
+    ::close(dfd);
+  }
+  ::close(journal_fd_);
+  journal_fd_ = -1;
+  std::filesystem::remove(path_ + ".partial.journal", ec);
+  finished_ = true;
+  return {};
+}
+
+// ----------------------------------------------------------------------------------- reader
+
+Result<std::unique_ptr<ArchiveReader>> ArchiveReader::open(const std::string& path) {
+  std::unique_ptr<ArchiveReader> r(new ArchiveReader());
+  r->path_ = path;
+  auto size = formats::file_size(path);
+  if (!size) return size.error();
+  r->file_size_ = *size;
+  TVZ_TRY(r->parse());
+  return r;
+}
+
+Result<std::unique_ptr<ArchiveReader>> ArchiveReader::open_memory(std::vector<uint8_t> bytes) {
+  std::unique_ptr<ArchiveReader> r(new ArchiveReader());
+  r->path_ = "<memory>";
+  r->file_size_ = bytes.size();
+  r->memory_ = std::move(bytes);
+  r->in_memory_ = true;
+  TVZ_TRY(r->parse());
+  return r;
+}
+
+Status ArchiveReader::parse() {
+  const std::string& p = path_;
+  auto read = [&](uint64_t off, uint64_t n) -> Result<std::vector<uint8_t>> {
+    if (off > file_size_ || n > file_size_ - off)
+      return Error{ErrorCode::truncated, p + ": needs " + std::to_string(n) + " bytes at offset " + std::to_string(off) +
+                                             ", file has " + std::to_string(file_size_)};
+    if (in_memory_) return std::vector<uint8_t>(memory_.begin() + static_cast<ptrdiff_t>(off), memory_.begin() + static_cast<ptrdiff_t>(off + n));
+    return read_range(path_, off, n);
+  };
+  if (file_size_ < 8) return {ErrorCode::truncated, p + ": " + std::to_string(file_size_) + " bytes, too short for a .tvz archive"};
+  auto hb = read(0, std::min<uint64_t>(kHeaderBytes, file_size_));
+  if (!hb) return hb.error();
+  const uint8_t* h = hb->data();
+  if (std::memcmp(h, kMagic, 8) != 0) return {ErrorCode::bad_magic, p + ": not a .tvz archive (bad magic at offset 0)"};
+  if (hb->size() < kHeaderBytes) return {ErrorCode::truncated, p + ": header truncated"};
+  if (get64(h + 120) != hash(h, 120)) return {ErrorCode::corrupt, p + ": header checksum mismatch (offset 120)"};
+  const uint32_t version = get32(h + 8);
+  if (version != kArchiveFormatVersion)
+    return {ErrorCode::bad_version, p + ": format version " + std::to_string(version) + ", this build reads version " +
+                                        std::to_string(kArchiveFormatVersion)};
+  if (get32(h + 12) != kHeaderBytes) return {ErrorCode::corrupt, p + ": header size field (offset 12) is not 128"};
+  if (get64(h + 16) != file_size_)
+    return {get64(h + 16) > file_size_ ? ErrorCode::truncated : ErrorCode::trailing,
+            p + ": header says " + std::to_string(get64(h + 16)) + " bytes, file has " + std::to_string(file_size_)};
+  for (int a = 0; a < 3; ++a) layout_.dims[a] = get32(h + 24 + 4 * a);
+  layout_.block_size = h[36];
+  layout_.group_size = h[37];
+  layout_.fields = static_cast<int>(get32(h + 40));
+  if (auto s = validate_layout(layout_); !s.ok()) return {ErrorCode::corrupt, p + ": header layout: " + s.message()};
+  if (h[38] != layout_.levels()) return {ErrorCode::corrupt, p + ": level count (offset 38) does not match the block size"};
+  const uint64_t node_count = get32(h + 44);
+  if (node_count == 0) return {ErrorCode::corrupt, p + ": archive holds no time nodes"};
+  const uint64_t meta_off = get64(h + 48), meta_size = get64(h + 56);
+  const uint64_t nodes_off = get64(h + 64), chunks_off = get64(h + 72), index_off = get64(h + 80),
+                 stats_off = get64(h + 88), tables_end = get64(h + 96);
+  const uint64_t nblocks = static_cast<uint64_t>(layout_.block_count());
+  const uint64_t levels = static_cast<uint64_t>(layout_.levels());
+  const uint64_t fields = static_cast<uint64_t>(layout_.fields);
+  const uint64_t nchunks = node_count * fields * static_cast<uint64_t>(layout_.group_count());
+  // Every table size follows from the layout; products cannot overflow (≤ 2^32 · 64 · 2^28 · 6 · 40 would, so check).
+  uint64_t idx_entries = 0, stat_entries = 0;
+  if (mul_overflows(node_count * fields, nblocks * levels, &idx_entries) || mul_overflows(node_count * fields, nblocks, &stat_entries) ||
+      idx_entries > (uint64_t{1} << 36))
+    return {ErrorCode::corrupt, p + ": table sizes overflow"};
+  if (meta_off < kHeaderBytes || meta_size > kMaxMetadataBytes || nodes_off != meta_off + meta_size ||
+      chunks_off != nodes_off + node_count * kNodeBytes || index_off != chunks_off + nchunks * kChunkBytes ||
+      stats_off != index_off + idx_entries * 4 || tables_end != stats_off + stat_entries * kBlockStatsBytes ||
+      tables_end != file_size_)
+    return {ErrorCode::corrupt, p + ": table offsets in the header (offsets 48..103) are inconsistent with the layout"};
+  auto tb = read(meta_off, tables_end - meta_off);
+  if (!tb) return tb.error();
+  if (get64(h + 104) != hash(tb->data(), tb->size())) return {ErrorCode::corrupt, p + ": table checksum mismatch"};
+  table_bytes_ = kHeaderBytes + tb->size();
+  const uint8_t* t = tb->data();
+  metadata_.assign(reinterpret_cast<const char*>(t), meta_size);
+  if (metadata_.empty() || metadata_.front() != '{') return {ErrorCode::syntax, p + ": metadata is not a JSON object"};
+  const uint8_t* np = t + (nodes_off - meta_off);
+  for (uint64_t i = 0; i < node_count; ++i) {
+    nodes_.push_back(decode_node(np + i * kNodeBytes));
+    const auto& n = nodes_.back();
+    if (n.first_step > n.last_step || (n.parent != TimeNode::kNoParent && n.parent >= node_count))
+      return {ErrorCode::corrupt, p + ": time node " + std::to_string(i) + " has an invalid span or parent"};
+  }
+  const uint8_t* cp = t + (chunks_off - meta_off);
+  uint64_t expect_offset = kHeaderBytes;
+  for (uint64_t c = 0; c < nchunks; ++c) {
+    const uint8_t* b = cp + c * kChunkBytes;
+    Chunk ch;
+    ch.offset = get64(b);
+    ch.size = get64(b + 8);
+    ch.hash = get64(b + 16);
+    for (uint64_t l = 0; l < kArchiveMaxLevels; ++l) ch.level_start[l] = get32(b + 24 + 4 * l);
+    if (ch.offset != expect_offset || ch.size > meta_off - ch.offset)
+      return {ErrorCode::out_of_range, p + ": chunk " + std::to_string(c) + " at offset " + std::to_string(ch.offset) +
+                                           " size " + std::to_string(ch.size) + " is outside the data section"};
+    for (uint64_t l = 0; l < levels; ++l)
+      if (ch.level_start[l] > ch.size || (l > 0 && ch.level_start[l] < ch.level_start[l - 1]) || (l == 0 && ch.level_start[0] != 0))
+        return {ErrorCode::corrupt, p + ": chunk " + std::to_string(c) + " level table is inconsistent"};
+    expect_offset += ch.size;
+    chunks_.push_back(ch);
+  }
+  if (expect_offset != meta_off) return {ErrorCode::corrupt, p + ": chunks do not fill the data section"};
+  const uint8_t* ip = t + (index_off - meta_off);
+  index_.resize(idx_entries);
+  for (uint64_t i = 0; i < idx_entries; ++i) index_[i] = get32(ip + 4 * i);
+  const uint8_t* sp = t + (stats_off - meta_off);
+  stats_.reserve(stat_entries);
+  for (uint64_t i = 0; i < stat_entries; ++i) stats_.push_back(decode_stats(sp + i * kBlockStatsBytes));
+  // Index entries: within each chunk and level, non-decreasing in chunk order and inside the level region.
+  const auto bg = layout_.block_grid();
+  const auto gg = layout_.group_grid();
+  const int64_t G = layout_.group_size;
+  for (uint64_t node = 0; node < node_count; ++node)
+    for (uint64_t f = 0; f < fields; ++f)
+      for (int64_t g = 0; g < layout_.group_count(); ++g) {
+        const Chunk& ch = chunks_[(node * fields + f) * static_cast<uint64_t>(layout_.group_count()) + static_cast<uint64_t>(g)];
+        const int64_t gx = g % gg[0], gy = g / gg[0] % gg[1], gz = g / (gg[0] * gg[1]);
+        for (uint64_t l = 0; l < levels; ++l) {
+          const uint64_t region = (l + 1 < levels ? ch.level_start[l + 1] : ch.size) - ch.level_start[l];
+          uint32_t prev = 0;
+          for (int64_t z = gz * G; z < std::min(bg[2], (gz + 1) * G); ++z)
+            for (int64_t y = gy * G; y < std::min(bg[1], (gy + 1) * G); ++y)
+              for (int64_t x = gx * G; x < std::min(bg[0], (gx + 1) * G); ++x) {
+                const uint64_t b = static_cast<uint64_t>((z * bg[1] + y) * bg[0] + x);
+                const uint32_t off = index_[((node * fields + f) * nblocks + b) * levels + l];
+                if (off < prev || off > region)
+                  return {ErrorCode::corrupt, p + ": index entry of node " + std::to_string(node) + " field " + std::to_string(f) +
+                                                  " block " + std::to_string(b) + " level " + std::to_string(l) + " is out of order"};
+                prev = off;
+              }
+        }
+      }
+  return {};
+}
+
+const BlockStats& ArchiveReader::stats(size_t node, int field, int64_t block) const {
+  return stats_[(node * static_cast<size_t>(layout_.fields) + static_cast<size_t>(field)) * static_cast<size_t>(layout_.block_count()) +
+                static_cast<size_t>(block)];
+}
+
+Result<const uint8_t*> ArchiveReader::chunk_bytes(uint64_t c) {
+  Chunk& ch = chunks_[c];
+  const uint8_t* data = nullptr;
+  if (in_memory_) {
+    data = memory_.data() + ch.offset;
+  } else {
+    // One chunk is cached: consecutive blocks of a group hit it, memory stays bounded.
+    if (cached_chunk_ != c) {
+      auto bytes = read_range(path_, ch.offset, ch.size);
+      if (!bytes) return bytes.error();
+      chunk_cache_ = std::move(*bytes);
+      cached_chunk_ = c;
+    }
+    data = chunk_cache_.data();
+  }
+  if (!ch.verified) {
+    if (hash(data, ch.size) != ch.hash)
+      return Error{ErrorCode::corrupt, path_ + ": checksum mismatch in chunk " + std::to_string(c) + " at offset " + std::to_string(ch.offset)};
+    ch.verified = true;
+  }
+  return data;
+}
+
+static int level_to_index(int block_size, int level) {
+  int i = 0;
+  for (int l = 1; l < level; l <<= 1) ++i;
+  return (level >= 1 && level <= block_size && (level & (level - 1)) == 0) ? i : -1;
+}
+
+ArchiveReader::SegmentRef ArchiveReader::segment(size_t node, int field, int64_t block, int l) const {
+  // Segment l of a block runs from its index entry to the next block's in chunk order (x fastest
+  // within the group's box clipped to the block grid), or to the end of the level region.
+  const auto bg = layout_.block_grid();
+  const auto gg = layout_.group_grid();
+  const int64_t G = layout_.group_size;
+  const int64_t bx = block % bg[0], by = block / bg[0] % bg[1], bz = block / (bg[0] * bg[1]);
+  const int64_t gx = bx / G, gy = by / G, gz = bz / G;
+  const uint64_t chunk = (node * static_cast<uint64_t>(layout_.fields) + static_cast<uint64_t>(field)) *
+                             static_cast<uint64_t>(layout_.group_count()) +
+                         static_cast<uint64_t>((gz * gg[1] + gy) * gg[0] + gx);
+  const int64_t x1 = std::min(bg[0], (gx + 1) * G), y1 = std::min(bg[1], (gy + 1) * G), z1 = std::min(bg[2], (gz + 1) * G);
+  int64_t nx = bx + 1, ny = by, nz = bz;
+  if (nx == x1) { nx = gx * G; ++ny; }
+  if (ny == y1) { ny = gy * G; ++nz; }
+  const bool last = nz == z1;
+  const int levels = layout_.levels();
+  const size_t base = (node * static_cast<size_t>(layout_.fields) + static_cast<size_t>(field)) *
+                      static_cast<size_t>(layout_.block_count());
+  const Chunk& ch = chunks_[chunk];
+  const uint32_t rs = ch.level_start[l];
+  const uint32_t re = l + 1 < levels ? ch.level_start[l + 1] : static_cast<uint32_t>(ch.size);
+  const uint32_t b = rs + index_[(base + static_cast<size_t>(block)) * static_cast<size_t>(levels) + static_cast<size_t>(l)];
+  const uint32_t e = last ? re
+                          : rs + index_[(base + static_cast<size_t>((nz * bg[1] + ny) * bg[0] + nx)) * static_cast<size_t>(levels) +
+                                        static_cast<size_t>(l)];
+  return {chunk, b, e};  // parse() proved rs <= b <= e <= re <= chunk size
+}
+
+Status ArchiveReader::check_request(size_t node, int field, int64_t block, int level, int* level_index) const {
+  *level_index = level_to_index(layout_.block_size, level);
+  if (node >= nodes_.size() || field < 0 || field >= layout_.fields || block < 0 || block >= layout_.block_count() ||
+      *level_index < 0)
+    return {ErrorCode::bad_argument, path_ + ": no node " + std::to_string(node) + " field " + std::to_string(field) +
+                                         " block " + std::to_string(block) + " level " + std::to_string(level)};
+  return {};
+}
+
+Result<uint64_t> ArchiveReader::level_size(size_t node, int field, int64_t block, int level) const {
+  int li = 0;
+  TVZ_TRY(check_request(node, field, block, level, &li));
+  uint64_t n = 0;
+  for (int l = 0; l <= li; ++l) {
+    const auto s = segment(node, field, block, l);
+    n += s.end - s.begin;
+  }
+  return n;
+}
+
+Result<std::vector<uint8_t>> ArchiveReader::read_block(size_t node, int field, int64_t block, int level) {
+  int li = 0;
+  TVZ_TRY(check_request(node, field, block, level, &li));
+  std::vector<uint8_t> out;
+  for (int l = 0; l <= li; ++l) {
+    const auto s = segment(node, field, block, l);
+    auto data = chunk_bytes(s.chunk);
+    if (!data) return data.error();
+    out.insert(out.end(), *data + s.begin, *data + s.end);
+  }
+  return out;
+}
+
+Status ArchiveReader::verify_all() {
+  for (uint64_t c = 0; c < chunks_.size(); ++c) {
+    auto d = chunk_bytes(c);
+    if (!d) return d.error();
+  }
+  return {};
+}
+
+}  // namespace tvz::formats

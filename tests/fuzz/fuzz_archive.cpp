@@ -1,0 +1,28 @@
+// Fuzz target: hostile bytes as a .tvz archive. Opening validates every table; every block and
+// level the tables describe is then read and all checksums verified. Must never crash, leak or
+// allocate without bound.
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "formats/archive.hpp"
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  auto r = tvz::formats::ArchiveReader::open_memory(std::vector<uint8_t>(data, data + size));
+  if (!r.ok()) return 0;
+  auto& a = **r;
+  const auto& l = a.layout();
+  int64_t budget = 4096;  // bound the work per input
+  for (size_t n = 0; n < a.nodes().size() && budget > 0; ++n)
+    for (int f = 0; f < l.fields && budget > 0; ++f)
+      for (int64_t b = 0; b < l.block_count() && budget > 0; ++b, --budget) {
+        (void)a.stats(n, f, b);
+        for (int level = 1; level <= l.block_size; level *= 2) {
+          auto sz = a.level_size(n, f, b, level);
+          auto bytes = a.read_block(n, f, b, level);
+          if (sz.ok() && bytes.ok() && *sz != bytes->size()) __builtin_trap();
+        }
+      }
+  (void)a.verify_all();
+  return 0;
+}

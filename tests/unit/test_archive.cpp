@@ -1,0 +1,269 @@
+// The .tvz container: round trip, O(1) level prefixes, crash safety, resume, and rejection of
+// every truncated prefix and of corrupted bytes.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+
+#include "formats/archive.hpp"
+
+namespace fs = std::filesystem;
+using namespace tvz;
+using namespace tvz::formats;
+
+namespace {
+
+struct Rng {
+  uint64_t s;
+  uint32_t next() {
+    s = s * 6364136223846793005ull + 1442695040888963407ull;
+    return static_cast<uint32_t>(s >> 33);
+  }
+};
+
+// A fake block stream with `levels` segments of random lengths (some empty) and content that
+// encodes (node, field, block, level) so misplaced bytes are detected.
+BlockPayload fake_payload(Rng& rng, int levels, size_t node, int field, int64_t block) {
+  BlockPayload p;
+  for (int l = 0; l < levels; ++l) {
+    const uint32_t n = rng.next() % 4 == 0 ? 0 : rng.next() % 40;
+    for (uint32_t i = 0; i < n; ++i)
+      p.bytes.push_back(static_cast<uint8_t>(node * 31 + static_cast<size_t>(field) * 17 + static_cast<size_t>(block) * 7 +
+                                             static_cast<size_t>(l) * 3 + i));
+    p.level_ends[static_cast<size_t>(l)] = static_cast<uint32_t>(p.bytes.size());
+  }
+  p.stats.min = static_cast<uint16_t>(block);
+  p.stats.max = static_cast<uint16_t>(block + 1000);
+  p.stats.segments = 2;
+  p.stats.segment_last_bin[0] = 10;
+  p.stats.segment_fraction[1] = static_cast<uint16_t>(node);
+  return p;
+}
+
+std::vector<std::vector<BlockPayload>> fake_node(Rng& rng, const ArchiveLayout& l, size_t node) {
+  std::vector<std::vector<BlockPayload>> blocks(static_cast<size_t>(l.fields));
+  for (int f = 0; f < l.fields; ++f)
+    for (int64_t b = 0; b < l.block_count(); ++b) blocks[static_cast<size_t>(f)].push_back(fake_payload(rng, l.levels(), node, f, b));
+  return blocks;
+}
+
+ArchiveLayout small_layout() {
+  ArchiveLayout l;
+  l.dims = {40, 17, 33};  // 3 x 2 x 3 blocks of 16: edge blocks on every axis
+  l.block_size = 16;
+  l.group_size = 2;       // groups of up to 2³ blocks: clipped groups on every axis
+  l.fields = 2;
+  return l;
+}
+
+fs::path tmp_path(const std::string& name) {
+  return fs::temp_directory_path() / ("tvz_test_archive_" + std::to_string(::getpid()) + "_" + name);
+}
+
+std::vector<uint8_t> read_bytes(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::vector<uint8_t>(std::istreambuf_iterator<char>(in), {});
+}
+
+void expect_node_matches(ArchiveReader& r, const std::vector<std::vector<BlockPayload>>& want, size_t node) {
+  const auto& l = r.layout();
+  for (int f = 0; f < l.fields; ++f)
+    for (int64_t b = 0; b < l.block_count(); ++b) {
+      const auto& p = want[static_cast<size_t>(f)][static_cast<size_t>(b)];
+      for (int li = 0, level = 1; li < l.levels(); ++li, level *= 2) {
+        auto got = r.read_block(node, f, b, level);
+        ASSERT_TRUE(got.ok()) << got.error().message;
+        const std::vector<uint8_t> prefix(p.bytes.begin(), p.bytes.begin() + p.level_ends[static_cast<size_t>(li)]);
+        ASSERT_EQ(*got, prefix) << "node " << node << " field " << f << " block " << b << " level " << level;
+        auto size = r.level_size(node, f, b, level);
+        ASSERT_TRUE(size.ok());
+        EXPECT_EQ(*size, prefix.size());
+      }
+      EXPECT_EQ(r.stats(node, f, b).max, p.stats.max);
+      EXPECT_EQ(r.stats(node, f, b).segment_fraction[1], p.stats.segment_fraction[1]);
+    }
+}
+
+}  // namespace
+
+TEST(Archive, RoundTripGivesEveryLevelPrefixOfEveryBlock) {
+  const auto path = tmp_path("roundtrip.tvz");
+  const auto layout = small_layout();
+  Rng rng{42};
+  std::vector<std::vector<std::vector<BlockPayload>>> nodes;
+  {
+    auto w = ArchiveWriter::create(path.string(), layout, R"({"test": true})");
+    ASSERT_TRUE(w.ok()) << w.error().message;
+    for (size_t n = 0; n < 3; ++n) {
+      nodes.push_back(fake_node(rng, layout, n));
+      TimeNode tn;
+      tn.first_step = tn.last_step = static_cast<uint32_t>(n);
+      ASSERT_TRUE((*w)->add_node(tn, nodes.back()).ok());
+      EXPECT_FALSE(fs::exists(path)) << "the final name appears only at finish";
+    }
+    ASSERT_TRUE((*w)->finish().ok());
+  }
+  EXPECT_FALSE(fs::exists(path.string() + ".partial"));
+  EXPECT_FALSE(fs::exists(path.string() + ".partial.journal"));
+  auto r = ArchiveReader::open(path.string());
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  EXPECT_EQ((*r)->metadata_json(), R"({"test": true})");
+  ASSERT_EQ((*r)->nodes().size(), 3u);
+  EXPECT_EQ((*r)->nodes()[2].first_step, 2u);
+  EXPECT_EQ((*r)->layout().block_count(), 18);
+  for (size_t n = 0; n < 3; ++n) expect_node_matches(**r, nodes[n], n);
+  EXPECT_TRUE((*r)->verify_all().ok());
+  EXPECT_EQ((*r)->read_block(3, 0, 0, 1).code(), ErrorCode::bad_argument);
+  EXPECT_EQ((*r)->read_block(0, 0, 0, 3).code(), ErrorCode::bad_argument);
+  EXPECT_EQ((*r)->read_block(0, 2, 0, 1).code(), ErrorCode::bad_argument);
+}
+
+TEST(Archive, CoarseLevelsOfAChunkAreContiguous) {
+  const auto path = tmp_path("contiguous.tvz");
+  ArchiveLayout layout = small_layout();
+  layout.fields = 1;
+  Rng rng{7};
+  auto node = fake_node(rng, layout, 0);
+  auto w = ArchiveWriter::create(path.string(), layout, "{}");
+  ASSERT_TRUE(w.ok());
+  ASSERT_TRUE((*w)->add_node({}, node).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  const auto bytes = read_bytes(path);
+  // The first chunk (group 0 of the 3x2x3 block grid: blocks 0, 1, 3, 4, 6, 7, 9, 10) starts at 128 with all level-1
+  // segments of its blocks back to back, in chunk order.
+  std::vector<uint8_t> expect;
+  for (int64_t b : {0, 1, 3, 4, 6, 7, 9, 10}) {
+    const auto& p = node[0][static_cast<size_t>(b)];
+    expect.insert(expect.end(), p.bytes.begin(), p.bytes.begin() + p.level_ends[0]);
+  }
+  ASSERT_GE(bytes.size(), 128 + expect.size());
+  EXPECT_TRUE(std::equal(expect.begin(), expect.end(), bytes.begin() + 128));
+}
+
+TEST(Archive, EveryTruncatedPrefixIsRejectedWithoutCrashing) {
+  const auto path = tmp_path("truncate.tvz");
+  ArchiveLayout layout;
+  layout.dims = {20, 9, 9};
+  layout.block_size = 8;
+  layout.group_size = 2;
+  Rng rng{3};
+  auto w = ArchiveWriter::create(path.string(), layout, R"({"k": 1})");
+  ASSERT_TRUE(w.ok());
+  ASSERT_TRUE((*w)->add_node({}, fake_node(rng, layout, 0)).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  const auto bytes = read_bytes(path);
+  ASSERT_TRUE(ArchiveReader::open_memory(bytes).ok());
+  for (size_t n = 0; n < bytes.size(); ++n) {
+    auto r = ArchiveReader::open_memory(std::vector<uint8_t>(bytes.begin(), bytes.begin() + static_cast<ptrdiff_t>(n)));
+    ASSERT_FALSE(r.ok()) << "prefix of " << n << " bytes accepted";
+    EXPECT_TRUE(r.code() == ErrorCode::truncated || r.code() == ErrorCode::bad_magic) << n << ": " << r.error().message;
+  }
+  auto longer = bytes;
+  longer.push_back(0);
+  EXPECT_EQ(ArchiveReader::open_memory(longer).code(), ErrorCode::trailing);
+}
+
+TEST(Archive, FlippedBytesAreDetectedByChecksums) {
+  const auto path = tmp_path("flip.tvz");
+  ArchiveLayout layout;
+  layout.dims = {16, 16, 16};
+  layout.block_size = 8;
+  layout.group_size = 2;
+  Rng rng{5};
+  auto w = ArchiveWriter::create(path.string(), layout, R"({"k": 1})");
+  ASSERT_TRUE(w.ok());
+  ASSERT_TRUE((*w)->add_node({}, fake_node(rng, layout, 0)).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  const auto bytes = read_bytes(path);
+  for (size_t i = 0; i < bytes.size(); ++i) {
+    auto b = bytes;
+    b[i] ^= 0x10;
+    auto r = ArchiveReader::open_memory(b);
+    if (!r.ok()) continue;  // header/table damage: rejected at open
+    // Payload damage: caught by the chunk checksum on first use.
+    EXPECT_EQ((*r)->verify_all().code(), ErrorCode::corrupt) << "flip at " << i << " went unnoticed";
+  }
+  std::vector<uint8_t> v = bytes;
+  v[8] = 2;  // format version 2, header checksum recomputed would still be required: expect a clear error
+  EXPECT_FALSE(ArchiveReader::open_memory(v).ok());
+}
+
+TEST(Archive, InterruptedWriteResumesFromTheLastCompleteNode) {
+  const auto path = tmp_path("resume.tvz");
+  const auto layout = small_layout();
+  Rng rng{11};
+  std::vector<std::vector<std::vector<BlockPayload>>> nodes;
+  for (size_t n = 0; n < 5; ++n) nodes.push_back(fake_node(rng, layout, n));
+  {
+    auto w = ArchiveWriter::create(path.string(), layout, R"({"run": 1})");
+    ASSERT_TRUE(w.ok());
+    for (size_t n = 0; n < 3; ++n) ASSERT_TRUE((*w)->add_node({}, nodes[n]).ok());
+    // "Crash": the writer goes away without finish().
+  }
+  EXPECT_FALSE(fs::exists(path)) << "an interrupted run leaves nothing under the final name";
+  // Simulate a torn journal record of a 4th node: garbage appended to the journal.
+  {
+    std::ofstream j(path.string() + ".partial.journal", std::ios::binary | std::ios::app);
+    j << "TVZJ partial record";
+  }
+  EXPECT_EQ(ArchiveWriter::resume(path.string(), layout, R"({"run": 2})").code(), ErrorCode::bad_argument)
+      << "resume with other settings is refused";
+  auto w = ArchiveWriter::resume(path.string(), layout, R"({"run": 1})");
+  ASSERT_TRUE(w.ok()) << w.error().message;
+  EXPECT_EQ((*w)->node_count(), 3u);
+  for (size_t n = 3; n < 5; ++n) ASSERT_TRUE((*w)->add_node({}, nodes[n]).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  auto r = ArchiveReader::open(path.string());
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  ASSERT_EQ((*r)->nodes().size(), 5u);
+  for (size_t n = 0; n < 5; ++n) expect_node_matches(**r, nodes[n], n);
+  EXPECT_TRUE((*r)->verify_all().ok());
+}
+
+TEST(Archive, ResumeRedoesANodeWhoseChunksAreDamaged) {
+  const auto path = tmp_path("resume_damaged.tvz");
+  const auto layout = small_layout();
+  Rng rng{13};
+  std::vector<std::vector<std::vector<BlockPayload>>> nodes;
+  for (size_t n = 0; n < 3; ++n) nodes.push_back(fake_node(rng, layout, n));
+  {
+    auto w = ArchiveWriter::create(path.string(), layout, "{}");
+    ASSERT_TRUE(w.ok());
+    for (size_t n = 0; n < 2; ++n) ASSERT_TRUE((*w)->add_node({}, nodes[n]).ok());
+  }
+  // Damage the last byte of node 1's data (the end of the partial file).
+  {
+    std::fstream f(path.string() + ".partial", std::ios::binary | std::ios::in | std::ios::out);
+    f.seekg(-1, std::ios::end);
+    const char c = static_cast<char>(f.get() ^ 0xFF);
+    f.seekp(-1, std::ios::end);
+    f.put(c);
+  }
+  auto w = ArchiveWriter::resume(path.string(), layout, "{}");
+  ASSERT_TRUE(w.ok()) << w.error().message;
+  EXPECT_EQ((*w)->node_count(), 1u) << "node 1 failed its checksum and is written again";
+  for (size_t n = 1; n < 3; ++n) ASSERT_TRUE((*w)->add_node({}, nodes[n]).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  auto r = ArchiveReader::open(path.string());
+  ASSERT_TRUE(r.ok());
+  for (size_t n = 0; n < 3; ++n) expect_node_matches(**r, nodes[n], n);
+}
+
+TEST(Archive, RejectsBadLayoutsAndInconsistentPayloads) {
+  ArchiveLayout l = small_layout();
+  l.block_size = 12;
+  EXPECT_EQ(ArchiveWriter::create(tmp_path("bad.tvz").string(), l, "{}").code(), ErrorCode::bad_argument);
+  l = small_layout();
+  auto w = ArchiveWriter::create(tmp_path("bad2.tvz").string(), l, "{}");
+  ASSERT_TRUE(w.ok());
+  Rng rng{1};
+  auto node = fake_node(rng, l, 0);
+  node[0][3].level_ends[1] = 100000;  // beyond the stream
+  EXPECT_EQ((*w)->add_node({}, node).code(), ErrorCode::bad_argument);
+  node.pop_back();
+  EXPECT_EQ((*w)->add_node({}, node).code(), ErrorCode::bad_argument);
+  EXPECT_EQ((*w)->finish().code(), ErrorCode::bad_argument) << "an archive needs at least one node";
+  EXPECT_EQ(ArchiveReader::open(tmp_path("missing.tvz").string()).code(), ErrorCode::io);
+  EXPECT_EQ(ArchiveReader::open_memory(std::vector<uint8_t>(200, 'x')).code(), ErrorCode::bad_magic);
+}
