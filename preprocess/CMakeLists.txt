@@ -1,2 +1,2 @@
-add_library(tvz_preprocess INTERFACE)
-target_link_libraries(tvz_preprocess INTERFACE tvz_formats)
+add_library(tvz_preprocess STATIC blocks.cpp)
+target_link_libraries(tvz_preprocess PUBLIC tvz_formats)
