@@ -62,6 +62,10 @@ add_subdirectory(codec)
 # Everything tests, benchmarks and the cli may link.
 add_library(tvz_all INTERFACE)
 target_link_libraries(tvz_all INTERFACE tvz_core tvz_formats tvz_synth tvz_preprocess tvz_codec)
+if(EXISTS ${PROJECT_SOURCE_DIR}/gpu/CMakeLists.txt)
+  add_subdirectory(gpu)
+  target_link_libraries(tvz_all INTERFACE tvz_gpu)
+endif()
 
 add_subdirectory(cli)
 

@@ -1,16 +1,19 @@
-// tvz demo: the README's main job, end to end on built-in data. Today: synthesize the
-// transitional boundary layer, read it back through the raw + JSON reader, report per-step flow
-// statistics and write slice images of the streamwise velocity disturbance (u − <u>_z) as PNG.
-// Later stages (convert, render, eval) extend this command.
+// tvz demo: the README's main job, end to end on built-in data. Synthesizes the transitional
+// boundary layer (the seed thesis's scene), converts it to .tvz archives at several accuracies
+// (features λ2 and u', resampled, quantized, blocked, coded), verifies every archive against the
+// input, decodes a step at full and coarse levels into slice images, and prints a
+// rate/quality/time table. Rendering joins when the renderer lands.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 
+#include "cli/archive_tools.hpp"
 #include "cli/common.hpp"
+#include "cli/convert.hpp"
 #include "cli/progress.hpp"
-#include "formats/dataset.hpp"
+#include "formats/archive.hpp"
 #include "formats/image.hpp"
 #include "synth/synth.hpp"
 
@@ -18,110 +21,131 @@ namespace tvz::cli {
 
 namespace {
 
-// Blue (negative) – white – red (positive), linear RGB, for ± velocity disturbance.
+// Blue (negative) – white – red (positive), for ± velocity disturbance; sRGB-encoded inputs.
 void diverging(double v, float* rgb) {
   const double t = std::clamp(v, -1.0, 1.0);
+  float c[3];
   if (t >= 0) {
-    rgb[0] = 1.0f;
-    rgb[1] = rgb[2] = static_cast<float>(1.0 - t);
+    c[0] = 1.0f;
+    c[1] = c[2] = static_cast<float>(1.0 - t);
   } else {
-    rgb[2] = 1.0f;
-    rgb[0] = rgb[1] = static_cast<float>(1.0 + t);
+    c[2] = 1.0f;
+    c[0] = c[1] = static_cast<float>(1.0 + t);
   }
-  for (int c = 0; c < 3; ++c) rgb[c] = formats::srgb_decode(rgb[c]);
+  for (int i = 0; i < 3; ++i) rgb[i] = formats::srgb_decode(c[i]);
 }
 
-struct StepSummary {
-  double time, max_speed, rms_udist, max_udist;
-};
+// Green where λ2 < 0 (vortex cores, as in the seed's figures), dark elsewhere.
+void vortex_green(double v, double lo, float* rgb) {
+  const double t = lo < 0 ? std::clamp(v / lo, 0.0, 1.0) : 0.0;
+  rgb[0] = formats::srgb_decode(static_cast<float>(0.08 + 0.1 * t));
+  rgb[1] = formats::srgb_decode(static_cast<float>(0.08 + 0.85 * std::sqrt(t)));
+  rgb[2] = formats::srgb_decode(static_cast<float>(0.1 + 0.15 * t));
+}
+
+// Writes the wall-parallel plane closest to height `y` of a decoded volume, upscaled to a fixed
+// width, as PNG.
+std::string write_plane(const std::string& path, const DecodedVolume& v, double y, int width,
+                        const std::function<void(double, float*)>& colour) {
+  const auto& g = v.grid;
+  const int64_t j = std::clamp<int64_t>(std::llround((y - g.origin[1]) / g.spacing[1]), 0, g.dims[1] - 1);
+  formats::ImageRGBA img;
+  img.width = width;
+  img.height = std::max(1, static_cast<int>(std::lround(width * (g.dims[2] * g.spacing[2]) / (g.dims[0] * g.spacing[0]))));
+  img.pixels.resize(static_cast<size_t>(img.width) * static_cast<size_t>(img.height) * 4);
+  for (int py = 0; py < img.height; ++py)
+    for (int px = 0; px < img.width; ++px) {
+      const int64_t i = std::min<int64_t>(g.dims[0] - 1, px * g.dims[0] / img.width);
+      const int64_t k = std::min<int64_t>(g.dims[2] - 1, (img.height - 1 - py) * g.dims[2] / img.height);
+      float* p = &img.pixels[(static_cast<size_t>(py) * static_cast<size_t>(img.width) + static_cast<size_t>(px)) * 4];
+      colour(v.values[static_cast<size_t>((k * g.dims[1] + j) * g.dims[0] + i)], p);
+      p[3] = 1.0f;
+    }
+  check(formats::write_png(path, img));
+  return path;
+}
 
 void run_demo(const std::string& out_dir, const GlobalOptions& g) {
   namespace fs = std::filesystem;
   const auto t0 = std::chrono::steady_clock::now();
+  fs::create_directories(out_dir);
   synth::Options o = synth::with_defaults({});
   const std::string json = (fs::path(out_dir) / "boundary-layer" / "dataset.json").string();
   {
-    Progress p("1/2 synthesize boundary layer", o.steps, "steps", g.quiet);
+    Progress p("synthesize boundary layer", o.steps, "steps", g.quiet);
     check(synth::write_dataset(o, json, [&](int d, int) { p.update(d); }));
     p.finish();
   }
-  auto ds = unwrap(formats::open_dataset(json));
-  const auto& info = ds->info();
-  const auto& grid = info.grid;
-  const int64_t nx = grid.dims[0], ny = grid.dims[1], nz = grid.dims[2];
-  // Wall-parallel plane at the height where the streaks peak (y ≈ 0.15).
-  int64_t jplane = 0;
-  while (jplane + 1 < ny && grid.position(1, jplane) < 0.15) ++jplane;
-  constexpr int kScale = 4;
-  std::vector<StepSummary> rows;
-  std::vector<std::string> images;
-  Progress p("2/2 read back and analyse", static_cast<double>(ds->step_count()), "steps", g.quiet);
-  for (size_t s = 0; s < ds->step_count(); ++s) {
-    const auto vel = unwrap(ds->read(s, 0));
-    StepSummary r{info.times[s], 0, 0, 0};
-    std::vector<double> udist(static_cast<size_t>(nx * ny * nz));
-    double sum2 = 0;
-    for (int64_t k = 0; k < nz; ++k)
-      for (int64_t j = 0; j < ny; ++j)
-        for (int64_t i = 0; i < nx; ++i) {
-          const float* v = &vel.values[static_cast<size_t>(3 * ((k * ny + j) * nx + i))];
-          r.max_speed = std::max(r.max_speed, std::sqrt(double(v[0]) * v[0] + double(v[1]) * v[1] + double(v[2]) * v[2]));
-        }
-    for (int64_t j = 0; j < ny; ++j)
-      for (int64_t i = 0; i < nx; ++i) {
-        double mean = 0;
-        for (int64_t k = 0; k < nz; ++k) mean += vel.values[static_cast<size_t>(3 * ((k * ny + j) * nx + i))];
-        mean /= static_cast<double>(nz);
-        for (int64_t k = 0; k < nz; ++k) {
-          const double d = vel.values[static_cast<size_t>(3 * ((k * ny + j) * nx + i))] - mean;
-          udist[static_cast<size_t>((k * ny + j) * nx + i)] = d;
-          sum2 += d * d;
-          r.max_udist = std::max(r.max_udist, std::abs(d));
-        }
-      }
-    r.rms_udist = std::sqrt(sum2 / static_cast<double>(udist.size()));
-    rows.push_back(r);
-    if (s % 8 == 0 || s + 1 == ds->step_count()) {
-      formats::ImageRGBA img;
-      img.width = static_cast<int>(nx * kScale);
-      img.height = static_cast<int>(nz * kScale);
-      img.pixels.resize(static_cast<size_t>(img.width) * static_cast<size_t>(img.height) * 4);
-      for (int y = 0; y < img.height; ++y)
-        for (int x = 0; x < img.width; ++x) {
-          const int64_t i = x / kScale, k = (img.height - 1 - y) / kScale;
-          float* px = &img.pixels[(static_cast<size_t>(y) * static_cast<size_t>(img.width) + static_cast<size_t>(x)) * 4];
-          diverging(udist[static_cast<size_t>((k * ny + jplane) * nx + i)] / 0.15, px);
-          px[3] = 1.0f;
-        }
-      char name[64];
-      std::snprintf(name, sizeof name, "udist_plane_step%02zu.png", s);
-      const std::string path = (fs::path(out_dir) / name).string();
-      check(formats::write_png(path, img));
-      images.push_back(path);
-    }
-    p.update(static_cast<double>(s + 1));
+
+  struct Row {
+    std::string setting, archive;
+    ConvertSummary summary;
+  };
+  std::vector<Row> rows;
+  const std::vector<std::pair<std::string, std::string>> settings = {
+      {"1e-2r", "bl_e1e-2.tvz"}, {"1e-3r", "bl_e1e-3.tvz"}, {"1e-4r", "bl_e1e-4.tvz"}, {"lossless", "bl_lossless.tvz"}};
+  GlobalOptions quiet = g;
+  for (const auto& [setting, name] : settings) {
+    ConvertOptions c;
+    c.input = json;
+    c.output = (fs::path(out_dir) / name).string();
+    c.fields = "lambda2,udist";
+    c.force = true;
+    c.lossless = setting == "lossless";
+    if (!c.lossless) c.errors = {setting};
+    c.command_line = "tvz convert " + json + " -o " + c.output + " --fields lambda2,udist " + (c.lossless ? "--lossless" : "--error " + setting);
+    if (!g.quiet) std::fprintf(stderr, "convert with %s\n", setting.c_str());
+    rows.push_back({setting, c.output, run_convert(c, quiet)});
   }
-  p.finish();
+
+  // Decode the middle step of the 1e-3 archive at full and at a coarse level.
+  auto reader = unwrap(formats::ArchiveReader::open(rows[1].archive));
+  const auto info = read_archive_info(*reader, rows[1].archive);
+  const size_t step = info.times.size() / 2;
+  std::vector<std::string> images;
+  const double lambda2_lo = info.fields[0].lo;
+  for (int level : {16, 4}) {
+    const auto l2 = decode_volume(*reader, info, node_for_step(*reader, step), 0, level);
+    const auto ud = decode_volume(*reader, info, node_for_step(*reader, step), 1, level);
+    char name[64];
+    std::snprintf(name, sizeof name, "lambda2_step%02zu_level%02d.png", step, level);
+    images.push_back(write_plane((fs::path(out_dir) / name).string(), l2, 0.3, 640, [&](double v, float* p) { vortex_green(v, lambda2_lo, p); }));
+    std::snprintf(name, sizeof name, "udist_step%02zu_level%02d.png", step, level);
+    const double scale = std::max(std::abs(info.fields[1].lo), std::abs(info.fields[1].hi));
+    images.push_back(write_plane((fs::path(out_dir) / name).string(), ud, 0.15, 640, [&](double v, float* p) { diverging(v / scale, p); }));
+  }
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-  std::printf("\ntvz demo: transitional boundary layer (built-in), %lld x %lld x %lld rectilinear grid, %zu steps\n",
-              static_cast<long long>(nx), static_cast<long long>(ny), static_cast<long long>(nz), ds->step_count());
-  std::printf("  dataset: %s (%s of velocity data)\n", json.c_str(),
-              format_bytes(static_cast<double>(grid.voxel_count()) * 12.0 * static_cast<double>(ds->step_count())).c_str());
-  std::printf("\n  step     t   max|u|   rms u'   max|u'|     (u' = u - <u>_z, velocity disturbance)\n");
-  for (size_t s = 0; s < rows.size(); s += std::max<size_t>(1, rows.size() / 8)) {
-    const auto& r = rows[s];
-    std::printf("  %4zu %5.2f %8.4f %8.4f %9.4f\n", s, r.time, r.max_speed, r.rms_udist, r.max_udist);
+  const auto& s0 = rows[0].summary;
+  std::printf("\ntvz demo: transitional boundary layer (built-in, seed thesis scene), %lld x %lld x %lld rectilinear grid -> "
+              "%lld x %lld x %lld uniform, %zu steps\n",
+              static_cast<long long>(o.dims[0]), static_cast<long long>(o.dims[1]), static_cast<long long>(o.dims[2]),
+              static_cast<long long>(s0.dims[0]), static_cast<long long>(s0.dims[1]), static_cast<long long>(s0.dims[2]), s0.steps);
+  std::printf("features lambda2 (vortex cores) and udist (u - <u>_z), 16-bit over the 0.5-99.5 percentile range, 16^3 blocks\n\n");
+  std::printf("  %-9s %10s %8s %9s   %-10s %11s %11s   %-10s %11s %11s %8s\n", "error", "archive", "ratio", "bits/vox", "lambda2",
+              "bound", "max error", "udist", "bound", "max error", "time s");
+  for (const auto& r : rows) {
+    const auto& s = r.summary;
+    const double raw32 = static_cast<double>(s.voxels) * static_cast<double>(s.steps) * 2 * 4.0;
+    std::printf("  %-9s %10s %7.1f:1 %9.3f   %-10s %11.3g %11.3g   %-10s %11.3g %11.3g %8.2f\n", r.setting.c_str(),
+                format_bytes(static_cast<double>(s.archive_bytes)).c_str(), raw32 / static_cast<double>(s.archive_bytes),
+                8.0 * static_cast<double>(s.archive_bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps) * 2), "",
+                s.fields[0].error_bound, s.fields[0].max_error, "", s.fields[1].error_bound, s.fields[1].max_error, s.seconds);
   }
-  std::printf("\n  slice images (streaks: red u' > 0, blue u' < 0, plane y = %.3f):\n", grid.position(1, jplane));
+  std::printf("\n  ratio against float32 feature volumes; max error measured on every voxel (decoded vs the float feature\n"
+              "  clamped to the range of interest), quantization included; time is the whole conversion on this machine\n");
+  std::printf("\n  decoded step %zu of %s at level 16 (full) and level 4 (1/64 of the samples), wall-parallel planes:\n", step,
+              rows[1].archive.c_str());
   for (const auto& im : images) std::printf("    %s\n", im.c_str());
-  std::printf("\n  total %.2f s\n", secs);
+  std::printf("\n  check an archive: tvz verify %s --against %s\n", rows[1].archive.c_str(), json.c_str());
+  std::printf("  total %.1f s\n", secs);
 }
 
 }  // namespace
 
 void add_demo_command(CLI::App& app, GlobalOptions& g) {
-  auto* cmd = app.add_subcommand("demo", "End-to-end example on built-in data (the README's main job)");
+  auto* cmd = app.add_subcommand("demo", "End-to-end example on built-in data (the README's main job): synthesize, convert at "
+                                         "several accuracies, verify, decode, and print a rate/quality/time table");
   auto out = std::make_shared<std::string>("tvz-demo");
   cmd->add_option("-o,--out", *out, "Folder for everything the demo writes")->capture_default_str();
   cmd->callback([out, &g] { run_demo(*out, g); });

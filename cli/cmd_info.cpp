@@ -1,10 +1,13 @@
 // tvz info FILE: what an input holds (grid, fields, dtype, value ranges, time steps).
+#include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <cstdio>
 #include <iostream>
 #include <limits>
 #include <nlohmann/json.hpp>
 
+#include "cli/archive_tools.hpp"
 #include "cli/common.hpp"
 #include "cli/progress.hpp"
 #include "formats/dataset.hpp"
@@ -42,7 +45,93 @@ struct ComponentStats {
 
 const char* axis_names[3] = {"x", "y", "z"};
 
+// A .tvz archive: layout, fields and their mapping, sizes per field, level and step, provenance.
+void run_archive_info(const std::string& path, bool as_json) {
+  auto reader = unwrap(formats::ArchiveReader::open(path));
+  const auto info = read_archive_info(*reader, path);
+  const auto& l = reader->layout();
+  const size_t nodes = reader->nodes().size();
+  const int levels = l.levels();
+  // Bytes per field and level (the prefix a reader fetches for that level) and per step.
+  std::vector<std::vector<uint64_t>> level_bytes(static_cast<size_t>(l.fields), std::vector<uint64_t>(static_cast<size_t>(levels)));
+  std::vector<uint64_t> step_bytes(nodes, 0), field_bytes(static_cast<size_t>(l.fields), 0);
+  for (size_t n = 0; n < nodes; ++n)
+    for (int f = 0; f < l.fields; ++f)
+      for (int64_t b = 0; b < l.block_count(); ++b)
+        for (int li = 0, level = 1; li < levels; ++li, level *= 2) {
+          const uint64_t sz = unwrap(reader->level_size(n, f, b, level));
+          level_bytes[static_cast<size_t>(f)][static_cast<size_t>(li)] += sz;
+          if (li + 1 == levels) {
+            step_bytes[n] += sz;
+            field_bytes[static_cast<size_t>(f)] += sz;
+          }
+        }
+  const double voxels = static_cast<double>(l.dims[0] * l.dims[1] * l.dims[2]);
+  const double raw32 = voxels * static_cast<double>(nodes) * l.fields * 4.0;
+  nlohmann::json j;
+  j["path"] = path;
+  j["format"] = "tvz";
+  j["format_version"] = formats::kArchiveFormatVersion;
+  j["bytes"] = reader->file_size();
+  j["table_bytes"] = reader->table_bytes();
+  j["ratio_vs_float32"] = raw32 / static_cast<double>(reader->file_size());
+  j["bits_per_voxel"] = 8.0 * static_cast<double>(reader->file_size()) / (voxels * static_cast<double>(nodes) * l.fields);
+  j["dims"] = l.dims;
+  j["block_size"] = l.block_size;
+  j["group_size"] = l.group_size;
+  j["steps"] = info.times.size();
+  j["nodes"] = nodes;
+  j["times"] = info.times;
+  j["grid"] = info.meta["grid"];
+  j["fields"] = nlohmann::json::array();
+  for (int f = 0; f < l.fields; ++f) {
+    auto fj = info.meta["fields"][static_cast<size_t>(f)];
+    fj["bytes"] = field_bytes[static_cast<size_t>(f)];
+    fj["bytes_per_level"] = level_bytes[static_cast<size_t>(f)];
+    j["fields"].push_back(fj);
+  }
+  j["bytes_per_step"] = step_bytes;
+  j["codec"] = info.meta.value("codec", nlohmann::json());
+  j["provenance"] = info.meta.value("provenance", nlohmann::json());
+  if (as_json) {
+    std::cout << j.dump(2) << "\n";
+    return;
+  }
+  std::printf("%s: tvz archive, format version %u, %s\n", path.c_str(), formats::kArchiveFormatVersion,
+              format_bytes(static_cast<double>(reader->file_size())).c_str());
+  std::printf("  grid    uniform %lld x %lld x %lld, origin (%s, %s, %s), spacing (%s, %s, %s)\n", static_cast<long long>(l.dims[0]),
+              static_cast<long long>(l.dims[1]), static_cast<long long>(l.dims[2]), format_double(info.grid.origin[0]).c_str(),
+              format_double(info.grid.origin[1]).c_str(), format_double(info.grid.origin[2]).c_str(),
+              format_double(info.grid.spacing[0]).c_str(), format_double(info.grid.spacing[1]).c_str(),
+              format_double(info.grid.spacing[2]).c_str());
+  std::printf("  blocks  %d^3 (%lld blocks, levels 1..%d), groups of %d^3 blocks per chunk\n", l.block_size,
+              static_cast<long long>(l.block_count()), l.block_size, l.group_size);
+  std::printf("  steps   %zu, t = %s .. %s\n", info.times.size(), format_double(info.times.front()).c_str(),
+              format_double(info.times.back()).c_str());
+  std::printf("  size    ratio %.1f:1 against float32, %.3f bits/voxel, tables %s\n", j["ratio_vs_float32"].get<double>(),
+              j["bits_per_voxel"].get<double>(), format_bytes(static_cast<double>(reader->table_bytes())).c_str());
+  for (int f = 0; f < l.fields; ++f) {
+    const auto& fi = info.fields[static_cast<size_t>(f)];
+    std::printf("  field   %s (%s): range [%s, %s], %d bits, %s, tolerance %u, error bound %s, %s\n", fi.name.c_str(),
+                fi.source.c_str(), format_double(fi.lo).c_str(), format_double(fi.hi).c_str(), fi.bits, fi.mode.c_str(),
+                fi.tolerance, format_double(fi.error_bound, 4).c_str(), format_bytes(static_cast<double>(field_bytes[static_cast<size_t>(f)])).c_str());
+    std::printf("          bytes to fetch per level (all steps):");
+    for (int li = 0, level = 1; li < levels; ++li, level *= 2)
+      std::printf(" L%d %s", level, format_bytes(static_cast<double>(level_bytes[static_cast<size_t>(f)][static_cast<size_t>(li)])).c_str());
+    std::printf("\n");
+  }
+  uint64_t smin = UINT64_MAX, smax = 0;
+  for (auto b : step_bytes) { smin = std::min(smin, b); smax = std::max(smax, b); }
+  std::printf("  per step %s .. %s of payload\n", format_bytes(static_cast<double>(smin)).c_str(), format_bytes(static_cast<double>(smax)).c_str());
+  const auto& prov = j["provenance"];
+  if (prov.is_object()) {
+    std::printf("  made by tvz %s: %s\n", prov.value("tvz_version", std::string("?")).c_str(), prov.value("command", std::string()).c_str());
+    if (prov.contains("inputs")) std::printf("  inputs  %zu files (sizes and xxh64 in --json)\n", prov["inputs"].size());
+  }
+}
+
 void run_info(const std::string& path, bool as_json, bool ranges, int max_steps, const GlobalOptions& g) {
+  if (std::filesystem::path(path).extension() == ".tvz") return run_archive_info(path, as_json);
   auto ds = unwrap(formats::open_dataset(path));
   const auto& info = ds->info();
   const auto& grid = info.grid;
@@ -160,12 +249,12 @@ void run_info(const std::string& path, bool as_json, bool ranges, int max_steps,
 }  // namespace
 
 void add_info_command(CLI::App& app, GlobalOptions& g) {
-  auto* cmd = app.add_subcommand("info", "Describe an input file: grid, fields, dtype, value ranges, time steps");
+  auto* cmd = app.add_subcommand("info", "Describe a .tvz archive or an input file: grid, fields, dtype, value ranges, time steps, sizes");
   auto path = std::make_shared<std::string>();
   auto as_json = std::make_shared<bool>(false);
   auto no_ranges = std::make_shared<bool>(false);
   auto steps = std::make_shared<int>(0);
-  cmd->add_option("FILE", *path, "Input: dataset.json (raw + JSON), .nrrd/.nhdr, .dx, .vti, .vtr, .pvd, .vtk")->required();
+  cmd->add_option("FILE", *path, "A .tvz archive, or an input: dataset.json (raw + JSON), .nrrd/.nhdr, .dx, .vti, .vtr, .pvd, .vtk")->required();
   cmd->add_flag("--json", *as_json, "Machine-readable JSON on stdout");
   cmd->add_flag("--no-ranges", *no_ranges, "Headers only: do not read the data for value ranges");
   cmd->add_option("--steps", *steps, "Compute ranges over the first N steps only (0: all)")->check(CLI::NonNegativeNumber);

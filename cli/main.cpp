@@ -22,6 +22,10 @@ int main(int argc, char** argv) {
 
   add_info_command(app, global);
   add_synth_command(app, global);
+  add_features_command(app, global);
+  add_convert_command(app, global);
+  add_decode_command(app, global);
+  add_verify_command(app, global);
   add_demo_command(app, global);
 
   try {

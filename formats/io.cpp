@@ -91,21 +91,25 @@ void convert_to_float(const uint8_t* src, DType t, bool swap, size_t count, floa
 
 Result<std::vector<uint8_t>> inflate_exact(const uint8_t* src, size_t size, size_t expected, bool gzip,
                                            std::string_view where) {
+  // Check before allocating: deflate expands at most 1032:1, so a header that promises more
+  // than that from `size` compressed bytes is lying and must not make us allocate.
+  if (size > UINT32_MAX || expected > UINT32_MAX)
+    return Error{ErrorCode::unsupported, std::string(where) + ": compressed block larger than 4 GiB"};
+  if (expected > size * 1032 + 64)
+    return Error{ErrorCode::corrupt, std::string(where) + ": " + std::to_string(size) + " compressed bytes cannot inflate to the " +
+                                         std::to_string(expected) + " bytes declared"};
   std::vector<uint8_t> out(expected);
   z_stream zs{};
   // 15 + 16: gzip wrapper only; 15: zlib wrapper.
   if (inflateInit2(&zs, gzip ? 15 + 16 : 15) != Z_OK)
     return Error{ErrorCode::io, std::string(where) + ": zlib init failed"};
   zs.next_in = const_cast<Bytef*>(src);
-  zs.avail_in = static_cast<uInt>(std::min<size_t>(size, UINT32_MAX));
+  zs.avail_in = static_cast<uInt>(size);
   zs.next_out = out.data();
-  zs.avail_out = static_cast<uInt>(std::min<size_t>(expected, UINT32_MAX));
-  if (size > UINT32_MAX || expected > UINT32_MAX) {
-    inflateEnd(&zs);
-    return Error{ErrorCode::unsupported, std::string(where) + ": compressed block larger than 4 GiB"};
-  }
+  zs.avail_out = static_cast<uInt>(expected);
   int rc = inflate(&zs, Z_FINISH);
   const size_t produced = expected - zs.avail_out;
+  const std::string zmsg = zs.msg ? zs.msg : "error " + std::to_string(rc);
   inflateEnd(&zs);
   if (rc == Z_STREAM_END && produced == expected) return out;
   if (rc == Z_BUF_ERROR && zs.avail_out == 0)
@@ -120,7 +124,7 @@ Result<std::vector<uint8_t>> inflate_exact(const uint8_t* src, size_t size, size
                                            std::to_string(produced) + " of " + std::to_string(expected) +
                                            " bytes)"};
   return Error{ErrorCode::corrupt, std::string(where) + ": invalid compressed data (zlib: " +
-                                       (zs.msg ? zs.msg : "error " + std::to_string(rc)) + ")"};
+                                       zmsg + ")"};
 }
 
 Result<std::vector<uint8_t>> decode_base64(std::string_view text, std::string_view where) {

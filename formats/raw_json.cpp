@@ -347,7 +347,8 @@ Result<DatasetPtr> open_raw_json(const std::string& path) {
   }
 }
 
-Result<RawJsonWriter> RawJsonWriter::create(const std::string& json_path, const DatasetInfo& info) {
+Result<RawJsonWriter> RawJsonWriter::create(const std::string& json_path, const DatasetInfo& info,
+                                            std::vector<std::string> step_files) {
   TVZ_TRY(validate_grid(info.grid, json_path));
   if (info.fields.empty() || info.times.empty())
     return Error{ErrorCode::bad_argument, json_path + ": need at least one field and one step"};
@@ -359,6 +360,12 @@ Result<RawJsonWriter> RawJsonWriter::create(const std::string& json_path, const 
   w.json_path_ = json_path;
   w.info_ = info;
   const std::string stem = std::filesystem::path(json_path).stem().string();
+  if (!step_files.empty()) {
+    if (step_files.size() != info.times.size())
+      return Error{ErrorCode::bad_argument, json_path + ": need one step file name per step"};
+    w.info_.step_files = std::move(step_files);
+    return w;
+  }
   w.info_.step_files.clear();
   for (size_t s = 0; s < info.times.size(); ++s) {
     char buf[32];

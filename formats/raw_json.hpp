@@ -15,7 +15,10 @@ namespace tvz::formats {
 class RawJsonWriter {
  public:
   // `info` gives grid, fields (name, components, units) and times; `info.times.size()` steps.
-  static Result<RawJsonWriter> create(const std::string& json_path, const DatasetInfo& info);
+  // `step_files` names the step files (relative to the descriptor's folder) instead of the
+  // default <stem>_<step:04d>.raw; it must then hold one name per step.
+  static Result<RawJsonWriter> create(const std::string& json_path, const DatasetInfo& info,
+                                      std::vector<std::string> step_files = {});
   // Step `step` (written in order 0, 1, ...): one FieldData per field of info.fields.
   Status write_step(size_t step, const std::vector<FieldData>& fields);
   // Writes the descriptor; call after the last step.

@@ -2,7 +2,7 @@
 # Sets everything up on a fresh Debian 12 machine and runs the whole test suite, as CI does:
 #   1. Release build (warnings are errors) with every test, GL tests included (Mesa llvmpipe)
 #   2. AddressSanitizer + UndefinedBehaviorSanitizer build running the unit tests
-#   3. glslangValidator over every shader (once gpu/shaders exists)
+#   3. glslangValidator over every shader variant, assembled as the runtime does
 #   4. libFuzzer targets (clang) for a short fixed time each, on a copy of the saved corpus
 # Environment: TVZ_FUZZ_SECONDS (default 20) per fuzz target; TVZ_SKIP_SANITIZE=1, TVZ_SKIP_FUZZ=1.
 set -euo pipefail
@@ -27,14 +27,9 @@ if [[ "${TVZ_SKIP_SANITIZE:-0}" != 1 ]]; then
 fi
 
 step "shader validation"
-shopt -s nullglob
-shaders=(gpu/shaders/*.comp gpu/shaders/*.vert gpu/shaders/*.frag)
-if ((${#shaders[@]})); then
-  for s in "${shaders[@]}"; do glslangValidator "$s" >/dev/null || { glslangValidator "$s"; exit 1; }; done
-  echo "glslangValidator: ${#shaders[@]} shaders valid"
-else
-  echo "no shaders yet"
-fi
+# Shaders get their #version, defines and #includes at load time, so they are validated as the
+# runtime assembles them: every variant in gpu/shaders/variants.txt through glslangValidator.
+ctest --test-dir build -R gpu_shader_variants_validate --output-on-failure
 
 if [[ "${TVZ_SKIP_FUZZ:-0}" != 1 ]]; then
   step "fuzzing (${TVZ_FUZZ_SECONDS:-20} s per target)"

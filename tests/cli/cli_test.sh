@@ -24,7 +24,7 @@ expect_grep() {  # expect_grep FILE PATTERN DESCRIPTION
 expect_rc 0 "--version" -- "$tvz" --version
 expect_grep out "archive format version" "--version names the archive format version"
 expect_rc 0 "--help" -- "$tvz" --help
-for sub in info synth demo; do expect_rc 0 "$sub --help" -- "$tvz" "$sub" --help; done
+for sub in info synth features convert decode verify demo; do expect_rc 0 "$sub --help" -- "$tvz" "$sub" --help; done
 expect_rc 1 "no subcommand is a usage error" -- "$tvz"
 expect_rc 1 "unknown option is a usage error" -- "$tvz" info --frobnicate x
 expect_rc 1 "missing input file" -- "$tvz" info "$work/missing.json"
@@ -58,9 +58,39 @@ expect_rc 1 "truncated data" -- "$tvz" info "$work/bad.json"
 expect_grep err "s.raw" "the message names the short file"
 expect_grep err "truncated" "the message carries the error code"
 
+# The conversion pipeline: convert, describe, verify against the input, decode, features.
+expect_rc 0 "convert" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo.tvz" --fields lambda2,speed --error 1e-3r --block 8
+expect_grep out "bits/vox" "convert prints its summary"
+expect_rc 1 "convert refuses to overwrite" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo.tvz" --fields lambda2
+expect_rc 1 "resume without an interrupted run" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo2.tvz" --resume
+expect_rc 1 "unknown feature" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo3.tvz" --fields lambda3
+expect_grep err "lambda3" "the message names the unknown feature"
+expect_rc 0 "info .tvz --json" -- "$tvz" info --json "$work/lo.tvz"
+if /usr/bin/python3 - "$work/out" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["format"] == "tvz" and j["dims"] == [8, 9, 10] and j["steps"] == 2, j
+assert [f["name"] for f in j["fields"]] == ["lambda2", "speed"]
+assert j["fields"][0]["mode"] == "error-bounded" and len(j["fields"][0]["bytes_per_level"]) == 4
+assert j["provenance"]["command"].startswith("tvz convert")
+PY
+then echo "ok: info of an archive"; else echo "FAIL: info .tvz content"; fails=$((fails + 1)); fi
+expect_rc 0 "verify --against" -- "$tvz" --quiet verify "$work/lo.tvz" --against "$work/lo/dataset.json"
+expect_grep out "PSNR" "verify prints errors per field and step"
+expect_rc 0 "decode to nrrd" -- "$tvz" decode "$work/lo.tvz" --time 1 --field speed -o "$work/speed.nrrd"
+expect_rc 0 "decode a coarse level to raw" -- "$tvz" decode "$work/lo.tvz" --time 0 --level 2 -o "$work/l2.raw"
+expect_rc 0 "info of the decoded raw" -- "$tvz" info --json "$work/l2.json"
+/usr/bin/python3 -c "import json,sys; j=json.load(open('$work/out')); assert j['dims']==[2,3,3], j['dims']" \
+  && echo "ok: level 2 of 8^3 blocks gives ceil(dims/4) samples" || { echo "FAIL: coarse decode dims"; fails=$((fails + 1)); }
+expect_rc 1 "decode of a missing field" -- "$tvz" decode "$work/lo.tvz" --field pressure -o "$work/x.nrrd"
+expect_rc 0 "features to vti" -- "$tvz" --quiet features "$work/lo/dataset.json" -o "$work/f.vti" --fields lambda2,q --time 1
+head -c 300 "$work/lo.tvz" > "$work/cut.tvz"
+expect_rc 1 "a truncated archive" -- "$tvz" info "$work/cut.tvz"
+expect_grep err "truncated" "the message says truncated"
+
 expect_rc 0 "demo" -- "$tvz" --quiet demo -o "$work/demo"
-expect_grep out "velocity disturbance" "demo prints its table"
-[[ -f "$work/demo/udist_plane_step00.png" ]] && echo "ok: demo wrote images" || { echo "FAIL: demo images"; fails=$((fails + 1)); }
+expect_grep out "bits/vox" "demo prints its rate/quality table"
+[[ -f "$work/demo/lambda2_step12_level16.png" ]] && echo "ok: demo wrote images" || { echo "FAIL: demo images"; fails=$((fails + 1)); }
 
 if ((fails)); then echo "$fails check(s) failed"; exit 1; fi
 echo "all CLI checks passed"

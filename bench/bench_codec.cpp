@@ -1,0 +1,451 @@
+// Block codec against zfp 1.0 (fixed-accuracy mode) on the same float fields at the same
+// tolerance, single thread: bits/voxel (tvz including block headers and a 4-byte offset per
+// block), measured max error, PSNR, encode/decode throughput, lossless size against zstd -19 of
+// the 16-bit samples, and the bytes each extra level costs. Prints a table, then runs the Google
+// Benchmark timings of the decoders.
+//
+// Inputs (any number; default: |u| and u_x of /work/shared/data/isoturb/isoturb_0000.vti when
+// present, and a synthetic −5/3-spectrum field):
+//   --raw PATH --dims NXxNYxNZ [--name NAME]   float32 little-endian raw volume, x fastest
+//   --dataset PATH --field NAME [--component C|mag] [--step S]   any format open_dataset reads
+// Environment TVZ_BENCH_RAW / TVZ_BENCH_DIMS do the same as --raw / --dims.
+// Tolerance E = rel × (99.5th − 0.5th percentile) for rel = 1e-2, 1e-3, 1e-4. tvz quantizes to
+// 16 bits over the field's full [min, max] (no clipping, so the bound holds on every voxel) and
+// encodes 16³ blocks with q = integer_tolerance(E, min, max); zfp gets E as its tolerance.
+#include <benchmark/benchmark.h>
+#include <zfp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <random>
+#include <string>
+#include <vector>
+
+#include <unistd.h>
+
+#include "codec/block_codec.hpp"
+#include "codec/decoder.hpp"
+#include "codec/encoder.hpp"
+#include "formats/dataset.hpp"
+
+namespace {
+
+namespace codec = tvz::codec;
+constexpr int kBlock = 16;
+
+struct Field {
+  std::string name;
+  int nx = 0, ny = 0, nz = 0;
+  std::vector<float> v;
+  size_t count() const { return v.size(); }
+};
+
+// Size of `zstd -19` (the Debian zstd command, libzstd 1.5) of the bytes, or -1 when the command
+// is missing. The command, not the library, because the benchmark target does not link libzstd.
+long zstd19_size(const void* p, size_t n) {
+  const std::string tmp = "/tmp/tvz_bench_codec_" + std::to_string(::getpid()) + ".bin";
+  std::ofstream(tmp, std::ios::binary).write(static_cast<const char*>(p), std::streamsize(n));
+  FILE* f = ::popen(("zstd -19 -q -c " + tmp + " 2>/dev/null | wc -c").c_str(), "r");
+  long size = -1;
+  if (f != nullptr) {
+    if (std::fscanf(f, "%ld", &size) != 1 || size <= 0) size = -1;
+    ::pclose(f);
+  }
+  std::remove(tmp.c_str());
+  return size;
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Runs f repeatedly for at least `min_s` seconds; returns seconds per run.
+template <class F>
+double time_it(F&& f, double min_s = 0.3) {
+  f();  // warm up
+  int runs = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  double el = 0;
+  do {
+    f();
+    ++runs;
+    el = seconds_since(t0);
+  } while (el < min_s);
+  return el / runs;
+}
+
+// Sum of random Fourier modes with amplitudes ∝ k^(−11/6) (energy spectrum k^(−5/3)).
+Field synthetic_turbulence(int n) {
+  Field f{"synthetic-5/3 " + std::to_string(n) + "^3", n, n, n, std::vector<float>(size_t(n) * n * n, 0.f)};
+  std::mt19937 rng(42);
+  std::uniform_real_distribution<double> uni(0, 1);
+  struct Mode { double kx, ky, kz, a, ph; };
+  std::vector<Mode> modes;
+  for (int i = 0; i < 200; ++i) {
+    const double k = 1 + 15 * std::pow(uni(rng), 2);
+    const double th = std::acos(2 * uni(rng) - 1), phi = 2 * M_PI * uni(rng);
+    modes.push_back({k * std::sin(th) * std::cos(phi), k * std::sin(th) * std::sin(phi), k * std::cos(th),
+                     std::pow(k, -11.0 / 6.0), 2 * M_PI * uni(rng)});
+  }
+  const double h = 2 * M_PI / n;
+  for (int z = 0; z < n; ++z)
+    for (int y = 0; y < n; ++y)
+      for (int x = 0; x < n; ++x) {
+        double s = 0;
+        for (const Mode& m : modes) s += m.a * std::cos(m.kx * x * h + m.ky * y * h + m.kz * z * h + m.ph);
+        f.v[(size_t(z) * n + y) * n + x] = static_cast<float>(s);
+      }
+  return f;
+}
+
+bool load_raw(const std::string& path, const std::string& dims, const std::string& name, Field& f) {
+  if (std::sscanf(dims.c_str(), "%dx%dx%d", &f.nx, &f.ny, &f.nz) != 3 || f.nx <= 0 || f.ny <= 0 || f.nz <= 0) {
+    std::fprintf(stderr, "bench_codec: --dims must be NXxNYxNZ, got '%s'\n", dims.c_str());
+    return false;
+  }
+  f.name = name.empty() ? path : name;
+  f.v.resize(size_t(f.nx) * f.ny * f.nz);
+  std::ifstream in(path, std::ios::binary);
+  in.read(reinterpret_cast<char*>(f.v.data()), std::streamsize(f.v.size() * 4));
+  if (!in) {
+    std::fprintf(stderr, "bench_codec: %s holds fewer than %zu floats\n", path.c_str(), f.v.size());
+    return false;
+  }
+  return true;
+}
+
+// component: 0..2, or -1 for the magnitude of a vector field.
+bool load_dataset(const std::string& path, const std::string& field, int component, size_t step,
+                  std::vector<Field>& out) {
+  auto ds = tvz::formats::open_dataset(path);
+  if (!ds.ok()) {
+    std::fprintf(stderr, "bench_codec: %s\n", ds.error().message.c_str());
+    return false;
+  }
+  auto idx = (*ds)->find_field(field);
+  if (!idx) {
+    std::fprintf(stderr, "bench_codec: %s has no field '%s'\n", path.c_str(), field.c_str());
+    return false;
+  }
+  auto data = (*ds)->read(step, *idx);
+  if (!data.ok()) {
+    std::fprintf(stderr, "bench_codec: %s\n", data.error().message.c_str());
+    return false;
+  }
+  const auto& g = (*ds)->info().grid;
+  Field f;
+  f.nx = int(g.dims[0]), f.ny = int(g.dims[1]), f.nz = int(g.dims[2]);
+  const int nc = data->components;
+  const size_t n = size_t(f.nx) * f.ny * f.nz;
+  f.v.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    if (component >= 0 && component < nc) {
+      f.v[i] = data->values[i * nc + component];
+    } else {
+      double s = 0;
+      for (int c = 0; c < nc; ++c) s += double(data->values[i * nc + c]) * data->values[i * nc + c];
+      f.v[i] = float(std::sqrt(s));
+    }
+  }
+  const std::string base = path.substr(path.find_last_of('/') + 1);
+  f.name = base + ":" + field + (component >= 0 ? "[" + std::to_string(component) + "]" : "|mag|");
+  out.push_back(std::move(f));
+  return true;
+}
+
+double percentile(std::vector<float> v, double p) {
+  const size_t k = std::min(v.size() - 1, size_t(p / 100.0 * double(v.size() - 1) + 0.5));
+  std::nth_element(v.begin(), v.begin() + ptrdiff_t(k), v.end());
+  return v[k];
+}
+
+// The field cut into 16³ blocks, edge blocks padded by clamping (as preprocess does).
+struct Blocked {
+  int bx, by, bz;
+  std::vector<std::vector<uint16_t>> blocks;
+};
+
+Blocked block_field(const std::vector<uint16_t>& q, int nx, int ny, int nz) {
+  Blocked b{(nx + kBlock - 1) / kBlock, (ny + kBlock - 1) / kBlock, (nz + kBlock - 1) / kBlock, {}};
+  for (int k = 0; k < b.bz; ++k)
+    for (int j = 0; j < b.by; ++j)
+      for (int i = 0; i < b.bx; ++i) {
+        std::vector<uint16_t> blk(kBlock * kBlock * kBlock);
+        for (int z = 0; z < kBlock; ++z)
+          for (int y = 0; y < kBlock; ++y)
+            for (int x = 0; x < kBlock; ++x) {
+              const int gx = std::min(i * kBlock + x, nx - 1), gy = std::min(j * kBlock + y, ny - 1),
+                        gz = std::min(k * kBlock + z, nz - 1);
+              blk[(z * kBlock + y) * kBlock + x] = q[(size_t(gz) * ny + gy) * nx + gx];
+            }
+        b.blocks.push_back(std::move(blk));
+      }
+  return b;
+}
+
+struct Encoded {
+  std::vector<uint8_t> bytes;
+  std::vector<size_t> offsets;  // per block, into bytes
+  std::vector<codec::LevelOffsets> ends;
+  size_t total_with_index() const { return bytes.size() + 4 * offsets.size() + 16; }  // + lo, hi
+};
+
+Encoded encode_all(const Blocked& b, uint32_t q) {
+  Encoded e;
+  for (const auto& blk : b.blocks) {
+    e.offsets.push_back(e.bytes.size());
+    codec::LevelOffsets lo;
+    if (!codec::encode_block(blk.data(), kBlock, q, e.bytes, &lo).ok()) std::abort();
+    e.ends.push_back(lo);
+  }
+  return e;
+}
+
+// Decodes every block at `level` into `out` (blocks × level³ samples).
+void decode_all(const Encoded& e, int level, std::vector<uint16_t>& out) {
+  const size_t per = size_t(level) * level * level;
+  out.resize(per * e.offsets.size());
+  for (size_t i = 0; i < e.offsets.size(); ++i) {
+    const size_t end = i + 1 < e.offsets.size() ? e.offsets[i + 1] : e.bytes.size();
+    const tvz::Status st = codec::decode_block(e.bytes.data() + e.offsets[i], end - e.offsets[i], kBlock, level,
+                                               out.data() + i * per);
+    if (!st.ok()) {
+      std::fprintf(stderr, "decode failed: %s\n", st.message().c_str());
+      std::abort();
+    }
+  }
+}
+
+struct ZfpResult {
+  size_t bytes = 0;
+  std::vector<uint8_t> buffer;
+};
+
+ZfpResult zfp_compress_field(const Field& f, double tol) {
+  ZfpResult r;
+  zfp_field* field = zfp_field_3d(const_cast<float*>(f.v.data()), zfp_type_float, size_t(f.nx), size_t(f.ny), size_t(f.nz));
+  zfp_stream* zs = zfp_stream_open(nullptr);
+  zfp_stream_set_accuracy(zs, tol);
+  r.buffer.resize(zfp_stream_maximum_size(zs, field));
+  bitstream* bs = stream_open(r.buffer.data(), r.buffer.size());
+  zfp_stream_set_bit_stream(zs, bs);
+  zfp_stream_rewind(zs);
+  r.bytes = zfp_compress(zs, field);
+  zfp_field_free(field);
+  zfp_stream_close(zs);
+  stream_close(bs);
+  return r;
+}
+
+void zfp_decompress_field(const Field& f, double tol, ZfpResult& r, std::vector<float>& out) {
+  out.resize(f.count());
+  zfp_field* field = zfp_field_3d(out.data(), zfp_type_float, size_t(f.nx), size_t(f.ny), size_t(f.nz));
+  zfp_stream* zs = zfp_stream_open(nullptr);
+  zfp_stream_set_accuracy(zs, tol);
+  bitstream* bs = stream_open(r.buffer.data(), r.buffer.size());
+  zfp_stream_set_bit_stream(zs, bs);
+  zfp_stream_rewind(zs);
+  if (!zfp_decompress(zs, field)) std::abort();
+  zfp_field_free(field);
+  zfp_stream_close(zs);
+  stream_close(bs);
+}
+
+struct Stats {
+  double max_err = 0, psnr = 0;
+};
+
+Stats compare(const std::vector<float>& a, const std::vector<double>& b, double range) {
+  Stats s;
+  double se = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    const double d = std::abs(double(a[i]) - b[i]);
+    s.max_err = std::max(s.max_err, d);
+    se += d * d;
+  }
+  const double rmse = std::sqrt(se / double(a.size()));
+  s.psnr = rmse > 0 ? 20 * std::log10(range / rmse) : INFINITY;
+  return s;
+}
+
+std::vector<Field> g_fields;
+struct Prepared {
+  Blocked blocked;
+  double lo, hi;
+};
+std::vector<Prepared> g_prepared;
+
+void run_table() {
+  std::printf("tvz block codec vs zfp %s (fixed accuracy), single thread, 16^3 blocks\n", ZFP_VERSION_STRING);
+  std::printf("throughput: MB/s of the decoded output (tvz: 16-bit samples, zfp: float32) and Mvox/s;\n");
+  std::printf("encode: MB/s of the input (tvz: 16-bit samples, quantization excluded; zfp: float32)\n");
+  std::printf("tvz bits/voxel include block headers, a 4-byte offset per block and 16 bytes of range\n\n");
+  for (size_t fi = 0; fi < g_fields.size(); ++fi) {
+    const Field& f = g_fields[fi];
+    const auto [mn, mx] = std::minmax_element(f.v.begin(), f.v.end());
+    const double lo = *mn, hi = *mx;
+    const double plo = percentile(f.v, 0.5), phi = percentile(f.v, 99.5);
+    const double range = phi - plo;
+    std::vector<uint16_t> q16(f.count());
+    const double scale = hi > lo ? 65535.0 / (hi - lo) : 0;
+    for (size_t i = 0; i < f.count(); ++i) q16[i] = uint16_t(std::lround((f.v[i] - lo) * scale));
+    Prepared prep{block_field(q16, f.nx, f.ny, f.nz), lo, hi};
+    const Blocked& b = prep.blocked;
+    const double nvox = double(f.count());
+    std::printf("field %s  %dx%dx%d  min %.4g max %.4g  range(0.5..99.5%%) %.4g  blocks %zu\n", f.name.c_str(), f.nx,
+                f.ny, f.nz, lo, hi, range, b.blocks.size());
+    std::printf("%-8s %-5s %6s %10s %10s %7s %9s %9s %9s %9s %7s\n", "E/range", "codec", "q", "bits/vox", "max err",
+                "PSNR", "enc MB/s", "dec MB/s", "dec Mv/s", "ratio", "zfp/tvz");
+    for (double rel : {1e-2, 1e-3, 1e-4}) {
+      const double E = rel * range;
+      auto qr = codec::integer_tolerance(E, lo, hi);
+      if (!qr.ok()) {
+        std::printf("%-8.0e tvz   %s\n", rel, qr.error().message.c_str());
+        continue;
+      }
+      const uint32_t q = *qr;
+      Encoded e;
+      const double t_enc = time_it([&] { e = encode_all(b, q); });
+      std::vector<uint16_t> dec;
+      const double t_dec = time_it([&] { decode_all(e, kBlock, dec); });
+      // Back to the volume, dequantized, for the error.
+      std::vector<double> rec(f.count());
+      for (int k = 0, bi = 0; k < b.bz; ++k)
+        for (int j = 0; j < b.by; ++j)
+          for (int i = 0; i < b.bx; ++i, ++bi)
+            for (int z = 0; z < kBlock; ++z)
+              for (int y = 0; y < kBlock; ++y)
+                for (int x = 0; x < kBlock; ++x) {
+                  const int gx = i * kBlock + x, gy = j * kBlock + y, gz = k * kBlock + z;
+                  if (gx >= f.nx || gy >= f.ny || gz >= f.nz) continue;
+                  rec[(size_t(gz) * f.ny + gy) * f.nx + gx] =
+                      lo + dec[size_t(bi) * kBlock * kBlock * kBlock + (z * kBlock + y) * kBlock + x] / scale;
+                }
+      const Stats ts = compare(f.v, rec, range);
+      const double tvz_bits = 8.0 * double(e.total_with_index()) / nvox;
+
+      ZfpResult zr;
+      const double z_enc = time_it([&] { zr = zfp_compress_field(f, E); });
+      std::vector<float> zout;
+      const double z_dec = time_it([&] { zfp_decompress_field(f, E, zr, zout); });
+      std::vector<double> zd(zout.begin(), zout.end());
+      const Stats zs = compare(f.v, zd, range);
+      const double zfp_bits = 8.0 * double(zr.bytes) / nvox;
+
+      std::printf("%-8.0e %-5s %6u %10.3f %10.3g %7.2f %9.1f %9.1f %9.1f %9.2f %7.2f%s\n", rel, "tvz", q, tvz_bits,
+                  ts.max_err, ts.psnr, 2 * nvox / t_enc / 1e6, 2 * nvox / t_dec / 1e6, nvox / t_dec / 1e6,
+                  32.0 / tvz_bits, zfp_bits / tvz_bits, ts.max_err <= E ? "" : "  BOUND VIOLATED");
+      std::printf("%-8s %-5s %6s %10.3f %10.3g %7.2f %9.1f %9.1f %9.1f %9.2f\n", "", "zfp", "-", zfp_bits, zs.max_err,
+                  zs.psnr, 4 * nvox / z_enc / 1e6, 4 * nvox / z_dec / 1e6, nvox / z_dec / 1e6, 32.0 / zfp_bits);
+      // Would zstd as an outer layer pay? (Per block it is at most as good as on the whole
+      // stream, which is measured here.)
+      const long outer = zstd19_size(e.bytes.data(), e.bytes.size());
+      if (outer >= 0)
+        std::printf("%-8s zstd -19 of all block bytes on top: %+.2f%%\n", "",
+                    100.0 * (double(outer) - double(e.bytes.size())) / double(e.bytes.size()));
+      // Bytes each level adds (summed over blocks; level 1 includes the block headers), and the
+      // time to decode up to each level.
+      std::printf("%-8s levels:", "");
+      for (int li = 0; li < codec::level_count(kBlock); ++li) {
+        size_t add = 0;
+        for (const auto& le : e.ends) add += le.end[li] - (li > 0 ? le.end[li - 1] : 0);
+        std::vector<uint16_t> tmp;
+        const int level = 1 << li;
+        const double t = time_it([&] { decode_all(e, level, tmp); }, 0.05);
+        std::printf("  L%d +%zuB (%.2f ms)", level, add, t * 1e3);
+      }
+      std::printf("\n");
+    }
+    // Lossless: tvz q = 0 against zstd -19 of the same 16-bit samples (volume order).
+    const Encoded e0 = encode_all(b, 0);
+    const long zn = zstd19_size(q16.data(), q16.size() * 2);
+    std::vector<uint16_t> dec0;
+    decode_all(e0, kBlock, dec0);
+    bool exact = true;
+    for (size_t bi = 0; bi < b.blocks.size(); ++bi)
+      exact = exact && std::equal(b.blocks[bi].begin(), b.blocks[bi].end(), dec0.begin() + ptrdiff_t(bi * 4096));
+    std::printf("lossless: tvz %.3f bits/vox (%zu B, %s)  zstd -19 of uint16 %.3f bits/vox (%ld B)  zstd/tvz %.2f\n\n",
+                8.0 * double(e0.total_with_index()) / nvox, e0.total_with_index(), exact ? "exact" : "NOT EXACT",
+                8.0 * double(zn) / nvox, zn, double(zn) / double(e0.total_with_index()));
+    g_prepared.push_back(std::move(prep));
+  }
+  std::fflush(stdout);
+}
+
+void BM_tvz_decode_full(benchmark::State& state) {
+  const Prepared& p = g_prepared[size_t(state.range(0))];
+  const Encoded e = encode_all(p.blocked, uint32_t(state.range(1)));
+  std::vector<uint16_t> out;
+  for (auto _ : state) {
+    decode_all(e, kBlock, out);
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetBytesProcessed(int64_t(state.iterations()) * int64_t(out.size() * 2));
+  state.counters["bits/vox"] = 8.0 * double(e.total_with_index()) / double(out.size());
+}
+
+void BM_tvz_encode(benchmark::State& state) {
+  const Prepared& p = g_prepared[size_t(state.range(0))];
+  for (auto _ : state) {
+    Encoded e = encode_all(p.blocked, uint32_t(state.range(1)));
+    benchmark::DoNotOptimize(e.bytes.data());
+  }
+  state.SetBytesProcessed(int64_t(state.iterations()) * int64_t(p.blocked.blocks.size() * 4096 * 2));
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<char*> rest = {argv[0]};
+  std::string raw, dims, name, dataset, field = "velocity", comp = "mag";
+  size_t step = 0;
+  if (const char* e = std::getenv("TVZ_BENCH_RAW")) raw = e;
+  if (const char* e = std::getenv("TVZ_BENCH_DIMS")) dims = e;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto next = [&]() -> std::string { return i + 1 < argc ? argv[++i] : std::string(); };
+    if (a == "--raw") raw = next();
+    else if (a == "--dims") dims = next();
+    else if (a == "--name") name = next();
+    else if (a == "--dataset") dataset = next();
+    else if (a == "--field") field = next();
+    else if (a == "--component") comp = next();
+    else if (a == "--step") step = std::strtoul(next().c_str(), nullptr, 10);
+    else rest.push_back(argv[i]);
+  }
+  if (!raw.empty()) {
+    Field f;
+    if (!load_raw(raw, dims, name, f)) return 2;
+    g_fields.push_back(std::move(f));
+  }
+  if (!dataset.empty()) {
+    if (!load_dataset(dataset, field, comp == "mag" ? -1 : std::atoi(comp.c_str()), step, g_fields)) return 2;
+  }
+  if (g_fields.empty()) {
+    const std::string iso = std::string(TVZ_SHARED_DATA_DIR) + "/isoturb/isoturb_0000.vti";
+    if (std::ifstream(iso).good()) {
+      load_dataset(iso, "velocity", -1, 0, g_fields);
+      load_dataset(iso, "velocity", 0, 0, g_fields);
+    } else {
+      std::printf("(%s absent: synthetic field only)\n", iso.c_str());
+    }
+    g_fields.push_back(synthetic_turbulence(64));
+  }
+  run_table();
+  int n = int(rest.size());
+  benchmark::Initialize(&n, rest.data());
+  for (size_t i = 0; i < g_prepared.size(); ++i)
+    for (int q : {0, 16, 160}) {
+      benchmark::RegisterBenchmark(("tvz_decode_full/" + g_fields[i].name + "/q" + std::to_string(q)).c_str(),
+                                   BM_tvz_decode_full)->Args({int64_t(i), q})->Unit(benchmark::kMillisecond);
+      benchmark::RegisterBenchmark(("tvz_encode/" + g_fields[i].name + "/q" + std::to_string(q)).c_str(),
+                                   BM_tvz_encode)->Args({int64_t(i), q})->Unit(benchmark::kMillisecond);
+    }
+  benchmark::RunSpecifiedBenchmarks();
+  return 0;
+}

@@ -1,0 +1,114 @@
+#include "cli/archive_tools.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <mutex>
+
+#include "cli/common.hpp"
+#include "codec/decoder.hpp"
+#include "core/parallel.hpp"
+#include "preprocess/preprocess.hpp"
+
+namespace tvz::cli {
+
+ArchiveInfo read_archive_info(const formats::ArchiveReader& r, const std::string& path) {
+  ArchiveInfo info;
+  try {
+    info.meta = nlohmann::json::parse(r.metadata_json());
+    const auto& g = info.meta.at("grid");
+    for (int a = 0; a < 3; ++a) {
+      info.grid.dims[a] = g.at("dims").at(a).get<int64_t>();
+      info.grid.origin[a] = g.at("origin").at(a).get<double>();
+      info.grid.spacing[a] = g.at("spacing").at(a).get<double>();
+    }
+    for (const auto& f : info.meta.at("fields")) {
+      ArchiveField af;
+      af.name = f.at("name").get<std::string>();
+      af.units = f.value("units", "");
+      af.source = f.value("source", "");
+      af.lo = f.at("lo").get<double>();
+      af.hi = f.at("hi").get<double>();
+      af.bits = f.at("bits").get<int>();
+      af.tolerance = f.at("tolerance").get<uint32_t>();
+      af.error_bound = f.at("error_bound").get<double>();
+      af.mode = f.at("mode").get<std::string>();
+      info.fields.push_back(af);
+    }
+    info.times = info.meta.at("times").get<std::vector<double>>();
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(path + ": archive metadata is not what tvz writes: " + e.what());
+  }
+  if (info.grid.dims != r.layout().dims || static_cast<int>(info.fields.size()) != r.layout().fields)
+    throw InputError(path + ": archive metadata disagrees with the header (dims or field count)");
+  return info;
+}
+
+size_t node_for_step(const formats::ArchiveReader& r, size_t step) {
+  const auto& nodes = r.nodes();
+  for (size_t n = 0; n < nodes.size(); ++n)
+    if (nodes[n].first_step == step && nodes[n].last_step == step && nodes[n].parent == formats::TimeNode::kNoParent) return n;
+  throw InputError("no stored node for step " + std::to_string(step) + " (the archive has " +
+                   std::to_string(nodes.size()) + " nodes)");
+}
+
+DecodedVolume decode_volume(formats::ArchiveReader& r, const ArchiveInfo& info, size_t node, int field, int level) {
+  const auto& layout = r.layout();
+  const int B = layout.block_size;
+  if (level < 1 || level > B || (level & (level - 1)) != 0)
+    throw InputError("level " + std::to_string(level) + " is not one of 1, 2, 4, ..., " + std::to_string(B));
+  const int stride = B / level;
+  DecodedVolume out;
+  out.grid = info.grid;
+  for (int a = 0; a < 3; ++a) {
+    out.grid.dims[a] = (info.grid.dims[a] + stride - 1) / stride;
+    out.grid.spacing[a] = info.grid.spacing[a] * stride;
+  }
+  const auto& d = out.grid.dims;
+  out.values.assign(static_cast<size_t>(out.grid.voxel_count()), 0.0f);
+  const auto bg = layout.block_grid();
+  const auto& f = info.fields[static_cast<size_t>(field)];
+  auto quantizer = preprocess::Quantizer::make(f.lo, f.hi, f.bits);
+  if (!quantizer) throw_error(quantizer.error());
+  const preprocess::Quantizer q = *quantizer;
+  // The archive reader caches one chunk and is not thread-safe: read serially, decode in parallel.
+  std::vector<std::vector<uint8_t>> payloads(static_cast<size_t>(layout.block_count()));
+  for (int64_t b = 0; b < layout.block_count(); ++b) {
+    auto bytes = r.read_block(node, field, b, level);
+    if (!bytes) throw_error(bytes.error());
+    out.compressed_bytes += bytes->size();
+    payloads[static_cast<size_t>(b)] = std::move(*bytes);
+  }
+  std::mutex error_mutex;
+  std::string first_error;
+  parallel_for(layout.block_count(), 8, [&](int64_t b0, int64_t b1) {
+    std::vector<uint16_t> block(static_cast<size_t>(level) * level * level);
+    for (int64_t b = b0; b < b1; ++b) {
+      const auto& p = payloads[static_cast<size_t>(b)];
+      auto s = codec::decode_block(p.data(), p.size(), B, level, block.data());
+      if (!s.ok()) {
+        std::lock_guard<std::mutex> lock(error_mutex);
+        if (first_error.empty()) first_error = "node " + std::to_string(node) + " field " + f.name + " block " + std::to_string(b) + ": " + s.message();
+        continue;
+      }
+      const int64_t bx = b % bg[0], by = b / bg[0] % bg[1], bz = b / (bg[0] * bg[1]);
+      for (int k = 0; k < level; ++k) {
+        const int64_t z = bz * level + k;
+        if (z >= d[2]) break;
+        for (int j = 0; j < level; ++j) {
+          const int64_t y = by * level + j;
+          if (y >= d[1]) break;
+          for (int i = 0; i < level; ++i) {
+            const int64_t x = bx * level + i;
+            if (x >= d[0]) break;
+            out.values[static_cast<size_t>((z * d[1] + y) * d[0] + x)] =
+                static_cast<float>(q.dequantize(block[static_cast<size_t>((k * level + j) * level + i)]));
+          }
+        }
+      }
+    }
+  });
+  if (!first_error.empty()) throw InputError(first_error);
+  return out;
+}
+
+}  // namespace tvz::cli

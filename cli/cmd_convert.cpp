@@ -1,0 +1,306 @@
+// tvz convert INPUT -o OUT.tvz: the whole pipeline. Features from the input series (preprocess),
+// resampled to a uniform grid and quantized with one mapping per field for the whole series,
+// cut into blocks, each block coded progressively (codec), written as a crash-safe .tvz archive.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <xxhash.h>
+
+#include "cli/common.hpp"
+#include "cli/convert.hpp"
+#include "cli/progress.hpp"
+#include "codec/decoder.hpp"
+#include "codec/encoder.hpp"
+#include "core/parallel.hpp"
+#include "formats/archive.hpp"
+#include "formats/io.hpp"
+#include "preprocess/blocks.hpp"
+#include "tvz/version.hpp"
+
+namespace tvz::cli {
+
+namespace {
+
+// "1e-3r" (relative to the field's range) or "1e-3" (physical units), optionally "name=".
+struct ErrorSpec {
+  std::string field;  // empty: every field without its own
+  double value = 0;
+  bool relative = false;
+};
+
+ErrorSpec parse_error_spec(const std::string& text) {
+  ErrorSpec e;
+  std::string v = text;
+  if (auto eq = text.find('='); eq != std::string::npos) {
+    e.field = text.substr(0, eq);
+    v = text.substr(eq + 1);
+  }
+  if (!v.empty() && (v.back() == 'r' || v.back() == 'R')) {
+    e.relative = true;
+    v.pop_back();
+  }
+  char* end = nullptr;
+  e.value = std::strtod(v.c_str(), &end);
+  if (v.empty() || *end != '\0' || !std::isfinite(e.value) || e.value <= 0)
+    throw InputError("--error \"" + text + "\": expected a positive number, optionally suffixed by r (relative to the range), e.g. 1e-3r or lambda2=0.01");
+  return e;
+}
+
+std::string file_hash_hex(const std::string& path) {
+  FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) return "";
+  XXH64_state_t* st = XXH64_createState();
+  XXH64_reset(st, 0);
+  std::vector<char> buf(1 << 20);
+  size_t n;
+  while ((n = std::fread(buf.data(), 1, buf.size(), f)) > 0) XXH64_update(st, buf.data(), n);
+  std::fclose(f);
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(XXH64_digest(st)));
+  XXH64_freeState(st);
+  return hex;
+}
+
+}  // namespace
+
+preprocess::SeriesInput series_input(formats::Dataset& ds) {
+  preprocess::SeriesInput in;
+  in.grid = ds.info().grid;
+  for (const auto& f : ds.info().fields) in.fields.push_back({f.name, f.components});
+  in.steps = ds.step_count();
+  in.read = [&ds](size_t s, size_t f) { return ds.read(s, f); };
+  in.where = ds.info().path;
+  return in;
+}
+
+ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
+  const auto t_start = std::chrono::steady_clock::now();
+  auto ds = unwrap(formats::open_dataset(o.input));
+  auto in = series_input(*ds);
+  preprocess::PipelineOptions popt;
+  popt.features = unwrap(preprocess::parse_feature_list(o.fields));
+  popt.velocity = o.velocity;
+  if (!o.grid.empty()) popt.grid_dims = unwrap(preprocess::parse_grid_dims(o.grid));
+  popt.nan = unwrap(preprocess::parse_nan_policy(o.nan));
+  for (const auto& r : o.ranges) popt.ranges.push_back(unwrap(preprocess::parse_range_spec(r)));
+  popt.bits = o.bits;
+  popt.range_step_stride = std::max<size_t>(1, o.range_stride);
+  const auto out_grid = unwrap(preprocess::plan(in, popt));
+  const size_t nfeat = popt.features.size();
+
+  // Pass 1: one mapping per field for the whole series.
+  std::vector<preprocess::Quantizer> quantizers;
+  {
+    Progress p("ranges", 1, "pass", g.quiet);
+    quantizers = unwrap(preprocess::estimate_ranges(in, popt));
+    p.update(1);
+    p.finish();
+  }
+  // Codec tolerance per field from --error / --lossless.
+  std::vector<ErrorSpec> errors;
+  for (const auto& e : o.errors) errors.push_back(parse_error_spec(e));
+  for (const auto& e : errors)
+    if (!e.field.empty() && std::none_of(popt.features.begin(), popt.features.end(), [&](auto& f) { return f.name == e.field; }))
+      throw InputError("--error names \"" + e.field + "\", which is not a requested field");
+  std::vector<uint32_t> tolerance(nfeat, 0);
+  std::vector<double> bound(nfeat, 0);
+  for (size_t f = 0; f < nfeat; ++f) {
+    const auto& q = quantizers[f];
+    if (o.lossless) {
+      tolerance[f] = 0;
+    } else {
+      const ErrorSpec* spec = nullptr;
+      for (const auto& e : errors) if (e.field == popt.features[f].name) spec = &e;
+      if (!spec) for (const auto& e : errors) if (e.field.empty()) spec = &e;
+      ErrorSpec def{"", 1e-3, true};
+      if (!spec) spec = &def;
+      const double E = spec->relative ? spec->value * (q.hi - q.lo) : spec->value;
+      auto t = codec::integer_tolerance(E, q.lo, q.hi, q.bits);
+      if (!t) throw InputError("field " + popt.features[f].name + ": error bound " + format_double(E) + " is below half the " +
+                               std::to_string(q.bits) + "-bit quantization step " + format_double(q.step()) +
+                               "; use a larger --error, or --lossless");
+      tolerance[f] = *t;
+    }
+    bound[f] = codec::tolerance_error(tolerance[f], q.lo, q.hi, q.bits);
+  }
+
+  formats::ArchiveLayout layout;
+  layout.dims = out_grid.dims;
+  layout.block_size = o.block_size;
+  layout.group_size = o.group_size;
+  layout.fields = static_cast<int>(nfeat);
+  check(formats::validate_layout(layout));
+
+  nlohmann::json meta;
+  meta["grid"] = {{"dims", out_grid.dims}, {"origin", out_grid.origin}, {"spacing", out_grid.spacing}};
+  meta["block_size"] = o.block_size;
+  meta["group_size"] = o.group_size;
+  meta["fields"] = nlohmann::json::array();
+  for (size_t f = 0; f < nfeat; ++f)
+    meta["fields"].push_back({{"name", popt.features[f].name},
+                              {"units", ""},
+                              {"source", preprocess::feature_kind_name(popt.features[f].kind)},
+                              {"lo", quantizers[f].lo},
+                              {"hi", quantizers[f].hi},
+                              {"bits", quantizers[f].bits},
+                              {"mode", tolerance[f] == 0 ? "lossless" : "error-bounded"},
+                              {"tolerance", tolerance[f]},
+                              {"error_bound", bound[f]}});
+  meta["times"] = ds->info().times;
+  meta["codec"] = {{"name", "tvz-block"}, {"version", 1}};
+  // What `tvz verify --against` needs to recompute the same features from the input.
+  meta["preprocess"] = {{"fields", o.fields}, {"velocity", o.velocity}, {"nan", o.nan}};
+  nlohmann::json inputs = nlohmann::json::array();
+  std::vector<std::string> files = ds->info().step_files;
+  if (files.empty()) files.push_back(o.input);
+  if (std::find(files.begin(), files.end(), o.input) == files.end()) files.insert(files.begin(), o.input);
+  for (const auto& f : files) {
+    auto sz = formats::file_size(f);
+    inputs.push_back({{"file", f}, {"bytes", sz ? *sz : 0}, {"xxh64", file_hash_hex(f)}});
+  }
+  meta["provenance"] = {{"tvz_version", kVersion}, {"command", o.command_line}, {"inputs", inputs}};
+  const std::string meta_text = meta.dump();
+
+  std::unique_ptr<formats::ArchiveWriter> writer;
+  if (o.resume) {
+    writer = unwrap(formats::ArchiveWriter::resume(o.output, layout, meta_text));
+    if (!g.quiet) std::fprintf(stderr, "resuming %s after %zu complete steps\n", o.output.c_str(), writer->node_count());
+  } else {
+    if (std::filesystem::exists(o.output) && !o.force)
+      throw InputError(o.output + ": exists; use --force to replace it");
+    writer = unwrap(formats::ArchiveWriter::create(o.output, layout, meta_text));
+  }
+  const size_t skip = writer->node_count();
+
+  const int B = o.block_size;
+  const int64_t nblocks = layout.block_count();
+  const auto bg = layout.block_grid();
+  ConvertSummary sum;
+  sum.fields.resize(nfeat);
+  for (size_t f = 0; f < nfeat; ++f) {
+    sum.fields[f].name = popt.features[f].name;
+    sum.fields[f].lo = quantizers[f].lo;
+    sum.fields[f].hi = quantizers[f].hi;
+    sum.fields[f].tolerance = tolerance[f];
+    sum.fields[f].error_bound = bound[f];
+  }
+  std::vector<std::vector<formats::BlockPayload>> node_blocks(nfeat);
+  Progress progress("convert", static_cast<double>(in.steps), "steps", g.quiet);
+  std::mutex mutex;
+  auto sink = [&](const preprocess::StepFeature& sf) -> Status {
+    if (sf.step < skip) return {};
+    const auto& codes = *sf.codes;
+    auto& blocks = node_blocks[sf.feature];
+    blocks.assign(static_cast<size_t>(nblocks), {});
+    double max_err = 0;
+    Status failure;
+    parallel_for(nblocks, 4, [&](int64_t b0, int64_t b1) {
+      std::vector<uint16_t> block(static_cast<size_t>(B) * B * B), back(block.size());
+      double local_err = 0;
+      for (int64_t b = b0; b < b1; ++b) {
+        const int64_t bx = b % bg[0], by = b / bg[0] % bg[1], bz = b / (bg[0] * bg[1]);
+        const auto extent = preprocess::extract_block(codes.data(), layout.dims, B, bx, by, bz, block.data());
+        auto& p = blocks[static_cast<size_t>(b)];
+        p.stats = preprocess::block_stats(block.data(), B, extent);
+        codec::LevelOffsets ends;
+        Status s = codec::encode_block(block.data(), B, tolerance[sf.feature], p.bytes, &ends);
+        if (s.ok()) s = codec::decode_block(p.bytes.data(), p.bytes.size(), B, B, back.data());
+        if (!s.ok()) {
+          std::lock_guard<std::mutex> lock(mutex);
+          failure = s;
+          return;
+        }
+        for (int l = 0; l < ends.count; ++l) p.level_ends[static_cast<size_t>(l)] = ends.end[static_cast<size_t>(l)];
+        // Measured total error of the real voxels: decoded sample against the float feature.
+        for (int k = 0; k < extent[2]; ++k)
+          for (int j = 0; j < extent[1]; ++j)
+            for (int i = 0; i < extent[0]; ++i) {
+              const int64_t x = bx * B + i, y = by * B + j, z = bz * B + k;
+              const double orig = sf.values->values[static_cast<size_t>((z * layout.dims[1] + y) * layout.dims[0] + x)];
+              const double clamped = std::clamp(orig, sf.quantizer->lo, sf.quantizer->hi);
+              local_err = std::max(local_err, std::abs(sf.quantizer->dequantize(back[static_cast<size_t>((k * B + j) * B + i)]) - clamped));
+            }
+      }
+      std::lock_guard<std::mutex> lock(mutex);
+      max_err = std::max(max_err, local_err);
+    });
+    TVZ_TRY(failure);
+    auto& fs = sum.fields[sf.feature];
+    fs.max_error = std::max(fs.max_error, max_err);
+    for (const auto& p : blocks) fs.bytes += p.bytes.size();
+    if (sf.feature + 1 == nfeat) {
+      formats::TimeNode node;
+      node.first_step = node.last_step = static_cast<uint32_t>(sf.step);
+      TVZ_TRY(writer->add_node(node, node_blocks));
+      progress.update(static_cast<double>(sf.step + 1));
+    }
+    return {};
+  };
+  check(preprocess::run_series(in, popt, quantizers, sink));
+  check(writer->finish());
+  progress.finish();
+
+  auto size = unwrap(formats::file_size(o.output));
+  sum.archive_bytes = size;
+  sum.voxels = out_grid.voxel_count();
+  sum.steps = in.steps;
+  sum.dims = out_grid.dims;
+  sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  sum.resumed_steps = skip;
+  return sum;
+}
+
+void print_convert_summary(const ConvertSummary& s, const std::string& output) {
+  const double raw32 = static_cast<double>(s.voxels) * static_cast<double>(s.steps) * static_cast<double>(s.fields.size()) * 4.0;
+  std::printf("%s: %s, %lld x %lld x %lld, %zu steps, %zu fields\n", output.c_str(), format_bytes(static_cast<double>(s.archive_bytes)).c_str(),
+              static_cast<long long>(s.dims[0]), static_cast<long long>(s.dims[1]), static_cast<long long>(s.dims[2]), s.steps,
+              s.fields.size());
+  std::printf("  ratio %.1f:1 against float32 features (%.2f bits/voxel over all fields, tables included), %.2f MB/s of float32 features\n",
+              raw32 / static_cast<double>(s.archive_bytes),
+              8.0 * static_cast<double>(s.archive_bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps) * static_cast<double>(s.fields.size())),
+              raw32 / 1e6 / s.seconds);
+  std::printf("  %-12s %12s %12s %10s %12s %12s %10s\n", "field", "lo", "hi", "tolerance", "error bound", "max error", "bits/vox");
+  for (const auto& f : s.fields)
+    std::printf("  %-12s %12.5g %12.5g %10u %12.4g %12.4g %10.3f\n", f.name.c_str(), f.lo, f.hi, f.tolerance, f.error_bound, f.max_error,
+                8.0 * static_cast<double>(f.bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps - s.resumed_steps)));
+  std::printf("  (max error: measured over every voxel, decoded value against the float feature clamped to [lo, hi]; %.2f s)\n", s.seconds);
+}
+
+void add_convert_command(CLI::App& app, GlobalOptions& g) {
+  auto* cmd = app.add_subcommand("convert",
+                                 "Convert a series into a compressed multiresolution .tvz archive: features, resampling to a "
+                                 "uniform grid, 16-bit quantization, 16^3 blocks coded progressively, crash-safe writing");
+  auto o = std::make_shared<ConvertOptions>();
+  cmd->add_option("INPUT", o->input, "Input series (any format tvz info reads)")->required();
+  cmd->add_option("-o,--out", o->output, "Archive to write (.tvz)")->required();
+  cmd->add_option("--fields", o->fields, "Comma-separated: " + preprocess::feature_help())->capture_default_str();
+  cmd->add_option("--velocity", o->velocity, "Input vector field used for vector features (default: the first 3-vector)");
+  cmd->add_option("--grid", o->grid, "Uniform target grid X,Y,Z (default: the input's counts)");
+  cmd->add_option("--range", o->ranges, "Range of interest, e.g. lambda2=-0.5:0 (default: 0.5-99.5 percentiles over the series)");
+  cmd->add_option("--range-stride", o->range_stride, "Estimate ranges from every n-th step")->capture_default_str();
+  cmd->add_option("--bits", o->bits, "Quantization bits (16; 12 matches the seed)")->check(CLI::IsMember({12, 16}))->capture_default_str();
+  cmd->add_option("--nan", o->nan, "NaN/Inf in the input: reject (default) or a replacement value")->capture_default_str();
+  cmd->add_option("--block", o->block_size, "Block edge: 8, 16 or 32")->check(CLI::IsMember({8, 16, 32}))->capture_default_str();
+  cmd->add_option("--group", o->group_size, "Blocks per chunk edge (Group-Of-Blocks)")->check(CLI::Range(1, 16))->capture_default_str();
+  auto* lossless = cmd->add_flag("--lossless", o->lossless, "Exact 16-bit samples at every level");
+  cmd->add_option("--error", o->errors,
+                  "Max abs error per voxel (quantization included): 1e-3r is relative to the field's range, 0.01 is in "
+                  "physical units; per field with name=, e.g. lambda2=1e-3r (default 1e-3r)")
+      ->excludes(lossless);
+  cmd->add_flag("--resume", o->resume, "Continue an interrupted conversion of the same input and settings");
+  cmd->add_flag("--force", o->force, "Replace an existing output");
+  cmd->callback([o, cmd, &g] {
+    o->command_line = "tvz convert";
+    for (const auto& a : cmd->get_options())
+      if (a->count() > 0 && a->get_name() != "--resume" && a->get_name() != "--force") {
+        for (const auto& r : a->results()) o->command_line += " " + (a->get_name().rfind("-", 0) == 0 ? a->get_name() + " " : std::string()) + r;
+      }
+    const auto s = run_convert(*o, g);
+    print_convert_summary(s, o->output);
+  });
+}
+
+}  // namespace tvz::cli

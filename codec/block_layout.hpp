@@ -1,0 +1,158 @@
+#pragma once
+// Internal to codec/: the parts of the bitstream (codec/README.md) that the encoder and the
+// decoder must compute identically — the sample order of each level, the integer predictor and
+// the dequantization. The GLSL decoder mirrors exactly these functions.
+#include <algorithm>
+#include <cstddef>
+#include <cstdint>
+
+namespace tvz::codec::detail {
+
+// Block header byte 0: bits 0-1 = log2(B) − 3, bit 2 = an extent field follows (edge block),
+// bits 3-7 = stream version.
+inline constexpr int kStreamVersion = 1;
+inline constexpr uint8_t kTagExtentFlag = 4;
+// Residual codes are Rice-coded in groups of this many consecutive codes of one level.
+inline constexpr int kGroupSize = 64;
+// Each group starts with a 5-bit parameter h:
+//   0            every code of the group is zero
+//   1 + k        Rice parameter k (0 ≤ k ≤ kMaxRiceK) for every code
+//   19 + k       quad mode, k ≤ kMaxQuadK: one flag bit per 4 consecutive codes (0: all four are
+//                zero and are not stored), the codes of flagged quads Rice-coded with k.
+//                Pays where most codes are zero (coarse tolerances, padding, flat regions)
+//   22 .. 31     invalid
+inline constexpr int kGroupHeaderBits = 5;
+inline constexpr int kMaxRiceK = 17;
+inline constexpr int kQuadBase = kMaxRiceK + 2;
+inline constexpr int kMaxQuadK = 2;
+inline constexpr int kQuad = 4;
+// Largest zig-zag code a valid stream holds: |residual code| ≤ 65535 (tolerance 0).
+inline constexpr uint32_t kMaxZigzag = 131070;
+
+inline int log2_exact(int v) {
+  int l = 0;
+  while ((1 << l) < v) ++l;
+  return l;
+}
+
+inline uint32_t zigzag(int32_t v) { return (static_cast<uint32_t>(v) << 1) ^ static_cast<uint32_t>(v >> 31); }
+inline int32_t unzigzag(uint32_t u) { return static_cast<int32_t>(u >> 1) ^ -static_cast<int32_t>(u & 1); }
+
+// Number of residual codes of level L (L ≥ 2): the samples it adds to level L/2.
+inline int level_new_samples(int level) { return level * level * level - (level / 2) * (level / 2) * (level / 2); }
+
+inline int32_t clamp16(int32_t v) { return std::clamp(v, int32_t{0}, int32_t{65535}); }
+
+// Prediction of the sample at position `pos` along one axis of a grid of extent `e` (grid
+// units), from the samples at
+// pos ± u and pos ± 3u, which are known (multiples of 2u). `p` points at the sample, `d` is the
+// element step of u along the axis. Interior: cubic (−1, 9, 9, −1)/16; one side short: quadratic
+// through the three that exist; right neighbour outside the block: linear extrapolation from the two
+// on the left, or a copy when only one exists. Integer only; `>>` of a negative int is floor
+// division (C++20 and GLSL agree).
+inline int32_t predict(const uint16_t* p, ptrdiff_t d, int pos, int u, int e) {
+  const int32_t b = p[-d];
+  const bool has_a = pos - 3 * u >= 0;
+  if (pos + u < e) {
+    const int32_t c = p[d];
+    const bool has_d = pos + 3 * u < e;
+    if (has_a && has_d) return clamp16((9 * (b + c) - p[-3 * d] - p[3 * d] + 8) >> 4);
+    if (has_a) return clamp16((6 * b + 3 * c - p[-3 * d] + 4) >> 3);
+    if (has_d) return clamp16((3 * b + 6 * c - p[3 * d] + 4) >> 3);
+    return (b + c + 1) >> 1;
+  }
+  if (has_a) return clamp16((3 * b - p[-3 * d] + 1) >> 1);
+  return b;
+}
+
+// Last coded position per axis at one level, in grid units (a multiple of that level's u). An
+// interior block codes every position (last = n − u). An edge block padded by clamping beyond
+// voxel e − 1 codes, per axis, only up to the first level position at or beyond e − 1: every
+// later position holds the same original value, so it is set as a copy (fill_padding) and costs
+// nothing.
+struct LevelLast {
+  int last[3];
+};
+
+// `extent` in voxels of a block of edge `block_size`, `level` L, for a grid of edge n (the
+// level the caller decodes into, n = block_size / st).
+inline LevelLast level_last(const int extent[3], int block_size, int level, int n) {
+  const int u = block_size / level;  // voxels between level-L samples
+  const int st = block_size / n;     // voxels per grid unit
+  LevelLast l;
+  for (int a = 0; a < 3; ++a) {
+    const int first_beyond = (extent[a] - 1 + u - 1) / u * u;
+    l.last[a] = std::min(first_beyond, block_size - u) / st;
+  }
+  return l;
+}
+
+// Visits the coded new samples of level L (L >= 2) of a block held in a grid of edge n >= L
+// (level L's samples at multiples of u = n / L), in the canonical order of the stream: the x pass
+// (x an odd multiple of u, y and z multiples of 2u), then the y pass (y odd, z multiple of 2u,
+// any x), then the z pass (z odd, any x, y), each in raster order (z outer, x inner), skipping
+// positions beyond `last`. Predictions use only samples up to `last` (those beyond are filled
+// after the level, by fill_padding). Within a pass no sample depends on another, so a GPU may do a pass in
+// parallel with a barrier between passes. Calls f(index, prediction) and expects it to store the
+// decoded sample at v[index] before the next call that may read it.
+template <class F>
+inline void for_each_new_sample(uint16_t* v, int n, int level, const LevelLast& l, F&& f) {
+  const int u = n / level;
+  const int s = 2 * u;
+  const ptrdiff_t sy = n;
+  const ptrdiff_t sz = ptrdiff_t{n} * n;
+  const int lx = l.last[0], ly = l.last[1], lz = l.last[2];
+  for (int z = 0; z <= lz; z += s)
+    for (int y = 0; y <= ly; y += s) {
+      uint16_t* row = v + z * sz + y * sy;
+      for (int x = u; x <= lx; x += s) f(row + x - v, predict(row + x, u, x, u, lx + 1));
+    }
+  for (int z = 0; z <= lz; z += s)
+    for (int y = u; y <= ly; y += s) {
+      uint16_t* row = v + z * sz + y * sy;
+      for (int x = 0; x <= lx; x += u) f(row + x - v, predict(row + x, u * sy, y, u, ly + 1));
+    }
+  for (int z = u; z <= lz; z += s)
+    for (int y = 0; y <= ly; y += u) {
+      uint16_t* row = v + z * sz + y * sy;
+      for (int x = 0; x <= lx; x += u) f(row + x - v, predict(row + x, u * sz, z, u, lz + 1));
+    }
+}
+
+// Number of codes level L stores (what for_each_new_sample visits).
+inline int level_code_count(int n, int level, const LevelLast& l) {
+  const int u = n / level;
+  int all[3], even[3], odd[3];
+  for (int a = 0; a < 3; ++a) {
+    all[a] = l.last[a] / u + 1;
+    even[a] = l.last[a] / (2 * u) + 1;
+    odd[a] = all[a] - even[a];
+  }
+  return odd[0] * even[1] * even[2] + all[0] * odd[1] * even[2] + all[0] * all[1] * odd[2];
+}
+
+// After level L: each new level-L sample beyond `last` becomes a copy of the level-L sample at its
+// position clamped to `last` per axis (already decoded). Samples of coarser levels never change,
+// so a coarse decode is always the same bits as those voxels of a finer one.
+inline void fill_padding(uint16_t* v, int n, int level, const LevelLast& l) {
+  const int u = n / level;
+  if (l.last[0] == n - u && l.last[1] == n - u && l.last[2] == n - u) return;
+  const int s = 2 * u;
+  for (int z = 0; z < n; z += u)
+    for (int y = 0; y < n; y += u)
+      for (int x = 0; x < n; x += u) {
+        if (x <= l.last[0] && y <= l.last[1] && z <= l.last[2]) continue;
+        if (x % s == 0 && y % s == 0 && z % s == 0) continue;  // a coarser level's sample
+        const int cx = std::min(x, l.last[0]), cy = std::min(y, l.last[1]), cz = std::min(z, l.last[2]);
+        v[(static_cast<ptrdiff_t>(z) * n + y) * n + x] = v[(static_cast<ptrdiff_t>(cz) * n + cy) * n + cx];
+      }
+}
+
+// Decoded sample from a prediction and a residual code: clamp(pred + code·(2q + 1)) to 16 bits.
+// The clamp only ever moves a value towards the original (which lies in [0, 65535]), so the
+// error bound q survives it.
+inline uint16_t reconstruct(int32_t pred, int32_t code, int32_t step) {
+  return static_cast<uint16_t>(clamp16(pred + code * step));
+}
+
+}  // namespace tvz::codec::detail

@@ -1,0 +1,274 @@
+// CPU reference decoder (codec/README.md). Mirrors what one GPU workgroup does for one block,
+// but sequentially: per level, read the group parameters, then the low bits and the unary
+// quotients of every code, then walk the x, y and z passes predicting and dequantizing.
+#include "codec/decoder.hpp"
+
+#include <bit>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "codec/block_layout.hpp"
+#include "codec/stream_header.hpp"
+
+namespace tvz::codec {
+namespace {
+
+using detail::kGroupHeaderBits;
+using detail::kGroupSize;
+using detail::kMaxZigzag;
+
+Error corrupt(const std::string& what) { return Error{ErrorCode::corrupt, "block stream: " + what}; }
+
+// LEB128 of at most kMaxVarintBytes bytes.
+Status read_varint(const uint8_t* data, size_t size, size_t& pos, uint32_t& value, const char* what) {
+  value = 0;
+  for (int i = 0; i < detail::kMaxVarintBytes; ++i) {
+    if (pos >= size)
+      return Error{ErrorCode::truncated, std::string("block stream: header ends inside ") + what +
+                                             " at byte " + std::to_string(pos)};
+    const uint8_t b = data[pos++];
+    value |= static_cast<uint32_t>(b & 0x7f) << (7 * i);
+    if ((b & 0x80) == 0) return {};
+  }
+  return corrupt(std::string(what) + " varint longer than 3 bytes at byte " + std::to_string(pos));
+}
+
+// Little-endian bit reads from a copy of one segment padded with zero bytes, so a read of up to
+// 57 bits at any position inside the segment (plus 8 bytes) stays inside the copy.
+class SegmentBits {
+ public:
+  SegmentBits(const uint8_t* seg, size_t len, std::vector<uint8_t>& scratch) : bits_(len * 8) {
+    scratch.assign(len + 16, 0);
+    std::memcpy(scratch.data(), seg, len);
+    p_ = scratch.data();
+  }
+  uint64_t bit_size() const { return bits_; }
+  uint64_t window(uint64_t pos) const {
+    uint64_t w;
+    std::memcpy(&w, p_ + (pos >> 3), 8);
+    if constexpr (std::endian::native == std::endian::big) w = byteswap64(w);
+    return w >> (pos & 7);  // at least 57 valid bits
+  }
+  uint32_t get(uint64_t pos, int n) const {
+    return n == 0 ? 0u : static_cast<uint32_t>(window(pos) & ((uint64_t{1} << n) - 1));
+  }
+
+ private:
+  static uint64_t byteswap64(uint64_t v) {
+    uint64_t r = 0;
+    for (int i = 0; i < 8; ++i) r = (r << 8) | ((v >> (8 * i)) & 0xff);
+    return r;
+  }
+  const uint8_t* p_ = nullptr;
+  uint64_t bits_;
+};
+
+// Decodes the `n` residual codes of one level segment into codes[0..n).
+Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t max_code,
+                      std::vector<uint8_t>& scratch, int32_t* codes) {
+  const std::string where = " in the segment of level " + std::to_string(level);
+  if (len == 0) {
+    std::memset(codes, 0, sizeof(int32_t) * static_cast<size_t>(n));
+    return {};
+  }
+  SegmentBits bits(seg, len, scratch);
+  const int groups = detail::group_count(n);
+  const uint64_t header_bits = static_cast<uint64_t>(groups) * kGroupHeaderBits;
+  if (header_bits > bits.bit_size()) return corrupt("group parameters overrun the segment" + where);
+  const uint64_t end = bits.bit_size();
+  // First pass: each group's parameter and the start of its fixed-width part (quad flags, low
+  // bits); a GPU does this with one prefix sum over the groups.
+  int hs[kMaxBlockSize * kMaxBlockSize * kMaxBlockSize / kGroupSize];
+  uint64_t low_at[kMaxBlockSize * kMaxBlockSize * kMaxBlockSize / kGroupSize];
+  uint64_t low = header_bits;
+  for (int g = 0; g < groups; ++g) {
+    const int h = static_cast<int>(bits.get(static_cast<uint64_t>(g) * kGroupHeaderBits, kGroupHeaderBits));
+    if (h > detail::kQuadBase + detail::kMaxQuadK)
+      return corrupt("group " + std::to_string(g) + " parameter " + std::to_string(h) + " is not defined" + where);
+    hs[g] = h;
+    low_at[g] = low;
+    const int count = std::min(kGroupSize, n - g * kGroupSize);
+    if (h == 0) continue;
+    if (h < detail::kQuadBase) {
+      low += static_cast<uint64_t>(count) * static_cast<uint64_t>(h - 1);
+      continue;
+    }
+    const int quads = (count + detail::kQuad - 1) / detail::kQuad;
+    if (low + static_cast<uint64_t>(quads) > end) return corrupt("quad flags overrun the segment" + where);
+    int stored = 0;
+    for (int qi = 0; qi < quads; ++qi)
+      if (bits.get(low + static_cast<uint64_t>(qi), 1)) stored += std::min(detail::kQuad, count - qi * detail::kQuad);
+    low += static_cast<uint64_t>(quads) + static_cast<uint64_t>(stored) * static_cast<uint64_t>(h - detail::kQuadBase);
+    if (low > end) return corrupt("low bits overrun the segment" + where);
+  }
+  uint64_t unary = low;
+  if (unary > end) return corrupt("low bits overrun the segment" + where);
+  // Reads one Rice code: k low bits at `lo_pos`, the quotient in unary at `unary`.
+  auto read_code = [&](int k, uint64_t& lo_pos, int index, int32_t& code) -> Status {
+    const uint32_t lo = bits.get(lo_pos, k);
+    lo_pos += static_cast<uint64_t>(k);
+    const uint32_t max_quotient = kMaxZigzag >> k;
+    uint32_t quotient = 0;
+    for (;;) {
+      if (unary >= end) return corrupt("unary code runs past the segment end" + where);
+      const uint64_t w = bits.window(unary) & ((uint64_t{1} << 56) - 1);
+      if (w != 0) {
+        const int tz = std::countr_zero(w);
+        quotient += static_cast<uint32_t>(tz);
+        unary += static_cast<uint64_t>(tz) + 1;
+        break;
+      }
+      quotient += 56;
+      unary += 56;
+      if (quotient > max_quotient) break;
+    }
+    if (quotient > max_quotient || unary > end)
+      return corrupt("residual code out of range at code " + std::to_string(index) + where);
+    code = detail::unzigzag((quotient << k) | lo);
+    if (code > max_code || code < -max_code)
+      return corrupt("residual code " + std::to_string(code) + " out of range at code " + std::to_string(index) + where);
+    return {};
+  };
+  for (int g = 0; g < groups; ++g) {
+    const int first = g * kGroupSize;
+    const int count = std::min(kGroupSize, n - first);
+    const int h = hs[g];
+    uint64_t lo_pos = low_at[g];
+    if (h == 0) {
+      std::memset(codes + first, 0, sizeof(int32_t) * static_cast<size_t>(count));
+    } else if (h < detail::kQuadBase) {
+      for (int i = 0; i < count; ++i) TVZ_TRY(read_code(h - 1, lo_pos, first + i, codes[first + i]));
+    } else {
+      const int quads = (count + detail::kQuad - 1) / detail::kQuad;
+      const uint64_t flags_at = lo_pos;
+      lo_pos += static_cast<uint64_t>(quads);
+      for (int qi = 0; qi < quads; ++qi) {
+        const int a = first + qi * detail::kQuad, b = std::min(first + count, a + detail::kQuad);
+        if (bits.get(flags_at + static_cast<uint64_t>(qi), 1) == 0) {
+          for (int i = a; i < b; ++i) codes[i] = 0;
+        } else {
+          for (int i = a; i < b; ++i) TVZ_TRY(read_code(h - detail::kQuadBase, lo_pos, i, codes[i]));
+        }
+      }
+    }
+  }
+  // What is left must be the zero padding to the next byte: anything else is not our encoder's.
+  if (end - unary >= 8 || bits.get(unary, static_cast<int>(end - unary)) != 0)
+    return corrupt(std::to_string(end - unary) + " unused or non-zero padding bits" + where);
+  return {};
+}
+
+}  // namespace
+
+Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int block_size) {
+  if (!is_valid_block_size(block_size))
+    return Error{ErrorCode::bad_argument,
+                 "block size must be 8, 16 or 32, got " + std::to_string(block_size)};
+  if (data == nullptr && size > 0) return Error{ErrorCode::bad_argument, "block stream: null data"};
+  if (size < 1) return Error{ErrorCode::truncated, "block stream: empty (expected a tag byte)"};
+  BlockHeader h;
+  h.block_size = block_size;
+  const int version = data[0] >> 3;
+  if (version != detail::kStreamVersion)
+    return Error{ErrorCode::bad_version, "block stream: version " + std::to_string(version) +
+                                             ", this build reads version " +
+                                             std::to_string(detail::kStreamVersion)};
+  const int stored = 8 << (data[0] & 3);
+  if ((data[0] & 3) == 3 || stored != block_size)
+    return Error{ErrorCode::bad_argument,
+                 "block stream: encoded for block size " +
+                     ((data[0] & 3) == 3 ? std::string("(invalid code 3)") : std::to_string(stored)) +
+                     ", decoder asked for " + std::to_string(block_size)};
+  size_t pos = 1;
+  for (int a = 0; a < 3; ++a) h.extent[a] = block_size;
+  if (data[0] & detail::kTagExtentFlag) {
+    if (size < 3)
+      return Error{ErrorCode::truncated, "block stream: header ends inside the extent field"};
+    const uint32_t packed = data[1] | static_cast<uint32_t>(data[2]) << 8;
+    if (packed >> 15)
+      return corrupt("extent field has its reserved bit set");
+    bool all_full = true;
+    for (int a = 0; a < 3; ++a) {
+      h.extent[a] = static_cast<int>((packed >> (5 * a)) & 31) + 1;
+      if (h.extent[a] > block_size)
+        return corrupt("extent " + std::to_string(h.extent[a]) + " along axis " + std::to_string(a) +
+                       " exceeds block size " + std::to_string(block_size));
+      all_full = all_full && h.extent[a] == block_size;
+    }
+    if (all_full) return corrupt("extent field present but the block is not an edge block");
+    pos = 3;
+  }
+  TVZ_TRY(read_varint(data, size, pos, h.tolerance, "tolerance"));
+  if (h.tolerance > kMaxTolerance)
+    return corrupt("tolerance " + std::to_string(h.tolerance) + " above " + std::to_string(kMaxTolerance));
+  if (size - pos < 2)
+    return Error{ErrorCode::truncated, "block stream: header ends inside the level-1 sample at byte " +
+                                           std::to_string(pos)};
+  h.first = static_cast<uint16_t>(data[pos] | (data[pos + 1] << 8));
+  pos += 2;
+  uint32_t lengths[kMaxLevels] = {};
+  const int levels = level_count(block_size);
+  for (int i = 1; i < levels; ++i) {
+    TVZ_TRY(read_varint(data, size, pos, lengths[i], "level length"));
+    if (lengths[i] > detail::segment_bound(1 << i))
+      return corrupt("segment of level " + std::to_string(1 << i) + " declared " +
+                     std::to_string(lengths[i]) + " bytes, at most " +
+                     std::to_string(detail::segment_bound(1 << i)) + " possible");
+  }
+  h.header_bytes = pos;
+  h.ends.count = levels;
+  uint32_t end = static_cast<uint32_t>(pos);
+  for (int i = 0; i < levels; ++i) {
+    end += lengths[i];
+    h.ends.end[i] = end;
+  }
+  return h;
+}
+
+Result<size_t> block_level_size(const uint8_t* data, size_t size, int block_size, int level) {
+  const int idx = level_index(block_size, level);
+  if (idx < 0)
+    return Error{ErrorCode::bad_argument, "level " + std::to_string(level) +
+                                              " is not a power of two in 1.." + std::to_string(block_size)};
+  auto h = read_block_header(data, size, block_size);
+  TVZ_TRY(h);
+  return static_cast<size_t>(h->ends.end[idx]);
+}
+
+Status decode_block(const uint8_t* data, size_t size, int block_size, int level, uint16_t* out) {
+  const int idx = level_index(block_size, level);
+  if (idx < 0)
+    return Error{ErrorCode::bad_argument, "level " + std::to_string(level) +
+                                              " is not a power of two in 1.." + std::to_string(block_size)};
+  if (out == nullptr) return Error{ErrorCode::bad_argument, "decode_block: null output"};
+  auto hr = read_block_header(data, size, block_size);
+  TVZ_TRY(hr);
+  const BlockHeader& h = *hr;
+  if (size < h.ends.end[idx])
+    return Error{ErrorCode::truncated, "block stream: level " + std::to_string(level) + " needs " +
+                                           std::to_string(h.ends.end[idx]) + " bytes, got " +
+                                           std::to_string(size)};
+  const int32_t step = static_cast<int32_t>(2 * h.tolerance + 1);
+  // A valid encoder's residual is within ±65535, so its code within ±(65535 + q) / step.
+  const int32_t max_code = static_cast<int32_t>((65535 + h.tolerance) / static_cast<uint32_t>(step));
+  out[0] = h.first;
+  std::vector<int32_t> codes;
+  std::vector<uint8_t> scratch;
+  for (int i = 1; i <= idx; ++i) {
+    const int lv = 1 << i;
+    const int count = detail::level_code_count(block_size, lv, detail::level_last(h.extent, block_size, lv, block_size));
+    codes.resize(static_cast<size_t>(count));
+    const uint32_t begin = h.ends.end[i - 1];
+    TVZ_TRY(decode_segment(data + begin, h.ends.end[i] - begin, lv, count, max_code, scratch, codes.data()));
+    const int32_t* c = codes.data();
+    const detail::LevelLast last = detail::level_last(h.extent, block_size, lv, level);
+    detail::for_each_new_sample(out, level, lv, last, [&](ptrdiff_t at, int32_t pred) {
+      out[at] = detail::reconstruct(pred, *c++, step);
+    });
+    detail::fill_padding(out, level, lv, last);
+  }
+  return {};
+}
+
+}  // namespace tvz::codec

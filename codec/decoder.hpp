@@ -1,0 +1,43 @@
+#pragma once
+// CPU reference decoder of one block (codec/README.md is the bitstream spec). Builds without the
+// encoder (target tvz_codec_decoder). Every function treats `data` as untrusted: it never reads
+// outside [data, data + size), never writes outside the output it was given, allocates at most a
+// few tens of KiB, and reports a typed error:
+//   bad_argument  block_size not 8/16/32, level not a power of two in 1..B, or the block was
+//                 encoded for another block size
+//   bad_version   the stream version in the tag byte is not one this build reads
+//   truncated     fewer bytes than the header says the requested level needs
+//   corrupt       a header field or a level segment that no encoder writes
+// Extra bytes after the prefix a level needs are ignored (a reader may pass a whole block, or
+// more, to decode a coarse level).
+#include <cstddef>
+#include <cstdint>
+
+#include "codec/block_codec.hpp"
+#include "core/status.hpp"
+
+namespace tvz::codec {
+
+struct BlockHeader {
+  int block_size = 0;
+  uint32_t tolerance = 0;  // q: every decoded voxel is within q of the encoder's input
+  uint16_t first = 0;      // the level-1 sample, voxel (0, 0, 0)
+  int extent[3] = {0, 0, 0};  // samples at or beyond it along an axis are clamped copies (edge block)
+  LevelOffsets ends;       // prefix length of each level, from the start of the block
+  size_t header_bytes = 0;
+};
+
+// Parses the block header at `data` (at most kMaxHeaderBytes bytes are read), checking it against
+// the caller's block size. Needs only the header bytes to be present, not the levels.
+Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int block_size);
+
+// Number of bytes from the start of the block that decoding `level` needs (what a reader
+// must fetch); needs only the header bytes to be present.
+Result<size_t> block_level_size(const uint8_t* data, size_t size, int block_size, int level);
+
+// Decodes level `level` (1, 2, 4, ..., block_size) of the block at `data` into `out`, which must
+// hold level³ samples, x fastest. Needs block_level_size(...) bytes; on error `out` may have been
+// partly written.
+Status decode_block(const uint8_t* data, size_t size, int block_size, int level, uint16_t* out);
+
+}  // namespace tvz::codec

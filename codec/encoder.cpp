@@ -1,0 +1,233 @@
+// Block encoder: multilevel interpolating predictor (codec/block_layout.hpp) with residuals
+// quantized to step 2q + 1 against the already *decoded* coarser samples, so the error never
+// accumulates across levels, then Rice codes in groups of 64 with a per-group parameter.
+#include "codec/encoder.hpp"
+
+#include <algorithm>
+#include <bit>
+#include <string>
+
+#include "codec/block_layout.hpp"
+#include "codec/stream_header.hpp"
+
+namespace tvz::codec {
+namespace {
+
+using detail::kGroupHeaderBits;
+using detail::kGroupSize;
+using detail::kMaxRiceK;
+
+class BitWriter {
+ public:
+  explicit BitWriter(std::vector<uint8_t>& out) : out_(out) {}
+  void put(uint32_t value, int n) {  // n ≤ 32
+    acc_ |= static_cast<uint64_t>(value) << fill_;
+    fill_ += n;
+    while (fill_ >= 8) {
+      out_.push_back(static_cast<uint8_t>(acc_));
+      acc_ >>= 8;
+      fill_ -= 8;
+    }
+  }
+  void put_unary(uint32_t quotient) {  // `quotient` zero bits, then a one
+    while (quotient >= 24) {
+      put(0, 24);
+      quotient -= 24;
+    }
+    put(1u << quotient, static_cast<int>(quotient) + 1);
+  }
+  void flush() {  // zero bits to the next byte boundary
+    if (fill_ > 0) put(0, 8 - fill_);
+  }
+
+ private:
+  std::vector<uint8_t>& out_;
+  uint64_t acc_ = 0;
+  int fill_ = 0;
+};
+
+void put_varint(std::vector<uint8_t>& out, uint32_t v) {
+  while (v >= 0x80) {
+    out.push_back(static_cast<uint8_t>(v | 0x80));
+    v >>= 7;
+  }
+  out.push_back(static_cast<uint8_t>(v));
+}
+
+// Coding choice of one group: header value h (block_layout.hpp) and Rice parameter k.
+struct GroupChoice {
+  int h = 0;
+  int k = 0;
+  bool quad() const { return h >= detail::kQuadBase; }
+};
+
+// True when quad `qi` of the group holds a non-zero code.
+bool quad_nonzero(const uint32_t* u, int count, int qi) {
+  uint32_t any = 0;
+  for (int i = qi * detail::kQuad; i < std::min(count, (qi + 1) * detail::kQuad); ++i) any |= u[i];
+  return any != 0;
+}
+
+// The header minimizing the group's bits.
+GroupChoice choose(const uint32_t* u, int count) {
+  uint32_t any = 0;
+  for (int i = 0; i < count; ++i) any |= u[i];
+  if (any == 0) return {0, 0};
+  uint64_t best_cost = ~uint64_t{0};
+  GroupChoice best;
+  const int top = std::min(kMaxRiceK, static_cast<int>(std::bit_width(any)));
+  for (int k = 0; k <= top; ++k) {
+    uint64_t cost = static_cast<uint64_t>(count) * static_cast<uint64_t>(k + 1);
+    for (int i = 0; i < count; ++i) cost += u[i] >> k;
+    if (cost < best_cost) {
+      best_cost = cost;
+      best = {k + 1, k};
+    }
+  }
+  const int quads = (count + detail::kQuad - 1) / detail::kQuad;
+  for (int k = 0; k <= detail::kMaxQuadK; ++k) {
+    uint64_t cost = static_cast<uint64_t>(quads);
+    for (int qi = 0; qi < quads; ++qi) {
+      if (!quad_nonzero(u, count, qi)) continue;
+      for (int i = qi * detail::kQuad; i < std::min(count, (qi + 1) * detail::kQuad); ++i)
+        cost += static_cast<uint64_t>(k + 1) + (u[i] >> k);
+    }
+    if (cost < best_cost) {
+      best_cost = cost;
+      best = {detail::kQuadBase + k, k};
+    }
+  }
+  return best;
+}
+
+// Appends the segment of one level (nothing when all codes are zero): all group headers, then
+// the fixed-width parts (quad flags, low bits) group by group, then the unary quotients.
+void encode_segment(const std::vector<uint32_t>& u, std::vector<uint8_t>& out) {
+  const int n = static_cast<int>(u.size());
+  if (std::all_of(u.begin(), u.end(), [](uint32_t v) { return v == 0; })) return;
+  const int groups = detail::group_count(n);
+  GroupChoice ch[kMaxBlockSize * kMaxBlockSize * kMaxBlockSize / kGroupSize];
+  for (int g = 0; g < groups; ++g) ch[g] = choose(u.data() + g * kGroupSize, std::min(kGroupSize, n - g * kGroupSize));
+  BitWriter w(out);
+  for (int g = 0; g < groups; ++g) w.put(static_cast<uint32_t>(ch[g].h), kGroupHeaderBits);
+  // Calls f(index) for every code of group g that is stored.
+  auto for_stored = [&](int g, auto&& f) {
+    const int first = g * kGroupSize, count = std::min(kGroupSize, n - first);
+    if (ch[g].h == 0) return;
+    if (!ch[g].quad()) {
+      for (int i = 0; i < count; ++i) f(first + i);
+      return;
+    }
+    for (int qi = 0; qi * detail::kQuad < count; ++qi) {
+      if (!quad_nonzero(u.data() + first, count, qi)) continue;
+      for (int i = qi * detail::kQuad; i < std::min(count, (qi + 1) * detail::kQuad); ++i) f(first + i);
+    }
+  };
+  for (int g = 0; g < groups; ++g) {
+    const int first = g * kGroupSize, count = std::min(kGroupSize, n - first);
+    if (ch[g].quad())
+      for (int qi = 0; qi * detail::kQuad < count; ++qi) w.put(quad_nonzero(u.data() + first, count, qi) ? 1 : 0, 1);
+    const int k = ch[g].k;
+    if (k > 0) for_stored(g, [&](int i) { w.put(u[i] & ((1u << k) - 1), k); });
+  }
+  for (int g = 0; g < groups; ++g) for_stored(g, [&](int i) { w.put_unary(u[i] >> ch[g].k); });
+  w.flush();
+}
+
+// Smallest extent beyond which every sample is a copy of the last one inside it, per axis (the
+// caller's clamp padding of an edge block).
+struct Extent {
+  int e[3];
+};
+
+Extent detect_extent(const uint16_t* v, int n) {
+  Extent ext{{n, n, n}};
+  const ptrdiff_t stride[3] = {1, n, ptrdiff_t{n} * n};
+  for (int a = 0; a < 3; ++a) {
+    const int b = (a + 1) % 3, c = (a + 2) % 3;
+    int e = n;
+    while (e > 1) {
+      // Is the plane at e − 1 a copy of the plane at e − 2?
+      bool same = true;
+      for (int j = 0; j < n && same; ++j)
+        for (int i = 0; i < n && same; ++i) {
+          const ptrdiff_t at = (e - 1) * stride[a] + j * stride[c] + i * stride[b];
+          same = v[at] == v[at - stride[a]];
+        }
+      if (!same) break;
+      --e;
+    }
+    ext.e[a] = e;
+  }
+  return ext;
+}
+
+}  // namespace
+
+Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
+                    std::vector<uint8_t>& out, LevelOffsets* level_ends) {
+  if (!is_valid_block_size(block_size))
+    return Error{ErrorCode::bad_argument,
+                 "encode_block: block size must be 8, 16 or 32, got " + std::to_string(block_size)};
+  if (samples == nullptr) return Error{ErrorCode::bad_argument, "encode_block: null samples"};
+  const uint32_t q = std::min(tolerance, kMaxTolerance);
+  const int32_t step = static_cast<int32_t>(2 * q + 1);
+  const int32_t half = static_cast<int32_t>(q);
+  const int n = block_size;
+  const int levels = level_count(n);
+
+  Extent ext = detect_extent(samples, n);
+  // A constant block codes no residuals either way; it is cheaper without the extent field.
+  const bool constant = ext.e[0] == 1 && ext.e[1] == 1 && ext.e[2] == 1;
+  if (constant) ext = Extent{{n, n, n}};
+  const bool edge = ext.e[0] < n || ext.e[1] < n || ext.e[2] < n;
+
+  std::vector<uint16_t> decoded(static_cast<size_t>(n) * n * n, 0);
+  decoded[0] = samples[0];
+  std::vector<uint8_t> segments;
+  uint32_t lengths[kMaxLevels] = {};
+  std::vector<uint32_t> u;
+  for (int i = 1; i < levels; ++i) {
+    const int level = 1 << i;
+    u.clear();
+    const detail::LevelLast last = detail::level_last(ext.e, n, level, n);
+    detail::for_each_new_sample(decoded.data(), n, level, last, [&](ptrdiff_t at, int32_t pred) {
+      const int32_t r = static_cast<int32_t>(samples[at]) - pred;
+      const int32_t code = r >= 0 ? (r + half) / step : -((half - r) / step);
+      u.push_back(detail::zigzag(code));
+      decoded[at] = detail::reconstruct(pred, code, step);
+    });
+    detail::fill_padding(decoded.data(), n, level, last);
+    const size_t before = segments.size();
+    encode_segment(u, segments);
+    lengths[i] = static_cast<uint32_t>(segments.size() - before);
+  }
+
+  const size_t start = out.size();
+  out.push_back(static_cast<uint8_t>((detail::kStreamVersion << 3) | (edge ? detail::kTagExtentFlag : 0) |
+                                     (detail::log2_exact(n) - 3)));
+  if (edge) {
+    const uint32_t packed = static_cast<uint32_t>(ext.e[0] - 1) | static_cast<uint32_t>(ext.e[1] - 1) << 5 |
+                            static_cast<uint32_t>(ext.e[2] - 1) << 10;
+    out.push_back(static_cast<uint8_t>(packed & 0xff));
+    out.push_back(static_cast<uint8_t>(packed >> 8));
+  }
+  put_varint(out, q);
+  out.push_back(static_cast<uint8_t>(samples[0] & 0xff));
+  out.push_back(static_cast<uint8_t>(samples[0] >> 8));
+  for (int i = 1; i < levels; ++i) put_varint(out, lengths[i]);
+  const uint32_t header = static_cast<uint32_t>(out.size() - start);
+  out.insert(out.end(), segments.begin(), segments.end());
+  if (level_ends != nullptr) {
+    level_ends->count = levels;
+    level_ends->end.fill(0);
+    uint32_t end = header;
+    for (int i = 0; i < levels; ++i) {
+      end += lengths[i];
+      level_ends->end[i] = end;
+    }
+  }
+  return {};
+}
+
+}  // namespace tvz::codec

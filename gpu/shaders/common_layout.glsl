@@ -1,0 +1,49 @@
+// Data layouts shared by C++ and GLSL, declared once: C++ includes this file from
+// gpu/layout.hpp, GLSL with #include "common_layout.glsl". Every struct is a list of
+// M(type, name) members that each side expands with its own TVZ_LAYOUT_MEMBER (GLSL: `type
+// name;`, C++: `glsl::type_<type> name;`, types aligned as std430 aligns them), so both
+// sides always have the same members in the same order; tests/unit/test_gl_layout.cpp checks
+// the offsets and array strides on the GPU.
+// Member types (std430): uint, int, float, uvec2, ivec2, vec2, uvec4, ivec4, vec4. No vec3:
+// std430 aligns it to 16 bytes but sizes it 12, which the C++ side does not model.
+// Keep this file free of apostrophes and of C++-only syntax outside #ifdef __cplusplus.
+#ifndef TVZ_COMMON_LAYOUT_GLSL
+#define TVZ_COMMON_LAYOUT_GLSL
+
+#ifndef __cplusplus
+#define TVZ_LAYOUT_MEMBER(type, name) type name;
+#define TVZ_LAYOUT_STRUCT(name, members) struct name { members(TVZ_LAYOUT_MEMBER) };
+#endif
+
+// One block to decode into the brick atlas (one work group per descriptor).
+//   payload_offset  byte offset of the block stream in the payload buffer
+//   payload_size    bytes from payload_offset that decoding `level` needs; no read goes beyond
+//   level           level to decode: 1, 2, 4, ... up to the block size
+//   atlas_slot      linear index of the atlas slot the decoded samples go to
+#define TVZ_BLOCK_DESCRIPTOR_MEMBERS(M) \
+  M(uint, payload_offset)               \
+  M(uint, payload_size)                 \
+  M(uint, level)                        \
+  M(uint, atlas_slot)
+TVZ_LAYOUT_STRUCT(BlockDescriptor, TVZ_BLOCK_DESCRIPTOR_MEMBERS)
+
+// Parameters of one decode dispatch.
+//   atlas_slots    xyz: atlas extent in slots per axis; w: slot edge in texels (the block size)
+//   block_count    descriptors in this dispatch
+//   first_block    index of its first descriptor (a batch may be split over dispatches)
+//   channel        texel channel the decoded field goes to (fields are interleaved per texel)
+//   value_range    x, y: the field value at sample 0 and at sample 65535 (for gradients in
+//                  field units)
+//   channel_count  channels per atlas texel
+//   payload_bytes  size of the payload buffer: every read is checked against it
+#define TVZ_DECODE_PARAMS_MEMBERS(M) \
+  M(uvec4, atlas_slots)              \
+  M(uint, block_count)               \
+  M(uint, first_block)               \
+  M(uint, channel)                   \
+  M(vec2, value_range)               \
+  M(uint, channel_count)             \
+  M(uint, payload_bytes)
+TVZ_LAYOUT_STRUCT(DecodeParams, TVZ_DECODE_PARAMS_MEMBERS)
+
+#endif

@@ -1,0 +1,45 @@
+# ctest step (cmake -P): every shader variant listed in the manifest is assembled exactly as the
+# runtime does (tvz_shader_dump) and checked by glslangValidator. Also fails when a .comp file in
+# the shader folder is missing from the manifest, so a new shader cannot skip validation.
+#   -DDUMP=<tvz_shader_dump>  -DVALIDATOR=<glslangValidator>  -DMANIFEST=<variants.txt>
+#   -DSHADER_DIR=<gpu/shaders>
+cmake_minimum_required(VERSION 3.25)
+file(STRINGS "${MANIFEST}" lines)
+file(GLOB comp_files RELATIVE "${SHADER_DIR}" "${SHADER_DIR}/*.comp")
+set(listed "")
+set(count 0)
+set(failures 0)
+foreach(line IN LISTS lines)
+  string(STRIP "${line}" line)
+  if(line STREQUAL "" OR line MATCHES "^#")
+    continue()
+  endif()
+  separate_arguments(words UNIX_COMMAND "${line}")
+  list(POP_FRONT words shader)
+  list(APPEND listed "${shader}")
+  string(REPLACE ";" " " key "${words}")
+  execute_process(COMMAND "${DUMP}" "${shader}" ${words}
+                  COMMAND "${VALIDATOR}" --stdin -S comp
+                  RESULTS_VARIABLE rcs OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  math(EXPR count "${count} + 1")
+  list(GET rcs 0 dump_rc)
+  list(GET rcs 1 validate_rc)
+  if(NOT dump_rc EQUAL 0 OR NOT validate_rc EQUAL 0)
+    math(EXPR failures "${failures} + 1")
+    # glslang reports lines of the assembled text; map them back to the original files.
+    set(log_file "${CMAKE_CURRENT_BINARY_DIR}/shader_validate_failure.log")
+    file(WRITE "${log_file}" "${out}")
+    execute_process(COMMAND "${DUMP}" --map-log "${log_file}" "${shader}" ${words} OUTPUT_VARIABLE mapped)
+    message("FAILED: ${shader} {${key}} (assemble rc ${dump_rc}, glslangValidator rc ${validate_rc})\n${err}${mapped}")
+  endif()
+endforeach()
+foreach(f IN LISTS comp_files)
+  if(NOT f IN_LIST listed)
+    math(EXPR failures "${failures} + 1")
+    message("FAILED: ${f} is not listed in ${MANIFEST}")
+  endif()
+endforeach()
+if(failures GREATER 0)
+  message(FATAL_ERROR "${failures} shader check(s) failed out of ${count} variants")
+endif()
+message("glslangValidator: ${count} shader variants valid")
