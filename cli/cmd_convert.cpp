@@ -230,6 +230,8 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     TVZ_TRY(failure);
     auto& fs = sum.fields[sf.feature];
     fs.max_error = std::max(fs.max_error, max_err);
+    for (float v : sf.values->values) fs.clamped += (v < sf.quantizer->lo || v > sf.quantizer->hi) ? 1 : 0;
+    fs.voxels += sf.values->values.size();
     for (const auto& p : blocks) fs.bytes += p.bytes.size();
     if (sf.feature + 1 == nfeat) {
       formats::TimeNode node;
@@ -262,11 +264,15 @@ void print_convert_summary(const ConvertSummary& s, const std::string& output) {
               raw32 / static_cast<double>(s.archive_bytes),
               8.0 * static_cast<double>(s.archive_bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps) * static_cast<double>(s.fields.size())),
               raw32 / 1e6 / s.seconds);
-  std::printf("  %-12s %12s %12s %10s %12s %12s %10s\n", "field", "lo", "hi", "tolerance", "error bound", "max error", "bits/vox");
+  std::printf("  %-12s %12s %12s %10s %12s %12s %10s %9s\n", "field", "lo", "hi", "tolerance", "error bound", "max error", "bits/vox",
+              "clamped");
   for (const auto& f : s.fields)
-    std::printf("  %-12s %12.5g %12.5g %10u %12.4g %12.4g %10.3f\n", f.name.c_str(), f.lo, f.hi, f.tolerance, f.error_bound, f.max_error,
-                8.0 * static_cast<double>(f.bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps - s.resumed_steps)));
-  std::printf("  (max error: measured over every voxel, decoded value against the float feature clamped to [lo, hi]; %.2f s)\n", s.seconds);
+    std::printf("  %-12s %12.5g %12.5g %10u %12.4g %12.4g %10.3f %8.2f%%\n", f.name.c_str(), f.lo, f.hi, f.tolerance, f.error_bound,
+                f.max_error, 8.0 * static_cast<double>(f.bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps - s.resumed_steps)),
+                f.voxels ? 100.0 * static_cast<double>(f.clamped) / static_cast<double>(f.voxels) : 0.0);
+  std::printf("  max error: measured on every voxel, decoded value against the float feature clamped to the range of\n"
+              "  interest [lo, hi]; 'clamped' voxels lie outside it and are stored as lo or hi (set the range with --range). %.2f s\n",
+              s.seconds);
 }
 
 void add_convert_command(CLI::App& app, GlobalOptions& g) {

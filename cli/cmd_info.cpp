@@ -223,7 +223,8 @@ void run_info(const std::string& path, bool as_json, bool ranges, int max_steps,
                   format_double(grid.upper(a)).c_str(), format_double(grid.spacing[a]).c_str());
   }
   std::printf("  steps   %zu", info.times.size());
-  if (!info.times.empty())
+  if (info.times.size() == 1) std::printf(", t = %s", format_double(info.times.front()).c_str());
+  if (info.times.size() > 1)
     std::printf(", t = %s .. %s", format_double(info.times.front()).c_str(), format_double(info.times.back()).c_str());
   std::printf("\n");
   for (size_t f = 0; f < info.fields.size(); ++f) {

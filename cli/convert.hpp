@@ -26,6 +26,8 @@ struct ConvertFieldSummary {
   double lo = 0, hi = 0, error_bound = 0, max_error = 0;
   uint32_t tolerance = 0;
   uint64_t bytes = 0;  // block payloads written in this run
+  uint64_t clamped = 0;  // voxels outside [lo, hi], stored as lo or hi (range of interest)
+  uint64_t voxels = 0;   // voxels converted in this run
 };
 
 struct ConvertSummary {
