@@ -3,6 +3,7 @@
 // cut into blocks, each block coded progressively (codec), written as a crash-safe .tvz archive.
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <mutex>
@@ -188,6 +189,8 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     sum.fields[f].error_bound = bound[f];
   }
   std::vector<std::vector<formats::BlockPayload>> node_blocks(nfeat);
+  const char* crash_env = std::getenv("TVZ_TEST_CRASH_AFTER_STEPS");
+  const long crash_after = crash_env ? std::atol(crash_env) : 0;
   Progress progress("convert", static_cast<double>(in.steps), "steps", g.quiet);
   std::mutex mutex;
   auto sink = [&](const preprocess::StepFeature& sf) -> Status {
@@ -238,6 +241,8 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
       node.first_step = node.last_step = static_cast<uint32_t>(sf.step);
       TVZ_TRY(writer->add_node(node, node_blocks));
       progress.update(static_cast<double>(sf.step + 1));
+      // Crash test hook (tests/cli/cli_test.sh): die like a killed process after N steps.
+      if (crash_after > 0 && writer->node_count() == static_cast<size_t>(crash_after)) std::_Exit(3);
     }
     return {};
   };

@@ -2,7 +2,7 @@
 # End-to-end checks of the tvz command line: exit codes, help, messages, JSON output.
 # Usage: cli_test.sh PATH/TO/tvz
 set -u
-tvz=$1
+tvz=$(realpath "$1")
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 fails=0
@@ -65,6 +65,24 @@ expect_rc 1 "convert refuses to overwrite" -- "$tvz" --quiet convert "$work/lo/d
 expect_rc 1 "resume without an interrupted run" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo2.tvz" --resume
 expect_rc 1 "unknown feature" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo3.tvz" --fields lambda3
 expect_grep err "lambda3" "the message names the unknown feature"
+# Crash safety: a conversion killed after 3 of 5 steps leaves no file under the final name, and
+# --resume finishes it into exactly the bytes of an uninterrupted run.
+expect_rc 0 "synth 5 steps" -- "$tvz" --quiet synth taylor-green -o "$work/tg/dataset.json" --dims 20,18,17 --steps 5
+mkdir -p "$work/full" "$work/crash"
+# Same relative paths in both folders, so the provenance (command line, input names) matches too.
+expect_rc 0 "uninterrupted convert" -- bash -c "cd '$work/full' && '$tvz' --quiet convert ../tg/dataset.json -o tg.tvz --fields q,speed"
+(cd "$work/crash" && TVZ_TEST_CRASH_AFTER_STEPS=3 "$tvz" --quiet convert ../tg/dataset.json -o tg.tvz --fields q,speed >/dev/null 2>&1)
+rc=$?
+[[ $rc -eq 3 && ! -e "$work/crash/tg.tvz" && -e "$work/crash/tg.tvz.partial" ]] && echo "ok: a killed conversion leaves only the partial file" \
+  || { echo "FAIL: crash (exit $rc) left a final file or no partial"; fails=$((fails + 1)); }
+expect_rc 1 "resume with other settings is refused" -- bash -c "cd '$work/crash' && '$tvz' --quiet convert ../tg/dataset.json -o tg.tvz --fields q --resume"
+expect_rc 0 "resume" -- bash -c "cd '$work/crash' && '$tvz' convert ../tg/dataset.json -o tg.tvz --fields q,speed --resume"
+expect_grep err "after 3 complete steps" "resume reports where it continues"
+cmp -s "$work/crash/tg.tvz" "$work/full/tg.tvz" && echo "ok: resumed archive is byte-identical to an uninterrupted one" \
+  || { echo "FAIL: resumed archive differs"; fails=$((fails + 1)); }
+[[ ! -e "$work/crash/tg.tvz.partial" && ! -e "$work/crash/tg.tvz.partial.journal" ]] && echo "ok: no partial files left" \
+  || { echo "FAIL: partial files left behind"; fails=$((fails + 1)); }
+
 expect_rc 0 "info .tvz --json" -- "$tvz" info --json "$work/lo.tvz"
 if /usr/bin/python3 - "$work/out" <<'PY'
 import json, sys
