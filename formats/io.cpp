@@ -61,20 +61,20 @@ std::string resolve_relative(const std::string& base_file, const std::string& na
 bool host_is_little_endian() { return std::endian::native == std::endian::little; }
 
 namespace {
-template <class T>
-void convert_typed(const uint8_t* src, bool swap, size_t count, float* dst) {
+template <class T, class Out>
+void convert_typed(const uint8_t* src, bool swap, size_t count, Out* dst) {
   for (size_t i = 0; i < count; ++i) {
     uint8_t b[sizeof(T)];
     std::memcpy(b, src + i * sizeof(T), sizeof(T));
     if (swap) std::reverse(b, b + sizeof(T));
     T v;
     std::memcpy(&v, b, sizeof(T));
-    dst[i] = static_cast<float>(v);
+    dst[i] = static_cast<Out>(v);
   }
 }
-}  // namespace
 
-void convert_to_float(const uint8_t* src, DType t, bool swap, size_t count, float* dst) {
+template <class Out>
+void convert_any(const uint8_t* src, DType t, bool swap, size_t count, Out* dst) {
   switch (t) {
     case DType::u8: convert_typed<uint8_t>(src, false, count, dst); break;
     case DType::i8: convert_typed<int8_t>(src, false, count, dst); break;
@@ -87,6 +87,15 @@ void convert_to_float(const uint8_t* src, DType t, bool swap, size_t count, floa
     case DType::f32: convert_typed<float>(src, swap, count, dst); break;
     case DType::f64: convert_typed<double>(src, swap, count, dst); break;
   }
+}
+}  // namespace
+
+void convert_to_float(const uint8_t* src, DType t, bool swap, size_t count, float* dst) {
+  convert_any(src, t, swap, count, dst);
+}
+
+void convert_to_double(const uint8_t* src, DType t, bool swap, size_t count, double* dst) {
+  convert_any(src, t, swap, count, dst);
 }
 
 Result<std::vector<uint8_t>> inflate_exact(const uint8_t* src, size_t size, size_t expected, bool gzip,

@@ -28,6 +28,8 @@ bool host_is_little_endian();
 // Converts `count` elements of type `t` at `src` (byte order swapped when `swap`) to float.
 // `src` needs count * dtype_size(t) bytes; no alignment is required.
 void convert_to_float(const uint8_t* src, DType t, bool swap, size_t count, float* dst);
+// The same to double (coordinates keep their precision).
+void convert_to_double(const uint8_t* src, DType t, bool swap, size_t count, double* dst);
 
 // Inflates a zlib (RFC 1950) stream, or a gzip (RFC 1952) stream when `gzip` is set, into
 // exactly `expected` bytes. Output larger or smaller than expected is an error (corrupt/

@@ -155,20 +155,8 @@ Result<std::vector<double>> read_coords(const std::string& path, const json& c, 
   }
   const size_t es = dtype_size(*dt);
   if (data->size() % es != 0) return Error{ErrorCode::truncated, file + ": size is not a multiple of the element size"};
-  std::vector<float> tmp(data->size() / es);
-  if (*dt == DType::f64) {
-    for (size_t i = 0; i < tmp.size(); ++i) {
-      uint8_t b[8];
-      std::memcpy(b, data->data() + 8 * i, 8);
-      if (big == host_is_little_endian()) std::reverse(b, b + 8);
-      double d;
-      std::memcpy(&d, b, 8);
-      v.push_back(d);
-    }
-    return v;
-  }
-  convert_to_float(reinterpret_cast<const uint8_t*>(data->data()), *dt, big == host_is_little_endian(), tmp.size(), tmp.data());
-  v.assign(tmp.begin(), tmp.end());
+  v.resize(data->size() / es);
+  convert_to_double(reinterpret_cast<const uint8_t*>(data->data()), *dt, big == host_is_little_endian(), v.size(), v.data());
   return v;
 }
 

@@ -648,33 +648,8 @@ Result<std::vector<uint8_t>> array_bytes(const XmlFile& f, const ArraySource& a,
   return inflate_blocks(h, blocks->data(), want, where);
 }
 
-template <class T>
-void convert_to_double(const uint8_t* src, bool swap, size_t count, double* dst) {
-  for (size_t i = 0; i < count; ++i) {
-    uint8_t b[sizeof(T)];
-    std::memcpy(b, src + i * sizeof(T), sizeof(T));
-    if (swap) std::reverse(b, b + sizeof(T));
-    T v;
-    std::memcpy(&v, b, sizeof(T));
-    dst[i] = static_cast<double>(v);
-  }
-}
-
 void bytes_to(const uint8_t* src, DType t, bool swap, size_t count, float* dst) { convert_to_float(src, t, swap, count, dst); }
-void bytes_to(const uint8_t* src, DType t, bool swap, size_t count, double* dst) {
-  switch (t) {
-    case DType::u8: convert_to_double<uint8_t>(src, false, count, dst); break;
-    case DType::i8: convert_to_double<int8_t>(src, false, count, dst); break;
-    case DType::u16: convert_to_double<uint16_t>(src, swap, count, dst); break;
-    case DType::i16: convert_to_double<int16_t>(src, swap, count, dst); break;
-    case DType::u32: convert_to_double<uint32_t>(src, swap, count, dst); break;
-    case DType::i32: convert_to_double<int32_t>(src, swap, count, dst); break;
-    case DType::u64: convert_to_double<uint64_t>(src, swap, count, dst); break;
-    case DType::i64: convert_to_double<int64_t>(src, swap, count, dst); break;
-    case DType::f32: convert_to_double<float>(src, swap, count, dst); break;
-    case DType::f64: convert_to_double<double>(src, swap, count, dst); break;
-  }
-}
+void bytes_to(const uint8_t* src, DType t, bool swap, size_t count, double* dst) { convert_to_double(src, t, swap, count, dst); }
 
 // All values of array `a`, which must hold `count` values (tuples x components), as T.
 template <class T>
