@@ -1,0 +1,236 @@
+// Driver of decode_block.comp: packs a batch into one payload upload with one descriptor per
+// block, dispatches one work group per block (fewer for B = 32, whose work groups loop over
+// the batch so the scratch stays bounded), and reads back the per-block status (and samples).
+#include "gpu/block_decoder.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <string>
+
+#include "codec/block_codec.hpp"
+#include "codec/decoder.hpp"
+#include "gpu/context.hpp"
+#include "gpu/layout.hpp"
+
+namespace tvz::gpu {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+// Binding points of decode_block.comp.
+constexpr GLuint kParamsBinding = 0, kBlocksBinding = 1, kPayloadBinding = 2, kStatusBinding = 3,
+                 kOutputBinding = 4, kScratchBinding = 5, kAtlasUnit = 0;
+constexpr uint32_t kMaxDispatchGroups = 65535;  // GL's minimum for max work group count x
+
+size_t voxels(int block_size) { return static_cast<size_t>(block_size) * block_size * block_size; }
+
+}  // namespace
+
+Result<std::unique_ptr<GpuBlockDecoder>> GpuBlockDecoder::create(ShaderCache& cache, const BlockDecoderOptions& options) {
+  if (!context_is_current())
+    return Error{ErrorCode::unsupported, "GpuBlockDecoder: no OpenGL context is current on this thread"};
+  if (options.max_scratch_groups == 0)
+    return Error{ErrorCode::bad_argument, "GpuBlockDecoder: max_scratch_groups must be at least 1"};
+  return std::unique_ptr<GpuBlockDecoder>(new GpuBlockDecoder(cache, options));
+}
+
+GpuBlockDecoder::GpuBlockDecoder(ShaderCache& cache, const BlockDecoderOptions& options)
+    : cache_(cache), options_(options) {
+  glCreateBuffers(1, &params_);
+  glNamedBufferData(params_, sizeof(DecodeParams), nullptr, GL_DYNAMIC_DRAW);
+}
+
+GpuBlockDecoder::~GpuBlockDecoder() {
+  if (!context_is_current()) return;  // the buffers die with their context
+  const GLuint buffers[] = {params_, blocks_, payload_, status_, output_, scratch_};
+  for (GLuint b : buffers)
+    if (b != 0) glDeleteBuffers(1, &b);
+}
+
+void GpuBlockDecoder::ensure(GLuint& buffer, size_t& capacity, size_t bytes) {
+  bytes = std::max<size_t>(bytes, 16);
+  if (buffer != 0 && capacity >= bytes) return;
+  if (buffer != 0) glDeleteBuffers(1, &buffer);
+  // Grow geometrically so that a stream of similar batches does not reallocate every call.
+  capacity = std::max(bytes, capacity + capacity / 2);
+  glCreateBuffers(1, &buffer);
+  glNamedBufferData(buffer, static_cast<GLsizeiptr>(capacity), nullptr, GL_DYNAMIC_DRAW);
+}
+
+Result<DecodeResult> GpuBlockDecoder::decode_to_buffer(std::span<const BlockRequest> requests) {
+  return run(requests, Target::buffer, nullptr);
+}
+
+Result<DecodeResult> GpuBlockDecoder::decode_to_atlas(std::span<const BlockRequest> requests, const AtlasTarget& atlas) {
+  const Target target = atlas.format == AtlasFormat::r16ui ? Target::r16ui : Target::unorm16;
+  return run(requests, target, &atlas);
+}
+
+Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests, Target target, const AtlasTarget* atlas) {
+  const auto t_start = Clock::now();
+  DecodeResult result;
+  const size_t n = requests.size();
+  result.status.assign(n, ErrorCode::ok);
+  result.offsets.assign(n + 1, 0);
+  if (n == 0) return result;
+  const int b = requests[0].block_size;
+  if (!codec::is_valid_block_size(b))
+    return Error{ErrorCode::bad_argument, "GpuBlockDecoder: block size must be 8, 16 or 32, got " + std::to_string(b)};
+  for (size_t i = 0; i < n; ++i) {
+    if (requests[i].block_size != b)
+      return Error{ErrorCode::bad_argument, "GpuBlockDecoder: request " + std::to_string(i) + " has block size " +
+                                                std::to_string(requests[i].block_size) + ", request 0 has " +
+                                                std::to_string(b) + " (one block size per call)"};
+    if (requests[i].data == nullptr && requests[i].size > 0)
+      return Error{ErrorCode::bad_argument, "GpuBlockDecoder: request " + std::to_string(i) + " has null data"};
+  }
+  GLint64 max_block = 0;
+  glGetInteger64v(GL_MAX_SHADER_STORAGE_BLOCK_SIZE, &max_block);
+  if (n > (uint64_t{1} << 30) / sizeof(BlockDescriptor) ||
+      static_cast<int64_t>((n + 1) * sizeof(BlockDescriptor)) > max_block)
+    return Error{ErrorCode::too_large, "GpuBlockDecoder: " + std::to_string(n) + " requests exceed the buffer limit"};
+
+  // Descriptors and one payload: each block's bytes, trimmed to what its level needs when the
+  // header parses (the GPU never reads past that), 4-byte aligned.
+  std::vector<BlockDescriptor> desc(n);
+  size_t total = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const BlockRequest& r = requests[i];
+    size_t size = r.size;
+    if (auto need = codec::block_level_size(r.data, r.size, b, r.level)) size = std::min(size, *need);
+    if (total + size > static_cast<size_t>(std::min<int64_t>(max_block, int64_t{1} << 31)))
+      return Error{ErrorCode::too_large, "GpuBlockDecoder: the batch holds more than " + std::to_string(max_block) +
+                                             " compressed bytes (request " + std::to_string(i) + ")"};
+    desc[i].payload_offset = static_cast<uint32_t>(total);
+    desc[i].payload_size = static_cast<uint32_t>(size);
+    // A level outside 1..B is passed through: the GPU reports bad_argument like the CPU does.
+    desc[i].level = static_cast<uint32_t>(std::clamp(r.level, 0, 1 << 16));
+    desc[i].atlas_slot = target == Target::buffer ? static_cast<uint32_t>(i) : r.atlas_slot;
+    total += (size + 3) & ~size_t{3};
+  }
+  staging_.assign(std::max<size_t>(total, 4), 0);
+  for (size_t i = 0; i < n; ++i)
+    if (desc[i].payload_size > 0) std::memcpy(staging_.data() + desc[i].payload_offset, requests[i].data, desc[i].payload_size);
+
+  const size_t out_bytes = target == Target::buffer ? n * voxels(b) * 2 : 0;
+  if (static_cast<int64_t>(out_bytes) > max_block)
+    return Error{ErrorCode::too_large, "GpuBlockDecoder: " + std::to_string(n) + " blocks of " + std::to_string(b) +
+                                           "³ samples exceed the buffer limit of " + std::to_string(max_block) +
+                                           " bytes; decode in smaller batches"};
+  uint32_t groups = static_cast<uint32_t>(std::min<size_t>(n, kMaxDispatchGroups));
+  if (b == 32) groups = std::min(groups, options_.max_scratch_groups);
+  const size_t scratch_bytes = b == 32 ? static_cast<size_t>(groups) * voxels(b) * 4 : 0;
+  if (static_cast<int64_t>(scratch_bytes) > max_block)
+    return Error{ErrorCode::too_large, "GpuBlockDecoder: scratch of " + std::to_string(groups) + " work groups exceeds the buffer limit"};
+
+  uint32_t slots[3] = {1, 1, 1};
+  if (atlas) {
+    const GLenum want = atlas->format == AtlasFormat::r16ui ? GL_R16UI : GL_R16;
+    GLint target_kind = 0, w = 0, h = 0, d = 0, fmt = 0;
+    if (atlas->texture == 0 || !glIsTexture(atlas->texture))
+      return Error{ErrorCode::bad_argument, "GpuBlockDecoder: atlas texture " + std::to_string(atlas->texture) + " does not exist"};
+    glGetTextureParameteriv(atlas->texture, GL_TEXTURE_TARGET, &target_kind);
+    glGetTextureLevelParameteriv(atlas->texture, 0, GL_TEXTURE_WIDTH, &w);
+    glGetTextureLevelParameteriv(atlas->texture, 0, GL_TEXTURE_HEIGHT, &h);
+    glGetTextureLevelParameteriv(atlas->texture, 0, GL_TEXTURE_DEPTH, &d);
+    glGetTextureLevelParameteriv(atlas->texture, 0, GL_TEXTURE_INTERNAL_FORMAT, &fmt);
+    if (target_kind != GL_TEXTURE_3D || static_cast<GLenum>(fmt) != want)
+      return Error{ErrorCode::bad_argument, std::string("GpuBlockDecoder: the atlas must be a GL_TEXTURE_3D of format ") +
+                                                (want == GL_R16UI ? "GL_R16UI" : "GL_R16")};
+    const GLint dims[3] = {w, h, d};
+    for (int a = 0; a < 3; ++a) {
+      slots[a] = atlas->slots[a];
+      if (slots[a] == 0 || static_cast<uint64_t>(slots[a]) * static_cast<uint64_t>(b) > static_cast<uint64_t>(dims[a]))
+        return Error{ErrorCode::bad_argument, "GpuBlockDecoder: atlas of " + std::to_string(w) + "×" + std::to_string(h) +
+                                                  "×" + std::to_string(d) + " texels has no room for " +
+                                                  std::to_string(atlas->slots[a]) + " slots of " + std::to_string(b) +
+                                                  " along axis " + std::to_string(a)};
+    }
+    std::vector<uint32_t> used(n);
+    for (size_t i = 0; i < n; ++i) used[i] = requests[i].atlas_slot;
+    std::sort(used.begin(), used.end());
+    if (std::adjacent_find(used.begin(), used.end()) != used.end())
+      return Error{ErrorCode::bad_argument, "GpuBlockDecoder: two requests name atlas slot " +
+                                                std::to_string(*std::adjacent_find(used.begin(), used.end()))};
+  }
+
+  VariantKey key;
+  (void)key.define("BLOCK_SIZE", b);
+  (void)key.define(target == Target::buffer ? "OUTPUT_BUFFER" : target == Target::r16ui ? "ATLAS_R16UI" : "ATLAS_UNORM16");
+  auto program = cache_.program("decode_block.comp", key);
+  TVZ_TRY(program);
+
+  DecodeParams params{};
+  params.atlas_slots = {slots[0], slots[1], slots[2], static_cast<uint32_t>(b)};
+  params.block_count = static_cast<uint32_t>(n);
+  params.first_block = 0;
+  params.channel = 0;
+  params.value_range = {0.0f, 1.0f};
+  params.channel_count = 1;
+  params.payload_bytes = static_cast<uint32_t>(total);
+  ensure(blocks_, blocks_cap_, n * sizeof(BlockDescriptor));
+  ensure(payload_, payload_cap_, staging_.size());
+  ensure(status_, status_cap_, (n + 1) * 4);
+  glNamedBufferSubData(params_, 0, sizeof(params), &params);
+  glNamedBufferSubData(blocks_, 0, static_cast<GLsizeiptr>(n * sizeof(BlockDescriptor)), desc.data());
+  glNamedBufferSubData(payload_, 0, static_cast<GLsizeiptr>(staging_.size()), staging_.data());
+  const uint32_t zero = 0;
+  glClearNamedBufferSubData(status_, GL_R32UI, 0, static_cast<GLsizeiptr>((n + 1) * 4), GL_RED_INTEGER, GL_UNSIGNED_INT, &zero);
+  // GLSL sizes the unsized arrays by the bound range, so bind exactly what this batch uses.
+  glBindBufferBase(GL_SHADER_STORAGE_BUFFER, kParamsBinding, params_);
+  glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kBlocksBinding, blocks_, 0, static_cast<GLsizeiptr>(n * sizeof(BlockDescriptor)));
+  glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kPayloadBinding, payload_, 0, static_cast<GLsizeiptr>(staging_.size()));
+  glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kStatusBinding, status_, 0, static_cast<GLsizeiptr>((n + 1) * 4));
+  if (out_bytes > 0) {
+    ensure(output_, output_cap_, out_bytes);
+    glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kOutputBinding, output_, 0, static_cast<GLsizeiptr>(out_bytes));
+  }
+  if (scratch_bytes > 0) {
+    ensure(scratch_, scratch_cap_, scratch_bytes);
+    glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kScratchBinding, scratch_, 0, static_cast<GLsizeiptr>(scratch_bytes));
+  }
+  if (atlas)
+    glBindImageTexture(kAtlasUnit, atlas->texture, 0, GL_TRUE, 0, GL_WRITE_ONLY,
+                       atlas->format == AtlasFormat::r16ui ? GL_R16UI : GL_R16);
+  glFinish();
+  result.times.upload_ms = ms_since(t_start);
+  result.times.payload_bytes = total;
+
+  const auto t_decode = Clock::now();
+  glUseProgram(*program);
+  glDispatchCompute(groups, 1, 1);
+  glMemoryBarrier(GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_IMAGE_ACCESS_BARRIER_BIT | GL_TEXTURE_FETCH_BARRIER_BIT |
+                  GL_TEXTURE_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
+  glFinish();
+  result.times.decode_ms = ms_since(t_decode);
+
+  const auto t_read = Clock::now();
+  std::vector<uint32_t> status(n + 1);
+  glGetNamedBufferSubData(status_, 0, static_cast<GLsizeiptr>((n + 1) * 4), status.data());
+  for (size_t i = 0; i < n; ++i) result.status[i] = static_cast<ErrorCode>(status[i + 1]);
+  size_t samples = 0;
+  for (size_t i = 0; i < n; ++i) {
+    result.offsets[i] = samples;
+    if (result.status[i] == ErrorCode::ok) samples += static_cast<size_t>(desc[i].level) * desc[i].level * desc[i].level;
+  }
+  result.offsets[n] = samples;
+  result.times.output_samples = samples;
+  if (target == Target::buffer) {
+    std::vector<uint16_t> all(n * voxels(b));
+    glGetNamedBufferSubData(output_, 0, static_cast<GLsizeiptr>(out_bytes), all.data());
+    result.samples.resize(samples);
+    for (size_t i = 0; i < n; ++i)
+      std::copy_n(all.data() + i * voxels(b), result.offsets[i + 1] - result.offsets[i],
+                  result.samples.data() + result.offsets[i]);
+  }
+  result.times.readback_ms = ms_since(t_read);
+  glUseProgram(0);
+  return result;
+}
+
+}  // namespace tvz::gpu

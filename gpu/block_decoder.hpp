@@ -1,0 +1,110 @@
+#pragma once
+// Driver of the GLSL block decoder (gpu/shaders/decode_block.comp): decodes many compressed
+// blocks (codec/README.md bitstream) in one dispatch, one work group per block, bit-identical
+// to codec::decode_block. The compressed bytes of a batch go up in one SSBO upload (each trimmed
+// to the prefix its level needs when the header says so), and the samples either come back to
+// the CPU (decode_to_buffer, for tests and tools) or stay on the GPU in a brick-atlas texture
+// (decode_to_atlas). Needs the GL context it was created with to be current on every call.
+//
+// Untrusted input: the block bytes may be anything. The GPU checks every byte range, never
+// reads outside a block's bytes, never writes outside that block's destination, and reports per
+// block the ErrorCode the CPU decoder would return (bad_argument, bad_version, truncated,
+// corrupt); a block with an error writes no samples. The calls themselves fail only for
+// requests the GPU cannot take at all (see each function).
+#include <epoxy/gl.h>
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "core/status.hpp"
+#include "gpu/shader.hpp"
+
+namespace tvz::gpu {
+
+// One block to decode.
+struct BlockRequest {
+  const uint8_t* data = nullptr;  // the block stream (a whole block or at least the level's prefix)
+  size_t size = 0;
+  int block_size = 16;            // 8, 16 or 32; the same for every request of one call
+  int level = 16;                 // 1, 2, 4, ..., block_size
+  uint32_t atlas_slot = 0;        // decode_to_atlas: linear slot index (x fastest); else unused
+};
+
+// Wall-clock milliseconds of one call, measured with the CPU clock around glFinish (GL timer
+// queries read 0 for compute on llvmpipe).
+struct DecodeTimes {
+  double upload_ms = 0;    // packing + buffer uploads, finished
+  double decode_ms = 0;    // dispatch until glFinish returns
+  double readback_ms = 0;  // status (and samples) back to the CPU
+  size_t payload_bytes = 0;   // compressed bytes uploaded
+  size_t output_samples = 0;  // samples decoded by the blocks that succeeded
+};
+
+struct DecodeResult {
+  // Per request, in request order: ok, or the error the CPU decoder reports for the same bytes.
+  std::vector<ErrorCode> status;
+  // decode_to_buffer: request i's level³ samples (x fastest) start at offsets[i]; a failed
+  // request has none (offsets[i] == offsets[i + 1]). offsets has one entry more than requests.
+  std::vector<uint16_t> samples;
+  std::vector<size_t> offsets;
+  DecodeTimes times;
+};
+
+// Texel formats of an atlas texture (GL_TEXTURE_3D, one channel).
+enum class AtlasFormat {
+  r16ui,    // GL_R16UI: the sample as an integer
+  unorm16,  // GL_R16: the sample / 65535, filterable
+};
+
+struct AtlasTarget {
+  GLuint texture = 0;          // GL_TEXTURE_3D of internal format GL_R16UI or GL_R16
+  AtlasFormat format = AtlasFormat::r16ui;
+  uint32_t slots[3] = {1, 1, 1};  // slots per axis; the texture is at least slots × block_size texels
+};
+
+struct BlockDecoderOptions {
+  // B = 32 decodes in a global scratch buffer of 128 KiB per work group (32³ ints do not fit
+  // in shared memory); this many work groups (and scratch slots) at most per dispatch.
+  uint32_t max_scratch_groups = 64;
+};
+
+class GpuBlockDecoder {
+ public:
+  // Compiles nothing yet (variants are compiled on first use, through `cache`, which must
+  // outlive the decoder). Errors: unsupported when no GL context is current.
+  static Result<std::unique_ptr<GpuBlockDecoder>> create(ShaderCache& cache, const BlockDecoderOptions& options = {});
+  ~GpuBlockDecoder();
+  GpuBlockDecoder(const GpuBlockDecoder&) = delete;
+  GpuBlockDecoder& operator=(const GpuBlockDecoder&) = delete;
+
+  // Decodes every request and returns the samples. Errors (the whole call): bad_argument for a
+  // block size other than 8/16/32, block sizes that differ between requests, or a null `data`
+  // with a non-zero size; too_large when the batch exceeds the GPU's buffer limits; syntax when
+  // the shader does not compile (a build defect). Per-block problems are in DecodeResult.status.
+  Result<DecodeResult> decode_to_buffer(std::span<const BlockRequest> requests);
+
+  // Decodes every request into its slot of `atlas`: the level³ samples at the slot's corner
+  // texels (slot s at ((s mod sx), (s / sx) mod sy, s / (sx·sy)) × block_size), leaving the rest
+  // of the slot as it was. DecodeResult.samples stays empty. Errors: those of
+  // decode_to_buffer, and bad_argument when the texture is not a 3D texture of the named format
+  // at least slots × block_size texels large, or two requests name the same slot.
+  // A request whose slot lies outside the atlas gets out_of_range.
+  Result<DecodeResult> decode_to_atlas(std::span<const BlockRequest> requests, const AtlasTarget& atlas);
+
+ private:
+  GpuBlockDecoder(ShaderCache& cache, const BlockDecoderOptions& options);
+  enum class Target { buffer, r16ui, unorm16 };
+  Result<DecodeResult> run(std::span<const BlockRequest> requests, Target target, const AtlasTarget* atlas);
+  void ensure(GLuint& buffer, size_t& capacity, size_t bytes);
+
+  ShaderCache& cache_;
+  BlockDecoderOptions options_;
+  GLuint params_ = 0, blocks_ = 0, payload_ = 0, status_ = 0, output_ = 0, scratch_ = 0;
+  size_t blocks_cap_ = 0, payload_cap_ = 0, status_cap_ = 0, output_cap_ = 0, scratch_cap_ = 0;
+  std::vector<uint8_t> staging_;
+};
+
+}  // namespace tvz::gpu
