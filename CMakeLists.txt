@@ -58,10 +58,11 @@ add_subdirectory(formats)
 add_subdirectory(synth)
 add_subdirectory(preprocess)
 add_subdirectory(codec)
+add_subdirectory(render)
 
 # Everything tests, benchmarks and the cli may link.
 add_library(tvz_all INTERFACE)
-target_link_libraries(tvz_all INTERFACE tvz_core tvz_formats tvz_synth tvz_preprocess tvz_codec)
+target_link_libraries(tvz_all INTERFACE tvz_core tvz_formats tvz_synth tvz_preprocess tvz_codec tvz_render)
 if(EXISTS ${PROJECT_SOURCE_DIR}/gpu/CMakeLists.txt)
   add_subdirectory(gpu)
   target_link_libraries(tvz_all INTERFACE tvz_gpu)

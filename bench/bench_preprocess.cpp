@@ -1,6 +1,7 @@
 // Preprocessing throughput (issue 3): λ2 from a rectilinear vector field, trilinear resampling
 // to a uniform grid, quantization, in voxels per second on all cores, with the ratio to the seed
-// thesis's baseline (OpenDX: 20.75 s for one 512×121×128 step ≈ 0.38 M voxels/s).
+// thesis's baseline (OpenDX: 20.75 s for one 512×121×128 step ≈ 0.38 M voxels/s), and the
+// middle-eigenvalue solver alone (scalar against batched) on the benchmark flow's matrices.
 //
 //   bench_preprocess [google-benchmark flags]       the micro benchmarks
 //   bench_preprocess --series STEPS [X,Y,Z]         a whole synthetic series (default
@@ -15,6 +16,7 @@
 #include <cstdio>
 #include <cstring>
 #include <string>
+#include <vector>
 
 #include "core/parallel.hpp"
 #include "preprocess/preprocess.hpp"
@@ -96,6 +98,63 @@ void BM_Lambda2Rectilinear(benchmark::State& state) {
   report(state, f.grid.voxel_count());
 }
 BENCHMARK(BM_Lambda2Rectilinear)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The eigen solver alone on the matrices S² + Ω² of the fixture's flow (every 16th voxel, so
+// clustered and ordinary ones in the flow's proportion): scalar against batched, matrices/s.
+struct FlowMatrices {
+  std::vector<double> c[6];
+  FlowMatrices() {
+    auto& f = fixture();
+    const auto J = gradient(f.grid, f.velocity).value();
+    for (size_t n = 0; n < J.size() / 9; n += 16) {
+      const float* j = &J[9 * n];
+      double m[3][3];
+      for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b) {
+          double s = 0;
+          for (int k = 0; k < 3; ++k) s += j[3 * a + k] * j[3 * k + b] + j[3 * k + a] * j[3 * b + k];
+          m[a][b] = 0.5 * s;
+        }
+      const double e[6] = {m[0][0], m[1][1], m[2][2], m[0][1], m[0][2], m[1][2]};
+      for (int k = 0; k < 6; ++k) c[k].push_back(e[k]);
+    }
+  }
+  size_t size() const { return c[0].size(); }
+};
+
+FlowMatrices& flow_matrices() {
+  static FlowMatrices m;
+  return m;
+}
+
+void report_matrices(benchmark::State& state, size_t n) {
+  state.counters["matrices/s"] =
+      benchmark::Counter(static_cast<double>(n) * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+
+void BM_Sym3MiddleScalar(benchmark::State& state) {
+  auto& m = flow_matrices();
+  std::vector<double> out(m.size());
+  for (auto _ : state) {
+    for (size_t i = 0; i < m.size(); ++i)
+      out[i] = sym3_middle_eigenvalue(Sym3{m.c[0][i], m.c[1][i], m.c[2][i], m.c[3][i], m.c[4][i], m.c[5][i]});
+    benchmark::DoNotOptimize(out.data());
+  }
+  report_matrices(state, m.size());
+}
+BENCHMARK(BM_Sym3MiddleScalar)->Unit(benchmark::kMillisecond);
+
+void BM_Sym3MiddleBatched(benchmark::State& state) {
+  auto& m = flow_matrices();
+  std::vector<double> out(m.size());
+  const Sym3Arrays a{m.c[0].data(), m.c[1].data(), m.c[2].data(), m.c[3].data(), m.c[4].data(), m.c[5].data()};
+  for (auto _ : state) {
+    sym3_middle_eigenvalues(a, m.size(), out.data());
+    benchmark::DoNotOptimize(out.data());
+  }
+  report_matrices(state, m.size());
+}
+BENCHMARK(BM_Sym3MiddleBatched)->Unit(benchmark::kMillisecond);
 
 void BM_QRectilinear(benchmark::State& state) {
   auto& f = fixture();

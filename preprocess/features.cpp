@@ -67,13 +67,91 @@ Status gradient_feature(const Grid& g, const FieldData& in, const FeatureSpec& s
   return {};
 }
 
-double lambda2_of(const double J[3][3]) {
-  double M[3][3];
-  for (int a = 0; a < 3; ++a)
-    for (int b = a; b < 3; ++b)
-      M[a][b] = 0.5 * (J[a][0] * J[0][b] + J[a][1] * J[1][b] + J[a][2] * J[2][b] + J[0][a] * J[b][0] +
-                       J[1][a] * J[b][1] + J[2][a] * J[b][2]);
-  return sym3_middle_eigenvalue(Sym3{M[0][0], M[1][1], M[2][2], M[0][1], M[0][2], M[1][2]});
+// λ2 is latency-bound one voxel at a time, so a row is taken in runs: the gradient of each voxel
+// of the run, then S² + Ω² into six arrays, then the batched eigen solver over the run
+// (eigen3.cpp); every step is a simple loop over the run that the compiler vectorizes.
+Status lambda2_feature(const Grid& g, const FieldData& in, const FeatureSpec& spec, FieldData& out) {
+  auto st = make_stencils(g);
+  if (!st) return st.error();
+  const int64_t nx = g.dims[0], ny = g.dims[1], nz = g.dims[2];
+  FirstBad bad;
+  const float* v = in.values.data();
+  float* o = out.values.data();
+  constexpr int64_t kRun = 64;
+  auto run = [&](const detail::RowStencil<3>& row, int64_t r, int64_t i0, int64_t len) {
+    double d[9][kRun], m[6][kRun], ev[kRun];
+    // J over the run, one entry at a time, with the arithmetic of RowStencil::derivatives, so
+    // λ2 sees exactly the gradient that gradient() computes. Between the run's first and last
+    // voxel the x stencil is centred unless the row ends there (checked, not assumed): those
+    // samples are read without the index table (no gathers); the two ends through it.
+    bool centred = len > 2;
+    for (int64_t l = 1; l + 1 < len; ++l) {
+      const auto& ix = row.sx->index[i0 + l];
+      centred = centred && ix[0] == i0 + l - 1 && ix[1] == i0 + l && ix[2] == i0 + l + 1;
+    }
+    for (int c = 0; c < 3; ++c) {
+      double *dx = d[3 * c], *dy = d[3 * c + 1], *dz = d[3 * c + 2];
+      auto indexed = [&](int64_t l) {
+        const auto& ix = row.sx->index[i0 + l];
+        const auto& wx = row.sx->weight[i0 + l];
+        dx[l] = wx[0] * row.x_row[ix[0] * 3 + c] + wx[1] * row.x_row[ix[1] * 3 + c] + wx[2] * row.x_row[ix[2] * 3 + c];
+      };
+      if (centred) {
+        indexed(0);
+        const float* xc = row.x_row + i0 * 3 + c;
+        for (int64_t l = 1; l + 1 < len; ++l) {
+          const auto& wx = row.sx->weight[i0 + l];
+          dx[l] = wx[0] * xc[3 * l - 3] + wx[1] * xc[3 * l] + wx[2] * xc[3 * l + 3];
+        }
+        indexed(len - 1);
+      } else {
+        for (int64_t l = 0; l < len; ++l) indexed(l);
+      }
+      const float *y0 = row.y_rows[0] + i0 * 3 + c, *y1 = row.y_rows[1] + i0 * 3 + c, *y2 = row.y_rows[2] + i0 * 3 + c;
+      for (int64_t l = 0; l < len; ++l) dy[l] = row.wy[0] * y0[3 * l] + row.wy[1] * y1[3 * l] + row.wy[2] * y2[3 * l];
+      const float *z0 = row.z_rows[0] + i0 * 3 + c, *z1 = row.z_rows[1] + i0 * 3 + c, *z2 = row.z_rows[2] + i0 * 3 + c;
+      for (int64_t l = 0; l < len; ++l) dz[l] = row.wz[0] * z0[3 * l] + row.wz[1] * z1[3 * l] + row.wz[2] * z2[3 * l];
+    }
+    // (J² + Jᵀ²)/2 entry (a, b) = ½ Σ_c (J[a][c] J[c][b] + J[c][a] J[b][c]).
+    auto entry = [&d](int a, int b, int64_t l) {
+      auto J = [&d, l](int x, int y) { return d[3 * x + y][l]; };
+      return 0.5 * (J(a, 0) * J(0, b) + J(a, 1) * J(1, b) + J(a, 2) * J(2, b) + J(0, a) * J(b, 0) +
+                    J(1, a) * J(b, 1) + J(2, a) * J(b, 2));
+    };
+    for (int64_t l = 0; l < len; ++l) {
+      m[0][l] = entry(0, 0, l);
+      m[1][l] = entry(1, 1, l);
+      m[2][l] = entry(2, 2, l);
+      m[3][l] = entry(0, 1, l);
+      m[4][l] = entry(0, 2, l);
+      m[5][l] = entry(1, 2, l);
+    }
+    sym3_middle_eigenvalues(Sym3Arrays{m[0], m[1], m[2], m[3], m[4], m[5]}, static_cast<size_t>(len), ev);
+    float* orow = o + r * nx;
+    for (int64_t l = 0; l < len; ++l) {
+      const float x = static_cast<float>(ev[l]);
+      orow[i0 + l] = x;
+      if (!std::isfinite(x)) bad.note(r * nx + i0 + l);
+    }
+  };
+  // Rows go out in blocks of ≈ 16 K voxels from a shared counter, not in equal shares fixed up
+  // front: on a shared machine one core is often slower, and the others then take over its
+  // rows. Every voxel depends on the input only, so the result does not depend on who computes it.
+  const int64_t rows = ny * nz, block = std::max<int64_t>(1, (int64_t{1} << 14) / nx);
+  std::atomic<int64_t> next{0};
+  const int64_t workers = std::min<int64_t>(thread_count(), (rows + block - 1) / block);
+  parallel_for(workers, 1, [&](int64_t, int64_t) {
+    for (int64_t r0; (r0 = next.fetch_add(block, std::memory_order_relaxed)) < rows;) {
+      for (int64_t r = r0; r < std::min(rows, r0 + block); ++r) {
+        const detail::RowStencil<3> row(*st, g, v, r % ny, r / ny);
+        for (int64_t i0 = 0; i0 < nx; i0 += kRun) run(row, r, i0, std::min(kRun, nx - i0));
+      }
+    }
+  });
+  if (bad.any())
+    return Error{ErrorCode::not_finite, "feature " + spec.name + ": value at voxel " + voxel_name(g, bad.get()) +
+                                            " is not finite in float (input too large)"};
+  return {};
 }
 
 double q_of(const double J[3][3]) {
@@ -236,7 +314,7 @@ Result<FieldData> compute_feature(const Grid& grid, const FieldData& input, cons
   out.values.resize(n);
   Status s;
   switch (spec.kind) {
-    case FeatureKind::lambda2: s = gradient_feature(grid, input, spec, out, lambda2_of); break;
+    case FeatureKind::lambda2: s = lambda2_feature(grid, input, spec, out); break;
     case FeatureKind::q: s = gradient_feature(grid, input, spec, out, q_of); break;
     case FeatureKind::vorticity: s = gradient_feature(grid, input, spec, out, vorticity_of); break;
     case FeatureKind::speed:

@@ -4,7 +4,7 @@
 // grid, quantized to 12 or 16 bits with the mapping (lo, hi, bits) kept beside the data.
 //
 //   gradient.cpp   second-order finite differences on non-uniform rectilinear grids
-//   eigen3.cpp     symmetric 3×3 eigenvalues (scaled trigonometric solver)
+//   eigen3.cpp     symmetric 3×3 eigenvalues (scaled trigonometric solver; batched, vectorized λ2)
 //   features.cpp   feature registry and fused gradient+feature kernels (λ2, Q, |ω|, |u|, u')
 //   nan_policy.cpp NaN/Inf in the input: reject naming step/field/voxel, or replace
 //   resample.cpp   trilinear rectilinear → uniform resampling (thesis algorithm 4.1)
@@ -49,6 +49,20 @@ std::array<double, 3> sym3_eigenvalues(const Sym3& m);
 
 // The middle eigenvalue only (λ2's eigenvalue), by the same method, one cosine instead of three.
 double sym3_middle_eigenvalue(const Sym3& m);
+
+// n symmetric 3×3 matrices as six arrays of entries (structure of arrays, so that the batched
+// solver below runs several matrices per instruction).
+struct Sym3Arrays {
+  const double *xx, *yy, *zz, *xy, *xz, *yz;
+};
+
+// Middle eigenvalues of the n matrices of `m` into out[0 .. n), for λ2 over a volume. Same
+// contract and error bound as sym3_middle_eigenvalue for every matrix (any finite magnitude,
+// zero gives 0, a non-finite entry gives NaN); the result of each matrix depends on that matrix
+// only, not on n or its neighbours, so it is deterministic. The common case (moderate scale,
+// distinct eigenvalues) takes the middle root of the characteristic cubic by Newton's method,
+// branch-free; the rest is redone by sym3_middle_eigenvalue. `out` must not alias the inputs.
+void sym3_middle_eigenvalues(const Sym3Arrays& m, size_t n, double* out);
 
 // ---------------------------------------------------------------------------------------------
 // Finite differences (gradient.cpp)

@@ -1,0 +1,133 @@
+#include "render/lod.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <queue>
+
+#include "render/color.hpp"
+
+namespace tvz::render {
+
+namespace {
+Luv premultiplied_luv(const std::array<float, 4>& c) {
+  return linear_srgb_to_luv(c[0] * c[3], c[1] * c[3], c[2] * c[3]);
+}
+int levels_of(int block_size) {
+  int n = 1;
+  for (int b = block_size; b > 1; b >>= 1) ++n;
+  return n;
+}
+}  // namespace
+
+BlockSignificance block_significance(const formats::BlockStats& s, const TransferFunction& tf, double lo, double hi, int bits,
+                                     int block_size, double homogeneous_delta_e) {
+  BlockSignificance out;
+  if (s.segments == 0) return out;  // an empty block
+  const double max_code = static_cast<double>((1u << bits) - 1u);
+  auto physical = [&](double code) { return hi > lo ? lo + (hi - lo) * code / max_code : lo; };
+  const auto avg = tf(physical(s.mean));
+  const Luv avg_luv = premultiplied_luv(avg);
+  const double voxels = static_cast<double>(block_size) * block_size * block_size;
+  double sum = 0, max_de = 0;
+  bool visible = false;
+  for (int bin = s.min >> 8; bin <= (s.max >> 8); ++bin) {
+    const double f = [&] {
+      int first = s.min >> 8;
+      for (int i = 0; i < s.segments; ++i) {
+        if (bin >= first && bin <= s.segment_last_bin[i]) return s.segment_fraction[i] / 65535.0;
+        first = s.segment_last_bin[i] + 1;
+      }
+      return 0.0;
+    }();
+    if (f <= 0) continue;
+    // The bin's representative value: its centre, kept inside the block's [min, max].
+    const double code = std::clamp(bin * 256.0 + 127.5, static_cast<double>(s.min), static_cast<double>(s.max));
+    const auto c = tf(physical(code));
+    if (c[3] > 0) visible = true;
+    const double de = delta_e76(premultiplied_luv(c), avg_luv);
+    max_de = std::max(max_de, de);
+    sum += de * de * f * voxels;
+  }
+  if (!visible) return out;
+  out.significance = std::sqrt(sum / block_size);
+  out.category = max_de <= homogeneous_delta_e ? BlockCategory::homogeneous : BlockCategory::varying;
+  return out;
+}
+
+LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count, int block_size, const LodOptions& opt) {
+  const int levels = levels_of(block_size);
+  LodSelection sel;
+  sel.level.assign(static_cast<size_t>(block_count), 0);
+  sel.category.assign(static_cast<size_t>(block_count), BlockCategory::invisible);
+  sel.significance.assign(static_cast<size_t>(block_count), 0.0);
+  sel.field_needed.assign(fields.size(), false);
+  for (size_t f = 0; f < fields.size(); ++f)
+    sel.field_needed[f] = fields[f].tf && !fields[f].tf->transparent_on(std::min(fields[f].lo, fields[f].hi), std::max(fields[f].lo, fields[f].hi));
+  // A field that is visible in a block must be loaded for it; its bytes count for the block.
+  std::vector<std::vector<bool>> loads(fields.size(), std::vector<bool>(static_cast<size_t>(block_count), false));
+  for (int64_t b = 0; b < block_count; ++b) {
+    for (size_t f = 0; f < fields.size(); ++f) {
+      if (!sel.field_needed[f]) continue;
+      const auto s = block_significance(fields[f].stats[b], *fields[f].tf, fields[f].lo, fields[f].hi, fields[f].bits, block_size,
+                                        opt.homogeneous_delta_e);
+      if (s.category == BlockCategory::invisible) continue;
+      loads[f][static_cast<size_t>(b)] = true;
+      sel.category[static_cast<size_t>(b)] = std::max(sel.category[static_cast<size_t>(b)], s.category);
+      sel.significance[static_cast<size_t>(b)] = std::max(sel.significance[static_cast<size_t>(b)], s.significance);
+    }
+  }
+  auto cost = [&](int64_t b, int li) {
+    uint64_t c = 0;
+    for (size_t f = 0; f < fields.size(); ++f)
+      if (loads[f][static_cast<size_t>(b)]) c += fields[f].level_bytes[static_cast<size_t>(b) * static_cast<size_t>(levels) + static_cast<size_t>(li)];
+    return c;
+  };
+  std::vector<int> li(static_cast<size_t>(block_count), -1);
+  for (int64_t b = 0; b < block_count; ++b) {
+    if (sel.category[static_cast<size_t>(b)] == BlockCategory::invisible) continue;
+    li[static_cast<size_t>(b)] = 0;
+    sel.base_bytes += cost(b, 0);
+  }
+  sel.bytes = sel.base_bytes;
+  // Greedy refinement; the significance is spread evenly over the level steps (thesis §3.4).
+  struct Entry {
+    double priority;
+    int64_t block;
+    bool operator<(const Entry& o) const { return priority != o.priority ? priority < o.priority : block > o.block; }
+  };
+  std::priority_queue<Entry> queue;
+  const double steps = std::max(1, levels - 1);
+  for (int64_t b = 0; b < block_count; ++b)
+    if (sel.category[static_cast<size_t>(b)] == BlockCategory::varying && levels > 1)
+      queue.push({sel.significance[static_cast<size_t>(b)] / steps, b});
+  while (!queue.empty()) {
+    const Entry e = queue.top();
+    queue.pop();
+    int& l = li[static_cast<size_t>(e.block)];
+    const uint64_t extra = cost(e.block, l + 1) - cost(e.block, l);
+    // The refinements are taken strictly in priority order and the first one that does not fit
+    // ends the selection (the seed's "until the memory budget is used"): the selection is then a
+    // prefix of one fixed sequence, so more budget never lowers any block's level.
+    if (opt.budget_bytes < sel.bytes || extra > opt.budget_bytes - sel.bytes) break;
+    sel.bytes += extra;
+    ++l;
+    if (l + 1 < levels) queue.push(e);
+  }
+  for (int64_t b = 0; b < block_count; ++b) {
+    const int l = li[static_cast<size_t>(b)];
+    sel.level[static_cast<size_t>(b)] = l < 0 ? 0 : 1 << l;
+    ++sel.blocks_per_level[static_cast<size_t>(l + 1)];
+  }
+  return sel;
+}
+
+std::vector<int64_t> changed_blocks(const LodSelection& before, const LodSelection& after) {
+  std::vector<int64_t> out;
+  const size_t n = std::min(before.level.size(), after.level.size());
+  for (size_t b = 0; b < n; ++b)
+    if (before.level[b] != after.level[b]) out.push_back(static_cast<int64_t>(b));
+  for (size_t b = n; b < std::max(before.level.size(), after.level.size()); ++b) out.push_back(static_cast<int64_t>(b));
+  return out;
+}
+
+}  // namespace tvz::render

@@ -1,0 +1,64 @@
+#pragma once
+// Transfer-function-based level-of-detail selection (seed thesis §3.4, §4.5.2; Ljung et al.
+// 2004). Per block and field the simplified histogram is pushed through the field's transfer
+// function into CIELUV; a block is
+//   invisible    (opacity 0 for every value it holds)       -> not loaded at all,
+//   homogeneous  (every value within `homogeneous_delta_e` of the mean's colour) -> level 1,
+//   varying      -> level 1, then refined by a priority queue on its significance
+//                   S = ( 1/B · Σ_i ΔE(T*(x_i), T*(x_avg))² · H(i) )^½   (eq. 3.3)
+// until the byte budget is spent. The significances of the fields combine with max (fig. 4.3).
+// Colours are compared premultiplied by opacity (over black), so nearly transparent
+// differences count little. Only statistics are read: no payload is touched.
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "formats/archive.hpp"
+#include "render/transfer_function.hpp"
+
+namespace tvz::render {
+
+struct LodField {
+  const TransferFunction* tf = nullptr;  // null: the field is not part of the scene
+  double lo = 0, hi = 1;                 // quantization mapping: code 0 -> lo, max code -> hi
+  int bits = 16;
+  const formats::BlockStats* stats = nullptr;  // one per block
+  // Bytes a reader fetches for block b at level index l (level 2^l): level_bytes[b * levels + l].
+  const uint64_t* level_bytes = nullptr;
+};
+
+enum class BlockCategory : uint8_t { invisible = 0, homogeneous = 1, varying = 2 };
+
+struct LodOptions {
+  uint64_t budget_bytes = UINT64_MAX;  // bytes of all loaded block prefixes, all fields
+  double homogeneous_delta_e = 1.0;    // ΔE*uv below which a block counts as one colour (≈ one JND)
+};
+
+struct LodSelection {
+  std::vector<int> level;               // per block: 0 (not loaded) or 1, 2, 4, ..., B
+  std::vector<BlockCategory> category;
+  std::vector<double> significance;     // combined over fields (max)
+  std::vector<bool> field_needed;       // false: the field's TF is transparent on its whole range
+  uint64_t bytes = 0;                   // what the selection loads
+  uint64_t base_bytes = 0;              // level 1 of every visible block (always loaded)
+  std::array<int64_t, formats::kArchiveMaxLevels + 1> blocks_per_level{};  // [0]: not loaded, [1 + l]: level 2^l
+};
+
+// Significance and category of one block of one field (exposed for tests).
+struct BlockSignificance {
+  BlockCategory category = BlockCategory::invisible;
+  double significance = 0;
+};
+BlockSignificance block_significance(const formats::BlockStats& s, const TransferFunction& tf, double lo, double hi,
+                                     int bits, int block_size, double homogeneous_delta_e);
+
+// Chooses a level per block. Deterministic: ties in significance go to the lower block number.
+// Level 1 of every visible block is always loaded (bytes may then exceed a budget below
+// base_bytes); refinements are taken in priority order until the first that does not fit, so
+// a larger budget never lowers a level.
+LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count, int block_size, const LodOptions& options);
+
+// Blocks whose level differs between two selections (what a TF change must upload or drop).
+std::vector<int64_t> changed_blocks(const LodSelection& before, const LodSelection& after);
+
+}  // namespace tvz::render

@@ -1,0 +1,203 @@
+// Colour science, transfer functions and TF-based LOD selection (stability catalogue: CIELUV at
+// black and out of gamut; histogram-driven significance; budget; determinism; max over fields).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "preprocess/blocks.hpp"
+#include "render/color.hpp"
+#include "render/lod.hpp"
+#include "render/transfer_function.hpp"
+
+using namespace tvz;
+using namespace tvz::render;
+
+namespace {
+std::string tmp(const std::string& n) {
+  return (std::filesystem::temp_directory_path() / ("tvz_test_render_" + std::to_string(::getpid()) + n)).string();
+}
+formats::BlockStats stats_of(const std::vector<uint16_t>& block, int B) {
+  return preprocess::block_stats(block.data(), B, {B, B, B});
+}
+}  // namespace
+
+TEST(Color, CieluvOfWhiteBlackAndPrimaries) {
+  const auto white = linear_srgb_to_luv(1, 1, 1);
+  EXPECT_NEAR(white[0], 100.0, 1e-3);
+  EXPECT_NEAR(white[1], 0.0, 1e-2);
+  EXPECT_NEAR(white[2], 0.0, 1e-2);
+  const auto black = linear_srgb_to_luv(0, 0, 0);  // u', v' undefined: must come out as 0, not NaN
+  EXPECT_EQ(black, (Luv{0, 0, 0}));
+  EXPECT_NEAR(delta_e76(white, black), 100.0, 1e-3);
+  const auto red = linear_srgb_to_luv(1, 0, 0);  // published L*u*v* of sRGB red: (53.24, 175.01, 37.76)
+  EXPECT_NEAR(red[0], 53.24, 0.05);
+  EXPECT_NEAR(red[1], 175.0, 0.3);
+  EXPECT_NEAR(red[2], 37.76, 0.3);
+  // Out-of-gamut and tiny colours stay finite.
+  for (auto c : {Luv{2, -0.5, 3}, Luv{-1, -1, -1}, Luv{1e-30, 0, 0}, Luv{0, 1e-300, 0}}) {
+    const auto l = linear_srgb_to_luv(c[0], c[1], c[2]);
+    for (double v : l) EXPECT_TRUE(std::isfinite(v)) << c[0] << " " << c[1] << " " << c[2];
+    EXPECT_GE(l[0], 0.0);
+  }
+}
+
+TEST(TransferFunction, InterpolatesClampsAndDetectsTransparency) {
+  auto tf = TransferFunction::make({{0, {0, 0, 0, 0}}, {1, {1, 0.5f, 0, 1}}, {1, {0, 0, 1, 0}}, {2, {0, 0, 1, 0}}});
+  ASSERT_TRUE(tf.ok());
+  EXPECT_FLOAT_EQ((*tf)(0.5)[0], 0.5f);
+  EXPECT_FLOAT_EQ((*tf)(-5)[3], 0.0f);
+  EXPECT_FLOAT_EQ((*tf)(1.5)[2], 1.0f);
+  EXPECT_TRUE(tf->transparent_on(1.2, 2.5));
+  EXPECT_FALSE(tf->transparent_on(-1, 0.5));
+  EXPECT_EQ(TransferFunction::make({}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(TransferFunction::make({{1, {0, 0, 0, 0}}, {0, {0, 0, 0, 0}}}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(TransferFunction::make({{0, {2, 0, 0, 0}}}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(preset("rainbow", 0, 1).code(), ErrorCode::bad_argument);
+  auto vortex = preset("vortex", -2, 1);
+  ASSERT_TRUE(vortex.ok());
+  EXPECT_GT((*vortex)(-1.5)[3], 0.5f) << "strong vortex cores are opaque";
+  EXPECT_EQ((*vortex)(0.5)[3], 0.0f) << "lambda2 > 0 is transparent";
+  EXPECT_GT((*vortex)(-1.5)[1], (*vortex)(-1.5)[0]) << "and green";
+}
+
+TEST(TransferFunction, JsonRoundTripAndParaViewImport) {
+  auto tf = preset("disturbance", -0.2, 0.1);
+  ASSERT_TRUE(tf.ok());
+  const auto path = tmp("tf.json");
+  ASSERT_TRUE(save_transfer_function(path, *tf).ok());
+  auto back = load_transfer_function(path);
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  ASSERT_EQ(back->points().size(), tf->points().size());
+  for (double v : {-0.2, -0.05, 0.0, 0.07, 0.3}) EXPECT_EQ((*back)(v), (*tf)(v));
+  // ParaView's "Export color map" JSON: sRGB colours, optional opacity points.
+  const auto pv = tmp("pv.json");
+  std::ofstream(pv) << R"([{"ColorSpace": "Diverging", "Name": "Cool to Warm", "RGBPoints": [-1, 0.23, 0.299, 0.754, 0, 0.865, 0.865, 0.865, 1, 0.706, 0.016, 0.15],
+                          "Points": [-1, 1, 0.5, 0, 1, 0, 0.5, 0]}])";
+  auto p = load_transfer_function(pv);
+  ASSERT_TRUE(p.ok()) << p.error().message;
+  EXPECT_NEAR((*p)(-1)[3], 1.0, 1e-6);
+  EXPECT_NEAR((*p)(1)[3], 0.0, 1e-6);
+  EXPECT_NEAR((*p)(0)[3], 0.5, 1e-6);
+  EXPECT_NEAR((*p)(0)[0], std::pow((0.865 + 0.055) / 1.055, 2.4), 1e-4) << "sRGB decoded to linear";
+  // Bad files are rejected with clear errors.
+  const auto bad = tmp("bad.json");
+  for (const char* text : {"{", R"({"points": [{"value": 0}]})", R"({"RGBPoints": [0, 1, 1]})", R"({"points": [{"value": 1, "rgba": [0,0,0,0]}, {"value": 0, "rgba": [0,0,0,0]}]})", "[1]"}) {
+    std::ofstream(bad) << text;
+    auto r = load_transfer_function(bad);
+    EXPECT_FALSE(r.ok()) << text;
+    if (!r.ok()) {
+      EXPECT_NE(r.error().message.find("bad.json"), std::string::npos) << r.error().message;
+    }
+  }
+  EXPECT_EQ(load_transfer_function(tmp("missing.json")).code(), ErrorCode::io);
+}
+
+TEST(Lod, CategoriesFromTheSimplifiedHistogram) {
+  const int B = 8;
+  auto tf = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.5, {0, 0, 0, 0}}, {1, {1, 1, 1, 1}}});  // visible above 0.5
+  ASSERT_TRUE(tf.ok());
+  std::vector<uint16_t> low(512, 1000), high(512, 60000), ramp(512);
+  for (size_t i = 0; i < ramp.size(); ++i) ramp[i] = static_cast<uint16_t>(30000 + 60 * i);
+  EXPECT_EQ(block_significance(stats_of(low, B), *tf, 0, 1, 16, B, 1.0).category, BlockCategory::invisible);
+  const auto h = block_significance(stats_of(high, B), *tf, 0, 1, 16, B, 1.0);
+  EXPECT_EQ(h.category, BlockCategory::homogeneous);
+  EXPECT_NEAR(h.significance, 0.0, 1e-9);
+  const auto r = block_significance(stats_of(ramp, B), *tf, 0, 1, 16, B, 1.0);
+  EXPECT_EQ(r.category, BlockCategory::varying);
+  EXPECT_GT(r.significance, 1.0);
+  formats::BlockStats empty;
+  EXPECT_EQ(block_significance(empty, *tf, 0, 1, 16, B, 1.0).category, BlockCategory::invisible);
+}
+
+namespace {
+// A 4-block scene: block 0 invisible, 1 homogeneous, 2 and 3 varying (3 more than 2).
+struct Scene {
+  const int B = 8;
+  std::vector<formats::BlockStats> stats;
+  std::vector<uint64_t> level_bytes;  // 4 levels per block: 10, 30, 100, 400 bytes
+  Scene() {
+    std::vector<uint16_t> b0(512, 100), b1(512, 65000), b2(512), b3(512);
+    for (size_t i = 0; i < 512; ++i) {
+      b2[i] = static_cast<uint16_t>(40000 + 10 * (i % 64));
+      b3[i] = static_cast<uint16_t>(33000 + 60 * i);
+    }
+    for (auto* b : {&b0, &b1, &b2, &b3}) stats.push_back(preprocess::block_stats(b->data(), B, {B, B, B}));
+    for (int b = 0; b < 4; ++b) level_bytes.insert(level_bytes.end(), {10, 30, 100, 400});
+  }
+};
+}  // namespace
+
+TEST(Lod, BudgetIsRespectedRefinesTheMostSignificantFirstAndIsDeterministic) {
+  Scene s;
+  auto tf = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.5, {0, 0, 0, 0}}, {1, {1, 0.5f, 0.2f, 1}}});
+  ASSERT_TRUE(tf.ok());
+  std::vector<LodField> fields{{&*tf, 0, 1, 16, s.stats.data(), s.level_bytes.data()}};
+  LodOptions unlimited;
+  auto full = select_lod(fields, 4, s.B, unlimited);
+  EXPECT_EQ(full.level, (std::vector<int>{0, 1, 8, 8}));
+  EXPECT_EQ(full.bytes, 10u + 400u + 400u);
+  EXPECT_EQ(full.base_bytes, 30u);
+  LodOptions tight;
+  tight.budget_bytes = 30 + 390;  // room to take one varying block to the top
+  auto part = select_lod(fields, 4, s.B, tight);
+  EXPECT_LE(part.bytes, tight.budget_bytes);
+  EXPECT_EQ(part.level[3], 8) << "the most significant block is refined first";
+  EXPECT_LT(part.level[2], 8);
+  EXPECT_EQ(part.blocks_per_level[0], 1);
+  auto again = select_lod(fields, 4, s.B, tight);
+  EXPECT_EQ(again.level, part.level);
+  // More budget never lowers a level.
+  for (uint64_t budget = 0; budget < 1000; budget += 37) {
+    LodOptions a, b;
+    a.budget_bytes = budget;
+    b.budget_bytes = budget + 37;
+    auto la = select_lod(fields, 4, s.B, a), lb = select_lod(fields, 4, s.B, b);
+    for (int k = 0; k < 4; ++k) EXPECT_LE(la.level[static_cast<size_t>(k)], lb.level[static_cast<size_t>(k)]) << budget;
+    EXPECT_LE(la.bytes, std::max(budget, la.base_bytes));
+  }
+}
+
+TEST(Lod, TransparentFieldCostsNothingAndFieldsCombineWithMax) {
+  Scene s;
+  auto visible = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.5, {0, 0, 0, 0}}, {1, {1, 1, 1, 1}}});
+  auto hidden = preset("transparent", 0, 1);
+  ASSERT_TRUE(visible.ok() && hidden.ok());
+  std::vector<LodField> one{{&*visible, 0, 1, 16, s.stats.data(), s.level_bytes.data()}};
+  std::vector<LodField> two = one;
+  two.push_back({&*hidden, 0, 1, 16, s.stats.data(), s.level_bytes.data()});
+  auto a = select_lod(one, 4, s.B, {});
+  auto b = select_lod(two, 4, s.B, {});
+  EXPECT_EQ(a.level, b.level);
+  EXPECT_EQ(a.bytes, b.bytes) << "a fully transparent field adds zero bytes";
+  EXPECT_FALSE(b.field_needed[1]);
+  // Max over fields: a second field that makes block 0 visible lifts it from "not loaded".
+  std::vector<formats::BlockStats> other = s.stats;
+  std::vector<uint16_t> ramp(512);
+  for (size_t i = 0; i < 512; ++i) ramp[i] = static_cast<uint16_t>(33000 + 60 * i);
+  other[0] = preprocess::block_stats(ramp.data(), s.B, {s.B, s.B, s.B});
+  std::vector<LodField> mixed = one;
+  mixed.push_back({&*visible, 0, 1, 16, other.data(), s.level_bytes.data()});
+  auto c = select_lod(mixed, 4, s.B, {});
+  EXPECT_EQ(c.level[0], 8);
+  EXPECT_EQ(c.category[0], BlockCategory::varying);
+  EXPECT_GE(c.significance[3], a.significance[3]);
+}
+
+TEST(Lod, ChangingTheTransferFunctionReselectsOnlyTheDifference) {
+  Scene s;
+  auto tf1 = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.5, {0, 0, 0, 0}}, {1, {1, 1, 1, 1}}});
+  auto tf2 = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.59, {0, 0, 0, 0}}, {0.6, {1, 1, 1, 1}}, {1, {1, 1, 1, 1}}});
+  ASSERT_TRUE(tf1.ok() && tf2.ok());
+  std::vector<LodField> f1{{&*tf1, 0, 1, 16, s.stats.data(), s.level_bytes.data()}};
+  std::vector<LodField> f2{{&*tf2, 0, 1, 16, s.stats.data(), s.level_bytes.data()}};
+  auto a = select_lod(f1, 4, s.B, {}), b = select_lod(f2, 4, s.B, {});
+  const auto diff = changed_blocks(a, b);
+  for (int64_t k = 0; k < 4; ++k) {
+    const bool changed = std::find(diff.begin(), diff.end(), k) != diff.end();
+    EXPECT_EQ(changed, a.level[static_cast<size_t>(k)] != b.level[static_cast<size_t>(k)]) << k;
+  }
+  EXPECT_TRUE(changed_blocks(a, a).empty());
+}
