@@ -7,7 +7,9 @@
 # Environment: TVZ_FUZZ_SECONDS (default 20) per fuzz target; TVZ_SKIP_SANITIZE=1, TVZ_SKIP_FUZZ=1.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/setup.sh
+# The outside tools (VTK's Python module, teem) let the tests check that real VTK and teem
+# read what tvz writes; without them those tests would only skip.
+scripts/setup.sh --with-fixture-tools
 jobs=$(nproc)
 step() { printf '\n==== %s ====\n' "$*"; }
 
@@ -15,7 +17,8 @@ step "release build"
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DTVZ_WERROR=ON >/dev/null
 cmake --build build -j "$jobs"
 step "release tests (all labels)"
-ctest --test-dir build --output-on-failure -j "$jobs"
+# TVZ_REQUIRE_GL=1: a GL test that cannot get a context fails instead of skipping.
+TVZ_REQUIRE_GL=1 ctest --test-dir build --output-on-failure -j "$jobs"
 
 if [[ "${TVZ_SKIP_SANITIZE:-0}" != 1 ]]; then
   step "ASan + UBSan build, unit tests"
