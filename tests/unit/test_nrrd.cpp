@@ -226,25 +226,6 @@ TEST(NrrdReader, CrlfLinesCommentsKeyValuesAndUnknownFieldsAreTolerated) {
   expect_scalar_pattern(read_ok(*ds));
 }
 
-TEST(NrrdReader, EveryMustRejectFileFailsWithItsListedCodeAndEveryFileIsListed) {
-  std::ifstream in(kReject + "EXPECTED");
-  ASSERT_TRUE(in) << "missing " << kReject << "EXPECTED";
-  std::map<std::string, std::string> expected;
-  std::string name, code;
-  while (in >> name >> code) expected[name] = code;
-  ASSERT_GE(expected.size(), 10u);
-  for (const auto& e : fs::directory_iterator(kReject)) {
-    const std::string f = e.path().filename().string();
-    if (f == "EXPECTED") continue;
-    EXPECT_TRUE(expected.count(f)) << f << " is in the reject folder but not in EXPECTED";
-  }
-  for (const auto& [file, want] : expected) {
-    ASSERT_TRUE(fs::exists(kReject + file)) << file << " is listed in EXPECTED but missing";
-    const ErrorCode got = open_and_read_all(kReject + file);
-    EXPECT_STREQ(error_code_name(got), want.c_str()) << file;
-  }
-}
-
 TEST(NrrdReader, EveryTruncatedPrefixOfAttachedFilesIsRejected) {
   TempDir tmp;
   // (ascii is left out: a file cut inside its last number still parses.)

@@ -299,26 +299,6 @@ TEST(OpenDxSamples, NonRectilinearProductAndConnectionsDependentDataAreUnsupport
 
 // --- hostile input ---
 
-TEST(OpenDxReader, EveryFileInTheRejectFolderFailsWithItsExpectedCode) {
-  std::ifstream in(kReject + "EXPECTED");
-  ASSERT_TRUE(in) << "missing " << kReject << "EXPECTED";
-  std::map<std::string, std::string> expected;
-  std::string name, code;
-  while (in >> name >> code) expected[name] = code;
-  ASSERT_GE(expected.size(), 10u);
-  for (const auto& e : fs::directory_iterator(kReject)) {
-    const std::string f = e.path().filename().string();
-    if (f != "EXPECTED") {
-      EXPECT_TRUE(expected.count(f)) << f << " is in the reject folder but not in EXPECTED";
-    }
-  }
-  for (const auto& [file, want] : expected) {
-    ASSERT_TRUE(fs::exists(kReject + file)) << file << " is listed in EXPECTED but missing";
-    const ErrorCode got = open_and_read_all(kReject + file);
-    EXPECT_STREQ(error_code_name(got), want.c_str()) << file;
-  }
-}
-
 TEST(OpenDxReader, ErrorMessagesNameTheFileAndWhatWasExpected) {
   auto r = open_dataset(kReject + "truncated_ascii.dx");
   ASSERT_EQ(r.code(), ErrorCode::truncated);

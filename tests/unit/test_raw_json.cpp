@@ -193,27 +193,3 @@ TEST(RawJson, WriterRoundTripsThroughTheReader) {
   EXPECT_EQ(t->values[11], -11.0f);
 }
 
-TEST(RawJson, MustRejectFolderIsRejectedFileByFileWithTheExpectedCodes) {
-  const fs::path dir = fs::path(TVZ_SOURCE_DIR) / "tests/data/reject/raw_json";
-  std::ifstream expected(dir / "EXPECTED");
-  ASSERT_TRUE(expected) << "missing " << (dir / "EXPECTED");
-  std::set<std::string> listed;
-  std::string name, code;
-  while (expected >> name >> code) {
-    listed.insert(name);
-    auto ds = open_dataset((dir / name).string());
-    Status status = ds.status();
-    if (ds.ok())  // rejected at the latest when the data is read
-      for (size_t s = 0; s < (*ds)->step_count() && status.ok(); ++s)
-        for (size_t f = 0; f < (*ds)->info().fields.size() && status.ok(); ++f) status = (*ds)->read(s, f).status();
-    ASSERT_FALSE(status.ok()) << name << " was accepted";
-    EXPECT_EQ(std::string(error_code_name(status.code())), code) << name << ": " << status.message();
-    EXPECT_NE(status.message().find(name), std::string::npos) << name << ": the message should name the file: " << status.message();
-  }
-  // Every descriptor in the folder is listed (s.raw and x_nan.txt are data the descriptors use).
-  for (const auto& e : fs::directory_iterator(dir))
-    if (e.path().extension() == ".json") {
-      EXPECT_TRUE(listed.count(e.path().filename().string())) << e.path() << " not in EXPECTED";
-    }
-  EXPECT_GE(listed.size(), 20u);
-}

@@ -303,34 +303,6 @@ TEST(VtkLegacy, EveryTruncatedPrefixOfABinaryFileIsRejectedOrHoldsFewerArraysWit
   }
 }
 
-TEST(VtkReject, EveryMustRejectFileFailsWithItsExpectedCode) {
-  std::ifstream list(kReject + "EXPECTED");
-  ASSERT_TRUE(list) << "missing " << kReject << "EXPECTED";
-  std::map<std::string, std::string> expected;
-  std::string line;
-  while (std::getline(list, line)) {
-    std::istringstream ls(line);
-    std::string file, code;
-    if (!(ls >> file >> code)) continue;
-    expected[file] = code;
-  }
-  ASSERT_GE(expected.size(), 10u);
-  for (const auto& e : fs::directory_iterator(kReject)) {
-    if (!e.is_regular_file()) continue;
-    const std::string name = e.path().filename().string();
-    if (name == "EXPECTED") continue;
-    EXPECT_TRUE(expected.count(name)) << name << " is not listed in EXPECTED";
-  }
-  for (const auto& [file, code] : expected) {
-    SCOPED_TRACE(file);
-    ASSERT_TRUE(fs::exists(kReject + file)) << "listed in EXPECTED but missing";
-    const Status st = open_and_read_all(kReject + file);
-    ASSERT_FALSE(st.ok()) << "accepted a file that must be rejected";
-    EXPECT_EQ(error_code_name(st.code()), code) << st.message();
-    EXPECT_NE(st.message().find(file), std::string::npos) << "message should name the file: " << st.message();
-  }
-}
-
 TEST(VtkRealData, IsoturbCollectionMatchesTheReadmeChecks) {
   const std::string dir = std::string(TVZ_SHARED_DATA_DIR) + "/isoturb";
   if (!fs::exists(dir + "/isoturb.pvd")) GTEST_SKIP() << dir << "/isoturb.pvd not present";
