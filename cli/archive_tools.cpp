@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <mutex>
+#include <string>
 
 #include "cli/common.hpp"
 #include "codec/decoder.hpp"
@@ -40,6 +41,15 @@ ArchiveInfo read_archive_info(const formats::ArchiveReader& r, const std::string
   }
   if (info.grid.dims != r.layout().dims || static_cast<int>(info.fields.size()) != r.layout().fields)
     throw InputError(path + ": archive metadata disagrees with the header (dims or field count)");
+  if (auto s = formats::validate_grid(info.grid, path + ": metadata grid", 1); !s.ok()) throw_error(s.error());
+  if (info.times.empty()) throw InputError(path + ": archive metadata lists no time values");
+  for (const auto& n : r.nodes())
+    if (n.last_step >= info.times.size())
+      throw InputError(path + ": a time node covers step " + std::to_string(n.last_step) + " but the metadata lists " +
+                       std::to_string(info.times.size()) + " time values");
+  for (const auto& f : info.fields)
+    if (!preprocess::Quantizer::make(f.lo, f.hi, f.bits).ok() || !std::isfinite(f.error_bound))
+      throw InputError(path + ": field " + f.name + " has an invalid quantization mapping in the metadata");
   return info;
 }
 

@@ -175,6 +175,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     writer = unwrap(formats::ArchiveWriter::create(o.output, layout, meta_text));
   }
   const size_t skip = writer->node_count();
+  popt.first_step = skip;  // ranges came from the whole series above; the rest starts after the done steps
 
   const int B = o.block_size;
   const int64_t nblocks = layout.block_count();
@@ -193,8 +194,8 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   const long crash_after = crash_env ? std::atol(crash_env) : 0;
   Progress progress("convert", static_cast<double>(in.steps), "steps", g.quiet);
   std::mutex mutex;
+  size_t features_in_step = 0;
   auto sink = [&](const preprocess::StepFeature& sf) -> Status {
-    if (sf.step < skip) return {};
     const auto& codes = *sf.codes;
     auto& blocks = node_blocks[sf.feature];
     blocks.assign(static_cast<size_t>(nblocks), {});
@@ -236,7 +237,10 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     for (float v : sf.values->values) fs.clamped += (v < sf.quantizer->lo || v > sf.quantizer->hi) ? 1 : 0;
     fs.voxels += sf.values->values.size();
     for (const auto& p : blocks) fs.bytes += p.bytes.size();
-    if (sf.feature + 1 == nfeat) {
+    // Features of a step arrive grouped by input field, not in feature order: write the node
+    // when all of them are in.
+    if (++features_in_step == nfeat) {
+      features_in_step = 0;
       formats::TimeNode node;
       node.first_step = node.last_step = static_cast<uint32_t>(sf.step);
       TVZ_TRY(writer->add_node(node, node_blocks));

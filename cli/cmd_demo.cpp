@@ -1,7 +1,7 @@
 // tvz demo: the README's main job, end to end on built-in data. Synthesizes the transitional
 // boundary layer (the seed thesis's scene), converts it to .tvz archives at several accuracies
-// (features λ2 and u', resampled, quantized, blocked, coded), verifies every archive against the
-// input, decodes a step at full and coarse levels into slice images, and prints a
+// (features λ2 and u', resampled, quantized, blocked, coded) while measuring the error of every
+// voxel, decodes a step at full and coarse levels into slice images, and prints a
 // rate/quality/time table. Rendering joins when the renderer lands.
 #include <algorithm>
 #include <chrono>

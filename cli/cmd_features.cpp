@@ -63,9 +63,12 @@ void add_features_command(CLI::App& app, GlobalOptions& g) {
     std::vector<formats::FieldData> volumes(popt.features.size());
     Progress p("features", static_cast<double>(in.steps), "steps", g.quiet);
     std::vector<std::string> written;
+    size_t features_in_step = 0;
     check(preprocess::run_series(in, popt, {}, [&](const preprocess::StepFeature& sf) -> Status {
       volumes[sf.feature] = *sf.values;
-      if (sf.feature + 1 < popt.features.size()) return {};
+      // Features arrive grouped by input field, not in feature order: write when all are in.
+      if (++features_in_step < popt.features.size()) return {};
+      features_in_step = 0;
       const fs::path path = step_path(sf.step);
       if (ext == ".nrrd") {
         // NRRD holds one field per file: name the files after the features.

@@ -124,9 +124,13 @@ void run_archive_info(const std::string& path, bool as_json) {
   for (auto b : step_bytes) { smin = std::min(smin, b); smax = std::max(smax, b); }
   std::printf("  per step %s .. %s of payload\n", format_bytes(static_cast<double>(smin)).c_str(), format_bytes(static_cast<double>(smax)).c_str());
   const auto& prov = j["provenance"];
+  auto text = [&](const char* key) {
+    return prov.is_object() && prov.contains(key) && prov[key].is_string() ? prov[key].get<std::string>() : std::string("?");
+  };
   if (prov.is_object()) {
-    std::printf("  made by tvz %s: %s\n", prov.value("tvz_version", std::string("?")).c_str(), prov.value("command", std::string()).c_str());
-    if (prov.contains("inputs")) std::printf("  inputs  %zu files (sizes and xxh64 in --json)\n", prov["inputs"].size());
+    std::printf("  made by tvz %s: %s\n", text("tvz_version").c_str(), text("command").c_str());
+    if (prov.contains("inputs") && prov["inputs"].is_array())
+      std::printf("  inputs  %zu files (sizes and xxh64 in --json)\n", prov["inputs"].size());
   }
 }
 

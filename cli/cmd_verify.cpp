@@ -72,7 +72,7 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
       a.sum2 += e * e;
       ++a.n;
     }
-    if (sf.feature + 1 == info.fields.size()) p.update(static_cast<double>(sf.step + 1));
+    p.update(static_cast<double>(sf.step));
     return {};
   }));
   p.finish();

@@ -446,12 +446,13 @@ Status ArchiveReader::parse() {
   if (!hb) return hb.error();
   const uint8_t* h = hb->data();
   if (std::memcmp(h, kMagic, 8) != 0) return {ErrorCode::bad_magic, p + ": not a .tvz archive (bad magic at offset 0)"};
-  if (hb->size() < kHeaderBytes) return {ErrorCode::truncated, p + ": header truncated"};
-  if (get64(h + 120) != hash(h, 120)) return {ErrorCode::corrupt, p + ": header checksum mismatch (offset 120)"};
-  const uint32_t version = get32(h + 8);
+  // The version comes before the checksum: a later version may lay its header out differently.
+  const uint32_t version = hb->size() >= 12 ? get32(h + 8) : kArchiveFormatVersion;
   if (version != kArchiveFormatVersion)
     return {ErrorCode::bad_version, p + ": format version " + std::to_string(version) + ", this build reads version " +
                                         std::to_string(kArchiveFormatVersion)};
+  if (hb->size() < kHeaderBytes) return {ErrorCode::truncated, p + ": header truncated"};
+  if (get64(h + 120) != hash(h, 120)) return {ErrorCode::corrupt, p + ": header checksum mismatch (offset 120)"};
   if (get32(h + 12) != kHeaderBytes) return {ErrorCode::corrupt, p + ": header size field (offset 12) is not 128"};
   if (get64(h + 16) != file_size_)
     return {get64(h + 16) > file_size_ ? ErrorCode::truncated : ErrorCode::trailing,
@@ -504,7 +505,7 @@ Status ArchiveReader::parse() {
     ch.size = get64(b + 8);
     ch.hash = get64(b + 16);
     for (uint64_t l = 0; l < kArchiveMaxLevels; ++l) ch.level_start[l] = get32(b + 24 + 4 * l);
-    if (ch.offset != expect_offset || ch.size > meta_off - ch.offset)
+    if (ch.offset != expect_offset || ch.size > meta_off - ch.offset || ch.size > UINT32_MAX)
       return {ErrorCode::out_of_range, p + ": chunk " + std::to_string(c) + " at offset " + std::to_string(ch.offset) +
                                            " size " + std::to_string(ch.size) + " is outside the data section"};
     for (uint64_t l = 0; l < levels; ++l)
@@ -519,7 +520,20 @@ Status ArchiveReader::parse() {
   for (uint64_t i = 0; i < idx_entries; ++i) index_[i] = get32(ip + 4 * i);
   const uint8_t* sp = t + (stats_off - meta_off);
   stats_.reserve(stat_entries);
-  for (uint64_t i = 0; i < stat_entries; ++i) stats_.push_back(decode_stats(sp + i * kBlockStatsBytes));
+  for (uint64_t i = 0; i < stat_entries; ++i) {
+    stats_.push_back(decode_stats(sp + i * kBlockStatsBytes));
+    // LOD selection indexes the histogram arrays by these fields: they must be what a writer makes.
+    const BlockStats& s = stats_.back();
+    bool ok = s.segments <= kHistogramSegments && s.min <= s.max && s.mean >= s.min && s.mean <= s.max &&
+              (s.flags & ~(kStatsEdge | kStatsConstant)) == 0;
+    int first = s.min >> 8;
+    for (int k = 0; ok && k < s.segments; ++k) {
+      ok = s.segment_last_bin[k] >= first && s.segment_last_bin[k] <= (s.max >> 8);
+      first = s.segment_last_bin[k] + 1;
+    }
+    if (ok && s.segments > 0) ok = s.segment_last_bin[s.segments - 1] == (s.max >> 8);
+    if (!ok) return {ErrorCode::corrupt, p + ": block statistics entry " + std::to_string(i) + " is inconsistent"};
+  }
   // Index entries: within each chunk and level, non-decreasing in chunk order and inside the level region.
   const auto bg = layout_.block_grid();
   const auto gg = layout_.group_grid();
@@ -576,9 +590,10 @@ Result<const uint8_t*> ArchiveReader::chunk_bytes(uint64_t c) {
 }
 
 static int level_to_index(int block_size, int level) {
+  if (level < 1 || level > block_size || (level & (level - 1)) != 0) return -1;
   int i = 0;
   for (int l = 1; l < level; l <<= 1) ++i;
-  return (level >= 1 && level <= block_size && (level & (level - 1)) == 0) ? i : -1;
+  return i;
 }
 
 ArchiveReader::SegmentRef ArchiveReader::segment(size_t node, int field, int64_t block, int l) const {

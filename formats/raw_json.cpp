@@ -99,6 +99,8 @@ Result<std::vector<std::string>> step_names(const std::string& path, const json&
     }
   } else if (j.is_string()) {
     const long long first = root.value("first_step", 0LL);
+    if (first < 0 || first > (1LL << 40))
+      return syntax(path, "\"first_step\" must be between 0 and 2^40");
     for (size_t i = 0; i < expected; ++i) {
       auto n = expand_pattern(path, j.get<std::string>(), first + static_cast<long long>(i));
       if (!n) return n.error();
@@ -305,7 +307,10 @@ Result<DatasetPtr> parse(const std::string& path, const json& j) {
       const bool shared = ds->layout[k].files.empty();
       if (shared && k > 0 && ds->layout[k - 1].files.empty()) continue;  // same file checked
       const std::string& file = shared ? info.step_files[s] : ds->layout[k].files[s];
-      const uint64_t need = ds->header_bytes + (shared ? offset : vox * static_cast<uint64_t>(info.fields[k].components) * dtype_size(ds->dtype));
+      const uint64_t body = shared ? offset : vox * static_cast<uint64_t>(info.fields[k].components) * dtype_size(ds->dtype);
+      uint64_t need = 0;
+      if (__builtin_add_overflow(ds->header_bytes, body, &need))
+        return Error{ErrorCode::out_of_range, path + ": header_bytes " + std::to_string(ds->header_bytes) + " is impossibly large"};
       auto size = file_size(file);
       if (!size) return Error{ErrorCode::io, path + ": step " + std::to_string(s) + ": " + size.error().message};
       if (*size < need)

@@ -94,7 +94,7 @@ formats::BlockStats block_stats(const uint16_t* block, int B, const std::array<i
 
 double histogram_fraction(const formats::BlockStats& s, int bin) {
   int first = s.min >> 8;
-  for (int i = 0; i < s.segments; ++i) {
+  for (int i = 0; i < std::min<int>(s.segments, formats::kHistogramSegments); ++i) {
     if (bin >= first && bin <= s.segment_last_bin[i]) return s.segment_fraction[i] / 65535.0;
     first = s.segment_last_bin[i] + 1;
   }

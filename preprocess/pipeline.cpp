@@ -195,7 +195,7 @@ Status run_series(const SeriesInput& in, const PipelineOptions& opt, const std::
     return Error{ErrorCode::bad_argument, "run_series: " + std::to_string(quantizers.size()) + " quantizers for " +
                                               std::to_string(opt.features.size()) + " features"};
   const std::vector<bool> all(opt.features.size(), true);
-  for (size_t s = 0; s < in.steps; ++s) {
+  for (size_t s = opt.first_step; s < in.steps; ++s) {
     TVZ_TRY(for_features_of_step(in, opt, *p, s, all, [&](size_t f, const FieldData& v) -> Status {
       StepFeature sf;
       sf.step = s;

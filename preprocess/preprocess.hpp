@@ -263,6 +263,7 @@ struct PipelineOptions {
   double lo_percentile = 0.5, hi_percentile = 99.5;
   int bits = 16;
   size_t range_step_stride = 1;      // estimate ranges from every n-th step
+  size_t first_step = 0;             // run_series starts here (resume: skip what is already done)
   size_t reservoir = PercentileEstimator::kDefaultCapacity;
 };
 

@@ -33,7 +33,7 @@ BlockSignificance block_significance(const formats::BlockStats& s, const Transfe
   for (int bin = s.min >> 8; bin <= (s.max >> 8); ++bin) {
     const double f = [&] {
       int first = s.min >> 8;
-      for (int i = 0; i < s.segments; ++i) {
+      for (int i = 0; i < std::min<int>(s.segments, formats::kHistogramSegments); ++i) {
         if (bin >= first && bin <= s.segment_last_bin[i]) return s.segment_fraction[i] / 65535.0;
         first = s.segment_last_bin[i] + 1;
       }

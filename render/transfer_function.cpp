@@ -47,14 +47,18 @@ bool TransferFunction::transparent_on(double lo, double hi) const {
 
 Result<TransferFunction> preset(std::string_view name, double lo, double hi) {
   if (!(hi >= lo)) return Error{ErrorCode::bad_argument, "preset range must have lo <= hi"};
-  const double span = hi > lo ? hi - lo : 1.0;
   std::vector<TfPoint> p;
   if (name == "vortex") {
-    // Opaque green for the strongest λ2 < 0, fading to transparent at λ2 = 0 (thesis fig. 5.1).
-    const double zero = std::clamp(0.0, lo, hi), strong = lo + 0.25 * (zero - lo);
-    p = {{lo, {0.05f, 0.55f, 0.1f, 0.9f}}, {strong, {0.1f, 0.8f, 0.15f, 0.6f}}, {zero - 0.02 * span, {0.2f, 0.9f, 0.2f, 0.0f}},
-         {hi, {0.2f, 0.9f, 0.2f, 0.0f}}};
-    std::sort(p.begin(), p.end(), [](const TfPoint& a, const TfPoint& b) { return a.value < b.value; });
+    // Opaque green for the strongest λ2 < 0, fading to transparent just below λ2 = 0 (thesis
+    // fig. 5.1); a range without negative values has no vortex and is fully transparent.
+    if (lo >= 0) {
+      p = {{lo, {0.2f, 0.9f, 0.2f, 0.0f}}, {hi, {0.2f, 0.9f, 0.2f, 0.0f}}};
+    } else {
+      const double zero = std::min(0.0, hi), strong = lo + 0.25 * (zero - lo);
+      const double fade = std::max(strong, zero - 0.02 * (zero - lo));
+      p = {{lo, {0.05f, 0.55f, 0.1f, 0.9f}}, {strong, {0.1f, 0.8f, 0.15f, 0.6f}}, {fade, {0.2f, 0.9f, 0.2f, 0.0f}},
+           {std::max(fade, hi), {0.2f, 0.9f, 0.2f, 0.0f}}};
+    }
   } else if (name == "disturbance") {
     const double m = std::max(std::abs(lo), std::abs(hi));
     p = {{-m, {0.1f, 0.2f, 0.9f, 0.8f}}, {-0.15 * m, {0.3f, 0.4f, 0.9f, 0.0f}}, {0.15 * m, {0.9f, 0.3f, 0.2f, 0.0f}},

@@ -2,7 +2,8 @@
 // Built-in datasets, generated deterministically in code (no download): velocity fields (u, v, w)
 // per step, for the demo, the tests and verification against analytic results.
 //
-//   taylor-green    decaying Taylor–Green vortex on [0, 2π]³ (analytic Navier–Stokes solution)
+//   taylor-green    the Taylor–Green initial field on [0, 2π]³ with viscous decay e^(−3νt) (exact
+//                   for the Stokes equations, not for Navier–Stokes, whose 3D solution turns turbulent)
 //   lamb-oseen      a diffusing Lamb–Oseen vortex along z (analytic λ2, see vortex_lambda2)
 //   burgers         a steady Burgers vortex: Lamb–Oseen core held by axial strain α
 //   boundary-layer  the seed thesis's scene: a flat-plate boundary layer on a grid stretched

@@ -65,6 +65,23 @@ expect_rc 1 "convert refuses to overwrite" -- "$tvz" --quiet convert "$work/lo/d
 expect_rc 1 "resume without an interrupted run" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo2.tvz" --resume
 expect_rc 1 "unknown feature" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo3.tvz" --fields lambda3
 expect_grep err "lambda3" "the message names the unknown feature"
+# Features from two input fields, interleaved in the list (they reach the sink grouped by input).
+/usr/bin/python3 - "$work/two" <<'PY'
+import json, os, struct, sys
+d = sys.argv[1]; os.makedirs(d, exist_ok=True)
+n = 9 * 8 * 7
+for s in range(2):
+    vel = [((i % 9) * 0.1 + c + s) for i in range(n) for c in range(3)]
+    p = [float(i % 5) + s for i in range(n)]
+    with open(f"{d}/s{s}.raw", "wb") as f:
+        f.write(struct.pack(f"<{len(vel)}f", *vel)); f.write(struct.pack(f"<{len(p)}f", *p))
+json.dump({"dims": [9, 8, 7], "fields": [{"name": "velocity", "components": 3}, {"name": "pressure"}],
+           "steps": ["s0.raw", "s1.raw"]}, open(f"{d}/dataset.json", "w"))
+PY
+expect_rc 0 "convert features of two input fields" -- "$tvz" --quiet convert "$work/two/dataset.json" -o "$work/two.tvz" --fields speed,pressure,lambda2 --block 8
+expect_rc 0 "verify them" -- "$tvz" --quiet verify "$work/two.tvz" --against "$work/two/dataset.json"
+expect_rc 0 "features of two input fields" -- "$tvz" --quiet features "$work/two/dataset.json" -o "$work/two.vti" --fields speed,pressure,q
+
 # Crash safety: a conversion killed after 3 of 5 steps leaves no file under the final name, and
 # --resume finishes it into exactly the bytes of an uninterrupted run.
 expect_rc 0 "synth 5 steps" -- "$tvz" --quiet synth taylor-green -o "$work/tg/dataset.json" --dims 20,18,17 --steps 5

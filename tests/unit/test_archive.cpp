@@ -35,8 +35,10 @@ BlockPayload fake_payload(Rng& rng, int levels, size_t node, int field, int64_t 
   }
   p.stats.min = static_cast<uint16_t>(block);
   p.stats.max = static_cast<uint16_t>(block + 1000);
+  p.stats.mean = static_cast<uint16_t>(block + 500);
   p.stats.segments = 2;
-  p.stats.segment_last_bin[0] = 10;
+  p.stats.segment_last_bin[0] = static_cast<uint8_t>(p.stats.min >> 8);
+  p.stats.segment_last_bin[1] = static_cast<uint8_t>(p.stats.max >> 8);
   p.stats.segment_fraction[1] = static_cast<uint16_t>(node);
   return p;
 }
@@ -266,4 +268,36 @@ TEST(Archive, RejectsBadLayoutsAndInconsistentPayloads) {
   EXPECT_EQ((*w)->finish().code(), ErrorCode::bad_argument) << "an archive needs at least one node";
   EXPECT_EQ(ArchiveReader::open(tmp_path("missing.tvz").string()).code(), ErrorCode::io);
   EXPECT_EQ(ArchiveReader::open_memory(std::vector<uint8_t>(200, 'x')).code(), ErrorCode::bad_magic);
+}
+
+TEST(Archive, InconsistentBlockStatisticsAndAbsurdLevelsAreRejected) {
+  ArchiveLayout layout;
+  layout.dims = {16, 16, 16};
+  layout.block_size = 8;
+  Rng rng{9};
+  for (int variant = 0; variant < 4; ++variant) {
+    auto node = fake_node(rng, layout, 0);
+    auto& s = node[0][3].stats;
+    if (variant == 0) s.segments = 200;                 // would index past the 8 histogram segments
+    if (variant == 1) std::swap(s.min, s.max);          // min > max
+    if (variant == 2) s.segment_last_bin[1] = 0;        // segments not increasing / not ending at max
+    if (variant == 3) s.flags = 0x80;                   // unknown flag
+    const auto path = tmp_path("badstats" + std::to_string(variant) + ".tvz");
+    auto w = ArchiveWriter::create(path.string(), layout, "{}");
+    ASSERT_TRUE(w.ok());
+    ASSERT_TRUE((*w)->add_node({}, node).ok());
+    ASSERT_TRUE((*w)->finish().ok());
+    EXPECT_EQ(ArchiveReader::open(path.string()).code(), ErrorCode::corrupt) << "variant " << variant;
+  }
+  const auto path = tmp_path("levels.tvz");
+  auto w = ArchiveWriter::create(path.string(), layout, "{}");
+  ASSERT_TRUE(w.ok());
+  ASSERT_TRUE((*w)->add_node({}, fake_node(rng, layout, 0)).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  auto r = ArchiveReader::open(path.string());
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  for (int level : {0, -1, 3, 16, (1 << 30) | 1, INT32_MAX, INT32_MIN}) {
+    EXPECT_EQ((*r)->read_block(0, 0, 0, level).code(), ErrorCode::bad_argument) << level;
+    EXPECT_EQ((*r)->level_size(0, 0, 0, level).code(), ErrorCode::bad_argument) << level;
+  }
 }

@@ -61,6 +61,15 @@ TEST(TransferFunction, InterpolatesClampsAndDetectsTransparency) {
   EXPECT_GT((*vortex)(-1.5)[3], 0.5f) << "strong vortex cores are opaque";
   EXPECT_EQ((*vortex)(0.5)[3], 0.0f) << "lambda2 > 0 is transparent";
   EXPECT_GT((*vortex)(-1.5)[1], (*vortex)(-1.5)[0]) << "and green";
+  // Whatever the range, lambda2 >= 0 stays transparent (ranges barely below zero, or all positive).
+  for (auto [lo, hi] : {std::pair{-0.1, 10.0}, {-25.0, 12.0}, {0.5, 2.0}, {-1e-6, 1.0}, {-3.0, -1.0}, {0.0, 0.0}}) {
+    auto t = preset("vortex", lo, hi);
+    ASSERT_TRUE(t.ok()) << lo << " " << hi;
+    EXPECT_TRUE(t->transparent_on(std::max(0.0, lo), std::max(0.0, hi))) << lo << " " << hi;
+    if (lo < 0) {
+      EXPECT_GT((*t)(lo)[3], 0.5f) << lo << " " << hi;
+    }
+  }
 }
 
 TEST(TransferFunction, JsonRoundTripAndParaViewImport) {

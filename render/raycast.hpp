@@ -1,0 +1,230 @@
+#pragma once
+// CPU reference ray caster of a multiresolution volume (seed thesis §3.1-3.4, §4.5.3): the
+// definition the GPU ray caster is compared against. Front-to-back emission-absorption with the
+// over operator on premultiplied colour, opacity correction for the step length, early ray
+// termination, empty-space skipping of unloaded blocks, optional longer steps in coarse blocks,
+// two fields classified by two transfer functions and blended with a convex weight, optional
+// ambient + diffuse (+ Blinn-Phong) lighting from central-difference gradients.
+//
+// Coordinates. Voxel v of the uniform grid sits at origin + v·spacing (formats::Grid); the
+// rendered box is [origin, origin + (dims − 1)·spacing]. Block b along an axis owns the voxel
+// interval [b·B, (b + 1)·B). A block at level λ (1, 2, ..., B, λ | B) holds λ³ point samples at
+// voxel positions b·B + i·s, s = B/λ, i = 0..λ−1 (codec/README.md "What level λ means"), so its
+// first sample plane lies on its lower face and its last one s voxels below its upper face,
+// where the next block's first sample plane lies. Level 0: not loaded (invisible), no samples.
+//
+// Reconstruction of a block between and beyond its samples:
+//   inside its sample extent [b·B, b·B + B − s]: trilinear between its own samples;
+//   in the gap (b·B + B − s, (b + 1)·B) to its upper face:
+//     nearest_block  the block's own last sample plane held constant (clamped trilinear, the
+//                    seed's scheme): the field jumps at the face, by up to one coarse cell.
+//     interblock     after Ljung, Lundström, Ynnerman 2006 ("maximum distance" edge weights),
+//                    adapted to corner-aligned samples: along an axis the edge weight from a
+//                    lower block to its upper neighbour ramps linearly over the lower block's
+//                    gap, e = clamp((x − (F − s_lower)) / s_lower, 0, 1), F the face, from the
+//                    lower block's last sample plane to the upper block's first (on the face).
+//                    The 2×2×2 blocks c + {0,1}³ around the point (c the containing block) are
+//                    blended in nested form: along x within each row by its x edge; the y
+//                    weight of a layer is its two rows' y edges interpolated by the lower row's
+//                    x weight; the z weight is the four z edges interpolated by the lower
+//                    layer's block weights. Unlike the paper's symmetric product of incident
+//                    edge weights (which, with one-sided gaps, leaks a diagonal coarse block into
+//                    a fine block's interior), this gives exactly the containing block's value
+//                    inside its own sample extent, agrees on every face from both sides (so the
+//                    field is continuous across blocks of any levels), and is exactly trilinear
+//                    across faces between blocks of equal level. Each block contributes its own
+//                    clamped trilinear value, so nothing is padded or duplicated. The nesting
+//                    order (x, y, z) matters only where levels differ. A level-0 neighbour gets
+//                    weight 0 and the rest is renormalised (its edge uses the containing
+//                    block's spacing), so next to an unloaded block the field stays continuous
+//                    inside the loaded blocks and ends at the unloaded block's face.
+// A point whose containing block has level 0 has no value in either mode (nothing is drawn
+// there). Edge blocks: samples beyond the grid are clamped copies (codec edge rule), used as they
+// are; positions are clamped into the box before sampling, so faces sample exactly.
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "core/status.hpp"
+#include "formats/image.hpp"
+#include "render/transfer_function.hpp"
+
+namespace tvz::formats {
+class ArchiveReader;
+}
+
+namespace tvz::render {
+
+struct LodSelection;
+
+inline constexpr int kMaxRenderFields = 2;
+inline constexpr int64_t kMaxRenderBlocks = int64_t{1} << 24;  // bounds the per-block tables
+inline constexpr int64_t kMaxImagePixels = int64_t{1} << 26;   // bounds the output allocation
+
+// How a field's integer samples map to physical values: code 0 -> lo, 2^bits − 1 -> hi.
+struct FieldMapping {
+  double lo = 0, hi = 1;
+  int bits = 16;
+};
+
+enum class SampleMode : uint8_t { nearest_block = 0, interblock = 1 };
+
+// Values of all fields at one position; valid = false where the containing block is not loaded
+// or the position is outside the box.
+struct FieldSample {
+  bool valid = false;
+  std::array<double, kMaxRenderFields> value{0, 0};
+};
+
+// The decoded multiresolution volume in CPU memory: per block its level and, per field, its
+// level³ decoded samples (x fastest).
+class MultiresVolume {
+ public:
+  MultiresVolume() = default;
+  // dims ≥ 1 with product ≤ formats::kMaxVoxels, origin finite, spacing finite and > 0,
+  // block_size a power of two in 1..64, 1..kMaxRenderFields fields with finite lo ≤ hi and
+  // bits in 1..16. All blocks start at level 0. Errors: bad_dims, bad_argument, too_large (more
+  // than kMaxRenderBlocks blocks).
+  static Result<MultiresVolume> make(const std::array<int64_t, 3>& dims, const std::array<double, 3>& origin,
+                                     const std::array<double, 3>& spacing, int block_size,
+                                     std::vector<FieldMapping> fields);
+
+  // Sets block `block` (x fastest over the block grid) to `level` with samples[f] holding
+  // level³ codes of field f (one span per field). Level 0 clears the block (samples ignored).
+  // Errors (bad_argument): block out of range, level not 0 or a power of two dividing B, wrong
+  // span count or length, a code above 2^bits − 1.
+  Status set_block(int64_t block, int level, std::span<const std::span<const uint16_t>> samples);
+
+  // Fills `block` at `level` from full-resolution volumes (one per field, dims voxels x fastest,
+  // trusted to hold voxel_count codes) by taking the point samples at b·B + i·s, clamped to the
+  // grid: exactly what a lossless decode of that level yields. Errors as set_block.
+  Status set_block_from_full(int64_t block, int level, std::span<const uint16_t* const> full);
+
+  const std::array<int64_t, 3>& dims() const { return dims_; }
+  const std::array<double, 3>& origin() const { return origin_; }
+  const std::array<double, 3>& spacing() const { return spacing_; }
+  int block_size() const { return block_size_; }
+  int field_count() const { return static_cast<int>(fields_.size()); }
+  const FieldMapping& mapping(int field) const { return fields_[static_cast<size_t>(field)]; }
+  const std::array<int64_t, 3>& block_grid() const { return block_grid_; }
+  int64_t block_count() const { return block_grid_[0] * block_grid_[1] * block_grid_[2]; }
+  int level(int64_t block) const { return levels_[static_cast<size_t>(block)]; }
+  int level(int64_t bx, int64_t by, int64_t bz) const { return level(bx + block_grid_[0] * (by + block_grid_[1] * bz)); }
+  // Box of the rendered volume in world coordinates.
+  std::array<double, 3> box_lower() const { return origin_; }
+  std::array<double, 3> box_upper() const;
+
+  // Values of the fields at world position p (physical units). Fields listed in `fields` are
+  // sampled (bit f set: field f); the others are left 0. Any finite or non-finite p is accepted:
+  // outside the box or non-finite gives valid = false.
+  FieldSample sample(const std::array<double, 3>& p, SampleMode mode, unsigned fields = 3) const;
+
+ private:
+  double code_to_value(int field, double code) const;
+  // Trilinear value (in codes) of one block at voxel position v, clamped to its sample extent.
+  double block_value(int64_t block, int field, const std::array<double, 3>& v, const std::array<int64_t, 3>& bc) const;
+
+  std::array<int64_t, 3> dims_{0, 0, 0};
+  std::array<double, 3> origin_{0, 0, 0}, spacing_{1, 1, 1};
+  int block_size_ = 16;
+  std::array<int64_t, 3> block_grid_{0, 0, 0};
+  std::vector<FieldMapping> fields_;
+  std::vector<uint8_t> levels_;
+  std::vector<std::vector<uint16_t>> samples_;  // [field * block_count + block]
+};
+
+// Decodes, for archive node `node`, every block at the level `lod` chose (level 0 blocks stay
+// unloaded) for the archive's fields listed in `fields` (archive field indices, at most
+// kMaxRenderFields), with the given mappings (metadata of the archive). Errors: whatever reading
+// or decoding reports (truncated, corrupt, ...), bad_argument for a mismatched selection.
+Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
+                                            const std::vector<FieldMapping>& mappings, const std::array<double, 3>& origin,
+                                            const std::array<double, 3>& spacing, const LodSelection& lod);
+
+enum class Projection : uint8_t { perspective = 0, orthographic = 1 };
+
+struct Camera {
+  Projection projection = Projection::perspective;
+  std::array<double, 3> eye{0, 0, 5}, target{0, 0, 0}, up{0, 1, 0};
+  double fov_y_degrees = 30;  // perspective: full vertical angle, in (0, 180)
+  double ortho_height = 2;    // orthographic: world height of the view, > 0
+  int width = 0, height = 0;  // pixels; 0 gives an empty image
+};
+
+struct Ray {
+  std::array<double, 3> origin{0, 0, 0};
+  std::array<double, 3> dir{0, 0, 1};  // unit length
+};
+
+// Ray through the centre of pixel (x, y), row 0 at the top. The camera must have passed
+// validate_camera.
+Ray camera_ray(const Camera& cam, int x, int y);
+// Finite vectors, eye ≠ target, up not parallel to the view direction, angles/sizes in range,
+// width, height ≥ 0 with width·height ≤ kMaxImagePixels. Errors: bad_argument, too_large.
+Status validate_camera(const Camera& cam);
+
+// Slab intersection with the closed box [lo, hi]: hit with t_near ≤ t_far, t_near ≥ 0 (a ray
+// starting inside begins at 0). A direction component of exactly 0 (axis-parallel ray) is
+// handled without dividing: the ray hits only if its origin lies inside that slab (on its face
+// counts: a grazing ray hits). Directions with tiny components divide to ±inf, never NaN.
+struct BoxHit {
+  bool hit = false;
+  double t_near = 0, t_far = 0;
+};
+BoxHit intersect_box(const Ray& ray, const std::array<double, 3>& lo, const std::array<double, 3>& hi);
+
+// α' = 1 − (1 − α)^ratio, ratio = Δs/Δs₀ ≥ 0, as −expm1(ratio · log1p(−α)): no cancellation
+// for small α or small ratio; exact for α = 0 (0), α = 1 (1 when ratio > 0), ratio = 1 (α) and
+// ratio = 0 (0). α is clamped to [0, 1].
+double opacity_correction(double alpha, double ratio);
+
+// Front-to-back over: dst (accumulated, in front) over src, both premultiplied RGBA:
+// dst += (1 − dst.a) · src.
+void composite_front_to_back(std::array<double, 4>& dst, const std::array<double, 4>& src);
+
+struct Lighting {
+  bool enabled = false;
+  double ambient = 0.3, diffuse = 0.7;
+  double specular = 0.0, shininess = 32;  // Blinn-Phong, white highlight; 0 turns it off
+  std::array<double, 3> direction{0, 0, 0};  // towards the light; all zero: headlight (towards the eye)
+};
+
+struct RenderScene {
+  // tf[f]: transfer function of volume field f over its physical values; null (or fully
+  // transparent on the field's [lo, hi]) leaves the field out: it is never sampled.
+  std::array<const TransferFunction*, kMaxRenderFields> tf{nullptr, nullptr};
+  // Convex weight of field 0 when both fields are in the scene: colour = w·c0 + (1 − w)·c1 and
+  // opacity = w·α0 + (1 − w)·α1 (premultiplied colours), before compositing (thesis §4.5.3).
+  double weight = 0.5;
+  Lighting lighting;
+};
+
+struct RenderOptions {
+  SampleMode mode = SampleMode::interblock;
+  double step = 0;          // world units between samples; 0: half the smallest spacing
+  double opacity_unit = 0;  // Δs₀, the length a TF opacity refers to; 0: the smallest spacing
+  double termination = 0.99;  // stop a ray once its opacity reaches this (> 1: never early)
+  bool adaptive_step = false; // step · B/λ inside a level-λ block (thesis §3.4)
+};
+
+struct RenderStats {
+  int64_t rays = 0;                  // one per pixel
+  int64_t rays_hit = 0;              // rays that met the box
+  int64_t samples = 0;               // positions sampled along rays
+  int64_t field_samples = 0;         // field values fetched at them (samples × fields in the scene)
+  int64_t gradient_evaluations = 0;  // one per field and lit sample (each is 6 field fetches)
+  int64_t blocks_skipped = 0;        // level-0 block crossings skipped by rays
+  int64_t rays_terminated = 0;       // stopped early at `termination`
+  double wall_seconds = 0;
+};
+
+// Renders the volume: one ray per pixel, rows in parallel (tvz::parallel_for), output independent
+// of the thread count. Linear premultiplied RGBA over transparent black, row 0 at the top.
+// Errors: bad_argument (camera, weight outside [0, 1], step/unit/termination not finite and
+// positive, a TF for a field the volume lacks), too_large (image). W or H = 0: empty image.
+Result<formats::ImageRGBA> raycast(const MultiresVolume& volume, const Camera& camera, const RenderScene& scene,
+                                  const RenderOptions& options, RenderStats* stats = nullptr);
+
+}  // namespace tvz::render
