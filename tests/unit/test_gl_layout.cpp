@@ -16,6 +16,7 @@
 #include "gpu/context.hpp"
 #include "gpu/layout.hpp"
 #include "gpu/shader.hpp"
+#include "tests/support/support.hpp"
 
 namespace tvz::gpu {
 namespace {
@@ -92,11 +93,7 @@ class GlLayout : public ::testing::Test {
  protected:
   void SetUp() override {
     auto r = Context::create_headless();
-    if (!r) {
-      const char* env = std::getenv("TVZ_REQUIRE_GL");
-      if (env && std::string(env) == "1") FAIL() << "TVZ_REQUIRE_GL=1 but: " << r.error().message;
-      GTEST_SKIP() << "no headless OpenGL 4.5 context on this machine: " << r.error().message;
-    }
+    TVZ_SKIP_OR_FAIL_WITHOUT_GL(r);
     ctx_ = std::move(r).value();
     cache_ = std::make_unique<ShaderCache>();
   }

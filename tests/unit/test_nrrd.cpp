@@ -14,6 +14,10 @@
 
 #include "formats/dataset.hpp"
 #include "formats/writers.hpp"
+#include "tests/support/support.hpp"
+
+using tvz::test::open_ok;
+using tvz::test::read_ok;
 
 namespace fs = std::filesystem;
 using namespace tvz;
@@ -26,18 +30,6 @@ const std::string kReject = std::string(TVZ_SOURCE_DIR) + "/tests/data/reject/nr
 
 // The fixtures' pattern: x + 10 y + 100 z on 5 x 4 x 3.
 float pattern(int64_t i) { return static_cast<float>(i % 5 + 10 * ((i / 5) % 4) + 100 * (i / 20)); }
-
-DatasetPtr open_ok(const std::string& path) {
-  auto ds = open_dataset(path);
-  EXPECT_TRUE(ds.ok()) << (ds.ok() ? "" : ds.error().message);
-  return ds.ok() ? std::move(ds).value() : nullptr;
-}
-
-FieldData read_ok(Dataset& ds, size_t step = 0) {
-  auto f = ds.read(step, 0);
-  EXPECT_TRUE(f.ok()) << (f.ok() ? "" : f.error().message);
-  return f.ok() ? std::move(f).value() : FieldData{};
-}
 
 void expect_scalar_pattern(const FieldData& f, float offset = 0) {
   ASSERT_EQ(f.components, 1);

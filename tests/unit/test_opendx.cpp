@@ -17,6 +17,10 @@
 #include <vector>
 
 #include "formats/dataset.hpp"
+#include "tests/support/support.hpp"
+
+using tvz::test::open_ok;
+using tvz::test::read_ok;
 
 namespace fs = std::filesystem;
 using namespace tvz;
@@ -27,18 +31,6 @@ namespace {
 const std::string kData = std::string(TVZ_SOURCE_DIR) + "/tests/data/opendx/";
 const std::string kSamples = kData + "samples/";
 const std::string kReject = std::string(TVZ_SOURCE_DIR) + "/tests/data/reject/opendx/";
-
-DatasetPtr open_ok(const std::string& path) {
-  auto ds = open_dataset(path);
-  EXPECT_TRUE(ds.ok()) << (ds.ok() ? "" : ds.error().message);
-  return ds.ok() ? std::move(ds).value() : nullptr;
-}
-
-FieldData read_ok(Dataset& ds, size_t step = 0) {
-  auto f = ds.read(step, 0);
-  EXPECT_TRUE(f.ok()) << (f.ok() ? "" : f.error().message);
-  return f.ok() ? std::move(f).value() : FieldData{};
-}
 
 // Opens and reads every step and field; the first error's code, or ok.
 ErrorCode open_and_read_all(const std::string& path) {

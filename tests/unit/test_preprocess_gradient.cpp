@@ -8,20 +8,12 @@
 #include <random>
 
 #include "preprocess/preprocess.hpp"
+#include "tests/support/support.hpp"
 
 namespace tvz::preprocess {
 namespace {
 
-Grid rect_grid(std::vector<double> x, std::vector<double> y, std::vector<double> z) {
-  Grid g;
-  g.rectilinear = true;
-  g.coords = {std::move(x), std::move(y), std::move(z)};
-  for (int a = 0; a < 3; ++a) {
-    g.dims[a] = static_cast<int64_t>(g.coords[a].size());
-    g.origin[a] = g.coords[a][0];
-  }
-  return g;
-}
+using tvz::test::rect_grid;
 
 // Chebyshev–Gauss–Lobatto points on [-1, 1]: spacing ≈ π/n in the middle, ≈ 5/n² at the ends.
 std::vector<double> chebyshev(int n) {

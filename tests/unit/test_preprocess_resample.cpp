@@ -7,20 +7,12 @@
 #include <random>
 
 #include "preprocess/preprocess.hpp"
+#include "tests/support/support.hpp"
 
 namespace tvz::preprocess {
 namespace {
 
-Grid rect_grid(std::vector<double> x, std::vector<double> y, std::vector<double> z) {
-  Grid g;
-  g.rectilinear = true;
-  g.coords = {std::move(x), std::move(y), std::move(z)};
-  for (int a = 0; a < 3; ++a) {
-    g.dims[a] = static_cast<int64_t>(g.coords[a].size());
-    g.origin[a] = g.coords[a][0];
-  }
-  return g;
-}
+using tvz::test::rect_grid;
 
 Grid awkward_grid() {
   // Coordinates whose extents are not representable as origin + (n−1)·spacing exactly.
