@@ -178,6 +178,22 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::create(const std::string& 
 }
 
 Status ArchiveWriter::add_node(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks) {
+  // On failure the tables go back to the last complete node, so the writer stays consistent
+  // (a later add_node or finish sees only complete nodes).
+  const size_t nodes0 = nodes_.size(), chunks0 = chunks_.size(), index0 = index_.size(), stats0 = stats_.size();
+  const uint64_t end0 = data_end_;
+  Status s = add_node_unchecked(node, blocks);
+  if (!s.ok()) {
+    nodes_.resize(nodes0);
+    chunks_.resize(chunks0);
+    index_.resize(index0);
+    stats_.resize(stats0);
+    data_end_ = end0;
+  }
+  return s;
+}
+
+Status ArchiveWriter::add_node_unchecked(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks) {
   if (finished_) return {ErrorCode::bad_argument, path_ + ": add_node after finish"};
   const int levels = layout_.levels();
   const int64_t nblocks = layout_.block_count();
@@ -415,11 +431,38 @@ Status ArchiveWriter::finish() {
 Result<std::unique_ptr<ArchiveReader>> ArchiveReader::open(const std::string& path) {
   std::unique_ptr<ArchiveReader> r(new ArchiveReader());
   r->path_ = path;
-  auto size = formats::file_size(path);
+  auto size = formats::file_size(path);  // also rejects folders and missing files with a clear message
   if (!size) return size.error();
-  r->file_size_ = *size;
+  r->fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (r->fd_ < 0) return Error{ErrorCode::io, path + ": cannot open: " + std::strerror(errno)};
+  struct stat st{};
+  if (::fstat(r->fd_, &st) != 0) return Error{ErrorCode::io, path + ": cannot stat: " + std::strerror(errno)};
+  r->file_size_ = static_cast<uint64_t>(st.st_size);
   TVZ_TRY(r->parse());
   return r;
+}
+
+ArchiveReader::~ArchiveReader() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+Result<std::vector<uint8_t>> ArchiveReader::read_bytes(uint64_t off, uint64_t n) const {
+  if (off > file_size_ || n > file_size_ - off)
+    return Error{ErrorCode::truncated, path_ + ": needs " + std::to_string(n) + " bytes at offset " + std::to_string(off) +
+                                           ", file has " + std::to_string(file_size_)};
+  if (in_memory_)
+    return std::vector<uint8_t>(memory_.begin() + static_cast<ptrdiff_t>(off), memory_.begin() + static_cast<ptrdiff_t>(off + n));
+  std::vector<uint8_t> out(static_cast<size_t>(n));
+  size_t done = 0;
+  while (done < out.size()) {
+    const ssize_t got = ::pread(fd_, out.data() + done, out.size() - done, static_cast<off_t>(off + done));
+    if (got < 0 && errno == EINTR) continue;
+    if (got <= 0)
+      return Error{got == 0 ? ErrorCode::truncated : ErrorCode::io,
+                   path_ + ": read failed at offset " + std::to_string(off + done) + (got < 0 ? std::string(": ") + std::strerror(errno) : "")};
+    done += static_cast<size_t>(got);
+  }
+  return out;
 }
 
 Result<std::unique_ptr<ArchiveReader>> ArchiveReader::open_memory(std::vector<uint8_t> bytes) {
@@ -434,13 +477,7 @@ Result<std::unique_ptr<ArchiveReader>> ArchiveReader::open_memory(std::vector<ui
 
 Status ArchiveReader::parse() {
   const std::string& p = path_;
-  auto read = [&](uint64_t off, uint64_t n) -> Result<std::vector<uint8_t>> {
-    if (off > file_size_ || n > file_size_ - off)
-      return Error{ErrorCode::truncated, p + ": needs " + std::to_string(n) + " bytes at offset " + std::to_string(off) +
-                                             ", file has " + std::to_string(file_size_)};
-    if (in_memory_) return std::vector<uint8_t>(memory_.begin() + static_cast<ptrdiff_t>(off), memory_.begin() + static_cast<ptrdiff_t>(off + n));
-    return read_range(path_, off, n);
-  };
+  auto read = [&](uint64_t off, uint64_t n) { return read_bytes(off, n); };
   if (file_size_ < 8) return {ErrorCode::truncated, p + ": " + std::to_string(file_size_) + " bytes, too short for a .tvz archive"};
   auto hb = read(0, std::min<uint64_t>(kHeaderBytes, file_size_));
   if (!hb) return hb.error();
@@ -454,6 +491,7 @@ Status ArchiveReader::parse() {
   if (hb->size() < kHeaderBytes) return {ErrorCode::truncated, p + ": header truncated"};
   if (get64(h + 120) != hash(h, 120)) return {ErrorCode::corrupt, p + ": header checksum mismatch (offset 120)"};
   if (get32(h + 12) != kHeaderBytes) return {ErrorCode::corrupt, p + ": header size field (offset 12) is not 128"};
+  if (h[39] != 0 || get64(h + 112) != 0) return {ErrorCode::corrupt, p + ": reserved header bytes (offsets 39, 112) are not zero"};
   if (get64(h + 16) != file_size_)
     return {get64(h + 16) > file_size_ ? ErrorCode::truncated : ErrorCode::trailing,
             p + ": header says " + std::to_string(get64(h + 16)) + " bytes, file has " + std::to_string(file_size_)};
@@ -574,7 +612,7 @@ Result<const uint8_t*> ArchiveReader::chunk_bytes(uint64_t c) {
   } else {
     // One chunk is cached: consecutive blocks of a group hit it, memory stays bounded.
     if (cached_chunk_ != c) {
-      auto bytes = read_range(path_, ch.offset, ch.size);
+      auto bytes = read_bytes(ch.offset, ch.size);
       if (!bytes) return bytes.error();
       chunk_cache_ = std::move(*bytes);
       cached_chunk_ = c;

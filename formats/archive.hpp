@@ -110,6 +110,7 @@ class ArchiveWriter {
     std::array<uint32_t, kArchiveMaxLevels> level_start{};
   };
   Status open_files(bool truncate);
+  Status add_node_unchecked(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks);
   std::string path_, metadata_;
   ArchiveLayout layout_;
   int fd_ = -1, journal_fd_ = -1;
@@ -131,6 +132,9 @@ class ArchiveReader {
   static Result<std::unique_ptr<ArchiveReader>> open(const std::string& path);
   // Same, from bytes in memory (fuzzing, tests).
   static Result<std::unique_ptr<ArchiveReader>> open_memory(std::vector<uint8_t> bytes);
+  ~ArchiveReader();
+  ArchiveReader(const ArchiveReader&) = delete;
+  ArchiveReader& operator=(const ArchiveReader&) = delete;
 
   const ArchiveLayout& layout() const { return layout_; }
   const std::string& metadata_json() const { return metadata_; }
@@ -158,7 +162,12 @@ class ArchiveReader {
     std::array<uint32_t, kArchiveMaxLevels> level_start{};
     bool verified = false;
   };
+  // Reads n bytes at off from the open file (or the memory image); truncated past the end.
+  Result<std::vector<uint8_t>> read_bytes(uint64_t off, uint64_t n) const;
   std::string path_;
+  // The file stays open: chunks are read from the file whose tables were validated, even if
+  // another file is later renamed over the same path.
+  int fd_ = -1;
   std::vector<uint8_t> memory_;  // whole file for open_memory; tables + lazily read chunks otherwise
   bool in_memory_ = false;
   uint64_t file_size_ = 0, table_bytes_ = 0;

@@ -301,3 +301,29 @@ TEST(Archive, InconsistentBlockStatisticsAndAbsurdLevelsAreRejected) {
     EXPECT_EQ((*r)->level_size(0, 0, 0, level).code(), ErrorCode::bad_argument) << level;
   }
 }
+
+TEST(Archive, AnOpenReaderKeepsReadingItsFileWhenAnotherIsRenamedOverIt) {
+  ArchiveLayout layout;
+  layout.dims = {16, 16, 16};
+  layout.block_size = 8;
+  Rng rng{21};
+  const auto path = tmp_path("replaced.tvz");
+  auto first = fake_node(rng, layout, 0);
+  {
+    auto w = ArchiveWriter::create(path.string(), layout, R"({"v": 1})");
+    ASSERT_TRUE(w.ok());
+    ASSERT_TRUE((*w)->add_node({}, first).ok());
+    ASSERT_TRUE((*w)->finish().ok());
+  }
+  auto r = ArchiveReader::open(path.string());
+  ASSERT_TRUE(r.ok());
+  {
+    // A second conversion finishing under the same name (rename over the path).
+    auto w = ArchiveWriter::create(path.string(), layout, R"({"v": 2})");
+    ASSERT_TRUE(w.ok());
+    ASSERT_TRUE((*w)->add_node({}, fake_node(rng, layout, 7)).ok());
+    ASSERT_TRUE((*w)->finish().ok());
+  }
+  expect_node_matches(**r, first, 0);
+  EXPECT_TRUE((*r)->verify_all().ok());
+}
