@@ -635,7 +635,12 @@ Result<DatasetPtr> parse(const std::string& path, uint64_t fsize) {
       if (pattern_form) {
         if (step == 0 || (step > 0 && lo > hi) || (step < 0 && lo < hi))
           return syntax_error(path, "data file range " + words[1] + " " + words[2] + " " + words[3] + " is empty or endless");
-        const uint64_t count = static_cast<uint64_t>((hi - lo) / step) + 1;  // same signs: no overflow
+        // hi − lo can overflow int64 for absurd ranges: compute in 128 bits.
+        const __int128 span = static_cast<__int128>(hi) - static_cast<__int128>(lo);
+        const __int128 count128 = span / step + 1;
+        if (count128 > static_cast<__int128>(kMaxDataFiles))
+          return Error{ErrorCode::too_large, path + ": more than " + std::to_string(kMaxDataFiles) + " data files"};
+        const uint64_t count = static_cast<uint64_t>(count128);
         if (count != expect)
           return Error{ErrorCode::bad_dims, path + ": data file range names " + std::to_string(count) + " files, sizes need " +
                                                 std::to_string(expect)};
