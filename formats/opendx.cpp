@@ -877,32 +877,9 @@ bool same_grid(const GridLayout& a, const GridLayout& b) {
   return g.origin == h.origin && g.spacing == h.spacing;
 }
 
-template <class T>
-void convert_values(const uint8_t* src, DType t, bool swap, size_t n, T* dst) {
-  auto one = [&](auto tag) {
-    using S = decltype(tag);
-    for (size_t i = 0; i < n; ++i) {
-      uint8_t b[sizeof(S)];
-      std::memcpy(b, src + i * sizeof(S), sizeof(S));
-      if (swap) std::reverse(b, b + sizeof(S));
-      S v;
-      std::memcpy(&v, b, sizeof(S));
-      dst[i] = static_cast<T>(v);
-    }
-  };
-  switch (t) {
-    case DType::u8: one(uint8_t{}); break;
-    case DType::i8: one(int8_t{}); break;
-    case DType::u16: one(uint16_t{}); break;
-    case DType::i16: one(int16_t{}); break;
-    case DType::u32: one(uint32_t{}); break;
-    case DType::i32: one(int32_t{}); break;
-    case DType::u64: one(uint64_t{}); break;
-    case DType::i64: one(int64_t{}); break;
-    case DType::f32: one(float{}); break;
-    case DType::f64: one(double{}); break;
-  }
-}
+// Byte conversion is formats/io's; these pick the float or double version.
+void convert_values(const uint8_t* src, DType t, bool swap, size_t n, float* dst) { convert_to_float(src, t, swap, n, dst); }
+void convert_values(const uint8_t* src, DType t, bool swap, size_t n, double* dst) { convert_to_double(src, t, swap, n, dst); }
 
 template <class T>
 Status read_values(const DataRef& r, const std::string& what, std::vector<T>& out) {
@@ -916,7 +893,7 @@ Status read_values(const DataRef& r, const std::string& what, std::vector<T>& ou
   auto bytes = read_range(r.file, r.offset, r.count * dtype_size(r.dtype));
   if (!bytes) return bytes.error();
   out.resize(static_cast<size_t>(r.count));
-  convert_values<T>(bytes->data(), r.dtype, r.swap, out.size(), out.data());
+  convert_values(bytes->data(), r.dtype, r.swap, out.size(), out.data());
   return {};
 }
 

@@ -451,9 +451,12 @@ struct ZHeader {
   uint64_t total_compressed = 0;
 };
 
-// Checks the first three header words (block count and sizes) against `want`, the byte count the
-// extent needs, before the per-block sizes are read.
-Status check_zgeometry(ZHeader& h, uint64_t want, const std::string& where) {
+// Reads the first three header words at `p` (block count, block size, last block size) and checks
+// them against `want`, the byte count the extent needs, before the per-block sizes are read.
+Status read_zgeometry(const uint8_t* p, int word, bool swap, uint64_t want, const std::string& where, ZHeader& h) {
+  h.blocks = load_word(p, word, swap);
+  h.block_size = load_word(p + word, word, swap);
+  h.last_size = load_word(p + 2 * word, word, swap);
   if (h.blocks == 0) {
     if (want == 0) return {};
     return {ErrorCode::truncated, where + ": compression header lists 0 blocks, the extent needs " + std::to_string(want) + " bytes"};
@@ -542,10 +545,7 @@ Result<std::vector<uint8_t>> decode_b64_array(const XmlFile& f, std::string_view
   auto head = decode_base64(text.substr(0, static_cast<size_t>(base64_chars(3 * w))), where);
   if (!head) return head.error();
   ZHeader h;
-  h.blocks = load_word(head->data(), f.word, f.swap);
-  h.block_size = load_word(head->data() + w, f.word, f.swap);
-  h.last_size = load_word(head->data() + 2 * w, f.word, f.swap);
-  TVZ_TRY(check_zgeometry(h, want, where));
+  TVZ_TRY(read_zgeometry(head->data(), f.word, f.swap, want, where, h));
   uint64_t hbytes = 0;
   if (mul_overflows(h.blocks + 3, w, &hbytes) || base64_chars(hbytes) > text.size())
     return Error{ErrorCode::truncated, where + ": base64 data shorter than the compression header of " + std::to_string(h.blocks) + " blocks"};
@@ -604,10 +604,7 @@ Result<std::vector<uint8_t>> array_bytes(const XmlFile& f, const ArraySource& a,
     auto hb = decode_base64(std::string_view(reinterpret_cast<const char*>(head->data()), head->size()), where);
     if (!hb) return hb.error();
     ZHeader h;
-    h.blocks = load_word(hb->data(), f.word, f.swap);
-    h.block_size = load_word(hb->data() + w, f.word, f.swap);
-    h.last_size = load_word(hb->data() + 2 * w, f.word, f.swap);
-    TVZ_TRY(check_zgeometry(h, want, where));
+    TVZ_TRY(read_zgeometry(hb->data(), f.word, f.swap, want, where, h));
     uint64_t hbytes = 0;
     if (mul_overflows(h.blocks + 3, w, &hbytes) || base64_chars(hbytes) > available)
       return Error{ErrorCode::truncated, where + ": appended base64 data shorter than the compression header"};
@@ -632,10 +629,7 @@ Result<std::vector<uint8_t>> array_bytes(const XmlFile& f, const ArraySource& a,
   auto head = read_range(f.path, base, 3 * w);
   if (!head) return head.error();
   ZHeader h;
-  h.blocks = load_word(head->data(), f.word, f.swap);
-  h.block_size = load_word(head->data() + w, f.word, f.swap);
-  h.last_size = load_word(head->data() + 2 * w, f.word, f.swap);
-  TVZ_TRY(check_zgeometry(h, want, where));
+  TVZ_TRY(read_zgeometry(head->data(), f.word, f.swap, want, where, h));
   uint64_t sizes_bytes = 0;
   if (mul_overflows(h.blocks, w, &sizes_bytes) || sizes_bytes > available - 3 * w)
     return Error{ErrorCode::truncated, where + ": compression header of " + std::to_string(h.blocks) + " blocks runs past the end of the file"};
