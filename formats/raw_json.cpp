@@ -332,6 +332,9 @@ Result<DatasetPtr> open_raw_json(const std::string& path) {
     j = json::parse(*text);
   } catch (const json::parse_error& e) {
     return Error{ErrorCode::syntax, path + ": invalid JSON at byte " + std::to_string(e.byte) + ": " + e.what()};
+  } catch (const json::exception& e) {
+    // Not only parse_error: a number too large for a double (1e999999) throws out_of_range.
+    return Error{ErrorCode::syntax, path + ": invalid JSON: " + e.what()};
   }
   try {
     return parse(path, j);

@@ -85,6 +85,9 @@ Result<TransferFunction> load_transfer_function(const std::string& path) {
     j = nlohmann::json::parse(ss.str());
   } catch (const nlohmann::json::parse_error& e) {
     return Error{ErrorCode::syntax, path + ": invalid JSON at byte " + std::to_string(e.byte)};
+  } catch (const nlohmann::json::exception& e) {
+    // A number too large for a double throws out_of_range, not parse_error.
+    return Error{ErrorCode::syntax, path + ": invalid JSON: " + e.what()};
   }
   try {
     std::vector<TfPoint> pts;

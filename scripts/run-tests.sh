@@ -47,8 +47,17 @@ if [[ "${TVZ_SKIP_FUZZ:-0}" != 1 ]]; then
       work=$(mktemp -d)
       cp -r "tests/fuzz/corpus/$short/." "$work/" 2>/dev/null || true
       echo "-- $t"
-      ./build-fuzz/tests/$t -max_total_time="${TVZ_FUZZ_SECONDS:-20}" -rss_limit_mb=2048 -timeout=10 \
-        -artifact_prefix="build-fuzz/$t-" -print_final_stats=0 "$work" 2>&1 | tail -n 3
+      log="build-fuzz/$t.log"
+      # The whole log is kept; a finding prints its report (the stack and the reproducer's path)
+      # instead of only the last lines, so a CI log alone says what broke.
+      if ! ./build-fuzz/tests/$t -max_total_time="${TVZ_FUZZ_SECONDS:-20}" -rss_limit_mb=2048 -timeout=10 \
+             -artifact_prefix="build-fuzz/$t-" -print_final_stats=0 "$work" >"$log" 2>&1; then
+        grep -v '^#[0-9]' "$log" | grep -A60 -m1 -E 'ERROR|terminate called|deadly signal|timeout|out-of-memory' || tail -n 60 "$log"
+        echo "fuzz target $t found a failure; reproduce with: ./build-fuzz/tests/$t <artifact above>"
+        rm -rf "$work"
+        exit 1
+      fi
+      tail -n 1 "$log"
       rm -rf "$work"
     done
   fi

@@ -93,7 +93,8 @@ TEST(TransferFunction, JsonRoundTripAndParaViewImport) {
   EXPECT_NEAR((*p)(0)[0], std::pow((0.865 + 0.055) / 1.055, 2.4), 1e-4) << "sRGB decoded to linear";
   // Bad files are rejected with clear errors.
   const auto bad = tmp("bad.json");
-  for (const char* text : {"{", R"({"points": [{"value": 0}]})", R"({"RGBPoints": [0, 1, 1]})", R"({"points": [{"value": 1, "rgba": [0,0,0,0]}, {"value": 0, "rgba": [0,0,0,0]}]})", "[1]"}) {
+  for (const char* text : {"{", R"({"points": [{"value": 0}]})", R"({"RGBPoints": [0, 1, 1]})", R"({"points": [{"value": 1, "rgba": [0,0,0,0]}, {"value": 0, "rgba": [0,0,0,0]}]})", "[1]",
+                           R"({"points": [{"value": 1e999999, "rgba": [0,0,0,0]}]})"}) {  // number overflow: out_of_range, not parse_error
     std::ofstream(bad) << text;
     auto r = load_transfer_function(bad);
     EXPECT_FALSE(r.ok()) << text;
