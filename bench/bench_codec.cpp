@@ -64,19 +64,20 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-// Runs f repeatedly for at least `min_s` seconds; returns seconds per run.
+// Runs f repeatedly for at least `min_s` seconds and returns the fastest run's seconds. The
+// minimum, not the mean: on a shared machine other processes only ever add time, so the fastest
+// run is the best estimate of the code's own cost, for tvz and zfp alike.
 template <class F>
 double time_it(F&& f, double min_s = 0.3) {
   f();  // warm up
-  int runs = 0;
   const auto t0 = std::chrono::steady_clock::now();
-  double el = 0;
+  double best = 1e300;
   do {
+    const auto t = std::chrono::steady_clock::now();
     f();
-    ++runs;
-    el = seconds_since(t0);
-  } while (el < min_s);
-  return el / runs;
+    best = std::min(best, seconds_since(t));
+  } while (seconds_since(t0) < min_s);
+  return best;
 }
 
 // Sum of random Fourier modes with amplitudes ∝ k^(−11/6) (energy spectrum k^(−5/3)).
@@ -281,7 +282,7 @@ struct Prepared {
 std::vector<Prepared> g_prepared;
 
 void run_table() {
-  std::printf("tvz block codec vs zfp %s (fixed accuracy), single thread, 16^3 blocks\n", ZFP_VERSION_STRING);
+  std::printf("tvz block codec vs zfp %s (fixed accuracy), single thread, 16^3 blocks, times: fastest of repeated runs\n", ZFP_VERSION_STRING);
   std::printf("throughput: MB/s of the decoded output (tvz: 16-bit samples, zfp: float32) and Mvox/s;\n");
   std::printf("encode: MB/s of the input (tvz: 16-bit samples, quantization excluded; zfp: float32)\n");
   std::printf("tvz bits/voxel include block headers, a 4-byte offset per block and 16 bytes of range\n\n");

@@ -137,15 +137,19 @@ inline int level_code_count(int n, int level, const LevelLast& l) {
 inline void fill_padding(uint16_t* v, int n, int level, const LevelLast& l) {
   const int u = n / level;
   if (l.last[0] == n - u && l.last[1] == n - u && l.last[2] == n - u) return;
-  const int s = 2 * u;
+  const int coarse_mask = 2 * u - 1;  // u is a power of two: "a multiple of 2u" is a mask test
   for (int z = 0; z < n; z += u)
-    for (int y = 0; y < n; y += u)
-      for (int x = 0; x < n; x += u) {
-        if (x <= l.last[0] && y <= l.last[1] && z <= l.last[2]) continue;
-        if (x % s == 0 && y % s == 0 && z % s == 0) continue;  // a coarser level's sample
-        const int cx = std::min(x, l.last[0]), cy = std::min(y, l.last[1]), cz = std::min(z, l.last[2]);
-        v[(static_cast<ptrdiff_t>(z) * n + y) * n + x] = v[(static_cast<ptrdiff_t>(cz) * n + cy) * n + cx];
+    for (int y = 0; y < n; y += u) {
+      // Inside the coded box in y and z, only x beyond last is padding: start there.
+      const bool yz_inside = y <= l.last[1] && z <= l.last[2];
+      const bool yz_coarse = ((y | z) & coarse_mask) == 0;
+      const uint16_t* src = v + (static_cast<ptrdiff_t>(std::min(z, l.last[2])) * n + std::min(y, l.last[1])) * n;
+      uint16_t* dst = v + (static_cast<ptrdiff_t>(z) * n + y) * n;
+      for (int x = yz_inside ? l.last[0] + u : 0; x < n; x += u) {
+        if (yz_coarse && (x & coarse_mask) == 0) continue;  // a coarser level's sample
+        dst[x] = src[std::min(x, l.last[0])];
       }
+    }
 }
 
 // Decoded sample from a prediction and a residual code: clamp(pred + code·(2q + 1)) to 16 bits.
@@ -153,6 +157,129 @@ inline void fill_padding(uint16_t* v, int n, int level, const LevelLast& l) {
 // error bound q survives it.
 inline uint16_t reconstruct(int32_t pred, int32_t code, int32_t step) {
   return static_cast<uint16_t>(clamp16(pred + code * step));
+}
+
+// Decoder fast path of for_each_new_sample + reconstruct: the same samples, predictions, codes
+// and order, so the output is the same bits (tests/unit/test_codec_roundtrip.cpp compares the
+// two on random blocks of every size, level and extent). Faster because the predictor case is
+// decided once per row where it depends only on the row (y and z passes), and rows of
+// contiguous samples (the finest level, u = 1, which holds 7/8 of all codes) are written through
+// restrict pointers to rows that the row never reads, which compilers vectorize.
+enum class PredictorCase : uint8_t { cubic, no_right_far, no_left_far, two, extrapolate, copy };
+
+inline PredictorCase predictor_case(int pos, int u, int e) {
+  const bool has_a = pos - 3 * u >= 0;
+  if (pos + u < e) {
+    const bool has_d = pos + 3 * u < e;
+    if (has_a && has_d) return PredictorCase::cubic;
+    if (has_a) return PredictorCase::no_right_far;
+    if (has_d) return PredictorCase::no_left_far;
+    return PredictorCase::two;
+  }
+  return has_a ? PredictorCase::extrapolate : PredictorCase::copy;
+}
+
+// predict() for a known case; a = p[−3d], b = p[−d], c = p[d], d3 = p[3d] (unused ones ignored).
+template <PredictorCase K>
+inline int32_t predict_case(int32_t a, int32_t b, int32_t c, int32_t d3) {
+  if constexpr (K == PredictorCase::cubic) return clamp16((9 * (b + c) - a - d3 + 8) >> 4);
+  if constexpr (K == PredictorCase::no_right_far) return clamp16((6 * b + 3 * c - a + 4) >> 3);
+  if constexpr (K == PredictorCase::no_left_far) return clamp16((3 * b + 6 * c - d3 + 4) >> 3);
+  if constexpr (K == PredictorCase::two) return (b + c + 1) >> 1;
+  if constexpr (K == PredictorCase::extrapolate) return clamp16((3 * b - a + 1) >> 1);
+  return b;
+}
+
+// One contiguous row of `count` samples predicted along another axis: the source rows (−3d, −d,
+// +d, +3d) are other rows of the block, never the destination row.
+template <PredictorCase K>
+inline void reconstruct_row_contiguous(uint16_t* __restrict dst, const uint16_t* __restrict m3, const uint16_t* __restrict m1,
+                                       const uint16_t* __restrict p1, const uint16_t* __restrict p3,
+                                       const int32_t* __restrict codes, int count, int32_t step) {
+  for (int i = 0; i < count; ++i) {
+    int32_t a = 0, c = 0, d3 = 0;
+    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate) a = m3[i];
+    if constexpr (K != PredictorCase::extrapolate && K != PredictorCase::copy) c = p1[i];
+    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_left_far) d3 = p3[i];
+    dst[i] = static_cast<uint16_t>(clamp16(predict_case<K>(a, m1[i], c, d3) + codes[i] * step));
+  }
+}
+
+// Same for a row at stride `stride` (> 1: coarse levels).
+template <PredictorCase K>
+inline void reconstruct_row_strided(uint16_t* p, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes, int count, int32_t step) {
+  for (int i = 0; i < count; ++i, p += stride) {
+    int32_t a = 0, c = 0, d3 = 0;
+    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate) a = p[-3 * d];
+    if constexpr (K != PredictorCase::extrapolate && K != PredictorCase::copy) c = p[d];
+    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_left_far) d3 = p[3 * d];
+    *p = static_cast<uint16_t>(clamp16(predict_case<K>(a, p[-d], c, d3) + codes[i] * step));
+  }
+}
+
+template <PredictorCase K>
+inline void reconstruct_row(uint16_t* row, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes, int count, int32_t step) {
+  // Rows whose far neighbours would lie outside the block are never asked for them (the case
+  // says which exist), so the pointers below are only formed for rows that exist.
+  constexpr bool far_left = K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate;
+  constexpr bool near_right = K != PredictorCase::extrapolate && K != PredictorCase::copy;
+  constexpr bool far_right = K == PredictorCase::cubic || K == PredictorCase::no_left_far;
+  if (stride == 1) {
+    reconstruct_row_contiguous<K>(row, far_left ? row - 3 * d : row, row - d, near_right ? row + d : row,
+                                  far_right ? row + 3 * d : row, codes, count, step);
+  } else {
+    reconstruct_row_strided<K>(row, stride, d, codes, count, step);
+  }
+}
+
+inline void reconstruct_row_case(PredictorCase k, uint16_t* row, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes,
+                                 int count, int32_t step) {
+  switch (k) {
+    case PredictorCase::cubic: return reconstruct_row<PredictorCase::cubic>(row, stride, d, codes, count, step);
+    case PredictorCase::no_right_far: return reconstruct_row<PredictorCase::no_right_far>(row, stride, d, codes, count, step);
+    case PredictorCase::no_left_far: return reconstruct_row<PredictorCase::no_left_far>(row, stride, d, codes, count, step);
+    case PredictorCase::two: return reconstruct_row<PredictorCase::two>(row, stride, d, codes, count, step);
+    case PredictorCase::extrapolate: return reconstruct_row<PredictorCase::extrapolate>(row, stride, d, codes, count, step);
+    case PredictorCase::copy: return reconstruct_row<PredictorCase::copy>(row, stride, d, codes, count, step);
+  }
+}
+
+// Reconstructs the coded new samples of level L into v (grid of edge n) from `codes` (as many as
+// level_code_count), dequantizing with `step` = 2q + 1. Equal, bit for bit, to
+//   for_each_new_sample(v, n, L, l, [&](ptrdiff_t at, int32_t pred) { v[at] = reconstruct(pred, *codes++, step); })
+inline void reconstruct_level(uint16_t* v, int n, int level, const LevelLast& l, const int32_t* codes, int32_t step) {
+  const int u = n / level;
+  const int s = 2 * u;
+  const ptrdiff_t sy = n;
+  const ptrdiff_t sz = ptrdiff_t{n} * n;
+  const int lx = l.last[0], ly = l.last[1], lz = l.last[2];
+  // x pass: the case changes along the row (x is the predicted axis), so only the interior run
+  // x in [3u, lx − 3u] is the cubic case; its two ends go through predict().
+  // Cubic where x − 3u ≥ 0 and x + 3u ≤ lx: x from 3u up to the last odd multiple of u ≤ lx − 3u.
+  const int cubic_end = lx - 3 * u;  // last x (inclusive) of the cubic run, if ≥ 3u
+  for (int z = 0; z <= lz; z += s)
+    for (int y = 0; y <= ly; y += s) {
+      uint16_t* row = v + z * sz + y * sy;
+      int x = u;
+      for (; x <= lx && x < 3 * u; x += s) row[x] = reconstruct(predict(row + x, u, x, u, lx + 1), *codes++, step);
+      for (; x <= cubic_end; x += s)
+        row[x] = reconstruct(predict_case<PredictorCase::cubic>(row[x - 3 * u], row[x - u], row[x + u], row[x + 3 * u]),
+                             *codes++, step);
+      for (; x <= lx; x += s) row[x] = reconstruct(predict(row + x, u, x, u, lx + 1), *codes++, step);
+    }
+  const int row_count = lx / u + 1;  // samples per row in the y and z passes
+  for (int z = 0; z <= lz; z += s)
+    for (int y = u; y <= ly; y += s) {
+      reconstruct_row_case(predictor_case(y, u, ly + 1), v + z * sz + y * sy, u, u * sy, codes, row_count, step);
+      codes += row_count;
+    }
+  for (int z = u; z <= lz; z += s) {
+    const PredictorCase k = predictor_case(z, u, lz + 1);
+    for (int y = 0; y <= ly; y += u) {
+      reconstruct_row_case(k, v + z * sz + y * sy, u, u * sz, codes, row_count, step);
+      codes += row_count;
+    }
+  }
 }
 
 }  // namespace tvz::codec::detail

@@ -67,7 +67,8 @@ class SegmentBits {
 // Decodes the `n` residual codes of one level segment into codes[0..n).
 Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t max_code,
                       std::vector<uint8_t>& scratch, int32_t* codes) {
-  const std::string where = " in the segment of level " + std::to_string(level);
+  // Built only on the error paths: a string per segment and block is measurable on sparse fields.
+  const auto where = [level] { return " in the segment of level " + std::to_string(level); };
   if (len == 0) {
     std::memset(codes, 0, sizeof(int32_t) * static_cast<size_t>(n));
     return {};
@@ -75,7 +76,7 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
   SegmentBits bits(seg, len, scratch);
   const int groups = detail::group_count(n);
   const uint64_t header_bits = static_cast<uint64_t>(groups) * kGroupHeaderBits;
-  if (header_bits > bits.bit_size()) return corrupt("group parameters overrun the segment" + where);
+  if (header_bits > bits.bit_size()) return corrupt("group parameters overrun the segment" + where());
   const uint64_t end = bits.bit_size();
   // First pass: each group's parameter and the start of its fixed-width part (quad flags, low
   // bits); a GPU does this with one prefix sum over the groups.
@@ -85,7 +86,7 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
   for (int g = 0; g < groups; ++g) {
     const int h = static_cast<int>(bits.get(static_cast<uint64_t>(g) * kGroupHeaderBits, kGroupHeaderBits));
     if (h > detail::kQuadBase + detail::kMaxQuadK)
-      return corrupt("group " + std::to_string(g) + " parameter " + std::to_string(h) + " is not defined" + where);
+      return corrupt("group " + std::to_string(g) + " parameter " + std::to_string(h) + " is not defined" + where());
     hs[g] = h;
     low_at[g] = low;
     const int count = std::min(kGroupSize, n - g * kGroupSize);
@@ -95,23 +96,31 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
       continue;
     }
     const int quads = (count + detail::kQuad - 1) / detail::kQuad;
-    if (low + static_cast<uint64_t>(quads) > end) return corrupt("quad flags overrun the segment" + where);
+    if (low + static_cast<uint64_t>(quads) > end) return corrupt("quad flags overrun the segment" + where());
     int stored = 0;
     for (int qi = 0; qi < quads; ++qi)
       if (bits.get(low + static_cast<uint64_t>(qi), 1)) stored += std::min(detail::kQuad, count - qi * detail::kQuad);
     low += static_cast<uint64_t>(quads) + static_cast<uint64_t>(stored) * static_cast<uint64_t>(h - detail::kQuadBase);
-    if (low > end) return corrupt("low bits overrun the segment" + where);
+    if (low > end) return corrupt("low bits overrun the segment" + where());
   }
   uint64_t unary = low;
-  if (unary > end) return corrupt("low bits overrun the segment" + where);
-  // Reads one Rice code: k low bits at `lo_pos`, the quotient in unary at `unary`.
-  auto read_code = [&](int k, uint64_t& lo_pos, int index, int32_t& code) -> Status {
+  if (unary > end) return corrupt("low bits overrun the segment" + where());
+  // Reads one Rice code: k low bits at `lo_pos`, the quotient in unary at `unary`. Returns
+  // false on a damaged code and leaves the reason in `failure`; the message is made by the
+  // caller, so the hot path carries no Status.
+  enum class Failure { none, past_end, quotient, code };
+  Failure failure = Failure::none;
+  int32_t bad_code = 0;
+  auto read_code = [&](int k, uint64_t& lo_pos, int32_t& code) -> bool {
     const uint32_t lo = bits.get(lo_pos, k);
     lo_pos += static_cast<uint64_t>(k);
     const uint32_t max_quotient = kMaxZigzag >> k;
     uint32_t quotient = 0;
     for (;;) {
-      if (unary >= end) return corrupt("unary code runs past the segment end" + where);
+      if (unary >= end) {
+        failure = Failure::past_end;
+        return false;
+      }
       const uint64_t w = bits.window(unary) & ((uint64_t{1} << 56) - 1);
       if (w != 0) {
         const int tz = std::countr_zero(w);
@@ -123,12 +132,25 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
       unary += 56;
       if (quotient > max_quotient) break;
     }
-    if (quotient > max_quotient || unary > end)
-      return corrupt("residual code out of range at code " + std::to_string(index) + where);
+    if (quotient > max_quotient || unary > end) {
+      failure = Failure::quotient;
+      return false;
+    }
     code = detail::unzigzag((quotient << k) | lo);
-    if (code > max_code || code < -max_code)
-      return corrupt("residual code " + std::to_string(code) + " out of range at code " + std::to_string(index) + where);
-    return {};
+    if (code > max_code || code < -max_code) {
+      failure = Failure::code;
+      bad_code = code;
+      return false;
+    }
+    return true;
+  };
+  auto code_error = [&](int index) -> Error {
+    switch (failure) {
+      case Failure::past_end: return corrupt("unary code runs past the segment end" + where());
+      case Failure::quotient: return corrupt("residual code out of range at code " + std::to_string(index) + where());
+      default:
+        return corrupt("residual code " + std::to_string(bad_code) + " out of range at code " + std::to_string(index) + where());
+    }
   };
   for (int g = 0; g < groups; ++g) {
     const int first = g * kGroupSize;
@@ -138,7 +160,8 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
     if (h == 0) {
       std::memset(codes + first, 0, sizeof(int32_t) * static_cast<size_t>(count));
     } else if (h < detail::kQuadBase) {
-      for (int i = 0; i < count; ++i) TVZ_TRY(read_code(h - 1, lo_pos, first + i, codes[first + i]));
+      for (int i = 0; i < count; ++i)
+        if (!read_code(h - 1, lo_pos, codes[first + i])) return code_error(first + i);
     } else {
       const int quads = (count + detail::kQuad - 1) / detail::kQuad;
       const uint64_t flags_at = lo_pos;
@@ -148,14 +171,15 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
         if (bits.get(flags_at + static_cast<uint64_t>(qi), 1) == 0) {
           for (int i = a; i < b; ++i) codes[i] = 0;
         } else {
-          for (int i = a; i < b; ++i) TVZ_TRY(read_code(h - detail::kQuadBase, lo_pos, i, codes[i]));
+          for (int i = a; i < b; ++i)
+            if (!read_code(h - detail::kQuadBase, lo_pos, codes[i])) return code_error(i);
         }
       }
     }
   }
   // What is left must be the zero padding to the next byte: anything else is not our encoder's.
   if (end - unary >= 8 || bits.get(unary, static_cast<int>(end - unary)) != 0)
-    return corrupt(std::to_string(end - unary) + " unused or non-zero padding bits" + where);
+    return corrupt(std::to_string(end - unary) + " unused or non-zero padding bits" + where());
   return {};
 }
 
@@ -253,8 +277,9 @@ Status decode_block(const uint8_t* data, size_t size, int block_size, int level,
   // A valid encoder's residual is within ±65535, so its code within ±(65535 + q) / step.
   const int32_t max_code = static_cast<int32_t>((65535 + h.tolerance) / static_cast<uint32_t>(step));
   out[0] = h.first;
-  std::vector<int32_t> codes;
-  std::vector<uint8_t> scratch;
+  // Per thread, reused across blocks: two allocations per block were measurable on sparse fields.
+  thread_local std::vector<int32_t> codes;
+  thread_local std::vector<uint8_t> scratch;
   for (int i = 1; i <= idx; ++i) {
     const int lv = 1 << i;
     const int count = detail::level_code_count(block_size, lv, detail::level_last(h.extent, block_size, lv, block_size));
@@ -263,9 +288,7 @@ Status decode_block(const uint8_t* data, size_t size, int block_size, int level,
     TVZ_TRY(decode_segment(data + begin, h.ends.end[i] - begin, lv, count, max_code, scratch, codes.data()));
     const int32_t* c = codes.data();
     const detail::LevelLast last = detail::level_last(h.extent, block_size, lv, level);
-    detail::for_each_new_sample(out, level, lv, last, [&](ptrdiff_t at, int32_t pred) {
-      out[at] = detail::reconstruct(pred, *c++, step);
-    });
+    detail::reconstruct_level(out, level, lv, last, c, step);
     detail::fill_padding(out, level, lv, last);
   }
   return {};

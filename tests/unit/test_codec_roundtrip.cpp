@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "codec/block_codec.hpp"
+#include "codec/block_layout.hpp"
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
 
@@ -239,6 +240,39 @@ TEST(CodecRoundTrip, RejectsInvalidBlockSizesAndLevels) {
   EXPECT_EQ(codec::level_index(16, 4), 2);
   EXPECT_EQ(codec::level_count(32), 6);
   EXPECT_EQ(codec::level_count(7), 0);
+}
+
+// The decoder's fast path (reconstruct_level: predictor case per row, restrict rows) must be the
+// reference definition (for_each_new_sample + reconstruct) bit for bit, for every block size,
+// level, edge extent, step, and for sample values and codes that drive the predictor into its
+// clamps. Both run on the same random coarse samples and codes.
+TEST(CodecDecoderFastPath, ReconstructLevelEqualsTheReferenceWalkOnRandomBlocks) {
+  namespace d = tvz::codec::detail;
+  std::mt19937 rng(99);
+  int cases = 0;
+  for (int B : {8, 16, 32})
+    for (int level = 2; level <= B; level *= 2)
+      for (int trial = 0; trial < 12; ++trial) {
+        int extent[3];
+        for (int& e : extent) e = trial < 3 ? B : 1 + static_cast<int>(rng() % static_cast<unsigned>(B));
+        // The grid the caller decodes into: the level itself or a finer one (n ≥ level).
+        const int n = trial % 2 == 0 ? level : std::min(B, level * 2);
+        const d::LevelLast last = d::level_last(extent, B, level, n);
+        const int count = d::level_code_count(n, level, last);
+        std::vector<uint16_t> a(static_cast<size_t>(n) * n * n);
+        for (auto& x : a) x = trial % 3 == 0 ? static_cast<uint16_t>((rng() & 1) ? 65535 : 0) : static_cast<uint16_t>(rng());
+        std::vector<uint16_t> b = a;
+        std::vector<int32_t> codes(static_cast<size_t>(count));
+        const int32_t step = static_cast<int32_t>(2 * (rng() % 40) + 1);
+        for (auto& c : codes) c = static_cast<int32_t>(rng() % 2001) - 1000;
+        const int32_t* c = codes.data();
+        d::for_each_new_sample(a.data(), n, level, last, [&](ptrdiff_t at, int32_t pred) { a[static_cast<size_t>(at)] = d::reconstruct(pred, *c++, step); });
+        ASSERT_EQ(c, codes.data() + count) << "reference consumed a different number of codes";
+        d::reconstruct_level(b.data(), n, level, last, codes.data(), step);
+        ASSERT_EQ(a, b) << "B " << B << " level " << level << " n " << n << " extent " << extent[0] << "," << extent[1] << "," << extent[2];
+        ++cases;
+      }
+  EXPECT_EQ(cases, 12 * (3 + 4 + 5));
 }
 
 }  // namespace
