@@ -4,7 +4,8 @@
 #   2. AddressSanitizer + UndefinedBehaviorSanitizer build running the unit tests
 #   3. glslangValidator over every shader variant, assembled as the runtime does
 #   4. libFuzzer targets (clang) for a short fixed time each, on a copy of the saved corpus
-# Environment: TVZ_FUZZ_SECONDS (default 20) per fuzz target; TVZ_SKIP_SANITIZE=1, TVZ_SKIP_FUZZ=1.
+# Environment: TVZ_FUZZ_SECONDS (default 20) per fuzz target; TVZ_FUZZ_SEED (default 1; the
+# gate is reproducible, longer exploratory campaigns use other seeds); TVZ_SKIP_SANITIZE=1, TVZ_SKIP_FUZZ=1.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # The outside tools (VTK's Python module, teem) let the tests check that real VTK and teem
@@ -50,7 +51,7 @@ if [[ "${TVZ_SKIP_FUZZ:-0}" != 1 ]]; then
       log="build-fuzz/$t.log"
       # The whole log is kept; a finding prints its report (the stack and the reproducer's path)
       # instead of only the last lines, so a CI log alone says what broke.
-      if ! ./build-fuzz/tests/$t -max_total_time="${TVZ_FUZZ_SECONDS:-20}" -rss_limit_mb=2048 -timeout=10 \
+      if ! ./build-fuzz/tests/$t -max_total_time="${TVZ_FUZZ_SECONDS:-20}" -rss_limit_mb=2048 -timeout=10 -seed="${TVZ_FUZZ_SEED:-1}" \
              -artifact_prefix="build-fuzz/$t-" -print_final_stats=0 "$work" >"$log" 2>&1; then
         grep -v '^#[0-9]' "$log" | grep -A60 -m1 -E 'ERROR|terminate called|deadly signal|timeout|out-of-memory' || tail -n 60 "$log"
         echo "fuzz target $t found a failure; reproduce with: ./build-fuzz/tests/$t <artifact above>"
