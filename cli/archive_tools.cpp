@@ -2,11 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
-#include <mutex>
 #include <string>
 
 #include "cli/common.hpp"
-#include "codec/decoder.hpp"
+#include "render/tsp.hpp"
 #include "core/parallel.hpp"
 #include "preprocess/preprocess.hpp"
 
@@ -54,9 +53,12 @@ ArchiveInfo read_archive_info(const formats::ArchiveReader& r, const std::string
 }
 
 size_t node_for_step(const formats::ArchiveReader& r, size_t step) {
+  // The leaf whose span is [step, step]: per-step archives have node == step, TSP archives a
+  // leaf of the time tree (coded against its parents, reconstructed by reconstruct_block).
   const auto& nodes = r.nodes();
+  if (step < nodes.size() && nodes[step].first_step == step && nodes[step].last_step == step) return step;
   for (size_t n = 0; n < nodes.size(); ++n)
-    if (nodes[n].first_step == step && nodes[n].last_step == step && nodes[n].parent == formats::TimeNode::kNoParent) return n;
+    if (nodes[n].first_step == step && nodes[n].last_step == step) return n;
   throw InputError("no stored node for step " + std::to_string(step) + " (the archive has " +
                    std::to_string(nodes.size()) + " nodes)");
 }
@@ -80,26 +82,17 @@ DecodedVolume decode_volume(formats::ArchiveReader& r, const ArchiveInfo& info, 
   auto quantizer = preprocess::Quantizer::make(f.lo, f.hi, f.bits);
   if (!quantizer) throw_error(quantizer.error());
   const preprocess::Quantizer q = *quantizer;
-  // The archive reader caches one chunk and is not thread-safe: read serially, decode in parallel.
-  std::vector<std::vector<uint8_t>> payloads(static_cast<size_t>(layout.block_count()));
+  // The archive reader caches one chunk and is not thread-safe: reconstruct serially (through
+  // the TSP parent chain; per-step archives: one decode per block), scatter in parallel.
+  std::vector<std::vector<uint16_t>> blocks(static_cast<size_t>(layout.block_count()));
   for (int64_t b = 0; b < layout.block_count(); ++b) {
-    auto bytes = r.read_block(node, field, b, level);
-    if (!bytes) throw_error(bytes.error());
-    out.compressed_bytes += bytes->size();
-    payloads[static_cast<size_t>(b)] = std::move(*bytes);
+    auto rec = render::reconstruct_block(r, node, field, b, level, &out.compressed_bytes);
+    if (!rec) throw InputError("node " + std::to_string(node) + " field " + f.name + " block " + std::to_string(b) + ": " + rec.error().message);
+    blocks[static_cast<size_t>(b)] = std::move(*rec);
   }
-  std::mutex error_mutex;
-  std::string first_error;
   parallel_for(layout.block_count(), 8, [&](int64_t b0, int64_t b1) {
-    std::vector<uint16_t> block(static_cast<size_t>(level) * level * level);
     for (int64_t b = b0; b < b1; ++b) {
-      const auto& p = payloads[static_cast<size_t>(b)];
-      auto s = codec::decode_block(p.data(), p.size(), B, level, block.data());
-      if (!s.ok()) {
-        std::lock_guard<std::mutex> lock(error_mutex);
-        if (first_error.empty()) first_error = "node " + std::to_string(node) + " field " + f.name + " block " + std::to_string(b) + ": " + s.message();
-        continue;
-      }
+      const auto& block = blocks[static_cast<size_t>(b)];
       const int64_t bx = b % bg[0], by = b / bg[0] % bg[1], bz = b / (bg[0] * bg[1]);
       for (int k = 0; k < level; ++k) {
         const int64_t z = bz * level + k;
@@ -117,7 +110,6 @@ DecodedVolume decode_volume(formats::ArchiveReader& r, const ArchiveInfo& info, 
       }
     }
   });
-  if (!first_error.empty()) throw InputError(first_error);
   return out;
 }
 

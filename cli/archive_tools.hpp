@@ -41,10 +41,12 @@ struct DecodedVolume {
 
 // Decodes field `field` of node `node` at `level` (1, 2, ..., B; B = full resolution). A coarse
 // level is the point samples at stride B/level, so its grid has ceil(dims·level/B) samples with
-// spacing × B/level. Runs on all cores. Throws InputError on damaged data.
+// spacing × B/level. Blocks are reconstructed through their TSP parent chain (render/tsp.hpp).
+// Runs on all cores. Throws InputError on damaged data or a node with absent blocks.
 DecodedVolume decode_volume(formats::ArchiveReader& r, const ArchiveInfo& info, size_t node, int field, int level);
 
-// Node holding step `step` (per-step archives: node == step).
+// The node whose span is exactly [step, step]: per-step archives node == step, TSP archives the
+// time tree's leaf. Throws InputError when there is none.
 size_t node_for_step(const formats::ArchiveReader& r, size_t step);
 
 }  // namespace tvz::cli

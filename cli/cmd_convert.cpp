@@ -5,6 +5,11 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstdio>
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <mutex>
 #include <nlohmann/json.hpp>
@@ -19,6 +24,7 @@
 #include "formats/archive.hpp"
 #include "formats/io.hpp"
 #include "preprocess/blocks.hpp"
+#include "preprocess/tsp.hpp"
 #include "tvz/version.hpp"
 
 namespace tvz::cli {
@@ -76,6 +82,177 @@ preprocess::SeriesInput series_input(formats::Dataset& ds) {
   in.where = ds.info().path;
   return in;
 }
+
+namespace {
+
+// --temporal tsp: every step's quantized features are spilled block-major to
+// "<out>.steps.tmp" (2 bytes per sample, padded blocks; removed at the end), so one step is in
+// memory while reading; then each block's time series is read back and coded along the time
+// tree (preprocess/tsp.hpp), and the smaller of the TSP and per-step layouts is written.
+ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, const preprocess::SeriesInput& in,
+                               preprocess::PipelineOptions popt, const std::vector<preprocess::Quantizer>& quantizers,
+                               const std::vector<uint32_t>& tolerance, const std::vector<double>& bound,
+                               const formats::ArchiveLayout& layout, nlohmann::json meta,
+                               std::chrono::steady_clock::time_point t_start, int64_t voxels) {
+  const size_t nfeat = popt.features.size(), T = in.steps;
+  const int B = layout.block_size;
+  const int64_t K = layout.block_count();
+  const auto bg = layout.block_grid();
+  const uint64_t b3 = static_cast<uint64_t>(B) * B * B;
+  const uint64_t spill_bytes = static_cast<uint64_t>(nfeat) * static_cast<uint64_t>(K) * T * b3 * 2;
+  const std::string spill = o.output + ".steps.tmp";
+  {
+    std::error_code ec;
+    const auto dir = std::filesystem::absolute(o.output).parent_path();
+    const auto space = std::filesystem::space(dir, ec);
+    if (!ec && space.available < spill_bytes + spill_bytes / 8)
+      throw InputError(o.output + ": --temporal tsp needs " + format_bytes(static_cast<double>(spill_bytes)) +
+                       " of temporary space next to the output (" + format_bytes(static_cast<double>(space.available)) +
+                       " free); free some, or use --temporal none");
+  }
+  const int fd = ::open(spill.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) throw InputError(spill + ": cannot create: " + std::strerror(errno));
+  struct Cleanup {
+    int fd;
+    std::string p;
+    ~Cleanup() {
+      ::close(fd);
+      std::error_code ec;
+      std::filesystem::remove(p, ec);
+    }
+  } cleanup{fd, spill};
+  auto io_all = [&](bool write, void* data, size_t n, uint64_t off) -> Status {
+    auto* p = static_cast<uint8_t*>(data);
+    size_t done = 0;
+    while (done < n) {
+      const ssize_t r = write ? ::pwrite(fd, p + done, n - done, static_cast<off_t>(off + done))
+                              : ::pread(fd, p + done, n - done, static_cast<off_t>(off + done));
+      if (r < 0 && errno == EINTR) continue;
+      if (r <= 0) return {ErrorCode::io, spill + ": " + (write ? "write" : "read") + " failed at offset " + std::to_string(off + done)};
+      done += static_cast<size_t>(r);
+    }
+    return {};
+  };
+
+  ConvertSummary sum;
+  sum.fields.resize(nfeat);
+  std::vector<double> quant_err(nfeat, 0);
+  std::vector<std::array<int, 3>> extents(static_cast<size_t>(K));
+  std::mutex mutex;
+  {
+    Progress progress("read steps", static_cast<double>(T), "steps", g.quiet);
+    size_t features_in_step = 0;
+    check(preprocess::run_series(in, popt, quantizers, [&](const preprocess::StepFeature& sf) -> Status {
+      const auto& codes = *sf.codes;
+      Status failure;
+      parallel_for(K, 4, [&](int64_t b0, int64_t b1) {
+        std::vector<uint16_t> block(b3);
+        for (int64_t b = b0; b < b1; ++b) {
+          const int64_t bx = b % bg[0], by = b / bg[0] % bg[1], bz = b / (bg[0] * bg[1]);
+          extents[static_cast<size_t>(b)] = preprocess::extract_block(codes.data(), layout.dims, B, bx, by, bz, block.data());
+          Status s = io_all(true, block.data(), b3 * 2, ((sf.feature * static_cast<uint64_t>(K) + static_cast<uint64_t>(b)) * T + sf.step) * b3 * 2);
+          if (!s.ok()) {
+            std::lock_guard<std::mutex> lock(mutex);
+            failure = s;
+            return;
+          }
+        }
+      });
+      TVZ_TRY(failure);
+      auto& fs = sum.fields[sf.feature];
+      const auto& qz = *sf.quantizer;
+      for (size_t i = 0; i < codes.size(); ++i) {
+        const double v = sf.values->values[i];
+        fs.clamped += (v < qz.lo || v > qz.hi) ? 1 : 0;
+        quant_err[sf.feature] = std::max(quant_err[sf.feature], std::abs(qz.dequantize(codes[i]) - std::clamp(v, qz.lo, qz.hi)));
+      }
+      fs.voxels += codes.size();
+      if (++features_in_step == nfeat) {
+        features_in_step = 0;
+        progress.update(static_cast<double>(sf.step + 1));
+      }
+      return {};
+    }));
+    progress.finish();
+  }
+
+  preprocess::TemporalArchiveOptions topt;
+  topt.steps = T;
+  for (size_t f = 0; f < nfeat; ++f) {
+    preprocess::TemporalFieldCoding c;
+    c.tolerance = tolerance[f];
+    c.step = quantizers[f].step();
+    c.range = quantizers[f].hi - quantizers[f].lo;
+    const uint32_t q = tolerance[f];
+    c.codec.encode = [B, q](const uint16_t* samples, std::vector<uint8_t>& out,
+                            std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
+      codec::LevelOffsets lo;
+      TVZ_TRY(codec::encode_block(samples, B, q, out, &lo));
+      for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
+      return Status{};
+    };
+    c.codec.decode = [B](const uint8_t* data, size_t size, uint16_t* out) { return codec::decode_block(data, size, B, B, out); };
+    topt.fields.push_back(std::move(c));
+  }
+  topt.read = [&](int field, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
+    *extent = extents[static_cast<size_t>(b)];
+    return io_all(false, out, T * b3 * 2, (static_cast<uint64_t>(field) * static_cast<uint64_t>(K) + static_cast<uint64_t>(b)) * T * b3 * 2);
+  };
+  topt.metadata = [&](const preprocess::TemporalSummary& ts) {
+    nlohmann::json m = meta;
+    m["temporal"] = {{"layout", ts.tsp ? "tsp" : "per-step"},
+                     {"tsp_bytes_without_metadata", ts.tsp_bytes},
+                     {"per_step_bytes_without_metadata", ts.per_step_bytes},
+                     {"nodes", ts.nodes},
+                     {"modes", {{"own", ts.modes[0]}, {"residual", ts.modes[1]}, {"same", ts.modes[2]}, {"absent", ts.modes[3]}}}};
+    return m.dump();
+  };
+  // Resume: reading and coding are redone (deterministic), writing continues after the nodes
+  // the journal holds, so the result is byte-identical to an uninterrupted run.
+  topt.resume = o.resume;
+  topt.on_resume = [&](size_t done, bool tsp_layout) {
+    if (!g.quiet)
+      std::fprintf(stderr, "resuming %s after %zu complete %s\n", o.output.c_str(), done, tsp_layout ? "time nodes" : "steps");
+  };
+  const char* crash_env = std::getenv("TVZ_TEST_CRASH_AFTER_STEPS");
+  const long crash_after = crash_env ? std::atol(crash_env) : 0;
+  topt.after_node = [crash_after](size_t written) {
+    // Crash test hook (tests/cli): die like a killed process after N written nodes.
+    if (crash_after > 0 && written == static_cast<size_t>(crash_after)) std::_Exit(3);
+  };
+  Progress progress("code time tree", 1.0, "", g.quiet);
+  topt.progress = [&](double fr) { progress.update(fr); };
+  const auto ts = unwrap(preprocess::write_temporal_archive(o.output, layout, topt));
+  progress.finish();
+
+  for (size_t f = 0; f < nfeat; ++f) {
+    auto& fs = sum.fields[f];
+    fs.name = popt.features[f].name;
+    fs.lo = quantizers[f].lo;
+    fs.hi = quantizers[f].hi;
+    fs.tolerance = tolerance[f];
+    fs.error_bound = bound[f];
+    fs.bytes = ts.payload_bytes[f];
+    // Measured codec error (reconstruction against the quantized samples, every voxel and
+    // step) plus the measured quantization error: a bound on the error against the feature.
+    fs.max_error = static_cast<double>(ts.max_error_samples[f]) * quantizers[f].step() + quant_err[f];
+  }
+  sum.archive_bytes = unwrap(formats::file_size(o.output));
+  sum.voxels = voxels;
+  sum.steps = T;
+  sum.dims = layout.dims;
+  sum.temporal_tsp_tried = true;
+  sum.temporal_tsp_written = ts.tsp;
+  sum.tsp_bytes = ts.tsp_bytes;
+  sum.per_step_bytes = ts.per_step_bytes;
+  sum.nodes = ts.nodes;
+  sum.modes = ts.modes;
+  sum.spill_bytes = spill_bytes;
+  sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  return sum;
+}
+
+}  // namespace
 
 ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   const auto t_start = std::chrono::steady_clock::now();
@@ -163,6 +340,16 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     inputs.push_back({{"file", f}, {"bytes", sz ? *sz : 0}, {"xxh64", file_hash_hex(f)}});
   }
   meta["provenance"] = {{"tvz_version", kVersion}, {"command", o.command_line}, {"inputs", inputs}};
+  if (o.temporal != "auto" && o.temporal != "tsp" && o.temporal != "none")
+    throw InputError("--temporal \"" + o.temporal + "\": expected tsp, none or auto");
+  const bool tsp = o.temporal == "tsp" || (o.temporal == "auto" && in.steps > 1);
+  if (tsp) {
+    if (!o.resume && std::filesystem::exists(o.output) && !o.force) throw InputError(o.output + ": exists; use --force to replace it");
+    if (o.resume && !std::filesystem::exists(o.output + ".partial.journal"))
+      throw InputError(o.output + ".partial.journal: no interrupted run to resume");
+    return run_convert_tsp(o, g, in, popt, quantizers, tolerance, bound, layout, meta, t_start, out_grid.voxel_count());
+  }
+  meta["temporal"] = {{"layout", "per-step"}};
   const std::string meta_text = meta.dump();
 
   std::unique_ptr<formats::ArchiveWriter> writer;
@@ -190,6 +377,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     sum.fields[f].error_bound = bound[f];
   }
   std::vector<std::vector<formats::BlockPayload>> node_blocks(nfeat);
+  std::vector<std::vector<formats::NodeErrors>> node_errors(nfeat);
   const char* crash_env = std::getenv("TVZ_TEST_CRASH_AFTER_STEPS");
   const long crash_after = crash_env ? std::atol(crash_env) : 0;
   Progress progress("convert", static_cast<double>(in.steps), "steps", g.quiet);
@@ -199,6 +387,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     const auto& codes = *sf.codes;
     auto& blocks = node_blocks[sf.feature];
     blocks.assign(static_cast<size_t>(nblocks), {});
+    std::vector<preprocess::BlockErrorSums> sums(static_cast<size_t>(nblocks));
     double max_err = 0;
     Status failure;
     parallel_for(nblocks, 4, [&](int64_t b0, int64_t b1) {
@@ -218,6 +407,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
           return;
         }
         for (int l = 0; l < ends.count; ++l) p.level_ends[static_cast<size_t>(l)] = ends.end[static_cast<size_t>(l)];
+        sums[static_cast<size_t>(b)] = preprocess::block_error_sums(back.data(), {block.data()}, B, extent);
         // Measured total error of the real voxels: decoded sample against the float feature.
         for (int k = 0; k < extent[2]; ++k)
           for (int j = 0; j < extent[1]; ++j)
@@ -232,6 +422,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
       max_err = std::max(max_err, local_err);
     });
     TVZ_TRY(failure);
+    node_errors[sf.feature] = preprocess::octree_errors(layout, sums, sf.quantizer->step(), sf.quantizer->hi - sf.quantizer->lo);
     auto& fs = sum.fields[sf.feature];
     fs.max_error = std::max(fs.max_error, max_err);
     for (float v : sf.values->values) fs.clamped += (v < sf.quantizer->lo || v > sf.quantizer->hi) ? 1 : 0;
@@ -243,7 +434,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
       features_in_step = 0;
       formats::TimeNode node;
       node.first_step = node.last_step = static_cast<uint32_t>(sf.step);
-      TVZ_TRY(writer->add_node(node, node_blocks));
+      TVZ_TRY(writer->add_node(node, node_blocks, node_errors));
       progress.update(static_cast<double>(sf.step + 1));
       // Crash test hook (tests/cli/cli_test.sh): die like a killed process after N steps.
       if (crash_after > 0 && writer->node_count() == static_cast<size_t>(crash_after)) std::_Exit(3);
@@ -279,6 +470,20 @@ void print_convert_summary(const ConvertSummary& s, const std::string& output) {
     std::printf("  %-12s %12.5g %12.5g %10u %12.4g %12.4g %10.3f %8.2f%%\n", f.name.c_str(), f.lo, f.hi, f.tolerance, f.error_bound,
                 f.max_error, 8.0 * static_cast<double>(f.bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps - s.resumed_steps)),
                 f.voxels ? 100.0 * static_cast<double>(f.clamped) / static_cast<double>(f.voxels) : 0.0);
+  if (s.temporal_tsp_tried) {
+    std::printf("  temporal: TSP tree %s (%zu time nodes), per-step coding %s: wrote the %s layout%s\n",
+                format_bytes(static_cast<double>(s.tsp_bytes)).c_str(), s.steps * 2 - 1,
+                format_bytes(static_cast<double>(s.per_step_bytes)).c_str(), s.temporal_tsp_written ? "TSP" : "per-step",
+                s.temporal_tsp_written ? "" : " (temporal coding did not make the archive smaller)");
+    std::printf("  TSP blocks by mode: own %llu, residual %llu, same %llu, absent %llu; temporary spill %s\n",
+                static_cast<unsigned long long>(s.modes[0]), static_cast<unsigned long long>(s.modes[1]),
+                static_cast<unsigned long long>(s.modes[2]), static_cast<unsigned long long>(s.modes[3]),
+                format_bytes(static_cast<double>(s.spill_bytes)).c_str());
+    std::printf("  max error: codec error measured on every voxel of every step (reconstruction against the quantized\n"
+                "  samples) plus the measured quantization error, against the float feature clamped to [lo, hi]. %.2f s\n",
+                s.seconds);
+    return;
+  }
   std::printf("  max error: measured on every voxel, decoded value against the float feature clamped to the range of\n"
               "  interest [lo, hi]; 'clamped' voxels lie outside it and are stored as lo or hi (set the range with --range). %.2f s\n",
               s.seconds);
@@ -305,7 +510,16 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
                   "Max abs error per voxel (quantization included): 1e-3r is relative to the field's range, 0.01 is in "
                   "physical units; per field with name=, e.g. lambda2=1e-3r (default 1e-3r)")
       ->excludes(lossless);
-  cmd->add_flag("--resume", o->resume, "Continue an interrupted conversion of the same input and settings");
+  cmd->add_option("--temporal", o->temporal,
+                  "Temporal coding: tsp (TSP tree: each block's time tree coded against decoded parents where that pays, "
+                  "never larger than per-step), none (every step on its own, streamed), auto (tsp for more than one step). "
+                  "tsp spills the quantized features to OUT.steps.tmp (2 bytes x voxels x fields x steps, padded to blocks) "
+                  "and holds per thread one block's time series (about 14 x steps x B^3 bytes) plus the archive tables")
+      ->check(CLI::IsMember({"auto", "tsp", "none"}))
+      ->capture_default_str();
+  cmd->add_flag("--resume", o->resume,
+                "Continue an interrupted conversion of the same input and settings (tsp: reading and coding are redone, "
+                "writing continues after the last complete node)");
   cmd->add_flag("--force", o->force, "Replace an existing output");
   cmd->callback([o, cmd, &g] {
     o->command_line = "tvz convert";

@@ -1,5 +1,6 @@
 // tvz info FILE: what an input holds (grid, fields, dtype, value ranges, time steps).
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <cstdio>
@@ -71,7 +72,7 @@ void run_archive_info(const std::string& path, bool as_json) {
   nlohmann::json j;
   j["path"] = path;
   j["format"] = "tvz";
-  j["format_version"] = formats::kArchiveFormatVersion;
+  j["format_version"] = reader->format_version();
   j["bytes"] = reader->file_size();
   j["table_bytes"] = reader->table_bytes();
   j["ratio_vs_float32"] = raw32 / static_cast<double>(reader->file_size());
@@ -90,14 +91,34 @@ void run_archive_info(const std::string& path, bool as_json) {
     fj["bytes_per_level"] = level_bytes[static_cast<size_t>(f)];
     j["fields"].push_back(fj);
   }
-  j["bytes_per_step"] = step_bytes;
+  j["bytes_per_step"] = step_bytes;  // per time node (TSP archives: in coding order)
+  // The time tree: nodes, leaves, depth, block modes, and the sizes convert measured for both layouts.
+  std::array<uint64_t, 4> modes{};
+  size_t leaves = 0, depth = 0;
+  for (size_t n = 0; n < nodes; ++n) {
+    const auto& nd = reader->nodes()[n];
+    if (nd.first_step == nd.last_step) ++leaves;
+    size_t d = 1;
+    for (size_t p = n; reader->nodes()[p].parent != formats::TimeNode::kNoParent && d <= nodes; p = reader->nodes()[p].parent) ++d;
+    depth = std::max(depth, d);
+    for (int f = 0; f < l.fields; ++f)
+      for (int64_t b = 0; b < l.block_count(); ++b) ++modes[static_cast<size_t>(reader->mode(n, f, b))];
+  }
+  nlohmann::json tj = info.meta.value("temporal", nlohmann::json::object());
+  tj["nodes"] = nodes;
+  tj["leaves"] = leaves;
+  tj["depth"] = depth;
+  tj["octree_nodes"] = l.octree_count();
+  tj["octree_heights"] = l.octree_heights();
+  tj["block_modes"] = {{"own", modes[0]}, {"residual", modes[1]}, {"same", modes[2]}, {"absent", modes[3]}};
+  j["temporal"] = tj;
   j["codec"] = info.meta.value("codec", nlohmann::json());
   j["provenance"] = info.meta.value("provenance", nlohmann::json());
   if (as_json) {
     std::cout << j.dump(2) << "\n";
     return;
   }
-  std::printf("%s: tvz archive, format version %u, %s\n", path.c_str(), formats::kArchiveFormatVersion,
+  std::printf("%s: tvz archive, format version %u, %s\n", path.c_str(), reader->format_version(),
               format_bytes(static_cast<double>(reader->file_size())).c_str());
   std::printf("  grid    uniform %lld x %lld x %lld, origin (%s, %s, %s), spacing (%s, %s, %s)\n", static_cast<long long>(l.dims[0]),
               static_cast<long long>(l.dims[1]), static_cast<long long>(l.dims[2]), format_double(info.grid.origin[0]).c_str(),
@@ -122,7 +143,17 @@ void run_archive_info(const std::string& path, bool as_json) {
   }
   uint64_t smin = UINT64_MAX, smax = 0;
   for (auto b : step_bytes) { smin = std::min(smin, b); smax = std::max(smax, b); }
-  std::printf("  per step %s .. %s of payload\n", format_bytes(static_cast<double>(smin)).c_str(), format_bytes(static_cast<double>(smax)).c_str());
+  std::printf("  per node %s .. %s of payload\n", format_bytes(static_cast<double>(smin)).c_str(), format_bytes(static_cast<double>(smax)).c_str());
+  std::printf("  time    %s: %zu time nodes (%zu leaves, depth %zu), octree of %lld nodes in %d heights\n",
+              nodes > leaves ? "TSP tree" : "per-step", nodes, leaves, depth, static_cast<long long>(l.octree_count()), l.octree_heights());
+  std::printf("          blocks by mode: own %llu, residual %llu, same %llu, absent %llu\n", static_cast<unsigned long long>(modes[0]),
+              static_cast<unsigned long long>(modes[1]), static_cast<unsigned long long>(modes[2]), static_cast<unsigned long long>(modes[3]));
+  if (tj.contains("tsp_bytes_without_metadata") && tj["tsp_bytes_without_metadata"].is_number() &&
+      tj["per_step_bytes_without_metadata"].is_number())
+    std::printf("          convert measured: TSP layout %s, per-step layout %s (without metadata); wrote %s\n",
+                format_bytes(tj["tsp_bytes_without_metadata"].get<double>()).c_str(),
+                format_bytes(tj["per_step_bytes_without_metadata"].get<double>()).c_str(),
+                tj.value("layout", std::string("?")).c_str());
   const auto& prov = j["provenance"];
   auto text = [&](const char* key) {
     return prov.is_object() && prov.contains(key) && prov[key].is_string() ? prov[key].get<std::string>() : std::string("?");

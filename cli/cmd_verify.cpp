@@ -8,6 +8,7 @@
 #include "cli/common.hpp"
 #include "cli/convert.hpp"
 #include "cli/progress.hpp"
+#include "render/tsp.hpp"
 
 namespace tvz::cli {
 
@@ -19,19 +20,35 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
   check(reader->verify_all());
   const auto& layout = reader->layout();
   const size_t nodes = reader->nodes().size();
+  uint64_t absent = 0;
   {
     Progress p("decode all blocks", static_cast<double>(nodes), "nodes", g.quiet || as_json);
+    // Every stored block at full resolution, through its parent chain (TSP archives); absent
+    // blocks (inner time nodes temporal coding did not pay for) hold nothing to decode.
     for (size_t n = 0; n < nodes; ++n) {
-      for (int f = 0; f < layout.fields; ++f) (void)decode_volume(*reader, info, n, f, layout.block_size);
+      for (int f = 0; f < layout.fields; ++f)
+        for (int64_t b = 0; b < layout.block_count(); ++b) {
+          if (reader->mode(n, f, b) == formats::BlockMode::absent) {
+            ++absent;
+            continue;
+          }
+          auto rec = render::reconstruct_block(*reader, n, f, b, layout.block_size);
+          if (!rec) throw_error(rec.error());
+        }
       p.update(static_cast<double>(n + 1));
     }
     p.finish();
+    // Every step must have its leaf.
+    for (size_t s = 0; s < info.times.size(); ++s) (void)node_for_step(*reader, s);
   }
   nlohmann::json report;
   report["archive"] = path;
   report["checksums"] = "ok";
   report["decoded_nodes"] = nodes;
-  if (!as_json) std::printf("%s: all chunk checksums match; %zu nodes x %d fields decode\n", path.c_str(), nodes, layout.fields);
+  report["absent_blocks"] = absent;
+  if (!as_json)
+    std::printf("%s: all chunk checksums match; %zu nodes x %d fields decode%s\n", path.c_str(), nodes, layout.fields,
+                absent ? (" (" + std::to_string(absent) + " absent blocks of inner time nodes skipped)").c_str() : "");
   if (against.empty()) {
     if (as_json) std::printf("%s\n", report.dump(2).c_str());
     return;

@@ -18,6 +18,9 @@ struct ConvertOptions {
   size_t range_stride = 1;
   int bits = 16, block_size = 16, group_size = 4;
   bool lossless = false, resume = false, force = false;
+  // "tsp": TSP tree (time tree per block, coded against decoded parents where that pays);
+  // "none": every step on its own, streamed; "auto": tsp when the series has more than one step.
+  std::string temporal = "auto";
   std::string command_line;  // provenance (without --resume/--force, so a resumed run matches)
 };
 
@@ -32,6 +35,12 @@ struct ConvertFieldSummary {
 
 struct ConvertSummary {
   uint64_t archive_bytes = 0;
+  // TSP runs: which layout was written, both exact sizes, the node modes.
+  bool temporal_tsp_tried = false, temporal_tsp_written = false;
+  uint64_t tsp_bytes = 0, per_step_bytes = 0;
+  size_t nodes = 0;
+  std::array<uint64_t, 4> modes{};
+  uint64_t spill_bytes = 0;
   int64_t voxels = 0;
   size_t steps = 0, resumed_steps = 0;
   std::array<int64_t, 3> dims{};

@@ -99,7 +99,54 @@ void encode_layout(const ArchiveLayout& l, uint32_t nodes, uint8_t* p) {
 
 int64_t ceil_div(int64_t a, int64_t b) { return (a + b - 1) / b; }
 
+void encode_errors(const NodeErrors& e, uint8_t* p) {
+  putf(p, e.temporal_max_abs); putf(p + 4, e.temporal_stat); putf(p + 8, e.spatial_max_abs); putf(p + 12, e.spatial_stat);
+}
+NodeErrors decode_errors(const uint8_t* p) {
+  NodeErrors e;
+  e.temporal_max_abs = getf(p); e.temporal_stat = getf(p + 4); e.spatial_max_abs = getf(p + 8); e.spatial_stat = getf(p + 12);
+  return e;
+}
+// NaN (not measured) and +inf (not representable) are legal; negative values are not.
+bool errors_legal(const NodeErrors& e) {
+  for (float v : {e.temporal_max_abs, e.temporal_stat, e.spatial_max_abs, e.spatial_stat})
+    if (v < 0) return false;
+  return true;
+}
+
 }  // namespace
+
+const char* block_mode_name(BlockMode m) {
+  switch (m) {
+    case BlockMode::own: return "own";
+    case BlockMode::residual: return "residual";
+    case BlockMode::same: return "same";
+    case BlockMode::absent: return "absent";
+  }
+  return "?";
+}
+
+int ArchiveLayout::octree_heights() const {
+  const auto g = block_grid();
+  const int64_t k = std::max({g[0], g[1], g[2]});
+  int h = 1;  // heights 0 .. h-1
+  while ((int64_t{1} << (h - 1)) < k && h < levels()) ++h;
+  return h;
+}
+std::array<int64_t, 3> ArchiveLayout::octree_grid(int height) const {
+  const auto g = block_grid();
+  const int64_t s = int64_t{1} << height;
+  return {ceil_div(g[0], s), ceil_div(g[1], s), ceil_div(g[2], s)};
+}
+int64_t ArchiveLayout::octree_offset(int height) const {
+  int64_t o = 0;
+  for (int h = 0; h < height; ++h) {
+    const auto g = octree_grid(h);
+    o += g[0] * g[1] * g[2];
+  }
+  return o;
+}
+int64_t ArchiveLayout::octree_count() const { return octree_offset(octree_heights()); }
 
 int ArchiveLayout::levels() const {
   int n = 1;
@@ -177,32 +224,60 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::create(const std::string& 
   return w;
 }
 
-Status ArchiveWriter::add_node(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks) {
+Status ArchiveWriter::add_node(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks,
+                               const std::vector<std::vector<NodeErrors>>& errors) {
   // On failure the tables go back to the last complete node, so the writer stays consistent
   // (a later add_node or finish sees only complete nodes).
-  const size_t nodes0 = nodes_.size(), chunks0 = chunks_.size(), index0 = index_.size(), stats0 = stats_.size();
+  const size_t nodes0 = nodes_.size(), chunks0 = chunks_.size(), index0 = index_.size(), stats0 = stats_.size(),
+               errors0 = errors_.size();
   const uint64_t end0 = data_end_;
-  Status s = add_node_unchecked(node, blocks);
+  Status s = add_node_unchecked(node, blocks, errors);
   if (!s.ok()) {
     nodes_.resize(nodes0);
     chunks_.resize(chunks0);
     index_.resize(index0);
     stats_.resize(stats0);
+    errors_.resize(errors0);
     data_end_ = end0;
   }
   return s;
 }
 
-Status ArchiveWriter::add_node_unchecked(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks) {
+Status ArchiveWriter::add_node_unchecked(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks,
+                                         const std::vector<std::vector<NodeErrors>>& errors) {
   if (finished_) return {ErrorCode::bad_argument, path_ + ": add_node after finish"};
   const int levels = layout_.levels();
   const int64_t nblocks = layout_.block_count();
+  const int64_t noct = layout_.octree_count();
+  if (node.first_step > node.last_step) return {ErrorCode::bad_argument, path_ + ": node span ends before it starts"};
+  if (node.parent != TimeNode::kNoParent) {
+    if (node.parent >= nodes_.size()) return {ErrorCode::bad_argument, path_ + ": a node's parent must be written before it"};
+    const TimeNode& p = nodes_[node.parent];
+    if (node.first_step < p.first_step || node.last_step > p.last_step ||
+        (node.first_step == p.first_step && node.last_step == p.last_step))
+      return {ErrorCode::bad_argument, path_ + ": a node's span must lie strictly inside its parent's"};
+  }
+  if (!errors.empty()) {
+    if (errors.size() != static_cast<size_t>(layout_.fields)) return {ErrorCode::bad_argument, path_ + ": errors needed for every field"};
+    for (const auto& f : errors) {
+      if (f.size() != static_cast<size_t>(noct)) return {ErrorCode::bad_argument, path_ + ": errors needed for every octree node"};
+      for (const auto& e : f)
+        if (!errors_legal(e)) return {ErrorCode::bad_argument, path_ + ": negative error value"};
+    }
+  }
   if (blocks.size() != static_cast<size_t>(layout_.fields))
     return {ErrorCode::bad_argument, path_ + ": node needs " + std::to_string(layout_.fields) + " fields of blocks"};
   for (const auto& f : blocks) {
     if (f.size() != static_cast<size_t>(nblocks))
       return {ErrorCode::bad_argument, path_ + ": node needs " + std::to_string(nblocks) + " blocks per field"};
     for (const auto& b : f) {
+      const BlockMode m = block_mode(b.stats);
+      if ((m == BlockMode::residual || m == BlockMode::same) && node.parent == TimeNode::kNoParent)
+        return {ErrorCode::bad_argument, path_ + ": residual/same block in a node without a parent"};
+      if ((m == BlockMode::same || m == BlockMode::absent) && !b.bytes.empty())
+        return {ErrorCode::bad_argument, path_ + ": same/absent blocks carry no bytes"};
+      if (m == BlockMode::absent && node.first_step == node.last_step)
+        return {ErrorCode::bad_argument, path_ + ": a single-step node cannot be absent"};
       uint32_t prev = 0;
       for (int l = 0; l < levels; ++l) {
         if (b.level_ends[l] < prev || b.level_ends[l] > b.bytes.size())
@@ -249,8 +324,20 @@ Status ArchiveWriter::add_node_unchecked(const TimeNode& node, const std::vector
       chunks_.push_back(e);
     }
   }
+  // Residual/same blocks need their parent's block stored (checked after the sizes, before any write of tables).
+  if (node.parent != TimeNode::kNoParent)
+    for (int f = 0; f < layout_.fields; ++f)
+      for (int64_t b = 0; b < nblocks; ++b) {
+        const BlockMode m = block_mode(blocks[static_cast<size_t>(f)][static_cast<size_t>(b)].stats);
+        const BlockMode pm = block_mode(stats_[(static_cast<size_t>(node.parent) * static_cast<size_t>(layout_.fields) + static_cast<size_t>(f)) *
+                                                   static_cast<size_t>(nblocks) + static_cast<size_t>(b)]);
+        if ((m == BlockMode::residual || m == BlockMode::same) && pm == BlockMode::absent)
+          return {ErrorCode::bad_argument, path_ + ": residual/same block whose parent block is absent"};
+      }
   for (int f = 0; f < layout_.fields; ++f)
     for (const auto& b : blocks[static_cast<size_t>(f)]) stats_.push_back(b.stats);
+  for (int f = 0; f < layout_.fields; ++f)
+    for (int64_t o = 0; o < noct; ++o) errors_.push_back(errors.empty() ? NodeErrors{} : errors[static_cast<size_t>(f)][static_cast<size_t>(o)]);
   nodes_.push_back(node);
   TVZ_TRY(sync(fd_, path_ + ".partial"));
 
@@ -276,6 +363,11 @@ Status ArchiveWriter::add_node_unchecked(const TimeNode& node, const std::vector
     uint8_t b[kBlockStatsBytes];
     encode_stats(stats_[i], b);
     rec.insert(rec.end(), b, b + kBlockStatsBytes);
+  }
+  for (size_t i = errors_.size() - static_cast<size_t>(layout_.fields * noct); i < errors_.size(); ++i) {
+    uint8_t b[kNodeErrorsBytes];
+    encode_errors(errors_[i], b);
+    rec.insert(rec.end(), b, b + kNodeErrorsBytes);
   }
   uint8_t h[8];
   put64(h, hash(rec.data(), rec.size()));
@@ -315,8 +407,9 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::resume(const std::string& 
   const size_t chunks_per_node = static_cast<size_t>(layout.fields * layout.group_count());
   const size_t index_per_node = static_cast<size_t>(layout.fields * nblocks * levels);
   const size_t stats_per_node = static_cast<size_t>(layout.fields * nblocks);
+  const size_t errors_per_node = static_cast<size_t>(layout.fields * layout.octree_count());
   const size_t rec_size = 24 + kNodeBytes + chunks_per_node * kChunkBytes + index_per_node * 4 +
-                          stats_per_node * kBlockStatsBytes + 8;
+                          stats_per_node * kBlockStatsBytes + errors_per_node * kNodeErrorsBytes + 8;
   w->data_end_ = kHeaderBytes;
   size_t pos = 48;
   size_t journal_valid_end = 48;
@@ -344,6 +437,8 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::resume(const std::string& 
     for (size_t i = 0; i < index_per_node; ++i) w->index_.push_back(get32(ix + 4 * i));
     const uint8_t* st = ix + index_per_node * 4;
     for (size_t i = 0; i < stats_per_node; ++i) w->stats_.push_back(decode_stats(st + i * kBlockStatsBytes));
+    const uint8_t* er = st + stats_per_node * kBlockStatsBytes;
+    for (size_t i = 0; i < errors_per_node; ++i) w->errors_.push_back(decode_errors(er + i * kNodeErrorsBytes));
     w->data_end_ = get64(r + 16);
     pos += rec_size;
     journal_valid_end = pos;
@@ -386,6 +481,12 @@ Status ArchiveWriter::finish() {
     encode_stats(s, b);
     tail.insert(tail.end(), b, b + kBlockStatsBytes);
   }
+  const uint64_t errors_offset = metadata_offset + tail.size();
+  for (const auto& e : errors_) {
+    uint8_t b[kNodeErrorsBytes];
+    encode_errors(e, b);
+    tail.insert(tail.end(), b, b + kNodeErrorsBytes);
+  }
   const uint64_t tables_end = metadata_offset + tail.size();
   TVZ_TRY(write_all(fd_, tail.data(), tail.size(), metadata_offset, path_ + ".partial"));
 
@@ -403,6 +504,7 @@ Status ArchiveWriter::finish() {
   put64(h + 88, stats_offset);
   put64(h + 96, tables_end);
   put64(h + 104, hash(tail.data(), tail.size()));
+  put64(h + 112, errors_offset);
   put64(h + 120, hash(h, 120));
   TVZ_TRY(write_all(fd_, h, kHeaderBytes, 0, path_ + ".partial"));
   if (::ftruncate(fd_, static_cast<off_t>(tables_end)) != 0) return {ErrorCode::io, path_ + ".partial: truncate failed"};
@@ -485,13 +587,15 @@ Status ArchiveReader::parse() {
   if (std::memcmp(h, kMagic, 8) != 0) return {ErrorCode::bad_magic, p + ": not a .tvz archive (bad magic at offset 0)"};
   // The version comes before the checksum: a later version may lay its header out differently.
   const uint32_t version = hb->size() >= 12 ? get32(h + 8) : kArchiveFormatVersion;
-  if (version != kArchiveFormatVersion)
-    return {ErrorCode::bad_version, p + ": format version " + std::to_string(version) + ", this build reads version " +
-                                        std::to_string(kArchiveFormatVersion)};
+  if (version < kArchiveOldestReadVersion || version > kArchiveFormatVersion)
+    return {ErrorCode::bad_version, p + ": format version " + std::to_string(version) + ", this build reads versions " +
+                                        std::to_string(kArchiveOldestReadVersion) + " to " + std::to_string(kArchiveFormatVersion)};
+  version_ = version;
   if (hb->size() < kHeaderBytes) return {ErrorCode::truncated, p + ": header truncated"};
   if (get64(h + 120) != hash(h, 120)) return {ErrorCode::corrupt, p + ": header checksum mismatch (offset 120)"};
   if (get32(h + 12) != kHeaderBytes) return {ErrorCode::corrupt, p + ": header size field (offset 12) is not 128"};
-  if (h[39] != 0 || get64(h + 112) != 0) return {ErrorCode::corrupt, p + ": reserved header bytes (offsets 39, 112) are not zero"};
+  if (h[39] != 0 || (version == 1 && get64(h + 112) != 0))
+    return {ErrorCode::corrupt, p + ": reserved header bytes (offsets 39, 112) are not zero"};
   if (get64(h + 16) != file_size_)
     return {get64(h + 16) > file_size_ ? ErrorCode::truncated : ErrorCode::trailing,
             p + ": header says " + std::to_string(get64(h + 16)) + " bytes, file has " + std::to_string(file_size_)};
@@ -515,10 +619,13 @@ Status ArchiveReader::parse() {
   if (mul_overflows(node_count * fields, nblocks * levels, &idx_entries) || mul_overflows(node_count * fields, nblocks, &stat_entries) ||
       idx_entries > (uint64_t{1} << 36))
     return {ErrorCode::corrupt, p + ": table sizes overflow"};
+  // Version 2 appends the error table after the statistics (its offset at header byte 112).
+  const uint64_t err_entries = version >= 2 ? node_count * fields * static_cast<uint64_t>(layout_.octree_count()) : 0;
+  const uint64_t errors_off = version >= 2 ? get64(h + 112) : stats_off + stat_entries * kBlockStatsBytes;
   if (meta_off < kHeaderBytes || meta_size > kMaxMetadataBytes || nodes_off != meta_off + meta_size ||
       chunks_off != nodes_off + node_count * kNodeBytes || index_off != chunks_off + nchunks * kChunkBytes ||
-      stats_off != index_off + idx_entries * 4 || tables_end != stats_off + stat_entries * kBlockStatsBytes ||
-      tables_end != file_size_)
+      stats_off != index_off + idx_entries * 4 || errors_off != stats_off + stat_entries * kBlockStatsBytes ||
+      tables_end != errors_off + err_entries * kNodeErrorsBytes || tables_end != file_size_)
     return {ErrorCode::corrupt, p + ": table offsets in the header (offsets 48..103) are inconsistent with the layout"};
   auto tb = read(meta_off, tables_end - meta_off);
   if (!tb) return tb.error();
@@ -533,6 +640,15 @@ Status ArchiveReader::parse() {
     const auto& n = nodes_.back();
     if (n.first_step > n.last_step || (n.parent != TimeNode::kNoParent && n.parent >= node_count))
       return {ErrorCode::corrupt, p + ": time node " + std::to_string(i) + " has an invalid span or parent"};
+    if (version >= 2 && n.parent != TimeNode::kNoParent) {
+      // Parents come first (coding order), so the parent links form a forest and chains end; a
+      // child's span lies strictly inside its parent's.
+      const auto& par = n.parent < i ? nodes_[n.parent] : n;
+      if (n.parent >= i || n.first_step < par.first_step || n.last_step > par.last_step ||
+          (n.first_step == par.first_step && n.last_step == par.last_step))
+        return {ErrorCode::corrupt, p + ": time node " + std::to_string(i) + ": parent " + std::to_string(n.parent) +
+                                        " is not an earlier node whose span strictly contains this one"};
+    }
   }
   const uint8_t* cp = t + (chunks_off - meta_off);
   uint64_t expect_offset = kHeaderBytes;
@@ -562,8 +678,8 @@ Status ArchiveReader::parse() {
     stats_.push_back(decode_stats(sp + i * kBlockStatsBytes));
     // LOD selection indexes the histogram arrays by these fields: they must be what a writer makes.
     const BlockStats& s = stats_.back();
-    bool ok = s.segments <= kHistogramSegments && s.min <= s.max && s.mean >= s.min && s.mean <= s.max &&
-              (s.flags & ~(kStatsEdge | kStatsConstant)) == 0;
+    const uint16_t known = kStatsEdge | kStatsConstant | (version >= 2 ? kStatsModeMask : 0);
+    bool ok = s.segments <= kHistogramSegments && s.min <= s.max && s.mean >= s.min && s.mean <= s.max && (s.flags & ~known) == 0;
     int first = s.min >> 8;
     for (int k = 0; ok && k < s.segments; ++k) {
       ok = s.segment_last_bin[k] >= first && s.segment_last_bin[k] <= (s.max >> 8);
@@ -571,6 +687,30 @@ Status ArchiveReader::parse() {
     }
     if (ok && s.segments > 0) ok = s.segment_last_bin[s.segments - 1] == (s.max >> 8);
     if (!ok) return {ErrorCode::corrupt, p + ": block statistics entry " + std::to_string(i) + " is inconsistent"};
+  }
+  if (version >= 2) {
+    const uint8_t* ep = t + (errors_off - meta_off);
+    errors_.reserve(err_entries);
+    for (uint64_t i = 0; i < err_entries; ++i) {
+      errors_.push_back(decode_errors(ep + i * kNodeErrorsBytes));
+      if (!errors_legal(errors_.back())) return {ErrorCode::corrupt, p + ": error table entry " + std::to_string(i) + " is negative"};
+    }
+    // Modes: residual/same need a parent whose block is stored; absent only in multi-step nodes.
+    for (uint64_t node = 0; node < node_count; ++node)
+      for (uint64_t f = 0; f < fields; ++f)
+        for (uint64_t b = 0; b < nblocks; ++b) {
+          const BlockMode m = block_mode(stats_[(node * fields + f) * nblocks + b]);
+          const TimeNode& n = nodes_[node];
+          bool ok = true;
+          if (m == BlockMode::residual || m == BlockMode::same)
+            ok = n.parent != TimeNode::kNoParent && block_mode(stats_[(n.parent * fields + f) * nblocks + b]) != BlockMode::absent;
+          if (m == BlockMode::absent) ok = n.first_step < n.last_step;
+          if (!ok)
+            return {ErrorCode::corrupt, p + ": node " + std::to_string(node) + " field " + std::to_string(f) + " block " +
+                                            std::to_string(b) + ": mode " + block_mode_name(m) + " is not legal there"};
+        }
+  } else {
+    errors_.assign(node_count * fields * static_cast<uint64_t>(layout_.octree_count()), NodeErrors{});
   }
   // Index entries: within each chunk and level, non-decreasing in chunk order and inside the level region.
   const auto bg = layout_.block_grid();
@@ -596,12 +736,30 @@ Status ArchiveReader::parse() {
               }
         }
       }
+  if (version >= 2)
+    for (uint64_t node = 0; node < node_count; ++node)
+      for (uint64_t f = 0; f < fields; ++f)
+        for (uint64_t b = 0; b < nblocks; ++b) {
+          const BlockMode m = block_mode(stats_[(node * fields + f) * nblocks + b]);
+          if (m != BlockMode::same && m != BlockMode::absent) continue;
+          for (uint64_t l = 0; l < levels; ++l) {
+            const auto sr = segment(node, static_cast<int>(f), static_cast<int64_t>(b), static_cast<int>(l));
+            if (sr.end != sr.begin)
+              return {ErrorCode::corrupt, p + ": node " + std::to_string(node) + " field " + std::to_string(f) + " block " +
+                                              std::to_string(b) + " is marked " + block_mode_name(m) + " but has payload bytes"};
+          }
+        }
   return {};
 }
 
 const BlockStats& ArchiveReader::stats(size_t node, int field, int64_t block) const {
   return stats_[(node * static_cast<size_t>(layout_.fields) + static_cast<size_t>(field)) * static_cast<size_t>(layout_.block_count()) +
                 static_cast<size_t>(block)];
+}
+
+const NodeErrors& ArchiveReader::errors(size_t node, int field, int64_t octree_node) const {
+  return errors_[(node * static_cast<size_t>(layout_.fields) + static_cast<size_t>(field)) * static_cast<size_t>(layout_.octree_count()) +
+                 static_cast<size_t>(octree_node)];
 }
 
 Result<const uint8_t*> ArchiveReader::chunk_bytes(uint64_t c) {

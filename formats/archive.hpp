@@ -6,8 +6,12 @@
 // not depend on the codec.
 //
 // A time node is one stored volume of a field over a span of steps: with per-step coding a node
-// per step; with the TSP tree (later) inner nodes hold spans and may be coded against a parent.
+// per step; with the TSP tree (format version 2) inner nodes hold span averages and every
+// (node, field, block) is coded on its own, as a residual against its parent's decoded block,
+// as "same as the parent", or is absent (BlockMode in BlockStats.flags). Version 2 adds a table
+// of spatial and temporal errors per (node, field, octree node).
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -17,7 +21,8 @@
 
 namespace tvz::formats {
 
-inline constexpr uint32_t kArchiveFormatVersion = 1;
+inline constexpr uint32_t kArchiveFormatVersion = 2;     // written by this build
+inline constexpr uint32_t kArchiveOldestReadVersion = 1;  // readers accept 1 and 2
 inline constexpr int kArchiveMaxLevels = 6;    // block sizes up to 32: levels 1..32
 inline constexpr int kHistogramSegments = 8;   // simplified histogram segments per block
 
@@ -37,6 +42,30 @@ struct BlockStats {                              // 40 bytes on disk, little end
 };
 inline constexpr uint16_t kStatsEdge = 1;      // block reaches past the grid: padded by clamping
 inline constexpr uint16_t kStatsConstant = 2;  // min == max
+// Version 2: bits 2-3 of BlockStats.flags say how the (node, field, block) is coded.
+enum class BlockMode : uint8_t {
+  own = 0,       // the block codec's stream of the node's samples
+  residual = 1,  // stream of (samples − parent's decoded samples + 32768); decoded = clamp(parent + r − 32768)
+  same = 2,      // no bytes: the parent's decoded samples stand for this node (within its tolerance)
+  absent = 3,    // no bytes, not reconstructable: an inner node temporal coding did not pay for
+};
+inline constexpr int kStatsModeShift = 2;
+inline constexpr uint16_t kStatsModeMask = 3u << kStatsModeShift;
+inline BlockMode block_mode(const BlockStats& s) { return static_cast<BlockMode>((s.flags & kStatsModeMask) >> kStatsModeShift); }
+inline void set_block_mode(BlockStats& s, BlockMode m) {
+  s.flags = static_cast<uint16_t>((s.flags & ~kStatsModeMask) | (static_cast<uint16_t>(m) << kStatsModeShift));
+}
+const char* block_mode_name(BlockMode m);
+
+// Version 2, per (time node, field, octree node) (FORMAT.md "Error table" defines them exactly).
+// NaN: not measured (readers must treat it as too large); +inf: not representable (absent blocks).
+struct NodeErrors {                // 16 bytes on disk
+  float temporal_max_abs = NAN;    // 4B @0  max |node value − step value| over span and voxels, physical units
+  float temporal_stat = NAN;       // 4B @4  mean over voxels of the RMS deviation over the span / field range
+  float spatial_max_abs = NAN;     // 4B @8  max |trilinear coarse reconstruction − full node data|, physical units
+  float spatial_stat = NAN;        // 4B @12 standard deviation of the node data's voxels / field range
+};
+inline constexpr size_t kNodeErrorsBytes = 16;
 inline constexpr size_t kBlockStatsBytes = 40;
 
 struct TimeNode {           // 32 bytes on disk
@@ -62,6 +91,13 @@ struct ArchiveLayout {
   int64_t block_count() const;
   std::array<int64_t, 3> group_grid() const;            // groups per axis
   int64_t group_count() const;
+  // The octree over the block grid (FORMAT.md "Octree"): height 0 = the blocks, a node of height
+  // h covers up to 2^h blocks per axis and stands for its blocks at level B / 2^h; heights up to
+  // min(ceil(log2(max blocks per axis)), log2 B), so a large grid is a forest of top nodes.
+  int octree_heights() const;                           // number of heights (≥ 1)
+  std::array<int64_t, 3> octree_grid(int height) const; // nodes per axis at that height
+  int64_t octree_offset(int height) const;              // index of the first node of that height
+  int64_t octree_count() const;                         // O: all heights
 };
 Status validate_layout(const ArchiveLayout& l);
 
@@ -94,8 +130,11 @@ class ArchiveWriter {
   size_t node_count() const { return nodes_.size(); }
 
   // Adds node `nodes.size()`: blocks[field][block] for every field and every block, in block order
-  // (x fastest over the block grid). Writes its chunks, fsyncs, appends to the journal.
-  Status add_node(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks);
+  // (x fastest over the block grid), and errors[field][octree node] (empty: all NaN, "not
+  // measured"). Writes its chunks, fsyncs, appends to the journal. bad_argument for sizes that do
+  // not match the layout, a parent ≥ the node's own index or a span not inside the parent's.
+  Status add_node(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks,
+                  const std::vector<std::vector<NodeErrors>>& errors = {});
 
   // Replaces the metadata written at finish (e.g. to add measured errors); before finish only.
   void set_metadata(std::string metadata_json) { metadata_ = std::move(metadata_json); }
@@ -110,7 +149,8 @@ class ArchiveWriter {
     std::array<uint32_t, kArchiveMaxLevels> level_start{};
   };
   Status open_files(bool truncate);
-  Status add_node_unchecked(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks);
+  Status add_node_unchecked(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks,
+                            const std::vector<std::vector<NodeErrors>>& errors);
   std::string path_, metadata_;
   ArchiveLayout layout_;
   int fd_ = -1, journal_fd_ = -1;
@@ -119,6 +159,7 @@ class ArchiveWriter {
   std::vector<ChunkEntry> chunks_;
   std::vector<uint32_t> index_;  // per (node, field, block): levels offsets
   std::vector<BlockStats> stats_;
+  std::vector<NodeErrors> errors_;  // per (node, field, octree node)
   uint64_t metadata_hash_ = 0;
   bool finished_ = false;
 };
@@ -144,6 +185,11 @@ class ArchiveReader {
   uint64_t table_bytes() const { return table_bytes_; }
 
   const BlockStats& stats(size_t node, int field, int64_t block) const;
+  // How (node, field, block) is coded (version 1 archives: always own). Unchecked indices.
+  BlockMode mode(size_t node, int field, int64_t block) const { return block_mode(stats(node, field, block)); }
+  // Errors of (node, field, octree node); version 1 archives: all NaN. Unchecked indices.
+  const NodeErrors& errors(size_t node, int field, int64_t octree_node) const;
+  uint32_t format_version() const { return version_; }
 
   // Byte count of the prefix for `level` (1, 2, ..., B) of one block, from the index alone.
   Result<uint64_t> level_size(size_t node, int field, int64_t block, int level) const;
@@ -177,6 +223,8 @@ class ArchiveReader {
   std::vector<Chunk> chunks_;
   std::vector<uint32_t> index_;
   std::vector<BlockStats> stats_;
+  std::vector<NodeErrors> errors_;
+  uint32_t version_ = 0;
   std::vector<uint8_t> chunk_cache_;
   uint64_t cached_chunk_ = UINT64_MAX;
   struct SegmentRef {

@@ -9,5 +9,6 @@ add_library(tvz_preprocess STATIC
   quantize.cpp
   pipeline.cpp
   blocks.cpp
+  tsp.cpp
 )
 target_link_libraries(tvz_preprocess PUBLIC tvz_formats tvz_core)

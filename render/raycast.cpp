@@ -13,6 +13,7 @@
 #include "formats/archive.hpp"
 #include "formats/dataset.hpp"
 #include "render/lod.hpp"
+#include "render/tsp.hpp"
 
 namespace tvz::render {
 
@@ -286,20 +287,16 @@ Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size
   if (static_cast<int64_t>(lod.level.size()) != vol.block_count())
     return Error{ErrorCode::bad_argument, "load_multires_volume: selection has " + std::to_string(lod.level.size()) + " blocks, archive " +
                                               std::to_string(vol.block_count())};
-  const int B = layout.block_size;
   std::vector<std::vector<uint16_t>> decoded(fields.size());
   std::vector<std::span<const uint16_t>> spans(fields.size());
   for (int64_t b = 0; b < vol.block_count(); ++b) {
     const int level = lod.level[static_cast<size_t>(b)];
     if (level == 0) continue;
     for (size_t i = 0; i < fields.size(); ++i) {
-      auto bytes = reader.read_block(node, fields[i], b, level);
-      if (!bytes) return bytes.error();
-      decoded[i].resize(static_cast<size_t>(level) * level * level);
-      const Status st = codec::decode_block(bytes->data(), bytes->size(), B, level, decoded[i].data());
-      if (!st.ok())
-        return Error{st.code(), "node " + std::to_string(node) + " field " + std::to_string(fields[i]) + " block " + std::to_string(b) +
-                                    ": " + st.message()};
+      // Through the TSP parent chain (per-step archives: the block itself).
+      auto rec = reconstruct_block(reader, node, fields[i], b, level);
+      if (!rec) return rec.error();
+      decoded[i] = std::move(*rec);
       spans[i] = decoded[i];
     }
     TVZ_TRY(vol.set_block(b, level, spans));

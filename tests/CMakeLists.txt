@@ -45,3 +45,6 @@ endforeach()
 # The command line end to end (exit codes, help, messages, JSON output, demo).
 add_test(NAME cli_end_to_end COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_end_to_end PROPERTIES LABELS "unit")
+# Temporal coding (TSP tree) end to end: convert, info, verify, decode, resume.
+add_test(NAME cli_tsp COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tsp_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_tsp PROPERTIES LABELS "unit")

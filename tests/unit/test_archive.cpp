@@ -2,6 +2,7 @@
 // every truncated prefix and of corrupted bytes.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -187,7 +188,7 @@ TEST(Archive, FlippedBytesAreDetectedByChecksums) {
     EXPECT_EQ((*r)->verify_all().code(), ErrorCode::corrupt) << "flip at " << i << " went unnoticed";
   }
   std::vector<uint8_t> v = bytes;
-  v[8] = 2;  // format version 2, header checksum recomputed would still be required: expect a clear error
+  v[8] = 3;  // format version 3, header checksum recomputed would still be required: expect a clear error
   EXPECT_FALSE(ArchiveReader::open_memory(v).ok());
 }
 
@@ -326,4 +327,67 @@ TEST(Archive, AnOpenReaderKeepsReadingItsFileWhenAnotherIsRenamedOverIt) {
   }
   expect_node_matches(**r, first, 0);
   EXPECT_TRUE((*r)->verify_all().ok());
+}
+
+TEST(Archive, Version1ArchivesStillOpenWithOwnModesAndUnknownErrors) {
+  // The committed fuzz corpus holds archives written by format version 1.
+  const auto bytes = read_bytes(fs::path(TVZ_SOURCE_DIR) / "tests/fuzz/corpus/archive/small_b8.tvz");
+  ASSERT_FALSE(bytes.empty());
+  ASSERT_EQ(bytes[8], 1) << "fixture is a version-1 archive";
+  auto r = ArchiveReader::open_memory(bytes);
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  EXPECT_EQ((*r)->format_version(), 1u);
+  const auto& l = (*r)->layout();
+  for (size_t n = 0; n < (*r)->nodes().size(); ++n)
+    for (int64_t b = 0; b < l.block_count(); ++b) {
+      EXPECT_EQ((*r)->mode(n, 0, b), BlockMode::own);
+      EXPECT_TRUE(std::isnan((*r)->errors(n, 0, b).spatial_max_abs));
+    }
+  EXPECT_TRUE((*r)->verify_all().ok());
+}
+
+TEST(Archive, WriterRejectsIllegalTreesAndModesAndStoresErrors) {
+  const auto path = tmp_path("tree.tvz");
+  ArchiveLayout layout = small_layout();
+  layout.fields = 1;
+  Rng rng{5};
+  auto w = ArchiveWriter::create(path.string(), layout, "{}");
+  ASSERT_TRUE(w.ok());
+  TimeNode root;
+  root.first_step = 0;
+  root.last_step = 1;
+  std::vector<std::vector<NodeErrors>> errors(1, std::vector<NodeErrors>(static_cast<size_t>(layout.octree_count())));
+  for (size_t o = 0; o < errors[0].size(); ++o) errors[0][o] = {float(o), 0.5f, 2.0f * float(o), 0.25f};
+  auto node = fake_node(rng, layout, 0);
+  set_block_mode(node[0][0].stats, BlockMode::residual);
+  EXPECT_EQ((*w)->add_node(root, node, errors).code(), ErrorCode::bad_argument) << "residual needs a parent";
+  set_block_mode(node[0][0].stats, BlockMode::own);
+  ASSERT_TRUE((*w)->add_node(root, node, errors).ok());
+  TimeNode child;
+  child.first_step = child.last_step = 0;
+  child.parent = 0;
+  auto c = fake_node(rng, layout, 1);
+  set_block_mode(c[0][1].stats, BlockMode::absent);
+  EXPECT_EQ((*w)->add_node(child, c, errors).code(), ErrorCode::bad_argument) << "absent single-step node (and it has bytes)";
+  c[0][1].bytes.clear();
+  c[0][1].level_ends = {};
+  EXPECT_EQ((*w)->add_node(child, c, errors).code(), ErrorCode::bad_argument) << "absent single-step node";
+  set_block_mode(c[0][1].stats, BlockMode::same);
+  TimeNode bad = child;
+  bad.parent = 5;
+  EXPECT_EQ((*w)->add_node(bad, c, errors).code(), ErrorCode::bad_argument) << "parent not yet written";
+  bad = child;
+  bad.last_step = 1;
+  EXPECT_EQ((*w)->add_node(bad, c, errors).code(), ErrorCode::bad_argument) << "span not strictly inside the parent's";
+  ASSERT_TRUE((*w)->add_node(child, c, errors).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  auto r = ArchiveReader::open(path.string());
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  EXPECT_EQ((*r)->format_version(), kArchiveFormatVersion);
+  EXPECT_EQ((*r)->nodes()[1].parent, 0u);
+  EXPECT_EQ((*r)->mode(1, 0, 1), BlockMode::same);
+  EXPECT_EQ((*r)->level_size(1, 0, 1, 16).value(), 0u);
+  EXPECT_EQ((*r)->errors(1, 0, 3).spatial_max_abs, 6.0f);
+  EXPECT_EQ((*r)->errors(0, 0, 2).temporal_max_abs, 2.0f);
+  fs::remove(path);
 }

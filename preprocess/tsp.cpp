@@ -1,0 +1,531 @@
+// TSP tree: time tree shape, node data, per-node coding modes, error statistics and the
+// archive driver (preprocess/tsp.hpp has the outline; FORMAT.md "TSP tree" the definitions).
+#include "preprocess/tsp.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <limits>
+#include <mutex>
+
+#include "core/parallel.hpp"
+#include "preprocess/blocks.hpp"
+
+namespace tvz::preprocess {
+
+namespace {
+
+void build(std::vector<TimeTreeNode>& out, uint32_t a, uint32_t b, uint32_t parent) {
+  const uint32_t me = static_cast<uint32_t>(out.size());
+  TimeTreeNode n;
+  n.first = a;
+  n.last = b;
+  n.parent = parent;
+  out.push_back(n);
+  if (a == b) return;
+  const uint32_t m = a + (b - a) / 2;  // ⌊(a + b)/2⌋ without overflow
+  out[me].left = static_cast<uint32_t>(out.size());
+  build(out, a, m, me);
+  out[me].right = static_cast<uint32_t>(out.size());
+  build(out, m + 1, b, me);
+}
+
+constexpr uint64_t kInfCost = std::numeric_limits<uint64_t>::max() / 8;
+
+// Rounds up so a stored max-abs value stays a bound after the conversion to float.
+float upper_float(double v) {
+  if (std::isinf(v)) return std::numeric_limits<float>::infinity();
+  float f = static_cast<float>(v);
+  if (static_cast<double>(f) < v) f = std::nextafter(f, std::numeric_limits<float>::infinity());
+  return f;
+}
+
+uint32_t max_abs_diff(const uint16_t* a, const uint16_t* b, size_t n) {
+  uint32_t m = 0;
+  for (size_t i = 0; i < n; ++i) m = std::max<uint32_t>(m, static_cast<uint32_t>(std::abs(int(a[i]) - int(b[i]))));
+  return m;
+}
+
+// Residual samples child − parent + 32768; false when one does not fit 16 bits.
+bool residual(const uint16_t* child, const uint16_t* parent, size_t n, uint16_t* out) {
+  for (size_t i = 0; i < n; ++i) {
+    const int r = int(child[i]) - int(parent[i]) + 32768;
+    if (r < 0 || r > 65535) return false;
+    out[i] = static_cast<uint16_t>(r);
+  }
+  return true;
+}
+
+void add_residual(const uint16_t* parent, const uint16_t* r, size_t n, uint16_t* out) {
+  for (size_t i = 0; i < n; ++i) out[i] = static_cast<uint16_t>(std::clamp(int(parent[i]) + int(r[i]) - 32768, 0, 65535));
+}
+
+struct Encoded {
+  std::vector<uint8_t> bytes;
+  std::array<uint32_t, formats::kArchiveMaxLevels> ends{};
+};
+
+Status encode(const BlockCodec& c, const uint16_t* samples, Encoded& e) {
+  e.bytes.clear();
+  e.ends = {};
+  return c.encode(samples, e.bytes, e.ends);
+}
+
+}  // namespace
+
+std::vector<TimeTreeNode> build_time_tree(uint32_t steps) {
+  std::vector<TimeTreeNode> t;
+  if (steps == 0) return t;
+  t.reserve(2 * static_cast<size_t>(steps) - 1);
+  build(t, 0, steps - 1, TimeTreeNode::kNone);
+  return t;
+}
+
+void span_average(const uint16_t* series, size_t n, uint32_t first, uint32_t last, uint16_t* out) {
+  const uint64_t count = uint64_t{last} - first + 1;
+  for (size_t i = 0; i < n; ++i) {
+    uint64_t sum = 0;
+    for (uint64_t s = first; s <= last; ++s) sum += series[s * n + i];
+    out[i] = static_cast<uint16_t>((sum + count / 2) / count);
+  }
+}
+
+void coarse_reconstruction(const uint16_t* block, int B, int drop, double* out) {
+  const int s = 1 << drop, lambda = B >> drop;
+  std::vector<int> i0(static_cast<size_t>(B)), i1(static_cast<size_t>(B));
+  std::vector<double> fr(static_cast<size_t>(B));
+  for (int x = 0; x < B; ++x) {
+    const int a = std::min(x / s, lambda - 1);
+    const int b = std::min(a + 1, lambda - 1);
+    i0[static_cast<size_t>(x)] = a * s;
+    i1[static_cast<size_t>(x)] = b * s;
+    fr[static_cast<size_t>(x)] = b == a ? 0.0 : static_cast<double>(x - a * s) / s;
+  }
+  auto at = [&](int x, int y, int z) { return static_cast<double>(block[(static_cast<size_t>(z) * B + y) * B + x]); };
+  for (int z = 0; z < B; ++z)
+    for (int y = 0; y < B; ++y)
+      for (int x = 0; x < B; ++x) {
+        const int x0 = i0[static_cast<size_t>(x)], x1 = i1[static_cast<size_t>(x)], y0 = i0[static_cast<size_t>(y)],
+                  y1 = i1[static_cast<size_t>(y)], z0 = i0[static_cast<size_t>(z)], z1 = i1[static_cast<size_t>(z)];
+        const double fx = fr[static_cast<size_t>(x)], fy = fr[static_cast<size_t>(y)], fz = fr[static_cast<size_t>(z)];
+        const double c00 = at(x0, y0, z0) * (1 - fx) + at(x1, y0, z0) * fx;
+        const double c10 = at(x0, y1, z0) * (1 - fx) + at(x1, y1, z0) * fx;
+        const double c01 = at(x0, y0, z1) * (1 - fx) + at(x1, y0, z1) * fx;
+        const double c11 = at(x0, y1, z1) * (1 - fx) + at(x1, y1, z1) * fx;
+        const double c0 = c00 * (1 - fy) + c10 * fy, c1 = c01 * (1 - fy) + c11 * fy;
+        out[(static_cast<size_t>(z) * B + y) * B + x] = c0 * (1 - fz) + c1 * fz;
+      }
+}
+
+BlockErrorSums block_error_sums(const uint16_t* node, const std::vector<const uint16_t*>& steps, int B,
+                                const std::array<int, 3>& extent) {
+  BlockErrorSums e;
+  const size_t n3 = static_cast<size_t>(B) * B * B;
+  std::vector<double> coarse(n3);
+  int levels = 1;
+  for (int b = B; b > 1; b >>= 1) ++levels;
+  for (int drop = 1; drop < levels; ++drop) {
+    coarse_reconstruction(node, B, drop, coarse.data());
+    double m = 0;
+    for (int z = 0; z < extent[2]; ++z)
+      for (int y = 0; y < extent[1]; ++y)
+        for (int x = 0; x < extent[0]; ++x) {
+          const size_t i = (static_cast<size_t>(z) * B + y) * B + x;
+          m = std::max(m, std::abs(coarse[i] - node[i]));
+        }
+    e.spatial_max[drop] = m;
+  }
+  for (int z = 0; z < extent[2]; ++z)
+    for (int y = 0; y < extent[1]; ++y)
+      for (int x = 0; x < extent[0]; ++x) {
+        const size_t i = (static_cast<size_t>(z) * B + y) * B + x;
+        const double v = node[i];
+        e.sum += v;
+        e.sum2 += v * v;
+        ++e.voxels;
+        double s2 = 0;
+        for (const uint16_t* st : steps) {
+          const double d = v - st[i];
+          e.temporal_max = std::max(e.temporal_max, std::abs(d));
+          s2 += d * d;
+        }
+        if (!steps.empty()) e.temporal_sigma += std::sqrt(s2 / static_cast<double>(steps.size()));
+      }
+  return e;
+}
+
+std::vector<formats::NodeErrors> octree_errors(const formats::ArchiveLayout& layout, const std::vector<BlockErrorSums>& blocks,
+                                               double step, double range) {
+  const int H = layout.octree_heights();
+  const int64_t O = layout.octree_count();
+  struct Acc {
+    bool stored = true;
+    double tmax = 0, tsig = 0, smax = 0, sum = 0, sum2 = 0;
+    int64_t voxels = 0;
+  };
+  std::vector<Acc> acc(static_cast<size_t>(O));
+  const auto bg = layout.block_grid();
+  for (int64_t b = 0; b < static_cast<int64_t>(blocks.size()); ++b) {
+    const BlockErrorSums& s = blocks[static_cast<size_t>(b)];
+    const int64_t bx = b % bg[0], by = b / bg[0] % bg[1], bz = b / (bg[0] * bg[1]);
+    for (int h = 0; h < H; ++h) {
+      const auto g = layout.octree_grid(h);
+      Acc& a = acc[static_cast<size_t>(layout.octree_offset(h) + ((bz >> h) * g[1] + (by >> h)) * g[0] + (bx >> h))];
+      a.stored = a.stored && s.stored;
+      a.tmax = std::max(a.tmax, s.temporal_max);
+      a.tsig += s.temporal_sigma;
+      a.smax = std::max(a.smax, s.spatial_max[h]);
+      a.sum += s.sum;
+      a.sum2 += s.sum2;
+      a.voxels += s.voxels;
+    }
+  }
+  std::vector<formats::NodeErrors> out(static_cast<size_t>(O));
+  const double inf = std::numeric_limits<double>::infinity();
+  for (size_t o = 0; o < out.size(); ++o) {
+    const Acc& a = acc[o];
+    formats::NodeErrors& e = out[o];
+    if (!a.stored) {
+      e.temporal_max_abs = e.temporal_stat = e.spatial_max_abs = e.spatial_stat = static_cast<float>(inf);
+      continue;
+    }
+    const double n = static_cast<double>(std::max<int64_t>(1, a.voxels));
+    const double mean = a.sum / n;
+    e.temporal_max_abs = upper_float(a.tmax * step);
+    e.spatial_max_abs = upper_float(a.smax * step);
+    e.temporal_stat = range > 0 ? static_cast<float>(a.tsig / n * step / range) : 0.0f;
+    e.spatial_stat = range > 0 ? static_cast<float>(std::sqrt(std::max(0.0, a.sum2 / n - mean * mean)) * step / range) : 0.0f;
+  }
+  return out;
+}
+
+Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const uint16_t* series, int B,
+                                    const std::array<int, 3>& extent, uint32_t q, const BlockCodec& codec) {
+  const size_t n = tree.size();
+  if (n == 0 || tree[0].first != 0) return Error{ErrorCode::bad_argument, "encode_block_tree: empty tree"};
+  const size_t T = static_cast<size_t>(tree[0].last) + 1;
+  if (n != 2 * T - 1) return Error{ErrorCode::bad_argument, "encode_block_tree: tree is not a full binary tree over its steps"};
+  const size_t n3 = static_cast<size_t>(B) * B * B;
+  std::vector<uint16_t> data(n * n3), own_d(n * n3), dec(n * n3), tmp(n3), tmp2(n3);
+  auto D = [&](std::vector<uint16_t>& v, size_t i) { return v.data() + i * n3; };
+  std::vector<size_t> leaf_of_step(T, 0);
+  for (size_t i = 0; i < n; ++i) {
+    if (tree[i].leaf()) {
+      leaf_of_step[tree[i].first] = i;
+      std::memcpy(D(data, i), series + static_cast<size_t>(tree[i].first) * n3, n3 * 2);
+    } else {
+      span_average(series, n3, tree[i].first, tree[i].last, D(data, i));
+    }
+  }
+  // Own coding of every node, and the estimated cost against the parent's own reconstruction.
+  std::vector<Encoded> own(n);
+  std::vector<uint64_t> own_cost(n), vs_cost(n, kInfCost);
+  for (size_t i = 0; i < n; ++i) {
+    TVZ_TRY(encode(codec, D(data, i), own[i]));
+    TVZ_TRY(codec.decode(own[i].bytes.data(), own[i].bytes.size(), D(own_d, i)));
+    own_cost[i] = own[i].bytes.size();
+  }
+  Encoded scratch;
+  for (size_t i = 1; i < n; ++i) {
+    const size_t p = tree[i].parent;
+    if (max_abs_diff(D(own_d, p), D(data, i), n3) <= q) {
+      vs_cost[i] = 0;
+    } else if (residual(D(data, i), D(own_d, p), n3, tmp.data())) {
+      TVZ_TRY(encode(codec, tmp.data(), scratch));
+      vs_cost[i] = scratch.bytes.size();
+    }
+  }
+  // Bottom-up: S = subtree cost below a stored node, A = below an absent one (children own or absent).
+  std::vector<uint64_t> S(n, 0), A(n, 0);
+  for (size_t k = n; k-- > 0;) {
+    if (tree[k].leaf()) continue;
+    for (uint32_t c : {tree[k].left, tree[k].right}) {
+      const uint64_t absent = tree[c].leaf() ? kInfCost : A[c];
+      S[k] += std::min(std::min(own_cost[c], vs_cost[c]) + S[c], absent);
+      A[k] += std::min(own_cost[c] + S[c], absent);
+    }
+  }
+  // Top-down: stored/absent per node, then the real coding against decoded parents.
+  std::vector<char> stored(n, 1);
+  for (size_t i = 0; i < n; ++i) {
+    if (tree[i].leaf()) continue;
+    const bool parent_stored = i > 0 && stored[tree[i].parent];
+    const uint64_t keep = (parent_stored ? std::min(own_cost[i], vs_cost[i]) : own_cost[i]) + S[i];
+    stored[i] = keep < A[i];
+  }
+  BlockTree out;
+  out.nodes.resize(n);
+  out.node_errors.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    formats::BlockPayload& p = out.nodes[i];
+    p.stats = block_stats(D(data, i), B, extent);
+    if (!stored[i]) {
+      formats::set_block_mode(p.stats, formats::BlockMode::absent);
+      out.node_errors[i].stored = false;
+      continue;
+    }
+    formats::BlockMode mode = formats::BlockMode::own;
+    const bool has_ref = i > 0 && stored[tree[i].parent];
+    if (has_ref) {
+      const uint16_t* par = D(dec, tree[i].parent);
+      if (max_abs_diff(par, D(data, i), n3) <= q) {
+        mode = formats::BlockMode::same;
+        std::memcpy(D(dec, i), par, n3 * 2);
+      } else if (residual(D(data, i), par, n3, tmp.data())) {
+        TVZ_TRY(encode(codec, tmp.data(), scratch));
+        if (scratch.bytes.size() < own[i].bytes.size()) {
+          TVZ_TRY(codec.decode(scratch.bytes.data(), scratch.bytes.size(), tmp2.data()));
+          add_residual(par, tmp2.data(), n3, D(dec, i));
+          mode = formats::BlockMode::residual;
+          p.bytes = scratch.bytes;
+          p.level_ends = scratch.ends;
+        }
+      }
+    }
+    if (mode == formats::BlockMode::own) {
+      p.bytes = own[i].bytes;
+      p.level_ends = own[i].ends;
+      std::memcpy(D(dec, i), D(own_d, i), n3 * 2);
+    }
+    formats::set_block_mode(p.stats, mode);
+    std::vector<const uint16_t*> steps;
+    for (uint32_t s = tree[i].first; s <= tree[i].last; ++s) steps.push_back(series + static_cast<size_t>(s) * n3);
+    out.node_errors[i] = block_error_sums(D(dec, i), steps, B, extent);
+    if (tree[i].leaf()) out.max_leaf_error = std::max<uint64_t>(out.max_leaf_error, max_abs_diff(D(dec, i), steps[0], n3));
+  }
+  out.own_leaves.resize(T);
+  out.own_leaf_errors.resize(T);
+  for (size_t s = 0; s < T; ++s) {
+    const size_t i = leaf_of_step[s];
+    auto& p = out.own_leaves[s];
+    p.bytes = own[i].bytes;
+    p.level_ends = own[i].ends;
+    p.stats = block_stats(D(data, i), B, extent);
+    out.own_leaf_errors[s] = block_error_sums(D(own_d, i), {series + s * n3}, B, extent);
+  }
+  return out;
+}
+
+// ------------------------------------------------------------------------------- archive driver
+
+namespace {
+
+struct PayloadRef {
+  uint64_t offset = 0;
+  uint32_t size = 0;
+  std::array<uint32_t, formats::kArchiveMaxLevels> ends{};
+  formats::BlockStats stats;
+};
+
+uint64_t table_bytes(const formats::ArchiveLayout& l, uint64_t nodes) {
+  const uint64_t F = static_cast<uint64_t>(l.fields), K = static_cast<uint64_t>(l.block_count());
+  return 128 + nodes * (32 + F * static_cast<uint64_t>(l.group_count()) * 48 + F * K * static_cast<uint64_t>(l.levels()) * 4 + F * K * 40 +
+                        F * static_cast<uint64_t>(l.octree_count()) * formats::kNodeErrorsBytes);
+}
+
+// Relative summaries for the time node entry: max over fields of the octree leaves' temporal
+// max-abs and of the top nodes' spatial max-abs, each divided by the field range.
+void summarize(formats::TimeNode& tn, const formats::ArchiveLayout& l, const std::vector<std::vector<formats::NodeErrors>>& e,
+               const std::vector<TemporalFieldCoding>& fields) {
+  const int64_t top = l.octree_offset(l.octree_heights() - 1);
+  float t = 0, s = 0;
+  for (size_t f = 0; f < e.size(); ++f) {
+    const double r = fields[f].range > 0 ? fields[f].range : 1.0;
+    for (int64_t o = 0; o < l.block_count(); ++o) t = std::max(t, static_cast<float>(e[f][static_cast<size_t>(o)].temporal_max_abs / r));
+    for (int64_t o = top; o < l.octree_count(); ++o) s = std::max(s, static_cast<float>(e[f][static_cast<size_t>(o)].spatial_max_abs / r));
+  }
+  tn.temporal_error = t;
+  tn.spatial_error = s;
+}
+
+}  // namespace
+
+Result<TemporalSummary> write_temporal_archive(const std::string& path, const formats::ArchiveLayout& layout,
+                                               const TemporalArchiveOptions& opt) {
+  TVZ_TRY(formats::validate_layout(layout));
+  if (opt.steps == 0 || opt.steps > (size_t{1} << 30)) return Error{ErrorCode::bad_argument, path + ": step count out of range"};
+  if (opt.fields.size() != static_cast<size_t>(layout.fields))
+    return Error{ErrorCode::bad_argument, path + ": one coding per field is needed"};
+  const auto tree = build_time_tree(static_cast<uint32_t>(opt.steps));
+  const size_t n = tree.size(), T = opt.steps, F = opt.fields.size();
+  const int64_t K = layout.block_count();
+  const int B = layout.block_size;
+  const size_t n3 = static_cast<size_t>(B) * B * B;
+  const std::string spill = path + ".payloads.tmp";
+  const int fd = ::open(spill.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return Error{ErrorCode::io, spill + ": cannot create the payload spill: " + std::strerror(errno)};
+  struct Cleanup {
+    int fd;
+    std::string p;
+    ~Cleanup() {
+      ::close(fd);
+      std::error_code ec;
+      std::filesystem::remove(p, ec);
+    }
+  } cleanup{fd, spill};
+
+  std::vector<PayloadRef> tree_refs(n * F * static_cast<size_t>(K)), leaf_refs(T * F * static_cast<size_t>(K));
+  std::vector<std::vector<std::vector<formats::NodeErrors>>> tree_err(n, std::vector<std::vector<formats::NodeErrors>>(F)),
+      leaf_err(T, std::vector<std::vector<formats::NodeErrors>>(F));
+  TemporalSummary sum;
+  sum.payload_bytes.assign(F, 0);
+  sum.max_error_samples.assign(F, 0);
+  std::vector<uint64_t> tsp_payload(F, 0), own_payload(F, 0);
+  std::mutex mutex;
+  uint64_t spill_end = 0;
+  std::atomic<int64_t> done{0};
+  Status failure;
+  auto put = [&](const formats::BlockPayload& p, PayloadRef& ref) -> Status {
+    ref.size = static_cast<uint32_t>(p.bytes.size());
+    ref.ends = p.level_ends;
+    ref.stats = p.stats;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      ref.offset = spill_end;
+      spill_end += p.bytes.size();
+    }
+    size_t w = 0;
+    while (w < p.bytes.size()) {
+      const ssize_t r = ::pwrite(fd, p.bytes.data() + w, p.bytes.size() - w, static_cast<off_t>(ref.offset + w));
+      if (r < 0 && errno == EINTR) continue;
+      if (r <= 0) return Status{ErrorCode::io, spill + ": write failed: " + std::strerror(errno)};
+      w += static_cast<size_t>(r);
+    }
+    return {};
+  };
+  for (size_t f = 0; f < F; ++f) {
+    std::vector<BlockErrorSums> tsums(n * static_cast<size_t>(K)), lsums(T * static_cast<size_t>(K));
+    parallel_for(K, 1, [&](int64_t b0, int64_t b1) {
+      std::vector<uint16_t> series(T * n3);
+      for (int64_t b = b0; b < b1; ++b) {
+        {
+          std::lock_guard<std::mutex> lock(mutex);
+          if (!failure.ok()) return;
+        }
+        std::array<int, 3> extent{B, B, B};
+        Status s = opt.read(static_cast<int>(f), b, series.data(), &extent);
+        Result<BlockTree> bt = s.ok() ? encode_block_tree(tree, series.data(), B, extent, opt.fields[f].tolerance, opt.fields[f].codec)
+                                      : Result<BlockTree>(s.error());
+        if (bt.ok()) {
+          uint64_t tb = 0, ob = 0;
+          for (size_t i = 0; i < n && s.ok(); ++i) {
+            s = put(bt->nodes[i], tree_refs[(i * F + f) * static_cast<size_t>(K) + static_cast<size_t>(b)]);
+            tsums[i * static_cast<size_t>(K) + static_cast<size_t>(b)] = bt->node_errors[i];
+            tb += bt->nodes[i].bytes.size();
+          }
+          for (size_t t = 0; t < T && s.ok(); ++t) {
+            s = put(bt->own_leaves[t], leaf_refs[(t * F + f) * static_cast<size_t>(K) + static_cast<size_t>(b)]);
+            lsums[t * static_cast<size_t>(K) + static_cast<size_t>(b)] = bt->own_leaf_errors[t];
+            ob += bt->own_leaves[t].bytes.size();
+          }
+          std::lock_guard<std::mutex> lock(mutex);
+          tsp_payload[f] += tb;
+          own_payload[f] += ob;
+          sum.max_error_samples[f] = std::max(sum.max_error_samples[f], bt->max_leaf_error);
+          for (const auto& p : bt->nodes) ++sum.modes[static_cast<size_t>(formats::block_mode(p.stats))];
+        } else {
+          s = bt.error();
+        }
+        if (!s.ok()) {
+          std::lock_guard<std::mutex> lock(mutex);
+          if (failure.ok()) failure = s;
+          return;
+        }
+        const int64_t d = ++done;
+        if (opt.progress) {
+          std::lock_guard<std::mutex> lock(mutex);
+          opt.progress(0.9 * static_cast<double>(d) / static_cast<double>(K * static_cast<int64_t>(F)));
+        }
+      }
+    });
+    TVZ_TRY(failure);
+    std::vector<BlockErrorSums> one(static_cast<size_t>(K));
+    for (size_t i = 0; i < n; ++i) {
+      std::copy_n(tsums.begin() + static_cast<ptrdiff_t>(i * static_cast<size_t>(K)), K, one.begin());
+      tree_err[i][f] = octree_errors(layout, one, opt.fields[f].step, opt.fields[f].range);
+    }
+    for (size_t t = 0; t < T; ++t) {
+      std::copy_n(lsums.begin() + static_cast<ptrdiff_t>(t * static_cast<size_t>(K)), K, one.begin());
+      leaf_err[t][f] = octree_errors(layout, one, opt.fields[f].step, opt.fields[f].range);
+    }
+  }
+  uint64_t tp = 0, op = 0;
+  for (size_t f = 0; f < F; ++f) {
+    tp += tsp_payload[f];
+    op += own_payload[f];
+  }
+  sum.tsp_bytes = tp + table_bytes(layout, n);
+  sum.per_step_bytes = op + table_bytes(layout, T);
+  TemporalSummary as_tsp = sum, as_step = sum;
+  as_tsp.tsp = true;
+  as_tsp.nodes = n;
+  as_step.tsp = false;
+  as_step.nodes = T;
+  as_step.forced_per_step = !opt.allow_tsp;
+  const std::string meta_tsp = opt.metadata(as_tsp), meta_step = opt.metadata(as_step);
+  const uint64_t total_tsp = sum.tsp_bytes + meta_tsp.size(), total_step = sum.per_step_bytes + meta_step.size();
+  const bool use_tsp = opt.allow_tsp && total_tsp < total_step;
+  TemporalSummary out = use_tsp ? as_tsp : as_step;
+  out.tsp_bytes = total_tsp;
+  out.per_step_bytes = total_step;
+  out.payload_bytes = use_tsp ? tsp_payload : own_payload;
+  if (!use_tsp) {
+    // Per-step: the error is the own coding's (lossless: 0; else ≤ q, measured on the leaves).
+    for (size_t f = 0; f < F; ++f) {
+      uint64_t m = 0;
+      for (size_t t = 0; t < T; ++t)
+        for (int64_t o = 0; o < K; ++o)
+          if (opt.fields[f].step > 0)
+            m = std::max<uint64_t>(m, static_cast<uint64_t>(std::llround(leaf_err[t][f][static_cast<size_t>(o)].temporal_max_abs / opt.fields[f].step)));
+      out.max_error_samples[f] = m;
+    }
+  }
+
+  auto writer = opt.resume ? formats::ArchiveWriter::resume(path, layout, use_tsp ? meta_tsp : meta_step)
+                           : formats::ArchiveWriter::create(path, layout, use_tsp ? meta_tsp : meta_step);
+  if (!writer) return writer.error();
+  const size_t nodes = use_tsp ? n : T;
+  const size_t skip = (*writer)->node_count();
+  if (opt.resume && opt.on_resume) opt.on_resume(skip, use_tsp);
+  std::vector<std::vector<formats::BlockPayload>> blocks(F, std::vector<formats::BlockPayload>(static_cast<size_t>(K)));
+  for (size_t i = skip; i < nodes; ++i) {
+    for (size_t f = 0; f < F; ++f)
+      for (int64_t b = 0; b < K; ++b) {
+        const PayloadRef& r = (use_tsp ? tree_refs : leaf_refs)[(i * F + f) * static_cast<size_t>(K) + static_cast<size_t>(b)];
+        auto& p = blocks[f][static_cast<size_t>(b)];
+        p.bytes.resize(r.size);
+        size_t got = 0;
+        while (got < r.size) {
+          const ssize_t g = ::pread(fd, p.bytes.data() + got, r.size - got, static_cast<off_t>(r.offset + got));
+          if (g < 0 && errno == EINTR) continue;
+          if (g <= 0) return Error{ErrorCode::io, spill + ": read failed"};
+          got += static_cast<size_t>(g);
+        }
+        p.level_ends = r.ends;
+        p.stats = r.stats;
+      }
+    formats::TimeNode tn;
+    if (use_tsp) {
+      tn.first_step = tree[i].first;
+      tn.last_step = tree[i].last;
+      tn.parent = tree[i].parent;
+    } else {
+      tn.first_step = tn.last_step = static_cast<uint32_t>(i);
+    }
+    const auto& errs = use_tsp ? tree_err[i] : leaf_err[i];
+    summarize(tn, layout, errs, opt.fields);
+    TVZ_TRY((*writer)->add_node(tn, blocks, errs));
+    if (opt.after_node) opt.after_node(i + 1);
+    if (opt.progress) opt.progress(0.9 + 0.1 * static_cast<double>(i + 1) / static_cast<double>(nodes));
+  }
+  TVZ_TRY((*writer)->finish());
+  return out;
+}
+
+}  // namespace tvz::preprocess

@@ -1,0 +1,135 @@
+#pragma once
+// Time-Space Partitioning tree (Shen, Chiang, Ma 1999; FORMAT.md "TSP tree"): the binary time
+// tree over the steps, the per-block choice of how every tree node is coded (own, residual
+// against the decoded parent, same as the parent, absent), and the temporal and spatial error
+// statistics of every (time node, octree node). The octree is implicit: an inner octree node is
+// its blocks' coarser progressive levels, so it costs no payload; only its errors are stored.
+//
+// Outline of the coding (per block and field, independently, so blocks run in parallel):
+//   1. node data: a leaf is its step, an inner node the rounded time average of its span;
+//   2. every node is coded on its own and, against its parent's own-coded reconstruction, as a
+//      residual; a bottom-up pass picks for each inner node stored/absent and for every stored
+//      node its cheapest mode (exact for lossless, an estimate for error-bounded coding);
+//   3. a top-down pass codes every stored node against its parent's *decoded* block with the
+//      node's own tolerance q, so |reconstruction − node data| ≤ q at every node and step:
+//      errors never accumulate along the chain.
+// The codec is passed in (BlockCodec), so this stays free of a link dependency on the encoder.
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "core/status.hpp"
+#include "formats/archive.hpp"
+
+namespace tvz::preprocess {
+
+// One node of the binary time tree. Nodes are in preorder (parent before children, left before
+// right): the order they are coded and written in.
+struct TimeTreeNode {
+  uint32_t first = 0, last = 0;  // span of steps
+  uint32_t parent = formats::TimeNode::kNoParent;
+  uint32_t left = kNone, right = kNone;  // children (both or neither)
+  static constexpr uint32_t kNone = 0xFFFFFFFFu;
+  bool leaf() const { return left == kNone; }
+};
+
+// The tree over steps [0, steps − 1]: [a, b] splits into [a, m], [m + 1, b], m = ⌊(a + b)/2⌋.
+// 2·steps − 1 nodes; empty for steps == 0. Leaf i in preorder of leaves is step i.
+std::vector<TimeTreeNode> build_time_tree(uint32_t steps);
+
+// Rounded mean over the steps [first, last] of `series` (steps × n samples, step-major):
+// out[i] = ⌊(Σ + count/2) / count⌋.
+void span_average(const uint16_t* series, size_t n, uint32_t first, uint32_t last, uint16_t* out);
+
+// Within-block reconstruction of level λ = B >> level_drop from its point samples (positions
+// i·s, s = B/λ), trilinear between samples and constant beyond the last one along an axis:
+// what a coarse octree node stands for. `block` holds B³ samples; out B³ doubles.
+void coarse_reconstruction(const uint16_t* block, int block_size, int level_drop, double* out);
+
+// Per (time node, block) sums from which the octree errors are aggregated. Sample units.
+struct BlockErrorSums {
+  bool stored = true;         // false: the block is absent in this node (errors become +inf)
+  double temporal_max = 0;    // max over span steps and real voxels of |node − step|
+  double temporal_sigma = 0;  // Σ over real voxels of the RMS over the span of (node − step)
+  double spatial_max[formats::kArchiveMaxLevels]{};  // per level drop h: max |coarse_h − node|
+  double sum = 0, sum2 = 0;   // Σ node, Σ node² over real voxels
+  int64_t voxels = 0;         // real voxels
+};
+
+// Sums of one block: `node` (B³, the decoded node data), `steps` the span's original steps
+// (each B³), `extent` the real voxels.
+BlockErrorSums block_error_sums(const uint16_t* node, const std::vector<const uint16_t*>& steps, int block_size,
+                                const std::array<int, 3>& extent);
+
+// Errors of every octree node (layout.octree_count(), FORMAT.md numbering) of one (time node,
+// field) from its blocks' sums (block order), in physical units: `step` is the quantization
+// step Δ, `range` = hi − lo (0: the statistics are 0).
+std::vector<formats::NodeErrors> octree_errors(const formats::ArchiveLayout& layout, const std::vector<BlockErrorSums>& blocks,
+                                               double step, double range);
+
+// The block codec at a fixed block size and tolerance: encode appends a stream and returns its
+// level ends; decode gives the full-resolution samples.
+struct BlockCodec {
+  std::function<Status(const uint16_t* samples, std::vector<uint8_t>& out, std::array<uint32_t, formats::kArchiveMaxLevels>& ends)> encode;
+  std::function<Status(const uint8_t* data, size_t size, uint16_t* out)> decode;
+};
+
+// Result for one block and field over the whole tree.
+struct BlockTree {
+  std::vector<formats::BlockPayload> nodes;    // per tree node; mode in stats.flags, stats of the node data
+  std::vector<BlockErrorSums> node_errors;     // per tree node
+  std::vector<formats::BlockPayload> own_leaves;  // per step: the step coded on its own (per-step layout)
+  std::vector<BlockErrorSums> own_leaf_errors;    // per step
+  uint64_t max_leaf_error = 0;                 // max |reconstruction − step| over every step (tree coding)
+};
+
+// Codes one block's time series (`series`: steps × B³ samples, step-major, the tree's steps)
+// along `tree`. `tolerance` is the codec's q (0 = lossless). Also codes every step on its own
+// (own_leaves: the per-step layout's payloads). Errors: the codec's, bad_argument for a series
+// that does not match the tree. Memory: about 14 · steps · B³ bytes.
+Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const uint16_t* series, int block_size,
+                                    const std::array<int, 3>& extent, uint32_t tolerance, const BlockCodec& codec);
+
+// Whole-archive driver: codes every block of every field along the time tree, decides between
+// the TSP layout and the per-step layout by their exact archive sizes (tables and metadata
+// included; the smaller one is written, ties go to per-step) and writes the archive at `path`
+// crash-safely. `read` returns one block's time series (steps × B³ samples, clamp-padded) and
+// its real extent; it is called from several threads at once. Payloads are spilled to
+// "<path>.payloads.tmp" (deleted at the end), so memory holds the archive tables, one node's
+// payloads and per thread one block's series and tree (about 14 · steps · B³ bytes).
+struct TemporalFieldCoding {
+  uint32_t tolerance = 0;  // codec q
+  double step = 0;         // quantization step Δ (physical units per sample unit)
+  double range = 0;        // hi − lo
+  BlockCodec codec;
+};
+struct TemporalSummary {
+  bool tsp = false;  // the TSP layout was written (else per-step)
+  bool forced_per_step = false;
+  uint64_t tsp_bytes = 0, per_step_bytes = 0;  // exact archive sizes of both layouts
+  size_t nodes = 0;                            // time nodes written
+  std::array<uint64_t, 4> modes{};             // (node, field, block) count per BlockMode, TSP layout
+  std::vector<uint64_t> payload_bytes;         // per field, of the layout written
+  std::vector<uint64_t> max_error_samples;     // per field: max |reconstruction − quantized step| (sample units)
+};
+struct TemporalArchiveOptions {
+  size_t steps = 0;
+  bool allow_tsp = true;  // false: per-step layout only (still a version-2 archive with errors)
+  std::vector<TemporalFieldCoding> fields;
+  std::function<Status(int field, int64_t block, uint16_t* out, std::array<int, 3>* extent)> read;
+  // Metadata text for the layout that will be written (called twice: once per candidate layout,
+  // so both sizes are exact; the summary's tsp field says which).
+  std::function<std::string(const TemporalSummary&)> metadata;
+  std::function<void(double fraction)> progress;  // optional
+  // Continue an interrupted write of the same archive (ArchiveWriter::resume): the coding is
+  // deterministic, so the nodes already in the journal are skipped. on_resume gets their count.
+  bool resume = false;
+  std::function<void(size_t nodes_done, bool tsp)> on_resume;
+  std::function<void(size_t nodes_written)> after_node;  // optional (crash tests)
+};
+Result<TemporalSummary> write_temporal_archive(const std::string& path, const formats::ArchiveLayout& layout,
+                                               const TemporalArchiveOptions& options);
+
+}  // namespace tvz::preprocess

@@ -1,0 +1,230 @@
+// TSP archive reading: reconstruction through parent chains and the Shen–Chiang–Ma traversal
+// (render/tsp.hpp; definitions in formats/FORMAT.md "TSP tree").
+#include "render/tsp.hpp"
+
+#include <algorithm>
+#include <cstdint>
+#include <string>
+
+#include "codec/decoder.hpp"
+
+namespace tvz::render {
+
+Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
+                                                uint64_t* bytes_read) {
+  const auto& l = reader.layout();
+  const int B = l.block_size;
+  if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count() || level < 1 ||
+      level > B || (level & (level - 1)) != 0)
+    return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
+                                              " block " + std::to_string(block) + " level " + std::to_string(level)};
+  // The chain from the own-coded ancestor down to `node`. The reader checked that parents come
+  // before their children, so the walk ends within node + 1 steps.
+  std::vector<size_t> chain;
+  size_t n = node;
+  for (;;) {
+    chain.push_back(n);
+    const auto m = reader.mode(n, field, block);
+    if (m == formats::BlockMode::own) break;
+    if (m == formats::BlockMode::absent || reader.nodes()[n].parent == formats::TimeNode::kNoParent || chain.size() > node + 1)
+      return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
+                                           std::to_string(block) + ": not stored (absent block in its chain)"};
+    n = reader.nodes()[n].parent;
+  }
+  const size_t count = static_cast<size_t>(level) * level * level;
+  std::vector<uint16_t> out(count), r(count);
+  uint64_t bytes = 0;
+  for (size_t k = chain.size(); k-- > 0;) {
+    const size_t c = chain[k];
+    const auto m = reader.mode(c, field, block);
+    if (m == formats::BlockMode::same) continue;
+    auto data = reader.read_block(c, field, block, level);
+    if (!data) return data.error();
+    bytes += data->size();
+    uint16_t* dst = m == formats::BlockMode::own ? out.data() : r.data();
+    if (Status s = codec::decode_block(data->data(), data->size(), B, level, dst); !s.ok())
+      return Error{s.code(), "node " + std::to_string(c) + " field " + std::to_string(field) + " block " + std::to_string(block) + ": " +
+                                 s.message()};
+    if (m == formats::BlockMode::residual)
+      for (size_t i = 0; i < count; ++i) out[i] = static_cast<uint16_t>(std::clamp(int(out[i]) + int(r[i]) - 32768, 0, 65535));
+  }
+  if (bytes_read) *bytes_read += bytes;
+  return out;
+}
+
+Result<TspTree> TspTree::make(const formats::ArchiveReader& reader, size_t steps) {
+  TspTree t;
+  t.reader_ = &reader;
+  t.layout_ = reader.layout();
+  t.steps_ = steps;
+  const auto& nodes = reader.nodes();
+  constexpr size_t kNone = SIZE_MAX;
+  t.children_.assign(nodes.size(), {kNone, kNone});
+  std::vector<size_t> root_of_step(steps, kNone);
+  for (size_t i = 0; i < nodes.size(); ++i) {
+    const auto& nd = nodes[i];
+    if (nd.last_step >= steps) return Error{ErrorCode::corrupt, "time node " + std::to_string(i) + " covers a step past the series"};
+    if (nd.parent == formats::TimeNode::kNoParent) {
+      for (uint64_t s = nd.first_step; s <= nd.last_step; ++s) {
+        if (root_of_step[s] != kNone) return Error{ErrorCode::corrupt, "time trees overlap at step " + std::to_string(s)};
+        root_of_step[s] = i;
+      }
+      t.roots_.push_back(i);
+      continue;
+    }
+    auto& ch = t.children_[nd.parent];
+    if (ch[0] == kNone) ch[0] = i;
+    else if (ch[1] == kNone) ch[1] = i;
+    else return Error{ErrorCode::corrupt, "time node " + std::to_string(nd.parent) + " has more than two children"};
+  }
+  for (size_t s = 0; s < steps; ++s)
+    if (root_of_step[s] == kNone) return Error{ErrorCode::corrupt, "no time node covers step " + std::to_string(s)};
+  // Children tile their parent's span: either none, or two disjoint spans that cover it.
+  for (size_t i = 0; i < nodes.size(); ++i) {
+    const auto& ch = t.children_[i];
+    if (ch[0] == kNone) {
+      if (nodes[i].first_step != nodes[i].last_step)
+        return Error{ErrorCode::corrupt, "time node " + std::to_string(i) + " spans several steps but has no children"};
+      continue;
+    }
+    if (ch[1] == kNone) return Error{ErrorCode::corrupt, "time node " + std::to_string(i) + " has one child"};
+    const auto &a = nodes[ch[0]], &b = nodes[ch[1]];
+    const auto& lo = a.first_step < b.first_step ? a : b;
+    const auto& hi = a.first_step < b.first_step ? b : a;
+    if (lo.first_step != nodes[i].first_step || hi.last_step != nodes[i].last_step || lo.last_step + 1 != hi.first_step)
+      return Error{ErrorCode::corrupt, "children of time node " + std::to_string(i) + " do not tile its span"};
+  }
+  t.leaf_.assign(steps, kNone);
+  for (size_t i = 0; i < nodes.size(); ++i)
+    if (t.children_[i][0] == kNone) t.leaf_[nodes[i].first_step] = i;
+  // Every step's leaf must be reachable from its root (tiling above implies it).
+  t.roots_.clear();
+  for (size_t s = 0; s < steps; ++s) t.roots_.push_back(root_of_step[s]);  // roots_[s]: root containing s
+  return t;
+}
+
+std::vector<int64_t> TspTree::blocks_of(int64_t octree) const {
+  int h = 0;
+  while (h + 1 < layout_.octree_heights() && octree >= layout_.octree_offset(h + 1)) ++h;
+  const auto g = layout_.octree_grid(h);
+  const int64_t i = octree - layout_.octree_offset(h);
+  const int64_t cx = i % g[0], cy = i / g[0] % g[1], cz = i / (g[0] * g[1]);
+  const auto bg = layout_.block_grid();
+  const int64_t s = int64_t{1} << h;
+  std::vector<int64_t> out;
+  for (int64_t z = cz * s; z < std::min(bg[2], (cz + 1) * s); ++z)
+    for (int64_t y = cy * s; y < std::min(bg[1], (cy + 1) * s); ++y)
+      for (int64_t x = cx * s; x < std::min(bg[0], (cx + 1) * s); ++x) out.push_back((z * bg[1] + y) * bg[0] + x);
+  return out;
+}
+
+Result<std::vector<TspPick>> TspTree::select(uint32_t t, const std::vector<int>& fields, const std::vector<double>& tau_s,
+                                             const std::vector<double>& tau_t, TspMetric metric) const {
+  if (t >= steps_) return Error{ErrorCode::bad_argument, "select: step " + std::to_string(t) + " outside the series"};
+  if (fields.empty() || tau_s.size() != fields.size() || tau_t.size() != fields.size())
+    return Error{ErrorCode::bad_argument, "select: one spatial and one temporal tolerance per field"};
+  for (int f : fields)
+    if (f < 0 || f >= layout_.fields) return Error{ErrorCode::bad_argument, "select: no field " + std::to_string(f)};
+  const auto& nodes = reader_->nodes();
+  auto temporal_ok = [&](size_t n, int64_t o) {
+    for (size_t i = 0; i < fields.size(); ++i) {
+      const auto& e = reader_->errors(n, fields[i], o);
+      const float v = metric == TspMetric::max_abs ? e.temporal_max_abs : e.temporal_stat;
+      if (!(v <= tau_t[i])) return false;  // NaN fails
+    }
+    return true;
+  };
+  auto spatial_ok = [&](size_t n, int64_t o) {
+    for (size_t i = 0; i < fields.size(); ++i) {
+      const auto& e = reader_->errors(n, fields[i], o);
+      const float v = metric == TspMetric::max_abs ? e.spatial_max_abs : e.spatial_stat;
+      if (!(v <= tau_s[i])) return false;
+    }
+    return true;
+  };
+  // An octree node being resolved: its time descent started at `start` (valid there for
+  // [sf, sl]) and is now at `node` (valid for [vf, vl], the intersection along the descent).
+  struct Item {
+    int64_t octree;
+    int height;
+    std::array<int64_t, 3> c;
+    size_t node;
+    uint32_t vf, vl;
+    size_t start;
+    uint32_t sf, sl;
+  };
+  std::vector<Item> stack;
+  const int top = layout_.octree_heights() - 1;
+  const auto tg = layout_.octree_grid(top);
+  const size_t root = roots_[t];
+  for (int64_t z = tg[2]; z-- > 0;)
+    for (int64_t y = tg[1]; y-- > 0;)
+      for (int64_t x = tg[0]; x-- > 0;)
+        stack.push_back({layout_.octree_offset(top) + (z * tg[1] + y) * tg[0] + x, top, {x, y, z}, root, nodes[root].first_step,
+                         nodes[root].last_step, root, nodes[root].first_step, nodes[root].last_step});
+  std::vector<TspPick> out;
+  // Whether the time descent of octree node o (height h) from `start` towards step u ends by
+  // handing over to the octree children (true) or by emitting o.
+  auto ends_in_space = [&](int64_t o, int h, size_t start, uint32_t u) {
+    size_t nd = start;
+    for (;;) {
+      const bool leaf = children_[nd][0] == SIZE_MAX;
+      if (temporal_ok(nd, o)) return !(h == 0 || spatial_ok(nd, o));
+      if (leaf) return h != 0;
+      size_t next = SIZE_MAX;
+      for (size_t c : children_[nd])
+        if (u >= nodes[c].first_step && u <= nodes[c].last_step) next = c;
+      if (next == SIZE_MAX) return false;
+      nd = next;
+    }
+  };
+  auto push_children_in_space = [&](const Item& it) {
+    // The children restart at the time root; they are reached for every step around t whose
+    // descent of this node also ends in space, so that interval is their validity.
+    uint32_t a = t, b = t;
+    while (a > it.sf && ends_in_space(it.octree, it.height, it.start, a - 1)) --a;
+    while (b < it.sl && ends_in_space(it.octree, it.height, it.start, b + 1)) ++b;
+    const int h = it.height - 1;
+    const auto g = layout_.octree_grid(h);
+    for (int dz = 1; dz >= 0; --dz)
+      for (int dy = 1; dy >= 0; --dy)
+        for (int dx = 1; dx >= 0; --dx) {
+          const std::array<int64_t, 3> c{2 * it.c[0] + dx, 2 * it.c[1] + dy, 2 * it.c[2] + dz};
+          if (c[0] >= g[0] || c[1] >= g[1] || c[2] >= g[2]) continue;
+          stack.push_back({layout_.octree_offset(h) + (c[2] * g[1] + c[1]) * g[0] + c[0], h, c, root, a, b, root, a, b});
+        }
+  };
+  auto push_child_in_time = [&](const Item& it) {
+    for (size_t c : children_[it.node]) {
+      const auto& cn = nodes[c];
+      if (t >= cn.first_step && t <= cn.last_step) {
+        stack.push_back({it.octree, it.height, it.c, c, std::max(it.vf, cn.first_step), std::min(it.vl, cn.last_step), it.start, it.sf,
+                         it.sl});
+        return;
+      }
+    }
+  };
+  auto emit = [&](const Item& it) {
+    out.push_back({it.octree, it.height, it.c, layout_.block_size >> it.height, it.node, it.vf, it.vl});
+  };
+  while (!stack.empty()) {
+    const Item it = stack.back();
+    stack.pop_back();
+    const bool time_leaf = children_[it.node][0] == SIZE_MAX;
+    if (temporal_ok(it.node, it.octree)) {
+      // Spatial error too large: the children in space restart at the time root (Shen et al. do
+      // so at time leaves). OpenSpace first descends in time to the leaf, which limits a child's
+      // validity to one step; restarting here keeps this node's span as the children's.
+      if (it.height == 0 || spatial_ok(it.node, it.octree)) emit(it);
+      else push_children_in_space(it);
+    } else if (time_leaf) {
+      if (it.height == 0) emit(it);
+      else push_children_in_space(it);
+    } else {
+      push_child_in_time(it);
+    }
+  }
+  return out;
+}
+
+}  // namespace tvz::render

@@ -1,0 +1,77 @@
+#pragma once
+// Reading a TSP archive (formats/FORMAT.md "TSP tree"): reconstruction of a (node, field, block,
+// level) through its chain of parents, and the Shen–Chiang–Ma traversal that, for a time t and
+// tolerances, picks the (octree node, time node) pairs covering the volume, each with the span
+// of steps over which the same pick stays valid (so its brick is kept across frames).
+// Works on version 1 and per-step archives too (every node its own step, errors unknown: the
+// traversal then always picks the step's blocks at full resolution).
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "core/status.hpp"
+#include "formats/archive.hpp"
+
+namespace tvz::render {
+
+// Level `level` (1, 2, ..., B) of (node, field, block): level³ samples, x fastest, exactly the
+// samples of the full reconstruction at stride B/level. Follows the parent chain (own → decode;
+// residual → parent + decoded residual − 32768, clamped; same → parent). `bytes_read`, when not
+// null, gets the compressed bytes read along the chain. Errors: bad_argument for indices outside
+// the archive; corrupt for an absent block or a chain that reaches one; the reader's and the
+// decoder's errors for damaged payloads. Memory: one block per chain link (chains are at most
+// the tree depth in archives tvz writes; the reader guarantees parents precede children).
+Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
+                                                uint64_t* bytes_read = nullptr);
+
+// Which error a traversal compares with the tolerances.
+enum class TspMetric { max_abs, shen };
+
+// One pick: octree node `octree` (height h, coordinates in the height's grid) shown from time
+// node `time_node` at level B >> h for all its blocks; valid for t in [valid_first, valid_last].
+struct TspPick {
+  int64_t octree = 0;
+  int height = 0;
+  std::array<int64_t, 3> coords{};
+  int level = 0;
+  size_t time_node = 0;
+  uint32_t valid_first = 0, valid_last = 0;
+  bool operator==(const TspPick& o) const {
+    return octree == o.octree && time_node == o.time_node && level == o.level;
+  }
+};
+
+// The time tree(s) and octree of an archive, built once per reader.
+class TspTree {
+ public:
+  // Errors: corrupt when a node's children do not tile its span (an inner node must have
+  // children whose spans are disjoint and cover it), or a step in [0, steps) has no leaf.
+  static Result<TspTree> make(const formats::ArchiveReader& reader, size_t steps);
+
+  // Blocks of octree node `octree` (block numbers).
+  std::vector<int64_t> blocks_of(int64_t octree) const;
+
+  // Picks for time t: per top octree node, descend in time (towards t) while the temporal error
+  // exceeds tau_t and in space while the spatial error exceeds tau_s (Shen et al. 1999; unlike
+  // OpenSpace's ShenBrickSelector, a node that passes in time but not in space sends its octree
+  // children back to the time root at once instead of first descending to the time leaf, so
+  // they stay valid over the node's span); errors are compared per listed field (all must pass), NaN
+  // (unknown) never passes. tau = 0 gives the leaves of step t at full resolution. Moving to a
+  // t' in [valid_first, valid_last] gives the same pick again. bad_argument: t ≥ steps, a field
+  // outside the archive, or tolerance lists not one per field.
+  Result<std::vector<TspPick>> select(uint32_t t, const std::vector<int>& fields, const std::vector<double>& tau_s,
+                                      const std::vector<double>& tau_t, TspMetric metric = TspMetric::max_abs) const;
+
+  // The leaf [step, step] and the root whose span contains `step` (step < steps, unchecked).
+  size_t leaf_for_step(uint32_t step) const { return leaf_[step]; }
+  size_t root_for_step(uint32_t step) const { return roots_[step]; }
+
+ private:
+  const formats::ArchiveReader* reader_ = nullptr;
+  formats::ArchiveLayout layout_;
+  size_t steps_ = 0;
+  std::vector<std::array<size_t, 2>> children_;  // per node; SIZE_MAX when a leaf
+  std::vector<size_t> roots_, leaf_;  // per step: its time tree's root, its leaf
+};
+
+}  // namespace tvz::render
