@@ -1,8 +1,9 @@
 // tvz demo: the README's main job, end to end on built-in data. Synthesizes the transitional
 // boundary layer (the seed thesis's scene), converts it to .tvz archives at several accuracies
 // (features λ2 and u', resampled, quantized, blocked, coded) while measuring the error of every
-// voxel, decodes a step at full and coarse levels into slice images, and prints a
-// rate/quality/time table. Rendering joins when the renderer lands.
+// voxel, decodes a step at full and coarse levels into slice images, renders a few steps
+// (λ2 vortices + u' disturbance, lit) at full resolution and under a reduced LOD budget, and
+// prints rate/quality/time tables.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -13,6 +14,7 @@
 #include "cli/common.hpp"
 #include "cli/convert.hpp"
 #include "cli/progress.hpp"
+#include "cli/render_setup.hpp"
 #include "formats/archive.hpp"
 #include "formats/image.hpp"
 #include "synth/synth.hpp"
@@ -114,6 +116,43 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
     const double scale = std::max(std::abs(info.fields[1].lo), std::abs(info.fields[1].hi));
     images.push_back(write_plane((fs::path(out_dir) / name).string(), ud, 0.15, 640, [&](double v, float* p) { diverging(v / scale, p); }));
   }
+
+  // Rendered frames of the same archive: three steps with every visible block at full
+  // resolution, and the middle one again under a budget of 1/4.4 of the bytes of every block at
+  // full resolution (a seed table 5.2 row).
+  struct RenderRow {
+    std::string image, budget;
+    FrameReport report;
+  };
+  std::vector<RenderRow> renders;
+  const auto t_render = std::chrono::steady_clock::now();
+  {
+    FrameSettings frame;
+    frame.fields = parse_field_choices({"lambda2=vortex", "udist=disturbance"}, info, rows[1].archive);
+    frame.weight = 0.6;
+    frame.light = true;
+    std::array<double, 3> lo = info.grid.origin, hi;
+    for (int a = 0; a < 3; ++a) hi[a] = lo[a] + static_cast<double>(info.grid.dims[a] - 1) * info.grid.spacing[a];
+    frame.camera = make_camera(ViewRequest{}, lo, hi, 320, 180);
+    const std::vector<size_t> render_steps = {0, step, info.times.size() - 1};
+    Progress p("render", static_cast<double>(render_steps.size() + 1), "frames", g.quiet);
+    auto render_one = [&](size_t st, const std::string& suffix, const std::string& budget) {
+      FrameReport rep;
+      const auto img = render_frame_cpu(*reader, info, st, frame, &rep);
+      char name[64];
+      std::snprintf(name, sizeof name, "render_step%02zu%s.png", st, suffix.c_str());
+      const std::string path = (fs::path(out_dir) / name).string();
+      write_frame(path, img, Background{});
+      renders.push_back({path, budget, rep});
+      p.update(static_cast<double>(renders.size()));
+    };
+    for (size_t st : render_steps) render_one(st, "", "none");
+    const uint64_t full = renders[1].report.full_bytes;
+    frame.budget_bytes = static_cast<uint64_t>(static_cast<double>(full) / 4.4);
+    render_one(step, "_budget", format_bytes(static_cast<double>(frame.budget_bytes)));
+    p.finish();
+  }
+  const double render_secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_render).count();
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
   const auto& s0 = rows[0].summary;
@@ -140,15 +179,28 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
   std::printf("\n  decoded step %zu of %s at level 16 (full) and level 4 (1/64 of the samples), wall-parallel planes:\n", step,
               rows[1].archive.c_str());
   for (const auto& im : images) std::printf("    %s\n", im.c_str());
+  std::printf("\n  rendered %s (CPU reference ray caster, 320 x 180, diagonal view, lambda2 vortex + udist disturbance, weight 0.6, lit,\n"
+              "  interblock): bytes of compressed block prefixes loaded against every block of both fields at full resolution\n\n",
+              rows[1].archive.c_str());
+  std::printf("  %4s %9s %10s %10s %8s %16s %8s %9s %9s   %s\n", "step", "budget", "loaded", "full", "reduct.", "blocks 0/1/2/4/8/16",
+              "lod ms", "decode ms", "render ms", "image");
+  for (const auto& r : renders) {
+    const auto& q = r.report;
+    std::string levels;
+    for (int l = 0; l <= reader->layout().levels(); ++l) levels += (l ? "/" : "") + std::to_string(q.blocks_per_level[static_cast<size_t>(l)]);
+    std::printf("  %4zu %9s %10s %10s %6.2f:1 %16s %8.2f %9.1f %9.1f   %s\n", q.step, r.budget.c_str(),
+                format_bytes(static_cast<double>(q.loaded_bytes)).c_str(), format_bytes(static_cast<double>(q.full_bytes)).c_str(),
+                q.reduction(), levels.c_str(), q.lod_ms, q.decode_ms, q.render_ms, fs::path(r.image).filename().string().c_str());
+  }
   std::printf("\n  check an archive: tvz verify %s --against %s\n", rows[1].archive.c_str(), json.c_str());
-  std::printf("  total %.1f s\n", secs);
+  std::printf("  total %.1f s (rendering %.1f s)\n", secs, render_secs);
 }
 
 }  // namespace
 
 void add_demo_command(CLI::App& app, GlobalOptions& g) {
   auto* cmd = app.add_subcommand("demo", "End-to-end example on built-in data (the README's main job): synthesize, convert at "
-                                         "several accuracies, verify, decode, and print a rate/quality/time table");
+                                         "several accuracies, verify, decode, render, and print rate/quality/time tables");
   auto out = std::make_shared<std::string>("tvz-demo");
   cmd->add_option("-o,--out", *out, "Folder for everything the demo writes")->capture_default_str();
   cmd->callback([out, &g] { run_demo(*out, g); });

@@ -39,6 +39,7 @@ std::string format_double(double v, int significant = 6);
 void add_info_command(CLI::App& app, GlobalOptions& g);
 void add_synth_command(CLI::App& app, GlobalOptions& g);
 void add_demo_command(CLI::App& app, GlobalOptions& g);
+void add_render_command(CLI::App& app, GlobalOptions& g);
 void add_convert_command(CLI::App& app, GlobalOptions& g);
 void add_decode_command(CLI::App& app, GlobalOptions& g);
 void add_verify_command(CLI::App& app, GlobalOptions& g);

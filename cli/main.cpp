@@ -4,7 +4,11 @@
 #include <exception>
 
 #include "cli/common.hpp"
+#include "formats/archive.hpp"
 #include "tvz/version.hpp"
+
+// --version reports the build's format version; it must be the one the archive writer writes.
+static_assert(tvz::kFormatVersion == tvz::formats::kArchiveFormatVersion);
 
 int main(int argc, char** argv) {
   using namespace tvz::cli;
@@ -27,6 +31,7 @@ int main(int argc, char** argv) {
   add_decode_command(app, global);
   add_verify_command(app, global);
   add_demo_command(app, global);
+  add_render_command(app, global);
 
   try {
     app.parse(argc, argv);

@@ -22,10 +22,13 @@ add_custom_command(
 add_library(tvz_gpu_shaders STATIC ${gpu_dir}/shader_source.cpp ${tvz_shaders_cpp})
 target_link_libraries(tvz_gpu_shaders PUBLIC tvz_core)
 
-add_library(tvz_gpu STATIC ${gpu_dir}/context.cpp ${gpu_dir}/shader.cpp ${gpu_dir}/block_decoder.cpp)
+add_library(tvz_gpu STATIC ${gpu_dir}/context.cpp ${gpu_dir}/shader.cpp ${gpu_dir}/block_decoder.cpp
+            ${gpu_dir}/volume_renderer.cpp)
 # The block decoder driver parses headers on the CPU only to trim uploads; it needs the decoder,
 # never the encoder.
-target_link_libraries(tvz_gpu PUBLIC tvz_core tvz_gpu_shaders tvz_codec_decoder PkgConfig::EPOXY OpenGL::EGL
+# The volume renderer takes render's scene types (camera, TFs, LOD selection, brick cache policy)
+# and reads archives (formats, through render).
+target_link_libraries(tvz_gpu PUBLIC tvz_core tvz_gpu_shaders tvz_codec_decoder tvz_render PkgConfig::EPOXY OpenGL::EGL
                       PRIVATE ${CMAKE_DL_LIBS})
 
 # Prints a shader variant as the runtime assembles it: tvz_shader_dump NAME [DEFINE[=VALUE]...]

@@ -46,4 +46,46 @@ TVZ_LAYOUT_STRUCT(BlockDescriptor, TVZ_BLOCK_DESCRIPTOR_MEMBERS)
   M(uint, payload_bytes)
 TVZ_LAYOUT_STRUCT(DecodeParams, TVZ_DECODE_PARAMS_MEMBERS)
 
+// Parameters of one ray-casting dispatch (gpu/shaders/raycast.comp, gpu/volume_renderer.cpp).
+// All members are 16-byte vectors, so std430 and C++ agree without padding rules.
+//   eye            camera position (world); w: 0 perspective, 1 orthographic
+//   forward        unit view direction; w: tan(fov_y / 2) or ortho_height / 2
+//   right          unit right vector; w: aspect (width / height)
+//   up             unit up vector (right x forward); w: unused
+//   box_lo         world origin of voxel 0; w: step between samples (world units)
+//   spacing        voxel spacing (world); w: opacity unit (world length a TF opacity refers to)
+//   dims           voxels per axis; w: block size B
+//   block_grid     blocks per axis; w: block count
+//   atlas          slots per axis; w: active fields (0, 1, 2)
+//   atlas_texels   reciprocal texel extent of the atlas per axis; w: early termination opacity
+//   light          unit direction towards the light; w: 1 for a headlight (towards the eye)
+//   shading        ambient, diffuse, specular, shininess
+//   field          w0, w1 (convex weights of the active fields), gradient scale 0, scale 1
+//                  (field value per code unit, for gradients in physical units)
+//   tables         z offset of active field 0 and 1 in the index texture; zw: unused
+//   sizes          x: TF table entries per field; y: unused; z, w: image width, height
+//   codes          x, y: TF table position per code unit of active field 0 and 1
+//                  ((entries - 1) / max code); zw: unused
+//   flags          x: adaptive step (1) or not; y: 1 when lighting has a specular term;
+//                  z: log2 of the block size; w: unused
+#define TVZ_RAYCAST_PARAMS_MEMBERS(M) \
+  M(vec4, eye)                        \
+  M(vec4, forward)                    \
+  M(vec4, right)                      \
+  M(vec4, up)                         \
+  M(vec4, box_lo)                     \
+  M(vec4, spacing)                    \
+  M(ivec4, dims)                      \
+  M(ivec4, block_grid)                \
+  M(uvec4, atlas)                     \
+  M(vec4, atlas_texels)               \
+  M(vec4, light)                      \
+  M(vec4, shading)                    \
+  M(vec4, field)                      \
+  M(uvec4, tables)                    \
+  M(uvec4, sizes)                     \
+  M(uvec4, flags)                     \
+  M(vec4, codes)
+TVZ_LAYOUT_STRUCT(RaycastParams, TVZ_RAYCAST_PARAMS_MEMBERS)
+
 #endif

@@ -24,7 +24,7 @@ expect_grep() {  # expect_grep FILE PATTERN DESCRIPTION
 expect_rc 0 "--version" -- "$tvz" --version
 expect_grep out "archive format version" "--version names the archive format version"
 expect_rc 0 "--help" -- "$tvz" --help
-for sub in info synth features convert decode verify demo; do expect_rc 0 "$sub --help" -- "$tvz" "$sub" --help; done
+for sub in info synth features convert decode verify demo render; do expect_rc 0 "$sub --help" -- "$tvz" "$sub" --help; done
 expect_rc 1 "no subcommand is a usage error" -- "$tvz"
 expect_rc 1 "unknown option is a usage error" -- "$tvz" info --frobnicate x
 expect_rc 1 "missing input file" -- "$tvz" info "$work/missing.json"
@@ -123,9 +123,86 @@ head -c 300 "$work/lo.tvz" > "$work/cut.tvz"
 expect_rc 1 "a truncated archive" -- "$tvz" info "$work/cut.tvz"
 expect_grep err "truncated" "the message says truncated"
 
+# Rendering: PNG and EXR, numbered frames, stats JSON, and clear errors naming what is wrong.
+expect_rc 0 "render a PNG" -- "$tvz" render "$work/lo.tvz" --time 1 --out "$work/r/one.png" --size 48x32 --tf lambda2=vortex
+[[ -s "$work/r/one.png" ]] && echo "ok: render wrote the PNG" || { echo "FAIL: no PNG"; fails=$((fails + 1)); }
+expect_grep out "one.png" "render reports the frame it wrote"
+expect_rc 0 "render an EXR with two fields, nearest, unlit, top view" -- "$tvz" render "$work/lo.tvz" --out "$work/r/one.exr" --size 40x30 \
+  --tf lambda2=vortex --tf speed=grey --weight 0.7 --interp nearest --light off --view top --projection orthographic
+/usr/bin/python3 -c "import sys; d=open(sys.argv[1],'rb').read(4); sys.exit(0 if d==b'\x76\x2f\x31\x01' else 1)" "$work/r/one.exr" \
+  && echo "ok: the EXR has OpenEXR's magic" || { echo "FAIL: EXR magic"; fails=$((fails + 1)); }
+expect_rc 0 "render --time all with stats" -- "$tvz" render "$work/lo.tvz" --time all --out "$work/r/seq/frame.png" --size 32x24 \
+  --tf lambda2=vortex --tf speed=disturbance --budget 0.001 --stats "$work/r/stats.json"
+[[ -s "$work/r/seq/frame_0000.png" && -s "$work/r/seq/frame_0001.png" ]] && echo "ok: numbered frames frame_0000.png, frame_0001.png" \
+  || { echo "FAIL: numbered frames"; ls "$work/r/seq"; fails=$((fails + 1)); }
+if /usr/bin/python3 - "$work/r/stats.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["backend"] == "cpu" and j["size"] == [32, 24] and j["budget_bytes"] == 1000, j
+assert [f["name"] for f in j["fields"]] == ["lambda2", "speed"]
+assert len(j["frames"]) == 2 and [f["step"] for f in j["frames"]] == [0, 1]
+for f in j["frames"]:
+    b, lod, r, t = f["bytes"], f["lod"], f["render"], f["timings_ms"]
+    assert 0 < b["loaded"] <= b["full"], b
+    assert abs(b["reduction"] - b["full"] / b["loaded"]) < 1e-9 * b["reduction"]
+    assert b["upload"] == 0, "the CPU backend uploads nothing"
+    assert sum(lod["blocks_per_level"].values()) == lod["blocks"], lod
+    assert lod["selected_bytes"] >= lod["base_bytes"] > 0
+    assert r["rays"] == 32 * 24 and 0 < r["rays_hit"] <= r["rays"] and r["samples"] > 0
+    assert r["gradient_evaluations"] > 0, "lit by default"
+    for k in ("lod", "decode", "render", "write"): assert t[k] >= 0, k
+    assert f["output"].endswith("frame_%04d.png" % f["step"])
+PY
+then echo "ok: stats JSON has per-frame counters, bytes and timings"; else echo "FAIL: stats JSON content"; fails=$((fails + 1)); fi
+expect_rc 0 "render with a camera file" -- bash -c "echo '{\"eye\": [2, 1, 6], \"target\": [0, 0, 0], \"up\": [0, 1, 0], \"fov\": 40}' > '$work/r/cam.json' && '$tvz' render '$work/lo.tvz' --view '$work/r/cam.json' --out '$work/r/cam.png' --size 24x16 --light off"
+expect_rc 1 "bad --size" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --size 40by30
+expect_grep err "size" "the message names --size"
+expect_rc 1 "out-of-range --time" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --time 7
+expect_grep err "out of range" "the message says out of range"
+expect_grep err "0..1" "the message gives the valid steps"
+echo '{"points": [{"value": 0, "rgba": [1, 0, 0]}]}' > "$work/r/bad_tf.json"
+expect_rc 1 "bad --tf file" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --tf "lambda2=$work/r/bad_tf.json"
+expect_grep err "bad_tf.json" "the message names the TF file"
+expect_rc 1 "--tf of a missing field" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --tf pressure=grey
+expect_grep err "pressure" "the message names the field"
+echo '{"eye": [0, 0, 5], "target": [0, 0, 0], "zoom": 2}' > "$work/r/bad_key.json"
+expect_rc 1 "camera file with an unknown key" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --view "$work/r/bad_key.json"
+expect_grep err "bad_key.json" "the message names the camera file"
+expect_grep err "zoom" "the message names the unknown key"
+echo '{"eye": [0, 0, "5"], "target": [0, 0, 0]}' > "$work/r/bad_type.json"
+expect_rc 1 "camera file with a wrong type" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --view "$work/r/bad_type.json"
+expect_grep err 'eye\[2\]' "the message names the key"
+echo '{"eye": [1, 1, 1], "target": [1, 1, 1]}' > "$work/r/degenerate.json"
+expect_rc 1 "degenerate camera file" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --view "$work/r/degenerate.json"
+expect_grep err "coincide" "the message says eye and target coincide"
+echo '{"eye": [0, 0, 1e999], "target": [0, 0, 0]}' > "$work/r/huge.json"
+expect_rc 1 "camera file with a number beyond double" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --view "$work/r/huge.json"
+expect_grep err "huge.json" "the message names the camera file"
+expect_rc 1 "unknown view" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --view sideways
+expect_grep err "front, top, diagonal" "the message lists the preset views"
+# The GPU backend (llvmpipe here) takes the same rays and samples as the CPU reference; without
+# any OpenGL 4.5 context it must fail with exit 1 and say so, never fall back to the CPU.
+"$tvz" --quiet render "$work/lo.tvz" --out "$work/r/gpu.png" --size 32x24 --tf lambda2=vortex --light off --backend gpu --stats "$work/r/gpu.json" >"$work/out" 2>"$work/err"
+rc=$?
+if [[ $rc -eq 1 && "${TVZ_REQUIRE_GL:-0}" != 1 ]] && grep -q "OpenGL" "$work/err"; then echo "ok: --backend gpu without OpenGL fails with a clear message (skipping the comparison)"
+elif [[ $rc -ne 0 ]]; then echo "FAIL: --backend gpu: exit $rc"; head -3 "$work/err"; fails=$((fails + 1))
+else
+  "$tvz" --quiet render "$work/lo.tvz" --out "$work/r/cpu.png" --size 32x24 --tf lambda2=vortex --light off --stats "$work/r/cpu.json" >/dev/null 2>&1
+  /usr/bin/python3 - "$work/r/gpu.json" "$work/r/cpu.json" <<'PY' && echo "ok: --backend gpu takes the CPU reference's rays and samples" || { echo "FAIL: gpu vs cpu counters"; fails=$((fails + 1)); }
+import json, sys
+g, c = (json.load(open(p))["frames"][0] for p in sys.argv[1:3])
+assert g["backend"] == "gpu" and c["backend"] == "cpu"
+for k in ("rays", "rays_hit", "samples", "blocks_skipped"): assert g["render"][k] == c["render"][k], (k, g["render"][k], c["render"][k])
+assert g["bytes"]["loaded"] == c["bytes"]["loaded"] and g["bytes"]["upload"] > 0 and g["gpu"]["cache_misses"] > 0
+PY
+fi
+expect_rc 1 "unknown image type" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.jpg"
+
 expect_rc 0 "demo" -- "$tvz" --quiet demo -o "$work/demo"
 expect_grep out "bits/vox" "demo prints its rate/quality table"
 [[ -f "$work/demo/lambda2_step12_level16.png" ]] && echo "ok: demo wrote images" || { echo "FAIL: demo images"; fails=$((fails + 1)); }
+[[ -f "$work/demo/render_step12.png" && -f "$work/demo/render_step12_budget.png" ]] && echo "ok: demo rendered frames" || { echo "FAIL: demo renders"; fails=$((fails + 1)); }
+expect_grep out "render ms" "demo prints render times and the LOD reduction"
 
 if ((fails)); then echo "$fails check(s) failed"; exit 1; fi
 echo "all CLI checks passed"

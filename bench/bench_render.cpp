@@ -1,0 +1,362 @@
+// Frame time of the GPU ray caster (gpu/volume_renderer.hpp, on llvmpipe here) and of the CPU
+// reference (render::raycast, all cores) on the built-in boundary-layer series, at 512² and
+// 1024², full resolution versus TF-based LOD at memory reductions 2.2:1, 4.4:1 and 8.8:1 (the
+// seed's table 5.2 rows: budget = bytes of the full-resolution selection / ratio), with the ΔE
+// (CIE76 in CIELUV, images over a grey background; mean and 99th percentile) of each image
+// against the same backend's full-resolution image; and the GLSL decoder's throughput (MB/s of
+// 16-bit output samples) next to the CPU reference decoder on the same bricks.
+//
+// The series is made with the tvz tool in a temporary folder: `tvz synth boundary-layer
+// --steps 2` and `tvz convert --fields lambda2,udist --error 1e-3r --temporal none` (per-step
+// coding: every brick is GPU-decoded from its own prefix; the binary beside bench/,
+// or $TVZ_BIN). Scene: λ2 with the "vortex" preset and u − <u>_z with "disturbance", weight
+// 0.5, unlit, interblock sampling, adaptive step (step · B/λ in level-λ blocks, thesis §3.4;
+// TVZ_BENCH_FIXED_STEP=1 turns it off), a diagonal perspective view. Frame time is one
+// render() / raycast() call with the bricks already resident (real time). Run:
+//   ninja -C build tvz bench_render && build/bench/bench_render
+#include <benchmark/benchmark.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "codec/decoder.hpp"
+#include "formats/archive.hpp"
+#include "gpu/context.hpp"
+#include "gpu/shader.hpp"
+#include "gpu/volume_renderer.hpp"
+#include "render/color.hpp"
+#include "render/lod.hpp"
+#include "render/raycast.hpp"
+#include "render/transfer_function.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+using namespace tvz;
+
+constexpr double kRatios[] = {1.0, 2.2, 4.4, 8.8};  // 1.0: full resolution
+constexpr int kSizes[] = {512, 1024};
+
+struct Series {
+  std::string error;
+  std::unique_ptr<formats::ArchiveReader> reader;
+  std::array<double, 3> origin{0, 0, 0}, spacing{1, 1, 1};
+  std::vector<render::FieldMapping> maps;
+  render::TransferFunction tf0, tf1;
+  std::vector<formats::BlockStats> stats[2];
+  std::vector<uint64_t> level_bytes[2];
+  size_t node = 0;                        // the time node of step 0 (a TSP leaf, or node 0)
+  std::vector<render::LodSelection> lods;  // per ratio
+  std::vector<render::MultiresVolume> volumes;  // per ratio (CPU)
+  std::unique_ptr<gpu::Context> ctx;
+  std::unique_ptr<gpu::ShaderCache> shaders;
+  std::vector<std::unique_ptr<gpu::VolumeRenderer>> renderers;  // per ratio
+  std::vector<gpu::UpdateStats> cold;                            // per ratio: first update
+  std::vector<double> cpu_load_ms;                               // per ratio: load_multires_volume
+};
+
+std::string tvz_binary() {
+  if (const char* e = std::getenv("TVZ_BIN")) return e;
+  std::error_code ec;
+  const fs::path self = fs::canonical("/proc/self/exe", ec);
+  return (self.parent_path().parent_path() / "tvz").string();
+}
+
+Series make_series() {
+  Series s;
+  const fs::path dir = fs::temp_directory_path() / ("tvz_bench_render_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const std::string tvz = tvz_binary();
+  const std::string synth = "'" + tvz + "' synth boundary-layer --steps 2 -o '" + (dir / "bl.json").string() + "' > /dev/null 2>&1";
+  const std::string convert = "'" + tvz + "' convert '" + (dir / "bl.json").string() + "' -o '" + (dir / "bl.tvz").string() +
+                              "' --fields lambda2,udist --error 1e-3r --temporal none > /dev/null 2>&1";
+  if (std::system(synth.c_str()) != 0 || std::system(convert.c_str()) != 0) {
+    s.error = "could not make the series with " + tvz + " (build the tvz target or set TVZ_BIN)";
+    return s;
+  }
+  auto r = formats::ArchiveReader::open((dir / "bl.tvz").string());
+  if (!r.ok()) {
+    s.error = r.error().message;
+    return s;
+  }
+  s.reader = std::move(r).value();
+  std::error_code ec;
+  fs::remove_all(dir, ec);  // the reader keeps the archive open
+  const auto meta = nlohmann::json::parse(s.reader->metadata_json());
+  for (int a = 0; a < 3; ++a) {
+    s.origin[static_cast<size_t>(a)] = meta["grid"]["origin"][static_cast<size_t>(a)].get<double>();
+    s.spacing[static_cast<size_t>(a)] = meta["grid"]["spacing"][static_cast<size_t>(a)].get<double>();
+  }
+  for (const auto& f : meta["fields"]) s.maps.push_back({f["lo"].get<double>(), f["hi"].get<double>(), f["bits"].get<int>()});
+  s.tf0 = render::preset("vortex", s.maps[0].lo, s.maps[0].hi).value();
+  s.tf1 = render::preset("disturbance", s.maps[1].lo, s.maps[1].hi).value();
+  const auto& layout = s.reader->layout();
+  const int64_t nb = layout.block_count();
+  // convert may write a TSP tree: step 0 is the node that stands for step 0 alone.
+  for (size_t n = 0; n < s.reader->nodes().size(); ++n)
+    if (s.reader->nodes()[n].first_step == 0 && s.reader->nodes()[n].last_step == 0) s.node = n;
+  for (int f = 0; f < 2; ++f)
+    for (int64_t b = 0; b < nb; ++b) {
+      s.stats[f].push_back(s.reader->stats(s.node, f, b));
+      for (int l = 0; l < layout.levels(); ++l) s.level_bytes[f].push_back(s.reader->level_size(s.node, f, b, 1 << l).value());
+    }
+  std::vector<render::LodField> lf = {{&s.tf0, s.maps[0].lo, s.maps[0].hi, s.maps[0].bits, s.stats[0].data(), s.level_bytes[0].data()},
+                                      {&s.tf1, s.maps[1].lo, s.maps[1].hi, s.maps[1].bits, s.stats[1].data(), s.level_bytes[1].data()}};
+  const render::LodSelection full = render::select_lod(lf, nb, layout.block_size, {});
+  for (double ratio : kRatios) {
+    render::LodOptions o;
+    o.budget_bytes = ratio == 1.0 ? UINT64_MAX : static_cast<uint64_t>(static_cast<double>(full.bytes) / ratio);
+    s.lods.push_back(render::select_lod(lf, nb, layout.block_size, o));
+    const auto t0 = std::chrono::steady_clock::now();
+    auto v = render::load_multires_volume(*s.reader, s.node, {0, 1}, s.maps, s.origin, s.spacing, s.lods.back());
+    s.cpu_load_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    if (!v.ok()) {
+      s.error = v.error().message;
+      return s;
+    }
+    s.volumes.push_back(std::move(v).value());
+  }
+  auto ctx = gpu::Context::create_headless();
+  if (!ctx.ok()) {
+    s.error = "no GL: " + ctx.error().message;
+    return s;
+  }
+  s.ctx = std::move(ctx).value();
+  s.shaders = std::make_unique<gpu::ShaderCache>();
+  for (size_t i = 0; i < std::size(kRatios); ++i) {
+    auto r = gpu::VolumeRenderer::create(*s.shaders);
+    if (!r.ok()) {
+      s.error = r.error().message;
+      return s;
+    }
+    gpu::UpdateStats st;
+    const Status u = (*r)->update(*s.reader, s.node, {0, 1}, s.maps, s.origin, s.spacing, s.lods[i], &st);
+    if (!u.ok()) {
+      s.error = u.message();
+      return s;
+    }
+    s.cold.push_back(st);
+    s.renderers.push_back(std::move(r).value());
+  }
+  return s;
+}
+
+Series& series() {
+  static Series s = make_series();
+  return s;
+}
+
+render::Camera camera(const Series& s, int size) {
+  const auto& d = s.reader->layout().dims;
+  std::array<double, 3> lo = s.origin, hi, c;
+  for (size_t a = 0; a < 3; ++a) {
+    hi[a] = lo[a] + static_cast<double>(d[a] - 1) * s.spacing[a];
+    c[a] = 0.5 * (lo[a] + hi[a]);
+  }
+  const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
+  render::Camera cam;
+  cam.eye = {c[0] + 0.55 * ext, c[1] + 0.45 * ext, c[2] + 1.2 * ext};
+  cam.target = c;
+  cam.fov_y_degrees = 40;
+  cam.width = cam.height = size;
+  return cam;
+}
+
+render::RenderScene scene(const Series& s) {
+  render::RenderScene sc;
+  sc.tf = {&s.tf0, &s.tf1};
+  sc.weight = 0.5;
+  return sc;
+}
+
+struct Delta {
+  double mean = 0, p99 = 0;
+};
+Delta delta_e(const formats::ImageRGBA& a, const formats::ImageRGBA& b) {
+  const size_t n = static_cast<size_t>(a.width) * static_cast<size_t>(a.height);
+  std::vector<double> de(n);
+  const auto luv = [](const formats::ImageRGBA& img, size_t i) {
+    const float al = img.pixels[4 * i + 3];
+    double c[3];
+    for (size_t k = 0; k < 3; ++k) c[k] = std::clamp(static_cast<double>(img.pixels[4 * i + k] + (1 - al) * 0.5f), 0.0, 1.0);
+    return render::linear_srgb_to_luv(c[0], c[1], c[2]);
+  };
+  double sum = 0;
+  for (size_t i = 0; i < n; ++i) sum += de[i] = render::delta_e76(luv(a, i), luv(b, i));
+  std::sort(de.begin(), de.end());
+  return {n ? sum / static_cast<double>(n) : 0, n ? de[std::min(n - 1, static_cast<size_t>(0.99 * static_cast<double>(n)))] : 0};
+}
+
+struct Row {
+  double ms = 0;
+  Delta de;
+  double rays_hit = 0, samples = 0;
+};
+std::map<std::string, Row> g_rows;                       // "gpu/512/2.2"
+std::map<std::string, formats::ImageRGBA> g_full_images;  // "gpu/512": full-resolution image
+
+std::string key(bool gpu, int size, double ratio) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%s/%d/%.1f", gpu ? "gpu" : "cpu", size, ratio);
+  return buf;
+}
+
+// Args: {gpu (1) or cpu (0), image size, ratio index}.
+void BM_Frame(benchmark::State& state) {
+  Series& s = series();
+  if (!s.error.empty()) return state.SkipWithError(s.error.c_str());
+  const bool gpu = state.range(0) != 0;
+  const int size = static_cast<int>(state.range(1));
+  const size_t ri = static_cast<size_t>(state.range(2));
+  const render::Camera cam = camera(s, size);
+  const render::RenderScene sc = scene(s);
+  render::RenderOptions opt;
+  opt.mode = render::SampleMode::interblock;
+  opt.adaptive_step = std::getenv("TVZ_BENCH_FIXED_STEP") == nullptr;
+  if (gpu) {
+    const Status u = s.renderers[ri]->update(*s.reader, s.node, {0, 1}, s.maps, s.origin, s.spacing, s.lods[ri]);
+    if (!u.ok()) return state.SkipWithError(u.message().c_str());
+  }
+  formats::ImageRGBA img;
+  render::RenderStats rs;
+  double total_ms = 0;
+  int64_t frames = 0;
+  for (auto _ : state) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto r = gpu ? s.renderers[ri]->render(cam, sc, opt, &rs) : render::raycast(s.volumes[ri], cam, sc, opt, &rs);
+    total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    ++frames;
+    if (!r.ok()) return state.SkipWithError(r.error().message.c_str());
+    img = std::move(r).value();
+  }
+  const std::string full_key = std::string(gpu ? "gpu/" : "cpu/") + std::to_string(size);
+  if (ri == 0) g_full_images[full_key] = img;
+  Row row;
+  row.ms = total_ms / static_cast<double>(std::max<int64_t>(frames, 1));
+  if (auto it = g_full_images.find(full_key); it != g_full_images.end()) row.de = delta_e(img, it->second);
+  row.rays_hit = static_cast<double>(rs.rays_hit);
+  row.samples = static_cast<double>(rs.samples);
+  g_rows[key(gpu, size, kRatios[ri])] = row;
+  if (gpu && ri == 0) {
+    // The CPU reference's full-resolution image of the same size, for the GPU-vs-CPU agreement.
+    auto c = render::raycast(s.volumes[0], cam, sc, opt);
+    if (c.ok()) {
+      const Delta d = delta_e(img, *c);
+      state.counters["dE_vs_cpu_mean"] = d.mean;
+      state.counters["dE_vs_cpu_p99"] = d.p99;
+    }
+  }
+  state.counters["ratio"] = kRatios[ri];
+  state.counters["dE_mean"] = row.de.mean;
+  state.counters["dE_p99"] = row.de.p99;
+  state.counters["Msamples"] = row.samples / 1e6;
+}
+
+// GLSL decode of every full-level brick of both fields into an atlas from an empty cache (update
+// with a fresh renderer), against codec::decode_block on the same prefixes, one thread.
+void BM_DecodeGpu(benchmark::State& state) {
+  Series& s = series();
+  if (!s.error.empty()) return state.SkipWithError(s.error.c_str());
+  double decode_ms = 0, upload_ms = 0;
+  uint64_t samples = 0, bytes = 0;
+  for (auto _ : state) {
+    auto r = gpu::VolumeRenderer::create(*s.shaders);
+    if (!r.ok()) return state.SkipWithError(r.error().message.c_str());
+    gpu::UpdateStats st;
+    const Status u = (*r)->update(*s.reader, s.node, {0, 1}, s.maps, s.origin, s.spacing, s.lods[0], &st);
+    if (!u.ok()) return state.SkipWithError(u.message().c_str());
+    decode_ms += st.decode_ms;
+    upload_ms += st.upload_ms;
+    bytes += st.bytes_uploaded;
+    for (size_t l = 0; l < st.blocks_decoded.size(); ++l) samples += static_cast<uint64_t>(st.blocks_decoded[l]) << (3 * l);
+  }
+  state.counters["decode_MB/s"] = static_cast<double>(samples) * 2 / 1e6 / (decode_ms / 1e3);
+  state.counters["upload_ms"] = upload_ms / static_cast<double>(state.iterations());
+  state.counters["decode_ms"] = decode_ms / static_cast<double>(state.iterations());
+  state.counters["compressed_MB"] = static_cast<double>(bytes) / 1e6 / static_cast<double>(state.iterations());
+}
+
+void BM_DecodeCpu(benchmark::State& state) {
+  Series& s = series();
+  if (!s.error.empty()) return state.SkipWithError(s.error.c_str());
+  const auto& lod = s.lods[0];
+  const int B = s.reader->layout().block_size;
+  std::vector<std::vector<uint8_t>> prefixes;
+  std::vector<int> levels;
+  for (int f = 0; f < 2; ++f)
+    for (size_t b = 0; b < lod.level.size(); ++b)
+      if (lod.level[b] > 0) {
+        if (s.reader->mode(s.node, f, static_cast<int64_t>(b)) != formats::BlockMode::own) continue;  // GPU-decoded bricks only
+        prefixes.push_back(s.reader->read_block(s.node, f, static_cast<int64_t>(b), lod.level[b]).value());
+        levels.push_back(lod.level[b]);
+      }
+  std::vector<uint16_t> out(static_cast<size_t>(B) * B * B);
+  uint64_t samples = 0;
+  for (auto _ : state)
+    for (size_t i = 0; i < prefixes.size(); ++i) {
+      if (!codec::decode_block(prefixes[i].data(), prefixes[i].size(), B, levels[i], out.data()).ok())
+        return state.SkipWithError("CPU decode failed");
+      samples += static_cast<uint64_t>(levels[i]) * levels[i] * levels[i];
+      benchmark::DoNotOptimize(out.data());
+    }
+  state.counters["decode_MB/s"] = benchmark::Counter(static_cast<double>(samples) * 2 / 1e6, benchmark::Counter::kIsRate);
+}
+
+void frame_args(benchmark::internal::Benchmark* b) {
+  b->ArgNames({"gpu", "size", "ratio"});
+  for (int gpu : {1, 0})
+    for (int size : kSizes)
+      for (int r = 0; r < static_cast<int>(std::size(kRatios)); ++r) b->Args({gpu, size, r});
+  b->UseRealTime()->Unit(benchmark::kMillisecond)->Iterations(3);
+}
+
+BENCHMARK(BM_Frame)->Apply(frame_args);
+BENCHMARK(BM_DecodeGpu)->UseRealTime()->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_DecodeCpu)->UseRealTime()->Unit(benchmark::kMillisecond)->Iterations(3);
+
+void print_table() {
+  Series& s = series();
+  if (!s.error.empty()) return;
+  const auto& layout = s.reader->layout();
+  std::printf("\nboundary-layer %lldx%lldx%lld, B=%d, fields lambda2 (vortex) + udist (disturbance), interblock, unlit, %s step\n",
+              static_cast<long long>(layout.dims[0]), static_cast<long long>(layout.dims[1]), static_cast<long long>(layout.dims[2]),
+              layout.block_size, std::getenv("TVZ_BENCH_FIXED_STEP") ? "fixed" : "adaptive");
+  std::printf("%-6s %6s %8s %10s %9s %9s %11s %11s\n", "ratio", "size", "backend", "frame ms", "dE mean", "dE p99", "LOD MB",
+              "speedup");
+  for (int size : kSizes)
+    for (bool gpu : {true, false}) {
+      const auto full = g_rows.find(key(gpu, size, 1.0));
+      for (size_t i = 0; i < std::size(kRatios); ++i) {
+        const auto it = g_rows.find(key(gpu, size, kRatios[i]));
+        if (it == g_rows.end()) continue;
+        const double speedup = full != g_rows.end() ? full->second.ms / it->second.ms : 0;
+        std::printf("%-6.1f %6d %8s %10.1f %9.3f %9.3f %11.3f %10.2fx\n", kRatios[i], size, gpu ? "gpu" : "cpu", it->second.ms,
+                    it->second.de.mean, it->second.de.p99, static_cast<double>(s.lods[i].bytes) / 1e6, speedup);
+      }
+    }
+  std::printf("\ncold update per selection (GPU, empty cache): ratio, bricks, compressed MB uploaded, upload ms, decode ms; CPU load ms\n");
+  for (size_t i = 0; i < s.cold.size(); ++i)
+    std::printf("%-6.1f %6lld %9.3f %9.2f %9.2f %9.2f\n", kRatios[i], static_cast<long long>(s.cold[i].cache_misses),
+                static_cast<double>(s.cold[i].bytes_uploaded) / 1e6, s.cold[i].upload_ms, s.cold[i].decode_ms, s.cpu_load_ms[i]);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  print_table();
+  benchmark::Shutdown();
+  return 0;
+}

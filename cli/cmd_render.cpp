@@ -1,0 +1,236 @@
+// tvz render IN.tvz --time T|A:B|all --out frame.{png,exr}: headless images of a compressed
+// series. Per frame: the node of the step, LOD selection from the block statistics, the transfer
+// functions and the byte budget (render/lod), decode of the chosen level prefixes
+// and ray casting on the CPU reference or on the GPU (cli/render_setup.hpp, FrameRenderer), image
+// out.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "cli/archive_tools.hpp"
+#include "cli/common.hpp"
+#include "cli/progress.hpp"
+#include "cli/render_setup.hpp"
+
+namespace tvz::cli {
+
+namespace {
+
+struct RenderArgs {
+  std::string archive, time = "0", out, size = "640x360", view = "diagonal", projection = "perspective", interp = "interblock",
+                       light = "on", backend = "cpu", stats, background = "black";
+  std::vector<std::string> tf;
+  double weight = 0.5, budget_mb = 0, step = 0, fov = 30;
+  bool adaptive = false;
+  bool projection_given = false, fov_given = false, budget_given = false;
+};
+
+// Steps a --time value stands for: "all", one index "T", or an inclusive range "A:B".
+std::vector<size_t> parse_steps(const std::string& text, size_t count, const std::string& archive) {
+  auto index = [&](const std::string& s) {
+    if (s.empty() || s.size() > 9 || s.find_first_not_of("0123456789") != std::string::npos)
+      throw InputError("--time \"" + text + "\": expected a step index (0.." + std::to_string(count - 1) + "), A:B or all");
+    const size_t v = std::stoul(s);
+    if (v >= count)
+      throw InputError("--time " + text + ": step " + s + " is out of range, " + archive + " has " + std::to_string(count) +
+                       " steps (0.." + std::to_string(count - 1) + ")");
+    return v;
+  };
+  std::vector<size_t> steps;
+  if (text == "all") {
+    for (size_t s = 0; s < count; ++s) steps.push_back(s);
+  } else if (const size_t colon = text.find(':'); colon != std::string::npos) {
+    const size_t a = index(text.substr(0, colon)), b = index(text.substr(colon + 1));
+    if (b < a) throw InputError("--time " + text + ": the range's end comes before its start");
+    for (size_t s = a; s <= b; ++s) steps.push_back(s);
+  } else {
+    steps.push_back(index(text));
+  }
+  return steps;
+}
+
+// frame.png -> frame_0007.png for step 7 when several frames are written.
+std::string frame_path(const std::string& out, size_t step, bool numbered) {
+  if (!numbered) return out;
+  std::filesystem::path p(out);
+  char num[32];
+  std::snprintf(num, sizeof num, "_%04zu", step);
+  return (p.parent_path() / (p.stem().string() + num + p.extension().string())).string();
+}
+
+void run_render(const RenderArgs& a, const GlobalOptions& g) {
+  if (!is_frame_extension(a.out)) throw InputError("--out " + a.out + ": expected a .png or .exr file name");
+  const auto size = parse_image_size(a.size);
+  if (a.backend != "cpu" && a.backend != "gpu") throw InputError("--backend " + a.backend + ": expected cpu or gpu");
+  if (a.interp != "interblock" && a.interp != "nearest") throw InputError("--interp " + a.interp + ": expected interblock or nearest");
+  if (a.light != "on" && a.light != "off") throw InputError("--light " + a.light + ": expected on or off");
+  if (a.projection != "perspective" && a.projection != "orthographic")
+    throw InputError("--projection " + a.projection + ": expected perspective or orthographic");
+  if (!(a.weight >= 0 && a.weight <= 1)) throw InputError("--weight " + format_double(a.weight) + ": expected a value in [0, 1]");
+  if (!(std::isfinite(a.step) && a.step >= 0)) throw InputError("--step " + format_double(a.step) + ": expected world units > 0 (0: automatic)");
+  const bool budget_given = a.budget_given;
+  if (budget_given && !(std::isfinite(a.budget_mb) && a.budget_mb >= 0 && a.budget_mb <= 1e9))
+    throw InputError("--budget " + format_double(a.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
+  const Background bg = parse_background(a.background);
+
+  auto reader = unwrap(formats::ArchiveReader::open(a.archive));
+  const auto info = read_archive_info(*reader, a.archive);
+  const auto steps = parse_steps(a.time, info.times.size(), a.archive);
+
+  FrameSettings s;
+  s.fields = parse_field_choices(a.tf, info, a.archive);
+  s.weight = a.weight;
+  s.budget_bytes = budget_given ? static_cast<uint64_t>(std::llround(a.budget_mb * 1e6)) : UINT64_MAX;
+  s.mode = a.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;
+  s.step = a.step;
+  s.light = a.light == "on";
+  s.adaptive_step = a.adaptive;
+  ViewRequest view;
+  view.view = a.view;
+  view.projection = a.projection == "orthographic" ? render::Projection::orthographic : render::Projection::perspective;
+  view.fov_degrees = a.fov;
+  std::array<double, 3> lo = info.grid.origin, hi;
+  for (int ax = 0; ax < 3; ++ax) hi[ax] = lo[ax] + static_cast<double>(info.grid.dims[ax] - 1) * info.grid.spacing[ax];
+  view.projection_given = a.projection_given;
+  view.fov_given = a.fov_given;
+  s.camera = make_camera(view, lo, hi, size[0], size[1]);
+
+  if (!a.stats.empty()) {
+    // Fail before the work, not after it, when the stats file cannot be written.
+    if (const auto parent = std::filesystem::path(a.stats).parent_path(); !parent.empty()) {
+      std::error_code ec;
+      std::filesystem::create_directories(parent, ec);
+      if (ec) throw InputError("--stats " + a.stats + ": cannot create the folder " + parent.string() + ": " + ec.message());
+    }
+    std::ofstream probe(a.stats, std::ios::app);
+    if (!probe) throw InputError("--stats " + a.stats + ": cannot write to this file");
+  }
+  const auto out_parent = std::filesystem::path(a.out).parent_path();
+  if (!out_parent.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(out_parent, ec);
+    if (ec) throw InputError("--out " + a.out + ": cannot create the folder " + out_parent.string() + ": " + ec.message());
+  }
+
+  const bool numbered = steps.size() > 1;
+  FrameRenderer renderer(a.backend == "gpu" ? Backend::gpu : Backend::cpu);
+  nlohmann::json frames = nlohmann::json::array();
+  Progress progress("render", static_cast<double>(steps.size()), "frames", g.quiet || steps.size() == 1);
+  const auto t_all = std::chrono::steady_clock::now();
+  double sum_render = 0, sum_decode = 0, sum_lod = 0;
+  for (size_t i = 0; i < steps.size(); ++i) {
+    FrameReport rep;
+    const auto img = renderer.render(*reader, info, steps[i], s, &rep);
+    const std::string path = frame_path(a.out, steps[i], numbered);
+    const auto tw = std::chrono::steady_clock::now();
+    write_frame(path, img, bg);
+    const double write_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tw).count();
+    sum_render += rep.render_ms;
+    sum_decode += rep.decode_ms;
+    sum_lod += rep.lod_ms;
+    auto j = frame_report_json(rep, reader->layout().block_size);
+    j["output"] = path;
+    j["timings_ms"]["write"] = write_ms;
+    frames.push_back(std::move(j));
+    std::printf("%s  step %zu (t = %g)  %s of %s loaded (%.2f:1)  lod %.1f ms  decode %.1f ms  render %.1f ms\n", path.c_str(), steps[i],
+                rep.time, format_bytes(static_cast<double>(rep.loaded_bytes)).c_str(), format_bytes(static_cast<double>(rep.full_bytes)).c_str(),
+                rep.reduction(), rep.lod_ms, rep.decode_ms, rep.render_ms);
+    std::fflush(stdout);
+    progress.update(static_cast<double>(i + 1));
+  }
+  progress.finish();
+  const double total_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_all).count();
+
+  if (!a.stats.empty()) {
+    nlohmann::json fields = nlohmann::json::array();
+    for (const auto& f : s.fields) fields.push_back({{"name", f.name}, {"tf", f.tf_source}});
+    const auto& cam = s.camera;
+    nlohmann::json j = {
+        {"archive", a.archive},
+        {"backend", a.backend},
+        {"size", {size[0], size[1]}},
+        {"view", a.view},
+        {"camera",
+         {{"projection", cam.projection == render::Projection::perspective ? "perspective" : "orthographic"},
+          {"eye", cam.eye},
+          {"target", cam.target},
+          {"up", cam.up},
+          {cam.projection == render::Projection::perspective ? "fov" : "ortho_height",
+           cam.projection == render::Projection::perspective ? cam.fov_y_degrees : cam.ortho_height}}},
+        {"fields", fields},
+        {"weight", a.weight},
+        {"budget_bytes", budget_given ? nlohmann::json(s.budget_bytes) : nlohmann::json(nullptr)},
+        {"interp", a.interp},
+        {"light", s.light},
+        {"step", a.step},
+        {"adaptive_step", a.adaptive},
+        {"frames", frames},
+        {"totals_ms", {{"all", total_ms}, {"lod", sum_lod}, {"decode", sum_decode}, {"render", sum_render}}},
+    };
+    std::ofstream out(a.stats, std::ios::trunc);
+    out << j.dump(2) << "\n";
+    if (!out) throw InputError("--stats " + a.stats + ": writing failed");
+  }
+}
+
+}  // namespace
+
+void add_render_command(CLI::App& app, GlobalOptions& g) {
+  auto* cmd = app.add_subcommand(
+      "render",
+      "Render frames of a .tvz archive headlessly to PNG or EXR: LOD selection under a byte budget from the block statistics "
+      "and transfer functions, decode of the chosen levels, multiresolution ray casting.\n"
+      "Axes: x streamwise, y wall-normal (wall at the lowest y), z spanwise.");
+  auto a = std::make_shared<RenderArgs>();
+  cmd->add_option("ARCHIVE", a->archive, "Archive (.tvz)")->required();
+  cmd->add_option("--time", a->time,
+                  "Step index (0-based, as in `tvz info`), an inclusive range A:B, or all. Several steps write numbered frames: "
+                  "--out frame.png gives frame_0000.png, frame_0001.png, ... (the step index, 4 digits, before the extension)")
+      ->capture_default_str();
+  cmd->add_option("-o,--out", a->out, "Image file: .png (composited over --background, sRGB, 8 bit) or .exr (linear premultiplied "
+                                      "RGBA, 32-bit float)")
+      ->required();
+  cmd->add_option("--size", a->size, "Image size WxH in pixels")->capture_default_str();
+  cmd->add_option("--view", a->view,
+                  "front (looking along -z: x right, y up), top (looking down along -y onto the wall: x right, z down), diagonal "
+                  "(from upstream, above and beside), or a JSON camera file {\"eye\": [x,y,z], \"target\": [x,y,z], \"up\": [x,y,z], "
+                  "\"projection\": \"perspective\"|\"orthographic\", \"fov\": degrees | \"ortho_height\": h} in world units. Presets "
+                  "fit the archive's box")
+      ->capture_default_str();
+  auto* projection = cmd->add_option("--projection", a->projection, "perspective or orthographic (preset views)")->capture_default_str();
+  auto* fov = cmd->add_option("--fov", a->fov, "Vertical field of view in degrees (perspective preset views)")->capture_default_str();
+  cmd->add_option("--tf", a->tf,
+                  "FIELD=PRESET or FIELD=FILE.json, once per visible field (at most two). Presets (placed over the field's range): " +
+                      render::preset_names() +
+                      ". Files: tvz TF JSON or ParaView colour-map JSON. Default: the first field, lambda2 -> vortex, udist -> "
+                      "disturbance, others grey")
+      ->expected(1)
+      ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
+  cmd->add_option("--weight", a->weight, "Convex weight of the first --tf field when two fields are shown (colour = w c1 + (1-w) c2)")
+      ->capture_default_str();
+  auto* budget = cmd->add_option("--budget", a->budget_mb,
+                  "Byte budget of the LOD selection in MB (10^6 bytes) of compressed block prefixes; default: no limit (every "
+                  "visible block at full resolution). Level 1 of every visible block is always loaded");
+  cmd->add_option("--interp", a->interp, "interblock (continuous across blocks of different levels) or nearest (nearest block, the seed's)")
+      ->capture_default_str();
+  cmd->add_option("--step", a->step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
+  cmd->add_flag("--adaptive-step", a->adaptive, "Longer steps in coarse blocks (step x B/level)");
+  cmd->add_option("--light", a->light, "on or off: ambient + diffuse headlight from central-difference gradients")->capture_default_str();
+  cmd->add_option("--background", a->background, "PNG background: black, white, grey, transparent, #rrggbb or r,g,b (sRGB)")
+      ->capture_default_str();
+  cmd->add_option("--backend", a->backend, "cpu (reference ray caster, multithreaded) or gpu (OpenGL 4.5 compute: GLSL decode into a brick atlas, GLSL ray caster; "
+                                             "headless EGL, Mesa llvmpipe where there is no GPU)")->capture_default_str();
+  cmd->add_option("--stats", a->stats,
+                  "Write per-frame counters and timings as JSON: LOD blocks per level and bytes, bytes loaded vs full resolution "
+                  "(reduction), lod/decode/render/write ms, upload bytes, rays, samples, gradient evaluations");
+  cmd->callback([a, &g, projection, fov, budget] {
+    a->projection_given = projection->count() > 0;
+    a->fov_given = fov->count() > 0;
+    a->budget_given = budget->count() > 0;
+    run_render(*a, g);
+  });
+}
+
+}  // namespace tvz::cli

@@ -1,0 +1,558 @@
+#include "cli/render_setup.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <sstream>
+
+#include "cli/common.hpp"
+#include "gpu/context.hpp"
+#include "gpu/shader.hpp"
+#include "gpu/volume_renderer.hpp"
+
+namespace tvz::cli {
+
+namespace {
+
+using Vec3 = std::array<double, 3>;
+
+double dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+Vec3 cross(const Vec3& a, const Vec3& b) { return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]}; }
+Vec3 normalized(const Vec3& a) {
+  const double n = std::sqrt(dot(a, a));
+  return {a[0] / n, a[1] / n, a[2] / n};
+}
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Whole-number parse with no sign, no trailing characters, bounded.
+bool parse_dim(const std::string& s, int* out) {
+  if (s.empty() || s.size() > 6) return false;
+  int v = 0;
+  for (char c : s) {
+    if (c < '0' || c > '9') return false;
+    v = v * 10 + (c - '0');
+  }
+  *out = v;
+  return true;
+}
+
+}  // namespace
+
+std::array<int, 2> parse_image_size(const std::string& text, const std::string& option) {
+  const size_t sep = text.find_first_of("x,X");
+  int w = 0, h = 0;
+  if (sep == std::string::npos || !parse_dim(text.substr(0, sep), &w) || !parse_dim(text.substr(sep + 1), &h))
+    throw InputError(option + " \"" + text + "\": expected WIDTHxHEIGHT in pixels, e.g. 640x360");
+  constexpr int kMaxSide = 16384;
+  if (w < 1 || h < 1 || w > kMaxSide || h > kMaxSide)
+    throw InputError(option + " \"" + text + "\": width and height must lie in 1.." + std::to_string(kMaxSide));
+  if (static_cast<int64_t>(w) * h > render::kMaxImagePixels)
+    throw InputError(option + " \"" + text + "\": more than " + std::to_string(render::kMaxImagePixels) + " pixels");
+  return {w, h};
+}
+
+// ---------------------------------------------------------------------------------------------
+// Views
+
+bool is_view_preset(const std::string& view) { return view == "front" || view == "top" || view == "diagonal"; }
+std::string view_preset_names() { return "front, top, diagonal"; }
+
+render::Camera fit_camera(const Vec3& dir, const Vec3& up, render::Projection projection, double fov_degrees, const Vec3& lo,
+                          const Vec3& hi, int width, int height) {
+  // Fits the eight corners of the box into the view: for each corner p (relative to the centre)
+  // with screen coordinates x = p·r, y = p·u and depth D + p·f, the smallest distance D with
+  // |y| ≤ t·depth and |x| ≤ t·aspect·depth, t = tan(fov/2); orthographic: the smallest height.
+  constexpr double kMargin = 1.06;
+  const Vec3 f = normalized(dir);
+  const Vec3 r = normalized(cross(f, up));
+  const Vec3 u = cross(r, f);
+  const double aspect = height > 0 ? static_cast<double>(width) / height : 1.0;
+  Vec3 c;
+  for (int a = 0; a < 3; ++a) c[a] = 0.5 * (lo[a] + hi[a]);
+  double radius = 0, half_h = 0, distance = 0;
+  const double t = std::tan(fov_degrees * (std::numbers::pi / 360.0));
+  for (int i = 0; i < 8; ++i) {
+    const Vec3 p{(i & 1 ? hi[0] : lo[0]) - c[0], (i & 2 ? hi[1] : lo[1]) - c[1], (i & 4 ? hi[2] : lo[2]) - c[2]};
+    const double x = std::abs(dot(p, r)), y = std::abs(dot(p, u)), z = dot(p, f);
+    radius = std::max(radius, std::sqrt(dot(p, p)));
+    half_h = std::max({half_h, y, x / aspect});
+    distance = std::max(distance, kMargin * std::max(y / t, x / (t * aspect)) - z);
+  }
+  if (!(radius > 0)) radius = half_h = 1;  // a single voxel: a box of no extent
+  render::Camera cam;
+  cam.projection = projection;
+  cam.target = c;
+  cam.up = u;
+  cam.fov_y_degrees = fov_degrees;
+  cam.width = width;
+  cam.height = height;
+  if (projection == render::Projection::perspective) {
+    distance = std::max(distance, 1.5 * radius);
+  } else {
+    cam.ortho_height = 2 * kMargin * half_h;
+    distance = 2 * radius + 1;  // in front of the box; orthographic rays do not care how far
+  }
+  for (int a = 0; a < 3; ++a) cam.eye[a] = c[a] - distance * f[a];
+  return cam;
+}
+
+render::Camera make_camera(const ViewRequest& request, const Vec3& lo, const Vec3& hi, int width, int height) {
+  if (!is_view_preset(request.view)) {
+    if (request.projection_given || request.fov_given)
+      throw InputError("--view " + request.view + ": --projection and --fov apply to the preset views (" + view_preset_names() +
+                       "); a camera file sets them itself");
+    return load_camera_file(request.view, width, height);
+  }
+  if (!(request.fov_degrees > 0 && request.fov_degrees < 180))
+    throw InputError("--fov " + format_double(request.fov_degrees) + ": expected degrees in (0, 180)");
+  Vec3 dir, up{0, 1, 0};
+  if (request.view == "front") {
+    dir = {0, 0, -1};
+  } else if (request.view == "top") {
+    dir = {0, -1, 0};
+    up = {0, 0, -1};
+  } else {
+    dir = {0.6, -0.7, -1.0};
+  }
+  return fit_camera(dir, up, request.projection, request.fov_degrees, lo, hi, width, height);
+}
+
+render::Camera load_camera_file(const std::string& path, int width, int height) {
+  const std::string where = "--view " + path;
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec) {
+    if (!std::filesystem::exists(path))
+      throw InputError(where + ": no such file, and not a preset view (" + view_preset_names() + ")");
+    throw InputError(where + ": cannot read the camera file: " + ec.message());
+  }
+  if (size > (1u << 20)) throw InputError(where + ": camera file is larger than 1 MB");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(where + ": cannot open the camera file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(ss.str());
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(path + ": camera file is not valid JSON: " + e.what());
+  }
+  if (!j.is_object()) throw InputError(path + ": camera file must hold a JSON object");
+  static const char* kKeys[] = {"eye", "target", "up", "projection", "fov", "ortho_height"};
+  for (const auto& item : j.items()) {
+    const std::string key = item.key();
+    if (std::find_if(std::begin(kKeys), std::end(kKeys), [&](const char* k) { return key == k; }) == std::end(kKeys))
+      throw InputError(path + ": unknown key \"" + key + "\" in the camera file (keys: eye, target, up, projection, fov, ortho_height)");
+  }
+  auto number = [&](const nlohmann::json& v, const std::string& key) {
+    if (!v.is_number()) throw InputError(path + ": key \"" + key + "\" must be a number");
+    const double d = v.get<double>();
+    if (!std::isfinite(d)) throw InputError(path + ": key \"" + key + "\" is not a finite number");
+    return d;
+  };
+  auto vec3 = [&](const std::string& key) {
+    const auto& v = j.at(key);
+    if (!v.is_array() || v.size() != 3) throw InputError(path + ": key \"" + key + "\" must be an array of 3 numbers");
+    Vec3 out;
+    for (size_t i = 0; i < 3; ++i) out[i] = number(v[i], key + "[" + std::to_string(i) + "]");
+    return out;
+  };
+  render::Camera cam;
+  cam.width = width;
+  cam.height = height;
+  for (const char* key : {"eye", "target"})
+    if (!j.contains(key)) throw InputError(path + ": camera file lacks the required key \"" + std::string(key) + "\"");
+  cam.eye = vec3("eye");
+  cam.target = vec3("target");
+  if (j.contains("up")) cam.up = vec3("up");
+  if (j.contains("projection")) {
+    const auto& p = j.at("projection");
+    if (!p.is_string() || (p != "perspective" && p != "orthographic"))
+      throw InputError(path + ": key \"projection\" must be \"perspective\" or \"orthographic\"");
+    cam.projection = p == "perspective" ? render::Projection::perspective : render::Projection::orthographic;
+  }
+  if (cam.projection == render::Projection::perspective) {
+    if (j.contains("ortho_height")) throw InputError(path + ": key \"ortho_height\" applies to orthographic cameras only");
+    if (j.contains("fov")) cam.fov_y_degrees = number(j.at("fov"), "fov");
+    if (!(cam.fov_y_degrees > 0 && cam.fov_y_degrees < 180)) throw InputError(path + ": key \"fov\" must lie in (0, 180) degrees");
+  } else {
+    if (j.contains("fov")) throw InputError(path + ": key \"fov\" applies to perspective cameras only");
+    if (!j.contains("ortho_height")) throw InputError(path + ": an orthographic camera needs the key \"ortho_height\"");
+    cam.ortho_height = number(j.at("ortho_height"), "ortho_height");
+    if (!(cam.ortho_height > 0)) throw InputError(path + ": key \"ortho_height\" must be > 0");
+  }
+  const Vec3 f{cam.target[0] - cam.eye[0], cam.target[1] - cam.eye[1], cam.target[2] - cam.eye[2]};
+  if (!(dot(f, f) > 0)) throw InputError(path + ": keys \"eye\" and \"target\" coincide");
+  if (!(dot(cam.up, cam.up) > 0) || std::sqrt(dot(cross(normalized(f), normalized(cam.up)), cross(normalized(f), normalized(cam.up)))) < 1e-9)
+    throw InputError(path + ": key \"up\" is zero or parallel to the view direction (target - eye)");
+  if (auto s = render::validate_camera(cam); !s.ok()) throw InputError(path + ": " + s.message());
+  return cam;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fields and transfer functions
+
+std::string default_preset_for(const std::string& name) {
+  if (name == "lambda2" || name == "l2") return "vortex";
+  if (name.rfind("udist", 0) == 0) return "disturbance";
+  return "grey";
+}
+
+std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& specs, const ArchiveInfo& info, const std::string& archive) {
+  auto field_names = [&] {
+    std::string names;
+    for (const auto& f : info.fields) names += (names.empty() ? "" : ", ") + f.name;
+    return names;
+  };
+  auto find_field = [&](const std::string& name) {
+    for (size_t f = 0; f < info.fields.size(); ++f)
+      if (info.fields[f].name == name) return static_cast<int>(f);
+    return -1;
+  };
+  auto place = [&](FieldChoice& c) {
+    const auto& af = info.fields[static_cast<size_t>(c.field)];
+    const std::string presets = render::preset_names();
+    const bool is_preset = c.tf_source == "vortex" || c.tf_source == "disturbance" || c.tf_source == "grey" || c.tf_source == "transparent";
+    if (is_preset) {
+      auto tf = render::preset(c.tf_source, af.lo, af.hi);
+      if (!tf) throw InputError("--tf " + c.name + "=" + c.tf_source + ": " + tf.error().message);
+      c.tf = std::move(tf).value();
+      return;
+    }
+    if (!std::filesystem::exists(c.tf_source))
+      throw InputError("--tf " + c.name + "=" + c.tf_source + ": " + c.tf_source + " is neither a preset (" + presets +
+                       ") nor an existing transfer function file");
+    auto tf = render::load_transfer_function(c.tf_source);
+    if (!tf) throw InputError("--tf " + c.name + "=" + c.tf_source + ": " + tf.error().message);
+    c.tf = std::move(tf).value();
+  };
+  std::vector<FieldChoice> out;
+  if (specs.empty()) {
+    FieldChoice c;
+    c.field = 0;
+    c.name = info.fields[0].name;
+    c.tf_source = default_preset_for(c.name);
+    place(c);
+    out.push_back(std::move(c));
+    return out;
+  }
+  if (specs.size() > static_cast<size_t>(render::kMaxRenderFields))
+    throw InputError("--tf given " + std::to_string(specs.size()) + " times: at most " + std::to_string(render::kMaxRenderFields) +
+                     " fields can be rendered together");
+  for (const auto& spec : specs) {
+    const size_t eq = spec.find('=');
+    if (eq == std::string::npos || eq == 0 || eq + 1 == spec.size())
+      throw InputError("--tf \"" + spec + "\": expected FIELD=PRESET or FIELD=FILE.json (presets: " + render::preset_names() + ")");
+    FieldChoice c;
+    c.name = spec.substr(0, eq);
+    c.tf_source = spec.substr(eq + 1);
+    c.field = find_field(c.name);
+    if (c.field < 0) throw InputError("--tf " + spec + ": " + archive + " has no field \"" + c.name + "\" (fields: " + field_names() + ")");
+    for (const auto& o : out)
+      if (o.field == c.field) throw InputError("--tf " + spec + ": field \"" + c.name + "\" is given twice");
+    place(c);
+    out.push_back(std::move(c));
+  }
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Backgrounds and images
+
+Background parse_background(const std::string& text) {
+  Background bg;
+  auto bad = [&] {
+    return InputError("--background \"" + text + "\": expected black, white, grey, transparent, #rrggbb or r,g,b in [0, 1]");
+  };
+  std::array<float, 3> srgb{0, 0, 0};
+  if (text == "black") {
+  } else if (text == "white") {
+    srgb = {1, 1, 1};
+  } else if (text == "grey" || text == "gray") {
+    srgb = {0.5f, 0.5f, 0.5f};
+  } else if (text == "transparent") {
+    bg.opaque = false;
+  } else if (text.size() == 7 && text[0] == '#') {
+    for (int i = 0; i < 3; ++i) {
+      int v = 0;
+      for (int k = 0; k < 2; ++k) {
+        const char ch = static_cast<char>(std::tolower(static_cast<unsigned char>(text[static_cast<size_t>(1 + 2 * i + k)])));
+        const int d = ch >= '0' && ch <= '9' ? ch - '0' : ch >= 'a' && ch <= 'f' ? ch - 'a' + 10 : -1;
+        if (d < 0) throw bad();
+        v = v * 16 + d;
+      }
+      srgb[static_cast<size_t>(i)] = static_cast<float>(v) / 255.0f;
+    }
+  } else {
+    std::stringstream ss(text);
+    std::string part;
+    int i = 0;
+    while (std::getline(ss, part, ',')) {
+      if (i >= 3) throw bad();
+      size_t used = 0;
+      double v = 0;
+      try {
+        v = std::stod(part, &used);
+      } catch (const std::exception&) {
+        throw bad();
+      }
+      if (used != part.size() || !(v >= 0 && v <= 1)) throw bad();
+      srgb[static_cast<size_t>(i++)] = static_cast<float>(v);
+    }
+    if (i != 3) throw bad();
+  }
+  for (int i = 0; i < 3; ++i) bg.linear[static_cast<size_t>(i)] = formats::srgb_decode(srgb[static_cast<size_t>(i)]);
+  return bg;
+}
+
+bool is_frame_extension(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
+  return ext == ".png" || ext == ".exr";
+}
+
+void write_frame(const std::string& path, const formats::ImageRGBA& img, const Background& bg) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
+  if (ext == ".exr") {
+    check(formats::write_exr(path, img));
+  } else if (ext == ".png") {
+    if (!bg.opaque) {
+      check(formats::write_png(path, img));
+      return;
+    }
+    formats::ImageRGBA over = img;
+    for (size_t i = 0; i + 3 < over.pixels.size(); i += 4) {
+      const float t = 1.0f - std::clamp(over.pixels[i + 3], 0.0f, 1.0f);
+      for (size_t c = 0; c < 3; ++c) over.pixels[i + c] += t * bg.linear[c];
+      over.pixels[i + 3] = 1.0f;
+    }
+    check(formats::write_png(path, over));
+  } else {
+    throw InputError(path + ": unknown image type \"" + ext + "\", expected .png or .exr");
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// One frame
+
+namespace {
+
+// Bytes a reader fetches for (node, field, block) at `level`: its own prefix, plus, in a TSP
+// archive, the prefixes along its chain of parents (residual: own + parent's; same: the
+// parent's). Bounded by the node count, so a malformed chain cannot loop.
+uint64_t chain_bytes(const formats::ArchiveReader& reader, size_t node, int field, int64_t block, int level) {
+  uint64_t total = 0;
+  const auto& nodes = reader.nodes();
+  for (size_t hops = 0; hops <= nodes.size() && node < nodes.size(); ++hops) {
+    const formats::BlockMode mode = formats::block_mode(reader.stats(node, field, block));
+    if (mode == formats::BlockMode::absent) break;
+    if (mode != formats::BlockMode::same) total += unwrap(reader.level_size(node, field, block, level));
+    if (mode == formats::BlockMode::own) break;
+    node = nodes[node].parent;
+  }
+  return total;
+}
+
+// What both backends need for a frame: the LOD selection and the fields it loads.
+struct FramePlan {
+  render::LodSelection load_sel;
+  std::vector<int> load_fields;
+  std::vector<render::FieldMapping> mappings;
+  render::RenderScene scene;
+  render::RenderOptions options;
+};
+
+FramePlan plan_frame(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s, FrameReport& rep) {
+  rep.step = step;
+  rep.time = info.times.at(step);
+  rep.node = node_for_step(reader, step);
+  const auto& layout = reader.layout();
+  const int B = layout.block_size;
+  const int levels = layout.levels();
+  const int64_t nb = layout.block_count();
+  rep.blocks = nb;
+
+  // LOD: statistics and per-level sizes from the archive's tables (no payload is touched); a
+  // block's cost is what loading it fetches, its TSP parents included.
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<std::vector<formats::BlockStats>> stats(s.fields.size());
+  std::vector<std::vector<uint64_t>> level_bytes(s.fields.size());
+  std::vector<render::LodField> lod_fields;
+  for (size_t i = 0; i < s.fields.size(); ++i) {
+    const int f = s.fields[i].field;
+    const auto& af = info.fields[static_cast<size_t>(f)];
+    stats[i].resize(static_cast<size_t>(nb));
+    level_bytes[i].resize(static_cast<size_t>(nb * levels));
+    for (int64_t b = 0; b < nb; ++b) {
+      stats[i][static_cast<size_t>(b)] = reader.stats(rep.node, f, b);
+      for (int l = 0; l < levels; ++l)
+        level_bytes[i][static_cast<size_t>(b * levels + l)] = chain_bytes(reader, rep.node, f, b, 1 << l);
+    }
+    lod_fields.push_back({&s.fields[i].tf, af.lo, af.hi, af.bits, stats[i].data(), level_bytes[i].data()});
+  }
+  render::LodOptions lod_options;
+  lod_options.budget_bytes = s.budget_bytes;
+  FramePlan plan;
+  plan.load_sel = render::select_lod(lod_fields, nb, B, lod_options);
+  const render::LodSelection& sel = plan.load_sel;
+  rep.lod_ms = ms_since(t0);
+  rep.selected_bytes = sel.bytes;
+  rep.base_bytes = sel.base_bytes;
+  rep.blocks_per_level = sel.blocks_per_level;
+
+  // Only fields whose TF shows something on their range are decoded and sampled.
+  std::vector<size_t> choice_of;  // volume field -> index into s.fields
+  for (size_t i = 0; i < s.fields.size(); ++i) {
+    if (!sel.field_needed[i]) continue;
+    const auto& af = info.fields[static_cast<size_t>(s.fields[i].field)];
+    plan.load_fields.push_back(s.fields[i].field);
+    plan.mappings.push_back({af.lo, af.hi, af.bits});
+    choice_of.push_back(i);
+    rep.fields_loaded.push_back(s.fields[i].name);
+    for (int64_t b = 0; b < nb; ++b) rep.full_bytes += level_bytes[i][static_cast<size_t>(b * levels + levels - 1)];
+  }
+  for (size_t v = 0; v < choice_of.size(); ++v)
+    for (int64_t b = 0; b < nb; ++b) {
+      const int level = sel.level[static_cast<size_t>(b)];
+      if (level == 0) continue;
+      int l = 0;
+      while ((1 << l) < level) ++l;
+      rep.loaded_bytes += level_bytes[choice_of[v]][static_cast<size_t>(b * levels + l)];
+    }
+  if (plan.load_fields.empty()) {
+    // Nothing is visible: an empty volume of one field, every block unloaded, renders nothing.
+    const auto& af = info.fields[static_cast<size_t>(s.fields[0].field)];
+    plan.load_fields.push_back(s.fields[0].field);
+    plan.mappings.push_back({af.lo, af.hi, af.bits});
+    std::fill(plan.load_sel.level.begin(), plan.load_sel.level.end(), 0);
+    plan.load_sel.field_needed.assign(1, false);
+  } else {
+    for (size_t v = 0; v < choice_of.size(); ++v) plan.scene.tf[v] = &s.fields[choice_of[v]].tf;
+    std::vector<bool> needed(choice_of.size(), true);
+    plan.load_sel.field_needed = needed;  // now indexed like load_fields
+  }
+  // The weight belongs to the first --tf field; with one field left it does not apply.
+  plan.scene.weight = choice_of.size() == 2 ? s.weight : 0.5;
+  plan.scene.lighting.enabled = s.light;
+  plan.options.mode = s.mode;
+  plan.options.step = s.step;
+  plan.options.adaptive_step = s.adaptive_step;
+  return plan;
+}
+
+}  // namespace
+
+struct FrameRenderer::Gpu {
+  // Declaration order is destruction order reversed: the renderer and the programs go before
+  // the context they live in.
+  std::unique_ptr<gpu::Context> context;
+  std::unique_ptr<gpu::ShaderCache> shaders;
+  std::unique_ptr<gpu::VolumeRenderer> renderer;
+};
+
+FrameRenderer::FrameRenderer(Backend backend) : backend_(backend) {}
+FrameRenderer::~FrameRenderer() = default;
+
+formats::ImageRGBA FrameRenderer::render(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
+                                         FrameReport* report) {
+  FrameReport rep;
+  rep.backend = backend_ == Backend::gpu ? "gpu" : "cpu";
+  FramePlan plan = plan_frame(reader, info, step, s, rep);
+  formats::ImageRGBA out;
+  if (backend_ == Backend::cpu) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto vol = render::load_multires_volume(reader, rep.node, plan.load_fields, plan.mappings, info.grid.origin, info.grid.spacing,
+                                            plan.load_sel);
+    if (!vol) throw_error(vol.error());
+    rep.decode_ms = ms_since(t0);
+    auto img = render::raycast(*vol, s.camera, plan.scene, plan.options, &rep.render);
+    if (!img) throw_error(img.error());
+    rep.render_ms = rep.render.wall_seconds * 1e3;
+    out = std::move(img).value();
+  } else {
+    if (!gpu_) {
+      auto ctx = gpu::Context::create_headless();
+      if (!ctx) throw InputError("--backend gpu: no headless OpenGL 4.5 context on this machine: " + ctx.error().message);
+      auto g = std::make_unique<Gpu>();
+      g->context = std::move(ctx).value();
+      g->shaders = std::make_unique<gpu::ShaderCache>();
+      auto r = gpu::VolumeRenderer::create(*g->shaders);
+      if (!r) throw InputError("--backend gpu: " + r.error().message);
+      g->renderer = std::move(r).value();
+      gpu_ = std::move(g);
+    }
+    gpu::UpdateStats up;
+    check(gpu_->renderer->update(reader, rep.node, plan.load_fields, plan.mappings, info.grid.origin, info.grid.spacing, plan.load_sel, &up));
+    rep.decode_ms = up.total_ms;
+    rep.upload_bytes = up.bytes_uploaded;
+    rep.bricks_needed = up.bricks_needed;
+    rep.cache_hits = up.cache_hits;
+    rep.cache_misses = up.cache_misses;
+    rep.evictions = up.evictions;
+    rep.read_ms = up.read_ms;
+    rep.upload_ms = up.upload_ms;
+    rep.gpu_decode_ms = up.decode_ms;
+    auto img = gpu_->renderer->render(s.camera, plan.scene, plan.options, &rep.render);
+    if (!img) throw_error(img.error());
+    rep.render_ms = rep.render.wall_seconds * 1e3;
+    out = std::move(img).value();
+  }
+  if (report) *report = std::move(rep);
+  return out;
+}
+
+formats::ImageRGBA render_frame_cpu(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
+                                    FrameReport* report) {
+  FrameRenderer r(Backend::cpu);
+  return r.render(reader, info, step, s, report);
+}
+
+nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
+  nlohmann::json per_level = nlohmann::json::object();
+  per_level["0"] = r.blocks_per_level[0];
+  for (int l = 0; (1 << l) <= block_size && l < formats::kArchiveMaxLevels; ++l)
+    per_level[std::to_string(1 << l)] = r.blocks_per_level[static_cast<size_t>(1 + l)];
+  return {
+      {"step", r.step},
+      {"time", r.time},
+      {"node", r.node},
+      {"backend", r.backend},
+      {"fields_loaded", r.fields_loaded},
+      {"lod",
+       {{"ms", r.lod_ms},
+        {"blocks", r.blocks},
+        {"blocks_per_level", per_level},
+        {"selected_bytes", r.selected_bytes},
+        {"base_bytes", r.base_bytes}}},
+      {"bytes",
+       {{"loaded", r.loaded_bytes}, {"full", r.full_bytes}, {"reduction", r.reduction()}, {"upload", r.upload_bytes}}},
+      {"timings_ms", {{"lod", r.lod_ms}, {"decode", r.decode_ms}, {"render", r.render_ms}}},
+      {"gpu",
+       r.backend == "gpu" ? nlohmann::json{{"bricks_needed", r.bricks_needed},
+                                           {"cache_hits", r.cache_hits},
+                                           {"cache_misses", r.cache_misses},
+                                           {"evictions", r.evictions},
+                                           {"read_ms", r.read_ms},
+                                           {"upload_ms", r.upload_ms},
+                                           {"decode_ms", r.gpu_decode_ms}}
+                          : nlohmann::json(nullptr)},
+      {"render",
+       {{"rays", r.render.rays},
+        {"rays_hit", r.render.rays_hit},
+        {"samples", r.render.samples},
+        {"field_samples", r.render.field_samples},
+        {"gradient_evaluations", r.render.gradient_evaluations},
+        {"blocks_skipped", r.render.blocks_skipped},
+        {"rays_terminated", r.render.rays_terminated}}},
+  };
+}
+
+}  // namespace tvz::cli

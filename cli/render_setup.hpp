@@ -1,0 +1,158 @@
+#pragma once
+// What `tvz render` and `tvz demo` share to turn a .tvz archive into images: parsing of image
+// sizes, views (presets fitted to the archive's box, or a strict JSON camera file), transfer
+// function choices and backgrounds; frames through the pipeline (LOD selection from block
+// statistics + TFs + budget, decode of the chosen level prefixes, ray casting on the CPU
+// reference or the GPU) with their counters and timings; and writing a frame as EXR or PNG. Everything that parses user input throws
+// InputError (exit 1) with a message naming the option, the file and the key.
+//
+// Axes of the archives tvz writes from CFD (the built-in boundary layer, the seed's scene):
+// x streamwise, y wall-normal (the wall at the lowest y), z spanwise.
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "cli/archive_tools.hpp"
+#include "formats/archive.hpp"
+#include "formats/image.hpp"
+#include "render/lod.hpp"
+#include "render/raycast.hpp"
+#include "render/transfer_function.hpp"
+
+namespace tvz::cli {
+
+// "WxH" (also "W,H"), each in 1..16384 with W·H ≤ render::kMaxImagePixels. Throws InputError
+// naming `option` and the text.
+std::array<int, 2> parse_image_size(const std::string& text, const std::string& option = "--size");
+
+// View of a box: a preset name or a JSON camera file.
+//   front     looking along −z (spanwise) at the x–y plane: streamwise x to the right, y up
+//   top       looking down along −y onto the wall: x to the right, z towards the bottom
+//   diagonal  from upstream, above and beside the box (direction (−0.6, 0.7, 1) from its centre),
+//             y up
+// Presets are fitted so the whole box shows with a small margin for the image's aspect ratio,
+// with `projection` and `fov_degrees` (perspective: full vertical angle, in (0, 180)).
+// A camera file is a JSON object with exactly these keys:
+//   "eye": [x, y, z], "target": [x, y, z] (required), "up": [x, y, z] (default [0, 1, 0]),
+//   "projection": "perspective" | "orthographic" (default perspective),
+//   "fov": degrees in (0, 180) (perspective only, default 30),
+//   "ortho_height": world height > 0 (orthographic only, required there).
+// Unknown keys, wrong types, non-finite numbers and degenerate cameras (eye = target, up
+// parallel to the view direction) are InputErrors naming the file and the key. Files larger
+// than 1 MB are refused before reading.
+struct ViewRequest {
+  std::string view = "diagonal";
+  render::Projection projection = render::Projection::perspective;
+  double fov_degrees = 30;
+  bool projection_given = false, fov_given = false;  // a camera file must not be combined with them
+};
+bool is_view_preset(const std::string& view);
+std::string view_preset_names();
+render::Camera make_camera(const ViewRequest& request, const std::array<double, 3>& box_lo, const std::array<double, 3>& box_hi,
+                           int width, int height);
+render::Camera fit_camera(const std::array<double, 3>& dir, const std::array<double, 3>& up, render::Projection projection,
+                          double fov_degrees, const std::array<double, 3>& box_lo, const std::array<double, 3>& box_hi, int width,
+                          int height);
+// Reads a camera file as described above (width and height come from --size).
+render::Camera load_camera_file(const std::string& path, int width, int height);
+
+// One visible field: "FIELD=PRESET" (presets of render/transfer_function.hpp placed over the
+// field's quantization range) or "FIELD=FILE" (tvz TF JSON or ParaView colour-map JSON). A value
+// that is a preset name is the preset; anything else is read as a file.
+struct FieldChoice {
+  int field = 0;            // archive field index
+  std::string name;         // archive field name
+  std::string tf_source;    // preset name or file path, as given
+  render::TransferFunction tf;
+};
+// Parses up to render::kMaxRenderFields specs against the archive's fields (distinct fields).
+// Empty `specs`: the first field with the preset its name suggests (lambda2 → vortex, udist →
+// disturbance, anything else → grey). Throws InputError naming the spec, the field or the file.
+std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& specs, const ArchiveInfo& info,
+                                             const std::string& archive);
+// Preset that fits a field's name (see above).
+std::string default_preset_for(const std::string& field_name);
+
+// PNG background: "black" (default), "white", "grey", "transparent" (keeps alpha), "#rrggbb"
+// (sRGB hex) or "r,g,b" (sRGB in [0, 1]). Returns linear RGB and whether it is opaque.
+struct Background {
+  std::array<float, 3> linear{0, 0, 0};
+  bool opaque = true;
+};
+Background parse_background(const std::string& text);
+
+// Everything about a frame except which step it shows.
+struct FrameSettings {
+  std::vector<FieldChoice> fields;   // 1..kMaxRenderFields
+  double weight = 0.5;               // convex weight of fields[0] when two fields are visible
+  uint64_t budget_bytes = UINT64_MAX;
+  render::SampleMode mode = render::SampleMode::interblock;
+  double step = 0;                   // world units; 0: half the smallest spacing
+  bool light = true;                 // ambient + diffuse headlight
+  bool adaptive_step = false;
+  render::Camera camera;
+};
+
+// Counters and timings of one frame (what --stats writes).
+struct FrameReport {
+  size_t step = 0, node = 0;
+  double time = 0;
+  std::string backend = "cpu";
+  double lod_ms = 0;     // gathering block statistics and level sizes + select_lod
+  double decode_ms = 0;  // reading and decoding the selected block prefixes (GPU: the whole update)
+  double render_ms = 0;  // ray casting
+  uint64_t upload_bytes = 0;      // bytes sent to a GPU (0 on the CPU backend: nothing is uploaded)
+  uint64_t selected_bytes = 0;    // what the LOD selection accounts for (its budget currency)
+  uint64_t loaded_bytes = 0;      // block prefixes read, every loaded field (TSP: parents included)
+  uint64_t full_bytes = 0;        // every block at full resolution, every field in the scene (same)
+  uint64_t base_bytes = 0;        // level 1 of every visible block
+  int64_t blocks = 0;
+  std::array<int64_t, formats::kArchiveMaxLevels + 1> blocks_per_level{};  // [0] not loaded, [1 + l] level 2^l
+  std::vector<std::string> fields_loaded;  // fields whose TF is not transparent on their range
+  render::RenderStats render;
+  // GPU only: bricks the selection uses, found resident, decoded, evicted; CPU-clock times of
+  // reading prefixes, uploading and decoding (each until glFinish).
+  int64_t bricks_needed = 0, cache_hits = 0, cache_misses = 0, evictions = 0;
+  double read_ms = 0, upload_ms = 0, gpu_decode_ms = 0;
+  double reduction() const { return loaded_bytes > 0 ? static_cast<double>(full_bytes) / static_cast<double>(loaded_bytes) : 0.0; }
+};
+
+// Renders frames with one backend and keeps what it holds between frames: for the GPU the
+// headless GL context, the compiled shader variants and the brick cache (gpu/volume_renderer),
+// so the next frame uploads only bricks not yet resident. The GL context is created with the
+// first GPU frame; where none can be created, render() throws InputError saying why (the CPU
+// is never used instead).
+enum class Backend { cpu, gpu };
+class FrameRenderer {
+ public:
+  explicit FrameRenderer(Backend backend);
+  ~FrameRenderer();
+  FrameRenderer(const FrameRenderer&) = delete;
+  FrameRenderer& operator=(const FrameRenderer&) = delete;
+  // Renders step `step` of the archive. Throws InputError on damaged archive data, invalid
+  // settings or an unavailable backend.
+  formats::ImageRGBA render(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
+                            FrameReport* report);
+
+ private:
+  struct Gpu;
+  Backend backend_;
+  std::unique_ptr<Gpu> gpu_;
+};
+
+// One frame with the CPU reference ray caster (a FrameRenderer(Backend::cpu) of its own).
+formats::ImageRGBA render_frame_cpu(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
+                                    FrameReport* report);
+
+nlohmann::json frame_report_json(const FrameReport& r, int block_size);
+
+// Writes `img` by the path's extension: .exr linear premultiplied RGBA floats as rendered;
+// .png composited over `bg` (unless transparent) and sRGB-encoded. Throws InputError.
+void write_frame(const std::string& path, const formats::ImageRGBA& img, const Background& bg);
+// True for the extensions write_frame knows (.png, .exr, any case).
+bool is_frame_extension(const std::string& path);
+
+}  // namespace tvz::cli

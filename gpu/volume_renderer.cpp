@@ -1,0 +1,499 @@
+// Brick atlas, brick index, cache-driven update and the GLSL ray caster's driver.
+#include "gpu/volume_renderer.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numbers>
+#include <string>
+
+#include "codec/block_codec.hpp"
+#include "gpu/context.hpp"
+#include "gpu/layout.hpp"
+#include "render/tsp.hpp"
+
+namespace tvz::gpu {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using Vec3 = std::array<double, 3>;
+
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+// Binding points of raycast.comp.
+constexpr GLuint kParamsBinding = 0, kCounterBinding = 3, kImageUnit = 0, kAtlasUnit = 0, kIndexUnit = 1, kTfUnit = 2;
+// Entries of the TF table per field: one per 16 codes of a 16-bit field; the piecewise-linear
+// TF between entries is reconstructed by linear filtering (exact wherever no TF point falls
+// strictly between two entries).
+constexpr int kTfEntries = 4096;
+constexpr int kCounterCount = 6;
+// The brick index packs level | slot x << 8 | slot y << 16 | slot z << 24: at most 256 slots per
+// axis (with B = 8 already the 2048 texels of llvmpipe's largest 3D texture).
+constexpr uint64_t kMaxSlotsPerAxis = 256;
+
+bool is_pow2(int64_t v) { return v > 0 && (v & (v - 1)) == 0; }
+int log2_int(int v) {
+  int l = 0;
+  while ((1 << l) < v) ++l;
+  return l;
+}
+Vec3 sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+Vec3 cross(const Vec3& a, const Vec3& b) { return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]}; }
+Vec3 normalized(const Vec3& a) {
+  const double n = std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+  return n > 0 ? Vec3{a[0] / n, a[1] / n, a[2] / n} : Vec3{0, 0, 0};
+}
+bool finite3(const Vec3& a) { return std::isfinite(a[0]) && std::isfinite(a[1]) && std::isfinite(a[2]); }
+glsl::vec4 v4(const Vec3& a, double w) {
+  return {static_cast<float>(a[0]), static_cast<float>(a[1]), static_cast<float>(a[2]), static_cast<float>(w)};
+}
+
+}  // namespace
+
+Result<std::unique_ptr<VolumeRenderer>> VolumeRenderer::create(ShaderCache& shaders, const VolumeRendererOptions& options) {
+  if (!context_is_current()) return Error{ErrorCode::unsupported, "VolumeRenderer: no OpenGL context is current on this thread"};
+  if (options.max_batch_bytes == 0) return Error{ErrorCode::bad_argument, "VolumeRenderer: max_batch_bytes must be > 0"};
+  auto decoder = GpuBlockDecoder::create(shaders, options.decoder);
+  if (!decoder.ok()) return decoder.error();
+  return std::unique_ptr<VolumeRenderer>(new VolumeRenderer(shaders, options, std::move(decoder).value()));
+}
+
+VolumeRenderer::VolumeRenderer(ShaderCache& shaders, const VolumeRendererOptions& options, std::unique_ptr<GpuBlockDecoder> decoder)
+    : shaders_(shaders), options_(options), decoder_(std::move(decoder)) {
+  glCreateBuffers(1, &params_);
+  glNamedBufferData(params_, sizeof(RaycastParams), nullptr, GL_DYNAMIC_DRAW);
+  glCreateBuffers(1, &counters_);
+  glNamedBufferData(counters_, kCounterCount * 2 * sizeof(uint32_t), nullptr, GL_DYNAMIC_DRAW);
+}
+
+VolumeRenderer::~VolumeRenderer() {
+  if (!context_is_current()) return;  // the objects die with their context
+  const GLuint buffers[] = {params_, counters_};
+  for (GLuint b : buffers)
+    if (b != 0) glDeleteBuffers(1, &b);
+  const GLuint textures[] = {atlas_, image_, index_tex_, tf_tex_};
+  for (GLuint t : textures)
+    if (t != 0) glDeleteTextures(1, &t);
+}
+
+Status VolumeRenderer::ensure_atlas(const formats::ArchiveLayout& layout, uint64_t archive_bricks) {
+  if (atlas_ != 0 && layout.block_size == block_size_ && layout.dims == dims_ && layout.fields == archive_fields_ &&
+      archive_bricks == archive_bricks_)
+    return {};
+  const int B = layout.block_size;
+  if (!codec::is_valid_block_size(B))
+    return Error{ErrorCode::bad_argument, "VolumeRenderer: block size " + std::to_string(B) + ", the GPU decoder takes 8, 16 or 32"};
+  GLint max3d = 0;
+  glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max3d);
+  const uint64_t per_axis = std::min<uint64_t>(static_cast<uint64_t>(std::max(max3d, 0)) / static_cast<uint64_t>(B), kMaxSlotsPerAxis);
+  const uint64_t slot_bytes = static_cast<uint64_t>(B) * B * B * 2;
+  const uint64_t limit = std::min<uint64_t>({archive_bricks, per_axis * per_axis * per_axis, UINT32_MAX});
+  const uint32_t cap = render::BrickCache::slots_for_budget(options_.cache_bytes, slot_bytes, static_cast<uint32_t>(limit));
+  if (cap == 0)
+    return Error{ErrorCode::too_large, "VolumeRenderer: a cache of " + std::to_string(options_.cache_bytes) +
+                                           " bytes holds no brick of " + std::to_string(slot_bytes) + " bytes"};
+  const uint64_t sx = std::min<uint64_t>(cap, per_axis);
+  const uint64_t sy = std::min<uint64_t>((cap + sx - 1) / sx, per_axis);
+  const uint64_t sz = (cap + sx * sy - 1) / (sx * sy);  // ≤ per_axis since cap ≤ per_axis³
+  if (atlas_ != 0) glDeleteTextures(1, &atlas_);
+  glCreateTextures(GL_TEXTURE_3D, 1, &atlas_);
+  glTextureStorage3D(atlas_, 1, GL_R16, static_cast<GLsizei>(sx * B), static_cast<GLsizei>(sy * B), static_cast<GLsizei>(sz * B));
+  // Linear filtering inside a brick only: the shader clamps every lookup to the brick's own
+  // sample extent, so the filter never reaches a neighbouring slot.
+  glTextureParameteri(atlas_, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+  glTextureParameteri(atlas_, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  glTextureParameteri(atlas_, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+  glTextureParameteri(atlas_, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+  glTextureParameteri(atlas_, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
+  if (glGetError() == GL_OUT_OF_MEMORY) {
+    glDeleteTextures(1, &atlas_);
+    atlas_ = 0;
+    return Error{ErrorCode::too_large, "VolumeRenderer: the GPU has no room for an atlas of " + std::to_string(cap) + " bricks"};
+  }
+  atlas_slots_[0] = static_cast<uint32_t>(sx);
+  atlas_slots_[1] = static_cast<uint32_t>(sy);
+  atlas_slots_[2] = static_cast<uint32_t>(sz);
+  block_size_ = B;
+  dims_ = layout.dims;
+  archive_fields_ = layout.fields;
+  archive_bricks_ = archive_bricks;
+  cache_ = render::BrickCache(cap);
+  valid_ = false;
+  return {};
+}
+
+Result<VolumeRenderer::BrickSource> VolumeRenderer::brick_source(formats::ArchiveReader& reader, const render::BrickKey& key) {
+  BrickSource src;
+  const int field = static_cast<int>(key.field), level = static_cast<int>(key.level);
+  if (reader.mode(key.node, field, key.block) == formats::BlockMode::own) {
+    auto bytes = reader.read_block(key.node, field, key.block, level);
+    if (!bytes.ok()) return bytes.error();
+    src.compressed = true;
+    src.bytes = std::move(bytes).value();
+    return src;
+  }
+  // TSP residual / same blocks: reconstructed through the parent chain on the CPU, exactly as
+  // render::load_multires_volume does, and uploaded as samples. (Decoding parent + residual on
+  // the GPU would keep these compressed on the bus too.)
+  auto samples = render::reconstruct_block(reader, key.node, field, key.block, level);
+  if (!samples.ok()) return samples.error();
+  src.samples = std::move(samples).value();
+  return src;
+}
+
+Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
+                              const std::vector<render::FieldMapping>& mappings, const std::array<double, 3>& origin,
+                              const std::array<double, 3>& spacing, const render::LodSelection& lod, UpdateStats* stats) {
+  const auto t_start = Clock::now();
+  valid_ = false;
+  UpdateStats st;
+  const auto& layout = reader.layout();
+  if (node >= reader.nodes().size())
+    return Error{ErrorCode::bad_argument, "VolumeRenderer::update: node " + std::to_string(node) + " of " + std::to_string(reader.nodes().size())};
+  if (fields.empty() || fields.size() > static_cast<size_t>(render::kMaxRenderFields) || fields.size() != mappings.size())
+    return Error{ErrorCode::bad_argument, "VolumeRenderer::update: 1.." + std::to_string(render::kMaxRenderFields) +
+                                              " fields with one mapping each are needed"};
+  for (int f : fields)
+    if (f < 0 || f >= layout.fields)
+      return Error{ErrorCode::bad_argument, "VolumeRenderer::update: archive has no field " + std::to_string(f)};
+  // The rules of render::MultiresVolume::make (the archive's layout is valid already).
+  for (int a = 0; a < 3; ++a)
+    if (!std::isfinite(origin[a]) || !(std::isfinite(spacing[a]) && spacing[a] > 0))
+      return Error{ErrorCode::bad_argument, "VolumeRenderer::update: origin must be finite and spacing finite and > 0 (axis " +
+                                                std::to_string(a) + ")"};
+  for (size_t f = 0; f < mappings.size(); ++f) {
+    const auto& m = mappings[f];
+    if (!(std::isfinite(m.lo) && std::isfinite(m.hi) && m.lo <= m.hi) || m.bits < 1 || m.bits > 16)
+      return Error{ErrorCode::bad_argument, "VolumeRenderer::update: field " + std::to_string(f) +
+                                                " mapping needs finite lo <= hi and bits in 1..16"};
+  }
+  const int64_t nb = layout.block_count();
+  if (nb > render::kMaxRenderBlocks)
+    return Error{ErrorCode::too_large, "VolumeRenderer::update: " + std::to_string(nb) + " blocks, at most " +
+                                           std::to_string(render::kMaxRenderBlocks) + " are supported"};
+  if (static_cast<int64_t>(lod.level.size()) != nb)
+    return Error{ErrorCode::bad_argument, "VolumeRenderer::update: selection has " + std::to_string(lod.level.size()) +
+                                              " blocks, archive " + std::to_string(nb)};
+  if (!lod.field_needed.empty() && lod.field_needed.size() != fields.size())
+    return Error{ErrorCode::bad_argument, "VolumeRenderer::update: selection has " + std::to_string(lod.field_needed.size()) +
+                                              " field flags for " + std::to_string(fields.size()) + " fields"};
+  const int B = layout.block_size;
+  for (int64_t b = 0; b < nb; ++b) {
+    const int l = lod.level[static_cast<size_t>(b)];
+    if (l != 0 && (!is_pow2(l) || l > B))
+      return Error{ErrorCode::bad_argument, "VolumeRenderer::update: block " + std::to_string(b) + " level " + std::to_string(l) +
+                                                ", expected 0 or a power of two up to " + std::to_string(B)};
+  }
+  // Every brick of every node, field and block is the most the cache can ever hold.
+  const uint64_t nodes = reader.nodes().size(), per_node = static_cast<uint64_t>(nb) * static_cast<uint64_t>(layout.fields);
+  TVZ_TRY(ensure_atlas(layout, per_node > UINT64_MAX / nodes ? UINT64_MAX : per_node * nodes));
+  // Bricks are keyed within one archive: another reader starts from an empty cache.
+  if (&reader != reader_) cache_.clear();
+  reader_ = &reader;
+
+  const size_t nf = fields.size();
+  std::vector<bool> need(nf);
+  for (size_t i = 0; i < nf; ++i) need[i] = lod.field_needed.empty() || lod.field_needed[i];
+  std::vector<uint32_t> index(nf * static_cast<size_t>(nb), 0);
+  const auto counters_before = cache_.counters();
+  cache_.begin_frame();
+
+  // Misses collect into batches: the bytes must live until their batch is decoded.
+  struct Pending {
+    render::BrickKey key;
+    std::vector<uint8_t> bytes;
+    uint32_t slot = 0;
+  };
+  std::vector<Pending> pending;
+  uint64_t pending_bytes = 0;
+  // On failure the bricks that were assigned slots but never decoded must leave the cache.
+  const auto drop_pending = [&]() {
+    for (const Pending& p : pending) cache_.erase(p.key);
+    pending.clear();
+  };
+  const auto flush = [&]() -> Status {
+    if (pending.empty()) return {};
+    std::vector<BlockRequest> req(pending.size());
+    for (size_t i = 0; i < pending.size(); ++i)
+      req[i] = {pending[i].bytes.data(), pending[i].bytes.size(), B, static_cast<int>(pending[i].key.level), pending[i].slot};
+    AtlasTarget target;
+    target.texture = atlas_;
+    target.format = AtlasFormat::unorm16;
+    for (int a = 0; a < 3; ++a) target.slots[a] = atlas_slots_[a];
+    auto res = decoder_->decode_to_atlas(req, target);
+    if (!res.ok()) {
+      drop_pending();
+      return res.error();
+    }
+    st.upload_ms += res->times.upload_ms;
+    st.decode_ms += res->times.decode_ms + res->times.readback_ms;
+    st.bytes_uploaded += res->times.payload_bytes;
+    for (size_t i = 0; i < pending.size(); ++i) {
+      if (res->status[i] != ErrorCode::ok) {
+        const render::BrickKey k = pending[i].key;
+        drop_pending();
+        return Error{res->status[i], "node " + std::to_string(k.node) + " field " + std::to_string(k.field) + " block " +
+                                         std::to_string(k.block) + " level " + std::to_string(k.level) + ": the GPU decoder reports " +
+                                         error_code_name(res->status[i])};
+      }
+      ++st.blocks_decoded[static_cast<size_t>(log2_int(static_cast<int>(pending[i].key.level)))];
+    }
+    pending.clear();
+    pending_bytes = 0;
+    return {};
+  };
+
+  for (int64_t b = 0; b < nb; ++b) {
+    const int level = lod.level[static_cast<size_t>(b)];
+    if (level == 0) continue;
+    for (size_t i = 0; i < nf; ++i) {
+      if (!need[i]) continue;
+      ++st.bricks_needed;
+      const render::BrickKey key{static_cast<uint32_t>(node), static_cast<uint32_t>(fields[i]), b, static_cast<uint32_t>(level)};
+      auto got = cache_.acquire(key);
+      if (!got.ok()) {
+        drop_pending();
+        return Error{ErrorCode::too_large, "VolumeRenderer::update: the selection needs more than the " +
+                                               std::to_string(cache_.slot_count()) + " bricks the cache budget of " +
+                                               std::to_string(options_.cache_bytes) + " bytes holds"};
+      }
+      // Slot coordinates as decode_to_atlas places slot s.
+      const uint32_t s = got->slot, sx = s % atlas_slots_[0], sy = (s / atlas_slots_[0]) % atlas_slots_[1],
+                     sz = s / (atlas_slots_[0] * atlas_slots_[1]);
+      index[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] = static_cast<uint32_t>(level) | sx << 8 | sy << 16 | sz << 24;
+      if (got->hit) continue;
+      const auto t_read = Clock::now();
+      auto source = brick_source(reader, key);
+      st.read_ms += ms_since(t_read);
+      if (!source.ok()) {
+        cache_.erase(key);
+        drop_pending();
+        return Error{source.error().code, "node " + std::to_string(node) + " field " + std::to_string(fields[i]) + " block " +
+                                              std::to_string(b) + ": " + source.error().message};
+      }
+      if (!source->compressed) {
+        const auto t_up = Clock::now();
+        glPixelStorei(GL_UNPACK_ALIGNMENT, 2);
+        // GL_UNSIGNED_SHORT into GL_R16 is code / 65535: the same texel decode_to_atlas writes.
+        glTextureSubImage3D(atlas_, 0, static_cast<GLint>(sx) * B, static_cast<GLint>(sy) * B, static_cast<GLint>(sz) * B, level, level,
+                            level, GL_RED, GL_UNSIGNED_SHORT, source->samples.data());
+        glFinish();
+        st.upload_ms += ms_since(t_up);
+        st.bytes_uploaded += source->samples.size() * sizeof(uint16_t);
+        ++st.blocks_reconstructed;
+        continue;
+      }
+      pending_bytes += source->bytes.size();
+      pending.push_back({key, std::move(source->bytes), got->slot});
+      if (pending_bytes >= options_.max_batch_bytes) TVZ_TRY(flush());
+    }
+  }
+  TVZ_TRY(flush());
+
+  // Index texture: the block grid, fields stacked along z.
+  const auto grid = layout.block_grid();
+  const int64_t depth = grid[2] * static_cast<int64_t>(nf);
+  if (index_tex_ == 0 || index_dims_[0] != grid[0] || index_dims_[1] != grid[1] || index_dims_[2] != depth) {
+    GLint max3d = 0;
+    glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max3d);
+    if (grid[0] > max3d || grid[1] > max3d || depth > max3d)
+      return Error{ErrorCode::too_large, "VolumeRenderer::update: a block grid of " + std::to_string(grid[0]) + "x" +
+                                             std::to_string(grid[1]) + "x" + std::to_string(grid[2]) + " (" + std::to_string(nf) +
+                                             " fields) exceeds the GPU's 3D texture size " + std::to_string(max3d)};
+    if (index_tex_ != 0) glDeleteTextures(1, &index_tex_);
+    glCreateTextures(GL_TEXTURE_3D, 1, &index_tex_);
+    glTextureStorage3D(index_tex_, 1, GL_R32UI, static_cast<GLsizei>(grid[0]), static_cast<GLsizei>(grid[1]), static_cast<GLsizei>(depth));
+    glTextureParameteri(index_tex_, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    glTextureParameteri(index_tex_, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    index_dims_ = {grid[0], grid[1], depth};
+  }
+  glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
+  glTextureSubImage3D(index_tex_, 0, 0, 0, 0, static_cast<GLsizei>(grid[0]), static_cast<GLsizei>(grid[1]), static_cast<GLsizei>(depth),
+                      GL_RED_INTEGER, GL_UNSIGNED_INT, index.data());
+  index_ = std::move(index);
+  mappings_ = mappings;
+  loaded_ = need;
+  origin_ = origin;
+  spacing_ = spacing;
+  valid_ = true;
+  const auto& c = cache_.counters();
+  st.cache_hits = c.hits - counters_before.hits;
+  st.cache_misses = c.misses - counters_before.misses;
+  st.evictions = c.evictions - counters_before.evictions;
+  st.total_ms = ms_since(t_start);
+  if (stats) *stats = st;
+  return {};
+}
+
+Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, const render::RenderScene& scene,
+                                                  const render::RenderOptions& options, render::RenderStats* stats) {
+  const auto start = Clock::now();
+  if (!valid_) return Error{ErrorCode::bad_argument, "VolumeRenderer::render: no successful update() to render"};
+  TVZ_TRY(render::validate_camera(camera));
+  if (!(scene.weight >= 0 && scene.weight <= 1)) return Error{ErrorCode::bad_argument, "render: field weight must lie in [0, 1]"};
+  const double min_spacing = std::min({spacing_[0], spacing_[1], spacing_[2]});
+  const double step = options.step == 0 ? 0.5 * min_spacing : options.step;
+  const double unit = options.opacity_unit == 0 ? min_spacing : options.opacity_unit;
+  if (!(std::isfinite(step) && step >= 1e-4 * min_spacing))
+    return Error{ErrorCode::bad_argument, "render: step must be finite and at least 1e-4 of the voxel spacing"};
+  if (!(std::isfinite(unit) && unit > 0)) return Error{ErrorCode::bad_argument, "render: opacity_unit must be finite and > 0"};
+  if (!(options.termination > 0) || std::isnan(options.termination))
+    return Error{ErrorCode::bad_argument, "render: termination must be > 0"};
+  const render::Lighting& L = scene.lighting;
+  if (L.enabled && (!(std::isfinite(L.ambient) && std::isfinite(L.diffuse) && std::isfinite(L.specular) && std::isfinite(L.shininess) &&
+                      L.ambient >= 0 && L.diffuse >= 0 && L.specular >= 0 && L.shininess >= 0) ||
+                    !finite3(L.direction)))
+    return Error{ErrorCode::bad_argument, "render: lighting coefficients must be finite and >= 0"};
+
+  // Active fields as the CPU reference picks them: a TF that is transparent on the field's whole
+  // range leaves the field out.
+  int active[render::kMaxRenderFields] = {0, 0};
+  int active_count = 0;
+  const int field_count = static_cast<int>(mappings_.size());
+  for (int f = 0; f < render::kMaxRenderFields; ++f) {
+    const render::TransferFunction* tf = scene.tf[static_cast<size_t>(f)];
+    if (!tf) continue;
+    if (f >= field_count)
+      return Error{ErrorCode::bad_argument, "render: transfer function for field " + std::to_string(f) + " but the volume has " +
+                                                std::to_string(field_count)};
+    if (tf->points().empty()) return Error{ErrorCode::bad_argument, "render: transfer function of field " + std::to_string(f) + " is empty"};
+    const auto& m = mappings_[static_cast<size_t>(f)];
+    if (tf->transparent_on(m.lo, m.hi)) continue;
+    if (!loaded_[static_cast<size_t>(f)])
+      return Error{ErrorCode::bad_argument, "render: field " + std::to_string(f) + " is visible but update() did not load it "
+                                                "(its transfer function was transparent when the selection was made)"};
+    active[active_count++] = f;
+  }
+  double weight[render::kMaxRenderFields] = {0, 0};
+  if (active_count == 1) weight[0] = 1;
+  if (active_count == 2) {
+    weight[0] = active[0] == 0 ? scene.weight : 1 - scene.weight;
+    weight[1] = 1 - weight[0];
+  }
+
+  formats::ImageRGBA img;
+  img.width = camera.width;
+  img.height = camera.height;
+  img.pixels.assign(static_cast<size_t>(camera.width) * static_cast<size_t>(camera.height) * 4, 0.0f);
+  render::RenderStats rs;
+  rs.rays = static_cast<int64_t>(camera.width) * camera.height;
+  if (camera.width == 0 || camera.height == 0) {
+    rs.wall_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    if (stats) *stats = rs;
+    return img;
+  }
+  GLint max2d = 0;
+  glGetIntegerv(GL_MAX_TEXTURE_SIZE, &max2d);
+  if (camera.width > max2d || camera.height > max2d)
+    return Error{ErrorCode::too_large, "render: " + std::to_string(camera.width) + "x" + std::to_string(camera.height) +
+                                           " exceeds the GPU's texture size " + std::to_string(max2d)};
+
+  // Transfer functions in code units: point positions mapped through the quantization in double,
+  // so the shader compares codes with codes.
+  // TF tables over the codes: entry i at code i / (kTfEntries − 1) · max code, evaluated in double.
+  std::vector<float> tf_data(static_cast<size_t>(kTfEntries) * 2 * 4, 0.0f);
+  double grad_scale[2] = {0, 0}, table_per_code[2] = {0, 0};
+  for (int j = 0; j < active_count; ++j) {
+    const int f = active[j];
+    const auto& m = mappings_[static_cast<size_t>(f)];
+    const render::TransferFunction& tf = *scene.tf[static_cast<size_t>(f)];
+    const double max_code = static_cast<double>((1u << m.bits) - 1u);
+    grad_scale[j] = (m.hi - m.lo) / max_code;
+    table_per_code[j] = (kTfEntries - 1) / max_code;
+    for (int i = 0; i < kTfEntries; ++i) {
+      const double value = m.lo + (m.hi - m.lo) * (static_cast<double>(i) / (kTfEntries - 1));
+      const auto c = tf(value);
+      std::copy(c.begin(), c.end(), tf_data.begin() + (static_cast<ptrdiff_t>(j) * kTfEntries + i) * 4);
+    }
+  }
+
+  // Camera basis as render::camera_ray builds it, in double, then rounded once.
+  const Vec3 fwd = normalized(sub(camera.target, camera.eye));
+  const Vec3 right = normalized(cross(fwd, camera.up));
+  const Vec3 up = cross(right, fwd);
+  const double aspect = static_cast<double>(camera.width) / camera.height;
+  const bool ortho = camera.projection == render::Projection::orthographic;
+  const double half = ortho ? 0.5 * camera.ortho_height : std::tan(camera.fov_y_degrees * (std::numbers::pi / 360.0));
+  const auto grid = std::array<int64_t, 3>{(dims_[0] + block_size_ - 1) / block_size_, (dims_[1] + block_size_ - 1) / block_size_,
+                                           (dims_[2] + block_size_ - 1) / block_size_};
+  const int64_t nb = grid[0] * grid[1] * grid[2];
+  GLint tex_dims[3] = {0, 0, 0};
+  glGetTextureLevelParameteriv(atlas_, 0, GL_TEXTURE_WIDTH, &tex_dims[0]);
+  glGetTextureLevelParameteriv(atlas_, 0, GL_TEXTURE_HEIGHT, &tex_dims[1]);
+  glGetTextureLevelParameteriv(atlas_, 0, GL_TEXTURE_DEPTH, &tex_dims[2]);
+  Vec3 light = normalized(L.direction);
+  const bool headlight = !(light[0] != 0 || light[1] != 0 || light[2] != 0);
+
+  RaycastParams p{};
+  p.eye = v4(camera.eye, ortho ? 1 : 0);
+  p.forward = v4(fwd, half);
+  p.right = v4(right, aspect);
+  p.up = v4(up, 0);
+  p.box_lo = v4(origin_, step);
+  p.spacing = v4(spacing_, unit);
+  p.dims = {static_cast<int32_t>(dims_[0]), static_cast<int32_t>(dims_[1]), static_cast<int32_t>(dims_[2]), block_size_};
+  p.block_grid = {static_cast<int32_t>(grid[0]), static_cast<int32_t>(grid[1]), static_cast<int32_t>(grid[2]), static_cast<int32_t>(nb)};
+  p.atlas = {atlas_slots_[0], atlas_slots_[1], atlas_slots_[2], static_cast<uint32_t>(active_count)};
+  p.atlas_texels = {1.0f / static_cast<float>(tex_dims[0]), 1.0f / static_cast<float>(tex_dims[1]), 1.0f / static_cast<float>(tex_dims[2]),
+                    static_cast<float>(std::min(options.termination, 1e30))};
+  p.light = v4(light, headlight ? 1 : 0);
+  p.shading = {static_cast<float>(L.ambient), static_cast<float>(L.diffuse), static_cast<float>(L.specular), static_cast<float>(L.shininess)};
+  p.field = {static_cast<float>(weight[0]), static_cast<float>(weight[1]), static_cast<float>(grad_scale[0]), static_cast<float>(grad_scale[1])};
+  p.tables = {static_cast<uint32_t>(active[0] * grid[2]), static_cast<uint32_t>((active_count == 2 ? active[1] : active[0]) * grid[2]), 0u,
+              0u};
+  p.sizes = {static_cast<uint32_t>(kTfEntries), 0u, static_cast<uint32_t>(camera.width), static_cast<uint32_t>(camera.height)};
+  p.codes = {static_cast<float>(table_per_code[0]), static_cast<float>(table_per_code[1]), 0.0f, 0.0f};
+  p.flags = {options.adaptive_step ? 1u : 0u, L.specular > 0 ? 1u : 0u, static_cast<uint32_t>(log2_int(block_size_)), 0u};
+
+  VariantKey key;
+  if (active_count == 2) (void)key.define("TWO_FIELDS");
+  if (L.enabled && active_count > 0) (void)key.define("LIGHTING");
+  if (options.mode == render::SampleMode::interblock && active_count > 0) (void)key.define("INTERBLOCK");
+  auto program = shaders_.program("raycast.comp", key);
+  TVZ_TRY(program);
+
+  if (image_ == 0 || image_w_ != camera.width || image_h_ != camera.height) {
+    if (image_ != 0) glDeleteTextures(1, &image_);
+    glCreateTextures(GL_TEXTURE_2D, 1, &image_);
+    glTextureStorage2D(image_, 1, GL_RGBA32F, camera.width, camera.height);
+    image_w_ = camera.width;
+    image_h_ = camera.height;
+  }
+  if (tf_tex_ == 0) {
+    glCreateTextures(GL_TEXTURE_2D, 1, &tf_tex_);
+    glTextureStorage2D(tf_tex_, 1, GL_RGBA32F, kTfEntries, 2);
+    glTextureParameteri(tf_tex_, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+    glTextureParameteri(tf_tex_, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    glTextureParameteri(tf_tex_, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    glTextureParameteri(tf_tex_, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+  }
+  glTextureSubImage2D(tf_tex_, 0, 0, 0, kTfEntries, 2, GL_RGBA, GL_FLOAT, tf_data.data());
+  glNamedBufferSubData(params_, 0, sizeof(p), &p);
+  const uint32_t zero = 0;
+  glClearNamedBufferData(counters_, GL_R32UI, GL_RED_INTEGER, GL_UNSIGNED_INT, &zero);
+  glBindBufferBase(GL_SHADER_STORAGE_BUFFER, kParamsBinding, params_);
+  glBindBufferBase(GL_SHADER_STORAGE_BUFFER, kCounterBinding, counters_);
+  glBindImageTexture(kImageUnit, image_, 0, GL_FALSE, 0, GL_WRITE_ONLY, GL_RGBA32F);
+  glBindTextureUnit(kAtlasUnit, atlas_);
+  glBindTextureUnit(kIndexUnit, index_tex_);
+  glBindTextureUnit(kTfUnit, tf_tex_);
+  glUseProgram(*program);
+  glDispatchCompute(static_cast<GLuint>((camera.width + 7) / 8), static_cast<GLuint>((camera.height + 7) / 8), 1);
+  glMemoryBarrier(GL_TEXTURE_UPDATE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
+  glGetTextureImage(image_, 0, GL_RGBA, GL_FLOAT, static_cast<GLsizei>(img.pixels.size() * sizeof(float)), img.pixels.data());
+  uint32_t cnt[kCounterCount * 2] = {};
+  glGetNamedBufferSubData(counters_, 0, sizeof(cnt), cnt);
+  glUseProgram(0);
+  const auto count = [&](int i) { return static_cast<int64_t>(uint64_t{cnt[2 * i]} | uint64_t{cnt[2 * i + 1]} << 32); };
+  rs.rays_hit = count(0);
+  rs.samples = count(1);
+  rs.field_samples = count(2);
+  rs.gradient_evaluations = count(3);
+  rs.blocks_skipped = count(4);
+  rs.rays_terminated = count(5);
+  rs.wall_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  if (stats) *stats = rs;
+  return img;
+}
+
+}  // namespace tvz::gpu
