@@ -105,10 +105,12 @@ LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count
     queue.pop();
     int& l = li[static_cast<size_t>(e.block)];
     const uint64_t extra = cost(e.block, l + 1) - cost(e.block, l);
-    // The refinements are taken strictly in priority order and the first one that does not fit
-    // ends the selection (the seed's "until the memory budget is used"): the selection is then a
-    // prefix of one fixed sequence, so more budget never lowers any block's level.
-    if (opt.budget_bytes < sel.bytes || extra > opt.budget_bytes - sel.bytes) break;
+    // Refinements are taken in priority order; one that does not fit leaves its block at its
+    // level for good and the others go on, so the budget is used until no remaining refinement
+    // fits (the seed's "until the memory budget is used"). Stopping at the first misfit instead
+    // (an earlier version) kept levels monotonic in the budget but wasted most of it: one costly
+    // full-level refinement ended the selection at 7:1 when 4.4:1 was asked for.
+    if (opt.budget_bytes < sel.bytes || extra > opt.budget_bytes - sel.bytes) continue;
     sel.bytes += extra;
     ++l;
     if (l + 1 < levels) queue.push(e);

@@ -54,8 +54,9 @@ BlockSignificance block_significance(const formats::BlockStats& s, const Transfe
 
 // Chooses a level per block. Deterministic: ties in significance go to the lower block number.
 // Level 1 of every visible block is always loaded (bytes may then exceed a budget below
-// base_bytes); refinements are taken in priority order until the first that does not fit, so
-// a larger budget never lowers a level.
+// base_bytes); refinements are taken in priority order, and one that does not fit freezes its
+// block at its level while the others go on, so on return no further refinement of any block
+// fits in what is left of the budget.
 LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count, int block_size, const LodOptions& options);
 
 // Blocks whose level differs between two selections (what a TF change must upload or drop).

@@ -159,14 +159,26 @@ TEST(Lod, BudgetIsRespectedRefinesTheMostSignificantFirstAndIsDeterministic) {
   EXPECT_EQ(part.blocks_per_level[0], 1);
   auto again = select_lod(fields, 4, s.B, tight);
   EXPECT_EQ(again.level, part.level);
-  // More budget never lowers a level.
+  // A refinement that does not fit freezes only its own block: at 30 + 300 bytes block 3 stops
+  // at level 4 (its +300 to level 8 does not fit) and block 2 still gets its +20 and +70.
+  LodOptions mid;
+  mid.budget_bytes = 30 + 300;
+  auto m = select_lod(fields, 4, s.B, mid);
+  EXPECT_EQ(m.level, (std::vector<int>{0, 1, 4, 4}));
+  EXPECT_EQ(m.bytes, 10u + 100u + 100u);
+  // Whatever the budget: within it, and no further refinement of any block would fit.
   for (uint64_t budget = 0; budget < 1000; budget += 37) {
-    LodOptions a, b;
+    LodOptions a;
     a.budget_bytes = budget;
-    b.budget_bytes = budget + 37;
-    auto la = select_lod(fields, 4, s.B, a), lb = select_lod(fields, 4, s.B, b);
-    for (int k = 0; k < 4; ++k) EXPECT_LE(la.level[static_cast<size_t>(k)], lb.level[static_cast<size_t>(k)]) << budget;
+    auto la = select_lod(fields, 4, s.B, a);
     EXPECT_LE(la.bytes, std::max(budget, la.base_bytes));
+    for (int k = 2; k < 4; ++k) {
+      const int level = la.level[static_cast<size_t>(k)];
+      if (level == s.B) continue;
+      const int li = level == 1 ? 0 : level == 2 ? 1 : 2;
+      const uint64_t extra = s.level_bytes[static_cast<size_t>(k * 4 + li + 1)] - s.level_bytes[static_cast<size_t>(k * 4 + li)];
+      EXPECT_GT(la.bytes + extra, budget) << "budget " << budget << ": block " << k << " could still be refined";
+    }
   }
 }
 
