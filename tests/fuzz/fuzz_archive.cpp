@@ -1,15 +1,18 @@
-// Fuzz target: hostile bytes as a .tvz archive. Opening validates every table; every block and
-// level the tables describe is then read and all checksums verified. Must never crash, leak or
-// allocate without bound.
+// Fuzz target: hostile bytes as a .tvz archive, as they are and with every checksum recomputed
+// (reseal_archive.hpp, so mutations also reach the table validation behind the checksums).
+// Opening validates every table; every block and level the tables describe is then read and all
+// checksums verified. Must never crash, leak or allocate without bound.
 #include <cstddef>
 #include <cstdint>
 #include <vector>
 
 #include "formats/archive.hpp"
+#include "reseal_archive.hpp"
 
-extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
-  auto r = tvz::formats::ArchiveReader::open_memory(std::vector<uint8_t>(data, data + size));
-  if (!r.ok()) return 0;
+namespace {
+void exercise(std::vector<uint8_t> image) {
+  auto r = tvz::formats::ArchiveReader::open_memory(std::move(image));
+  if (!r.ok()) return;
   auto& a = **r;
   const auto& l = a.layout();
   int64_t budget = 4096;  // bound the work per input
@@ -24,5 +27,13 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
         }
       }
   (void)a.verify_all();
+}
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  std::vector<uint8_t> image(data, data + size);
+  exercise(image);
+  tvz::fuzz::reseal_archive(image);
+  exercise(std::move(image));
   return 0;
 }
