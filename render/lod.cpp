@@ -63,23 +63,24 @@ LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count
   sel.field_needed.assign(fields.size(), false);
   for (size_t f = 0; f < fields.size(); ++f)
     sel.field_needed[f] = fields[f].tf && !fields[f].tf->transparent_on(std::min(fields[f].lo, fields[f].hi), std::max(fields[f].lo, fields[f].hi));
-  // A field that is visible in a block must be loaded for it; its bytes count for the block.
-  std::vector<std::vector<bool>> loads(fields.size(), std::vector<bool>(static_cast<size_t>(block_count), false));
   for (int64_t b = 0; b < block_count; ++b) {
     for (size_t f = 0; f < fields.size(); ++f) {
       if (!sel.field_needed[f]) continue;
       const auto s = block_significance(fields[f].stats[b], *fields[f].tf, fields[f].lo, fields[f].hi, fields[f].bits, block_size,
                                         opt.homogeneous_delta_e);
       if (s.category == BlockCategory::invisible) continue;
-      loads[f][static_cast<size_t>(b)] = true;
       sel.category[static_cast<size_t>(b)] = std::max(sel.category[static_cast<size_t>(b)], s.category);
       sel.significance[static_cast<size_t>(b)] = std::max(sel.significance[static_cast<size_t>(b)], s.significance);
     }
   }
+  // A loaded block is loaded for every field of the scene (the ray caster samples all of them
+  // wherever a block is loaded, even a field that is transparent in this block), so its cost is
+  // the sum over the needed fields: counting only the fields visible in it made the bytes
+  // actually loaded exceed the budget.
   auto cost = [&](int64_t b, int li) {
     uint64_t c = 0;
     for (size_t f = 0; f < fields.size(); ++f)
-      if (loads[f][static_cast<size_t>(b)]) c += fields[f].level_bytes[static_cast<size_t>(b) * static_cast<size_t>(levels) + static_cast<size_t>(li)];
+      if (sel.field_needed[f]) c += fields[f].level_bytes[static_cast<size_t>(b) * static_cast<size_t>(levels) + static_cast<size_t>(li)];
     return c;
   };
   std::vector<int> li(static_cast<size_t>(block_count), -1);

@@ -206,6 +206,13 @@ TEST(Lod, TransparentFieldCostsNothingAndFieldsCombineWithMax) {
   EXPECT_EQ(c.level[0], 8);
   EXPECT_EQ(c.category[0], BlockCategory::varying);
   EXPECT_GE(c.significance[3], a.significance[3]);
+  // A loaded block is loaded for both fields of the scene, even where one of them is
+  // transparent (the ray caster samples both), so the selection's bytes are what the loader
+  // reads: 2 × (blocks 0 and 3 at level 8: 400 each, blocks 1 and 2 homogeneous under this TF,
+  // level 1: 10 each). Counting only the fields visible in a block made loaded bytes exceed the
+  // budget.
+  ASSERT_EQ(c.level, (std::vector<int>{8, 1, 1, 8}));
+  EXPECT_EQ(c.bytes, 2u * (400u + 10u + 10u + 400u));
 }
 
 TEST(Lod, ChangingTheTransferFunctionReselectsOnlyTheDifference) {
