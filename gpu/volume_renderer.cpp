@@ -125,6 +125,14 @@ Status VolumeRenderer::ensure_atlas(const formats::ArchiveLayout& layout, uint64
 Result<VolumeRenderer::BrickSource> VolumeRenderer::brick_source(formats::ArchiveReader& reader, const render::BrickKey& key) {
   BrickSource src;
   const int field = static_cast<int>(key.field), level = static_cast<int>(key.level);
+  if (level == 1) {
+    // The level-1 rule of render/raycast.hpp: the block mean from the statistics, no payload.
+    auto mean = render::level1_block_mean(reader, key.node, field, key.block);
+    if (!mean.ok()) return mean.error();
+    src.from_stats = true;
+    src.samples.assign(1, *mean);
+    return src;
+  }
   if (reader.mode(key.node, field, key.block) == formats::BlockMode::own) {
     auto bytes = reader.read_block(key.node, field, key.block, level);
     if (!bytes.ok()) return bytes.error();
@@ -270,6 +278,18 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
         drop_pending();
         return Error{source.error().code, "node " + std::to_string(node) + " field " + std::to_string(fields[i]) + " block " +
                                               std::to_string(b) + ": " + source.error().message};
+      }
+      if (source->from_stats) {
+        // One texel, no glFinish per brick (a selection can hold thousands of level-1 blocks);
+        // the texture upload is ordered before the next dispatch that reads the atlas.
+        const auto t_up = Clock::now();
+        glPixelStorei(GL_UNPACK_ALIGNMENT, 2);
+        glTextureSubImage3D(atlas_, 0, static_cast<GLint>(sx) * B, static_cast<GLint>(sy) * B, static_cast<GLint>(sz) * B, 1, 1, 1,
+                            GL_RED, GL_UNSIGNED_SHORT, source->samples.data());
+        st.upload_ms += ms_since(t_up);
+        st.bytes_uploaded += sizeof(uint16_t);
+        ++st.blocks_from_stats;
+        continue;
       }
       if (!source->compressed) {
         const auto t_up = Clock::now();

@@ -20,8 +20,10 @@
 // cached per reader (update with another ArchiveReader object empties the cache).
 //
 // Atlas: one GL_R16 3D texture whose slots each hold B³ texels; a brick of level λ fills the
-// λ³ corner of its slot. All fields share the atlas and its slots (gpu/README.md says why one
-// channel and not two interleaved). The cache budget counts whole slots (B³ × 2 bytes each).
+// λ³ corner of its slot. A level-1 brick is the block mean (render/raycast.hpp), uploaded as one
+// texel from the block statistics, never decoded. All fields share the atlas and its slots
+// (gpu/README.md says why one channel and not two interleaved). The cache budget counts whole
+// slots (B³ × 2 bytes each).
 //
 // Untrusted input: archive bytes go through the GLSL decoder, which checks every range and
 // reports per block the CPU decoder's error code; a failing block fails update() with that code
@@ -57,9 +59,10 @@ struct VolumeRendererOptions {
 // What one update() did.
 struct UpdateStats {
   uint64_t bytes_uploaded = 0;   // bytes sent to the GPU: compressed payloads (each block 4-aligned)
-                                 // plus the samples of CPU-reconstructed bricks
+                                 // plus the samples of CPU-reconstructed and level-1 (mean) bricks
   std::array<int64_t, formats::kArchiveMaxLevels> blocks_decoded{};  // [l]: bricks GPU-decoded at level 2^l
   int64_t blocks_reconstructed = 0;  // TSP residual/same bricks reconstructed on the CPU, uploaded as samples
+  int64_t blocks_from_stats = 0;     // level-1 bricks: the block mean from BlockStats, one texel, no payload read
   int64_t bricks_needed = 0;     // bricks the selection uses (blocks with level > 0 × needed fields)
   int64_t cache_hits = 0;        // of those, already resident
   int64_t cache_misses = 0;      // decoded by this update
@@ -110,12 +113,14 @@ class VolumeRenderer {
   // one. Slots: the budget's, at most `archive_bricks` (all the archive has) and what
   // GL_MAX_3D_TEXTURE_SIZE allows.
   Status ensure_atlas(const formats::ArchiveLayout& layout, uint64_t archive_bricks);
-  // What a brick is made from, the one place update() turns a key into data: a block coded on
-  // its own gives its compressed prefix (decoded on the GPU); a TSP block coded against its
-  // parent time node (residual, same) gives samples reconstructed on the CPU
-  // (render::reconstruct_block), uploaded as texels.
+  // What a brick is made from, the one place update() turns a key into data: a level-1 brick is
+  // its block mean from the statistics (render::level1_block_mean, the rule render/raycast.hpp
+  // states), one texel; otherwise a block coded on its own gives its compressed prefix (decoded
+  // on the GPU); a TSP block coded against its parent time node (residual, same) gives samples
+  // reconstructed on the CPU (render::reconstruct_block), uploaded as texels.
   struct BrickSource {
     bool compressed = false;
+    bool from_stats = false;
     std::vector<uint8_t> bytes;
     std::vector<uint16_t> samples;
   };

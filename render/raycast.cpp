@@ -135,6 +135,23 @@ Status MultiresVolume::set_block_from_full(int64_t block, int level, std::span<c
   const int64_t bx = block % block_grid_[0], by = (block / block_grid_[0]) % block_grid_[1], bz = block / (block_grid_[0] * block_grid_[1]);
   const int64_t s = block_size_ / level;
   std::vector<std::vector<uint16_t>> out(full.size(), std::vector<uint16_t>(static_cast<size_t>(level) * level * level));
+  if (level == 1) {
+    // The block mean as preprocess::block_stats stores it: over the voxels inside the grid,
+    // rounded half up (what load_multires_volume reads from BlockStats).
+    const int64_t x0 = bx * block_size_, y0 = by * block_size_, z0 = bz * block_size_;
+    const int64_t x1 = std::min(x0 + block_size_, dims_[0]), y1 = std::min(y0 + block_size_, dims_[1]),
+                  z1 = std::min(z0 + block_size_, dims_[2]);
+    const uint64_t n = static_cast<uint64_t>((x1 - x0) * (y1 - y0) * (z1 - z0));
+    for (size_t f = 0; f < full.size(); ++f) {
+      uint64_t sum = 0;
+      for (int64_t z = z0; z < z1; ++z)
+        for (int64_t y = y0; y < y1; ++y)
+          for (int64_t x = x0; x < x1; ++x) sum += full[f][static_cast<size_t>(x + dims_[0] * (y + dims_[1] * z))];
+      out[f][0] = static_cast<uint16_t>((sum + n / 2) / n);
+    }
+    std::vector<std::span<const uint16_t>> spans(out.begin(), out.end());
+    return set_block(block, level, spans);
+  }
   for (int k = 0; k < level; ++k)
     for (int j = 0; j < level; ++j)
       for (int i = 0; i < level; ++i) {
@@ -270,6 +287,26 @@ FieldSample MultiresVolume::sample(const std::array<double, 3>& p, SampleMode mo
   return out;
 }
 
+Result<uint16_t> level1_block_mean(const formats::ArchiveReader& reader, size_t node, int field, int64_t block) {
+  const auto& l = reader.layout();
+  if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count())
+    return Error{ErrorCode::bad_argument, "level1_block_mean: no node " + std::to_string(node) + " field " + std::to_string(field) +
+                                              " block " + std::to_string(block)};
+  // The parent chain is walked as render::reconstruct_block walks it (modes only, no payload),
+  // so a block that cannot be reconstructed at other levels fails at level 1 too: the level
+  // never decides whether a selection loads.
+  size_t n = node;
+  for (size_t links = 0;; ++links) {
+    const auto m = reader.mode(n, field, block);
+    if (m == formats::BlockMode::own) break;
+    if (m == formats::BlockMode::absent || reader.nodes()[n].parent == formats::TimeNode::kNoParent || links > node)
+      return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
+                                           std::to_string(block) + ": not stored (absent block in its chain)"};
+    n = reader.nodes()[n].parent;
+  }
+  return reader.stats(node, field, block).mean;
+}
+
 Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                                             const std::vector<FieldMapping>& mappings, const std::array<double, 3>& origin,
                                             const std::array<double, 3>& spacing, const LodSelection& lod) {
@@ -293,10 +330,16 @@ Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size
     const int level = lod.level[static_cast<size_t>(b)];
     if (level == 0) continue;
     for (size_t i = 0; i < fields.size(); ++i) {
-      // Through the TSP parent chain (per-step archives: the block itself).
-      auto rec = reconstruct_block(reader, node, fields[i], b, level);
-      if (!rec) return rec.error();
-      decoded[i] = std::move(*rec);
+      if (level == 1) {
+        auto mean = level1_block_mean(reader, node, fields[i], b);
+        if (!mean) return mean.error();
+        decoded[i].assign(1, *mean);
+      } else {
+        // Through the TSP parent chain (per-step archives: the block itself).
+        auto rec = reconstruct_block(reader, node, fields[i], b, level);
+        if (!rec) return rec.error();
+        decoded[i] = std::move(*rec);
+      }
       spans[i] = decoded[i];
     }
     TVZ_TRY(vol.set_block(b, level, spans));

@@ -8,10 +8,20 @@
 //
 // Coordinates. Voxel v of the uniform grid sits at origin + v·spacing (formats::Grid); the
 // rendered box is [origin, origin + (dims − 1)·spacing]. Block b along an axis owns the voxel
-// interval [b·B, (b + 1)·B). A block at level λ (1, 2, ..., B, λ | B) holds λ³ point samples at
+// interval [b·B, (b + 1)·B). A block at level λ (2, 4, ..., B, λ | B) holds λ³ point samples at
 // voxel positions b·B + i·s, s = B/λ, i = 0..λ−1 (codec/README.md "What level λ means"), so its
 // first sample plane lies on its lower face and its last one s voxels below its upper face,
 // where the next block's first sample plane lies. Level 0: not loaded (invisible), no samples.
+// Level 1 is the exception: its one sample is the block mean (BlockStats.mean: the mean of the
+// block's voxels inside the grid, quantized, rounded), not the codec's level-1 sample (the
+// corner voxel), and it is read from the block statistics without touching the payload. One
+// value stands for the whole block (the seed's "visually homogeneous blocks become a single
+// value", §3.4), and the mean represents the block better than its corner does: on the
+// boundary-layer scene of bench/bench_render.cpp it cut the image ΔE of LOD against full
+// resolution at 2.2:1 from mean 7.3 / p99 82 to 2.1 / 42, and at 4.4:1 from 8.0 / 83 to
+// 3.4 / 56 (gpu/README.md "Measured"). It is placed like any level-1 sample, at the block's
+// lower corner, and held constant over the block (and blended across faces by interblock
+// sampling like any other level).
 //
 // Reconstruction of a block between and beyond its samples:
 //   inside its sample extent [b·B, b·B + B − s]: trilinear between its own samples;
@@ -72,7 +82,8 @@ struct FieldMapping {
 enum class SampleMode : uint8_t { nearest_block = 0, interblock = 1 };
 
 // Values of all fields at one position; valid = false where the containing block is not loaded
-// or the position is outside the box.
+// or the position is outside the box. Inside a level-1 block a value is that block's mean (see
+// the top of this file), not a reconstruction of the field at the position.
 struct FieldSample {
   bool valid = false;
   std::array<double, kMaxRenderFields> value{0, 0};
@@ -99,7 +110,9 @@ class MultiresVolume {
 
   // Fills `block` at `level` from full-resolution volumes (one per field, dims voxels x fastest,
   // trusted to hold voxel_count codes) by taking the point samples at b·B + i·s, clamped to the
-  // grid: exactly what a lossless decode of that level yields. Errors as set_block.
+  // grid, for level ≥ 2, and for level 1 the block mean over its voxels inside the grid, rounded
+  // half up: exactly what load_multires_volume gives for a lossless archive of those volumes.
+  // Errors as set_block.
   Status set_block_from_full(int64_t block, int level, std::span<const uint16_t* const> full);
 
   const std::array<int64_t, 3>& dims() const { return dims_; }
@@ -135,10 +148,20 @@ class MultiresVolume {
   std::vector<std::vector<uint16_t>> samples_;  // [field * block_count + block]
 };
 
+// The sample of (node, field, block) at level 1: BlockStats.mean of that time node (for TSP
+// archives the node's own statistics, whatever its coding mode), read without touching the
+// payload. The parent chain's coding modes are checked as render::reconstruct_block checks them,
+// so a block that cannot be reconstructed fails here too. Errors: bad_argument for indices
+// outside the archive, corrupt for an absent block or a chain that reaches one. The mean of a
+// hostile archive is only known to lie in the block's [min, max]; MultiresVolume::set_block
+// rejects a code above the field's bits.
+Result<uint16_t> level1_block_mean(const formats::ArchiveReader& reader, size_t node, int field, int64_t block);
+
 // Decodes, for archive node `node`, every block at the level `lod` chose (level 0 blocks stay
-// unloaded) for the archive's fields listed in `fields` (archive field indices, at most
-// kMaxRenderFields), with the given mappings (metadata of the archive). Errors: whatever reading
-// or decoding reports (truncated, corrupt, ...), bad_argument for a mismatched selection.
+// unloaded; level-1 blocks get their block mean, level1_block_mean, and read no payload) for the
+// archive's fields listed in `fields` (archive field indices, at most kMaxRenderFields), with
+// the given mappings (metadata of the archive). Errors: whatever reading or decoding reports
+// (truncated, corrupt, ...), bad_argument for a mismatched selection.
 Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                                             const std::vector<FieldMapping>& mappings, const std::array<double, 3>& origin,
                                             const std::array<double, 3>& spacing, const LodSelection& lod);

@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -30,6 +31,7 @@
 #include "render/color.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
+#include "render/tsp.hpp"
 #include "tests/support/support.hpp"
 
 namespace tvz::gpu {
@@ -483,13 +485,18 @@ TEST_F(GlRaycast, TfChangeUploadsOnlyChangedBlocksAndARepeatedFrameUploadsNothin
   const auto changed = render::changed_blocks(a, b);
   ASSERT_FALSE(changed.empty());
   ASSERT_LT(changed.size(), static_cast<size_t>(nb)) << "some blocks keep their level";
-  int64_t expect_misses = 0;
+  int64_t expect_misses = 0, expect_means = 0;
   uint64_t expect_bytes = 0;
   for (int64_t blk : changed) {
     const int l = b.level[static_cast<size_t>(blk)];
     if (l == 0) continue;
     ++expect_misses;
-    expect_bytes += (reader->level_size(0, 0, blk, l).value() + 3) & ~uint64_t{3};
+    if (l == 1) {  // the block mean from the statistics: one 16-bit texel, no payload
+      ++expect_means;
+      expect_bytes += sizeof(uint16_t);
+    } else {
+      expect_bytes += (reader->level_size(0, 0, blk, l).value() + 3) & ~uint64_t{3};
+    }
   }
   renderer_ = make_renderer();
   ASSERT_TRUE(renderer_);
@@ -502,7 +509,9 @@ TEST_F(GlRaycast, TfChangeUploadsOnlyChangedBlocksAndARepeatedFrameUploadsNothin
   EXPECT_EQ(second.cache_hits, second.bricks_needed - expect_misses);
   int64_t decoded = 0;
   for (int64_t d : second.blocks_decoded) decoded += d;
-  EXPECT_EQ(decoded, expect_misses);
+  EXPECT_EQ(second.blocks_from_stats, expect_means);
+  EXPECT_EQ(decoded, expect_misses - expect_means);
+  EXPECT_EQ(second.blocks_decoded[0], 0) << "level-1 bricks are never decoded";
   ASSERT_TRUE(renderer_->update(*reader, 0, {0}, maps, kOrigin, kSpacing, b, &third).ok());
   EXPECT_EQ(third.bytes_uploaded, 0u) << "an identical second frame uploads nothing";
   EXPECT_EQ(third.cache_misses, 0);
@@ -518,6 +527,63 @@ TEST_F(GlRaycast, TfChangeUploadsOnlyChangedBlocksAndARepeatedFrameUploadsNothin
   auto g = renderer_->render(cam, scene, {});
   ASSERT_TRUE(e.ok() && g.ok());
   expect_images_agree(*g, *e, "after_tf_change", 0.02);
+}
+
+TEST_F(GlRaycast, LevelOneBlocksRenderAsTheirBlockMeanOnGpuAndCpu) {
+  // Every block at level 1: each is one value, its BlockStats mean (render/raycast.hpp), taken
+  // from the statistics on both sides, not the codec's level-1 sample (the corner voxel).
+  auto reader = make_archive("level1.tvz", kDims, 8, 1, 1, blob_code);
+  ASSERT_TRUE(reader);
+  const int64_t nb = reader->layout().block_count();
+  const std::vector<FieldMapping> maps{{0.0, 1.0, 16}};
+  const LodSelection lod = full_levels(nb, 1);
+  renderer_ = make_renderer();
+  ASSERT_TRUE(renderer_);
+  UpdateStats st;
+  ASSERT_TRUE(renderer_->update(*reader, 0, {0}, maps, kOrigin, kSpacing, lod, &st).ok());
+  EXPECT_EQ(st.blocks_from_stats, nb);
+  EXPECT_EQ(st.bytes_uploaded, static_cast<uint64_t>(nb) * sizeof(uint16_t)) << "one texel per block, no payload";
+  for (int64_t d : st.blocks_decoded) EXPECT_EQ(d, 0);
+  // Two CPU volumes built by hand: the block means from the statistics, and the corner samples
+  // the codec decodes at level 1. They differ in most blocks of this field.
+  auto means = render::MultiresVolume::make(kDims, kOrigin, kSpacing, 8, maps);
+  auto corners = render::MultiresVolume::make(kDims, kOrigin, kSpacing, 8, maps);
+  ASSERT_TRUE(means.ok() && corners.ok());
+  int differ = 0;
+  for (int64_t b = 0; b < nb; ++b) {
+    const std::vector<uint16_t> m{reader->stats(0, 0, b).mean};
+    auto c = render::reconstruct_block(*reader, 0, 0, b, 1);
+    ASSERT_TRUE(c.ok()) << c.error().message;
+    differ += std::abs(int{m[0]} - int{(*c)[0]}) > 1000;
+    const std::vector<std::span<const uint16_t>> sm{m}, sc{*c};
+    ASSERT_TRUE(means->set_block(b, 1, sm).ok());
+    ASSERT_TRUE(corners->set_block(b, 1, sc).ok());
+  }
+  ASSERT_GT(differ, nb / 2) << "the scene must tell the block mean from the corner sample";
+  auto loaded = render::load_multires_volume(*reader, 0, {0}, maps, kOrigin, kSpacing, lod);
+  ASSERT_TRUE(loaded.ok()) << loaded.error().message;
+  for (int64_t b = 0; b < nb; ++b) {
+    const int64_t bx = b % 5, by = (b / 5) % 4, bz = b / 20;
+    const Vec3 p{kOrigin[0] + (8.0 * bx + 3.5) * kSpacing[0], kOrigin[1] + (8.0 * by + 3.5) * kSpacing[1],
+                 kOrigin[2] + (8.0 * bz + 3.5) * kSpacing[2]};
+    EXPECT_EQ(loaded->sample(p, SampleMode::nearest_block).value[0], means->sample(p, SampleMode::nearest_block).value[0]) << "block " << b;
+  }
+  const TransferFunction warm = tf_warm();
+  RenderScene scene;
+  scene.tf[0] = &warm;
+  const Camera cam = perspective({kCentre[0] + 2.2, kCentre[1] + 1.4, kCentre[2] + 3.0}, kCentre, 64, 64);
+  for (SampleMode mode : {SampleMode::nearest_block, SampleMode::interblock}) {
+    RenderOptions o;
+    o.mode = mode;
+    const std::string name = mode == SampleMode::interblock ? "level1_mean_interblock" : "level1_mean_nearest";
+    auto e = render::raycast(*means, cam, scene, o);
+    auto g = renderer_->render(cam, scene, o);
+    auto corner_image = render::raycast(*corners, cam, scene, o);
+    ASSERT_TRUE(e.ok() && g.ok() && corner_image.ok());
+    expect_images_agree(*g, *e, name);
+    const Comparison c = compare(*g, *corner_image, nullptr);
+    EXPECT_TRUE(c.mean > 0.5 || c.p99 > 2.0) << name << " vs corner samples: mean " << c.mean << ", p99 " << c.p99;
+  }
 }
 
 TEST_F(GlRaycast, BricksAreKeyedByTimeNodeAndEvictedLeastRecentlyUsedUnderABudget) {
@@ -647,10 +713,19 @@ TEST_F(GlRaycast, TspBlocksCodedAgainstTheirParentRenderLikeTheCpuReference) {
   ASSERT_TRUE(renderer_);
   UpdateStats st;
   ASSERT_TRUE(renderer_->update(*reader, 1, {0}, maps, kOrigin, kSpacing, lod, &st).ok());
-  EXPECT_EQ(st.blocks_reconstructed, 2 * nb / 3) << "residual and same blocks go through the CPU reconstruction";
+  int64_t level1 = 0, own = 0, coded_against_parent = 0;
+  for (int64_t b = 0; b < nb; ++b) {
+    if (lod.level[static_cast<size_t>(b)] == 1) ++level1;
+    else if (reader->mode(1, 0, b) == formats::BlockMode::own) ++own;
+    else ++coded_against_parent;
+  }
+  ASSERT_GT(level1, 0);
+  ASSERT_GT(coded_against_parent, 0);
+  EXPECT_EQ(st.blocks_from_stats, level1) << "level-1 bricks, whatever their mode, are node 1's block means";
+  EXPECT_EQ(st.blocks_reconstructed, coded_against_parent) << "residual and same blocks go through the CPU reconstruction";
   int64_t decoded = 0;
   for (int64_t d : st.blocks_decoded) decoded += d;
-  EXPECT_EQ(decoded, nb - st.blocks_reconstructed) << "blocks coded on their own are decoded on the GPU";
+  EXPECT_EQ(decoded, own) << "blocks coded on their own are decoded on the GPU";
   auto vol = render::load_multires_volume(*reader, 1, {0}, maps, kOrigin, kSpacing, lod);
   ASSERT_TRUE(vol.ok()) << vol.error().message;
   const TransferFunction warm = tf_warm();

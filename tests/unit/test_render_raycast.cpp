@@ -650,7 +650,63 @@ TEST(RaycastVolume, RejectsBadConstructionAndBlocks) {
   EXPECT_EQ(v->level(3), 0);
 }
 
-TEST(RaycastVolume, ArchiveLoaderDecodesTheSelectedLevelsLikePointSampling) {
+TEST(RaycastVolume, AnAbsentBlockFailsToLoadAtLevelOneAsAtEveryOtherLevel) {
+  // Two time nodes: node 0 spans steps 0-1 with block 0 absent (stats but no data), node 1 is
+  // step 1's leaf coded on its own. Level 1 reads only statistics, yet must not make an absent
+  // block loadable.
+  formats::ArchiveLayout layout;
+  layout.dims = {16, 8, 8};
+  layout.block_size = 8;
+  layout.group_size = 2;
+  layout.fields = 1;
+  std::vector<uint16_t> block(512);
+  for (size_t i = 0; i < block.size(); ++i) block[i] = static_cast<uint16_t>(1000 + 37 * i);
+  const auto own = [&] {
+    formats::BlockPayload p;
+    codec::LevelOffsets ends;
+    EXPECT_TRUE(codec::encode_block(block.data(), 8, 0, p.bytes, &ends).ok());
+    for (int i = 0; i < ends.count; ++i) p.level_ends[static_cast<size_t>(i)] = ends.end[static_cast<size_t>(i)];
+    p.stats = preprocess::block_stats(block.data(), 8, {8, 8, 8});
+    return p;
+  };
+  std::vector<std::vector<formats::BlockPayload>> n0(1), n1(1);
+  formats::BlockPayload absent;
+  absent.stats = preprocess::block_stats(block.data(), 8, {8, 8, 8});
+  formats::set_block_mode(absent.stats, formats::BlockMode::absent);
+  n0[0].push_back(absent);
+  n0[0].push_back(own());
+  n1[0].push_back(own());
+  n1[0].push_back(own());
+  formats::TimeNode t0, t1;
+  t0.first_step = 0;
+  t0.last_step = 1;
+  t1.first_step = t1.last_step = 1;
+  t1.parent = 0;
+  const auto path = (std::filesystem::temp_directory_path() / ("tvz_test_raycast_absent_" + std::to_string(::getpid()) + ".tvz")).string();
+  {
+    auto w = formats::ArchiveWriter::create(path, layout, "{}");
+    ASSERT_TRUE(w.ok()) << w.error().message;
+    ASSERT_TRUE((*w)->add_node(t0, n0).ok());
+    ASSERT_TRUE((*w)->add_node(t1, n1).ok());
+    ASSERT_TRUE((*w)->finish().ok());
+  }
+  auto reader = formats::ArchiveReader::open(path);
+  std::filesystem::remove(path);
+  ASSERT_TRUE(reader.ok()) << reader.error().message;
+  EXPECT_EQ(level1_block_mean(**reader, 0, 0, 0).code(), ErrorCode::corrupt);
+  auto m = level1_block_mean(**reader, 0, 0, 1);
+  ASSERT_TRUE(m.ok()) << m.error().message;
+  EXPECT_EQ(*m, (*reader)->stats(0, 0, 1).mean);
+  for (int level : {1, 2, 8}) {
+    LodSelection lod;
+    lod.level = {level, level};
+    EXPECT_EQ(load_multires_volume(**reader, 0, {0}, {{0, 65535, 16}}, {0, 0, 0}, {1, 1, 1}, lod).code(), ErrorCode::corrupt)
+        << "level " << level;
+    EXPECT_TRUE(load_multires_volume(**reader, 1, {0}, {{0, 65535, 16}}, {0, 0, 0}, {1, 1, 1}, lod).ok()) << "level " << level;
+  }
+}
+
+TEST(RaycastVolume, ArchiveLoaderDecodesLevelsAboveOneLikePointSamplingAndLevelOneAsTheBlockMean) {
   // 20 x 16 x 12 (edge blocks in x and z), B = 8, lossless, one node, one field.
   formats::ArchiveLayout layout;
   layout.dims = {20, 16, 12};
@@ -704,6 +760,28 @@ TEST(RaycastVolume, ArchiveLoaderDecodesTheSelectedLevelsLikePointSampling) {
     }
   }
   EXPECT_GT(compared, 200);
+  // Level-1 blocks (0 and 8; 8 is an edge block in x and z) hold the mean of their voxels inside
+  // the grid, rounded, computed here on its own, and not the corner voxel the codec's level 1 is.
+  for (int64_t b : {int64_t{0}, int64_t{8}}) {
+    ASSERT_EQ(lod.level[static_cast<size_t>(b)], 1);
+    const int64_t x0 = (b % 3) * 8, y0 = ((b / 3) % 2) * 8, z0 = (b / 6) * 8;
+    uint64_t sum = 0, n = 0;
+    for (int64_t z = z0; z < std::min<int64_t>(z0 + 8, 12); ++z)
+      for (int64_t y = y0; y < std::min<int64_t>(y0 + 8, 16); ++y)
+        for (int64_t x = x0; x < std::min<int64_t>(x0 + 8, 20); ++x, ++n) sum += full[static_cast<size_t>(x + 20 * (y + 16 * z))];
+    const double mean = static_cast<double>((sum + n / 2) / n);
+    const Vec3 p{static_cast<double>(x0) + 1.5, static_cast<double>(y0) + 2.5, static_cast<double>(z0) + 1.0};
+    const FieldSample a = vol->sample(p, SampleMode::nearest_block);
+    ASSERT_TRUE(a.valid);
+    EXPECT_EQ(a.value[0], mean) << "block " << b;
+    EXPECT_GT(std::abs(a.value[0] - full[static_cast<size_t>(x0 + 20 * (y0 + 16 * z0))]), 500.0) << "block " << b << " is not its corner";
+    auto m = level1_block_mean(**reader, 0, 0, b);
+    ASSERT_TRUE(m.ok());
+    EXPECT_EQ(*m, static_cast<uint16_t>(mean));
+  }
+  EXPECT_EQ(level1_block_mean(**reader, 1, 0, 0).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(level1_block_mean(**reader, 0, 1, 0).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(level1_block_mean(**reader, 0, 0, nb).code(), ErrorCode::bad_argument);
   lod.level.pop_back();
   EXPECT_EQ(load_multires_volume(**reader, 0, {0}, {{0, 65535, 16}}, {0, 0, 0}, {1, 1, 1}, lod).code(), ErrorCode::bad_argument);
   EXPECT_EQ(load_multires_volume(**reader, 1, {0}, {{0, 65535, 16}}, {0, 0, 0}, {1, 1, 1}, lod).code(), ErrorCode::bad_argument);
