@@ -5,11 +5,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstdio>
-#include <fcntl.h>
-#include <unistd.h>
 
-#include <cerrno>
-#include <cstring>
 #include <filesystem>
 #include <mutex>
 #include <nlohmann/json.hpp>
@@ -110,29 +106,9 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
                        " of temporary space next to the output (" + format_bytes(static_cast<double>(space.available)) +
                        " free); free some, or use --temporal none");
   }
-  const int fd = ::open(spill.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) throw InputError(spill + ": cannot create: " + std::strerror(errno));
-  struct Cleanup {
-    int fd;
-    std::string p;
-    ~Cleanup() {
-      ::close(fd);
-      std::error_code ec;
-      std::filesystem::remove(p, ec);
-    }
-  } cleanup{fd, spill};
-  auto io_all = [&](bool write, void* data, size_t n, uint64_t off) -> Status {
-    auto* p = static_cast<uint8_t*>(data);
-    size_t done = 0;
-    while (done < n) {
-      const ssize_t r = write ? ::pwrite(fd, p + done, n - done, static_cast<off_t>(off + done))
-                              : ::pread(fd, p + done, n - done, static_cast<off_t>(off + done));
-      if (r < 0 && errno == EINTR) continue;
-      if (r <= 0) return {ErrorCode::io, spill + ": " + (write ? "write" : "read") + " failed at offset " + std::to_string(off + done)};
-      done += static_cast<size_t>(r);
-    }
-    return {};
-  };
+  auto spill_file = formats::SpillFile::create(spill);
+  if (!spill_file) throw InputError(spill_file.error().message);
+  const formats::SpillFile& spill_io = *spill_file;
 
   ConvertSummary sum;
   sum.fields.resize(nfeat);
@@ -150,7 +126,7 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
         for (int64_t b = b0; b < b1; ++b) {
           const int64_t bx = b % bg[0], by = b / bg[0] % bg[1], bz = b / (bg[0] * bg[1]);
           extents[static_cast<size_t>(b)] = preprocess::extract_block(codes.data(), layout.dims, B, bx, by, bz, block.data());
-          Status s = io_all(true, block.data(), b3 * 2, ((sf.feature * static_cast<uint64_t>(K) + static_cast<uint64_t>(b)) * T + sf.step) * b3 * 2);
+          Status s = spill_io.write(block.data(), b3 * 2, ((sf.feature * static_cast<uint64_t>(K) + static_cast<uint64_t>(b)) * T + sf.step) * b3 * 2);
           if (!s.ok()) {
             std::lock_guard<std::mutex> lock(mutex);
             failure = s;
@@ -196,7 +172,7 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
   }
   topt.read = [&](int field, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
     *extent = extents[static_cast<size_t>(b)];
-    return io_all(false, out, T * b3 * 2, (static_cast<uint64_t>(field) * static_cast<uint64_t>(K) + static_cast<uint64_t>(b)) * T * b3 * 2);
+    return spill_io.read(out, T * b3 * 2, (static_cast<uint64_t>(field) * static_cast<uint64_t>(K) + static_cast<uint64_t>(b)) * T * b3 * 2);
   };
   topt.metadata = [&](const preprocess::TemporalSummary& ts) {
     nlohmann::json m = meta;

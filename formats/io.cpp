@@ -1,8 +1,11 @@
 #include "formats/io.hpp"
 
+#include <fcntl.h>
+#include <unistd.h>
 #include <zlib.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <bit>
 #include <cctype>
 #include <cstring>
@@ -184,6 +187,40 @@ std::string_view trim(std::string_view s) {
   while (!s.empty() && std::isspace(static_cast<unsigned char>(s.front()))) s.remove_prefix(1);
   while (!s.empty() && std::isspace(static_cast<unsigned char>(s.back()))) s.remove_suffix(1);
   return s;
+}
+
+Result<SpillFile> SpillFile::create(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return Error{ErrorCode::io, path + ": cannot create: " + std::strerror(errno)};
+  return SpillFile(path, fd);
+}
+
+SpillFile::~SpillFile() {
+  if (fd_ < 0) return;
+  ::close(fd_);
+  std::error_code ec;
+  std::filesystem::remove(path_, ec);
+}
+
+Status SpillFile::write(const void* data, size_t n, uint64_t offset) const {
+  return transfer(true, const_cast<void*>(data), n, offset);  // pwrite only reads the buffer
+}
+
+Status SpillFile::read(void* data, size_t n, uint64_t offset) const { return transfer(false, data, n, offset); }
+
+Status SpillFile::transfer(bool write, void* data, size_t n, uint64_t offset) const {
+  auto* p = static_cast<uint8_t*>(data);
+  size_t done = 0;
+  while (done < n) {
+    const ssize_t r = write ? ::pwrite(fd_, p + done, n - done, static_cast<off_t>(offset + done))
+                            : ::pread(fd_, p + done, n - done, static_cast<off_t>(offset + done));
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0)
+      return Error{ErrorCode::io, path_ + ": " + (write ? "write" : "read") + " failed at offset " +
+                                      std::to_string(offset + done) + (r < 0 ? std::string(": ") + std::strerror(errno) : std::string(": end of file"))};
+    done += static_cast<size_t>(r);
+  }
+  return {};
 }
 
 }  // namespace tvz::formats

@@ -44,6 +44,28 @@ Result<std::vector<uint8_t>> decode_base64(std::string_view text, std::string_vi
 bool mul_overflows(uint64_t a, uint64_t b, uint64_t* out);
 
 // Lower-cased copy; whitespace trimmed from both ends.
+// A scratch file for data that does not fit in memory (the TSP spills): created (truncated) at
+// `path`, written and read at explicit offsets from any number of threads (pwrite/pread, retried
+// on EINTR and short transfers), closed and removed when the object goes away. Errors: io, with
+// the path, the operation and the offset.
+class SpillFile {
+ public:
+  static Result<SpillFile> create(const std::string& path);
+  SpillFile(SpillFile&& o) noexcept : path_(std::move(o.path_)), fd_(o.fd_) { o.fd_ = -1; }
+  SpillFile& operator=(SpillFile&&) = delete;
+  SpillFile(const SpillFile&) = delete;
+  ~SpillFile();
+  Status write(const void* data, size_t n, uint64_t offset) const;
+  Status read(void* data, size_t n, uint64_t offset) const;
+  const std::string& path() const { return path_; }
+
+ private:
+  SpillFile(std::string path, int fd) : path_(std::move(path)), fd_(fd) {}
+  Status transfer(bool write, void* data, size_t n, uint64_t offset) const;
+  std::string path_;
+  int fd_ = -1;
+};
+
 std::string to_lower(std::string_view s);
 std::string_view trim(std::string_view s);
 

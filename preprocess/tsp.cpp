@@ -2,12 +2,11 @@
 // archive driver (preprocess/tsp.hpp has the outline; FORMAT.md "TSP tree" the definitions).
 #include "preprocess/tsp.hpp"
 
-#include <fcntl.h>
-#include <unistd.h>
+#include "formats/io.hpp"
+
 
 #include <algorithm>
 #include <atomic>
-#include <cerrno>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -358,17 +357,9 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   const int B = layout.block_size;
   const size_t n3 = static_cast<size_t>(B) * B * B;
   const std::string spill = path + ".payloads.tmp";
-  const int fd = ::open(spill.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) return Error{ErrorCode::io, spill + ": cannot create the payload spill: " + std::strerror(errno)};
-  struct Cleanup {
-    int fd;
-    std::string p;
-    ~Cleanup() {
-      ::close(fd);
-      std::error_code ec;
-      std::filesystem::remove(p, ec);
-    }
-  } cleanup{fd, spill};
+  auto spill_file = formats::SpillFile::create(spill);
+  if (!spill_file) return spill_file.error();
+  const formats::SpillFile& spill_io = *spill_file;
 
   std::vector<PayloadRef> tree_refs(n * F * static_cast<size_t>(K)), leaf_refs(T * F * static_cast<size_t>(K));
   std::vector<std::vector<std::vector<formats::NodeErrors>>> tree_err(n, std::vector<std::vector<formats::NodeErrors>>(F)),
@@ -390,14 +381,7 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
       ref.offset = spill_end;
       spill_end += p.bytes.size();
     }
-    size_t w = 0;
-    while (w < p.bytes.size()) {
-      const ssize_t r = ::pwrite(fd, p.bytes.data() + w, p.bytes.size() - w, static_cast<off_t>(ref.offset + w));
-      if (r < 0 && errno == EINTR) continue;
-      if (r <= 0) return Status{ErrorCode::io, spill + ": write failed: " + std::strerror(errno)};
-      w += static_cast<size_t>(r);
-    }
-    return {};
+    return spill_io.write(p.bytes.data(), p.bytes.size(), ref.offset);
   };
   for (size_t f = 0; f < F; ++f) {
     std::vector<BlockErrorSums> tsums(n * static_cast<size_t>(K)), lsums(T * static_cast<size_t>(K));
@@ -500,13 +484,7 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
         const PayloadRef& r = (use_tsp ? tree_refs : leaf_refs)[(i * F + f) * static_cast<size_t>(K) + static_cast<size_t>(b)];
         auto& p = blocks[f][static_cast<size_t>(b)];
         p.bytes.resize(r.size);
-        size_t got = 0;
-        while (got < r.size) {
-          const ssize_t g = ::pread(fd, p.bytes.data() + got, r.size - got, static_cast<off_t>(r.offset + got));
-          if (g < 0 && errno == EINTR) continue;
-          if (g <= 0) return Error{ErrorCode::io, spill + ": read failed"};
-          got += static_cast<size_t>(g);
-        }
+        TVZ_TRY(spill_io.read(p.bytes.data(), r.size, r.offset));
         p.level_ends = r.ends;
         p.stats = r.stats;
       }

@@ -2,29 +2,7 @@
 # End-to-end checks of temporal coding (--temporal tsp|none): convert, info, verify, decode and
 # resume on TSP archives; lossless TSP decodes bit for bit like the per-step archive.
 # Usage: tsp_test.sh PATH/TO/tvz
-set -u
-tvz=$(realpath "$1")
-work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
-fails=0
-expect_rc() {  # expect_rc RC DESCRIPTION -- command...
-  local want=$1 what=$2; shift 3
-  "$@" >"$work/out" 2>"$work/err"
-  local rc=$?
-  if [[ $rc -ne $want ]]; then
-    echo "FAIL: $what: exit $rc, expected $want"; sed 's/^/  stdout: /' "$work/out" | head -5; sed 's/^/  stderr: /' "$work/err" | head -5
-    fails=$((fails + 1))
-  else
-    echo "ok: $what"
-  fi
-}
-expect_grep() {  # expect_grep FILE PATTERN DESCRIPTION
-  if ! grep -q -- "$2" "$work/$1"; then echo "FAIL: $3: '$2' not in $1"; sed 's/^/  /' "$work/$1" | head -5; fails=$((fails + 1)); else echo "ok: $3"; fi
-}
-check() {  # check DESCRIPTION -- command...
-  local what=$1; shift 2
-  if "$@"; then echo "ok: $what"; else echo "FAIL: $what"; fails=$((fails + 1)); fi
-}
+source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
 cd "$work"
 expect_rc 0 "synth a small boundary layer" -- "$tvz" --quiet synth boundary-layer -o bl/dataset.json --dims 40 24 16 --steps 5
