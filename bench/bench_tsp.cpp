@@ -91,9 +91,10 @@ preprocess::TemporalSummary write(const Features& f, const std::string& path, do
     c.tolerance = tol;
     c.step = q.step();
     c.range = q.hi - q.lo;
-    c.codec.encode = [B, tol](const uint16_t* s, std::vector<uint8_t>& out, std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
+    c.codec.encode = [B](const uint16_t* s, uint32_t q_node, std::vector<uint8_t>& out,
+                         std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
       codec::LevelOffsets lo;
-      TVZ_TRY(codec::encode_block(s, B, tol, out, &lo));
+      TVZ_TRY(codec::encode_block(s, B, q_node, out, &lo));
       for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
       return Status{};
     };

@@ -159,9 +159,8 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
     c.tolerance = tolerance[f];
     c.step = quantizers[f].step();
     c.range = quantizers[f].hi - quantizers[f].lo;
-    const uint32_t q = tolerance[f];
-    c.codec.encode = [B, q](const uint16_t* samples, std::vector<uint8_t>& out,
-                            std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
+    c.codec.encode = [B](const uint16_t* samples, uint32_t q, std::vector<uint8_t>& out,
+                         std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
       codec::LevelOffsets lo;
       TVZ_TRY(codec::encode_block(samples, B, q, out, &lo));
       for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];

@@ -10,4 +10,4 @@ add_library(tvz_formats STATIC
   image.cpp
   archive.cpp
 )
-target_link_libraries(tvz_formats PUBLIC tvz_core PRIVATE ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR nlohmann_json::nlohmann_json PkgConfig::XXHASH)
+target_link_libraries(tvz_formats PUBLIC tvz_core PRIVATE ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR nlohmann_json::nlohmann_json PkgConfig::XXHASH PkgConfig::ZSTD)

@@ -6,6 +6,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 #include <xxhash.h>
+#include <zstd.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -224,6 +225,17 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::create(const std::string& 
   return w;
 }
 
+Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::measure(const ArchiveLayout& layout, std::string metadata_json) {
+  TVZ_TRY(validate_layout(layout));
+  std::unique_ptr<ArchiveWriter> w(new ArchiveWriter());
+  w->path_ = "<measure>";
+  w->layout_ = layout;
+  w->metadata_ = std::move(metadata_json);
+  w->measuring_ = true;
+  w->data_end_ = kHeaderBytes;
+  return w;
+}
+
 Status ArchiveWriter::add_node(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks,
                                const std::vector<std::vector<NodeErrors>>& errors) {
   // On failure the tables go back to the last complete node, so the writer stays consistent
@@ -319,7 +331,7 @@ Status ArchiveWriter::add_node_unchecked(const TimeNode& node, const std::vector
       }
       e.size = chunk.size();
       e.hash = hash(chunk.data(), chunk.size());
-      TVZ_TRY(write_all(fd_, chunk.data(), chunk.size(), data_end_, path_ + ".partial"));
+      if (!measuring_) TVZ_TRY(write_all(fd_, chunk.data(), chunk.size(), data_end_, path_ + ".partial"));
       data_end_ += chunk.size();
       chunks_.push_back(e);
     }
@@ -339,6 +351,7 @@ Status ArchiveWriter::add_node_unchecked(const TimeNode& node, const std::vector
   for (int f = 0; f < layout_.fields; ++f)
     for (int64_t o = 0; o < noct; ++o) errors_.push_back(errors.empty() ? NodeErrors{} : errors[static_cast<size_t>(f)][static_cast<size_t>(o)]);
   nodes_.push_back(node);
+  if (measuring_) return {};
   TVZ_TRY(sync(fd_, path_ + ".partial"));
 
   // Journal record: the node, its chunk entries, index and stats, then the record's hash.
@@ -400,7 +413,7 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::resume(const std::string& 
     return Error{ErrorCode::corrupt, jpath + ": not a tvz journal"};
   if (std::memcmp(j, expect, 48) != 0)
     return Error{ErrorCode::bad_argument, jpath + ": the interrupted run used other settings or input; start afresh without --resume"};
-  auto psize = file_size(partial);
+  auto psize = formats::file_size(partial);
   if (!psize) return psize.error();
   const int levels = layout.levels();
   const int64_t nblocks = layout.block_count();
@@ -488,14 +501,36 @@ Status ArchiveWriter::finish() {
     tail.insert(tail.end(), b, b + kNodeErrorsBytes);
   }
   const uint64_t tables_end = metadata_offset + tail.size();
+  // Table coding (version 3): everything after the metadata as one zstd frame, when it is smaller
+  // and within the readers' expansion bound. The offsets in the header stay those of the decoded
+  // tables. The level is fixed by the size, so the bytes are deterministic (resume relies on it).
+  uint8_t table_coding = 0;
+  {
+    const size_t raw_begin = metadata_.size(), raw_size = tail.size() - raw_begin;
+    std::vector<uint8_t> frame(ZSTD_compressBound(raw_size));
+    const int level = raw_size <= (size_t{8} << 20) ? 19 : 9;
+    const size_t z = ZSTD_compress(frame.data(), frame.size(), tail.data() + raw_begin, raw_size, level);
+    if (!ZSTD_isError(z) && z < raw_size && raw_size <= kTableMaxExpansion * z + kTableExpansionSlack) {
+      table_coding = 1;
+      tail.resize(raw_begin);
+      tail.insert(tail.end(), frame.begin(), frame.begin() + static_cast<ptrdiff_t>(z));
+    }
+  }
+  const uint64_t file_end = metadata_offset + tail.size();
+  if (measuring_) {
+    file_size_ = file_end;
+    finished_ = true;
+    return {};
+  }
   TVZ_TRY(write_all(fd_, tail.data(), tail.size(), metadata_offset, path_ + ".partial"));
 
   uint8_t h[kHeaderBytes] = {};
   std::memcpy(h, kMagic, 8);
   put32(h + 8, kArchiveFormatVersion);
   put32(h + 12, kHeaderBytes);
-  put64(h + 16, tables_end);
+  put64(h + 16, file_end);
   encode_layout(layout_, static_cast<uint32_t>(nodes_.size()), h + 24);
+  h[39] = table_coding;
   put64(h + 48, metadata_offset);
   put64(h + 56, metadata_.size());
   put64(h + 64, nodes_offset);
@@ -507,7 +542,7 @@ Status ArchiveWriter::finish() {
   put64(h + 112, errors_offset);
   put64(h + 120, hash(h, 120));
   TVZ_TRY(write_all(fd_, h, kHeaderBytes, 0, path_ + ".partial"));
-  if (::ftruncate(fd_, static_cast<off_t>(tables_end)) != 0) return {ErrorCode::io, path_ + ".partial: truncate failed"};
+  if (::ftruncate(fd_, static_cast<off_t>(file_end)) != 0) return {ErrorCode::io, path_ + ".partial: truncate failed"};
   TVZ_TRY(sync(fd_, path_ + ".partial"));
   ::close(fd_);
   fd_ = -1;
@@ -524,6 +559,7 @@ Status ArchiveWriter::finish() {
   ::close(journal_fd_);
   journal_fd_ = -1;
   std::filesystem::remove(path_ + ".partial.journal", ec);
+  file_size_ = file_end;
   finished_ = true;
   return {};
 }
@@ -594,8 +630,11 @@ Status ArchiveReader::parse() {
   if (hb->size() < kHeaderBytes) return {ErrorCode::truncated, p + ": header truncated"};
   if (get64(h + 120) != hash(h, 120)) return {ErrorCode::corrupt, p + ": header checksum mismatch (offset 120)"};
   if (get32(h + 12) != kHeaderBytes) return {ErrorCode::corrupt, p + ": header size field (offset 12) is not 128"};
-  if (h[39] != 0 || (version == 1 && get64(h + 112) != 0))
+  if ((version < 3 && h[39] != 0) || (version == 1 && get64(h + 112) != 0))
     return {ErrorCode::corrupt, p + ": reserved header bytes (offsets 39, 112) are not zero"};
+  // Version 3: byte 39 says how the tables after the metadata are stored (0 raw, 1 zstd frame).
+  const uint8_t table_coding = version >= 3 ? h[39] : 0;
+  if (table_coding > 1) return {ErrorCode::corrupt, p + ": unknown table coding " + std::to_string(table_coding) + " (offset 39)"};
   if (get64(h + 16) != file_size_)
     return {get64(h + 16) > file_size_ ? ErrorCode::truncated : ErrorCode::trailing,
             p + ": header says " + std::to_string(get64(h + 16)) + " bytes, file has " + std::to_string(file_size_)};
@@ -625,12 +664,36 @@ Status ArchiveReader::parse() {
   if (meta_off < kHeaderBytes || meta_size > kMaxMetadataBytes || nodes_off != meta_off + meta_size ||
       chunks_off != nodes_off + node_count * kNodeBytes || index_off != chunks_off + nchunks * kChunkBytes ||
       stats_off != index_off + idx_entries * 4 || errors_off != stats_off + stat_entries * kBlockStatsBytes ||
-      tables_end != errors_off + err_entries * kNodeErrorsBytes || tables_end != file_size_)
+      tables_end != errors_off + err_entries * kNodeErrorsBytes ||
+      (table_coding == 0 ? tables_end != file_size_ : nodes_off >= file_size_))
     return {ErrorCode::corrupt, p + ": table offsets in the header (offsets 48..103) are inconsistent with the layout"};
-  auto tb = read(meta_off, tables_end - meta_off);
-  if (!tb) return tb.error();
-  if (get64(h + 104) != hash(tb->data(), tb->size())) return {ErrorCode::corrupt, p + ": table checksum mismatch"};
-  table_bytes_ = kHeaderBytes + tb->size();
+  // The stored tables: raw, or the metadata followed by one zstd frame that decodes to the
+  // tables' layout size. The expansion bound comes before any allocation of decoded size.
+  if (table_coding == 1) {
+    const uint64_t frame_size = file_size_ - nodes_off, decoded = tables_end - nodes_off;
+    if (decoded > kTableExpansionSlack && (decoded - kTableExpansionSlack) / kTableMaxExpansion > frame_size)
+      return {ErrorCode::corrupt, p + ": compressed tables of " + std::to_string(frame_size) + " bytes claim to decode to " +
+                                      std::to_string(decoded) + " bytes, more than a writer produces"};
+  }
+  auto stored = read(meta_off, file_size_ - meta_off);
+  if (!stored) return stored.error();
+  if (get64(h + 104) != hash(stored->data(), stored->size())) return {ErrorCode::corrupt, p + ": table checksum mismatch"};
+  table_bytes_ = kHeaderBytes + stored->size();
+  std::vector<uint8_t> decoded_tables;
+  if (table_coding == 1) {
+    const uint8_t* frame = stored->data() + meta_size;
+    const size_t frame_size = stored->size() - meta_size, decoded = tables_end - nodes_off;
+    const unsigned long long claimed = ZSTD_getFrameContentSize(frame, frame_size);
+    if (claimed != decoded)
+      return {ErrorCode::corrupt, p + ": compressed tables (offset " + std::to_string(nodes_off) + ") do not state the size the header implies"};
+    decoded_tables.resize(meta_size + decoded);
+    std::memcpy(decoded_tables.data(), stored->data(), meta_size);
+    const size_t got = ZSTD_decompress(decoded_tables.data() + meta_size, decoded, frame, frame_size);
+    if (ZSTD_isError(got) || got != decoded)
+      return {ErrorCode::corrupt, p + ": compressed tables (offset " + std::to_string(nodes_off) + ") do not decode" +
+                                      (ZSTD_isError(got) ? std::string(": ") + ZSTD_getErrorName(got) : std::string())};
+  }
+  const std::vector<uint8_t>* tb = table_coding == 1 ? &decoded_tables : &*stored;
   const uint8_t* t = tb->data();
   metadata_.assign(reinterpret_cast<const char*>(t), meta_size);
   if (metadata_.empty() || metadata_.front() != '{') return {ErrorCode::syntax, p + ": metadata is not a JSON object"};

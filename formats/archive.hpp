@@ -21,8 +21,14 @@
 
 namespace tvz::formats {
 
-inline constexpr uint32_t kArchiveFormatVersion = 2;     // written by this build
-inline constexpr uint32_t kArchiveOldestReadVersion = 1;  // readers accept 1 and 2
+inline constexpr uint32_t kArchiveFormatVersion = 3;     // written by this build
+inline constexpr uint32_t kArchiveOldestReadVersion = 1;  // readers accept 1, 2 and 3
+// Version 3 may store the tables after the metadata as one zstd frame (FORMAT.md "Table
+// coding"); a reader refuses a frame that claims to expand to more than this many times its own
+// size plus kTableExpansionSlack, so a small hostile file cannot make it allocate without bound.
+// Writers store the tables raw when the frame would exceed the bound.
+inline constexpr uint64_t kTableMaxExpansion = 64;
+inline constexpr uint64_t kTableExpansionSlack = uint64_t{1} << 20;
 inline constexpr int kArchiveMaxLevels = 6;    // block sizes up to 32: levels 1..32
 inline constexpr int kHistogramSegments = 8;   // simplified histogram segments per block
 
@@ -119,6 +125,10 @@ class ArchiveWriter {
   // `metadata_json` is stored verbatim (FORMAT.md lists the keys tvz writes).
   static Result<std::unique_ptr<ArchiveWriter>> create(const std::string& path, const ArchiveLayout& layout,
                                                        std::string metadata_json);
+  // A writer that writes nothing: add_node and finish do all the checks and the table coding
+  // create's writer does, so after finish() file_size() is the exact size the archive would
+  // have. Used to compare candidate layouts (the TSP driver) without writing either.
+  static Result<std::unique_ptr<ArchiveWriter>> measure(const ArchiveLayout& layout, std::string metadata_json);
   // Re-opens an interrupted run of the same layout and metadata: validates the journal and the
   // chunks it lists, truncates anything after the last complete node, and continues from there.
   // Returns bad_argument when the journal belongs to another layout/metadata.
@@ -141,6 +151,8 @@ class ArchiveWriter {
   // Writes tables and header, fsyncs, renames "<path>.partial" to path, removes the journal.
   Status finish();
   uint64_t bytes_written() const { return data_end_; }
+  // Size of the finished archive (0 before finish).
+  uint64_t file_size() const { return file_size_; }
 
  private:
   ArchiveWriter() = default;
@@ -161,6 +173,8 @@ class ArchiveWriter {
   std::vector<BlockStats> stats_;
   std::vector<NodeErrors> errors_;  // per (node, field, octree node)
   uint64_t metadata_hash_ = 0;
+  uint64_t file_size_ = 0;
+  bool measuring_ = false;
   bool finished_ = false;
 };
 

@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <limits>
 #include <mutex>
+#include <optional>
 
 #include "core/parallel.hpp"
 #include "preprocess/blocks.hpp"
@@ -70,10 +71,10 @@ struct Encoded {
   std::array<uint32_t, formats::kArchiveMaxLevels> ends{};
 };
 
-Status encode(const BlockCodec& c, const uint16_t* samples, Encoded& e) {
+Status encode(const BlockCodec& c, const uint16_t* samples, uint32_t tolerance, Encoded& e) {
   e.bytes.clear();
   e.ends = {};
-  return c.encode(samples, e.bytes, e.ends);
+  return c.encode(samples, tolerance, e.bytes, e.ends);
 }
 
 }  // namespace
@@ -204,39 +205,44 @@ std::vector<formats::NodeErrors> octree_errors(const formats::ArchiveLayout& lay
   return out;
 }
 
-Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const uint16_t* series, int B,
-                                    const std::array<int, 3>& extent, uint32_t q, const BlockCodec& codec) {
+namespace {
+
+// One coding of a block's tree in which inner (averaged) nodes are coded with tolerance q_ref and
+// leaves with q. `own_leaf`/`own_leaf_d` are the leaves' own codings (shared by every q_ref).
+struct TreeCoding {
+  std::vector<formats::BlockPayload> nodes;
+  std::vector<uint16_t> dec;  // n × B³ decoded node data
+  uint64_t bytes = 0;
+};
+
+Result<TreeCoding> code_tree(const std::vector<TimeTreeNode>& tree, const std::vector<uint16_t>& data, size_t n3, uint32_t q,
+                             uint32_t q_ref, const std::vector<Encoded>& own_leaf, const std::vector<uint16_t>& own_leaf_d,
+                             const BlockCodec& codec) {
   const size_t n = tree.size();
-  if (n == 0 || tree[0].first != 0) return Error{ErrorCode::bad_argument, "encode_block_tree: empty tree"};
-  const size_t T = static_cast<size_t>(tree[0].last) + 1;
-  if (n != 2 * T - 1) return Error{ErrorCode::bad_argument, "encode_block_tree: tree is not a full binary tree over its steps"};
-  const size_t n3 = static_cast<size_t>(B) * B * B;
-  std::vector<uint16_t> data(n * n3), own_d(n * n3), dec(n * n3), tmp(n3), tmp2(n3);
-  auto D = [&](std::vector<uint16_t>& v, size_t i) { return v.data() + i * n3; };
-  std::vector<size_t> leaf_of_step(T, 0);
-  for (size_t i = 0; i < n; ++i) {
-    if (tree[i].leaf()) {
-      leaf_of_step[tree[i].first] = i;
-      std::memcpy(D(data, i), series + static_cast<size_t>(tree[i].first) * n3, n3 * 2);
-    } else {
-      span_average(series, n3, tree[i].first, tree[i].last, D(data, i));
-    }
-  }
+  auto tol = [&](size_t i) { return tree[i].leaf() ? q : q_ref; };
+  auto D = [&](const std::vector<uint16_t>& v, size_t i) { return v.data() + i * n3; };
+  std::vector<uint16_t> own_d(n * n3), tmp(n3), tmp2(n3);
+  std::vector<Encoded> own_inner(n);
+  auto own_enc = [&](size_t i) -> const Encoded& { return tree[i].leaf() ? own_leaf[i] : own_inner[i]; };
   // Own coding of every node, and the estimated cost against the parent's own reconstruction.
-  std::vector<Encoded> own(n);
   std::vector<uint64_t> own_cost(n), vs_cost(n, kInfCost);
   for (size_t i = 0; i < n; ++i) {
-    TVZ_TRY(encode(codec, D(data, i), own[i]));
-    TVZ_TRY(codec.decode(own[i].bytes.data(), own[i].bytes.size(), D(own_d, i)));
-    own_cost[i] = own[i].bytes.size();
+    if (tree[i].leaf()) {
+      std::memcpy(own_d.data() + i * n3, D(own_leaf_d, i), n3 * 2);
+    } else {
+      TVZ_TRY(codec.encode(D(data, i), q_ref, own_inner[i].bytes, own_inner[i].ends));
+      TVZ_TRY(codec.decode(own_inner[i].bytes.data(), own_inner[i].bytes.size(), own_d.data() + i * n3));
+    }
+    own_cost[i] = own_enc(i).bytes.size();
   }
   Encoded scratch;
   for (size_t i = 1; i < n; ++i) {
     const size_t p = tree[i].parent;
-    if (max_abs_diff(D(own_d, p), D(data, i), n3) <= q) {
+    if (max_abs_diff(D(own_d, p), D(data, i), n3) <= tol(i)) {
       vs_cost[i] = 0;
     } else if (residual(D(data, i), D(own_d, p), n3, tmp.data())) {
-      TVZ_TRY(encode(codec, tmp.data(), scratch));
+      scratch.bytes.clear();
+      TVZ_TRY(codec.encode(tmp.data(), tol(i), scratch.bytes, scratch.ends));
       vs_cost[i] = scratch.bytes.size();
     }
   }
@@ -258,29 +264,28 @@ Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const
     const uint64_t keep = (parent_stored ? std::min(own_cost[i], vs_cost[i]) : own_cost[i]) + S[i];
     stored[i] = keep < A[i];
   }
-  BlockTree out;
+  TreeCoding out;
   out.nodes.resize(n);
-  out.node_errors.resize(n);
+  out.dec.resize(n * n3);
   for (size_t i = 0; i < n; ++i) {
     formats::BlockPayload& p = out.nodes[i];
-    p.stats = block_stats(D(data, i), B, extent);
     if (!stored[i]) {
       formats::set_block_mode(p.stats, formats::BlockMode::absent);
-      out.node_errors[i].stored = false;
       continue;
     }
     formats::BlockMode mode = formats::BlockMode::own;
-    const bool has_ref = i > 0 && stored[tree[i].parent];
-    if (has_ref) {
-      const uint16_t* par = D(dec, tree[i].parent);
-      if (max_abs_diff(par, D(data, i), n3) <= q) {
+    uint16_t* dec_i = out.dec.data() + i * n3;
+    if (i > 0 && stored[tree[i].parent]) {
+      const uint16_t* par = D(out.dec, tree[i].parent);
+      if (max_abs_diff(par, D(data, i), n3) <= tol(i)) {
         mode = formats::BlockMode::same;
-        std::memcpy(D(dec, i), par, n3 * 2);
+        std::memcpy(dec_i, par, n3 * 2);
       } else if (residual(D(data, i), par, n3, tmp.data())) {
-        TVZ_TRY(encode(codec, tmp.data(), scratch));
-        if (scratch.bytes.size() < own[i].bytes.size()) {
+        scratch.bytes.clear();
+        TVZ_TRY(codec.encode(tmp.data(), tol(i), scratch.bytes, scratch.ends));
+        if (scratch.bytes.size() < own_enc(i).bytes.size()) {
           TVZ_TRY(codec.decode(scratch.bytes.data(), scratch.bytes.size(), tmp2.data()));
-          add_residual(par, tmp2.data(), n3, D(dec, i));
+          add_residual(par, tmp2.data(), n3, dec_i);
           mode = formats::BlockMode::residual;
           p.bytes = scratch.bytes;
           p.level_ends = scratch.ends;
@@ -288,25 +293,83 @@ Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const
       }
     }
     if (mode == formats::BlockMode::own) {
-      p.bytes = own[i].bytes;
-      p.level_ends = own[i].ends;
-      std::memcpy(D(dec, i), D(own_d, i), n3 * 2);
+      p.bytes = own_enc(i).bytes;
+      p.level_ends = own_enc(i).ends;
+      std::memcpy(dec_i, D(own_d, i), n3 * 2);
     }
     formats::set_block_mode(p.stats, mode);
+    out.bytes += p.bytes.size();
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<uint32_t> reference_tolerances(uint32_t q) {
+  std::vector<uint32_t> r{q};
+  for (uint32_t d : {2u, 4u})
+    if (q / d > 0 && q / d != r.back()) r.push_back(q / d);
+  return r;
+}
+
+Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const uint16_t* series, int B,
+                                    const std::array<int, 3>& extent, uint32_t q, const BlockCodec& codec) {
+  const size_t n = tree.size();
+  if (n == 0 || tree[0].first != 0) return Error{ErrorCode::bad_argument, "encode_block_tree: empty tree"};
+  const size_t T = static_cast<size_t>(tree[0].last) + 1;
+  if (n != 2 * T - 1) return Error{ErrorCode::bad_argument, "encode_block_tree: tree is not a full binary tree over its steps"};
+  const size_t n3 = static_cast<size_t>(B) * B * B;
+  std::vector<uint16_t> data(n * n3), own_leaf_d(n * n3);
+  auto D = [&](std::vector<uint16_t>& v, size_t i) { return v.data() + i * n3; };
+  std::vector<size_t> leaf_of_step(T, 0);
+  std::vector<Encoded> own_leaf(n);
+  for (size_t i = 0; i < n; ++i) {
+    if (tree[i].leaf()) {
+      leaf_of_step[tree[i].first] = i;
+      std::memcpy(D(data, i), series + static_cast<size_t>(tree[i].first) * n3, n3 * 2);
+      TVZ_TRY(encode(codec, D(data, i), q, own_leaf[i]));
+      TVZ_TRY(codec.decode(own_leaf[i].bytes.data(), own_leaf[i].bytes.size(), D(own_leaf_d, i)));
+    } else {
+      span_average(series, n3, tree[i].first, tree[i].last, D(data, i));
+    }
+  }
+  // The tolerance of the averaged (inner) nodes trades their own size against their children's:
+  // a reference decoded within q/2 leaves half the budget to the drift of its children, which
+  // then are more often "same" or cheap residuals. Which pays depends on how fast the block
+  // changes, so every candidate is coded and the smallest is kept (ties: the coarser q_ref).
+  std::optional<TreeCoding> best;
+  for (uint32_t q_ref : reference_tolerances(q)) {
+    auto c = code_tree(tree, data, n3, q, q_ref, own_leaf, own_leaf_d, codec);
+    if (!c) return c.error();
+    if (!best || c->bytes < best->bytes) best = std::move(c).value();
+  }
+  BlockTree out;
+  out.nodes = std::move(best->nodes);
+  out.node_errors.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    formats::BlockPayload& p = out.nodes[i];
+    const formats::BlockMode mode = formats::block_mode(p.stats);
+    p.stats = block_stats(D(data, i), B, extent);
+    formats::set_block_mode(p.stats, mode);
+    if (mode == formats::BlockMode::absent) {
+      out.node_errors[i].stored = false;
+      continue;
+    }
+    const uint16_t* dec_i = best->dec.data() + i * n3;
     std::vector<const uint16_t*> steps;
     for (uint32_t s = tree[i].first; s <= tree[i].last; ++s) steps.push_back(series + static_cast<size_t>(s) * n3);
-    out.node_errors[i] = block_error_sums(D(dec, i), steps, B, extent);
-    if (tree[i].leaf()) out.max_leaf_error = std::max<uint64_t>(out.max_leaf_error, max_abs_diff(D(dec, i), steps[0], n3));
+    out.node_errors[i] = block_error_sums(dec_i, steps, B, extent);
+    if (tree[i].leaf()) out.max_leaf_error = std::max<uint64_t>(out.max_leaf_error, max_abs_diff(dec_i, steps[0], n3));
   }
   out.own_leaves.resize(T);
   out.own_leaf_errors.resize(T);
   for (size_t s = 0; s < T; ++s) {
     const size_t i = leaf_of_step[s];
     auto& p = out.own_leaves[s];
-    p.bytes = own[i].bytes;
-    p.level_ends = own[i].ends;
+    p.bytes = own_leaf[i].bytes;
+    p.level_ends = own_leaf[i].ends;
     p.stats = block_stats(D(data, i), B, extent);
-    out.own_leaf_errors[s] = block_error_sums(D(own_d, i), {series + s * n3}, B, extent);
+    out.own_leaf_errors[s] = block_error_sums(D(own_leaf_d, i), {series + s * n3}, B, extent);
   }
   return out;
 }
@@ -321,12 +384,6 @@ struct PayloadRef {
   std::array<uint32_t, formats::kArchiveMaxLevels> ends{};
   formats::BlockStats stats;
 };
-
-uint64_t table_bytes(const formats::ArchiveLayout& l, uint64_t nodes) {
-  const uint64_t F = static_cast<uint64_t>(l.fields), K = static_cast<uint64_t>(l.block_count());
-  return 128 + nodes * (32 + F * static_cast<uint64_t>(l.group_count()) * 48 + F * K * static_cast<uint64_t>(l.levels()) * 4 + F * K * 40 +
-                        F * static_cast<uint64_t>(l.octree_count()) * formats::kNodeErrorsBytes);
-}
 
 // Relative summaries for the time node entry: max over fields of the octree leaves' temporal
 // max-abs and of the top nodes' spatial max-abs, each divided by the field range.
@@ -439,21 +496,65 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
       leaf_err[t][f] = octree_errors(layout, one, opt.fields[f].step, opt.fields[f].range);
     }
   }
-  uint64_t tp = 0, op = 0;
-  for (size_t f = 0; f < F; ++f) {
-    tp += tsp_payload[f];
-    op += own_payload[f];
-  }
-  sum.tsp_bytes = tp + table_bytes(layout, n);
-  sum.per_step_bytes = op + table_bytes(layout, T);
   TemporalSummary as_tsp = sum, as_step = sum;
   as_tsp.tsp = true;
   as_tsp.nodes = n;
   as_step.tsp = false;
   as_step.nodes = T;
   as_step.forced_per_step = !opt.allow_tsp;
+
+  // Streams one layout's nodes [skip, end) from the spill into `w`.
+  std::vector<std::vector<formats::BlockPayload>> blocks(F, std::vector<formats::BlockPayload>(static_cast<size_t>(K)));
+  auto emit = [&](formats::ArchiveWriter& w, bool tsp, size_t skip, bool report) -> Status {
+    const size_t nodes = tsp ? n : T;
+    for (size_t i = skip; i < nodes; ++i) {
+      for (size_t f = 0; f < F; ++f)
+        for (int64_t b = 0; b < K; ++b) {
+          const PayloadRef& r = (tsp ? tree_refs : leaf_refs)[(i * F + f) * static_cast<size_t>(K) + static_cast<size_t>(b)];
+          auto& p = blocks[f][static_cast<size_t>(b)];
+          p.bytes.resize(r.size);
+          TVZ_TRY(spill_io.read(p.bytes.data(), r.size, r.offset));
+          p.level_ends = r.ends;
+          p.stats = r.stats;
+        }
+      formats::TimeNode tn;
+      if (tsp) {
+        tn.first_step = tree[i].first;
+        tn.last_step = tree[i].last;
+        tn.parent = tree[i].parent;
+      } else {
+        tn.first_step = tn.last_step = static_cast<uint32_t>(i);
+      }
+      const auto& errs = tsp ? tree_err[i] : leaf_err[i];
+      summarize(tn, layout, errs, opt.fields);
+      TVZ_TRY(w.add_node(tn, blocks, errs));
+      if (report && opt.after_node) opt.after_node(i + 1);
+      if (report && opt.progress) opt.progress(0.9 + 0.1 * static_cast<double>(i + 1) / static_cast<double>(nodes));
+    }
+    return {};
+  };
+  // Exact sizes of both layouts: the compressed tables (FORMAT.md "Table coding") depend on
+  // every entry, so each candidate goes through a measuring writer. The metadata is stored
+  // outside the compressed frame, so size − metadata size does not depend on the metadata text,
+  // which can then state both sizes.
+  auto measure = [&](bool tsp) -> Result<uint64_t> {
+    const std::string meta = opt.metadata(tsp ? as_tsp : as_step);
+    auto w = formats::ArchiveWriter::measure(layout, meta);
+    if (!w) return w.error();
+    TVZ_TRY(emit(**w, tsp, 0, false));
+    TVZ_TRY((*w)->finish());
+    return (*w)->file_size() - meta.size();
+  };
+  auto step_size = measure(false);
+  if (!step_size) return step_size.error();
+  auto tsp_size = measure(true);
+  if (!tsp_size) return tsp_size.error();
+  for (TemporalSummary* t : {&as_tsp, &as_step}) {
+    t->tsp_bytes = *tsp_size;
+    t->per_step_bytes = *step_size;
+  }
   const std::string meta_tsp = opt.metadata(as_tsp), meta_step = opt.metadata(as_step);
-  const uint64_t total_tsp = sum.tsp_bytes + meta_tsp.size(), total_step = sum.per_step_bytes + meta_step.size();
+  const uint64_t total_tsp = *tsp_size + meta_tsp.size(), total_step = *step_size + meta_step.size();
   const bool use_tsp = opt.allow_tsp && total_tsp < total_step;
   TemporalSummary out = use_tsp ? as_tsp : as_step;
   out.tsp_bytes = total_tsp;
@@ -474,34 +575,9 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   auto writer = opt.resume ? formats::ArchiveWriter::resume(path, layout, use_tsp ? meta_tsp : meta_step)
                            : formats::ArchiveWriter::create(path, layout, use_tsp ? meta_tsp : meta_step);
   if (!writer) return writer.error();
-  const size_t nodes = use_tsp ? n : T;
   const size_t skip = (*writer)->node_count();
   if (opt.resume && opt.on_resume) opt.on_resume(skip, use_tsp);
-  std::vector<std::vector<formats::BlockPayload>> blocks(F, std::vector<formats::BlockPayload>(static_cast<size_t>(K)));
-  for (size_t i = skip; i < nodes; ++i) {
-    for (size_t f = 0; f < F; ++f)
-      for (int64_t b = 0; b < K; ++b) {
-        const PayloadRef& r = (use_tsp ? tree_refs : leaf_refs)[(i * F + f) * static_cast<size_t>(K) + static_cast<size_t>(b)];
-        auto& p = blocks[f][static_cast<size_t>(b)];
-        p.bytes.resize(r.size);
-        TVZ_TRY(spill_io.read(p.bytes.data(), r.size, r.offset));
-        p.level_ends = r.ends;
-        p.stats = r.stats;
-      }
-    formats::TimeNode tn;
-    if (use_tsp) {
-      tn.first_step = tree[i].first;
-      tn.last_step = tree[i].last;
-      tn.parent = tree[i].parent;
-    } else {
-      tn.first_step = tn.last_step = static_cast<uint32_t>(i);
-    }
-    const auto& errs = use_tsp ? tree_err[i] : leaf_err[i];
-    summarize(tn, layout, errs, opt.fields);
-    TVZ_TRY((*writer)->add_node(tn, blocks, errs));
-    if (opt.after_node) opt.after_node(i + 1);
-    if (opt.progress) opt.progress(0.9 + 0.1 * static_cast<double>(i + 1) / static_cast<double>(nodes));
-  }
+  TVZ_TRY(emit(**writer, use_tsp, skip, true));
   TVZ_TRY((*writer)->finish());
   return out;
 }

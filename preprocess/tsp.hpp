@@ -69,10 +69,13 @@ BlockErrorSums block_error_sums(const uint16_t* node, const std::vector<const ui
 std::vector<formats::NodeErrors> octree_errors(const formats::ArchiveLayout& layout, const std::vector<BlockErrorSums>& blocks,
                                                double step, double range);
 
-// The block codec at a fixed block size and tolerance: encode appends a stream and returns its
-// level ends; decode gives the full-resolution samples.
+// The block codec at a fixed block size: encode appends the stream of `samples` coded with
+// max-abs tolerance `tolerance` (sample units, 0 = lossless) and returns its level ends; decode
+// gives the full-resolution samples.
 struct BlockCodec {
-  std::function<Status(const uint16_t* samples, std::vector<uint8_t>& out, std::array<uint32_t, formats::kArchiveMaxLevels>& ends)> encode;
+  std::function<Status(const uint16_t* samples, uint32_t tolerance, std::vector<uint8_t>& out,
+                       std::array<uint32_t, formats::kArchiveMaxLevels>& ends)>
+      encode;
   std::function<Status(const uint8_t* data, size_t size, uint16_t* out)> decode;
 };
 
@@ -85,10 +88,18 @@ struct BlockTree {
   uint64_t max_leaf_error = 0;                 // max |reconstruction − step| over every step (tree coding)
 };
 
+// Tolerances tried for the averaged (inner) time nodes of a block coded with leaf tolerance q:
+// q, q/2, q/4 (integer division; distinct, nonzero; {0} for lossless).
+std::vector<uint32_t> reference_tolerances(uint32_t q);
+
 // Codes one block's time series (`series`: steps × B³ samples, step-major, the tree's steps)
-// along `tree`. `tolerance` is the codec's q (0 = lossless). Also codes every step on its own
-// (own_leaves: the per-step layout's payloads). Errors: the codec's, bad_argument for a series
-// that does not match the tree. Memory: about 14 · steps · B³ bytes.
+// along `tree`. `tolerance` is the leaves' q (0 = lossless): every step reconstructs within q.
+// Inner nodes are coded with one of reference_tolerances(q), chosen per block as the one that
+// gives the fewest payload bytes (a finer reference costs more itself but lets more children be
+// "same" or cheap residuals); their errors are measured on what they decode to, so the stored
+// temporal errors stay bounds. Also codes every step on its own (own_leaves: the per-step
+// layout's payloads). Errors: the codec's, bad_argument for a series that does not match the
+// tree. Memory: about 18 · steps · B³ bytes.
 Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const uint16_t* series, int block_size,
                                     const std::array<int, 3>& extent, uint32_t tolerance, const BlockCodec& codec);
 
@@ -98,7 +109,9 @@ Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const
 // crash-safely. `read` returns one block's time series (steps × B³ samples, clamp-padded) and
 // its real extent; it is called from several threads at once. Payloads are spilled to
 // "<path>.payloads.tmp" (deleted at the end), so memory holds the archive tables, one node's
-// payloads and per thread one block's series and tree (about 14 · steps · B³ bytes).
+// payloads and per thread one block's series and tree (about 18 · steps · B³ bytes). The exact
+// sizes come from running both layouts through a measuring ArchiveWriter (the tables are
+// zstd-coded, so no formula gives them): the spill is read three times in all.
 struct TemporalFieldCoding {
   uint32_t tolerance = 0;  // codec q
   double step = 0;         // quantization step Δ (physical units per sample unit)
@@ -108,7 +121,9 @@ struct TemporalFieldCoding {
 struct TemporalSummary {
   bool tsp = false;  // the TSP layout was written (else per-step)
   bool forced_per_step = false;
-  uint64_t tsp_bytes = 0, per_step_bytes = 0;  // exact archive sizes of both layouts
+  // Exact archive sizes of both layouts. In the summary passed to `metadata` (the second
+  // round) they are the sizes without the metadata text; in the returned one, with it.
+  uint64_t tsp_bytes = 0, per_step_bytes = 0;
   size_t nodes = 0;                            // time nodes written
   std::array<uint64_t, 4> modes{};             // (node, field, block) count per BlockMode, TSP layout
   std::vector<uint64_t> payload_bytes;         // per field, of the layout written
@@ -116,11 +131,12 @@ struct TemporalSummary {
 };
 struct TemporalArchiveOptions {
   size_t steps = 0;
-  bool allow_tsp = true;  // false: per-step layout only (still a version-2 archive with errors)
+  bool allow_tsp = true;  // false: per-step layout only (still a version-2+ archive with errors)
   std::vector<TemporalFieldCoding> fields;
   std::function<Status(int field, int64_t block, uint16_t* out, std::array<int, 3>* extent)> read;
-  // Metadata text for the layout that will be written (called twice: once per candidate layout,
-  // so both sizes are exact; the summary's tsp field says which).
+  // Metadata text of a candidate layout (the summary's tsp field says which). Called four times:
+  // once per layout with the sizes still 0 (to measure), then once per layout with both sizes
+  // known (the text that is written); its length may differ between the rounds.
   std::function<std::string(const TemporalSummary&)> metadata;
   std::function<void(double fraction)> progress;  // optional
   // Continue an interrupted write of the same archive (ArchiveWriter::resume): the coding is

@@ -69,13 +69,13 @@ expect_rc 0 "features of two input fields" -- "$tvz" --quiet features "$work/two
 expect_rc 0 "synth 5 steps" -- "$tvz" --quiet synth taylor-green -o "$work/tg/dataset.json" --dims 20,18,17 --steps 5
 mkdir -p "$work/full" "$work/crash"
 # Same relative paths in both folders, so the provenance (command line, input names) matches too.
-expect_rc 0 "uninterrupted convert" -- bash -c "cd '$work/full' && '$tvz' --quiet convert ../tg/dataset.json -o tg.tvz --fields q,speed"
-(cd "$work/crash" && TVZ_TEST_CRASH_AFTER_STEPS=3 "$tvz" --quiet convert ../tg/dataset.json -o tg.tvz --fields q,speed >/dev/null 2>&1)
+expect_rc 0 "uninterrupted convert" -- bash -c "cd '$work/full' && '$tvz' --quiet convert ../tg/dataset.json -o tg.tvz --fields q,speed --temporal none"
+(cd "$work/crash" && TVZ_TEST_CRASH_AFTER_STEPS=3 "$tvz" --quiet convert ../tg/dataset.json -o tg.tvz --fields q,speed --temporal none >/dev/null 2>&1)
 rc=$?
 [[ $rc -eq 3 && ! -e "$work/crash/tg.tvz" && -e "$work/crash/tg.tvz.partial" ]] && echo "ok: a killed conversion leaves only the partial file" \
   || { echo "FAIL: crash (exit $rc) left a final file or no partial"; fails=$((fails + 1)); }
-expect_rc 1 "resume with other settings is refused" -- bash -c "cd '$work/crash' && '$tvz' --quiet convert ../tg/dataset.json -o tg.tvz --fields q --resume"
-expect_rc 0 "resume" -- bash -c "cd '$work/crash' && '$tvz' convert ../tg/dataset.json -o tg.tvz --fields q,speed --resume"
+expect_rc 1 "resume with other settings is refused" -- bash -c "cd '$work/crash' && '$tvz' --quiet convert ../tg/dataset.json -o tg.tvz --fields q --temporal none --resume"
+expect_rc 0 "resume" -- bash -c "cd '$work/crash' && '$tvz' convert ../tg/dataset.json -o tg.tvz --fields q,speed --temporal none --resume"
 expect_grep err "after 3 complete steps" "resume reports where it continues"
 cmp -s "$work/crash/tg.tvz" "$work/full/tg.tvz" && echo "ok: resumed archive is byte-identical to an uninterrupted one" \
   || { echo "FAIL: resumed archive differs"; fails=$((fails + 1)); }

@@ -25,7 +25,7 @@ expect_grep out "blocks by mode" "info shows the modes histogram"
 expect_rc 0 "info --json" -- "$tvz" info tsp.tvz --json
 check "info --json reports the tree and both sizes" -- /usr/bin/python3 -c "
 import json; j = json.load(open('$work/out')); t = j['temporal']
-assert j['format_version'] == 2 and t['leaves'] == 5 and t['nodes'] in (5, 9), t
+assert j['format_version'] == 3 and t['leaves'] == 5 and t['nodes'] in (5, 9), t
 assert t['per_step_bytes_without_metadata'] > 0 and sum(t['block_modes'].values()) == t['nodes'] * 2 * 5 * 3 * 2, t"
 expect_rc 0 "verify --against on the TSP archive" -- "$tvz" --quiet verify tsp.tvz --against bl/dataset.json
 expect_grep out "all chunk checksums match" "verify decodes every stored block"

@@ -7,6 +7,9 @@
 #include <fstream>
 #include <iterator>
 
+#include <xxhash.h>
+#include <zstd.h>
+
 #include "formats/archive.hpp"
 
 namespace fs = std::filesystem;
@@ -188,8 +191,10 @@ TEST(Archive, FlippedBytesAreDetectedByChecksums) {
     EXPECT_EQ((*r)->verify_all().code(), ErrorCode::corrupt) << "flip at " << i << " went unnoticed";
   }
   std::vector<uint8_t> v = bytes;
-  v[8] = 3;  // format version 3, header checksum recomputed would still be required: expect a clear error
-  EXPECT_FALSE(ArchiveReader::open_memory(v).ok());
+  v[8] = static_cast<uint8_t>(kArchiveFormatVersion + 1);  // a later version: refused by its number, before the checksum
+  auto later = ArchiveReader::open_memory(v);
+  ASSERT_FALSE(later.ok());
+  EXPECT_EQ(later.error().code, ErrorCode::bad_version) << later.error().message;
 }
 
 TEST(Archive, InterruptedWriteResumesFromTheLastCompleteNode) {
@@ -390,4 +395,119 @@ TEST(Archive, WriterRejectsIllegalTreesAndModesAndStoresErrors) {
   EXPECT_EQ((*r)->errors(1, 0, 3).spatial_max_abs, 6.0f);
   EXPECT_EQ((*r)->errors(0, 0, 2).temporal_max_abs, 2.0f);
   fs::remove(path);
+}
+
+// ---- version 3: table coding (FORMAT.md "Table coding") ----
+
+namespace {
+
+std::vector<uint8_t> write_compressible(const fs::path& path, size_t nodes) {
+  const auto layout = small_layout();
+  Rng rng{21};
+  auto w = ArchiveWriter::create(path.string(), layout, R"({"k": 3})");
+  EXPECT_TRUE(w.ok());
+  for (size_t n = 0; n < nodes; ++n) EXPECT_TRUE((*w)->add_node({}, fake_node(rng, layout, n)).ok());
+  EXPECT_TRUE((*w)->finish().ok());
+  return read_bytes(path);
+}
+
+uint64_t le64(const std::vector<uint8_t>& v, size_t o) {
+  uint64_t x = 0;
+  for (int i = 7; i >= 0; --i) x = x << 8 | v[o + static_cast<size_t>(i)];
+  return x;
+}
+void put_le64(std::vector<uint8_t>& v, size_t o, uint64_t x) {
+  for (int i = 0; i < 8; ++i) v[o + static_cast<size_t>(i)] = static_cast<uint8_t>(x >> (8 * i));
+}
+
+}  // namespace
+
+TEST(ArchiveTables, TablesAreStoredAsOneZstdFrameAndReadBackUnchanged) {
+  const auto path = tmp_path("tables.tvz");
+  const auto layout = small_layout();
+  const auto bytes = write_compressible(path, 6);
+  ASSERT_GE(bytes.size(), 128u);
+  EXPECT_EQ(bytes[39], 1) << "the writer chose the zstd table coding";
+  const uint64_t nodes_off = le64(bytes, 64), tables_end = le64(bytes, 96);
+  EXPECT_LT(bytes.size(), tables_end) << "the stored tables are smaller than the decoded ones";
+  auto r = ArchiveReader::open(path.string());
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  EXPECT_EQ((*r)->table_bytes(), bytes.size() - le64(bytes, 48) + 128) << "table_bytes counts what is stored";
+  Rng rng{21};
+  for (size_t n = 0; n < 6; ++n) expect_node_matches(**r, fake_node(rng, layout, n), n);
+  EXPECT_TRUE((*r)->verify_all().ok());
+  EXPECT_GT(tables_end, nodes_off);
+  fs::remove(path);
+}
+
+TEST(ArchiveTables, MeasuringWriterGivesTheExactSizeAndWritesNothing) {
+  const auto path = tmp_path("measured.tvz");
+  const auto layout = small_layout();
+  const auto bytes = write_compressible(path, 4);
+  fs::remove(path);
+  auto m = ArchiveWriter::measure(layout, R"({"k": 3})");
+  ASSERT_TRUE(m.ok());
+  Rng rng{21};
+  for (size_t n = 0; n < 4; ++n) ASSERT_TRUE((*m)->add_node({}, fake_node(rng, layout, n)).ok());
+  EXPECT_EQ((*m)->file_size(), 0u) << "no size before finish";
+  ASSERT_TRUE((*m)->finish().ok());
+  EXPECT_EQ((*m)->file_size(), bytes.size());
+  EXPECT_FALSE(fs::exists(path)) << "a measuring writer creates no file";
+  // It checks what create's writer checks.
+  auto bad = ArchiveWriter::measure(layout, "{}");
+  ASSERT_TRUE(bad.ok());
+  EXPECT_EQ((*bad)->add_node({}, {}).code(), ErrorCode::bad_argument);
+}
+
+TEST(ArchiveTables, FramesThatLieAboutTheirSizeAreRejectedBeforeAllocating) {
+  const auto path = tmp_path("lying.tvz");
+  const auto layout = small_layout();
+  const auto good = write_compressible(path, 3);
+  fs::remove(path);
+  auto reseal = [](std::vector<uint8_t>& v) {
+    const uint64_t meta = le64(v, 48);
+    put_le64(v, 104, XXH64(v.data() + meta, v.size() - meta, 0));
+    put_le64(v, 120, XXH64(v.data(), 120, 0));
+  };
+  auto expect_corrupt = [&](std::vector<uint8_t> v, const std::string& what, const std::string& needle) {
+    reseal(v);
+    auto r = ArchiveReader::open_memory(std::move(v));
+    ASSERT_FALSE(r.ok()) << what;
+    EXPECT_EQ(r.error().code, ErrorCode::corrupt) << what << ": " << r.error().message;
+    EXPECT_NE(r.error().message.find(needle), std::string::npos) << what << ": " << r.error().message;
+  };
+  const uint64_t nodes_off = le64(good, 64);
+  {
+    // A header that claims 2^24 time nodes with consistent offsets: the decoded tables would be
+    // gigabytes, the frame is a few hundred bytes.
+    auto v = good;
+    const uint64_t N = uint64_t{1} << 24, F = 2, K = static_cast<uint64_t>(layout.block_count()),
+                   L = static_cast<uint64_t>(layout.levels()), Q = static_cast<uint64_t>(layout.group_count()),
+                   O = static_cast<uint64_t>(layout.octree_count());
+    for (int i = 0; i < 4; ++i) v[44 + static_cast<size_t>(i)] = static_cast<uint8_t>(N >> (8 * i));
+    const uint64_t chunks = nodes_off + 32 * N, index = chunks + 48 * N * F * Q, stats = index + 4 * N * F * K * L,
+                   errors = stats + 40 * N * F * K, end = errors + 16 * N * F * O;
+    put_le64(v, 72, chunks);
+    put_le64(v, 80, index);
+    put_le64(v, 88, stats);
+    put_le64(v, 96, end);
+    put_le64(v, 112, errors);
+    expect_corrupt(v, "huge claimed tables", "more than a writer produces");
+  }
+  {
+    // A frame whose content size is not the one the header implies.
+    std::vector<uint8_t> raw(le64(good, 96) - nodes_off + 1, 0);
+    ASSERT_EQ(ZSTD_decompress(raw.data(), raw.size() - 1, good.data() + nodes_off, good.size() - nodes_off), raw.size() - 1);
+    std::vector<uint8_t> frame(ZSTD_compressBound(raw.size()));
+    frame.resize(ZSTD_compress(frame.data(), frame.size(), raw.data(), raw.size(), 3));
+    auto v = std::vector<uint8_t>(good.begin(), good.begin() + static_cast<ptrdiff_t>(nodes_off));
+    v.insert(v.end(), frame.begin(), frame.end());
+    put_le64(v, 16, v.size());
+    expect_corrupt(v, "frame one byte too long", "do not state the size");
+  }
+  {
+    auto v = good;
+    v[39] = 2;
+    expect_corrupt(v, "unknown table coding", "unknown table coding");
+  }
 }

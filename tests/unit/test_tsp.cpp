@@ -21,6 +21,7 @@
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
 #include "render/tsp.hpp"
+#include "tests/fuzz/reseal_archive.hpp"
 
 namespace fs = std::filesystem;
 using namespace tvz;
@@ -63,9 +64,9 @@ Series smooth_series(std::array<int64_t, 3> dims, size_t T, double drift, int no
   return s;
 }
 
-preprocess::BlockCodec make_codec(int B, uint32_t q) {
+preprocess::BlockCodec make_codec(int B) {
   preprocess::BlockCodec c;
-  c.encode = [B, q](const uint16_t* samples, std::vector<uint8_t>& out, std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
+  c.encode = [B](const uint16_t* samples, uint32_t q, std::vector<uint8_t>& out, std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
     codec::LevelOffsets lo;
     TVZ_TRY(codec::encode_block(samples, B, q, out, &lo));
     for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
@@ -85,7 +86,7 @@ preprocess::TemporalSummary write(const fs::path& path, const Series& s, int B, 
   preprocess::TemporalArchiveOptions o;
   o.steps = s.steps.size();
   o.allow_tsp = allow_tsp;
-  o.fields.push_back({q, 1.0, 65535.0, make_codec(B, q)});
+  o.fields.push_back({q, 1.0, 65535.0, make_codec(B)});
   const auto bg = layout.block_grid();
   const size_t b3 = static_cast<size_t>(B) * B * B;
   o.read = [&, B, b3](int, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
@@ -201,7 +202,7 @@ TEST(TspArchive, LosslessReconstructionIsBitExactAtEveryStepAndLevelAndMatchesPe
     auto r = formats::ArchiveReader::open(p.string());
     auto rs = formats::ArchiveReader::open(q.string());
     ASSERT_TRUE(r.ok() && rs.ok());
-    EXPECT_EQ((*r)->format_version(), 2u);
+    EXPECT_EQ((*r)->format_version(), formats::kArchiveFormatVersion);
     EXPECT_EQ(max_reconstruction_error(**r, s), 0) << T;
     ASSERT_EQ((*rs)->nodes().size(), T);
     for (size_t t = 0; t < T; ++t)
@@ -448,9 +449,14 @@ TEST(TspArchive, DamagedVersion2TablesAreRejectedWithTypedErrors) {
   const Series s = smooth_series({16, 8, 8}, 3, 0.05, 0);
   const auto p = tmp("damage.tvz");
   ASSERT_TRUE(write(p, s, 8, 0).tsp);
-  const auto good = read_bytes(p);
+  auto good = read_bytes(p);
   fs::remove(p);
   ASSERT_TRUE(formats::ArchiveReader::open_memory(good).ok());
+  // Damage goes into table entries in place: the same archive with raw tables (table coding 0).
+  ASSERT_TRUE(fuzz::tables_compressed(good)) << "the writer compresses these tables";
+  ASSERT_TRUE(fuzz::decode_tables(good));
+  fuzz::reseal_archive(good);
+  ASSERT_TRUE(formats::ArchiveReader::open_memory(good).ok()) << "raw tables read like compressed ones";
   auto get64 = [](const std::vector<uint8_t>& v, size_t o) { uint64_t x = 0; for (int i = 7; i >= 0; --i) x = x << 8 | v[o + static_cast<size_t>(i)]; return x; };
   auto put32 = [](std::vector<uint8_t>& v, size_t o, uint32_t x) { for (int i = 0; i < 4; ++i) v[o + static_cast<size_t>(i)] = uint8_t(x >> (8 * i)); };
   auto reseal = [&](std::vector<uint8_t>& v) {  // recompute the table and header checksums
@@ -504,7 +510,7 @@ TEST(TspArchive, DamagedVersion2TablesAreRejectedWithTypedErrors) {
   }
   {
     auto v = good;
-    put32(v, 8, 3);
+    put32(v, 8, formats::kArchiveFormatVersion + 1);
     reseal(v);
     EXPECT_EQ(formats::ArchiveReader::open_memory(v).code(), ErrorCode::bad_version);
   }
@@ -520,8 +526,10 @@ TEST(TspArchive, RandomlyDamagedTablesNeverCrashReconstructionOrTraversal) {
   const Series s = smooth_series({16, 16, 8}, 4, 0.05, 0, 8);
   const auto p = tmp("fuzzish.tvz");
   write(p, s, 8, 0);
-  const auto good = read_bytes(p);
+  auto good = read_bytes(p);
   fs::remove(p);
+  ASSERT_TRUE(fuzz::decode_tables(good));  // flips land in table entries, not in a zstd frame
+  fuzz::reseal_archive(good);
   auto get64 = [](const std::vector<uint8_t>& v, size_t o) { uint64_t x = 0; for (int i = 7; i >= 0; --i) x = x << 8 | v[o + static_cast<size_t>(i)]; return x; };
   const size_t meta = get64(good, 48);
   uint64_t rng = 12345;
