@@ -66,6 +66,10 @@ target_link_libraries(tvz_all INTERFACE tvz_core tvz_formats tvz_synth tvz_prepr
 if(EXISTS ${PROJECT_SOURCE_DIR}/gpu/CMakeLists.txt)
   add_subdirectory(gpu)
   target_link_libraries(tvz_all INTERFACE tvz_gpu)
+  # The interactive viewer (tvz view) draws with gpu into a GLFW window.
+  find_package(glfw3 3.3 REQUIRED)
+  add_subdirectory(viewer)
+  target_link_libraries(tvz_all INTERFACE tvz_viewer)
 endif()
 
 add_subdirectory(cli)

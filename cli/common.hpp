@@ -40,6 +40,7 @@ void add_info_command(CLI::App& app, GlobalOptions& g);
 void add_synth_command(CLI::App& app, GlobalOptions& g);
 void add_demo_command(CLI::App& app, GlobalOptions& g);
 void add_render_command(CLI::App& app, GlobalOptions& g);
+void add_view_command(CLI::App& app, GlobalOptions& g);
 void add_convert_command(CLI::App& app, GlobalOptions& g);
 void add_decode_command(CLI::App& app, GlobalOptions& g);
 void add_verify_command(CLI::App& app, GlobalOptions& g);

@@ -32,6 +32,7 @@ int main(int argc, char** argv) {
   add_verify_command(app, global);
   add_demo_command(app, global);
   add_render_command(app, global);
+  add_view_command(app, global);
 
   try {
     app.parse(argc, argv);

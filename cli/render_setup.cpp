@@ -458,7 +458,7 @@ struct FrameRenderer::Gpu {
   std::unique_ptr<gpu::VolumeRenderer> renderer;
 };
 
-FrameRenderer::FrameRenderer(Backend backend) : backend_(backend) {}
+FrameRenderer::FrameRenderer(Backend backend, GpuContextSource source) : backend_(backend), source_(source) {}
 FrameRenderer::~FrameRenderer() = default;
 
 formats::ImageRGBA FrameRenderer::render(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
@@ -479,8 +479,11 @@ formats::ImageRGBA FrameRenderer::render(formats::ArchiveReader& reader, const A
     out = std::move(img).value();
   } else {
     if (!gpu_) {
-      auto ctx = gpu::Context::create_headless();
-      if (!ctx) throw InputError("--backend gpu: no headless OpenGL 4.5 context on this machine: " + ctx.error().message);
+      auto ctx = source_ == GpuContextSource::adopt_current ? gpu::Context::adopt_current() : gpu::Context::create_headless();
+      if (!ctx)
+        throw InputError(source_ == GpuContextSource::adopt_current
+                             ? "the window's OpenGL context cannot run the GPU renderer: " + ctx.error().message
+                             : "--backend gpu: no headless OpenGL 4.5 context on this machine: " + ctx.error().message);
       auto g = std::make_unique<Gpu>();
       g->context = std::move(ctx).value();
       g->shaders = std::make_unique<gpu::ShaderCache>();

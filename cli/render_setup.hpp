@@ -126,9 +126,13 @@ struct FrameReport {
 // first GPU frame; where none can be created, render() throws InputError saying why (the CPU
 // is never used instead).
 enum class Backend { cpu, gpu };
+// Where the GPU backend's context comes from: a headless EGL context of its own (tvz render), or
+// the context current on the calling thread when the first GPU frame renders (tvz view's window,
+// through gpu::Context::adopt_current), which the caller keeps owning and current.
+enum class GpuContextSource { headless, adopt_current };
 class FrameRenderer {
  public:
-  explicit FrameRenderer(Backend backend);
+  explicit FrameRenderer(Backend backend, GpuContextSource source = GpuContextSource::headless);
   ~FrameRenderer();
   FrameRenderer(const FrameRenderer&) = delete;
   FrameRenderer& operator=(const FrameRenderer&) = delete;
@@ -140,6 +144,7 @@ class FrameRenderer {
  private:
   struct Gpu;
   Backend backend_;
+  GpuContextSource source_;
   std::unique_ptr<Gpu> gpu_;
 };
 

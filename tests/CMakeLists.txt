@@ -48,3 +48,7 @@ set_tests_properties(cli_end_to_end PROPERTIES LABELS "unit")
 # Temporal coding (TSP tree) end to end: convert, info, verify, decode, resume.
 add_test(NAME cli_tsp COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tsp_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_tsp PROPERTIES LABELS "unit")
+# The interactive viewer end to end under xvfb-run: screenshots against tvz render --backend gpu,
+# playback, errors. Skipped (exit 77) where xvfb-run is missing.
+add_test(NAME cli_view COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/view_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_view PROPERTIES LABELS "gl" SKIP_RETURN_CODE 77 TIMEOUT 180)

@@ -1,0 +1,450 @@
+// tvz view IN.tvz: the interactive viewer. A GLFW window (viewer/window) whose OpenGL context
+// the GPU backend of the render pipeline adopts (cli/render_setup.hpp, FrameRenderer with
+// GpuContextSource::adopt_current), an orbit camera (viewer/orbit), playback of the series
+// (viewer/playback) and the presenter that shows each frame as `tvz render` would write it
+// (viewer/presenter). A frame is rendered only when something it depends on changed (camera,
+// step, TF weight, budget, interpolation, light, window size); otherwise the viewer sleeps in
+// the window system's event wait, so an idle viewer uses no CPU.
+//
+// Scene options mean what they mean for `tvz render` and fail with the same messages; the
+// scripted options (--frames, --screenshot, --play, --hidden, --stats) make it testable under
+// xvfb-run and usable for captures.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <optional>
+
+#include "cli/archive_tools.hpp"
+#include "cli/common.hpp"
+#include "cli/render_setup.hpp"
+#include "viewer/orbit.hpp"
+#include "viewer/playback.hpp"
+#include "viewer/presenter.hpp"
+#include "viewer/window.hpp"
+
+namespace tvz::cli {
+
+namespace {
+
+struct ViewArgs {
+  std::string archive, time = "0", size = "640x360", max_size = "1920x1080", view = "diagonal", projection = "perspective",
+                       interp = "interblock", light = "on", background = "black", screenshot, stats;
+  std::vector<std::string> tf;
+  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, fps = 10;
+  int frames = 0;
+  bool adaptive = false, play = false, hidden = false, no_loop = false, no_vsync = false;
+  bool projection_given = false, fov_given = false, budget_given = false;
+};
+
+constexpr const char* kKeyHelp =
+    "keys:\n"
+    "  left drag          orbit around the target      right or shift+left drag   pan\n"
+    "  wheel              zoom (dolly)                 r                          reset the view\n"
+    "  space              play / pause                 left / right               previous / next step\n"
+    "  home / end         first / last step\n"
+    "  + / -              budget x1.5 / /1.5           b                          budget unlimited <-> last budget\n"
+    "  i                  interblock <-> nearest       l                          light on / off\n"
+    "  [ / ]              weight of the first field -/+ 0.05 (two fields)\n"
+    "  s                  screenshot to tvz_view_NNNN.png   h  this help           q / Esc  quit\n";
+
+double now_seconds() {
+  using clock = std::chrono::steady_clock;
+  static const auto t0 = clock::now();
+  return std::chrono::duration<double>(clock::now() - t0).count();
+}
+
+size_t parse_start_step(const std::string& text, size_t count, const std::string& archive) {
+  if (text.empty() || text.size() > 9 || text.find_first_not_of("0123456789") != std::string::npos)
+    throw InputError("--time \"" + text + "\": expected a step index (0.." + std::to_string(count - 1) + ") to start at");
+  const size_t v = std::stoul(text);
+  if (v >= count)
+    throw InputError("--time " + text + ": step " + text + " is out of range, " + archive + " has " + std::to_string(count) + " steps (0.." +
+                     std::to_string(count - 1) + ")");
+  return v;
+}
+
+std::string next_screenshot_path() {
+  for (int i = 1; i < 10000; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "tvz_view_%04d.png", i);
+    if (!std::filesystem::exists(name)) return name;
+  }
+  throw InputError("screenshot: tvz_view_0001.png .. tvz_view_9999.png all exist in the current folder");
+}
+
+void ensure_parent(const std::string& option, const std::string& path) {
+  const auto parent = std::filesystem::path(path).parent_path();
+  if (parent.empty()) return;
+  std::error_code ec;
+  std::filesystem::create_directories(parent, ec);
+  if (ec) throw InputError(option + " " + path + ": cannot create the folder " + parent.string() + ": " + ec.message());
+}
+
+std::string budget_text(uint64_t b) { return b == UINT64_MAX ? "unlimited" : format_bytes(static_cast<double>(b)); }
+
+void run_view(const ViewArgs& a, const GlobalOptions& g) {
+  // The same checks and messages as tvz render, before any window opens.
+  const auto size = parse_image_size(a.size);
+  const auto max_size = parse_image_size(a.max_size, "--max-size");
+  if (a.interp != "interblock" && a.interp != "nearest") throw InputError("--interp " + a.interp + ": expected interblock or nearest");
+  if (a.light != "on" && a.light != "off") throw InputError("--light " + a.light + ": expected on or off");
+  if (a.projection != "perspective" && a.projection != "orthographic")
+    throw InputError("--projection " + a.projection + ": expected perspective or orthographic");
+  if (!(a.weight >= 0 && a.weight <= 1)) throw InputError("--weight " + format_double(a.weight) + ": expected a value in [0, 1]");
+  if (!(std::isfinite(a.step) && a.step >= 0)) throw InputError("--step " + format_double(a.step) + ": expected world units > 0 (0: automatic)");
+  if (a.budget_given && !(std::isfinite(a.budget_mb) && a.budget_mb >= 0 && a.budget_mb <= 1e9))
+    throw InputError("--budget " + format_double(a.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
+  if (!(a.fps > 0 && a.fps <= viewer::kMaxFps))
+    throw InputError("--fps " + format_double(a.fps) + ": expected steps per second in (0, " + format_double(viewer::kMaxFps) + "]");
+  if (a.frames < 0) throw InputError("--frames " + std::to_string(a.frames) + ": expected a frame count >= 0 (0: until quit)");
+  if (!a.screenshot.empty()) {
+    std::string ext = std::filesystem::path(a.screenshot).extension().string();
+    for (auto& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+    if (ext != ".png") throw InputError("--screenshot " + a.screenshot + ": expected a .png file name");
+    ensure_parent("--screenshot", a.screenshot);
+  }
+  const Background bg = parse_background(a.background);
+  if (!a.stats.empty()) {
+    ensure_parent("--stats", a.stats);
+    std::ofstream probe(a.stats, std::ios::app);
+    if (!probe) throw InputError("--stats " + a.stats + ": cannot write to this file");
+  }
+
+  auto reader = unwrap(formats::ArchiveReader::open(a.archive));
+  const auto info = read_archive_info(*reader, a.archive);
+  const size_t start_step = parse_start_step(a.time, info.times.size(), a.archive);
+
+  FrameSettings s;
+  s.fields = parse_field_choices(a.tf, info, a.archive);
+  s.weight = a.weight;
+  s.budget_bytes = a.budget_given ? static_cast<uint64_t>(std::llround(a.budget_mb * 1e6)) : UINT64_MAX;
+  s.mode = a.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;
+  s.step = a.step;
+  s.light = a.light == "on";
+  s.adaptive_step = a.adaptive;
+  ViewRequest view;
+  view.view = a.view;
+  view.projection = a.projection == "orthographic" ? render::Projection::orthographic : render::Projection::perspective;
+  view.fov_degrees = a.fov;
+  view.projection_given = a.projection_given;
+  view.fov_given = a.fov_given;
+  std::array<double, 3> lo = info.grid.origin, hi;
+  for (int ax = 0; ax < 3; ++ax) hi[ax] = lo[ax] + static_cast<double>(info.grid.dims[ax] - 1) * info.grid.spacing[ax];
+  // Fitted to the requested size, which is the framebuffer's until the window is resized.
+  const auto render0 = viewer::fit_render_size(size[0], size[1], max_size[0], max_size[1]);
+  viewer::OrbitController orbit(make_camera(view, lo, hi, render0[0], render0[1]));
+  uint64_t saved_budget = s.budget_bytes;  // what 'b' goes back to
+
+  const std::string archive_name = std::filesystem::path(a.archive).filename().string();
+  viewer::WindowOptions wo;
+  wo.width = size[0];
+  wo.height = size[1];
+  wo.title = "tvz view: " + archive_name;
+  wo.visible = !a.hidden;
+  wo.vsync = !a.no_vsync;
+  auto window_r = viewer::Window::create(wo);
+  if (!window_r) throw InputError(window_r.error().message);
+  // Declaration order = reverse destruction order: the renderer's and presenter's GL objects go
+  // before the window's context.
+  auto window = std::move(window_r).value();
+  auto presenter = unwrap(viewer::Presenter::create());
+  FrameRenderer renderer(Backend::gpu, GpuContextSource::adopt_current);
+
+  viewer::PlaybackOptions po;
+  po.fps = a.fps;
+  po.loop = !a.no_loop;
+  viewer::Playback playback(info.times.size(), po);
+  playback.seek(start_step, now_seconds());
+  if (a.play) playback.play(now_seconds());
+  if (!g.quiet && a.frames == 0) std::fprintf(stderr, "tvz view: press h for the keys\n");
+
+  const bool scripted = a.frames > 0;
+  const std::array<float, 3> bg_display = bg.opaque ? bg.linear : std::array<float, 3>{0, 0, 0};  // a window has no alpha
+  std::optional<formats::ImageRGBA> last_image;
+  FrameReport last_report;
+  bool have_report = false;
+  std::array<int, 2> last_fb{0, 0};
+  bool dirty = true, represent = false;
+  bool orbiting = false, panning = false;
+  double cursor_x = 0, cursor_y = 0;
+  int64_t frames = 0;
+  double sum_frame_ms = 0;
+  uint64_t total_upload = 0;
+  size_t first_step_shown = 0, last_step_shown = 0;
+  std::vector<bool> step_shown(info.times.size(), false);
+  nlohmann::json frame_stats = nlohmann::json::array();
+  double last_frame_ms = 0;
+
+  auto title = [&] {
+    char buf[512];
+    const double ratio = have_report && last_report.full_bytes > 0
+                             ? static_cast<double>(last_report.loaded_bytes) / static_cast<double>(last_report.full_bytes)
+                             : 0.0;
+    std::snprintf(buf, sizeof buf, "tvz view: %s | step %zu/%zu t=%g%s | %.1f ms | up %s | loaded %.3f of full | budget %s",
+                  archive_name.c_str(), playback.step(), playback.steps(), info.times.at(playback.step()), playback.playing() ? " (playing)" : "",
+                  last_frame_ms, format_bytes(have_report ? static_cast<double>(last_report.upload_bytes) : 0.0).c_str(), ratio,
+                  budget_text(s.budget_bytes).c_str());
+    window->set_title(buf);
+  };
+  auto screenshot = [&](const std::string& path) {
+    if (!last_image) throw InputError("screenshot " + path + ": no frame has been rendered");
+    const auto fb = window->framebuffer_size();
+    check(presenter->present(*last_image, fb[0], fb[1], bg_display));
+    auto shot = unwrap(presenter->read_back(fb[0], fb[1]));
+    check(formats::write_png(path, shot));
+    std::printf("screenshot %s (%dx%d)\n", path.c_str(), fb[0], fb[1]);
+    std::fflush(stdout);
+  };
+  auto say = [&](const std::string& text) {
+    if (g.quiet) return;
+    std::printf("%s\n", text.c_str());
+    std::fflush(stdout);
+  };
+
+  bool quit = false;
+  while (!quit) {
+    const double now = now_seconds();
+    bool screenshot_key = false;
+    for (const auto& e : window->take_events()) {
+      using T = viewer::Event::Type;
+      using K = viewer::Key;
+      switch (e.type) {
+        case T::key:
+          switch (e.key) {
+            case K::space: playback.toggle(now); title(); break;
+            case K::right: dirty |= playback.next(now); break;
+            case K::left: dirty |= playback.previous(now); break;
+            case K::home: dirty |= playback.first(now); break;
+            case K::end: dirty |= playback.last(now); break;
+            case K::plus:
+            case K::minus: {
+              const bool plus = e.key == K::plus;
+              if (s.budget_bytes == UINT64_MAX) {
+                if (plus || !have_report) break;  // unlimited stays unlimited; nothing to scale from yet
+                s.budget_bytes = static_cast<uint64_t>(static_cast<double>(last_report.selected_bytes) / 1.5);
+              } else {
+                const double b = static_cast<double>(s.budget_bytes) * (plus ? 1.5 : 1.0 / 1.5);
+                s.budget_bytes = static_cast<uint64_t>(std::min(b, 1e15));
+              }
+              saved_budget = s.budget_bytes;
+              say("budget " + budget_text(s.budget_bytes));
+              dirty = true;
+              break;
+            }
+            case K::b:
+              if (s.budget_bytes != UINT64_MAX) {
+                saved_budget = s.budget_bytes;
+                s.budget_bytes = UINT64_MAX;
+              } else if (saved_budget != UINT64_MAX) {
+                s.budget_bytes = saved_budget;
+              } else {
+                say("budget unlimited (press - to set one)");
+                break;
+              }
+              say("budget " + budget_text(s.budget_bytes));
+              dirty = true;
+              break;
+            case K::i:
+              s.mode = s.mode == render::SampleMode::interblock ? render::SampleMode::nearest_block : render::SampleMode::interblock;
+              say(std::string("interpolation ") + (s.mode == render::SampleMode::interblock ? "interblock" : "nearest"));
+              dirty = true;
+              break;
+            case K::l:
+              s.light = !s.light;
+              say(std::string("light ") + (s.light ? "on" : "off"));
+              dirty = true;
+              break;
+            case K::bracket_left:
+            case K::bracket_right:
+              s.weight = std::clamp(s.weight + (e.key == K::bracket_right ? 0.05 : -0.05), 0.0, 1.0);
+              s.weight = std::round(s.weight * 100) / 100;  // no drift from repeated 0.05 steps
+              say("weight of " + s.fields[0].name + " " + format_double(s.weight, 3) +
+                  (s.fields.size() < 2 ? " (applies when two --tf fields are shown)" : ""));
+              dirty = s.fields.size() >= 2;
+              break;
+            case K::s: screenshot_key = true; break;
+            case K::h: std::printf("%s", kKeyHelp); std::fflush(stdout); break;
+            case K::r: orbit.reset(); dirty = true; break;
+            case K::q:
+            case K::escape: quit = true; break;
+            case K::other: break;
+          }
+          break;
+        case T::button_down:
+          cursor_x = e.x;
+          cursor_y = e.y;
+          if (e.button == viewer::MouseButton::left && !e.shift)
+            orbiting = true;
+          else
+            panning = true;
+          break;
+        case T::button_up: orbiting = panning = false; break;
+        case T::cursor: {
+          const double dx = e.x - cursor_x, dy = e.y - cursor_y;
+          cursor_x = e.x;
+          cursor_y = e.y;
+          if (orbiting) orbit.orbit(dx, dy);
+          if (panning) orbit.pan(dx, dy, std::max(1, window->framebuffer_size()[1]));
+          dirty |= (orbiting || panning) && (dx != 0 || dy != 0);
+          break;
+        }
+        case T::scroll:
+          orbit.zoom(e.y);
+          dirty |= e.y != 0;
+          break;
+        case T::refresh: represent = true; break;
+      }
+    }
+    if (quit || window->should_close()) break;
+    dirty |= playback.tick(now);
+    const auto fb = window->framebuffer_size();
+    if (fb[0] < 1 || fb[1] < 1) {  // minimised: nothing to draw into
+      window->wait(0.25);
+      continue;
+    }
+    if (fb != last_fb) dirty = true;
+    // Scripted runs render every frame they count, unless playback paces them.
+    if (scripted && !playback.playing()) dirty = true;
+
+    if (dirty) {
+      const auto t0 = std::chrono::steady_clock::now();
+      const auto rs = viewer::fit_render_size(fb[0], fb[1], max_size[0], max_size[1]);
+      s.camera = orbit.camera(rs[0], rs[1]);
+      FrameReport rep;
+      auto img = renderer.render(*reader, info, playback.step(), s, &rep);
+      const auto tp = std::chrono::steady_clock::now();
+      check(presenter->present(img, fb[0], fb[1], bg_display));
+      presenter->finish();
+      const auto t1 = std::chrono::steady_clock::now();
+      last_frame_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
+      const double present_ms = std::chrono::duration<double, std::milli>(t1 - tp).count();
+      if (frames == 0) first_step_shown = playback.step();
+      last_step_shown = playback.step();
+      step_shown[playback.step()] = true;
+      ++frames;
+      sum_frame_ms += last_frame_ms;
+      total_upload += rep.upload_bytes;
+      if (!a.stats.empty()) {
+        auto j = frame_report_json(rep, reader->layout().block_size);
+        j["frame_ms"] = last_frame_ms;
+        j["timings_ms"]["present"] = present_ms;
+        j["render_size"] = {rs[0], rs[1]};
+        j["framebuffer_size"] = {fb[0], fb[1]};
+        j["budget_bytes"] = s.budget_bytes == UINT64_MAX ? nlohmann::json(nullptr) : nlohmann::json(s.budget_bytes);
+        frame_stats.push_back(std::move(j));
+      }
+      last_report = std::move(rep);
+      have_report = true;
+      last_image = std::move(img);
+      last_fb = fb;
+      dirty = represent = false;
+      if (screenshot_key) screenshot(next_screenshot_path());
+      screenshot_key = false;
+      const bool done = scripted && frames >= a.frames;
+      if (done && !a.screenshot.empty()) screenshot(a.screenshot);
+      window->swap_buffers();
+      title();
+      if (done) break;
+    } else if ((represent || screenshot_key) && last_image) {
+      check(presenter->present(*last_image, fb[0], fb[1], bg_display));
+      if (screenshot_key) screenshot(next_screenshot_path());
+      window->swap_buffers();
+      represent = false;
+    }
+
+    if (scripted && !playback.playing()) {
+      window->poll();
+    } else {
+      const double due = playback.seconds_until_due(now_seconds());
+      window->wait(due < 0 ? 1.0 : due);  // paused: sleep until input (woken by any event)
+    }
+  }
+  // Quit before the --frames count (q, Esc, closing the window): the screenshot still gets the
+  // last frame shown.
+  if (!a.screenshot.empty() && (!scripted || frames < a.frames) && last_image) screenshot(a.screenshot);
+
+  const auto distinct = std::count(step_shown.begin(), step_shown.end(), true);
+  std::printf("tvz view: %lld frames, mean %.1f ms/frame, %s uploaded in total, %lld distinct steps shown (first %zu, last %zu)\n",
+              static_cast<long long>(frames), frames > 0 ? sum_frame_ms / static_cast<double>(frames) : 0.0,
+              format_bytes(static_cast<double>(total_upload)).c_str(), static_cast<long long>(distinct), first_step_shown, last_step_shown);
+  std::fflush(stdout);
+  if (!a.stats.empty()) {
+    nlohmann::json j = {
+        {"archive", a.archive},
+        {"size", {size[0], size[1]}},
+        {"frames", frame_stats},
+        {"totals",
+         {{"frames", frames},
+          {"mean_frame_ms", frames > 0 ? sum_frame_ms / static_cast<double>(frames) : 0.0},
+          {"upload_bytes", total_upload}}},
+    };
+    std::ofstream out(a.stats, std::ios::trunc);
+    out << j.dump(2) << "\n";
+    if (!out) throw InputError("--stats " + a.stats + ": writing failed");
+  }
+}
+
+}  // namespace
+
+void add_view_command(CLI::App& app, GlobalOptions& g) {
+  auto* cmd = app.add_subcommand(
+      "view",
+      std::string("Look at a .tvz archive in a window and play the series: the GPU pipeline of `tvz render --backend gpu` (LOD "
+                  "under a byte budget, GLSL decode into a brick cache, GLSL ray casting) on the window's OpenGL 4.5 context. A frame "
+                  "is rendered only when the camera, step, settings or window size change. Needs a display (X11; under no display "
+                  "run it inside xvfb-run, or use tvz render).\n") +
+          kKeyHelp);
+  auto a = std::make_shared<ViewArgs>();
+  cmd->add_option("ARCHIVE", a->archive, "Archive (.tvz)")->required();
+  cmd->add_option("--time", a->time, "Step index to start at (0-based, as in `tvz info`)")->capture_default_str();
+  cmd->add_option("--size", a->size, "Framebuffer size WxH in pixels of the window (a screenshot has exactly this size)")
+      ->capture_default_str();
+  cmd->add_option("--max-size", a->max_size,
+                  "Largest image rendered, WxH: a bigger window renders at this size (aspect kept) and is scaled up when shown")
+      ->capture_default_str();
+  cmd->add_option("--view", a->view,
+                  "Initial view: front, top, diagonal, or a JSON camera file, as for tvz render (r resets to it)")
+      ->capture_default_str();
+  auto* projection = cmd->add_option("--projection", a->projection, "perspective or orthographic (preset views)")->capture_default_str();
+  auto* fov = cmd->add_option("--fov", a->fov, "Vertical field of view in degrees (perspective preset views)")->capture_default_str();
+  cmd->add_option("--tf", a->tf,
+                  "FIELD=PRESET or FIELD=FILE.json, once per visible field (at most two), as for tvz render. Presets: " +
+                      render::preset_names())
+      ->expected(1)
+      ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
+  cmd->add_option("--weight", a->weight, "Convex weight of the first --tf field when two fields are shown ([ and ] change it)")
+      ->capture_default_str();
+  auto* budget = cmd->add_option("--budget", a->budget_mb,
+                                 "Byte budget of the LOD selection in MB (10^6 bytes); default no limit (+, - and b change it)");
+  cmd->add_option("--interp", a->interp, "interblock or nearest (i toggles)")->capture_default_str();
+  cmd->add_option("--step", a->step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
+  cmd->add_flag("--adaptive-step", a->adaptive, "Longer steps in coarse blocks (step x B/level)");
+  cmd->add_option("--light", a->light, "on or off (l toggles)")->capture_default_str();
+  cmd->add_option("--background", a->background,
+                  "black, white, grey, transparent, #rrggbb or r,g,b (sRGB); the window shows transparent as black")
+      ->capture_default_str();
+  cmd->add_option("--fps", a->fps, "Playback rate in steps per second; a slow frame delays the next step, no step is skipped")
+      ->capture_default_str();
+  cmd->add_flag("--play", a->play, "Start playing");
+  cmd->add_flag("--no-loop", a->no_loop, "Stop at the last step instead of wrapping to the first (arrows clamp too)");
+  cmd->add_flag("--no-vsync", a->no_vsync, "Swap without waiting for the display's refresh");
+  cmd->add_option("--frames", a->frames,
+                  "Quit after this many rendered frames (scripted captures; 0: run until quit). Without --play every frame is "
+                  "rendered anew, so later ones show the brick cache at work")
+      ->capture_default_str();
+  cmd->add_option("--screenshot", a->screenshot, "On quit, write the last frame as shown in the window to this PNG");
+  cmd->add_flag("--hidden", a->hidden, "Hidden window (scripted runs, e.g. under xvfb-run)");
+  cmd->add_option("--stats", a->stats,
+                  "Write per-frame counters and timings as JSON (tvz render's frame fields plus frame_ms, present ms, render size)");
+  cmd->callback([a, &g, projection, fov, budget] {
+    a->projection_given = projection->count() > 0;
+    a->fov_given = fov->count() > 0;
+    a->budget_given = budget->count() > 0;
+    run_view(*a, g);
+  });
+}
+
+}  // namespace tvz::cli

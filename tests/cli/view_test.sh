@@ -1,0 +1,146 @@
+#!/usr/bin/env bash
+# End-to-end checks of `tvz view` (the interactive viewer) under a virtual X server: a screenshot
+# of the window equals `tvz render --backend gpu` of the same view, size and transfer functions
+# (tolerance: every 8-bit channel within 1, at most 0.5 % of the channels differing at all — the
+# same GLSL on the same llvmpipe, only the presenter's float sRGB curve against the CPU's may
+# round the other way), the framebuffer has exactly the --size, playback advances steps, and
+# errors (no display, bad options) exit 1 naming their cause.
+# Usage: view_test.sh PATH/TO/tvz. Exits 77 (ctest: skipped) when xvfb-run is missing.
+source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
+
+if ! command -v xvfb-run >/dev/null 2>&1; then
+  echo "SKIP: xvfb-run is not installed (apt-get install xvfb xauth), tvz view cannot be tested without a display"
+  exit 77
+fi
+xvfb() { xvfb-run -a -s "-screen 0 640x480x24" "$@"; }
+
+# Compares two 8-bit RGB/RGBA PNGs (stdlib only: zlib + the five PNG filters).
+# pngcmp A.png B.png MAX_DIFF MAX_FRACTION_DIFFERING [W H]
+pngcmp() {
+  /usr/bin/python3 - "$@" <<'PY'
+import struct, sys, zlib
+def read_png(path):
+    data = open(path, "rb").read()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", path + ": not a PNG"
+    pos, idat, ihdr = 8, b"", None
+    while pos < len(data):
+        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + n]
+        pos += 12 + n
+        if kind == b"IHDR": ihdr = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT": idat += body
+        elif kind == b"IEND": break
+    w, h, depth, ctype, _, _, interlace = ihdr
+    assert depth == 8 and ctype in (2, 6) and interlace == 0, (path, ihdr)
+    bpp = 3 if ctype == 2 else 4
+    raw, stride, rows, prev = zlib.decompress(idat), w * bpp, [], bytearray(w * bpp)
+    for y in range(h):
+        f, line = raw[y * (stride + 1)], bytearray(raw[y * (stride + 1) + 1:(y + 1) * (stride + 1)])
+        for i in range(stride):
+            a = line[i - bpp] if i >= bpp else 0
+            b, c = prev[i], (prev[i - bpp] if i >= bpp else 0)
+            if f == 1: line[i] = (line[i] + a) & 255
+            elif f == 2: line[i] = (line[i] + b) & 255
+            elif f == 3: line[i] = (line[i] + (a + b) // 2) & 255
+            elif f == 4:
+                p = a + b - c; pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                line[i] = (line[i] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
+        rows.append([tuple(line[x * bpp:x * bpp + 3]) for x in range(w)])
+        prev = line
+    return w, h, rows
+args = sys.argv[1:]
+(w1, h1, a), (w2, h2, b) = read_png(args[0]), read_png(args[1])
+max_diff, max_frac = int(args[2]), float(args[3])
+ok = True
+if len(args) >= 6 and (w1, h1) != (int(args[4]), int(args[5])):
+    print(f"  {args[0]} is {w1}x{h1}, expected {args[4]}x{args[5]}"); ok = False
+if (w1, h1) != (w2, h2):
+    print(f"  sizes differ: {w1}x{h1} vs {w2}x{h2}"); sys.exit(1)
+diffs = [abs(p[c] - q[c]) for ra, rb in zip(a, b) for p, q in zip(ra, rb) for c in range(3)]
+differing = sum(1 for d in diffs if d)
+corner = b[0][0]
+shown = sum(1 for r in b for p in r if p != corner)
+print(f"  {w1}x{h1}: max channel difference {max(diffs)}, {differing} of {len(diffs)} channels differ, {shown} pixels differ from the background")
+if max(diffs) > max_diff or differing > max_frac * len(diffs): ok = False
+if shown < 0.01 * w1 * h1:
+    print("  the reference shows almost nothing: the comparison would prove nothing"); ok = False
+sys.exit(0 if ok else 1)
+PY
+}
+
+expect_rc 0 "view --help" -- "$tvz" view --help
+expect_grep out "play / pause" "view --help explains the keys"
+expect_grep out "\-\-screenshot" "view --help lists the scripted options"
+
+# A small built-in series (as cli_test.sh makes it): 4 steps, two fields, 8^3 blocks.
+expect_rc 0 "synth lamb-oseen" -- "$tvz" --quiet synth lamb-oseen -o "$work/lo/dataset.json" --dims 24,20,16 --steps 4
+expect_rc 0 "convert" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo.tvz" --fields lambda2,speed --error 1e-3r --block 8
+arch="$work/lo.tvz"
+
+# Errors come before any window: exit 1, the message names the cause.
+expect_rc 1 "view without a display" -- env -u DISPLAY "$tvz" view "$arch"
+expect_grep err "needs a display (DISPLAY is not set)" "the message says a display is needed"
+expect_grep err "xvfb-run" "the message says what to do instead"
+expect_rc 1 "bad --interp" -- "$tvz" view "$arch" --interp cubic
+expect_grep err "\-\-interp cubic" "the message names --interp"
+expect_rc 1 "bad --fps" -- "$tvz" view "$arch" --fps 0
+expect_grep err "\-\-fps 0" "the message names --fps"
+expect_rc 1 "bad --frames" -- "$tvz" view "$arch" --frames -2
+expect_grep err "\-\-frames -2" "the message names --frames"
+expect_rc 1 "bad --screenshot" -- "$tvz" view "$arch" --screenshot "$work/x.jpg"
+expect_grep err "\-\-screenshot" "the message names --screenshot"
+expect_rc 1 "bad --size" -- "$tvz" view "$arch" --size 40by30
+expect_grep err "\-\-size \"40by30\"" "the message names --size as tvz render does"
+expect_rc 1 "out-of-range --time" -- "$tvz" view "$arch" --time 9
+expect_grep err "out of range" "the message says the step is out of range"
+expect_rc 1 "--tf of a missing field" -- "$tvz" view "$arch" --tf pressure=grey
+expect_grep err "no field \"pressure\"" "the message names the missing field"
+expect_rc 1 "unknown option" -- "$tvz" view "$arch" --frobnicate
+
+# 1. Default view, one field, lit: two frames (the second from the brick cache), screenshot.
+expect_rc 0 "view --hidden --frames 2 --screenshot" -- xvfb "$tvz" view "$arch" --hidden --frames 2 --size 160x120 \
+  --tf lambda2=vortex --screenshot "$work/shot1.png" --stats "$work/view1.json"
+expect_grep out "screenshot .*shot1.png (160x120)" "the viewer prints the screenshot's path and size"
+expect_grep out "tvz view: 2 frames, mean" "the viewer prints its one-line summary"
+expect_rc 0 "render --backend gpu of the same view" -- "$tvz" --quiet render "$arch" --backend gpu --size 160x120 --tf lambda2=vortex \
+  --out "$work/ref1.png"
+check "screenshot = tvz render --backend gpu (lit, diagonal) within 1/255, framebuffer exactly 160x120" -- \
+  pngcmp "$work/shot1.png" "$work/ref1.png" 1 0.005 160 120
+check "the second frame uploads nothing (brick cache) and both show step 0" -- /usr/bin/python3 - "$work/view1.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+f = j["frames"]
+assert len(f) == 2 and j["totals"]["frames"] == 2, len(f)
+assert f[0]["bytes"]["upload"] > 0 and f[1]["bytes"]["upload"] == 0, [x["bytes"]["upload"] for x in f]
+assert [x["step"] for x in f] == [0, 0]
+assert f[0]["render_size"] == [160, 120] and f[0]["framebuffer_size"] == [160, 120]
+assert all(x["frame_ms"] > 0 for x in f)
+PY
+
+# 2. Playing: --frames 3 --play shows steps 0, 1, 2; two fields, weight, front view, unlit, nearest,
+#    white background; the screenshot of step 2 equals tvz render --time 2.
+scene=(--tf lambda2=vortex --tf speed=grey --weight 0.3 --view front --light off --interp nearest --background white --size 200x150)
+expect_rc 0 "view --frames 3 --play" -- xvfb "$tvz" view "$arch" --hidden --frames 3 --play --fps 100 "${scene[@]}" \
+  --screenshot "$work/shot2.png" --stats "$work/view2.json"
+expect_grep out "3 distinct steps shown (first 0, last 2)" "the summary says which steps were shown"
+check "playback advanced one step per frame: 0, 1, 2" -- /usr/bin/python3 - "$work/view2.json" <<'PY'
+import json, sys
+f = json.load(open(sys.argv[1]))["frames"]
+assert [x["step"] for x in f] == [0, 1, 2], [x["step"] for x in f]
+assert all(x["bytes"]["upload"] > 0 for x in f), "a new step uploads its bricks"
+PY
+expect_rc 0 "render --backend gpu --time 2 of the same scene" -- "$tvz" --quiet render "$arch" --backend gpu --time 2 "${scene[@]}" \
+  --out "$work/ref2.png"
+check "screenshot = tvz render --backend gpu (two fields, white, front, step 2) within 1/255" -- \
+  pngcmp "$work/shot2.png" "$work/ref2.png" 1 0.005 200 150
+
+# 3. A window larger than --max-size renders smaller and shows it scaled, the screenshot keeps
+#    the window's size.
+expect_rc 0 "view with --max-size below the window" -- xvfb "$tvz" view "$arch" --hidden --frames 1 --size 200x100 --max-size 100x100 \
+  --tf lambda2=vortex --screenshot "$work/shot3.png" --stats "$work/view3.json"
+expect_grep out "shot3.png (200x100)" "the screenshot has the window's size"
+check "the frame was rendered at the fitted size 100x50" -- /usr/bin/python3 -c \
+  "import json,sys; f=json.load(open(sys.argv[1]))['frames'][0]; assert f['render_size']==[100,50] and f['framebuffer_size']==[200,100], f['render_size']" "$work/view3.json"
+
+echo "view_test: $fails failure(s)"
+[[ $fails -eq 0 ]]
