@@ -132,6 +132,30 @@ void run(const Features& f) {
                 static_cast<unsigned long long>(s.modes[1]), static_cast<unsigned long long>(s.modes[2]),
                 static_cast<unsigned long long>(s.modes[3]), s.tsp ? "TSP" : "per-step", secs);
   }
+  // Where the bytes are, at E = 1e-2: payload per column of blocks along x (x is streamwise in
+  // the built-in flow: laminar streaks upstream, advecting hairpins downstream) and tables, for
+  // both layouts. What time coding cannot shrink in a column bounds the ratio it can reach.
+  {
+    write(f, dir + "/c_tsp.tvz", 1e-2, true);
+    write(f, dir + "/c_step.tvz", 1e-2, false);
+    auto rt = must(formats::ArchiveReader::open(dir + "/c_tsp.tvz"), "open");
+    auto rs = must(formats::ArchiveReader::open(dir + "/c_step.tvz"), "open");
+    const auto bgx = f.layout.block_grid();
+    std::printf("where the bytes are at E = 1e-2: payload per column of blocks along x (%lld columns of %d voxels), tables\n",
+                static_cast<long long>(bgx[0]), f.layout.block_size);
+    for (int fi = 0; fi < f.layout.fields; ++fi)
+      for (auto* r : {rs.get(), rt.get()}) {
+        std::vector<uint64_t> col(static_cast<size_t>(bgx[0]), 0);
+        for (size_t n = 0; n < r->nodes().size(); ++n)
+          for (int64_t b = 0; b < f.layout.block_count(); ++b)
+            col[static_cast<size_t>(b % bgx[0])] += must(r->level_size(n, fi, b, f.layout.block_size), "size");
+        std::printf("  %-8s %-8s", f.field_names[static_cast<size_t>(fi)].c_str(), r == rs.get() ? "per-step" : (r->nodes().size() > f.steps ? "TSP" : "written"));
+        for (uint64_t c : col) std::printf(" %8llu", static_cast<unsigned long long>(c));
+        std::printf("\n");
+      }
+    std::printf("  tables   per-step %llu, TSP %llu (header, metadata and the zstd-coded tables)\n",
+                static_cast<unsigned long long>(rs->table_bytes()), static_cast<unsigned long long>(rt->table_bytes()));
+  }
   // Playback at E = 1e-3 from the TSP layout (forced: written as TSP even if per-step were smaller? no:
   // the archive as convert would write it, so the figures are those of the file a user gets).
   const auto s = write(f, dir + "/p.tvz", 1e-3, true);
