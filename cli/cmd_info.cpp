@@ -67,8 +67,11 @@ void run_archive_info(const std::string& path, bool as_json) {
             field_bytes[static_cast<size_t>(f)] += sz;
           }
         }
+  // Against the float32 volumes of every step: a TSP archive has 2T − 1 time nodes but stands
+  // for T steps.
   const double voxels = static_cast<double>(l.dims[0] * l.dims[1] * l.dims[2]);
-  const double raw32 = voxels * static_cast<double>(nodes) * l.fields * 4.0;
+  const double steps = static_cast<double>(info.times.size());
+  const double raw32 = voxels * steps * l.fields * 4.0;
   nlohmann::json j;
   j["path"] = path;
   j["format"] = "tvz";
@@ -76,7 +79,7 @@ void run_archive_info(const std::string& path, bool as_json) {
   j["bytes"] = reader->file_size();
   j["table_bytes"] = reader->table_bytes();
   j["ratio_vs_float32"] = raw32 / static_cast<double>(reader->file_size());
-  j["bits_per_voxel"] = 8.0 * static_cast<double>(reader->file_size()) / (voxels * static_cast<double>(nodes) * l.fields);
+  j["bits_per_voxel"] = 8.0 * static_cast<double>(reader->file_size()) / (voxels * steps * l.fields);
   j["dims"] = l.dims;
   j["block_size"] = l.block_size;
   j["group_size"] = l.group_size;

@@ -26,7 +26,10 @@ expect_rc 0 "info --json" -- "$tvz" info tsp.tvz --json
 check "info --json reports the tree and both sizes" -- /usr/bin/python3 -c "
 import json; j = json.load(open('$work/out')); t = j['temporal']
 assert j['format_version'] == 3 and t['leaves'] == 5 and t['nodes'] in (5, 9), t
-assert t['per_step_bytes_without_metadata'] > 0 and sum(t['block_modes'].values()) == t['nodes'] * 2 * 5 * 3 * 2, t"
+assert t['per_step_bytes_without_metadata'] > 0 and sum(t['block_modes'].values()) == t['nodes'] * 2 * 5 * 3 * 2, t
+# Rates count the 5 steps, not the 9 time nodes of the tree.
+assert abs(j['bits_per_voxel'] * 40 * 24 * 16 * 5 * 2 / 8 - j['bytes']) < 1e-6 * j['bytes'], j['bits_per_voxel']
+assert abs(j['ratio_vs_float32'] * j['bytes'] - 40 * 24 * 16 * 5 * 2 * 4) < 1e-6 * j['bytes'] * j['ratio_vs_float32'], j['ratio_vs_float32']"
 expect_rc 0 "verify --against on the TSP archive" -- "$tvz" --quiet verify tsp.tvz --against bl/dataset.json
 expect_grep out "all chunk checksums match" "verify decodes every stored block"
 for s in 0 2 4; do
