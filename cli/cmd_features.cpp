@@ -1,8 +1,11 @@
 // tvz features INPUT -o OUT.{raw,nrrd,vti} --fields ...: the feature volumes as float32 files
 // users can open in ParaView or teem, without compression. One step in memory at a time; a
-// series writes one file per step (OUT_0000.ext, ...) unless --time picks one.
+// series writes one file per step (OUT_0000.ext, ...) unless --time picks one, and keeps the
+// input's time values where the format can: .raw gets one descriptor OUT.json for the whole
+// series (so tvz reads it back as a series), .vti/.vtr a ParaView collection OUT.pvd.
 #include <cstdio>
 #include <filesystem>
+#include <optional>
 
 #include "cli/common.hpp"
 #include "cli/convert.hpp"
@@ -59,10 +62,61 @@ void add_features_command(CLI::App& app, GlobalOptions& g) {
       std::snprintf(suffix, sizeof suffix, "_%04zu", s);
       return out.parent_path() / (out.stem().string() + suffix + ext);
     };
+    auto nrrd_path = [&](size_t s, size_t f) {
+      const fs::path path = step_path(s);
+      return popt.features.size() == 1 ? path : path.parent_path() / (path.stem().string() + "_" + popt.features[f].name + ext);
+    };
+    const std::string raw_json = fs::path(out).replace_extension(".json").string();
+    const std::string pvd = fs::path(out).replace_extension(".pvd").string();
+    // Outputs next to the input (e.g. -o dataset.raw beside tvz synth's dataset.json and its
+    // dataset_0000.raw ...) must not overwrite the input's files while it is being read.
+    {
+      std::vector<fs::path> outputs;
+      for (size_t s = 0; s < in.steps; ++s) {
+        if (ext == ".nrrd")
+          for (size_t f = 0; f < popt.features.size(); ++f) outputs.push_back(nrrd_path(s, f));
+        else
+          outputs.push_back(step_path(s));
+      }
+      if (ext == ".raw") outputs.push_back(raw_json);
+      if (ext != ".raw" && ext != ".nrrd" && in.steps > 1) outputs.push_back(pvd);
+      std::vector<std::string> inputs = ds->info().step_files;
+      inputs.push_back(ds->info().path);
+      for (const auto& o : outputs) {
+        std::error_code ec;
+        if (!fs::exists(o, ec)) continue;
+        for (const auto& i : inputs)
+          if (fs::equivalent(o, i, ec))
+            throw InputError(o.string() + ": would overwrite a file of the input " + a->input +
+                             "; choose another output name or folder");
+      }
+    }
+    if (!out.parent_path().empty()) {
+      std::error_code ec;
+      fs::create_directories(out.parent_path(), ec);
+      if (ec) throw InputError(out.parent_path().string() + ": cannot create the output folder: " + ec.message());
+    }
+    const auto& times = ds->info().times;
+    auto time_of = [&](size_t s) { return times[a->step >= 0 ? static_cast<size_t>(a->step) : s]; };
+    // .raw: one descriptor for every step, written at the end (a series that stops halfway
+    // leaves no descriptor claiming steps that are missing).
+    std::optional<formats::RawJsonWriter> raw;
+    if (ext == ".raw") {
+      formats::DatasetInfo di;
+      di.grid = grid;
+      for (const auto& f : popt.features) di.fields.push_back({f.name, 1, "", formats::DType::f32});
+      std::vector<std::string> names;
+      for (size_t s = 0; s < in.steps; ++s) {
+        di.times.push_back(time_of(s));
+        names.push_back(step_path(s).filename().string());
+      }
+      raw.emplace(unwrap(formats::RawJsonWriter::create(raw_json, di, std::move(names))));
+    }
     // Features of one step are gathered (one volume each), then written together.
     std::vector<formats::FieldData> volumes(popt.features.size());
     Progress p("features", static_cast<double>(in.steps), "steps", g.quiet);
-    std::vector<std::string> written;
+    std::vector<std::string> written, vtk_steps;
+    std::vector<double> vtk_times;
     size_t features_in_step = 0;
     check(preprocess::run_series(in, popt, {}, [&](const preprocess::StepFeature& sf) -> Status {
       volumes[sf.feature] = *sf.values;
@@ -73,7 +127,7 @@ void add_features_command(CLI::App& app, GlobalOptions& g) {
       if (ext == ".nrrd") {
         // NRRD holds one field per file: name the files after the features.
         for (size_t f = 0; f < volumes.size(); ++f) {
-          const fs::path fp = popt.features.size() == 1 ? path : path.parent_path() / (path.stem().string() + "_" + popt.features[f].name + ext);
+          const fs::path fp = nrrd_path(sf.step, f);
           TVZ_TRY(formats::write_nrrd(fp.string(), grid, {popt.features[f].name, &volumes[f]}));
           written.push_back(fp.string());
         }
@@ -82,21 +136,23 @@ void add_features_command(CLI::App& app, GlobalOptions& g) {
         for (size_t f = 0; f < volumes.size(); ++f) nf.push_back({popt.features[f].name, &volumes[f]});
         TVZ_TRY(formats::write_vtk_xml(path.string(), grid, nf));
         written.push_back(path.string());
+        vtk_steps.push_back(path.filename().string());
+        vtk_times.push_back(time_of(sf.step));
       } else {
-        formats::DatasetInfo di;
-        di.grid = grid;
-        for (const auto& f : popt.features) di.fields.push_back({f.name, 1, "", formats::DType::f32});
-        di.times = {ds->info().times[a->step >= 0 ? static_cast<size_t>(a->step) : sf.step]};
-        const std::string json = fs::path(path).replace_extension(".json").string();
-        auto w = formats::RawJsonWriter::create(json, di, {path.filename().string()});
-        if (!w) return w.error();
-        TVZ_TRY(w->write_step(0, volumes));
-        TVZ_TRY(w->finish());
-        written.push_back(json);
+        TVZ_TRY(raw->write_step(sf.step, volumes));
+        written.push_back(path.string());
       }
       p.update(static_cast<double>(sf.step + 1));
       return {};
     }));
+    if (raw) {
+      check(raw->finish());
+      written.insert(written.begin(), raw_json);
+    }
+    if (in.steps > 1 && !vtk_steps.empty()) {
+      check(formats::write_pvd(pvd, vtk_steps, vtk_times));
+      written.insert(written.begin(), pvd);
+    }
     p.finish();
     std::printf("wrote %zu file(s) with %s on a %s %lld x %lld x %lld grid, e.g. %s\n", written.size(), a->fields.c_str(),
                 grid.rectilinear ? "rectilinear" : "uniform", static_cast<long long>(grid.dims[0]),

@@ -115,8 +115,11 @@ Result<std::vector<std::string>> step_names(const std::string& path, const json&
   return names;
 }
 
-// Reads one coordinate array: inline list, text file (whitespace separated) or {file, dtype}.
-Result<std::vector<double>> read_coords(const std::string& path, const json& c, const char* axis) {
+// Reads one coordinate array: inline list, text file (whitespace separated) or a binary file
+// {file, dtype, endian} whose dtype and endianness default to the descriptor's own, so a
+// big-endian f64 dataset can name its coordinate files without repeating both.
+Result<std::vector<double>> read_coords(const std::string& path, const json& c, const char* axis,
+                                        DType data_dtype, bool data_big_endian) {
   std::vector<double> v;
   const std::string where = path + ": coordinates." + axis;
   if (c.is_array()) {
@@ -133,13 +136,20 @@ Result<std::vector<double>> read_coords(const std::string& path, const json& c, 
     file = c.get<std::string>();
   } else if (c.is_object() && c.contains("file") && c["file"].is_string()) {
     file = c["file"].get<std::string>();
+    dt = data_dtype;
     if (c.contains("dtype")) {
       if (!c["dtype"].is_string() || !(dt = parse_dtype(c["dtype"].get<std::string>())))
-        return Error{ErrorCode::bad_dtype, where + ": unknown dtype"};
+        return Error{ErrorCode::bad_dtype, where + ": unknown dtype, expected u8, u16, i16, f32 or f64"};
     }
-    big = c.value("endian", std::string("little")) == "big";
+    big = data_big_endian;
+    if (c.contains("endian")) {
+      const json& e = c["endian"];
+      if (!e.is_string() || (e.get<std::string>() != "little" && e.get<std::string>() != "big"))
+        return Error{ErrorCode::syntax, where + ": \"endian\" must be \"little\" or \"big\""};
+      big = e.get<std::string>() == "big";
+    }
   } else {
-    return syntax(path, std::string("coordinates.") + axis + " must be a list, a text file name or {\"file\", \"dtype\"}");
+    return syntax(path, std::string("coordinates.") + axis + " must be a list, a text file name or {\"file\", \"dtype\", \"endian\"}");
   }
   file = resolve_relative(path, file);
   auto data = read_file(file, kMaxCoordFileBytes);
@@ -197,7 +207,7 @@ Result<DatasetPtr> parse(const std::string& path, const json& j) {
     info.grid.rectilinear = true;
     for (int a = 0; a < 3; ++a) {
       if (!c.contains(axes[a])) return syntax(path, std::string("coordinates.") + axes[a] + " missing");
-      auto v = read_coords(path, c[axes[a]], axes[a]);
+      auto v = read_coords(path, c[axes[a]], axes[a], ds->dtype, endian == "big");
       if (!v) return v.error();
       info.grid.coords[a] = std::move(*v);
       info.grid.origin[a] = info.grid.coords[a].empty() ? 0.0 : info.grid.coords[a][0];

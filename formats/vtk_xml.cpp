@@ -1136,4 +1136,41 @@ Status write_vtk_xml(const std::string& path, const Grid& grid, const std::vecto
   return {};
 }
 
+Status write_pvd(const std::string& path, const std::vector<std::string>& files, const std::vector<double>& times) {
+  if (to_lower(std::filesystem::path(path).extension().string()) != ".pvd")
+    return {ErrorCode::bad_argument, path + ": a ParaView collection needs the extension .pvd"};
+  if (files.empty() || files.size() != times.size())
+    return {ErrorCode::bad_argument, path + ": " + std::to_string(files.size()) + " files for " + std::to_string(times.size()) +
+                                         " time values; need one file per time, at least one"};
+  for (size_t i = 0; i < times.size(); ++i) {
+    if (!std::isfinite(times[i])) return {ErrorCode::not_finite, path + ": time " + std::to_string(i) + " is not finite"};
+    if (i > 0 && !(times[i] > times[i - 1]))
+      return {ErrorCode::non_monotone, path + ": times not strictly increasing at entry " + std::to_string(i)};
+    const std::string ext = to_lower(std::filesystem::path(files[i]).extension().string());
+    if (ext != ".vti" && ext != ".vtr")
+      return {ErrorCode::bad_argument, path + ": entry " + std::to_string(i) + " (" + files[i] + ") is not a .vti or .vtr file"};
+  }
+  std::string xml = "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\">\n  <Collection>\n";
+  for (size_t i = 0; i < files.size(); ++i)
+    xml += "    <DataSet timestep=\"" + fmt(times[i]) + "\" part=\"0\" file=\"" + xml_escape(files[i]) + "\"/>\n";
+  xml += "  </Collection>\n</VTKFile>\n";
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    if (!out) return {ErrorCode::io, tmp + ": cannot open for writing"};
+    out << xml;
+    out.flush();
+    if (!out) {
+      out.close();
+      std::error_code ec;
+      std::filesystem::remove(tmp, ec);
+      return {ErrorCode::io, tmp + ": write failed"};
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) return {ErrorCode::io, path + ": rename failed: " + ec.message()};
+  return {};
+}
+
 }  // namespace tvz::formats

@@ -27,4 +27,11 @@ Status write_nrrd(const std::string& path, const Grid& grid, const NamedField& f
 // appended raw data, zlib-compressed, header_type UInt64. All fields as PointData.
 Status write_vtk_xml(const std::string& path, const Grid& grid, const std::vector<NamedField>& fields);  // formats/vtk_xml.cpp
 
+// ParaView collection (.pvd) listing one .vti/.vtr file per time step, so a series written as
+// numbered files opens in ParaView with its time values. `files` are written as given (relative
+// to the .pvd's folder, as ParaView resolves them); one per time, times finite and strictly
+// increasing (ErrorCode::bad_argument, not_finite, non_monotone otherwise). Not checked: that the
+// files exist. Written beside the target and renamed into place.
+Status write_pvd(const std::string& path, const std::vector<std::string>& files, const std::vector<double>& times);  // formats/vtk_xml.cpp
+
 }  // namespace tvz::formats

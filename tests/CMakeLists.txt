@@ -52,3 +52,7 @@ set_tests_properties(cli_tsp PROPERTIES LABELS "unit")
 # playback, errors. Skipped (exit 77) where xvfb-run is missing.
 add_test(NAME cli_view COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/view_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_view PROPERTIES LABELS "gl" SKIP_RETURN_CODE 77 TIMEOUT 180)
+# tvz features end to end: series outputs with their times (.json / .pvd), refusing to overwrite
+# the input, creating output folders.
+add_test(NAME cli_features COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/features_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_features PROPERTIES LABELS "unit")

@@ -119,6 +119,69 @@ TEST(RawJson, ReadsU16I16U8) {
   }
 }
 
+// A binary coordinate file given as {"file"} alone is read with the descriptor's dtype and
+// endianness; "dtype" and "endian" override them; a misspelt "endian" is an error, not "little".
+TEST(RawJson, BinaryCoordinateFilesDefaultToTheDescriptorsDtypeAndEndian) {
+  const auto d = fresh_dir("coordbin");
+  write_raw(d / "s.raw", std::vector<float>(4 * 3 * 2, 2.5f), /*big_endian=*/true);
+  write_raw(d / "x.f32", std::vector<float>{0, 0.5f, 2, 4.25f}, /*big_endian=*/true);
+  write_raw(d / "y.f64", std::vector<double>{-3, -1, 1e-3});
+  const std::string head = R"({"dims": [4, 3, 2], "dtype": "f32", "endian": "big", "fields": [{"name": "t"}], "steps": ["s.raw"],
+    "coordinates": {"x": {"file": "x.f32"}, "z": [0, 7], "y": )";
+  write_text(d / "d.json", head + R"({"file": "y.f64", "dtype": "f64", "endian": "little"}}})");
+  auto ds = open_dataset((d / "d.json").string());
+  ASSERT_TRUE(ds.ok()) << ds.error().message;
+  const auto& g = (*ds)->info().grid;
+  EXPECT_EQ(g.coords[0], (std::vector<double>{0, 0.5, 2, 4.25}));
+  EXPECT_EQ(g.coords[1], (std::vector<double>{-3, -1, 1e-3}));
+  auto v = (*ds)->read(0, 0);
+  ASSERT_TRUE(v.ok()) << v.error().message;
+  EXPECT_EQ(v->values[23], 2.5f);
+
+  write_text(d / "d.json", head + R"({"file": "y.f64", "dtype": "f64", "endian": "bigg"}}})");
+  auto bad = open_dataset((d / "d.json").string());
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.code(), ErrorCode::syntax) << bad.error().message;
+  EXPECT_NE(bad.error().message.find("coordinates.y"), std::string::npos) << bad.error().message;
+  write_text(d / "d.json", head + R"({"file": "y.f64", "dtype": "f16"}}})");
+  EXPECT_EQ(open_dataset((d / "d.json").string()).code(), ErrorCode::bad_dtype);
+}
+
+// The two-byte integer types swap bytes on a big-endian descriptor, header_bytes are skipped in
+// every data file, and a field may live in step files of its own (a pattern) beside the shared ones.
+TEST(RawJson, BigEndianIntegersHeaderBytesAndPerFieldStepFiles) {
+  const auto d = fresh_dir("perfield");
+  const std::string header(16, '#');
+  for (int s = 0; s < 2; ++s) {
+    std::vector<int16_t> p;
+    std::vector<uint16_t> q;
+    for (int i = 0; i < 8; ++i) p.push_back(static_cast<int16_t>(-300 * i - s)), q.push_back(static_cast<uint16_t>(60000 + i + 10 * s));
+    // Big-endian 16-bit values after a 16-byte header, written byte by byte.
+    std::ofstream ps(d / ("shared_" + std::to_string(s) + ".raw"), std::ios::binary);
+    std::ofstream qs(d / ("q_" + std::to_string(s) + ".raw"), std::ios::binary);
+    ps << header;
+    qs << header;
+    for (int16_t x : p) ps.put(static_cast<char>((static_cast<uint16_t>(x) >> 8) & 0xFF)).put(static_cast<char>(x & 0xFF));
+    for (uint16_t x : q) qs.put(static_cast<char>(x >> 8)).put(static_cast<char>(x & 0xFF));
+  }
+  for (const char* dt : {"i16", "u16"}) {
+    // Both fields share the file dtype; read the shared file as i16 and the per-field one as u16
+    // in two descriptors, so each type's swap is checked on values that need all 16 bits.
+    write_text(d / "d.json", std::string(R"({"dims": [2, 2, 2], "dtype": ")") + dt + R"(", "endian": "big", "header_bytes": 16,
+      "fields": [{"name": "p"}, {"name": "q", "steps": "q_%d.raw"}], "steps": "shared_%d.raw", "step_count": 2})");
+    auto ds = open_dataset((d / "d.json").string());
+    ASSERT_TRUE(ds.ok()) << dt << ": " << ds.error().message;
+    auto p = (*ds)->read(1, 0);
+    auto q = (*ds)->read(1, 1);
+    ASSERT_TRUE(p.ok() && q.ok()) << dt;
+    const bool is_signed = std::string(dt) == "i16";
+    // -300*7-1 = -2101 as i16 is 0xF7CB; read as u16 that is 63435.
+    EXPECT_EQ(p->values[7], is_signed ? -2101.0f : 63435.0f) << dt;
+    // 60017 as u16 is 0xEA71; read as i16 that is -5519.
+    EXPECT_EQ(q->values[7], is_signed ? -5519.0f : 60017.0f) << dt;
+  }
+}
+
 TEST(RawJson, RejectsBadDescriptorsWithTypedErrors) {
   const auto d = fresh_dir("bad");
   write_raw(d / "s.raw", std::vector<float>(8, 1.0f));

@@ -174,6 +174,57 @@ TEST(Synth, BoundaryLayerHasNoSlipWallStreaksAndAdvectingHairpins) {
   EXPECT_NE(centroid[0], centroid[1]) << "the vortex population changes over time";
 }
 
+// The hairpins move downstream from one step to the next (slower than the free stream U = 1),
+// and the vortex population is denser towards the outlet than just behind the transition. The
+// shift is found as the x offset that best correlates |v| of step s with |v| of step s + 1.
+TEST(Synth, BoundaryLayerHairpinsAdvectDownstreamAndCrowdTowardsTheOutlet) {
+  Options o = with_defaults({});
+  auto info = describe(o);
+  ASSERT_TRUE(info.ok());
+  const auto& g = info->grid;
+  const int64_t nx = g.dims[0], ny = g.dims[1], nz = g.dims[2];
+  const double dx = g.coords[0][1] - g.coords[0][0];
+  auto abs_v = [&](int step) {
+    auto v = velocity_step(o, *info, step);
+    EXPECT_TRUE(v.ok());
+    std::vector<double> a(static_cast<size_t>(nx * ny * nz));
+    if (v.ok())
+      for (size_t i = 0; i < a.size(); ++i) a[i] = std::abs(static_cast<double>(v->values[3 * i + 1]));
+    return a;
+  };
+  for (int step : {6, 16}) {
+    const auto a = abs_v(step), b = abs_v(step + 1);
+    // Pearson correlation of a(x) with b(x + shift) over the overlap.
+    auto correlation = [&](int64_t shift) {
+      double sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0, n = 0;
+      for (int64_t r = 0; r < ny * nz; ++r)
+        for (int64_t i = std::max<int64_t>(0, -shift); i < nx - std::max<int64_t>(0, shift); ++i) {
+          const double p = a[static_cast<size_t>(r * nx + i)], q = b[static_cast<size_t>(r * nx + i + shift)];
+          sa += p, sb += q, saa += p * p, sbb += q * q, sab += p * q, n += 1;
+        }
+      return (sab - sa * sb / n) / std::sqrt((saa - sa * sa / n) * (sbb - sb * sb / n));
+    };
+    int64_t best = 0;
+    double best_c = -2;
+    for (int64_t shift = -4; shift <= 6; ++shift)
+      if (const double c = correlation(shift); c > best_c) best_c = c, best = shift;
+    const double speed = static_cast<double>(best) * dx / (info->times[static_cast<size_t>(step) + 1] - info->times[static_cast<size_t>(step)]);
+    EXPECT_GT(speed, 0.2) << "step " << step << ": the vortices must move downstream (best shift " << best << " cells)";
+    EXPECT_LT(speed, 1.0) << "step " << step << ": and slower than the free stream (best shift " << best << " cells)";
+    EXPECT_GT(best_c, 0.9) << "step " << step << ": one step later the same vortices, shifted";
+    EXPECT_GT(correlation(best), correlation(0) + 0.05) << "step " << step << ": a shift explains more than no shift";
+    // Denser towards the outlet: |v| summed over the last 30 % of x against the 30 % behind x = 4.
+    double mid = 0, outlet = 0;
+    for (int64_t r = 0; r < ny * nz; ++r)
+      for (int64_t i = 0; i < nx; ++i) {
+        const double x = g.coords[0][static_cast<size_t>(i)];
+        if (x >= 4.0 && x < 7.0) mid += a[static_cast<size_t>(r * nx + i)];
+        if (x >= 7.0) outlet += a[static_cast<size_t>(r * nx + i)];
+      }
+    EXPECT_GT(outlet, 2 * mid) << "step " << step << ": the hairpin population grows towards the outlet";
+  }
+}
+
 TEST(Synth, TaylorGreenMatchesItsFormula) {
   Options o;
   o.flow = Flow::taylor_green;

@@ -438,6 +438,42 @@ TEST(VtkWriter, RejectsWrongExtensionAndWrongSizes) {
   EXPECT_FALSE(fs::exists(dir + "/a.vti"));
 }
 
+// What `tvz features` writes for a series: numbered .vti files and a .pvd collection with the
+// input's time values, which the .pvd reader takes back as one series, exactly.
+TEST(VtkWriter, PvdCollectionOfWrittenStepsReadsBackAsASeriesWithItsTimes) {
+  const TestVolume v = make_volume(false);
+  const fs::path dir = scratch_dir() / "pvd_series";
+  fs::create_directories(dir);
+  const std::vector<double> times = {0.1, 0.35, 2.0 / 3.0};
+  std::vector<std::string> files;
+  for (size_t s = 0; s < times.size(); ++s) {
+    FieldData p = v.scalar;
+    for (auto& x : p.values) x += 1000.0f * static_cast<float>(s);
+    files.push_back("step_" + std::to_string(s) + ".vti");
+    ASSERT_TRUE(write_vtk_xml((dir / files.back()).string(), v.grid, {{"p & q", &p}}).ok());
+  }
+  const std::string pvd = (dir / "series.pvd").string();
+  Status st = write_pvd(pvd, files, times);
+  ASSERT_TRUE(st.ok()) << st.message();
+  auto ds = open_dataset(pvd);
+  ASSERT_TRUE(ds.ok()) << ds.error().message;
+  EXPECT_EQ((*ds)->info().format, "pvd");
+  EXPECT_EQ((*ds)->info().times, times);  // shortest round-trip spelling: exact
+  ASSERT_EQ((*ds)->info().fields.size(), 1u);
+  EXPECT_EQ((*ds)->info().fields[0].name, "p & q");
+  auto last = (*ds)->read(2, 0);
+  ASSERT_TRUE(last.ok()) << last.error().message;
+  EXPECT_EQ(last->values[17], v.scalar.values[17] + 2000.0f);
+
+  EXPECT_EQ(write_pvd((dir / "a.pvd").string(), files, {0.0, 1.0}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(write_pvd((dir / "a.pvd").string(), files, {0.0, 1.0, 1.0}).code(), ErrorCode::non_monotone);
+  EXPECT_EQ(write_pvd((dir / "a.pvd").string(), files, {0.0, NAN, 1.0}).code(), ErrorCode::not_finite);
+  EXPECT_EQ(write_pvd((dir / "a.pvd").string(), {"x.nrrd"}, {0.0}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(write_pvd((dir / "a.xml").string(), files, times).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(write_pvd((dir / "a.pvd").string(), {}, {}).code(), ErrorCode::bad_argument);
+  EXPECT_FALSE(fs::exists(dir / "a.pvd"));
+}
+
 TEST(VtkWriter, RealVtkReadsTheWrittenImageAndRectilinearFiles) {
   if (!python_vtk_available()) GTEST_SKIP() << "/usr/bin/python3 with vtk (python3-vtk9) not available";
   const TestVolume u = make_volume(false);
