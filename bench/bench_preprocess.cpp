@@ -81,21 +81,24 @@ Fixture& fixture() {
   return f;
 }
 
-void report(benchmark::State& state, int64_t voxels) {
+// `seconds`: wall time of the timing loop, measured by the caller, so x_seed is a plain ratio
+// (a kIsRate counter would print it as "per second").
+void report(benchmark::State& state, int64_t voxels, double seconds) {
   const double n = static_cast<double>(voxels) * static_cast<double>(state.iterations());
   state.counters["voxels/s"] = benchmark::Counter(n, benchmark::Counter::kIsRate);
-  state.counters["x_seed"] = benchmark::Counter(n / kSeedVoxelsPerSecond, benchmark::Counter::kIsRate);
+  state.counters["x_seed"] = seconds > 0 ? n / seconds / kSeedVoxelsPerSecond : 0.0;
   state.counters["threads"] = static_cast<double>(thread_count());
 }
 
 void BM_Lambda2Rectilinear(benchmark::State& state) {
   auto& f = fixture();
   const FeatureSpec s = parse_feature("lambda2").value();
+  const auto t0 = std::chrono::steady_clock::now();
   for (auto _ : state) {
     auto r = compute_feature(f.grid, f.velocity, s);
     benchmark::DoNotOptimize(r.value().values.data());
   }
-  report(state, f.grid.voxel_count());
+  report(state, f.grid.voxel_count(), std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
 }
 BENCHMARK(BM_Lambda2Rectilinear)->Unit(benchmark::kMillisecond)->UseRealTime();
 
@@ -159,44 +162,48 @@ BENCHMARK(BM_Sym3MiddleBatched)->Unit(benchmark::kMillisecond);
 void BM_QRectilinear(benchmark::State& state) {
   auto& f = fixture();
   const FeatureSpec s = parse_feature("q").value();
+  const auto t0 = std::chrono::steady_clock::now();
   for (auto _ : state) {
     auto r = compute_feature(f.grid, f.velocity, s);
     benchmark::DoNotOptimize(r.value().values.data());
   }
-  report(state, f.grid.voxel_count());
+  report(state, f.grid.voxel_count(), std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
 }
 BENCHMARK(BM_QRectilinear)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_ResampleToUniform(benchmark::State& state) {
   auto& f = fixture();
+  const auto t0 = std::chrono::steady_clock::now();
   for (auto _ : state) {
     auto r = resample_trilinear(f.grid, f.lambda2, f.uniform);
     benchmark::DoNotOptimize(r.value().values.data());
   }
-  report(state, f.uniform.voxel_count());
+  report(state, f.uniform.voxel_count(), std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
 }
 BENCHMARK(BM_ResampleToUniform)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_Lambda2PlusResample(benchmark::State& state) {
   auto& f = fixture();
   const FeatureSpec s = parse_feature("lambda2").value();
+  const auto t0 = std::chrono::steady_clock::now();
   for (auto _ : state) {
     auto l2 = compute_feature(f.grid, f.velocity, s);
     auto r = resample_trilinear(f.grid, l2.value(), f.uniform);
     benchmark::DoNotOptimize(r.value().values.data());
   }
-  report(state, f.grid.voxel_count());
+  report(state, f.grid.voxel_count(), std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
 }
 BENCHMARK(BM_Lambda2PlusResample)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_Quantize16(benchmark::State& state) {
   auto& f = fixture();
   const Quantizer q = Quantizer::make(-1, 0, 16).value();
+  const auto t0 = std::chrono::steady_clock::now();
   for (auto _ : state) {
     auto c = quantize_volume(f.grid, f.lambda2, q, "lambda2", 0);
     benchmark::DoNotOptimize(c.value().data());
   }
-  report(state, f.grid.voxel_count());
+  report(state, f.grid.voxel_count(), std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
 }
 BENCHMARK(BM_Quantize16)->Unit(benchmark::kMillisecond)->UseRealTime();
 

@@ -504,6 +504,11 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
       }
     const auto s = run_convert(*o, g);
     print_convert_summary(s, o->output);
+    // The bound is what convert promises; a measured error above it is a defect of tvz.
+    for (const auto& f : s.fields)
+      if (f.max_error > f.error_bound * (1 + 1e-9) + 1e-300)
+        throw InternalError(o->output + ": field " + f.name + ": measured max error " + format_double(f.max_error) +
+                            " exceeds the error bound " + format_double(f.error_bound));
   });
 }
 

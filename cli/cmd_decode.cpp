@@ -16,6 +16,7 @@ void add_decode_command(CLI::App& app, GlobalOptions& /*g*/) {
     std::string archive, field, out;
     size_t step = 0;
     int level = 0;
+    bool force = false;
   };
   auto a = std::make_shared<Args>();
   cmd->add_option("ARCHIVE", a->archive, "Archive (.tvz)")->required();
@@ -23,7 +24,16 @@ void add_decode_command(CLI::App& app, GlobalOptions& /*g*/) {
   cmd->add_option("--field", a->field, "Field name (default: the first)");
   cmd->add_option("--level", a->level, "Level 1, 2, 4, ..., B (default: B, full resolution)");
   cmd->add_option("-o,--out", a->out, "Output: .raw (with a .json descriptor beside it), .nrrd or .vti")->required();
+  cmd->add_flag("--force", a->force, "Replace existing output files (the volume and, for .raw, its .json descriptor)");
   cmd->callback([a] {
+    // The .json beside a .raw output is often an input's descriptor (a dataset decoded next to
+    // its source): refuse to replace anything unless asked, naming the file.
+    {
+      std::vector<std::string> outs{a->out};
+      if (std::filesystem::path(a->out).extension() == ".raw") outs.push_back(std::filesystem::path(a->out).replace_extension(".json").string());
+      for (const auto& o : outs)
+        if (std::filesystem::exists(o) && !a->force) throw InputError(o + ": exists; use --force to replace it");
+    }
     auto reader = unwrap(formats::ArchiveReader::open(a->archive));
     const auto info = read_archive_info(*reader, a->archive);
     int field = 0;

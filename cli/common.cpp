@@ -6,6 +6,7 @@
 namespace tvz::cli {
 
 void throw_error(const Error& e) {
+  if (e.code == ErrorCode::internal) throw InternalError(e.message + " [internal]");
   throw InputError(e.message + " [" + error_code_name(e.code) + "]");
 }
 

@@ -20,7 +20,14 @@ struct GlobalOptions {
   bool quiet = false;
 };
 
-// Throws InputError carrying the error's message (prefixed with the error code name).
+// A broken guarantee of tvz itself (ErrorCode::internal, or an invariant a command checks after
+// doing its work): exit code 2, with a request to report it.
+struct InternalError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// Throws InputError carrying the error's message (suffixed with the error code name), or
+// InternalError for ErrorCode::internal.
 [[noreturn]] void throw_error(const Error& e);
 inline void check(const Status& s) {
   if (!s.ok()) throw_error(s.error());

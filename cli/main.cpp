@@ -2,6 +2,7 @@
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <exception>
+#include <string>
 
 #include "cli/common.hpp"
 #include "formats/archive.hpp"
@@ -34,6 +35,24 @@ int main(int argc, char** argv) {
   add_render_command(app, global);
   add_view_command(app, global);
 
+  // The first word that is not an option names the command; CLI11 alone would only say that "a
+  // subcommand is required" for a misspelt one.
+  for (int i = 1; i < argc; ++i) {
+    const std::string word = argv[i];
+    if (!word.empty() && word[0] == '-') continue;
+    bool known = false;
+    std::string names;
+    for (const CLI::App* sub : app.get_subcommands({})) {
+      known = known || sub->get_name() == word;
+      names += (names.empty() ? "" : ", ") + sub->get_name();
+    }
+    if (!known) {
+      std::fprintf(stderr, "tvz: error: unknown command \"%s\"; the commands are %s (tvz --help)\n", word.c_str(), names.c_str());
+      return 1;
+    }
+    break;
+  }
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -43,6 +62,9 @@ int main(int argc, char** argv) {
   } catch (const InputError& e) {
     std::fprintf(stderr, "tvz: error: %s\n", e.what());
     return 1;
+  } catch (const InternalError& e) {
+    std::fprintf(stderr, "tvz: internal error: %s\n(a defect in tvz, not in the input: please report it with the command line)\n", e.what());
+    return 2;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "tvz: internal error: %s\n", e.what());
     return 2;

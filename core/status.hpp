@@ -26,6 +26,7 @@ enum class ErrorCode : int {
   trailing = 13,     // bytes left over after the data
   bad_argument = 14, // the caller asked for something that does not exist
   too_large = 15,    // exceeds a resource limit tvz enforces
+  internal = 16,     // a guarantee of tvz itself was broken (a defect, not bad input)
 };
 
 // Stable short name of a code ("truncated", "non_monotone", ...); used in test expectations.

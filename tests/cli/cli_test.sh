@@ -6,7 +6,9 @@ source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 expect_rc 0 "--version" -- "$tvz" --version
 expect_grep out "archive format version" "--version names the archive format version"
 expect_rc 0 "--help" -- "$tvz" --help
-for sub in info synth features convert decode verify demo render; do expect_rc 0 "$sub --help" -- "$tvz" "$sub" --help; done
+for sub in info synth features convert decode verify demo render view; do expect_rc 0 "$sub --help" -- "$tvz" "$sub" --help; done
+expect_rc 1 "a misspelt command" -- "$tvz" -q rendr x.tvz
+expect_grep err 'unknown command "rendr"; the commands are info, synth' "the message names the word and lists the commands"
 expect_rc 1 "no subcommand is a usage error" -- "$tvz"
 expect_rc 1 "unknown option is a usage error" -- "$tvz" info --frobnicate x
 expect_rc 1 "missing input file" -- "$tvz" info "$work/missing.json"
@@ -100,6 +102,13 @@ expect_rc 0 "info of the decoded raw" -- "$tvz" info --json "$work/l2.json"
 /usr/bin/python3 -c "import json,sys; j=json.load(open('$work/out')); assert j['dims']==[2,3,3], j['dims']" \
   && echo "ok: level 2 of 8^3 blocks gives ceil(dims/4) samples" || { echo "FAIL: coarse decode dims"; fails=$((fails + 1)); }
 expect_rc 1 "decode of a missing field" -- "$tvz" decode "$work/lo.tvz" --field pressure -o "$work/x.nrrd"
+# A .raw decoded beside a dataset must not replace its descriptor (or an earlier volume) unasked.
+mkdir -p "$work/keep" && echo '{"precious": 1}' > "$work/keep/dataset.json"
+expect_rc 1 "decode refuses to replace an existing .json descriptor" -- "$tvz" decode "$work/lo.tvz" -o "$work/keep/dataset.raw"
+expect_grep err "dataset.json: exists; use --force" "the refusal names the descriptor"
+grep -q precious "$work/keep/dataset.json" && echo "ok: the descriptor is untouched" || { echo "FAIL: descriptor replaced"; fails=$((fails + 1)); }
+expect_rc 1 "decode refuses to replace an existing volume" -- "$tvz" decode "$work/lo.tvz" --time 1 --field speed -o "$work/speed.nrrd"
+expect_rc 0 "decode --force replaces" -- "$tvz" decode "$work/lo.tvz" --force -o "$work/keep/dataset.raw"
 expect_rc 0 "features to vti" -- "$tvz" --quiet features "$work/lo/dataset.json" -o "$work/f.vti" --fields lambda2,q --time 1
 head -c 300 "$work/lo.tvz" > "$work/cut.tvz"
 expect_rc 1 "a truncated archive" -- "$tvz" info "$work/cut.tvz"
