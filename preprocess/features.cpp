@@ -238,7 +238,7 @@ const char* feature_kind_name(FeatureKind kind) {
 
 std::string feature_help() {
   return "lambda2, q, vorticity, speed, udist[:x|y|z] (mean removed along that axis, default z), "
-         "or the name of a scalar input field";
+         "or the name of a scalar input field (field:NAME when NAME is also one of these)";
 }
 
 Result<FeatureSpec> parse_feature(std::string_view name) {
@@ -247,6 +247,16 @@ Result<FeatureSpec> parse_feature(std::string_view name) {
   if (name.empty()) return Error{ErrorCode::bad_argument, "feature name is empty, expected " + feature_help()};
   FeatureSpec s;
   s.name = std::string(name);
+  // "field:NAME" passes input field NAME through even when NAME is also a feature's name (an
+  // input scalar called "q" or "lambda2").
+  if (name.substr(0, 6) == "field:") {
+    const std::string_view field = name.substr(6);
+    if (field.empty() || field.find_first_of(":=,") != std::string_view::npos)
+      return Error{ErrorCode::bad_argument, "feature \"" + std::string(name) + "\": expected field:NAME with the name of a scalar input field"};
+    s.kind = FeatureKind::passthrough;
+    s.name = std::string(field);
+    return s;
+  }
   if (name == "lambda2" || name == "l2") {
     s.kind = FeatureKind::lambda2;
     s.name = "lambda2";

@@ -65,6 +65,18 @@ PY
 expect_rc 0 "convert features of two input fields" -- "$tvz" --quiet convert "$work/two/dataset.json" -o "$work/two.tvz" --fields speed,pressure,lambda2 --block 8
 expect_rc 0 "verify them" -- "$tvz" --quiet verify "$work/two.tvz" --against "$work/two/dataset.json"
 expect_rc 0 "features of two input fields" -- "$tvz" --quiet features "$work/two/dataset.json" -o "$work/two.vti" --fields speed,pressure,q
+# An input scalar whose name is a feature's ("q") passes through as field:q.
+mkdir -p "$work/qin" && cp "$work/two/s0.raw" "$work/two/s1.raw" "$work/qin/" \
+  && sed 's/"pressure"/"q"/' "$work/two/dataset.json" > "$work/qin/dataset.json"
+expect_rc 0 "field:q passes the input scalar q through" -- "$tvz" --quiet convert "$work/qin/dataset.json" -o "$work/qin.tvz" --fields field:q,speed --block 8
+expect_rc 0 "verify the pass-through (recomputes field:q from the input: the scalar, not the Q-criterion)" -- "$tvz" --quiet verify "$work/qin.tvz" --against "$work/qin/dataset.json"
+expect_rc 0 "decode the passed-through field" -- "$tvz" --quiet decode "$work/qin.tvz" --field q -o "$work/qin_q.raw"
+check "the decoded q is the input scalar (values 0..4 per voxel, within the bound), not the Q-criterion" -- /usr/bin/python3 -c "
+import struct
+n = 9 * 8 * 7
+got = struct.unpack(f'<{n}f', open('$work/qin_q.raw', 'rb').read())
+want = [float(i % 5) for i in range(n)]
+assert max(abs(a - b) for a, b in zip(got, want)) < 0.01, max(abs(a - b) for a, b in zip(got, want))"
 
 # Crash safety: a conversion killed after 3 of 5 steps leaves no file under the final name, and
 # --resume finishes it into exactly the bytes of an uninterrupted run.

@@ -63,6 +63,13 @@ TEST(FeatureRegistry, ParsesKnownNamesAxesAndPassThrough) {
   EXPECT_EQ((*list)[1].kind, FeatureKind::q);
   EXPECT_EQ(parse_feature_list("q,q").code(), ErrorCode::bad_argument);
   EXPECT_EQ(parse_feature_list("q,,speed").code(), ErrorCode::bad_argument);
+  // field:NAME passes an input field through even when its name is a feature's.
+  EXPECT_EQ(spec("field:q").kind, FeatureKind::passthrough);
+  EXPECT_EQ(spec("field:q").name, "q");
+  EXPECT_EQ(spec("field:lambda2").kind, FeatureKind::passthrough);
+  EXPECT_EQ(parse_feature("field:").code(), ErrorCode::bad_argument);
+  EXPECT_EQ(parse_feature("field:a:b").code(), ErrorCode::bad_argument);
+  EXPECT_EQ(parse_feature_list("q,field:q").code(), ErrorCode::bad_argument) << "both would be stored as q";
 }
 
 TEST(Features, SolidBodyRotationGivesAnalyticValuesOnAStretchedGrid) {
