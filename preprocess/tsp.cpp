@@ -337,11 +337,21 @@ Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const
   // a reference decoded within q/2 leaves half the budget to the drift of its children, which
   // then are more often "same" or cheap residuals. Which pays depends on how fast the block
   // changes, so every candidate is coded and the smallest is kept (ties: the coarser q_ref).
+  // A block whose inner nodes are all absent at q_ref = q (it changes too much for any reference
+  // to pay, like advecting turbulence) is not tried with finer references: they cost more and
+  // would be absent too. That keeps such blocks at one coding.
   std::optional<TreeCoding> best;
   for (uint32_t q_ref : reference_tolerances(q)) {
     auto c = code_tree(tree, data, n3, q, q_ref, own_leaf, own_leaf_d, codec);
     if (!c) return c.error();
+    const bool first = !best;
     if (!best || c->bytes < best->bytes) best = std::move(c).value();
+    if (first) {
+      bool any_inner_stored = false;
+      for (size_t i = 0; i < n && !any_inner_stored; ++i)
+        any_inner_stored = !tree[i].leaf() && formats::block_mode(best->nodes[i].stats) != formats::BlockMode::absent;
+      if (!any_inner_stored) break;
+    }
   }
   BlockTree out;
   out.nodes = std::move(best->nodes);
