@@ -1,5 +1,6 @@
 // tvz render IN.tvz --time T|A:B|all --out frame.{png,exr}: headless images of a compressed
-// series. Per frame: the node of the step, LOD selection from the block statistics, the transfer
+// series. Per frame: the node of the step (with --tau-t, per block the time-averaged TSP node
+// that stays within the tolerance: render::temporal_block_nodes), LOD selection from the block statistics, the transfer
 // functions and the byte budget (render/lod), decode of the chosen level prefixes
 // and ray casting on the CPU reference or on the GPU (cli/render_setup.hpp, FrameRenderer), image
 // out.
@@ -22,7 +23,7 @@ struct RenderArgs {
   std::string archive, time = "0", out, size = "640x360", view = "diagonal", projection = "perspective", interp = "interblock",
                        light = "on", backend = "cpu", stats, background = "black";
   std::vector<std::string> tf;
-  double weight = 0.5, budget_mb = 0, step = 0, fov = 30;
+  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0;
   bool adaptive = false;
   bool projection_given = false, fov_given = false, budget_given = false;
 };
@@ -70,6 +71,8 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
     throw InputError("--projection " + a.projection + ": expected perspective or orthographic");
   if (!(a.weight >= 0 && a.weight <= 1)) throw InputError("--weight " + format_double(a.weight) + ": expected a value in [0, 1]");
   if (!(std::isfinite(a.step) && a.step >= 0)) throw InputError("--step " + format_double(a.step) + ": expected world units > 0 (0: automatic)");
+  if (!(std::isfinite(a.tau_t) && a.tau_t >= 0 && a.tau_t <= 1))
+    throw InputError("--tau-t " + format_double(a.tau_t) + ": expected a temporal tolerance in [0, 1] (relative to each field's range)");
   const bool budget_given = a.budget_given;
   if (budget_given && !(std::isfinite(a.budget_mb) && a.budget_mb >= 0 && a.budget_mb <= 1e9))
     throw InputError("--budget " + format_double(a.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
@@ -87,6 +90,7 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
   s.step = a.step;
   s.light = a.light == "on";
   s.adaptive_step = a.adaptive;
+  s.tau_t = a.tau_t;
   ViewRequest view;
   view.view = a.view;
   view.projection = a.projection == "orthographic" ? render::Projection::orthographic : render::Projection::perspective;
@@ -137,6 +141,10 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
     std::printf("%s  step %zu (t = %g)  %s of %s loaded (%.2f:1)  lod %.1f ms  decode %.1f ms  render %.1f ms\n", path.c_str(), steps[i],
                 rep.time, format_bytes(static_cast<double>(rep.loaded_bytes)).c_str(), format_bytes(static_cast<double>(rep.full_bytes)).c_str(),
                 rep.reduction(), rep.lod_ms, rep.decode_ms, rep.render_ms);
+    if (s.tau_t > 0)
+      std::printf("  tau_t %g: %lld of %lld bricks from time-averaged nodes%s\n", s.tau_t, static_cast<long long>(rep.bricks_from_inner),
+                  static_cast<long long>(rep.bricks_shown),
+                  rep.backend == "gpu" ? (", " + format_bytes(static_cast<double>(rep.upload_bytes)) + " uploaded").c_str() : "");
     std::fflush(stdout);
     progress.update(static_cast<double>(i + 1));
   }
@@ -166,6 +174,7 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
         {"light", s.light},
         {"step", a.step},
         {"adaptive_step", a.adaptive},
+        {"tau_t", a.tau_t},
         {"frames", frames},
         {"totals_ms", {{"all", total_ms}, {"lod", sum_lod}, {"decode", sum_decode}, {"render", sum_render}}},
     };
@@ -217,6 +226,12 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   cmd->add_option("--step", a->step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
   cmd->add_flag("--adaptive-step", a->adaptive, "Longer steps in coarse blocks (step x B/level)");
+  cmd->add_option("--tau-t", a->tau_t,
+                  "Temporal tolerance relative to each field's range (hi - lo), in [0, 1]: a block keeps showing a time-averaged node "
+                  "of the archive's TSP tree while that node is within X (hi - lo) of every step of its span, so its brick is reused "
+                  "across frames instead of decoded and uploaded again. 0 = every block shows its exact step; above 0 the error grows "
+                  "to at most X (hi - lo) (plus the archive's error bound). Only TSP archives gain; per-step archives are unaffected")
+      ->capture_default_str();
   cmd->add_option("--light", a->light, "on or off: ambient + diffuse headlight from central-difference gradients")->capture_default_str();
   cmd->add_option("--background", a->background, "PNG background: black, white, grey, transparent, #rrggbb or r,g,b (sRGB)")
       ->capture_default_str();

@@ -33,7 +33,7 @@ struct ViewArgs {
   std::string archive, time = "0", size = "640x360", max_size = "1920x1080", view = "diagonal", projection = "perspective",
                        interp = "interblock", light = "on", background = "black", screenshot, stats;
   std::vector<std::string> tf;
-  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, fps = 10;
+  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, fps = 10, tau_t = 0;
   int frames = 0;
   bool adaptive = false, play = false, hidden = false, no_loop = false, no_vsync = false;
   bool projection_given = false, fov_given = false, budget_given = false;
@@ -95,6 +95,8 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
     throw InputError("--projection " + a.projection + ": expected perspective or orthographic");
   if (!(a.weight >= 0 && a.weight <= 1)) throw InputError("--weight " + format_double(a.weight) + ": expected a value in [0, 1]");
   if (!(std::isfinite(a.step) && a.step >= 0)) throw InputError("--step " + format_double(a.step) + ": expected world units > 0 (0: automatic)");
+  if (!(std::isfinite(a.tau_t) && a.tau_t >= 0 && a.tau_t <= 1))
+    throw InputError("--tau-t " + format_double(a.tau_t) + ": expected a temporal tolerance in [0, 1] (relative to each field's range)");
   if (a.budget_given && !(std::isfinite(a.budget_mb) && a.budget_mb >= 0 && a.budget_mb <= 1e9))
     throw InputError("--budget " + format_double(a.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
   if (!(a.fps > 0 && a.fps <= viewer::kMaxFps))
@@ -125,6 +127,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   s.step = a.step;
   s.light = a.light == "on";
   s.adaptive_step = a.adaptive;
+  s.tau_t = a.tau_t;
   ViewRequest view;
   view.view = a.view;
   view.projection = a.projection == "orthographic" ? render::Projection::orthographic : render::Projection::perspective;
@@ -375,6 +378,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
     nlohmann::json j = {
         {"archive", a.archive},
         {"size", {size[0], size[1]}},
+        {"tau_t", a.tau_t},
         {"frames", frame_stats},
         {"totals",
          {{"frames", frames},
@@ -422,6 +426,12 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--interp", a->interp, "interblock or nearest (i toggles)")->capture_default_str();
   cmd->add_option("--step", a->step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
   cmd->add_flag("--adaptive-step", a->adaptive, "Longer steps in coarse blocks (step x B/level)");
+  cmd->add_option("--tau-t", a->tau_t,
+                  "Temporal tolerance relative to each field's range (hi - lo), in [0, 1]: a block keeps showing a time-averaged node "
+                  "of the archive's TSP tree while that node is within X (hi - lo) of every step of its span, so its brick is reused "
+                  "across frames instead of decoded and uploaded again. 0 = every block shows its exact step; above 0 the error grows "
+                  "to at most X (hi - lo) (plus the archive's error bound). Only TSP archives gain; per-step archives are unaffected")
+      ->capture_default_str();
   cmd->add_option("--light", a->light, "on or off (l toggles)")->capture_default_str();
   cmd->add_option("--background", a->background,
                   "black, white, grey, transparent, #rrggbb or r,g,b (sRGB); the window shows transparent as black")

@@ -13,6 +13,7 @@
 #include "gpu/context.hpp"
 #include "gpu/shader.hpp"
 #include "gpu/volume_renderer.hpp"
+#include "render/tsp.hpp"
 
 namespace tvz::cli {
 
@@ -364,6 +365,8 @@ uint64_t chain_bytes(const formats::ArchiveReader& reader, size_t node, int fiel
 // What both backends need for a frame: the LOD selection and the fields it loads.
 struct FramePlan {
   render::LodSelection load_sel;
+  // Per (load field, block) time node when tau_t > 0 (empty: every block shows rep.node).
+  std::vector<size_t> block_nodes;
   std::vector<int> load_fields;
   std::vector<render::FieldMapping> mappings;
   render::RenderScene scene;
@@ -379,10 +382,30 @@ FramePlan plan_frame(formats::ArchiveReader& reader, const ArchiveInfo& info, si
   const int levels = layout.levels();
   const int64_t nb = layout.block_count();
   rep.blocks = nb;
+  rep.tau_t = s.tau_t;
+  if (!(std::isfinite(s.tau_t) && s.tau_t >= 0 && s.tau_t <= 1))
+    throw InputError("--tau-t " + format_double(s.tau_t) + ": expected a temporal tolerance in [0, 1] (relative to each field's range)");
 
   // LOD: statistics and per-level sizes from the archive's tables (no payload is touched); a
-  // block's cost is what loading it fetches, its TSP parents included.
+  // block's cost is what loading it fetches, its TSP parents included. With tau_t > 0 each block
+  // is planned with the time node it will show, so the budget counts what is really loaded.
   const auto t0 = std::chrono::steady_clock::now();
+  std::vector<size_t> chosen;  // per (s.fields i, block); empty: rep.node everywhere
+  if (s.tau_t > 0) {
+    auto tree = render::TspTree::make(reader, info.times.size());
+    if (!tree) throw_error(tree.error());
+    std::vector<int> fs;
+    std::vector<double> tau_abs;
+    for (const auto& c : s.fields) {
+      const auto& af = info.fields[static_cast<size_t>(c.field)];
+      fs.push_back(c.field);
+      tau_abs.push_back(s.tau_t * std::max(0.0, af.hi - af.lo));
+    }
+    auto tn = render::temporal_block_nodes(reader, *tree, static_cast<uint32_t>(step), fs, tau_abs);
+    if (!tn) throw_error(tn.error());
+    chosen = std::move(tn->node);
+  }
+  const auto node_of = [&](size_t i, int64_t b) { return chosen.empty() ? rep.node : chosen[i * static_cast<size_t>(nb) + static_cast<size_t>(b)]; };
   std::vector<std::vector<formats::BlockStats>> stats(s.fields.size());
   std::vector<std::vector<uint64_t>> level_bytes(s.fields.size());
   std::vector<render::LodField> lod_fields;
@@ -392,9 +415,9 @@ FramePlan plan_frame(formats::ArchiveReader& reader, const ArchiveInfo& info, si
     stats[i].resize(static_cast<size_t>(nb));
     level_bytes[i].resize(static_cast<size_t>(nb * levels));
     for (int64_t b = 0; b < nb; ++b) {
-      stats[i][static_cast<size_t>(b)] = reader.stats(rep.node, f, b);
-      for (int l = 0; l < levels; ++l)
-        level_bytes[i][static_cast<size_t>(b * levels + l)] = chain_bytes(reader, rep.node, f, b, 1 << l);
+      const size_t n = node_of(i, b);
+      stats[i][static_cast<size_t>(b)] = reader.stats(n, f, b);
+      for (int l = 0; l < levels; ++l) level_bytes[i][static_cast<size_t>(b * levels + l)] = chain_bytes(reader, n, f, b, 1 << l);
     }
     lod_fields.push_back({&s.fields[i].tf, af.lo, af.hi, af.bits, stats[i].data(), level_bytes[i].data()});
   }
@@ -426,7 +449,14 @@ FramePlan plan_frame(formats::ArchiveReader& reader, const ArchiveInfo& info, si
       int l = 0;
       while ((1 << l) < level) ++l;
       rep.loaded_bytes += level_bytes[choice_of[v]][static_cast<size_t>(b * levels + l)];
+      ++rep.bricks_shown;
+      rep.bricks_from_inner += node_of(choice_of[v], b) != rep.node;
     }
+  if (!chosen.empty() && !choice_of.empty()) {
+    plan.block_nodes.resize(choice_of.size() * static_cast<size_t>(nb));
+    for (size_t v = 0; v < choice_of.size(); ++v)
+      for (int64_t b = 0; b < nb; ++b) plan.block_nodes[v * static_cast<size_t>(nb) + static_cast<size_t>(b)] = node_of(choice_of[v], b);
+  }
   if (plan.load_fields.empty()) {
     // Nothing is visible: an empty volume of one field, every block unloaded, renders nothing.
     const auto& af = info.fields[static_cast<size_t>(s.fields[0].field)];
@@ -470,7 +500,7 @@ formats::ImageRGBA FrameRenderer::render(formats::ArchiveReader& reader, const A
   if (backend_ == Backend::cpu) {
     const auto t0 = std::chrono::steady_clock::now();
     auto vol = render::load_multires_volume(reader, rep.node, plan.load_fields, plan.mappings, info.grid.origin, info.grid.spacing,
-                                            plan.load_sel);
+                                            plan.load_sel, plan.block_nodes.empty() ? nullptr : &plan.block_nodes);
     if (!vol) throw_error(vol.error());
     rep.decode_ms = ms_since(t0);
     auto img = render::raycast(*vol, s.camera, plan.scene, plan.options, &rep.render);
@@ -493,7 +523,8 @@ formats::ImageRGBA FrameRenderer::render(formats::ArchiveReader& reader, const A
       gpu_ = std::move(g);
     }
     gpu::UpdateStats up;
-    check(gpu_->renderer->update(reader, rep.node, plan.load_fields, plan.mappings, info.grid.origin, info.grid.spacing, plan.load_sel, &up));
+    check(gpu_->renderer->update(reader, rep.node, plan.load_fields, plan.mappings, info.grid.origin, info.grid.spacing, plan.load_sel, &up,
+                                 plan.block_nodes.empty() ? nullptr : &plan.block_nodes));
     rep.decode_ms = up.total_ms;
     rep.upload_bytes = up.bytes_uploaded;
     rep.bricks_needed = up.bricks_needed;
@@ -527,6 +558,8 @@ nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
       {"step", r.step},
       {"time", r.time},
       {"node", r.node},
+      {"tau_t", r.tau_t},
+      {"temporal", {{"bricks_shown", r.bricks_shown}, {"bricks_from_inner_nodes", r.bricks_from_inner}}},
       {"backend", r.backend},
       {"fields_loaded", r.fields_loaded},
       {"lod",

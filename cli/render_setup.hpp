@@ -93,13 +93,21 @@ struct FrameSettings {
   double step = 0;                   // world units; 0: half the smallest spacing
   bool light = true;                 // ambient + diffuse headlight
   bool adaptive_step = false;
+  // Temporal tolerance relative to each field's hi − lo, in [0, 1] (tvz render/view --tau-t): a
+  // block keeps showing a time-averaged TSP node while that node is within tau_t · (hi − lo) of
+  // every step of its span (render::temporal_block_nodes), so its brick is reused across frames.
+  // 0: every block shows the step's own leaf (exactly the step). Per-step archives: no effect.
+  double tau_t = 0;
   render::Camera camera;
 };
 
 // Counters and timings of one frame (what --stats writes).
 struct FrameReport {
-  size_t step = 0, node = 0;
+  size_t step = 0, node = 0;  // node: the step's leaf (with tau_t > 0 blocks may show an ancestor)
   double time = 0;
+  double tau_t = 0;                  // FrameSettings::tau_t of the frame
+  int64_t bricks_shown = 0;          // (field, block) pairs loaded: level > 0, field in the scene
+  int64_t bricks_from_inner = 0;     // of those, shown from an inner (time-averaged) node, not the leaf
   std::string backend = "cpu";
   double lod_ms = 0;     // gathering block statistics and level sizes + select_lod
   double decode_ms = 0;  // reading and decoding the selected block prefixes (GPU: the whole update)

@@ -151,7 +151,8 @@ Result<VolumeRenderer::BrickSource> VolumeRenderer::brick_source(formats::Archiv
 
 Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                               const std::vector<render::FieldMapping>& mappings, const std::array<double, 3>& origin,
-                              const std::array<double, 3>& spacing, const render::LodSelection& lod, UpdateStats* stats) {
+                              const std::array<double, 3>& spacing, const render::LodSelection& lod, UpdateStats* stats,
+                              const std::vector<size_t>* block_nodes) {
   const auto t_start = Clock::now();
   valid_ = false;
   UpdateStats st;
@@ -185,6 +186,16 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
   if (!lod.field_needed.empty() && lod.field_needed.size() != fields.size())
     return Error{ErrorCode::bad_argument, "VolumeRenderer::update: selection has " + std::to_string(lod.field_needed.size()) +
                                               " field flags for " + std::to_string(fields.size()) + " fields"};
+  if (block_nodes) {
+    if (block_nodes->size() != fields.size() * static_cast<size_t>(nb))
+      return Error{ErrorCode::bad_argument, "VolumeRenderer::update: node table has " + std::to_string(block_nodes->size()) +
+                                                " entries, expected " + std::to_string(fields.size() * static_cast<size_t>(nb)) +
+                                                " (fields x blocks)"};
+    for (size_t n : *block_nodes)
+      if (n >= reader.nodes().size())
+        return Error{ErrorCode::bad_argument, "VolumeRenderer::update: node table names node " + std::to_string(n) + " of " +
+                                                  std::to_string(reader.nodes().size())};
+  }
   const int B = layout.block_size;
   for (int64_t b = 0; b < nb; ++b) {
     const int l = lod.level[static_cast<size_t>(b)];
@@ -257,7 +268,8 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
     for (size_t i = 0; i < nf; ++i) {
       if (!need[i]) continue;
       ++st.bricks_needed;
-      const render::BrickKey key{static_cast<uint32_t>(node), static_cast<uint32_t>(fields[i]), b, static_cast<uint32_t>(level)};
+      const size_t block_node = block_nodes ? (*block_nodes)[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] : node;
+      const render::BrickKey key{static_cast<uint32_t>(block_node), static_cast<uint32_t>(fields[i]), b, static_cast<uint32_t>(level)};
       auto got = cache_.acquire(key);
       if (!got.ok()) {
         drop_pending();
@@ -276,7 +288,7 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
       if (!source.ok()) {
         cache_.erase(key);
         drop_pending();
-        return Error{source.error().code, "node " + std::to_string(node) + " field " + std::to_string(fields[i]) + " block " +
+        return Error{source.error().code, "node " + std::to_string(block_node) + " field " + std::to_string(fields[i]) + " block " +
                                               std::to_string(b) + ": " + source.error().message};
       }
       if (source->from_stats) {

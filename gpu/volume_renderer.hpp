@@ -90,9 +90,15 @@ class VolumeRenderer {
   // selection needs more bricks than the budget holds), and whatever reading or decoding a
   // block reports (truncated, corrupt, ...; the message names node, field and block). After an
   // error render() refuses until an update succeeds.
+  // `block_nodes`, when not null, overrides `node` per (field, block) as for
+  // render::load_multires_volume (entry i · block_count + b for fields[i]; e.g. from
+  // render::temporal_block_nodes): each brick is keyed by its own block's node, so a block that
+  // keeps showing one time-averaged node over several steps is a cache hit at each of them.
+  // bad_argument for a table of another size or naming a node outside the archive.
   Status update(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                 const std::vector<render::FieldMapping>& mappings, const std::array<double, 3>& origin,
-                const std::array<double, 3>& spacing, const render::LodSelection& lod, UpdateStats* stats = nullptr);
+                const std::array<double, 3>& spacing, const render::LodSelection& lod, UpdateStats* stats = nullptr,
+                const std::vector<size_t>* block_nodes = nullptr);
 
   // Ray casts the volume of the last successful update: the same image render::raycast gives
   // for the same volume (linear premultiplied RGBA over transparent black, row 0 at the top) and

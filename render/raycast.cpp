@@ -309,7 +309,8 @@ Result<uint16_t> level1_block_mean(const formats::ArchiveReader& reader, size_t 
 
 Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                                             const std::vector<FieldMapping>& mappings, const std::array<double, 3>& origin,
-                                            const std::array<double, 3>& spacing, const LodSelection& lod) {
+                                            const std::array<double, 3>& spacing, const LodSelection& lod,
+                                            const std::vector<size_t>* block_nodes) {
   const auto& layout = reader.layout();
   if (node >= reader.nodes().size())
     return Error{ErrorCode::bad_argument, "load_multires_volume: node " + std::to_string(node) + " of " + std::to_string(reader.nodes().size())};
@@ -324,6 +325,17 @@ Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size
   if (static_cast<int64_t>(lod.level.size()) != vol.block_count())
     return Error{ErrorCode::bad_argument, "load_multires_volume: selection has " + std::to_string(lod.level.size()) + " blocks, archive " +
                                               std::to_string(vol.block_count())};
+  const size_t nb = static_cast<size_t>(vol.block_count());
+  if (block_nodes) {
+    if (block_nodes->size() != fields.size() * nb)
+      return Error{ErrorCode::bad_argument, "load_multires_volume: node table has " + std::to_string(block_nodes->size()) +
+                                                " entries, expected " + std::to_string(fields.size() * nb) + " (fields x blocks)"};
+    for (size_t n : *block_nodes)
+      if (n >= reader.nodes().size())
+        return Error{ErrorCode::bad_argument, "load_multires_volume: node table names node " + std::to_string(n) + " of " +
+                                                  std::to_string(reader.nodes().size())};
+  }
+  const auto node_of = [&](size_t i, int64_t b) { return block_nodes ? (*block_nodes)[i * nb + static_cast<size_t>(b)] : node; };
   std::vector<std::vector<uint16_t>> decoded(fields.size());
   std::vector<std::span<const uint16_t>> spans(fields.size());
   for (int64_t b = 0; b < vol.block_count(); ++b) {
@@ -331,12 +343,12 @@ Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size
     if (level == 0) continue;
     for (size_t i = 0; i < fields.size(); ++i) {
       if (level == 1) {
-        auto mean = level1_block_mean(reader, node, fields[i], b);
+        auto mean = level1_block_mean(reader, node_of(i, b), fields[i], b);
         if (!mean) return mean.error();
         decoded[i].assign(1, *mean);
       } else {
         // Through the TSP parent chain (per-step archives: the block itself).
-        auto rec = reconstruct_block(reader, node, fields[i], b, level);
+        auto rec = reconstruct_block(reader, node_of(i, b), fields[i], b, level);
         if (!rec) return rec.error();
         decoded[i] = std::move(*rec);
       }

@@ -160,11 +160,15 @@ Result<uint16_t> level1_block_mean(const formats::ArchiveReader& reader, size_t 
 // Decodes, for archive node `node`, every block at the level `lod` chose (level 0 blocks stay
 // unloaded; level-1 blocks get their block mean, level1_block_mean, and read no payload) for the
 // archive's fields listed in `fields` (archive field indices, at most kMaxRenderFields), with
-// the given mappings (metadata of the archive). Errors: whatever reading or decoding reports
-// (truncated, corrupt, ...), bad_argument for a mismatched selection.
+// the given mappings (metadata of the archive). `block_nodes`, when not null, overrides `node`
+// per (field, block): entry i · block_count + b is the time node block b of fields[i] is loaded
+// from (render::temporal_block_nodes gives one), for its samples and its level-1 mean alike.
+// Errors: whatever reading or decoding reports (truncated, corrupt, ...), bad_argument for a
+// mismatched selection, a node table of another size or naming a node outside the archive.
 Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                                             const std::vector<FieldMapping>& mappings, const std::array<double, 3>& origin,
-                                            const std::array<double, 3>& spacing, const LodSelection& lod);
+                                            const std::array<double, 3>& spacing, const LodSelection& lod,
+                                            const std::vector<size_t>* block_nodes = nullptr);
 
 enum class Projection : uint8_t { perspective = 0, orthographic = 1 };
 

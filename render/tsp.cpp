@@ -3,6 +3,7 @@
 #include "render/tsp.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <string>
 
@@ -222,6 +223,49 @@ Result<std::vector<TspPick>> TspTree::select(uint32_t t, const std::vector<int>&
       else push_children_in_space(it);
     } else {
       push_child_in_time(it);
+    }
+  }
+  return out;
+}
+
+Result<TemporalBlockNodes> temporal_block_nodes(const formats::ArchiveReader& reader, const TspTree& tree, uint32_t t,
+                                                const std::vector<int>& fields, const std::vector<double>& tau_abs) {
+  if (t >= tree.steps()) return Error{ErrorCode::bad_argument, "temporal_block_nodes: step " + std::to_string(t) + " outside the series"};
+  if (tau_abs.size() != fields.size())
+    return Error{ErrorCode::bad_argument, "temporal_block_nodes: one temporal tolerance per field"};
+  const auto& layout = reader.layout();
+  for (size_t i = 0; i < fields.size(); ++i) {
+    if (fields[i] < 0 || fields[i] >= layout.fields)
+      return Error{ErrorCode::bad_argument, "temporal_block_nodes: no field " + std::to_string(fields[i])};
+    if (!(std::isfinite(tau_abs[i]) && tau_abs[i] >= 0))
+      return Error{ErrorCode::bad_argument, "temporal_block_nodes: tolerance of field " + std::to_string(fields[i]) +
+                                                " must be finite and >= 0"};
+  }
+  const auto& nodes = reader.nodes();
+  // The path root → leaf, collected upwards through the parents (TspTree::make checked that the
+  // children tile their parents, so this is the descent towards t); bounded by the node count.
+  const size_t leaf = tree.leaf_for_step(t);
+  std::vector<size_t> path{leaf};
+  while (nodes[path.back()].parent != formats::TimeNode::kNoParent && path.size() <= nodes.size())
+    path.push_back(nodes[path.back()].parent);
+  std::reverse(path.begin(), path.end());
+  TemporalBlockNodes out;
+  const int64_t nb = layout.block_count();
+  out.block_count = nb;
+  out.node.assign(fields.size() * static_cast<size_t>(nb), leaf);
+  const int64_t octree0 = layout.octree_offset(0);
+  for (size_t i = 0; i < fields.size(); ++i) {
+    if (tau_abs[i] == 0) continue;  // the leaf: the step exactly
+    for (int64_t b = 0; b < nb; ++b) {
+      for (size_t n : path) {
+        if (n == leaf) break;
+        if (reader.mode(n, fields[i], b) == formats::BlockMode::absent) continue;
+        const float e = reader.errors(n, fields[i], octree0 + b).temporal_max_abs;
+        if (!(static_cast<double>(e) <= tau_abs[i])) continue;  // NaN fails
+        out.node[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] = n;
+        ++out.inner;
+        break;
+      }
     }
   }
   return out;

@@ -65,6 +65,8 @@ class TspTree {
   // The leaf [step, step] and the root whose span contains `step` (step < steps, unchecked).
   size_t leaf_for_step(uint32_t step) const { return leaf_[step]; }
   size_t root_for_step(uint32_t step) const { return roots_[step]; }
+  // Steps of the series the tree was made for.
+  size_t steps() const { return steps_; }
 
  private:
   const formats::ArchiveReader* reader_ = nullptr;
@@ -73,5 +75,34 @@ class TspTree {
   std::vector<std::array<size_t, 2>> children_;  // per node; SIZE_MAX when a leaf
   std::vector<size_t> roots_, leaf_;  // per step: its time tree's root, its leaf
 };
+
+// Temporal reuse for rendering (issue #5): which time node each (field, block) shows at step t so
+// that a block whose data stays within the tolerance keeps showing one time-averaged node, and
+// its brick is reused, while playback moves through that node's span.
+struct TemporalBlockNodes {
+  int64_t block_count = 0;
+  // Per (listed field i, block b) at i · block_count + b: the time node to show.
+  std::vector<size_t> node;
+  // Entries that are not step t's leaf (shown from an inner, time-averaged node).
+  int64_t inner = 0;
+};
+
+// For step t, every block and every field in `fields` (archive field indices): walks from the
+// root of t's time tree towards t's leaf and takes the first node that is stored (mode not
+// absent) and whose temporal_max_abs for that block (octree node at height 0) is ≤ tau_abs[i]
+// (physical units, one per field: a relative tolerance times the field's hi − lo); NaN (not
+// measured, version-1 archives) and +inf never pass, the leaf is taken when nothing above it
+// passes. A tolerance of 0 gives the leaf itself, exactly the step's own data (a node with
+// error 0 is not taken then, so τ = 0 renders what per-step playback renders). The pick for
+// step t is the same for every step of the picked node's span (its ancestors' errors do not
+// depend on t), so reader.nodes()[node].first_step/last_step is how long its brick stays valid.
+// Per-step archives: every block gets the step's node (its only node). The showing error at any
+// voxel is ≤ tau_abs[i] against the quantized step (FORMAT.md "Error table"), plus Δ/2 against
+// the feature. Errors: bad_argument for t ≥ tree.steps(), a field outside the archive, a
+// tolerance list not one per field, a tolerance negative or not finite. Untrusted tables: the
+// upward walk is bounded by the node count; a chosen node whose parent chain is broken fails
+// later, when it is reconstructed (render::reconstruct_block: corrupt).
+Result<TemporalBlockNodes> temporal_block_nodes(const formats::ArchiveReader& reader, const TspTree& tree, uint32_t t,
+                                                const std::vector<int>& fields, const std::vector<double>& tau_abs);
 
 }  // namespace tvz::render

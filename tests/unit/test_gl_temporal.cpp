@@ -1,0 +1,222 @@
+// Temporal reuse on the GPU (issue #5): gpu::VolumeRenderer::update with a per-(field, block)
+// time node table (render::temporal_block_nodes). Playing every step of a TSP series with a
+// steady part uploads strictly fewer bytes at τt > 0 than at τt = 0 (the steady blocks keep
+// their time-averaged brick, a cache hit), and each frame's image agrees with the CPU reference
+// of the same node table within test_gl_raycast's tolerance (mean ΔE ≤ 0.5, 99th percentile ≤ 2,
+// over a fixed background). Skips without a headless OpenGL 4.5 context unless TVZ_REQUIRE_GL=1.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "codec/decoder.hpp"
+#include "codec/encoder.hpp"
+#include "formats/archive.hpp"
+#include "gpu/context.hpp"
+#include "gpu/shader.hpp"
+#include "gpu/volume_renderer.hpp"
+#include "preprocess/blocks.hpp"
+#include "preprocess/tsp.hpp"
+#include "render/color.hpp"
+#include "render/lod.hpp"
+#include "render/raycast.hpp"
+#include "render/tsp.hpp"
+#include "tests/support/support.hpp"
+
+namespace tvz::gpu {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr float kBackground[3] = {0.15f, 0.15f, 0.2f};
+constexpr std::array<int64_t, 3> kDims{32, 16, 16};  // B = 8: 4 × 2 × 2 blocks
+constexpr size_t kSteps = 6;
+
+// x < 16 steady, the rest drifting: a laminar inflow beside moving structures.
+std::vector<std::vector<uint16_t>> series() {
+  const size_t voxels = static_cast<size_t>(kDims[0] * kDims[1] * kDims[2]);
+  std::vector<std::vector<uint16_t>> s(kSteps, std::vector<uint16_t>(voxels));
+  for (size_t t = 0; t < kSteps; ++t)
+    for (int64_t z = 0; z < kDims[2]; ++z)
+      for (int64_t y = 0; y < kDims[1]; ++y)
+        for (int64_t x = 0; x < kDims[0]; ++x) {
+          const double tt = x < 16 ? 0.0 : static_cast<double>(t);
+          const double v = 30000 + 14000 * std::sin(0.23 * static_cast<double>(x) + 0.04 * tt) * std::cos(0.19 * static_cast<double>(y)) +
+                           7000 * std::sin(0.31 * static_cast<double>(z) + 0.02 * tt);
+          s[t][static_cast<size_t>((z * kDims[1] + y) * kDims[0] + x)] = static_cast<uint16_t>(std::clamp<long>(std::lround(v), 0, 65535));
+        }
+  return s;
+}
+
+// The series through the TSP driver (Δ = 1, range 65535, codec tolerance q).
+std::unique_ptr<formats::ArchiveReader> tsp_archive(uint32_t q) {
+  const auto s = series();
+  formats::ArchiveLayout layout;
+  layout.dims = kDims;
+  layout.block_size = 8;
+  layout.group_size = 2;
+  layout.fields = 1;
+  preprocess::TemporalArchiveOptions o;
+  o.steps = kSteps;
+  preprocess::BlockCodec c;
+  c.encode = [](const uint16_t* samples, uint32_t tol, std::vector<uint8_t>& out, std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
+    codec::LevelOffsets lo;
+    TVZ_TRY(codec::encode_block(samples, 8, tol, out, &lo));
+    for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
+    return Status{};
+  };
+  c.decode = [](const uint8_t* d, size_t n, uint16_t* out) { return codec::decode_block(d, n, 8, 8, out); };
+  o.fields.push_back({q, 1.0, 65535.0, c});
+  const auto bg = layout.block_grid();
+  o.read = [&](int, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
+    for (size_t t = 0; t < kSteps; ++t)
+      *extent = preprocess::extract_block(s[t].data(), kDims, 8, b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1]), out + t * 512);
+    return {};
+  };
+  o.metadata = [](const preprocess::TemporalSummary&) { return std::string("{}"); };
+  const std::string path = (fs::temp_directory_path() / ("tvz_test_gl_temporal_" + std::to_string(::getpid()) + ".tvz")).string();
+  auto sum = preprocess::write_temporal_archive(path, layout, o);
+  EXPECT_TRUE(sum.ok()) << (sum.ok() ? "" : sum.error().message);
+  if (!sum.ok()) return nullptr;
+  EXPECT_TRUE(sum->tsp) << "a half-steady series pays for the TSP layout";
+  auto r = formats::ArchiveReader::open(path);
+  EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().message);
+  fs::remove(path);  // the reader keeps the file open
+  return r.ok() ? std::move(r).value() : nullptr;
+}
+
+render::Luv over_background(const formats::ImageRGBA& img, size_t i) {
+  const float a = img.pixels[4 * i + 3];
+  double c[3];
+  for (int k = 0; k < 3; ++k) c[k] = std::clamp(static_cast<double>(img.pixels[4 * i + static_cast<size_t>(k)] + (1 - a) * kBackground[k]), 0.0, 1.0);
+  return render::linear_srgb_to_luv(c[0], c[1], c[2]);
+}
+
+// test_gl_raycast's comparison: CIE76 ΔE over the background, mean ≤ 0.5 and p99 ≤ 2.
+void expect_images_agree(const formats::ImageRGBA& actual, const formats::ImageRGBA& expected, const std::string& name) {
+  ASSERT_EQ(actual.width, expected.width);
+  ASSERT_EQ(actual.height, expected.height);
+  const size_t n = static_cast<size_t>(expected.width) * static_cast<size_t>(expected.height);
+  std::vector<double> de(n);
+  size_t covered = 0;
+  for (size_t i = 0; i < n; ++i) {
+    de[i] = render::delta_e76(over_background(actual, i), over_background(expected, i));
+    covered += expected.pixels[4 * i + 3] > 0.02f;
+  }
+  double sum = 0;
+  for (double d : de) sum += d;
+  std::sort(de.begin(), de.end());
+  const double mean = sum / static_cast<double>(n);
+  const double p99 = de[std::min(n - 1, static_cast<size_t>(std::ceil(0.99 * static_cast<double>(n))) - 1)];
+  EXPECT_GE(static_cast<double>(covered) / static_cast<double>(n), 0.1) << name << ": the scene must show something";
+  EXPECT_LE(mean, 0.5) << name;
+  EXPECT_LE(p99, 2.0) << name;
+  std::printf("[ image    ] %-22s mean ΔE %.4f  p99 %.4f  max %.3f\n", name.c_str(), mean, p99, de.back());
+}
+
+render::TransferFunction ramp() {
+  return render::TransferFunction::make({{0.0, {0.0f, 0.0f, 0.0f, 0.0f}},
+                                         {20000.0, {0.2f, 0.4f, 0.9f, 0.05f}},
+                                         {35000.0, {0.9f, 0.6f, 0.2f, 0.3f}},
+                                         {65535.0, {1.0f, 1.0f, 0.9f, 0.7f}}})
+      .value();
+}
+
+render::Camera camera() {
+  render::Camera c;
+  c.target = {15.5, 7.5, 7.5};
+  c.eye = {15.5 + 28, 7.5 + 14, 7.5 + 50};
+  c.fov_y_degrees = 40;
+  c.width = 64;
+  c.height = 48;
+  return c;
+}
+
+class GlTemporal : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto ctx = Context::create_headless();
+    TVZ_SKIP_OR_FAIL_WITHOUT_GL(ctx);
+    ctx_ = std::move(ctx).value();
+    shaders_ = std::make_unique<ShaderCache>();
+  }
+  void TearDown() override {
+    shaders_.reset();
+    ctx_.reset();
+  }
+  std::unique_ptr<VolumeRenderer> make_renderer() {
+    VolumeRendererOptions o;
+    o.cache_bytes = uint64_t{16} << 20;
+    auto r = VolumeRenderer::create(*shaders_, o);
+    EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().message);
+    return r.ok() ? std::move(r).value() : nullptr;
+  }
+  std::unique_ptr<Context> ctx_;
+  std::unique_ptr<ShaderCache> shaders_;
+};
+
+TEST_F(GlTemporal, PlayingASeriesWithASteadyPartUploadsFewerBytesAtPositiveTauAndImagesMatchTheCpuReference) {
+  auto reader = tsp_archive(7);
+  ASSERT_TRUE(reader);
+  auto tree = render::TspTree::make(*reader, kSteps);
+  ASSERT_TRUE(tree.ok()) << tree.error().message;
+  const int64_t nb = reader->layout().block_count();
+  render::LodSelection lod;
+  for (int64_t b = 0; b < nb; ++b) lod.level.push_back(b % 5 == 3 ? 2 : 8);  // some coarse bricks too
+  const std::vector<render::FieldMapping> maps{{0.0, 65535.0, 16}};
+  const auto tf = ramp();
+  render::RenderScene scene;
+  scene.tf[0] = &tf;
+  scene.lighting.enabled = true;
+  uint64_t uploaded[2] = {0, 0};
+  int64_t hits[2] = {0, 0}, inner = 0;
+  const double taus[2] = {0.0, 2e-3 * 65535.0};
+  for (int k = 0; k < 2; ++k) {
+    auto gpu = make_renderer();
+    ASSERT_TRUE(gpu);
+    for (uint32_t t = 0; t < kSteps; ++t) {
+      auto table = render::temporal_block_nodes(*reader, *tree, t, {0}, {taus[k]});
+      ASSERT_TRUE(table.ok()) << table.error().message;
+      if (k == 1) inner += table->inner;
+      UpdateStats up;
+      auto st = gpu->update(*reader, tree->leaf_for_step(t), {0}, maps, {0, 0, 0}, {1, 1, 1}, lod, &up, &table->node);
+      ASSERT_TRUE(st.ok()) << st.message();
+      uploaded[k] += up.bytes_uploaded;
+      hits[k] += up.cache_hits;
+      if (k == 0 && t > 0) continue;  // one τ = 0 frame is compared; test_gl_raycast covers that path
+      auto cpu = render::load_multires_volume(*reader, 0, {0}, maps, {0, 0, 0}, {1, 1, 1}, lod, &table->node);
+      ASSERT_TRUE(cpu.ok()) << cpu.error().message;
+      auto expected = render::raycast(*cpu, camera(), scene, {});
+      auto actual = gpu->render(camera(), scene, {});
+      ASSERT_TRUE(expected.ok() && actual.ok()) << (expected.ok() ? actual.error().message : expected.error().message);
+      expect_images_agree(*actual, *expected, "tau" + std::to_string(k) + "_step" + std::to_string(t));
+    }
+  }
+  std::printf("[ upload   ] tau 0: %llu bytes, %lld hits; tau 2e-3: %llu bytes, %lld hits, %lld bricks from inner nodes\n",
+              static_cast<unsigned long long>(uploaded[0]), static_cast<long long>(hits[0]), static_cast<unsigned long long>(uploaded[1]),
+              static_cast<long long>(hits[1]), static_cast<long long>(inner));
+  EXPECT_GT(inner, 0);
+  EXPECT_LT(uploaded[1], uploaded[0]) << "reused bricks are not uploaded again";
+  EXPECT_GT(hits[1], hits[0]);
+}
+
+TEST_F(GlTemporal, NodeTableOfTheWrongSizeOrNamingAMissingNodeIsRejected) {
+  auto reader = tsp_archive(0);
+  ASSERT_TRUE(reader);
+  auto gpu = make_renderer();
+  ASSERT_TRUE(gpu);
+  const int64_t nb = reader->layout().block_count();
+  render::LodSelection lod;
+  lod.level.assign(static_cast<size_t>(nb), 8);
+  const std::vector<render::FieldMapping> maps{{0.0, 65535.0, 16}};
+  std::vector<size_t> short_table(static_cast<size_t>(nb) - 1, 0), missing(static_cast<size_t>(nb), reader->nodes().size());
+  EXPECT_EQ(gpu->update(*reader, 0, {0}, maps, {0, 0, 0}, {1, 1, 1}, lod, nullptr, &short_table).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(gpu->update(*reader, 0, {0}, maps, {0, 0, 0}, {1, 1, 1}, lod, nullptr, &missing).code(), ErrorCode::bad_argument);
+}
+
+}  // namespace
+}  // namespace tvz::gpu
