@@ -27,6 +27,7 @@
 #include "preprocess/blocks.hpp"
 #include "preprocess/preprocess.hpp"
 #include "preprocess/tsp.hpp"
+#include "preprocess/tsp_codec.hpp"
 #include "render/tsp.hpp"
 #include "synth/synth.hpp"
 
@@ -91,14 +92,7 @@ preprocess::TemporalSummary write(const Features& f, const std::string& path, do
     c.tolerance = tol;
     c.step = q.step();
     c.range = q.hi - q.lo;
-    c.codec.encode = [B](const uint16_t* s, uint32_t q_node, std::vector<uint8_t>& out,
-                         std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
-      codec::LevelOffsets lo;
-      TVZ_TRY(codec::encode_block(s, B, q_node, out, &lo));
-      for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
-      return Status{};
-    };
-    c.codec.decode = [B](const uint8_t* d, size_t n, uint16_t* out) { return codec::decode_block(d, n, B, B, out); };
+    c.codec = preprocess::tvz_block_codec(B);
     o.fields.push_back(std::move(c));
   }
   o.read = [&](int field, int64_t b, uint16_t* out, std::array<int, 3>* ext) -> Status {

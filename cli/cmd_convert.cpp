@@ -21,6 +21,7 @@
 #include "formats/io.hpp"
 #include "preprocess/blocks.hpp"
 #include "preprocess/tsp.hpp"
+#include "preprocess/tsp_codec.hpp"
 #include "tvz/version.hpp"
 
 namespace tvz::cli {
@@ -159,14 +160,7 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
     c.tolerance = tolerance[f];
     c.step = quantizers[f].step();
     c.range = quantizers[f].hi - quantizers[f].lo;
-    c.codec.encode = [B](const uint16_t* samples, uint32_t q, std::vector<uint8_t>& out,
-                         std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
-      codec::LevelOffsets lo;
-      TVZ_TRY(codec::encode_block(samples, B, q, out, &lo));
-      for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
-      return Status{};
-    };
-    c.codec.decode = [B](const uint8_t* data, size_t size, uint16_t* out) { return codec::decode_block(data, size, B, B, out); };
+    c.codec = preprocess::tvz_block_codec(B);
     topt.fields.push_back(std::move(c));
   }
   topt.read = [&](int field, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {

@@ -22,6 +22,7 @@
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
 #include "render/tsp.hpp"
+#include "tests/support/code_series.hpp"
 #include "render/transfer_function.hpp"
 
 namespace fs = std::filesystem;
@@ -29,14 +30,7 @@ using namespace tvz;
 
 namespace {
 
-// One field of 16-bit codes per step (as tests/unit/test_tsp.cpp's series): a physical unit is
-// one code, so errors and tolerances are in codes.
-struct Series {
-  std::array<int64_t, 3> dims{8, 8, 8};
-  std::vector<std::vector<uint16_t>> steps;
-  size_t voxels() const { return static_cast<size_t>(dims[0] * dims[1] * dims[2]); }
-  uint16_t& at(size_t t, int64_t x, int64_t y, int64_t z) { return steps[t][static_cast<size_t>((z * dims[1] + y) * dims[0] + x)]; }
-};
+using Series = test::CodeSeries;
 
 fs::path tmp(const std::string& name) {
   return fs::temp_directory_path() / ("tvz_test_render_temporal_" + std::to_string(::getpid()) + "_" + name);
@@ -83,40 +77,9 @@ Series drifting(std::array<int64_t, 3> dims, size_t T, double drift, int64_t ste
   return s;
 }
 
-preprocess::BlockCodec make_codec(int B) {
-  preprocess::BlockCodec c;
-  c.encode = [B](const uint16_t* samples, uint32_t q, std::vector<uint8_t>& out, std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
-    codec::LevelOffsets lo;
-    TVZ_TRY(codec::encode_block(samples, B, q, out, &lo));
-    for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
-    return Status{};
-  };
-  c.decode = [B](const uint8_t* d, size_t n, uint16_t* out) { return codec::decode_block(d, n, B, B, out); };
-  return c;
-}
 
-// Writes `s` with the TSP driver (Δ = 1, range 65535); allow_tsp = false forces per-step.
 preprocess::TemporalSummary write(const fs::path& path, const Series& s, int B, uint32_t q, bool allow_tsp = true) {
-  formats::ArchiveLayout layout;
-  layout.dims = s.dims;
-  layout.block_size = B;
-  layout.group_size = 2;
-  layout.fields = 1;
-  preprocess::TemporalArchiveOptions o;
-  o.steps = s.steps.size();
-  o.allow_tsp = allow_tsp;
-  o.fields.push_back({q, 1.0, 65535.0, make_codec(B)});
-  const auto bg = layout.block_grid();
-  const size_t b3 = static_cast<size_t>(B) * B * B;
-  o.read = [&, B, b3](int, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
-    for (size_t t = 0; t < s.steps.size(); ++t)
-      *extent = preprocess::extract_block(s.steps[t].data(), s.dims, B, b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1]), out + t * b3);
-    return {};
-  };
-  o.metadata = [](const preprocess::TemporalSummary&) { return std::string("{}"); };
-  auto r = preprocess::write_temporal_archive(path.string(), layout, o);
-  EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().message);
-  return r.ok() ? *r : preprocess::TemporalSummary{};
+  return test::write_code_series(path, s, B, q, allow_tsp);
 }
 
 std::unique_ptr<formats::ArchiveReader> open(const fs::path& p) {
