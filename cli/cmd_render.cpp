@@ -20,12 +20,8 @@ namespace tvz::cli {
 namespace {
 
 struct RenderArgs {
-  std::string archive, time = "0", out, size = "640x360", view = "diagonal", projection = "perspective", interp = "interblock",
-                       light = "on", backend = "cpu", stats, background = "black";
-  std::vector<std::string> tf;
-  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0;
-  bool adaptive = false;
-  bool projection_given = false, fov_given = false, budget_given = false;
+  std::string archive, time = "0", out, size = "640x360", backend = "cpu", stats, background = "black";
+  SceneOptions scene;
 };
 
 // Steps a --time value stands for: "all", one index "T", or an inclusive range "A:B".
@@ -65,41 +61,14 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
   if (!is_frame_extension(a.out)) throw InputError("--out " + a.out + ": expected a .png or .exr file name");
   const auto size = parse_image_size(a.size);
   if (a.backend != "cpu" && a.backend != "gpu") throw InputError("--backend " + a.backend + ": expected cpu or gpu");
-  if (a.interp != "interblock" && a.interp != "nearest") throw InputError("--interp " + a.interp + ": expected interblock or nearest");
-  if (a.light != "on" && a.light != "off") throw InputError("--light " + a.light + ": expected on or off");
-  if (a.projection != "perspective" && a.projection != "orthographic")
-    throw InputError("--projection " + a.projection + ": expected perspective or orthographic");
-  if (!(a.weight >= 0 && a.weight <= 1)) throw InputError("--weight " + format_double(a.weight) + ": expected a value in [0, 1]");
-  if (!(std::isfinite(a.step) && a.step >= 0)) throw InputError("--step " + format_double(a.step) + ": expected world units > 0 (0: automatic)");
-  if (!(std::isfinite(a.tau_t) && a.tau_t >= 0 && a.tau_t <= 1))
-    throw InputError("--tau-t " + format_double(a.tau_t) + ": expected a temporal tolerance in [0, 1] (relative to each field's range)");
-  const bool budget_given = a.budget_given;
-  if (budget_given && !(std::isfinite(a.budget_mb) && a.budget_mb >= 0 && a.budget_mb <= 1e9))
-    throw InputError("--budget " + format_double(a.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
+  check_scene_options(a.scene);
   const Background bg = parse_background(a.background);
 
   auto reader = unwrap(formats::ArchiveReader::open(a.archive));
   const auto info = read_archive_info(*reader, a.archive);
   const auto steps = parse_steps(a.time, info.times.size(), a.archive);
 
-  FrameSettings s;
-  s.fields = parse_field_choices(a.tf, info, a.archive);
-  s.weight = a.weight;
-  s.budget_bytes = budget_given ? static_cast<uint64_t>(std::llround(a.budget_mb * 1e6)) : UINT64_MAX;
-  s.mode = a.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;
-  s.step = a.step;
-  s.light = a.light == "on";
-  s.adaptive_step = a.adaptive;
-  s.tau_t = a.tau_t;
-  ViewRequest view;
-  view.view = a.view;
-  view.projection = a.projection == "orthographic" ? render::Projection::orthographic : render::Projection::perspective;
-  view.fov_degrees = a.fov;
-  std::array<double, 3> lo = info.grid.origin, hi;
-  for (int ax = 0; ax < 3; ++ax) hi[ax] = lo[ax] + static_cast<double>(info.grid.dims[ax] - 1) * info.grid.spacing[ax];
-  view.projection_given = a.projection_given;
-  view.fov_given = a.fov_given;
-  s.camera = make_camera(view, lo, hi, size[0], size[1]);
+  FrameSettings s = make_frame_settings(a.scene, info, a.archive, size[0], size[1]);
 
   if (!a.stats.empty()) {
     // Fail before the work, not after it, when the stats file cannot be written.
@@ -159,7 +128,7 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
         {"archive", a.archive},
         {"backend", a.backend},
         {"size", {size[0], size[1]}},
-        {"view", a.view},
+        {"view", a.scene.view},
         {"camera",
          {{"projection", cam.projection == render::Projection::perspective ? "perspective" : "orthographic"},
           {"eye", cam.eye},
@@ -168,13 +137,13 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
           {cam.projection == render::Projection::perspective ? "fov" : "ortho_height",
            cam.projection == render::Projection::perspective ? cam.fov_y_degrees : cam.ortho_height}}},
         {"fields", fields},
-        {"weight", a.weight},
-        {"budget_bytes", budget_given ? nlohmann::json(s.budget_bytes) : nlohmann::json(nullptr)},
-        {"interp", a.interp},
+        {"weight", a.scene.weight},
+        {"budget_bytes", a.scene.budget_given ? nlohmann::json(s.budget_bytes) : nlohmann::json(nullptr)},
+        {"interp", a.scene.interp},
         {"light", s.light},
-        {"step", a.step},
-        {"adaptive_step", a.adaptive},
-        {"tau_t", a.tau_t},
+        {"step", a.scene.step},
+        {"adaptive_step", a.scene.adaptive},
+        {"tau_t", a.scene.tau_t},
         {"frames", frames},
         {"totals_ms", {{"all", total_ms}, {"lod", sum_lod}, {"decode", sum_decode}, {"render", sum_render}}},
     };
@@ -202,37 +171,34 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
                                       "RGBA, 32-bit float)")
       ->required();
   cmd->add_option("--size", a->size, "Image size WxH in pixels")->capture_default_str();
-  cmd->add_option("--view", a->view,
+  cmd->add_option("--view", a->scene.view,
                   "front (looking along -z: x right, y up), top (looking down along -y onto the wall: x right, z down), diagonal "
                   "(from upstream, above and beside), or a JSON camera file {\"eye\": [x,y,z], \"target\": [x,y,z], \"up\": [x,y,z], "
                   "\"projection\": \"perspective\"|\"orthographic\", \"fov\": degrees | \"ortho_height\": h} in world units. Presets "
                   "fit the archive's box")
       ->capture_default_str();
-  auto* projection = cmd->add_option("--projection", a->projection, "perspective or orthographic (preset views)")->capture_default_str();
-  auto* fov = cmd->add_option("--fov", a->fov, "Vertical field of view in degrees (perspective preset views)")->capture_default_str();
-  cmd->add_option("--tf", a->tf,
+  auto* projection = cmd->add_option("--projection", a->scene.projection, "perspective or orthographic (preset views)")->capture_default_str();
+  auto* fov = cmd->add_option("--fov", a->scene.fov, "Vertical field of view in degrees (perspective preset views)")->capture_default_str();
+  cmd->add_option("--tf", a->scene.tf,
                   "FIELD=PRESET or FIELD=FILE.json, once per visible field (at most two). Presets (placed over the field's range): " +
                       render::preset_names() +
                       ". Files: tvz TF JSON or ParaView colour-map JSON. Default: the first field, lambda2 -> vortex, udist -> "
                       "disturbance, others grey")
       ->expected(1)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
-  cmd->add_option("--weight", a->weight, "Convex weight of the first --tf field when two fields are shown (colour = w c1 + (1-w) c2)")
+  cmd->add_option("--weight", a->scene.weight, "Convex weight of the first --tf field when two fields are shown (colour = w c1 + (1-w) c2)")
       ->capture_default_str();
-  auto* budget = cmd->add_option("--budget", a->budget_mb,
+  auto* budget = cmd->add_option("--budget", a->scene.budget_mb,
                   "Byte budget of the LOD selection in MB (10^6 bytes) of compressed block prefixes; default: no limit (every "
                   "visible block at full resolution). Level 1 of every visible block is always loaded");
-  cmd->add_option("--interp", a->interp, "interblock (continuous across blocks of different levels) or nearest (nearest block, the seed's)")
+  cmd->add_option("--interp", a->scene.interp, "interblock (continuous across blocks of different levels) or nearest (nearest block, the seed's)")
       ->capture_default_str();
-  cmd->add_option("--step", a->step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
-  cmd->add_flag("--adaptive-step", a->adaptive, "Longer steps in coarse blocks (step x B/level)");
-  cmd->add_option("--tau-t", a->tau_t,
-                  "Temporal tolerance relative to each field's range (hi - lo), in [0, 1]: a block keeps showing a time-averaged node "
-                  "of the archive's TSP tree while that node is within X (hi - lo) of every step of its span, so its brick is reused "
-                  "across frames instead of decoded and uploaded again. 0 = every block shows its exact step; above 0 the error grows "
-                  "to at most X (hi - lo) (plus the archive's error bound). Only TSP archives gain; per-step archives are unaffected")
+  cmd->add_option("--step", a->scene.step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
+  cmd->add_flag("--adaptive-step", a->scene.adaptive, "Longer steps in coarse blocks (step x B/level)");
+  cmd->add_option("--tau-t", a->scene.tau_t,
+                  kTauTHelp)
       ->capture_default_str();
-  cmd->add_option("--light", a->light, "on or off: ambient + diffuse headlight from central-difference gradients")->capture_default_str();
+  cmd->add_option("--light", a->scene.light, "on or off: ambient + diffuse headlight from central-difference gradients")->capture_default_str();
   cmd->add_option("--background", a->background, "PNG background: black, white, grey, transparent, #rrggbb or r,g,b (sRGB)")
       ->capture_default_str();
   cmd->add_option("--backend", a->backend, "cpu (reference ray caster, multithreaded) or gpu (OpenGL 4.5 compute: GLSL decode into a brick atlas, GLSL ray caster; "
@@ -241,9 +207,9 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
                   "Write per-frame counters and timings as JSON: LOD blocks per level and bytes, bytes loaded vs full resolution "
                   "(reduction), lod/decode/render/write ms, upload bytes, rays, samples, gradient evaluations");
   cmd->callback([a, &g, projection, fov, budget] {
-    a->projection_given = projection->count() > 0;
-    a->fov_given = fov->count() > 0;
-    a->budget_given = budget->count() > 0;
+    a->scene.projection_given = projection->count() > 0;
+    a->scene.fov_given = fov->count() > 0;
+    a->scene.budget_given = budget->count() > 0;
     run_render(*a, g);
   });
 }

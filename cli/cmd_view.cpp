@@ -30,13 +30,11 @@ namespace tvz::cli {
 namespace {
 
 struct ViewArgs {
-  std::string archive, time = "0", size = "640x360", max_size = "1920x1080", view = "diagonal", projection = "perspective",
-                       interp = "interblock", light = "on", background = "black", screenshot, stats;
-  std::vector<std::string> tf;
-  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, fps = 10, tau_t = 0;
+  std::string archive, time = "0", size = "640x360", max_size = "1920x1080", background = "black", screenshot, stats;
+  SceneOptions scene;
+  double fps = 10;
   int frames = 0;
-  bool adaptive = false, play = false, hidden = false, no_loop = false, no_vsync = false;
-  bool projection_given = false, fov_given = false, budget_given = false;
+  bool play = false, hidden = false, no_loop = false, no_vsync = false;
 };
 
 constexpr const char* kKeyHelp =
@@ -89,16 +87,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   // The same checks and messages as tvz render, before any window opens.
   const auto size = parse_image_size(a.size);
   const auto max_size = parse_image_size(a.max_size, "--max-size");
-  if (a.interp != "interblock" && a.interp != "nearest") throw InputError("--interp " + a.interp + ": expected interblock or nearest");
-  if (a.light != "on" && a.light != "off") throw InputError("--light " + a.light + ": expected on or off");
-  if (a.projection != "perspective" && a.projection != "orthographic")
-    throw InputError("--projection " + a.projection + ": expected perspective or orthographic");
-  if (!(a.weight >= 0 && a.weight <= 1)) throw InputError("--weight " + format_double(a.weight) + ": expected a value in [0, 1]");
-  if (!(std::isfinite(a.step) && a.step >= 0)) throw InputError("--step " + format_double(a.step) + ": expected world units > 0 (0: automatic)");
-  if (!(std::isfinite(a.tau_t) && a.tau_t >= 0 && a.tau_t <= 1))
-    throw InputError("--tau-t " + format_double(a.tau_t) + ": expected a temporal tolerance in [0, 1] (relative to each field's range)");
-  if (a.budget_given && !(std::isfinite(a.budget_mb) && a.budget_mb >= 0 && a.budget_mb <= 1e9))
-    throw InputError("--budget " + format_double(a.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
+  check_scene_options(a.scene);
   if (!(a.fps > 0 && a.fps <= viewer::kMaxFps))
     throw InputError("--fps " + format_double(a.fps) + ": expected steps per second in (0, " + format_double(viewer::kMaxFps) + "]");
   if (a.frames < 0) throw InputError("--frames " + std::to_string(a.frames) + ": expected a frame count >= 0 (0: until quit)");
@@ -119,23 +108,10 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   const auto info = read_archive_info(*reader, a.archive);
   const size_t start_step = parse_start_step(a.time, info.times.size(), a.archive);
 
-  FrameSettings s;
-  s.fields = parse_field_choices(a.tf, info, a.archive);
-  s.weight = a.weight;
-  s.budget_bytes = a.budget_given ? static_cast<uint64_t>(std::llround(a.budget_mb * 1e6)) : UINT64_MAX;
-  s.mode = a.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;
-  s.step = a.step;
-  s.light = a.light == "on";
-  s.adaptive_step = a.adaptive;
-  s.tau_t = a.tau_t;
-  ViewRequest view;
-  view.view = a.view;
-  view.projection = a.projection == "orthographic" ? render::Projection::orthographic : render::Projection::perspective;
-  view.fov_degrees = a.fov;
-  view.projection_given = a.projection_given;
-  view.fov_given = a.fov_given;
-  std::array<double, 3> lo = info.grid.origin, hi;
-  for (int ax = 0; ax < 3; ++ax) hi[ax] = lo[ax] + static_cast<double>(info.grid.dims[ax] - 1) * info.grid.spacing[ax];
+  FrameSettings s = make_frame_settings(a.scene, info, a.archive, size[0], size[1]);
+  std::array<double, 3> lo, hi;
+  archive_box(info, &lo, &hi);
+  const ViewRequest view = view_request(a.scene);
   // Fitted to the requested size, which is the framebuffer's until the window is resized.
   const auto render0 = viewer::fit_render_size(size[0], size[1], max_size[0], max_size[1]);
   viewer::OrbitController orbit(make_camera(view, lo, hi, render0[0], render0[1]));
@@ -378,7 +354,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
     nlohmann::json j = {
         {"archive", a.archive},
         {"size", {size[0], size[1]}},
-        {"tau_t", a.tau_t},
+        {"tau_t", a.scene.tau_t},
         {"frames", frame_stats},
         {"totals",
          {{"frames", frames},
@@ -409,30 +385,27 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--max-size", a->max_size,
                   "Largest image rendered, WxH: a bigger window renders at this size (aspect kept) and is scaled up when shown")
       ->capture_default_str();
-  cmd->add_option("--view", a->view,
+  cmd->add_option("--view", a->scene.view,
                   "Initial view: front, top, diagonal, or a JSON camera file, as for tvz render (r resets to it)")
       ->capture_default_str();
-  auto* projection = cmd->add_option("--projection", a->projection, "perspective or orthographic (preset views)")->capture_default_str();
-  auto* fov = cmd->add_option("--fov", a->fov, "Vertical field of view in degrees (perspective preset views)")->capture_default_str();
-  cmd->add_option("--tf", a->tf,
+  auto* projection = cmd->add_option("--projection", a->scene.projection, "perspective or orthographic (preset views)")->capture_default_str();
+  auto* fov = cmd->add_option("--fov", a->scene.fov, "Vertical field of view in degrees (perspective preset views)")->capture_default_str();
+  cmd->add_option("--tf", a->scene.tf,
                   "FIELD=PRESET or FIELD=FILE.json, once per visible field (at most two), as for tvz render. Presets: " +
                       render::preset_names())
       ->expected(1)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
-  cmd->add_option("--weight", a->weight, "Convex weight of the first --tf field when two fields are shown ([ and ] change it)")
+  cmd->add_option("--weight", a->scene.weight, "Convex weight of the first --tf field when two fields are shown ([ and ] change it)")
       ->capture_default_str();
-  auto* budget = cmd->add_option("--budget", a->budget_mb,
+  auto* budget = cmd->add_option("--budget", a->scene.budget_mb,
                                  "Byte budget of the LOD selection in MB (10^6 bytes); default no limit (+, - and b change it)");
-  cmd->add_option("--interp", a->interp, "interblock or nearest (i toggles)")->capture_default_str();
-  cmd->add_option("--step", a->step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
-  cmd->add_flag("--adaptive-step", a->adaptive, "Longer steps in coarse blocks (step x B/level)");
-  cmd->add_option("--tau-t", a->tau_t,
-                  "Temporal tolerance relative to each field's range (hi - lo), in [0, 1]: a block keeps showing a time-averaged node "
-                  "of the archive's TSP tree while that node is within X (hi - lo) of every step of its span, so its brick is reused "
-                  "across frames instead of decoded and uploaded again. 0 = every block shows its exact step; above 0 the error grows "
-                  "to at most X (hi - lo) (plus the archive's error bound). Only TSP archives gain; per-step archives are unaffected")
+  cmd->add_option("--interp", a->scene.interp, "interblock or nearest (i toggles)")->capture_default_str();
+  cmd->add_option("--step", a->scene.step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
+  cmd->add_flag("--adaptive-step", a->scene.adaptive, "Longer steps in coarse blocks (step x B/level)");
+  cmd->add_option("--tau-t", a->scene.tau_t,
+                  kTauTHelp)
       ->capture_default_str();
-  cmd->add_option("--light", a->light, "on or off (l toggles)")->capture_default_str();
+  cmd->add_option("--light", a->scene.light, "on or off (l toggles)")->capture_default_str();
   cmd->add_option("--background", a->background,
                   "black, white, grey, transparent, #rrggbb or r,g,b (sRGB); the window shows transparent as black")
       ->capture_default_str();
@@ -450,9 +423,9 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--stats", a->stats,
                   "Write per-frame counters and timings as JSON (tvz render's frame fields plus frame_ms, present ms, render size)");
   cmd->callback([a, &g, projection, fov, budget] {
-    a->projection_given = projection->count() > 0;
-    a->fov_given = fov->count() > 0;
-    a->budget_given = budget->count() > 0;
+    a->scene.projection_given = projection->count() > 0;
+    a->scene.fov_given = fov->count() > 0;
+    a->scene.budget_given = budget->count() > 0;
     run_view(*a, g);
   });
 }

@@ -267,6 +267,50 @@ std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& spe
 // ---------------------------------------------------------------------------------------------
 // Backgrounds and images
 
+void check_scene_options(const SceneOptions& o) {
+  if (o.interp != "interblock" && o.interp != "nearest") throw InputError("--interp " + o.interp + ": expected interblock or nearest");
+  if (o.light != "on" && o.light != "off") throw InputError("--light " + o.light + ": expected on or off");
+  if (o.projection != "perspective" && o.projection != "orthographic")
+    throw InputError("--projection " + o.projection + ": expected perspective or orthographic");
+  if (!(o.weight >= 0 && o.weight <= 1)) throw InputError("--weight " + format_double(o.weight) + ": expected a value in [0, 1]");
+  if (!(std::isfinite(o.step) && o.step >= 0)) throw InputError("--step " + format_double(o.step) + ": expected world units > 0 (0: automatic)");
+  if (!(std::isfinite(o.tau_t) && o.tau_t >= 0 && o.tau_t <= 1))
+    throw InputError("--tau-t " + format_double(o.tau_t) + ": expected a temporal tolerance in [0, 1] (relative to each field's range)");
+  if (o.budget_given && !(std::isfinite(o.budget_mb) && o.budget_mb >= 0 && o.budget_mb <= 1e9))
+    throw InputError("--budget " + format_double(o.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
+}
+
+ViewRequest view_request(const SceneOptions& o) {
+  ViewRequest view;
+  view.view = o.view;
+  view.projection = o.projection == "orthographic" ? render::Projection::orthographic : render::Projection::perspective;
+  view.fov_degrees = o.fov;
+  view.projection_given = o.projection_given;
+  view.fov_given = o.fov_given;
+  return view;
+}
+
+void archive_box(const ArchiveInfo& info, std::array<double, 3>* lo, std::array<double, 3>* hi) {
+  *lo = info.grid.origin;
+  for (int ax = 0; ax < 3; ++ax) (*hi)[ax] = (*lo)[ax] + static_cast<double>(info.grid.dims[ax] - 1) * info.grid.spacing[ax];
+}
+
+FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info, const std::string& archive, int width, int height) {
+  FrameSettings s;
+  s.fields = parse_field_choices(o.tf, info, archive);
+  s.weight = o.weight;
+  s.budget_bytes = o.budget_given ? static_cast<uint64_t>(std::llround(o.budget_mb * 1e6)) : UINT64_MAX;
+  s.mode = o.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;
+  s.step = o.step;
+  s.light = o.light == "on";
+  s.adaptive_step = o.adaptive;
+  s.tau_t = o.tau_t;
+  std::array<double, 3> lo, hi;
+  archive_box(info, &lo, &hi);
+  s.camera = make_camera(view_request(o), lo, hi, width, height);
+  return s;
+}
+
 Background parse_background(const std::string& text) {
   Background bg;
   auto bad = [&] {

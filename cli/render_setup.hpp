@@ -101,6 +101,31 @@ struct FrameSettings {
   render::Camera camera;
 };
 
+// The scene options `tvz render` and `tvz view` share, as given on the command line (the
+// strings are checked by check_scene_options; the *_given flags say whether an option was set).
+struct SceneOptions {
+  std::vector<std::string> tf;  // FIELD=PRESET|FILE, at most kMaxRenderFields
+  std::string view = "diagonal", projection = "perspective", interp = "interblock", light = "on";
+  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0;
+  bool adaptive = false;
+  bool projection_given = false, fov_given = false, budget_given = false;
+};
+// Help text of --tau-t (both commands).
+inline constexpr const char* kTauTHelp =
+    "Temporal tolerance relative to each field's range (hi - lo), in [0, 1]: a block keeps showing a time-averaged node "
+    "of the archive's TSP tree while that node is within X (hi - lo) of every step of its span, so its brick is reused "
+    "across frames instead of decoded and uploaded again. 0 = every block shows its exact step; above 0 the error grows "
+    "to at most X (hi - lo) (plus the archive's error bound). Only TSP archives gain; per-step archives are unaffected";
+// Checks what can be checked without the archive; throws InputError naming the option.
+void check_scene_options(const SceneOptions& o);
+// FrameSettings from checked options for an archive (TFs parsed against its fields); the camera
+// is fitted to the archive's box at width × height (the view request of `o`).
+FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info, const std::string& archive, int width, int height);
+// The view request of `o` (preset or camera file, projection, field of view).
+ViewRequest view_request(const SceneOptions& o);
+// World box of the archive's grid: origin to the last sample along each axis.
+void archive_box(const ArchiveInfo& info, std::array<double, 3>* lo, std::array<double, 3>* hi);
+
 // Counters and timings of one frame (what --stats writes).
 struct FrameReport {
   size_t step = 0, node = 0;  // node: the step's leaf (with tau_t > 0 blocks may show an ancestor)
