@@ -79,8 +79,10 @@ struct TimeNode {           // 32 bytes on disk
   uint32_t last_step = 0;   // 4B @4
   uint32_t parent = kNoParent;  // 4B @8  node this one is coded against, or kNoParent
   uint32_t flags = 0;       // 4B @12 0: coded on its own
-  float temporal_error = 0; // 4B @16 max-abs variation over the span, physical units
-  float spatial_error = 0;  // 4B @20 max-abs difference to the children, physical units
+  // Summaries only (traversal reads the error table). Both are relative to the field's range
+  // (divided by hi − lo), and measured against this node's own data, as FORMAT.md specifies.
+  float temporal_error = 0; // 4B @16 max over fields and blocks of the height-0 temporal error / (hi − lo)
+  float spatial_error = 0;  // 4B @20 max over fields of the top octree nodes' spatial error / (hi − lo)
   uint64_t reserved = 0;    // 8B @24
   static constexpr uint32_t kNoParent = 0xFFFFFFFFu;
 };
