@@ -22,7 +22,7 @@ add_custom_command(
 add_library(tvz_gpu_shaders STATIC ${gpu_dir}/shader_source.cpp ${tvz_shaders_cpp})
 target_link_libraries(tvz_gpu_shaders PUBLIC tvz_core)
 
-add_library(tvz_gpu STATIC ${gpu_dir}/context.cpp ${gpu_dir}/shader.cpp ${gpu_dir}/block_decoder.cpp
+add_library(tvz_gpu STATIC ${gpu_dir}/context.cpp ${gpu_dir}/driver_sanitizer.cpp ${gpu_dir}/shader.cpp ${gpu_dir}/block_decoder.cpp
             ${gpu_dir}/volume_renderer.cpp)
 # The block decoder driver parses headers on the CPU only to trim uploads; it needs the decoder,
 # never the encoder.

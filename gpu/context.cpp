@@ -1,5 +1,7 @@
 #include "gpu/context.hpp"
 
+#include "gpu/driver_sanitizer.hpp"
+
 // epoxy's headers replace the system <EGL/egl.h> and <GL/gl.h>; including those as well
 // redefines types.
 #include <epoxy/egl.h>
@@ -138,6 +140,8 @@ Context::~Context() {
                              : (native_->glx_context && current_glx_context() == native_->glx_context);
     if (current) glDebugMessageCallback(nullptr, nullptr);
   }
+  // The driver may have loaded more modules since creation; they must outlive eglTerminate too.
+  detail::pin_driver_modules();
   if (native_->owned) {
     if (eglGetCurrentContext() == native_->egl_context)
       eglMakeCurrent(native_->egl_display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT);
@@ -275,6 +279,8 @@ Result<std::unique_ptr<Context>> Context::adopt_current(const ContextOptions& op
 }
 
 Status Context::finish_setup(DebugOutput debug) {
+  // The driver is loaded now: keep it mapped until exit in sanitizer builds (driver_sanitizer.hpp).
+  detail::pin_driver_modules();
   GLint major = 0, minor = 0;
   // epoxy_gl_version() parses GL_VERSION and works on any version; GL_MAJOR_VERSION needs 3.0.
   const int v = epoxy_gl_version();

@@ -42,6 +42,20 @@ foreach(src IN LISTS fuzz_targets)
   endif()
 endforeach()
 
+# LeakSanitizer next to the GL driver (sanitizer builds only): GPU work without a leak passes,
+# a deliberate leak in tvz code after the same work is caught (tests/sanitizer/lsan_test.sh).
+if(TVZ_SANITIZE)
+  add_executable(lsan_probe sanitizer/lsan_probe.cpp)
+  target_link_libraries(lsan_probe PRIVATE tvz_all ${CMAKE_DL_LIBS})
+  # A module named like a DRI driver (tvz_probe_dri.so) that leaks and is unloaded, as Mesa's is.
+  add_library(tvz_probe_dri MODULE sanitizer/probe_dri.c)
+  set_target_properties(tvz_probe_dri PROPERTIES PREFIX "" OUTPUT_NAME "tvz_probe" SUFFIX "_dri.so")
+  add_test(NAME sanitizer_lsan_gl_driver
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/sanitizer/lsan_test.sh $<TARGET_FILE:lsan_probe>
+                   $<TARGET_FILE:tvz_probe_dri>)
+  set_tests_properties(sanitizer_lsan_gl_driver PROPERTIES LABELS "unit" SKIP_RETURN_CODE 77 TIMEOUT 300)
+endif()
+
 # The command line end to end (exit codes, help, messages, JSON output, demo).
 add_test(NAME cli_end_to_end COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_end_to_end PROPERTIES LABELS "unit")
