@@ -225,7 +225,7 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
 
 ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   const auto t_start = std::chrono::steady_clock::now();
-  auto ds = unwrap(formats::open_dataset(o.input));
+  auto ds = open_input(o.input);
   auto in = series_input(*ds);
   preprocess::PipelineOptions popt;
   popt.features = unwrap(preprocess::parse_feature_list(o.fields));

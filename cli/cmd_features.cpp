@@ -33,7 +33,7 @@ void add_features_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--time", a->step, "Only this step (0-based; default: every step)");
   cmd->add_option("--nan", a->nan, "NaN/Inf in the input: reject (default) or a replacement value")->capture_default_str();
   cmd->callback([a, &g] {
-    auto ds = unwrap(formats::open_dataset(a->input));
+    auto ds = open_input(a->input);
     auto in = series_input(*ds);
     preprocess::PipelineOptions popt;
     popt.features = unwrap(preprocess::parse_feature_list(a->fields));

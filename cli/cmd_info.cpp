@@ -170,7 +170,7 @@ void run_archive_info(const std::string& path, bool as_json) {
 
 void run_info(const std::string& path, bool as_json, bool ranges, int max_steps, const GlobalOptions& g) {
   if (std::filesystem::path(path).extension() == ".tvz") return run_archive_info(path, as_json);
-  auto ds = unwrap(formats::open_dataset(path));
+  auto ds = open_input(path);
   const auto& info = ds->info();
   const auto& grid = info.grid;
   nlohmann::json j;

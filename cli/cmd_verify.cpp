@@ -55,7 +55,7 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
   }
 
   // Recompute the features with the archive's own mapping and compare voxel by voxel.
-  auto ds = unwrap(formats::open_dataset(against));
+  auto ds = open_input(against);
   auto in = series_input(*ds);
   preprocess::PipelineOptions popt;
   const auto& pre = info.meta.value("preprocess", nlohmann::json::object());

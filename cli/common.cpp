@@ -10,6 +10,12 @@ void throw_error(const Error& e) {
   throw InputError(e.message + " [" + error_code_name(e.code) + "]");
 }
 
+formats::DatasetPtr open_input(const std::string& path) {
+  auto ds = unwrap(formats::open_dataset(path));
+  for (const auto& n : ds->info().notices) std::fprintf(stderr, "tvz: note: %s\n", n.c_str());
+  return ds;
+}
+
 std::string format_bytes(double b) {
   const char* units[] = {"B", "KB", "MB", "GB", "TB"};
   int u = 0;

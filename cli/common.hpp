@@ -8,6 +8,7 @@
 #include <string>
 
 #include "core/status.hpp"
+#include "formats/dataset.hpp"
 
 namespace tvz::cli {
 
@@ -37,6 +38,11 @@ T unwrap(Result<T> r) {
   if (!r.ok()) throw_error(r.error());
   return std::move(r).value();
 }
+
+// Opens an input dataset (formats::open_dataset), throwing as unwrap does, and prints the
+// reader's notices (what it assumed where the file left a choice open) on stderr, with or
+// without --quiet: they say how the data was read, not how far the work is.
+formats::DatasetPtr open_input(const std::string& path);
 
 // Human-readable byte count ("12.3 MB") and number with SI suffix.
 std::string format_bytes(double bytes);

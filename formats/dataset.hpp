@@ -61,6 +61,10 @@ struct DatasetInfo {
   std::vector<FieldInfo> fields;
   std::vector<double> times;              // one per step, increasing
   std::vector<std::string> step_files;    // the file holding each step (informational)
+  // What the reader assumed where the file left a choice open (e.g. a NRRD without kinds read
+  // as a vector field), one sentence each, naming the file. Not errors: the data was read, but
+  // the user should see the assumption; the command line prints each on stderr.
+  std::vector<std::string> notices;
 };
 
 // One field of one step, converted to float32: voxel_count * components values, components

@@ -103,7 +103,7 @@ class NrrdDataset final : public Dataset {
       // teem writes a gzip wrapper; some other writers put a bare zlib stream under "gzip".
       const bool gz = stream->size() >= 2 && (*stream)[0] == 0x1f && (*stream)[1] == 0x8b;
       auto data = inflate_exact(stream->data(), stream->size(), static_cast<size_t>(byte_skip + piece_elems * es),
-                                gz, p.file + " (gzip data at offset " + std::to_string(p.offset) + ")");
+                                gz, where(p) + " (gzip data at offset " + std::to_string(p.offset) + ")");
       if (!data) return data.error();
       convert_to_float(data->data() + byte_skip, dtype, swap, static_cast<size_t>(piece_elems), dst);
       return {};
@@ -114,6 +114,10 @@ class NrrdDataset final : public Dataset {
 
   std::vector<float> cache_;
   uint64_t cached_piece_ = UINT64_MAX;
+
+  // A piece's file for a message: for a detached header the header first, since the sizes the
+  // data falls short of are written there.
+  std::string where(const Piece& p) const { return p.file == info_.path ? p.file : info_.path + ": data file " + p.file; }
 
   Status decode_hex(const Piece& p, const std::vector<uint8_t>& text, uint64_t e0, uint64_t e1, float* dst) {
     const uint64_t es = dtype_size(dtype);
@@ -130,7 +134,7 @@ class NrrdDataset final : public Dataset {
       else if (c >= 'a' && c <= 'f') v = c - 'a' + 10;
       else if (c >= 'A' && c <= 'F') v = c - 'A' + 10;
       if (v < 0)
-        return {ErrorCode::syntax, p.file + ": hex data: unexpected character at offset " +
+        return {ErrorCode::syntax, where(p) + ": hex data: unexpected character at offset " +
                                        std::to_string(p.offset + i) + ", expected 0-9 or a-f"};
       acc = (acc << 4) | static_cast<unsigned>(v);
       if (++nibbles == 2) {
@@ -140,7 +144,7 @@ class NrrdDataset final : public Dataset {
       }
     }
     if (bytes.size() < need)
-      return {ErrorCode::truncated, p.file + ": hex data holds " + std::to_string(bytes.size()) + " bytes, the header needs " +
+      return {ErrorCode::truncated, where(p) + ": hex data holds " + std::to_string(bytes.size()) + " bytes, the header needs " +
                                         std::to_string(piece_elems * es)};
     convert_to_float(bytes.data() + e0 * es, dtype, swap, static_cast<size_t>(e1 - e0), dst);
     return {};
@@ -154,12 +158,12 @@ class NrrdDataset final : public Dataset {
     for (uint64_t i = 0; i < e1; ++i) {
       while (c < end && (std::isspace(static_cast<unsigned char>(*c)) || *c == ',')) ++c;
       if (c >= end)
-        return {ErrorCode::truncated, p.file + ": ascii data holds " + std::to_string(i) + " values, the header needs " +
+        return {ErrorCode::truncated, where(p) + ": ascii data holds " + std::to_string(i) + " values, the header needs " +
                                           std::to_string(piece_elems)};
       char* stop = nullptr;
       const double v = std::strtod(c, &stop);
       if (stop == c || (stop < end && !std::isspace(static_cast<unsigned char>(*stop)) && *stop != ','))
-        return {ErrorCode::syntax, p.file + ": ascii data: value " + std::to_string(i) + " at offset " +
+        return {ErrorCode::syntax, where(p) + ": ascii data: value " + std::to_string(i) + " at offset " +
                                        std::to_string(p.offset + static_cast<uint64_t>(c - s.c_str())) +
                                        " is not a number"};
       if (i >= e0) dst[i - e0] = static_cast<float>(v);
@@ -526,12 +530,28 @@ Result<DatasetPtr> parse(const std::string& path, uint64_t fsize) {
   }
 
   // Axis roles: [component] x y z [time]. Without kinds a 4D array could be either a vector
-  // volume or a scalar series; guessing would silently misread one as the other.
-  if (n >= 4 && w_kinds.empty())
-    return Error{ErrorCode::unsupported, path + ": dimension " + std::to_string(n) +
-                                             " without \"kinds\": say which axis is the vector (first, kind vector) "
-                                             "or time (last, kind time), e.g. with unu axinfo -k"};
-  const bool vector_axis = n >= 4 && !w_kinds.empty() && is_vector_kind(w_kinds[0]);
+  // volume or a scalar series; guessing would silently misread one as the other. One layout is
+  // taken: `unu make -s 3 X Y Z` writes a vector volume with no kinds, and an axis 0 of 3 samples
+  // that has neither a space direction nor a spacing (teem gives non-spatial axes spacing nan)
+  // is not measured in space, so it is the components; the reader says so in a notice.
+  std::string vector_notice;
+  if (n >= 4 && w_kinds.empty()) {
+    const bool spatial0 = dirs[0].has_value() || std::isfinite(spacings[0]);
+    if (n != 4 || sizes[0] != 3 || spatial0)
+      return Error{ErrorCode::unsupported,
+                   path + ": dimension " + std::to_string(n) +
+                       " without \"kinds\": say which axis is the vector (first, kind vector) "
+                       "or time (last, kind time), e.g. with unu axinfo -k" +
+                       (n != 4 ? std::string()
+                        : sizes[0] != 3
+                            ? " (axis 0 has " + std::to_string(sizes[0]) + " samples; only a first axis of 3 is taken as a 3-vector)"
+                            : " (axis 0 has 3 samples but a " + std::string(dirs[0] ? "space direction" : "spacing") +
+                                  ", as an x axis would)")};
+    vector_notice = path + ": no \"kinds\" field; axis 0 (3 samples, no spacing or space direction) is read as the "
+                           "components of a 3-vector field on a " + w_sizes[1] + " x " + w_sizes[2] + " x " + w_sizes[3] +
+                    " grid (if it is x and axis 3 time, give the kinds: unu axinfo -a 3 -k time)";
+  }
+  const bool vector_axis = !vector_notice.empty() || (n >= 4 && !w_kinds.empty() && is_vector_kind(w_kinds[0]));
   const size_t first_space = vector_axis ? 1 : 0;
   if (!w_kinds.empty() && w_kinds[0].ends_with("vector") && !is_vector_kind(w_kinds[0]))
     return Error{ErrorCode::unsupported, path + ": axis 0 kind \"" + w_kinds[0] + "\": only 3-component vectors are read"};
@@ -689,7 +709,9 @@ Result<DatasetPtr> parse(const std::string& path, uint64_t fsize) {
     if (!off) return off.error();
     pc.offset = *off;
     const uint64_t avail = pc.file_size - pc.offset;
-    const std::string what = pc.file + ": " + enc_l + " data at offset " + std::to_string(pc.offset);
+    // Sizes come from the header the user opened: a message about them names it first.
+    const std::string what = (files.empty() ? pc.file : path + ": data file " + pc.file) + ": " + enc_l +
+                             " data at offset " + std::to_string(pc.offset);
     switch (enc) {
       case Encoding::raw:
         if (byte_skip == -1) {
@@ -727,6 +749,7 @@ Result<DatasetPtr> parse(const std::string& path, uint64_t fsize) {
   }
 
   DatasetInfo& info = const_cast<DatasetInfo&>(ds->info());
+  if (!vector_notice.empty()) info.notices.push_back(std::move(vector_notice));
   info.format = "nrrd";
   info.path = path;
   info.grid = g;

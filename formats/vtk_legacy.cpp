@@ -6,7 +6,8 @@
 // declared size (checked against the file size), ascii arrays are tokenized and checked, so a
 // file that opens can be read. POINT_DATA arrays (SCALARS, VECTORS, NORMALS, TENSORS,
 // TEXTURE_COORDINATES, COLOR_SCALARS and FIELD arrays) are the fields; CELL_DATA, dataset FIELD
-// data, lookup tables, id arrays and METADATA blocks are skipped.
+// data, lookup tables, id arrays and the METADATA blocks after arrays (component names,
+// information keys) are skipped.
 #include <algorithm>
 #include <charconv>
 #include <cctype>
@@ -234,14 +235,80 @@ struct Parser {
     return n;
   }
 
-  // METADATA blocks end at an empty line.
-  Status skip_metadata() {
+  // The METADATA block VTK 5.1 writers put after an array (SCALARS, VECTORS, FIELD arrays,
+  // coordinates alike), if one follows the array's data at the cursor: "METADATA", an optional
+  // "COMPONENT_NAMES" with one line per component (an unnamed component is an empty line), an
+  // optional "INFORMATION n" with n keys, then the empty line that closes the block. tvz keeps
+  // no array metadata, so the block is checked for shape and skipped; a block cut short or with
+  // a line of another shape is an error naming the array.
+  Status metadata_after(const std::string& what, int64_t components) {
+    const uint64_t at = in.tell();
+    if (to_lower(in.token(16)) != "metadata") {
+      in.seek(at);
+      return {};
+    }
     std::string l;
-    in.line(&l);  // rest of the METADATA line
-    while (in.line(&l))
-      if (trim(l).empty()) break;
+    if (!in.line(&l) || !trim(l).empty()) return err(ErrorCode::syntax, what + ": METADATA line has more on it");
+    bool names = false, info = false;
+    while (true) {
+      if (!in.line(&l)) return err(ErrorCode::truncated, what + ": METADATA block ends without the empty line that closes it");
+      const auto w = words(l);
+      if (w.empty()) return {};
+      const std::string k = to_lower(w[0]);
+      if (k == "component_names" && w.size() == 1 && !names && !info) {
+        names = true;
+        for (int64_t c = 0; c < components; ++c)
+          if (!in.line(&l))
+            return err(ErrorCode::truncated, what + ": METADATA COMPONENT_NAMES ends after " + std::to_string(c) + " of " +
+                                                 std::to_string(components) + " names");
+        continue;
+      }
+      if (k == "information" && !info) {
+        info = true;
+        int64_t n = 0;
+        if (w.size() != 2 || !parse_count(w[1], &n) || n < 0)
+          return err(ErrorCode::syntax, what + ": METADATA line \"" + l + "\", expected INFORMATION <number of keys>");
+        for (int64_t i = 0; i < n; ++i) TVZ_TRY(information_key(what, i, n));
+        continue;
+      }
+      return err(ErrorCode::syntax, what + ": METADATA line \"" + l +
+                                        "\", expected COMPONENT_NAMES, INFORMATION n or the empty line that ends the block");
+    }
+  }
+
+  // Key `i` of `n` of a METADATA INFORMATION list: "NAME key LOCATION class", then "DATA ...".
+  Status information_key(const std::string& what, int64_t i, int64_t n) {
+    const std::string which = what + ": METADATA INFORMATION key " + std::to_string(i + 1) + " of " + std::to_string(n);
+    std::string l;
+    if (!in.line(&l)) return err(ErrorCode::truncated, which + ": file ends before its NAME line");
+    auto w = words(l);
+    if (!is_name_line(w)) return err(ErrorCode::syntax, which + ": \"" + l + "\", expected NAME <key> LOCATION <class>");
+    const std::string key = w[1];
+    if (!in.line(&l)) return err(ErrorCode::truncated, which + " (" + key + "): file ends before its DATA line");
+    w = words(l);
+    if (w.empty() || w[0] != "DATA") return err(ErrorCode::syntax, which + " (" + key + "): \"" + l + "\", expected DATA <value>");
+    // "DATA <count>" is an integer key or the length of a string-vector key whose strings follow,
+    // one per line; the file does not say which. VTK encodes strings without blanks, so the
+    // strings are taken when `count` blank-free lines follow and the block goes on after them as
+    // it must (the next key's NAME line, or after the last key the closing empty line).
+    int64_t count = 0;
+    if (w.size() != 2 || !parse_count(w[1], &count) || count <= 0) return {};
+    const uint64_t at = in.tell();
+    bool strings = true;
+    for (int64_t c = 0; c < count && strings; ++c) strings = in.line(&l) && words(l).size() <= 1;
+    if (strings) {
+      const uint64_t after = in.tell();
+      strings = in.line(&l) && (i + 1 == n ? words(l).empty() : is_name_line(words(l)));
+      if (strings) {
+        in.seek(after);
+        return {};
+      }
+    }
+    in.seek(at);
     return {};
   }
+
+  static bool is_name_line(const std::vector<std::string>& w) { return w.size() == 4 && w[0] == "NAME" && w[2] == "LOCATION"; }
 };
 
 }  // namespace
@@ -287,6 +354,7 @@ Result<DatasetPtr> open_vtk_legacy(const std::string& path) {
       return p.err(ErrorCode::bad_dims, what + ": size overflows");
     LegacyArray a{name, static_cast<int>(comps), t, p.in.tell()};
     TVZ_TRY(p.values(count, t, what, nullptr));
+    TVZ_TRY(p.metadata_after(what, comps));
     if (is_field && section == Section::points) {
       arrays.push_back(a);
       fields.push_back(FieldInfo{name, static_cast<int>(comps), "", t});
@@ -328,10 +396,8 @@ Result<DatasetPtr> open_vtk_legacy(const std::string& path) {
     const std::string key_raw = p.in.token();
     if (key_raw.empty()) break;
     const std::string key = to_lower(key_raw);
-    if (key == "metadata") {
-      TVZ_TRY(p.skip_metadata());
-      continue;
-    }
+    if (key == "metadata")  // blocks that follow an array were taken with it
+      return p.err(ErrorCode::syntax, "METADATA block that follows no array");
     if (key == "field") {
       TVZ_TRY(field_block(section == Section::geometry));
       continue;
@@ -388,6 +454,7 @@ Result<DatasetPtr> open_vtk_legacy(const std::string& path) {
         auto t = p.type_of((*w)[1], key_raw);
         if (!t) return t.error();
         TVZ_TRY(p.values(static_cast<uint64_t>(*n), *t, key_raw, &g.coords[a]));
+        TVZ_TRY(p.metadata_after(key_raw, 1));
         have_coords[a] = true;
         continue;
       }

@@ -42,6 +42,23 @@ expect_rc 1 "truncated data" -- "$tvz" info "$work/bad.json"
 expect_grep err "s.raw" "the message names the short file"
 expect_grep err "truncated" "the message carries the error code"
 
+# Readers' notices go to stderr, --quiet or not: a NRRD without kinds read as a 3-vector field.
+data=$(realpath "$(dirname "${BASH_SOURCE[0]}")/../data")
+expect_rc 0 "info of a vector NRRD without kinds" -- "$tvz" --quiet info "$data/nrrd/vector_nokinds.nrrd"
+expect_grep err "tvz: note: .*vector_nokinds.nrrd: no \"kinds\" field; axis 0 .* read as the components of a 3-vector field" \
+  "the reader's assumption is printed on stderr"
+expect_grep out "5 x 4 x 3" "info prints the grid of the vector field"
+expect_rc 0 "info of a NRRD that states its kinds" -- "$tvz" --quiet info "$data/nrrd/vector_f32.nrrd"
+if [[ -s "$work/err" ]]; then echo "FAIL: a note for a file without assumptions"; fails=$((fails + 1)); else echo "ok: no note where the header says it all"; fi
+expect_rc 1 "a NRRD without kinds whose layout stays ambiguous" -- "$tvz" info "$data/reject/nrrd/ambiguous_4d_first_axis_5.nrrd"
+expect_grep err "without \"kinds\"" "the refusal says what is missing"
+expect_rc 1 "a detached NRRD header whose sizes its data file falls short of" -- "$tvz" info "$data/reject/nrrd/lying_sizes.nhdr"
+expect_grep err "lying_sizes.nhdr: data file .*lying_sizes.raw" "the message names the header, then the data file"
+# VTK 9 legacy files with METADATA blocks after FIELD arrays.
+for f in field_metadata_ascii field_metadata_binary attribute_metadata_binary; do
+  expect_rc 0 "info of VTK 9's $f.vtk" -- "$tvz" --quiet info "$data/vtk/$f.vtk"
+done
+
 # The conversion pipeline: convert, describe, verify against the input, decode, features.
 expect_rc 0 "convert" -- "$tvz" --quiet convert "$work/lo/dataset.json" -o "$work/lo.tvz" --fields lambda2,speed --error 1e-3r --block 8
 expect_grep out "bits/vox" "convert prints its summary"

@@ -319,3 +319,82 @@ TEST(NrrdWriter, TeemReadsWrittenFilesAndItsResaveReadsBackExactly) {
     expect_same(**ds, g, f, *got, "vel");
   }
 }
+
+// `unu make -s 3 X Y Z` writes a vector volume with no kinds field; it used to be refused as
+// ambiguous. Axis 0 of 3 samples without a spacing or space direction is read as the components,
+// and the dataset carries a notice saying so (the command line prints it on stderr).
+TEST(NrrdReader, FourDWithoutKindsAndAFirstAxisOfThreeIsReadAsAThreeVectorFieldWithANotice) {
+  const std::string header = slurp(kData + "vector_nokinds.nrrd").substr(0, 200);
+  ASSERT_EQ(header.find("kinds"), std::string::npos) << "the fixture must have no kinds";
+  ASSERT_NE(header.find("sizes: 3 5 4 3\n"), std::string::npos);
+  auto ds = open_ok(kData + "vector_nokinds.nrrd");
+  ASSERT_TRUE(ds);
+  const auto& info = ds->info();
+  expect_dims_543(info.grid);
+  EXPECT_EQ(info.times.size(), 1u);
+  ASSERT_EQ(info.fields.size(), 1u);
+  EXPECT_EQ(info.fields[0].components, 3);
+  ASSERT_EQ(info.notices.size(), 1u);
+  EXPECT_NE(info.notices[0].find("vector_nokinds.nrrd: no \"kinds\" field; axis 0"), std::string::npos) << info.notices[0];
+  EXPECT_NE(info.notices[0].find("3-vector field on a 5 x 4 x 3 grid"), std::string::npos) << info.notices[0];
+  const auto f = read_ok(*ds);
+  ASSERT_EQ(f.components, 3);
+  ASSERT_EQ(f.values.size(), 180u);
+  for (int64_t i = 0; i < 60; ++i)
+    for (int c = 0; c < 3; ++c) ASSERT_EQ(f.values[3 * i + c], pattern(i) + 1000 * c) << "voxel " << i << " component " << c;
+  // Files whose layout the header states carry no notice.
+  for (const char* name : {"vector_f32.nrrd", "time_f32.nrrd", "scalar_raw.nrrd"}) {
+    auto other = open_ok(kData + name);
+    ASSERT_TRUE(other);
+    EXPECT_TRUE(other->info().notices.empty()) << name;
+  }
+}
+
+TEST(NrrdReader, FourDWithoutKindsStaysRefusedWhereTheLayoutIsAmbiguous) {
+  const std::map<std::string, std::string> why = {
+      {"ambiguous_4d.nrrd", "axis 0 has 3 samples but a spacing"},
+      {"ambiguous_4d_direction_first.nrrd", "axis 0 has 3 samples but a space direction"},
+      {"ambiguous_4d_first_axis_5.nrrd", "axis 0 has 5 samples"},
+      {"ambiguous_4d_three_last.nrrd", "axis 0 has 5 samples"},
+      {"ambiguous_5d.nrrd", "dimension 5 without \"kinds\""},
+  };
+  for (const auto& [name, reason] : why) {
+    auto ds = open_dataset(kReject + name);
+    ASSERT_FALSE(ds.ok()) << name;
+    EXPECT_EQ(ds.code(), ErrorCode::unsupported) << name;
+    EXPECT_NE(ds.error().message.find(reason), std::string::npos) << ds.error().message;
+    EXPECT_NE(ds.error().message.find("unu axinfo -k"), std::string::npos) << ds.error().message;
+  }
+}
+
+// The sizes a detached header's data file falls short of are written in the header, so the
+// message names the header the user opened (and the data file too).
+TEST(NrrdReader, DetachedHeaderSizeErrorsNameTheHeaderAndTheDataFile) {
+  auto lying = open_dataset(kReject + "lying_sizes.nhdr");
+  ASSERT_FALSE(lying.ok());
+  EXPECT_EQ(lying.code(), ErrorCode::truncated);
+  const std::string& m = lying.error().message;
+  EXPECT_TRUE(m.starts_with(kReject + "lying_sizes.nhdr: data file ")) << m;
+  EXPECT_NE(m.find("lying_sizes.raw: raw data at offset 0: 160 bytes, the header needs 240"), std::string::npos) << m;
+
+  // Found short only when read (ascii text long enough for the open check, too few values).
+  TempDir tmp;
+  std::string text;
+  for (int i = 0; i < 30; ++i) text += std::to_string(i) + " ";
+  spit(tmp.file("few.txt"), text + std::string(80, ' '));
+  spit(tmp.file("few.nhdr"), "NRRD0004\ntype: float\ndimension: 3\nsizes: 5 4 3\nencoding: ascii\ndata file: few.txt\n");
+  auto ds = open_ok(tmp.file("few.nhdr"));
+  ASSERT_TRUE(ds);
+  auto r = ds->read(0, 0);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.code(), ErrorCode::truncated);
+  EXPECT_TRUE(r.error().message.starts_with(tmp.file("few.nhdr") + ": data file " + tmp.file("few.txt") + ": ascii data holds 30 values"))
+      << r.error().message;
+  // An attached file's messages name it once.
+  spit(tmp.file("few.nrrd"), "NRRD0004\ntype: float\ndimension: 3\nsizes: 5 4 3\nencoding: ascii\n\n" + text + std::string(80, ' '));
+  auto attached = open_ok(tmp.file("few.nrrd"));
+  ASSERT_TRUE(attached);
+  auto ra = attached->read(0, 0);
+  ASSERT_FALSE(ra.ok());
+  EXPECT_TRUE(ra.error().message.starts_with(tmp.file("few.nrrd") + ": ascii data holds 30 values")) << ra.error().message;
+}

@@ -266,41 +266,111 @@ TEST(VtkLegacy, RectilinearGridAsciiAndBinaryGiveStretchedCoordinatesAndExactVal
   }
 }
 
-TEST(VtkLegacy, EveryTruncatedPrefixOfABinaryFileIsRejectedOrHoldsFewerArraysWithTheRightValues) {
+namespace {
+
+// Writes every proper prefix of fixture `name` and opens it: each must be rejected or hold the
+// first arrays with the right values. Returns how many were accepted.
+int accepted_prefixes(const char* name) {
   const fs::path p = scratch_dir() / "prefix.vtk";
+  const std::string full = slurp(kData + name);
+  int accepted = 0;
+  for (size_t n = 0; n < full.size(); ++n) {
+    spit(p.string(), std::string_view(full).substr(0, n));
+    if (!open_and_read_all(p.string()).ok()) continue;
+    // A legacy file has no end marker: cut exactly between two arrays it is a valid file
+    // holding the first ones. Their values must be right.
+    ++accepted;
+    auto ds = open_vtk_legacy(p.string());
+    EXPECT_TRUE(ds.ok());
+    if (!ds.ok()) return accepted;
+    for (size_t f = 0; f < (*ds)->info().fields.size(); ++f) {
+      auto r = (*ds)->read(0, f);
+      EXPECT_TRUE(r.ok());
+      if (!r.ok()) return accepted;
+      const std::string& fname = (*ds)->info().fields[f].name;
+      int wrong = 0;
+      for (size_t i = 0; i < 60; ++i) {
+        const int x = static_cast<int>(i % kNx), y = static_cast<int>(i / kNx % kNy), z = static_cast<int>(i / (kNx * kNy));
+        if (fname == "s") wrong += r->values[i] != s_at(x, y, z);
+        if (fname == "v") wrong += r->values[3 * i + 1] != static_cast<float>(2 * y);
+        if (fname == "t") wrong += r->values[i] != static_cast<float>(x - y * z);
+      }
+      EXPECT_EQ(wrong, 0) << "prefix " << n << ", field " << fname;
+    }
+  }
+  return accepted;
+}
+
+}  // namespace
+
+TEST(VtkLegacy, EveryTruncatedPrefixOfABinaryFileIsRejectedOrHoldsFewerArraysWithTheRightValues) {
   for (const char* name : {"points_binary.vtk", "rect_binary.vtk"}) {
     SCOPED_TRACE(name);
-    const std::string full = slurp(kData + name);
-    int accepted = 0;
-    for (size_t n = 0; n < full.size(); ++n) {
-      spit(p.string(), std::string_view(full).substr(0, n));
-      if (!open_and_read_all(p.string()).ok()) continue;
-      // A legacy file has no end marker: cut exactly between two arrays it is a valid file
-      // holding the first ones. Their values must be right.
-      ++accepted;
-      auto ds = open_vtk_legacy(p.string());
-      ASSERT_TRUE(ds.ok());
-      for (size_t f = 0; f < (*ds)->info().fields.size(); ++f) {
-        auto r = (*ds)->read(0, f);
-        ASSERT_TRUE(r.ok());
-        const std::string& fname = (*ds)->info().fields[f].name;
-        for (size_t i = 0; i < 60; ++i) {
-          const int x = static_cast<int>(i % kNx), y = static_cast<int>(i / kNx % kNy), z = static_cast<int>(i / (kNx * kNy));
-          if (fname == "s") {
-            ASSERT_EQ(r->values[i], s_at(x, y, z)) << "prefix " << n;
-          }
-          if (fname == "v") {
-            ASSERT_EQ(r->values[3 * i + 1], static_cast<float>(2 * y)) << "prefix " << n;
-          }
-          if (fname == "t") {
-            ASSERT_EQ(r->values[i], static_cast<float>(x - y * z)) << "prefix " << n;
-          }
-        }
-      }
-    }
     // Array ends: after s, v (each with or without the newline), and the whole file.
-    EXPECT_LE(accepted, 6);
+    EXPECT_LE(accepted_prefixes(name), 6);
   }
+}
+
+// VTK 9.1's vtkDataSetWriter (file version 5.1) follows arrays that have component names or
+// information keys with a METADATA block, inside FIELD data as well; these files were rejected
+// with "FIELD array METADATA needs 3 parameters".
+TEST(VtkLegacy, Vtk9MetadataBlocksAfterFieldArraysScalarsVectorsAndCoordinatesAreSkipped) {
+  const std::map<std::string, int> blocks = {{"field_metadata_ascii.vtk", 4}, {"field_metadata_binary.vtk", 4},
+                                             {"attribute_metadata_ascii.vtk", 5}, {"attribute_metadata_binary.vtk", 5}};
+  for (const auto& [name, count] : blocks) {
+    SCOPED_TRACE(name);
+    // The fixture must hold what it is for: version 5.1, the blocks, and every key type.
+    const std::string text = slurp(kData + name);
+    EXPECT_TRUE(text.starts_with("# vtk DataFile Version 5.1\n"));
+    int found = 0;
+    for (size_t at = text.find("\nMETADATA\n"); at != std::string::npos; at = text.find("\nMETADATA\n", at + 1)) ++found;
+    EXPECT_EQ(found, count);
+    EXPECT_NE(text.find("COMPONENT_NAMES\nvx\n\nv%20z\n"), std::string::npos) << "an unnamed component is an empty line";
+    EXPECT_NE(text.find("NAME TVZ_TAGS LOCATION tvzFixture\nDATA 3\nfirst\n\ntwo%20words\n"), std::string::npos);
+    EXPECT_NE(text.find("NAME TVZ_LEVEL LOCATION tvzFixture\nDATA 2\nNAME TVZ_TAGS"), std::string::npos);
+    const bool field = name.starts_with("field_");
+    if (field) EXPECT_EQ(text.find("SCALARS"), std::string::npos) << "every array should be FIELD data";
+    else EXPECT_NE(text.find("VECTORS v double\n"), std::string::npos);
+    auto ds = open_dataset(kData + name);
+    ASSERT_TRUE(ds.ok()) << ds.error().message;
+    if (field) expect_uniform_grid((*ds)->info().grid);
+    else expect_stretched_grid((*ds)->info().grid);
+    expect_analytic_fields(**ds, 0);
+  }
+}
+
+TEST(VtkLegacy, EveryTruncatedPrefixOfABinaryFileWithMetadataIsRejectedOrHoldsFewerArraysWithTheRightValues) {
+  // All FIELD data: the FIELD line announces 3 arrays, so only cuts after the last array's data
+  // (with or without its newline, before its METADATA block) hold them all; never inside a block.
+  EXPECT_EQ(accepted_prefixes("field_metadata_binary.vtk"), 2);
+  // SCALARS s, VECTORS v, FIELD t: cut after s's data (with or without its newline) or after its
+  // closed METADATA block, the same after v, and after t's data.
+  EXPECT_EQ(accepted_prefixes("attribute_metadata_binary.vtk"), 8);
+}
+
+TEST(VtkLegacy, MetadataBlockCutShortOrGarbledIsRejectedNamingTheArray) {
+  auto cut = open_dataset(kReject + "legacy_metadata_cut_in_names.vtk");
+  ASSERT_FALSE(cut.ok());
+  EXPECT_EQ(cut.code(), ErrorCode::truncated);
+  EXPECT_NE(cut.error().message.find("FIELD array v: METADATA COMPONENT_NAMES ends after 1 of 3 names"), std::string::npos)
+      << cut.error().message;
+  auto key = open_dataset(kReject + "legacy_metadata_bad_key.vtk");
+  ASSERT_FALSE(key.ok());
+  EXPECT_NE(key.error().message.find("FIELD array s: METADATA INFORMATION key 1 of 1: \"UNITS_LABEL K\", expected NAME"),
+            std::string::npos)
+      << key.error().message;
+  auto unclosed = open_dataset(kReject + "legacy_metadata_unclosed.vtk");
+  ASSERT_FALSE(unclosed.ok());
+  EXPECT_NE(unclosed.error().message.find("METADATA line \"v 3 60 double\""), std::string::npos) << unclosed.error().message;
+  // A METADATA block where no array precedes it.
+  const fs::path p = scratch_dir() / "stray_metadata.vtk";
+  std::string text = slurp(kData + "points_ascii.vtk");
+  text.insert(text.find("DIMENSIONS"), "METADATA\nINFORMATION 0\n\n");
+  spit(p.string(), text);
+  auto stray = open_dataset(p.string());
+  ASSERT_FALSE(stray.ok());
+  EXPECT_EQ(stray.code(), ErrorCode::syntax);
+  EXPECT_NE(stray.error().message.find("METADATA block that follows no array"), std::string::npos) << stray.error().message;
 }
 
 TEST(VtkRealData, IsoturbCollectionMatchesTheReadmeChecks) {

@@ -66,3 +66,23 @@ $UNU make -h -i "slice%d.raw" 0 2 1 -t float -s 5 4 3 -o slices_pattern.nhdr
 # Detached with line skip and byte skip.
 cp "$TMP/skip.raw" skip.raw
 $UNU make -h -i skip.raw -t float -s 5 4 3 -ls 2 -bs 16 -o skip.nhdr
+# 3-vector field without kinds, as `unu make -s 3 X Y Z` writes it: read as a vector field, with
+# a notice.
+$UNU make -i "$TMP/vec.raw" -t float -s 3 5 4 3 -o vector_nokinds.nrrd
+
+# Must-reject layouts, in ../reject/nrrd (listed in its EXPECTED). Without kinds these stay
+# ambiguous: a first axis of 3 that has a spacing or a space direction (measured in space, so
+# perhaps x of a time series), a first axis of another size (a time series or a 5-vector?), a
+# 3-sample axis last, and any dimension but 4.
+REJ=../reject/nrrd
+$UNU make -i "$TMP/vec.raw" -t float -s 3 5 4 3 -sp 1 1 1 1 -o $REJ/ambiguous_4d.nrrd
+$UNU make -i "$TMP/vec.raw" -t float -s 3 5 4 3 -spc 3 -dirs "(1,0,0) (0,1,0) (0,0,1) none" \
+  -o $REJ/ambiguous_4d_direction_first.nrrd
+$UNU make -i "$TMP/time.raw" -t float -s 5 4 3 2 -o $REJ/ambiguous_4d_first_axis_5.nrrd
+$UNU make -i "$TMP/vec.raw" -t float -s 5 4 3 3 -o $REJ/ambiguous_4d_three_last.nrrd
+$UNU make -i "$TMP/vec.raw" -t float -s 3 5 4 3 1 -o $REJ/ambiguous_5d.nrrd
+# A detached header whose sizes need more bytes than its data file holds (two of three slices):
+# the error must name the header, where the sizes are.
+cp "$TMP/slice0.raw" $REJ/lying_sizes.raw
+cat "$TMP/slice1.raw" >> $REJ/lying_sizes.raw
+$UNU make -h -i lying_sizes.raw -t float -s 5 4 3 -o $REJ/lying_sizes.nhdr

@@ -13,6 +13,8 @@ Every file holds the same analytic fields on a 5x4x3 grid (i, j, k the sample in
 .vti/STRUCTURED_POINTS: origin (0.5, -1, 2), spacing (0.25, 0.5, 2).
 .vtr/RECTILINEAR_GRID: stretched coordinates X, Y, Z below.
 series.pvd: three .vti steps listed out of time order; step value s + 1000 * (rank in time).
+field_metadata_*.vtk, attribute_metadata_*.vtk: legacy files whose arrays carry METADATA blocks
+(component names, information keys of several types), as VTK 9's vtkDataSetWriter writes them.
 """
 import os
 import re
@@ -78,6 +80,45 @@ def rect(coords=(X, Y, Z), legacy=False):
     g.SetYCoordinates(arrays[1])
     g.SetZCoordinates(arrays[2])
     return fill(g, 0.0, legacy)
+
+
+# Keys of this generator's own: an integer key and a string-vector key, whose serialised forms
+# ("DATA 2", and "DATA 3" followed by three strings, one empty) a reader must tell apart.
+LEVEL = vtk.vtkInformationIntegerKey.MakeKey("TVZ_LEVEL", "tvzFixture")
+TAGS = vtk.vtkInformationStringVectorKey.MakeKey("TVZ_TAGS", "tvzFixture")
+
+
+def with_metadata(ds):
+    """Gives the arrays of `ds` component names and information keys, so that the legacy writer
+    follows each with a METADATA block."""
+    pd = ds.GetPointData()
+    s, v, t = pd.GetArray("s"), pd.GetArray("v"), pd.GetArray("t")
+    s.GetInformation().Set(vtk.vtkDataArray.UNITS_LABEL(), "K")
+    v.SetComponentName(0, "vx")
+    v.SetComponentName(2, "v z")  # component 1 stays unnamed: an empty line inside the block
+    v.GetInformation().Set(LEVEL, 2)
+    for tag in ("first", "", "two words"):
+        v.GetInformation().Append(TAGS, tag)
+    t.GetInformation().Set(vtk.vtkDataArray.COMPONENT_RANGE(), (-6.0, 4.0), 2)
+    t.GetInformation().Set(LEVEL, 1)
+    ds.GetCellData().GetArray("c").GetInformation().Set(vtk.vtkDataArray.UNITS_LABEL(), "cell%units")
+    if isinstance(ds, vtk.vtkRectilinearGrid):
+        ds.GetXCoordinates().GetInformation().Set(vtk.vtkDataArray.UNITS_LABEL(), "m")
+    return ds
+
+
+def check_metadata(path, blocks):
+    """The fixture is only worth having if VTK wrote the blocks: count them, and read the file
+    back with VTK's own reader to see the names and keys survive."""
+    data = open(path, "rb").read()
+    if data.count(b"\nMETADATA\n") != blocks or b"COMPONENT_NAMES\nvx\n\nv%20z\n" not in data:
+        raise SystemExit("%s: expected %d METADATA blocks with v's component names" % (path, blocks))
+    r = vtk.vtkDataSetReader()
+    r.SetFileName(path)
+    r.Update()
+    v = r.GetOutput().GetPointData().GetArray("v")
+    if v.GetComponentName(2) != "v z" or v.GetInformation().Length(TAGS) != 3 or v.GetInformation().Get(LEVEL) != 2:
+        raise SystemExit("%s: VTK did not read back v's metadata" % path)
 
 
 def write_xml(writer, data, path, mode, compress=False, header64=False, big=False, encode=False):
@@ -155,6 +196,20 @@ def main():
         w.SetFileName(out("rect_%s.vtk" % suffix))
         w.SetFileTypeToASCII() if ascii_mode else w.SetFileTypeToBinary()
         w.Write()
+    # VTK 9's legacy writer (file version 5.1) puts a METADATA block after every array that has
+    # component names or information keys, FIELD arrays included. field_metadata_*: every array
+    # a FIELD array (s, v, t on the points, c on the cells); attribute_metadata_*: s and v the
+    # SCALARS and VECTORS of a rectilinear grid, t a FIELD array, x coordinates with a key too.
+    for ascii_mode, suffix in ((True, "ascii"), (False, "binary")):
+        for data, name in ((with_metadata(image()), "field_metadata"),
+                           (with_metadata(rect(legacy=True)), "attribute_metadata")):
+            w = vtk.vtkDataSetWriter()
+            w.SetInputData(data)
+            w.SetFileName(out("%s_%s.vtk" % (name, suffix)))
+            w.SetFileTypeToASCII() if ascii_mode else w.SetFileTypeToBinary()
+            if not w.Write():
+                raise SystemExit("VTK failed to write " + name)
+            check_metadata(out("%s_%s.vtk" % (name, suffix)), 5 if name == "attribute_metadata" else 4)
     # Older files say ASPECT_RATIO instead of SPACING (VTK's reader accepts both); VTK no longer
     # writes it, so this one is derived from the VTK output by renaming the keyword.
     text = open(out("points_ascii.vtk")).read()
@@ -250,6 +305,20 @@ def make_rejects():
     pbin = open(out("points_binary.vtk"), "rb").read()
     put("legacy_binary_truncated.vtk", pbin[: pbin.index(b"VECTORS") + 40], "truncated")
     put("legacy_unknown_type.vtk", pasc.replace("SCALARS s float", "SCALARS s quaternion"), "bad_dtype")
+    # METADATA blocks cut short or garbled (VTK 9 legacy files).
+    fasc = open(out("field_metadata_ascii.vtk")).read()
+    names = fasc.index("COMPONENT_NAMES\nvx\n")
+    put("legacy_metadata_cut_in_names.vtk", fasc[: names + len("COMPONENT_NAMES\nvx\n")], "truncated")
+    put("legacy_metadata_bad_key.vtk", fasc.replace("NAME UNITS_LABEL LOCATION vtkDataArray\nDATA K",
+                                                    "UNITS_LABEL K", 1), "syntax")
+    put("legacy_metadata_bad_count.vtk", fasc.replace("INFORMATION 2", "INFORMATION two", 1), "syntax")
+    # Without the empty line closing s's block, t's array line would be read as a metadata line.
+    s_block = fasc.index("DATA K\n\n")
+    put("legacy_metadata_unclosed.vtk", fasc[:s_block] + "DATA K\n" + fasc[s_block + len("DATA K\n\n"):], "syntax")
+    fbin = open(out("field_metadata_binary.vtk"), "rb").read()
+    tags = fbin.index(b"NAME TVZ_TAGS")
+    put("legacy_metadata_binary_cut_in_keys.vtk", fbin[: tags + len(b"NAME TVZ_TAGS LOCATION tvzFixture\nDATA 3\nfirst\n")],
+        "truncated")
 
     with open(rej("EXPECTED"), "w") as f:
         for name, code in sorted(expected):
