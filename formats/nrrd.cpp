@@ -549,7 +549,7 @@ Result<DatasetPtr> parse(const std::string& path, uint64_t fsize) {
                                   ", as an x axis would)")};
     vector_notice = path + ": no \"kinds\" field; axis 0 (3 samples, no spacing or space direction) is read as the "
                            "components of a 3-vector field on a " + w_sizes[1] + " x " + w_sizes[2] + " x " + w_sizes[3] +
-                    " grid (if it is x and axis 3 time, give the kinds: unu axinfo -a 3 -k time)";
+                    " grid (say so with unu axinfo -a 0 -k vector; if axis 0 is x and axis 3 time, unu axinfo -a 3 -k time)";
   }
   const bool vector_axis = !vector_notice.empty() || (n >= 4 && !w_kinds.empty() && is_vector_kind(w_kinds[0]));
   const size_t first_space = vector_axis ? 1 : 0;

@@ -293,19 +293,31 @@ struct Parser {
     // it must (the next key's NAME line, or after the last key the closing empty line).
     int64_t count = 0;
     if (w.size() != 2 || !parse_count(w[1], &count) || count <= 0) return {};
+    const bool last = i + 1 == n;
+    auto continues = [&] {
+      std::string next;
+      return in.line(&next) && (last ? words(next).empty() : is_name_line(words(next)));
+    };
     const uint64_t at = in.tell();
     bool strings = true;
     for (int64_t c = 0; c < count && strings; ++c) strings = in.line(&l) && words(l).size() <= 1;
     if (strings) {
       const uint64_t after = in.tell();
-      strings = in.line(&l) && (i + 1 == n ? words(l).empty() : is_name_line(words(l)));
-      if (strings) {
+      if (continues()) {
         in.seek(after);
         return {};
       }
     }
+    const bool ended = in.eof();
     in.seek(at);
-    return {};
+    if (continues()) {  // an integer key
+      in.seek(at);
+      return {};
+    }
+    if (ended)
+      return err(ErrorCode::truncated, which + " (" + key + "): file ends inside the DATA of " + w[1] + " strings");
+    return err(ErrorCode::syntax, which + " (" + key + "): DATA " + w[1] + " is followed neither by " + w[1] +
+                                      " strings nor by " + (last ? "the empty line that ends the block" : "the next key's NAME line"));
   }
 
   static bool is_name_line(const std::vector<std::string>& w) { return w.size() == 4 && w[0] == "NAME" && w[2] == "LOCATION"; }

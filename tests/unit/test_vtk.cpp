@@ -359,6 +359,12 @@ TEST(VtkLegacy, MetadataBlockCutShortOrGarbledIsRejectedNamingTheArray) {
   EXPECT_NE(key.error().message.find("FIELD array s: METADATA INFORMATION key 1 of 1: \"UNITS_LABEL K\", expected NAME"),
             std::string::npos)
       << key.error().message;
+  auto keys = open_dataset(kReject + "legacy_metadata_binary_cut_in_keys.vtk");
+  ASSERT_FALSE(keys.ok());
+  EXPECT_EQ(keys.code(), ErrorCode::truncated);
+  EXPECT_NE(keys.error().message.find("FIELD array v: METADATA INFORMATION key 2 of 2 (TVZ_TAGS): file ends inside the DATA of 3 strings"),
+            std::string::npos)
+      << keys.error().message;
   auto unclosed = open_dataset(kReject + "legacy_metadata_unclosed.vtk");
   ASSERT_FALSE(unclosed.ok());
   EXPECT_NE(unclosed.error().message.find("METADATA line \"v 3 60 double\""), std::string::npos) << unclosed.error().message;
