@@ -32,6 +32,12 @@ ArchiveInfo read_archive_info(const formats::ArchiveReader& r, const std::string
       af.tolerance = f.at("tolerance").get<uint32_t>();
       af.error_bound = f.at("error_bound").get<double>();
       af.mode = f.at("mode").get<std::string>();
+      // Optional keys (FORMAT.md): absent in archives of earlier tvz versions.
+      af.range_kind = f.value("range_kind", "");
+      af.range_spec = f.value("range_spec", "");
+      if (f.contains("clipped_voxels")) af.clipped_voxels = f.at("clipped_voxels").get<int64_t>();
+      if (f.contains("max_error_in_range")) af.max_error_in_range = f.at("max_error_in_range").get<double>();
+      if (f.contains("max_error_all_voxels")) af.max_error_all_voxels = f.at("max_error_all_voxels").get<double>();
       info.fields.push_back(af);
     }
     info.times = info.meta.at("times").get<std::vector<double>>();

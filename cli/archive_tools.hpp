@@ -2,6 +2,8 @@
 // What several subcommands do with a .tvz archive: read its metadata, decode a field of a node
 // at a level into physical units, and compare against reference values.
 #include <array>
+#include <cstdint>
+#include <limits>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -19,6 +21,13 @@ struct ArchiveField {
   uint32_t tolerance = 0;    // codec tolerance, sample units
   double error_bound = 0;    // guaranteed |decoded − feature| in physical units (quantization included)
   std::string mode;          // "lossless" or "error-bounded"
+  // How convert chose [lo, hi] ("full", "values", "percentiles"; "" in archives written before
+  // the key) and, where convert measured every step (not after a resumed per-step run), the
+  // voxels clipped to the range and the max error inside it and over every voxel; NaN/−1 absent.
+  std::string range_kind, range_spec;
+  int64_t clipped_voxels = -1;
+  double max_error_in_range = std::numeric_limits<double>::quiet_NaN();
+  double max_error_all_voxels = std::numeric_limits<double>::quiet_NaN();
 };
 
 struct ArchiveInfo {

@@ -68,7 +68,101 @@ std::string file_hash_hex(const std::string& path) {
   return hex;
 }
 
+// The output is checked before any pass over the input: a refusal that comes after a range
+// pass of hours is of no use.
+void check_output(const ConvertOptions& o) {
+  namespace fs = std::filesystem;
+  const fs::path out(o.output);
+  if (out.extension() != ".tvz")
+    throw InputError(o.output + ": tvz convert writes a .tvz archive; name the output NAME.tvz (tvz decode and tvz features "
+                                "write .raw, .nrrd or .vti volumes)");
+  if (!o.resume && !o.force && fs::exists(out)) throw InputError(o.output + ": exists; use --force to replace it");
+  if (fs::is_directory(out)) throw InputError(o.output + ": is a folder; name the archive to write, e.g. " + (out / "out.tvz").string());
+}
+
+// A missing output folder is made (as render and features do), once the input has opened.
+void make_output_folder(const ConvertOptions& o) {
+  namespace fs = std::filesystem;
+  if (const auto parent = fs::path(o.output).parent_path(); !parent.empty()) {
+    std::error_code ec;
+    fs::create_directories(parent, ec);
+    if (ec) throw InputError("-o " + o.output + ": cannot create the folder " + parent.string() + ": " + ec.message());
+  }
+}
+
+// Which --error applies to feature `name` (its own, else the one without a name, else 1e-3r).
+// The last one given wins, as with any repeated option.
+ErrorSpec error_for(const std::vector<ErrorSpec>& errors, const std::string& name) {
+  for (auto e = errors.rbegin(); e != errors.rend(); ++e)
+    if (e->field == name) return *e;
+  for (auto e = errors.rbegin(); e != errors.rend(); ++e)
+    if (e->field.empty()) return *e;
+  return ErrorSpec{"", 1e-3, true};
+}
+
+// A bound finer than half a code step over [lo, hi] cannot be met: the 16-bit grid alone
+// rounds by up to Δ/2 = (hi − lo)/(2·(2^bits − 1)). The message gives the finest bound there is.
+[[noreturn]] void refuse_bound(const std::string& field, const ErrorSpec& e, double lo, double hi, int bits) {
+  const double levels = static_cast<double>((1u << bits) - 1u);
+  const double finest_rel = 0.5 / levels;
+  std::string asked = format_double(e.value) + (e.relative ? "r" : "");
+  std::string finest = format_double(finest_rel * (1 + 1e-9), 3) + "r";
+  std::string over = "";
+  if (hi > lo) {
+    finest += " = " + format_double((hi - lo) * finest_rel * (1 + 1e-9), 3);
+    over = " over its range [" + format_double(lo) + ", " + format_double(hi) + "]";
+  }
+  throw InputError("--error " + (e.field.empty() ? std::string() : e.field + "=") + asked + ": field " + field + ": the " +
+                   std::to_string(bits) + "-bit grid" + over + " cannot meet a bound that fine; the finest is " + finest +
+                   " (half a quantization step); use a larger --error, --lossless, or a narrower --range " + field + "=LO:HI");
+}
+
+// The measured figures convert stores per field (FORMAT.md, metadata "fields"): voxels clipped
+// to [lo, hi] over the series, and the max error against the feature clamped to the range and
+// against the feature itself (every voxel, clipped ones included).
+void add_measured_errors(nlohmann::json& field, uint64_t clipped, double max_error_in_range, double max_error_all) {
+  field["clipped_voxels"] = clipped;
+  field["max_error_in_range"] = max_error_in_range;
+  field["max_error_all_voxels"] = max_error_all;
+}
+
+// Finest and coarsest spacing along each axis of a grid (equal for uniform grids).
+std::array<std::array<double, 2>, 3> spacing_span(const formats::Grid& g) {
+  std::array<std::array<double, 2>, 3> out{};
+  for (int a = 0; a < 3; ++a) {
+    if (!g.rectilinear || g.dims[a] < 2) {
+      out[a] = {g.spacing[a], g.spacing[a]};
+      if (g.rectilinear) out[a] = {0, 0};
+      continue;
+    }
+    double lo = INFINITY, hi = 0;
+    for (size_t i = 1; i < g.coords[a].size(); ++i) {
+      const double d = g.coords[a][i] - g.coords[a][i - 1];
+      lo = std::min(lo, d);
+      hi = std::max(hi, d);
+    }
+    out[a] = {lo, hi};
+  }
+  return out;
+}
+
+// What the summary says about how the run was set up: each field's range choice, the grids.
+void describe_setup(ConvertSummary& s, const std::vector<preprocess::FieldRange>& ranges, const formats::Grid& input,
+                    const formats::Grid& output) {
+  for (size_t f = 0; f < s.fields.size() && f < ranges.size(); ++f)
+    s.fields[f].range = ranges[f].spec.empty() ? std::string(preprocess::range_kind_name(ranges[f].kind)) : ranges[f].spec;
+  s.input_spacing = spacing_span(input);
+  s.input_rectilinear = input.rectilinear;
+  s.output_spacing = output.spacing;
+}
+
 }  // namespace
+
+bool grid_coarser_than_input(const ConvertSummary& s) {
+  for (int a = 0; a < 3; ++a)
+    if (s.input_spacing[a][0] > 0 && s.output_spacing[a] > 2 * s.input_spacing[a][0] * (1 + 1e-9)) return true;
+  return false;
+}
 
 preprocess::SeriesInput series_input(formats::Dataset& ds) {
   preprocess::SeriesInput in;
@@ -108,12 +202,12 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
                        " free); free some, or use --temporal none");
   }
   auto spill_file = formats::SpillFile::create(spill);
-  if (!spill_file) throw InputError(spill_file.error().message);
+  if (!spill_file) throw InputError(o.output + ": cannot create the temporary spill file of --temporal tsp beside it (" + spill_file.error().message + ")");
   const formats::SpillFile& spill_io = *spill_file;
 
   ConvertSummary sum;
   sum.fields.resize(nfeat);
-  std::vector<double> quant_err(nfeat, 0);
+  std::vector<double> quant_err(nfeat, 0), quant_err_all(nfeat, 0);
   std::vector<std::array<int, 3>> extents(static_cast<size_t>(K));
   std::mutex mutex;
   {
@@ -142,6 +236,7 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
         const double v = sf.values->values[i];
         fs.clamped += (v < qz.lo || v > qz.hi) ? 1 : 0;
         quant_err[sf.feature] = std::max(quant_err[sf.feature], std::abs(qz.dequantize(codes[i]) - std::clamp(v, qz.lo, qz.hi)));
+        quant_err_all[sf.feature] = std::max(quant_err_all[sf.feature], std::abs(qz.dequantize(codes[i]) - v));
       }
       fs.voxels += codes.size();
       if (++features_in_step == nfeat) {
@@ -174,6 +269,10 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
                      {"per_step_bytes_without_metadata", ts.per_step_bytes},
                      {"nodes", ts.nodes},
                      {"modes", {{"own", ts.modes[0]}, {"residual", ts.modes[1]}, {"same", ts.modes[2]}, {"absent", ts.modes[3]}}}};
+    for (size_t f = 0; f < nfeat && f < ts.max_error_samples.size(); ++f)
+      add_measured_errors(m["fields"][f], sum.fields[f].clamped,
+                          static_cast<double>(ts.max_error_samples[f]) * quantizers[f].step() + quant_err[f],
+                          static_cast<double>(ts.max_error_samples[f]) * quantizers[f].step() + quant_err_all[f]);
     return m.dump();
   };
   // Resume: reading and coding are redone (deterministic), writing continues after the nodes
@@ -205,6 +304,7 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
     // Measured codec error (reconstruction against the quantized samples, every voxel and
     // step) plus the measured quantization error: a bound on the error against the feature.
     fs.max_error = static_cast<double>(ts.max_error_samples[f]) * quantizers[f].step() + quant_err[f];
+    fs.max_error_all = static_cast<double>(ts.max_error_samples[f]) * quantizers[f].step() + quant_err_all[f];
   }
   sum.archive_bytes = unwrap(formats::file_size(o.output));
   sum.voxels = voxels;
@@ -225,8 +325,12 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
 
 ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   const auto t_start = std::chrono::steady_clock::now();
-  auto ds = unwrap(formats::open_dataset(o.input));
-  auto in = series_input(*ds);
+  // Every option and the output first: nothing below may refuse after a long pass but the
+  // bounds that need the measured range.
+  if (o.temporal != "auto" && o.temporal != "tsp" && o.temporal != "none")
+    throw InputError("--temporal \"" + o.temporal + "\": expected tsp, none or auto");
+  std::vector<ErrorSpec> errors;
+  for (const auto& e : o.errors) errors.push_back(parse_error_spec(e));
   preprocess::PipelineOptions popt;
   popt.features = unwrap(preprocess::parse_feature_list(o.fields));
   popt.velocity = o.velocity;
@@ -235,23 +339,53 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   for (const auto& r : o.ranges) popt.ranges.push_back(unwrap(preprocess::parse_range_spec(r)));
   popt.bits = o.bits;
   popt.range_step_stride = std::max<size_t>(1, o.range_stride);
+  check_output(o);
+  auto ds = unwrap(formats::open_dataset(o.input));
+  auto in = series_input(*ds);
   const auto out_grid = unwrap(preprocess::plan(in, popt));
   const size_t nfeat = popt.features.size();
-
-  // Pass 1: one mapping per field for the whole series.
-  std::vector<preprocess::Quantizer> quantizers;
-  {
-    Progress p("ranges", 1, "pass", g.quiet);
-    quantizers = unwrap(preprocess::estimate_ranges(in, popt));
-    p.update(1);
-    p.finish();
-  }
-  // Codec tolerance per field from --error / --lossless.
-  std::vector<ErrorSpec> errors;
-  for (const auto& e : o.errors) errors.push_back(parse_error_spec(e));
   for (const auto& e : errors)
     if (!e.field.empty() && std::none_of(popt.features.begin(), popt.features.end(), [&](auto& f) { return f.name == e.field; }))
       throw InputError("--error names \"" + e.field + "\", which is not a requested field");
+  {
+    // Said before the long passes, so a stretched wall grid can be re-run with --grid at once.
+    ConvertSummary probe;
+    describe_setup(probe, {}, in.grid, out_grid);
+    if (grid_coarser_than_input(probe) && !g.quiet)
+      std::fprintf(stderr, "tvz: warning: %s: the uniform grid %lld x %lld x %lld is more than 2x coarser than the finest input "
+                           "spacing on some axis (the summary lists both); set more samples with --grid X,Y,Z\n",
+                   o.input.c_str(), static_cast<long long>(out_grid.dims[0]), static_cast<long long>(out_grid.dims[1]),
+                   static_cast<long long>(out_grid.dims[2]));
+  }
+  // Bounds that can be judged without the data: a relative one against any range, an absolute
+  // one against a --range of two values.
+  if (!o.lossless)
+    for (size_t f = 0; f < nfeat; ++f) {
+      const auto& name = popt.features[f].name;
+      const ErrorSpec e = error_for(errors, name);
+      if (e.relative) {
+        if (!codec::integer_tolerance(e.value, 0.0, 1.0, popt.bits)) refuse_bound(name, e, 0, 0, popt.bits);
+        continue;
+      }
+      for (const auto& r : popt.ranges)
+        if (r.field == name && r.values_only() && r.hi > r.lo && !codec::integer_tolerance(e.value, r.lo, r.hi, popt.bits))
+          refuse_bound(name, e, r.lo, r.hi, popt.bits);
+    }
+
+  make_output_folder(o);
+
+  // Pass 1: one mapping per field for the whole series.
+  std::vector<preprocess::FieldRange> ranges;
+  std::vector<preprocess::Quantizer> quantizers;
+  {
+    Progress p("ranges", 1, "pass", g.quiet);
+    ranges = unwrap(preprocess::estimate_field_ranges(in, popt));
+    for (const auto& r : ranges) quantizers.push_back(r.quantizer);
+    p.update(1);
+    p.finish();
+  }
+  // Codec tolerance per field from --error / --lossless, refused here (before reading and
+  // coding) when the measured range makes the bound too fine.
   std::vector<uint32_t> tolerance(nfeat, 0);
   std::vector<double> bound(nfeat, 0);
   for (size_t f = 0; f < nfeat; ++f) {
@@ -259,16 +393,10 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     if (o.lossless) {
       tolerance[f] = 0;
     } else {
-      const ErrorSpec* spec = nullptr;
-      for (const auto& e : errors) if (e.field == popt.features[f].name) spec = &e;
-      if (!spec) for (const auto& e : errors) if (e.field.empty()) spec = &e;
-      ErrorSpec def{"", 1e-3, true};
-      if (!spec) spec = &def;
-      const double E = spec->relative ? spec->value * (q.hi - q.lo) : spec->value;
+      const ErrorSpec spec = error_for(errors, popt.features[f].name);
+      const double E = spec.relative ? spec.value * (q.hi - q.lo) : spec.value;
       auto t = codec::integer_tolerance(E, q.lo, q.hi, q.bits);
-      if (!t) throw InputError("field " + popt.features[f].name + ": error bound " + format_double(E) + " is below half the " +
-                               std::to_string(q.bits) + "-bit quantization step " + format_double(q.step()) +
-                               "; use a larger --error, or --lossless");
+      if (!t) refuse_bound(popt.features[f].name, spec, q.lo, q.hi, q.bits);
       tolerance[f] = *t;
     }
     bound[f] = codec::tolerance_error(tolerance[f], q.lo, q.hi, q.bits);
@@ -295,7 +423,10 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
                               {"bits", quantizers[f].bits},
                               {"mode", tolerance[f] == 0 ? "lossless" : "error-bounded"},
                               {"tolerance", tolerance[f]},
-                              {"error_bound", bound[f]}});
+                              {"error_bound", bound[f]},
+                              {"range_kind", preprocess::range_kind_name(ranges[f].kind)}});
+  for (size_t f = 0; f < nfeat; ++f)
+    if (!ranges[f].spec.empty()) meta["fields"][f]["range_spec"] = ranges[f].spec;
   meta["times"] = ds->info().times;
   meta["codec"] = {{"name", "tvz-block"}, {"version", 1}};
   // What `tvz verify --against` needs to recompute the same features from the input.
@@ -309,14 +440,14 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     inputs.push_back({{"file", f}, {"bytes", sz ? *sz : 0}, {"xxh64", file_hash_hex(f)}});
   }
   meta["provenance"] = {{"tvz_version", kVersion}, {"command", o.command_line}, {"inputs", inputs}};
-  if (o.temporal != "auto" && o.temporal != "tsp" && o.temporal != "none")
-    throw InputError("--temporal \"" + o.temporal + "\": expected tsp, none or auto");
   const bool tsp = o.temporal == "tsp" || (o.temporal == "auto" && in.steps > 1);
   if (tsp) {
     if (!o.resume && std::filesystem::exists(o.output) && !o.force) throw InputError(o.output + ": exists; use --force to replace it");
     if (o.resume && !std::filesystem::exists(o.output + ".partial.journal"))
       throw InputError(o.output + ".partial.journal: no interrupted run to resume");
-    return run_convert_tsp(o, g, in, popt, quantizers, tolerance, bound, layout, meta, t_start, out_grid.voxel_count());
+    auto tsp_sum = run_convert_tsp(o, g, in, popt, quantizers, tolerance, bound, layout, meta, t_start, out_grid.voxel_count());
+    describe_setup(tsp_sum, ranges, in.grid, out_grid);
+    return tsp_sum;
   }
   meta["temporal"] = {{"layout", "per-step"}};
   const std::string meta_text = meta.dump();
@@ -357,11 +488,11 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     auto& blocks = node_blocks[sf.feature];
     blocks.assign(static_cast<size_t>(nblocks), {});
     std::vector<preprocess::BlockErrorSums> sums(static_cast<size_t>(nblocks));
-    double max_err = 0;
+    double max_err = 0, max_err_all = 0;
     Status failure;
     parallel_for(nblocks, 4, [&](int64_t b0, int64_t b1) {
       std::vector<uint16_t> block(static_cast<size_t>(B) * B * B), back(block.size());
-      double local_err = 0;
+      double local_err = 0, local_err_all = 0;
       for (int64_t b = b0; b < b1; ++b) {
         const int64_t bx = b % bg[0], by = b / bg[0] % bg[1], bz = b / (bg[0] * bg[1]);
         const auto extent = preprocess::extract_block(codes.data(), layout.dims, B, bx, by, bz, block.data());
@@ -384,16 +515,20 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
               const int64_t x = bx * B + i, y = by * B + j, z = bz * B + k;
               const double orig = sf.values->values[static_cast<size_t>((z * layout.dims[1] + y) * layout.dims[0] + x)];
               const double clamped = std::clamp(orig, sf.quantizer->lo, sf.quantizer->hi);
-              local_err = std::max(local_err, std::abs(sf.quantizer->dequantize(back[static_cast<size_t>((k * B + j) * B + i)]) - clamped));
+              const double decoded = sf.quantizer->dequantize(back[static_cast<size_t>((k * B + j) * B + i)]);
+              local_err = std::max(local_err, std::abs(decoded - clamped));
+              local_err_all = std::max(local_err_all, std::abs(decoded - orig));
             }
       }
       std::lock_guard<std::mutex> lock(mutex);
       max_err = std::max(max_err, local_err);
+      max_err_all = std::max(max_err_all, local_err_all);
     });
     TVZ_TRY(failure);
     node_errors[sf.feature] = preprocess::octree_errors(layout, sums, sf.quantizer->step(), sf.quantizer->hi - sf.quantizer->lo);
     auto& fs = sum.fields[sf.feature];
     fs.max_error = std::max(fs.max_error, max_err);
+    fs.max_error_all = std::max(fs.max_error_all, max_err_all);
     for (float v : sf.values->values) fs.clamped += (v < sf.quantizer->lo || v > sf.quantizer->hi) ? 1 : 0;
     fs.voxels += sf.values->values.size();
     for (const auto& p : blocks) fs.bytes += p.bytes.size();
@@ -411,6 +546,14 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     return {};
   };
   check(preprocess::run_series(in, popt, quantizers, sink));
+  // The measured errors go into the archive when this run saw every step (a resumed per-step
+  // run did not see the steps written before the interruption).
+  if (skip == 0) {
+    nlohmann::json m = meta;
+    for (size_t f = 0; f < nfeat; ++f)
+      add_measured_errors(m["fields"][f], sum.fields[f].clamped, sum.fields[f].max_error, sum.fields[f].max_error_all);
+    writer->set_metadata(m.dump());
+  }
   check(writer->finish());
   progress.finish();
 
@@ -421,24 +564,56 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   sum.dims = out_grid.dims;
   sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   sum.resumed_steps = skip;
+  describe_setup(sum, ranges, in.grid, out_grid);
   return sum;
 }
 
+namespace {
+
+std::string plural(size_t n, const char* one, const char* many) { return std::to_string(n) + " " + (n == 1 ? one : many); }
+
+// "0.001" on a uniform axis, "0.001 .. 0.01" on a stretched one.
+std::string spacing_text(const std::array<double, 2>& span) {
+  return span[0] == span[1] ? format_double(span[0], 4) : format_double(span[0], 4) + " .. " + format_double(span[1], 4);
+}
+
+}  // namespace
+
 void print_convert_summary(const ConvertSummary& s, const std::string& output) {
   const double raw32 = static_cast<double>(s.voxels) * static_cast<double>(s.steps) * static_cast<double>(s.fields.size()) * 4.0;
-  std::printf("%s: %s, %lld x %lld x %lld, %zu steps, %zu fields\n", output.c_str(), format_bytes(static_cast<double>(s.archive_bytes)).c_str(),
-              static_cast<long long>(s.dims[0]), static_cast<long long>(s.dims[1]), static_cast<long long>(s.dims[2]), s.steps,
-              s.fields.size());
+  std::printf("%s: %s, %lld x %lld x %lld, %s, %s\n", output.c_str(), format_bytes(static_cast<double>(s.archive_bytes)).c_str(),
+              static_cast<long long>(s.dims[0]), static_cast<long long>(s.dims[1]), static_cast<long long>(s.dims[2]),
+              plural(s.steps, "step", "steps").c_str(), plural(s.fields.size(), "field", "fields").c_str());
   std::printf("  ratio %.1f:1 against float32 features (%.2f bits/voxel over all fields, tables included), %.2f MB/s of float32 features\n",
               raw32 / static_cast<double>(s.archive_bytes),
               8.0 * static_cast<double>(s.archive_bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps) * static_cast<double>(s.fields.size())),
               raw32 / 1e6 / s.seconds);
-  std::printf("  %-12s %12s %12s %10s %12s %12s %10s %9s\n", "field", "lo", "hi", "tolerance", "error bound", "max error", "bits/vox",
-              "clamped");
-  for (const auto& f : s.fields)
-    std::printf("  %-12s %12.5g %12.5g %10u %12.4g %12.4g %10.3f %8.2f%%\n", f.name.c_str(), f.lo, f.hi, f.tolerance, f.error_bound,
-                f.max_error, 8.0 * static_cast<double>(f.bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps - s.resumed_steps)),
-                f.voxels ? 100.0 * static_cast<double>(f.clamped) / static_cast<double>(f.voxels) : 0.0);
+  std::printf("  grid spacing, input (%s) -> output (uniform):", s.input_rectilinear ? "rectilinear: finest .. coarsest" : "uniform");
+  for (int a = 0; a < 3; ++a)
+    std::printf("%s %c %s -> %s", a ? "," : "", "xyz"[a], spacing_text(s.input_spacing[a]).c_str(), format_double(s.output_spacing[a], 4).c_str());
+  std::printf("\n");
+  if (grid_coarser_than_input(s)) {
+    std::string axes;
+    for (int a = 0; a < 3; ++a)
+      if (s.input_spacing[a][0] > 0 && s.output_spacing[a] > 2 * s.input_spacing[a][0] * (1 + 1e-9))
+        axes += std::string(axes.empty() ? "" : ", ") + "xyz"[a] + " " + format_double(s.output_spacing[a] / s.input_spacing[a][0], 3) + "x";
+    std::printf("  warning: the uniform grid is coarser than the finest input spacing (%s): features finer than a cell\n"
+                "  are smoothed away; set more samples with --grid X,Y,Z\n",
+                axes.c_str());
+  }
+  std::printf("  %-12s %12s %12s %-12s %9s %12s %12s %12s %10s %s\n", "field", "lo", "hi", "range", "tolerance", "error bound",
+              "max error", "max error", "bits/vox", "clipped voxels");
+  std::printf("  %-12s %12s %12s %-12s %9s %12s %12s %12s %10s\n", "", "", "", "", "(codes)", "in [lo, hi]", "in [lo, hi]",
+              "all voxels", "");
+  for (const auto& f : s.fields) {
+    char clipped[64];
+    std::snprintf(clipped, sizeof clipped, "%llu (%.2f%%)", static_cast<unsigned long long>(f.clamped),
+                  f.voxels ? 100.0 * static_cast<double>(f.clamped) / static_cast<double>(f.voxels) : 0.0);
+    std::printf("  %-12s %12.5g %12.5g %-12s %9u %12.4g %12.4g %12.4g %10.3f %s\n", f.name.c_str(), f.lo, f.hi, f.range.c_str(),
+                f.tolerance, f.error_bound, f.max_error, f.max_error_all,
+                8.0 * static_cast<double>(f.bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps - s.resumed_steps)),
+                f.clamped ? clipped : "0");
+  }
   if (s.temporal_tsp_tried) {
     std::printf("  temporal: TSP tree %s (%zu time nodes), per-step coding %s: wrote the %s layout%s\n",
                 format_bytes(static_cast<double>(s.tsp_bytes)).c_str(), s.steps * 2 - 1,
@@ -449,12 +624,14 @@ void print_convert_summary(const ConvertSummary& s, const std::string& output) {
                 static_cast<unsigned long long>(s.modes[2]), static_cast<unsigned long long>(s.modes[3]),
                 format_bytes(static_cast<double>(s.spill_bytes)).c_str());
     std::printf("  max error: codec error measured on every voxel of every step (reconstruction against the quantized\n"
-                "  samples) plus the measured quantization error, against the float feature clamped to [lo, hi]. %.2f s\n",
+                "  samples) plus the measured quantization error; 'in [lo, hi]' against the float feature clamped to the\n"
+                "  range, 'all voxels' against the feature itself, clipped voxels included. %.2f s\n",
                 s.seconds);
     return;
   }
-  std::printf("  max error: measured on every voxel, decoded value against the float feature clamped to the range of\n"
-              "  interest [lo, hi]; 'clamped' voxels lie outside it and are stored as lo or hi (set the range with --range). %.2f s\n",
+  std::printf("  max error: measured on every voxel, decoded value against the float feature clamped to [lo, hi] ('in\n"
+              "  [lo, hi]', what the bound covers) and against the feature itself ('all voxels'); clipped voxels lie outside\n"
+              "  a --range and are stored as lo or hi (the default range is the full [min, max] over the series). %.2f s\n",
               s.seconds);
 }
 
@@ -468,7 +645,10 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--fields", o->fields, "Comma-separated: " + preprocess::feature_help())->capture_default_str();
   cmd->add_option("--velocity", o->velocity, "Input vector field used for vector features (default: the first 3-vector)");
   cmd->add_option("--grid", o->grid, "Uniform target grid X,Y,Z (default: the input's counts)");
-  cmd->add_option("--range", o->ranges, "Range of interest, e.g. lambda2=-0.5:0 (default: 0.5-99.5 percentiles over the series)");
+  cmd->add_option("--range", o->ranges,
+                  "Range of interest per field: values, e.g. lambda2=-0.5:0, or percentiles over the series, e.g. "
+                  "lambda2=p0.5:p99.5; voxels outside are clipped to it (default: the full [min, max] over the series, "
+                  "nothing clipped; --error ...r is relative to the range)");
   cmd->add_option("--range-stride", o->range_stride, "Estimate ranges from every n-th step")->capture_default_str();
   cmd->add_option("--bits", o->bits, "Quantization bits (16; 12 matches the seed)")->check(CLI::IsMember({12, 16}))->capture_default_str();
   cmd->add_option("--nan", o->nan, "NaN/Inf in the input: reject (default) or a replacement value")->capture_default_str();

@@ -54,6 +54,12 @@ void add_decode_command(CLI::App& app, GlobalOptions& /*g*/) {
     formats::FieldData data{1, std::move(vol.values)};
     const std::string ext = std::filesystem::path(a->out).extension().string();
     const std::string& name = info.fields[static_cast<size_t>(field)].name;
+    // A missing output folder is made, as render and features do (not for an output type refused below).
+    if (const auto parent = std::filesystem::path(a->out).parent_path(); !parent.empty() && (ext == ".nrrd" || ext == ".vti" || ext == ".raw")) {
+      std::error_code ec;
+      std::filesystem::create_directories(parent, ec);
+      if (ec) throw InputError("-o " + a->out + ": cannot create the folder " + parent.string() + ": " + ec.message());
+    }
     if (ext == ".nrrd") {
       check(formats::write_nrrd(a->out, vol.grid, {name, &data}));
     } else if (ext == ".vti") {

@@ -160,7 +160,8 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
               "%lld x %lld x %lld uniform, %zu steps\n",
               static_cast<long long>(o.dims[0]), static_cast<long long>(o.dims[1]), static_cast<long long>(o.dims[2]),
               static_cast<long long>(s0.dims[0]), static_cast<long long>(s0.dims[1]), static_cast<long long>(s0.dims[2]), s0.steps);
-  std::printf("features lambda2 (vortex cores) and udist (u - <u>_z), 16-bit over the 0.5-99.5 percentile range, 16^3 blocks\n\n");
+  std::printf("features lambda2 (vortex cores) and udist (u - <u>_z), 16-bit over each field's full range\n"
+              "[min, max] over the series (no voxel clipped), 16^3 blocks\n\n");
   std::printf("  %-9s %10s %8s %9s   %-23s   %-23s %8s\n", "", "", "", "", "----- lambda2 -----", "------ udist ------", "");
   std::printf("  %-9s %10s %8s %9s   %11s %11s   %11s %11s %8s\n", "error", "archive", "ratio", "bits/vox", "bound", "max error",
               "bound", "max error", "time s");
@@ -170,12 +171,15 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
     std::printf("  %-9s %10s %7.1f:1 %9.3f   %11.3g %11.3g   %11.3g %11.3g %8.2f\n", r.setting.c_str(),
                 format_bytes(static_cast<double>(s.archive_bytes)).c_str(), raw32 / static_cast<double>(s.archive_bytes),
                 8.0 * static_cast<double>(s.archive_bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps) * 2),
-                s.fields[0].error_bound, s.fields[0].max_error, s.fields[1].error_bound, s.fields[1].max_error, s.seconds);
+                s.fields[0].error_bound, s.fields[0].max_error_all, s.fields[1].error_bound, s.fields[1].max_error_all, s.seconds);
   }
+  uint64_t clipped = 0;
+  for (const auto& r : rows)
+    for (const auto& f : r.summary.fields) clipped += f.clamped;
   std::printf("\n  ratio against float32 feature volumes, archive headers, index and statistics included; max error measured\n"
-              "  on every voxel of every step (decoded vs the float feature clamped to the range of interest, %.1f%% of the\n"
-              "  voxels lie outside it), quantization included; time is the whole conversion on this machine\n",
-              100.0 * static_cast<double>(rows[0].summary.fields[0].clamped) / static_cast<double>(std::max<uint64_t>(1, rows[0].summary.fields[0].voxels)));
+              "  on every voxel of every step (decoded vs the float feature, %llu voxels clipped), quantization included;\n"
+              "  bound relative to each field's range (value-range-relative, as SZ and zfp); time is the whole conversion\n",
+              static_cast<unsigned long long>(clipped));
   std::printf("\n  decoded step %zu of %s at level 16 (full) and level 4 (1/64 of the samples), wall-parallel planes:\n", step,
               rows[1].archive.c_str());
   for (const auto& im : images) std::printf("    %s\n", im.c_str());

@@ -139,6 +139,17 @@ void run_archive_info(const std::string& path, bool as_json) {
     std::printf("  field   %s (%s): range [%s, %s], %d bits, %s, tolerance %u, error bound %s, %s\n", fi.name.c_str(),
                 fi.source.c_str(), format_double(fi.lo).c_str(), format_double(fi.hi).c_str(), fi.bits, fi.mode.c_str(),
                 fi.tolerance, format_double(fi.error_bound, 4).c_str(), format_bytes(static_cast<double>(field_bytes[static_cast<size_t>(f)])).c_str());
+    {
+      const std::string how = fi.range_kind.empty() ? std::string("range choice not recorded")
+                              : fi.range_kind == "full"  ? std::string("range: the full [min, max] over the series")
+                                                         : "range: --range " + fi.name + "=" + fi.range_spec;
+      if (fi.clipped_voxels >= 0 && std::isfinite(fi.max_error_all_voxels))
+        std::printf("          %s; %lld voxels clipped; measured max error %s in [lo, hi], %s over all voxels\n", how.c_str(),
+                    static_cast<long long>(fi.clipped_voxels), format_double(fi.max_error_in_range, 4).c_str(),
+                    format_double(fi.max_error_all_voxels, 4).c_str());
+      else
+        std::printf("          %s; clipped voxels and max error not measured over every step (resumed or older archive)\n", how.c_str());
+    }
     std::printf("          bytes to fetch per level (all steps):");
     for (int li = 0, level = 1; li < levels; ++li, level *= 2)
       std::printf(" L%d %s", level, format_bytes(static_cast<double>(level_bytes[static_cast<size_t>(f)][static_cast<size_t>(li)])).c_str());

@@ -72,11 +72,12 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
     throw InputError(against + ": has " + std::to_string(in.steps) + " steps, the archive " + std::to_string(info.times.size()));
 
   struct Acc {
-    double max_err = 0, sum2 = 0;
+    double max_err = 0, max_err_all = 0, sum2 = 0;
     uint64_t n = 0, outside = 0;
   };
   std::vector<std::vector<Acc>> acc(info.fields.size(), std::vector<Acc>(in.steps));
   Progress p("compare with " + against, static_cast<double>(in.steps), "steps", g.quiet || as_json);
+  size_t features_in_step = 0;
   check(preprocess::run_series(in, popt, {}, [&](const preprocess::StepFeature& sf) -> Status {
     const auto dec = decode_volume(*reader, info, node_for_step(*reader, sf.step), static_cast<int>(sf.feature), layout.block_size);
     const auto& f = info.fields[sf.feature];
@@ -86,16 +87,25 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
       if (v < f.lo || v > f.hi) ++a.outside;
       const double e = std::abs(static_cast<double>(dec.values[i]) - std::clamp(v, f.lo, f.hi));
       a.max_err = std::max(a.max_err, e);
+      a.max_err_all = std::max(a.max_err_all, std::abs(static_cast<double>(dec.values[i]) - v));
       a.sum2 += e * e;
       ++a.n;
     }
-    p.update(static_cast<double>(sf.step));
+    // The features of a step come one by one: the step is done with its last.
+    if (++features_in_step == info.fields.size()) {
+      features_in_step = 0;
+      p.update(static_cast<double>(sf.step + 1));
+    }
     return {};
   }));
   p.finish();
   bool all_within = true;
   report["fields"] = nlohmann::json::array();
-  if (!as_json) std::printf("\n  %-12s %5s %8s %12s %12s %12s %9s %10s\n", "field", "step", "t", "max |error|", "bound", "RMSE", "PSNR dB", "clamped");
+  if (!as_json) {
+    std::printf("\n  %-12s %5s %8s %12s %12s %12s %12s %9s %10s\n", "field", "step", "t", "bound", "max |error|", "max |error|", "RMSE",
+                "PSNR dB", "clipped");
+    std::printf("  %-12s %5s %8s %12s %12s %12s %12s %9s %10s\n", "", "", "", "in [lo, hi]", "in [lo, hi]", "all voxels", "", "", "voxels");
+  }
   for (size_t f = 0; f < info.fields.size(); ++f) {
     const auto& fi = info.fields[f];
     nlohmann::json fj{{"name", fi.name}, {"error_bound", fi.error_bound}, {"steps", nlohmann::json::array()}};
@@ -106,11 +116,12 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
       // The bound holds up to float32 rounding of the decoded value.
       const bool within = a.max_err <= fi.error_bound * (1 + 1e-6) + 1e-6 * std::max(std::abs(fi.lo), std::abs(fi.hi));
       all_within = all_within && within;
-      fj["steps"].push_back({{"step", s}, {"max_abs_error", a.max_err}, {"rmse", rmse}, {"psnr_db", std::isfinite(psnr) ? psnr : 999.0},
+      fj["steps"].push_back({{"step", s}, {"max_abs_error", a.max_err}, {"max_abs_error_all_voxels", a.max_err_all}, {"rmse", rmse},
+                             {"psnr_db", std::isfinite(psnr) ? psnr : 999.0},
                              {"clamped_voxels", a.outside}, {"within_bound", within}});
       if (!as_json)
-        std::printf("  %-12s %5zu %8.4g %12.4g %12.4g %12.4g %9.2f %10llu%s\n", fi.name.c_str(), s, info.times[s], a.max_err,
-                    fi.error_bound, rmse, std::isfinite(psnr) ? psnr : 999.0, static_cast<unsigned long long>(a.outside),
+        std::printf("  %-12s %5zu %8.4g %12.4g %12.4g %12.4g %12.4g %9.2f %10llu%s\n", fi.name.c_str(), s, info.times[s], fi.error_bound,
+                    a.max_err, a.max_err_all, rmse, std::isfinite(psnr) ? psnr : 999.0, static_cast<unsigned long long>(a.outside),
                     within ? "" : "  EXCEEDS BOUND");
     }
     report["fields"].push_back(fj);
@@ -118,7 +129,8 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
   report["within_bounds"] = all_within;
   if (as_json) std::printf("%s\n", report.dump(2).c_str());
   else
-    std::printf("\n  errors against the input's features clamped to the archive's range [lo, hi]; 'clamped' counts voxels outside it\n");
+    std::printf("\n  'in [lo, hi]': errors against the input's features clamped to the archive's range, what the bound covers;\n"
+                "  'all voxels': against the features themselves, the clipped voxels (outside [lo, hi]) included\n");
   if (!all_within) throw InputError(path + ": decoded values exceed the archive's error bound");
 }
 

@@ -26,11 +26,15 @@ struct ConvertOptions {
 
 struct ConvertFieldSummary {
   std::string name;
-  double lo = 0, hi = 0, error_bound = 0, max_error = 0;
+  double lo = 0, hi = 0, error_bound = 0;
+  // Measured on every voxel of this run: against the feature clamped to [lo, hi] (what the
+  // bound covers), and against the feature itself, clipped voxels included.
+  double max_error = 0, max_error_all = 0;
   uint32_t tolerance = 0;
   uint64_t bytes = 0;  // block payloads written in this run
-  uint64_t clamped = 0;  // voxels outside [lo, hi], stored as lo or hi (range of interest)
+  uint64_t clamped = 0;  // voxels outside [lo, hi], stored as lo or hi (clipped by a --range)
   uint64_t voxels = 0;   // voxels converted in this run
+  std::string range;     // how [lo, hi] was chosen: "full", or the --range asked for ("p0.5:p99.5")
 };
 
 struct ConvertSummary {
@@ -44,6 +48,10 @@ struct ConvertSummary {
   int64_t voxels = 0;
   size_t steps = 0, resumed_steps = 0;
   std::array<int64_t, 3> dims{};
+  // Finest and coarsest input spacing per axis, and the uniform output spacing.
+  std::array<std::array<double, 2>, 3> input_spacing{};
+  std::array<double, 3> output_spacing{};
+  bool input_rectilinear = false;
   double seconds = 0;
   std::vector<ConvertFieldSummary> fields;
 };
@@ -51,8 +59,15 @@ struct ConvertSummary {
 // Adapts a dataset to the preprocess pipeline's input (reads go through `ds`).
 preprocess::SeriesInput series_input(formats::Dataset& ds);
 
-// Runs the whole conversion; throws InputError on bad input or settings.
+// Runs the whole conversion; throws InputError on bad input or settings, every option and the
+// output checked before the first pass over the input (a bound that needs the measured range
+// right after the range pass, before reading and coding).
 ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g);
+// Prints the summary to stdout: per field the range, the bound inside it, the max error inside
+// it and over every voxel, and the clipped voxels; the grids' spacing, with a warning naming
+// --grid when the uniform grid is more than 2x coarser than the finest input spacing.
 void print_convert_summary(const ConvertSummary& s, const std::string& output);
+// True when some axis of the output is more than 2x coarser than that axis's finest input spacing.
+bool grid_coarser_than_input(const ConvertSummary& s);
 
 }  // namespace tvz::cli

@@ -48,7 +48,11 @@ void Progress::draw(bool final) {
   const double frac = total_ > 0 ? std::clamp(done_ / total_, 0.0, 1.0) : 1.0;
   const double eta = rate > 0 ? (total_ - done_) / rate : NAN;
   char tail[160];
-  if (final)
+  if (unit_.empty()) {
+    // A fraction of work without a unit to count: the percentage says it all.
+    if (final) std::snprintf(tail, sizeof tail, "in %s", hms(elapsed).c_str());
+    else std::snprintf(tail, sizeof tail, "ETA %s", hms(total_ > 0 && done_ > 0 ? elapsed * (total_ - done_) / done_ : NAN).c_str());
+  } else if (final)
     std::snprintf(tail, sizeof tail, "%g/%g %s in %s (%.3g %s/s)", done_, total_, unit_.c_str(), hms(elapsed).c_str(),
                   rate, unit_.c_str());
   else

@@ -10,7 +10,8 @@ namespace tvz::cli {
 
 class Progress {
  public:
-  // `total` units of work, `unit` names them ("steps", "MB").
+  // `total` units of work, `unit` names them ("steps", "MB"); an empty unit shows only the
+  // percentage and the time (for work measured as a fraction of 1).
   Progress(std::string label, double total, std::string unit, bool quiet);
   ~Progress();
   void update(double done);

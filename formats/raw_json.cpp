@@ -421,7 +421,7 @@ Status RawJsonWriter::finish() {
   {
     std::ofstream out(tmp, std::ios::trunc);
     out << j.dump(1) << "\n";
-    if (!out) return {ErrorCode::io, tmp + ": write failed"};
+    if (!out) return {ErrorCode::io, json_path_ + ": write failed (is its folder there and writable?)"};
   }
   std::error_code ec;
   std::filesystem::rename(tmp, json_path_, ec);

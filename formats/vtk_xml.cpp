@@ -1117,7 +1117,7 @@ Status write_vtk_xml(const std::string& path, const Grid& grid, const std::vecto
   const std::string tmp = path + ".tmp";
   {
     std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return {ErrorCode::io, tmp + ": cannot open for writing"};
+    if (!out) return {ErrorCode::io, path + ": cannot open for writing (is its folder there and writable?)"};
     out.write(xml.data(), static_cast<std::streamsize>(xml.size()));
     for (const auto& b : blobs) out.write(b.data(), static_cast<std::streamsize>(b.size()));
     const std::string tail = "\n  </AppendedData>\n</VTKFile>\n";
@@ -1127,7 +1127,7 @@ Status write_vtk_xml(const std::string& path, const Grid& grid, const std::vecto
       out.close();
       std::error_code ec;
       std::filesystem::remove(tmp, ec);
-      return {ErrorCode::io, tmp + ": write failed"};
+      return {ErrorCode::io, path + ": write failed (disk full?)"};
     }
   }
   std::error_code ec;
@@ -1157,14 +1157,14 @@ Status write_pvd(const std::string& path, const std::vector<std::string>& files,
   const std::string tmp = path + ".tmp";
   {
     std::ofstream out(tmp, std::ios::trunc);
-    if (!out) return {ErrorCode::io, tmp + ": cannot open for writing"};
+    if (!out) return {ErrorCode::io, path + ": cannot open for writing (is its folder there and writable?)"};
     out << xml;
     out.flush();
     if (!out) {
       out.close();
       std::error_code ec;
       std::filesystem::remove(tmp, ec);
-      return {ErrorCode::io, tmp + ": write failed"};
+      return {ErrorCode::io, path + ": write failed (disk full?)"};
     }
   }
   std::error_code ec;

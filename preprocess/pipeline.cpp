@@ -139,7 +139,16 @@ Result<Grid> plan(const SeriesInput& in, const PipelineOptions& opt) {
   return p->out_grid;
 }
 
-Result<std::vector<Quantizer>> estimate_ranges(const SeriesInput& in, const PipelineOptions& opt) {
+const char* range_kind_name(FieldRange::Kind k) {
+  switch (k) {
+    case FieldRange::Kind::full: return "full";
+    case FieldRange::Kind::values: return "values";
+    case FieldRange::Kind::percentiles: return "percentiles";
+  }
+  return "full";
+}
+
+Result<std::vector<FieldRange>> estimate_field_ranges(const SeriesInput& in, const PipelineOptions& opt) {
   auto p = make_plan(in, opt);
   if (!p) return p.error();
   const size_t nf = opt.features.size();
@@ -147,15 +156,14 @@ Result<std::vector<Quantizer>> estimate_ranges(const SeriesInput& in, const Pipe
   for (const auto& r : opt.ranges)
     for (size_t f = 0; f < nf; ++f)
       if (opt.features[f].name == r.field) given[f] = r;
+  // Read a feature unless its range is two values; keep a reservoir only where a percentile is
+  // asked for (min and max are exact without one).
   std::vector<bool> wanted(nf);
   bool any = false;
-  for (size_t f = 0; f < nf; ++f) any |= (wanted[f] = !given[f].has_value());
-  if (!(opt.lo_percentile >= 0 && opt.lo_percentile <= opt.hi_percentile && opt.hi_percentile <= 100))
-    return Error{ErrorCode::bad_argument, "percentiles " + std::to_string(opt.lo_percentile) + ".." +
-                                              std::to_string(opt.hi_percentile) + " are not 0 <= lo <= hi <= 100"};
+  for (size_t f = 0; f < nf; ++f) any |= (wanted[f] = !(given[f] && given[f]->values_only()));
   std::vector<PercentileEstimator> est;
   est.reserve(nf);
-  for (size_t f = 0; f < nf; ++f) est.emplace_back(wanted[f] ? opt.reservoir : 1);
+  for (size_t f = 0; f < nf; ++f) est.emplace_back(wanted[f] && given[f] ? opt.reservoir : 1);
   if (any) {
     if (in.steps == 0) return Error{ErrorCode::bad_argument, in.where + ": no steps to estimate ranges from"};
     const size_t stride = opt.range_step_stride == 0 ? 1 : opt.range_step_stride;
@@ -166,15 +174,23 @@ Result<std::vector<Quantizer>> estimate_ranges(const SeriesInput& in, const Pipe
       }));
     }
   }
-  std::vector<Quantizer> out;
+  std::vector<FieldRange> out(nf);
   for (size_t f = 0; f < nf; ++f) {
-    double lo, hi;
+    FieldRange& r = out[f];
+    if (wanted[f] && est[f].count() > 0) {
+      r.min = est[f].min();
+      r.max = est[f].max();
+    }
+    double lo = r.min, hi = r.max;
     if (given[f]) {
-      lo = given[f]->lo;
-      hi = given[f]->hi;
-    } else {
-      lo = est[f].percentile(opt.lo_percentile);
-      hi = est[f].percentile(opt.hi_percentile);
+      r.kind = given[f]->values_only() ? FieldRange::Kind::values : FieldRange::Kind::percentiles;
+      r.spec = given[f]->text();
+      lo = given[f]->lo_percentile ? est[f].percentile(given[f]->lo) : given[f]->lo;
+      hi = given[f]->hi_percentile ? est[f].percentile(given[f]->hi) : given[f]->hi;
+      if (lo > hi)
+        return Error{ErrorCode::bad_argument, "--range " + opt.features[f].name + "=" + r.spec + ": gives lo " +
+                                                  std::to_string(lo) + " > hi " + std::to_string(hi) + " on " +
+                                                  (in.where.empty() ? std::string("the input") : in.where)};
     }
     auto q = Quantizer::make(lo, hi, opt.bits);
     if (!q) {
@@ -182,8 +198,16 @@ Result<std::vector<Quantizer>> estimate_ranges(const SeriesInput& in, const Pipe
       e.message = "feature " + opt.features[f].name + ": " + e.message;
       return e;
     }
-    out.push_back(*q);
+    r.quantizer = *q;
   }
+  return out;
+}
+
+Result<std::vector<Quantizer>> estimate_ranges(const SeriesInput& in, const PipelineOptions& opt) {
+  auto r = estimate_field_ranges(in, opt);
+  if (!r) return r.error();
+  std::vector<Quantizer> out;
+  for (const auto& f : *r) out.push_back(f.quantizer);
   return out;
 }
 

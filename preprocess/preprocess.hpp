@@ -8,7 +8,7 @@
 //   features.cpp   feature registry and fused gradient+feature kernels (λ2, Q, |ω|, |u|, u')
 //   nan_policy.cpp NaN/Inf in the input: reject naming step/field/voxel, or replace
 //   resample.cpp   trilinear rectilinear → uniform resampling (thesis algorithm 4.1)
-//   range.cpp      range of interest: "--range name=lo:hi" and streaming robust percentiles
+//   range.cpp      range of interest: "--range name=lo:hi" / "name=pLO:pHI", streaming percentiles
 //   quantize.cpp   the (lo, hi, bits) mapping to unsigned normalized integers and back
 //   pipeline.cpp   the per-step driver `tvz convert` / `tvz features` call
 //
@@ -18,6 +18,7 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <optional>
 #include <random>
 #include <string>
@@ -192,13 +193,22 @@ Result<std::vector<uint16_t>> quantize_volume(const Grid& grid, const FieldData&
 // ---------------------------------------------------------------------------------------------
 // Range of interest (range.cpp)
 
+// A range of interest asked for with --range: each end is a physical value ("-0.5") or a
+// percentile of the field over the series ("p0.5"). Fields without one get their full
+// [min, max] over the series, so no voxel is clipped unless the user asks for it.
 struct RangeSpec {
   std::string field;
-  double lo = 0, hi = 0;
+  double lo = 0, hi = 0;  // physical values, or percentiles in [0, 100] where the flag says so
+  bool lo_percentile = false, hi_percentile = false;
+  // Both ends are values: the range is known without reading the series.
+  bool values_only() const { return !lo_percentile && !hi_percentile; }
+  // "p0.5:p99.5", "-0.5:0": the text after "NAME=", in canonical form (for metadata and messages).
+  std::string text() const;
 };
 
-// Parses "lambda2=-0.5:0": a field name, '=', two finite numbers lo ≤ hi separated by ':'
-// (bad_argument otherwise).
+// Parses "lambda2=-0.5:0", "lambda2=p0.5:p99.5" or a mix ("lambda2=p1:0"): a field name, '=',
+// two ends separated by ':', each a finite number or 'p' and a percentile in [0, 100]
+// (bad_argument otherwise, also for lo > hi when both ends are of one kind).
 Result<RangeSpec> parse_range_spec(std::string_view text);
 
 // Streaming percentile estimator in bounded memory: a uniform reservoir sample of at most
@@ -259,8 +269,7 @@ struct PipelineOptions {
   bool resample = true;              // false: features stay on the input grid
   std::array<int64_t, 3> grid_dims{0, 0, 0};  // target counts (0: same as input)
   NanPolicy nan;
-  std::vector<RangeSpec> ranges;     // explicit ranges; others are estimated
-  double lo_percentile = 0.5, hi_percentile = 99.5;
+  std::vector<RangeSpec> ranges;     // ranges asked for; the other features get their full [min, max]
   int bits = 16;
   size_t range_step_stride = 1;      // estimate ranges from every n-th step
   size_t first_step = 0;             // run_series starts here (resume: skip what is already done)
@@ -283,9 +292,25 @@ using StepSink = std::function<Status(const StepFeature&)>;
 // requested features) and returns the grid the features will be written on.
 Result<Grid> plan(const SeriesInput& in, const PipelineOptions& opt);
 
-// First pass: one Quantizer per feature. Explicit ranges are used as given; the others come from
-// the lo/hi percentiles over every range_step_stride-th step (one step in memory at a time), so
-// all steps share one mapping. A range that collapses (constant field) gives lo == hi.
+// How a feature's quantization range was chosen, and what the range pass saw of the feature.
+struct FieldRange {
+  Quantizer quantizer;
+  enum class Kind { full, values, percentiles } kind = Kind::full;
+  std::string spec;  // RangeSpec::text() of the --range given ("" for full)
+  // Exact min/max of the feature over the steps read (NaN when the pass did not read it:
+  // a --range of two values needs no pass).
+  double min = std::numeric_limits<double>::quiet_NaN(), max = std::numeric_limits<double>::quiet_NaN();
+};
+// "full", "values" or "percentiles" (the archive metadata's range_kind).
+const char* range_kind_name(FieldRange::Kind k);
+
+// First pass: one range per feature, shared by every step. A --range of two values is used as
+// given without reading anything; the others come from every range_step_stride-th step (one
+// step in memory at a time): the exact [min, max] by default, percentiles where a --range
+// asks for them (streaming estimate, PercentileEstimator). A range that collapses (constant
+// field) gives lo == hi; lo > hi from a mixed value/percentile spec is bad_argument.
+Result<std::vector<FieldRange>> estimate_field_ranges(const SeriesInput& in, const PipelineOptions& opt);
+// The quantizers of estimate_field_ranges.
 Result<std::vector<Quantizer>> estimate_ranges(const SeriesInput& in, const PipelineOptions& opt);
 
 // Second pass: for each step in order, reads what the features need, applies the NaN policy,

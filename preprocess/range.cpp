@@ -1,5 +1,6 @@
-// Range of interest per field: explicit ("--range lambda2=-0.5:0") or robust percentiles over the
-// whole series, so every step uses the same mapping. The percentiles come from a reservoir
+// Range of interest per field: the full [min, max] over the whole series by default, or on
+// request explicit values ("--range lambda2=-0.5:0") or percentiles ("lambda2=p0.5:p99.5"), so
+// every step uses the same mapping. The percentiles come from a reservoir
 // sample (algorithm L: Li 1994, "Reservoir-sampling algorithms of time complexity
 // O(n(1 + log(N/n)))"): memory is fixed, the cost per value is one comparison except for the
 // O(k log(N/k)) values that enter the reservoir, and a rank estimate from k samples is off by
@@ -28,8 +29,9 @@ bool parse_double(std::string_view s, double* out) {
 
 Result<RangeSpec> parse_range_spec(std::string_view text) {
   const auto bad = [&](const char* why) {
-    return Error{ErrorCode::bad_argument,
-                 "--range \"" + std::string(text) + "\": " + why + " (expected NAME=LO:HI, e.g. lambda2=-0.5:0)"};
+    return Error{ErrorCode::bad_argument, "--range \"" + std::string(text) + "\": " + why +
+                                              " (expected NAME=LO:HI, e.g. lambda2=-0.5:0, or percentiles, e.g. "
+                                              "lambda2=p0.5:p99.5)"};
   };
   const size_t eq = text.find('=');
   if (eq == std::string_view::npos || eq == 0) return bad("missing field name");
@@ -38,10 +40,28 @@ Result<RangeSpec> parse_range_spec(std::string_view text) {
   if (colon == std::string_view::npos) return bad("missing ':'");
   RangeSpec r;
   r.field = std::string(text.substr(0, eq));
-  if (!parse_double(nums.substr(0, colon), &r.lo) || !parse_double(nums.substr(colon + 1), &r.hi))
+  const auto end = [&](std::string_view s, double* v, bool* pct) {
+    while (!s.empty() && s.front() == ' ') s.remove_prefix(1);
+    *pct = !s.empty() && (s.front() == 'p' || s.front() == 'P');
+    if (*pct) s.remove_prefix(1);
+    return parse_double(s, v);
+  };
+  if (!end(nums.substr(0, colon), &r.lo, &r.lo_percentile) || !end(nums.substr(colon + 1), &r.hi, &r.hi_percentile))
     return bad("bounds are not finite numbers");
-  if (r.lo > r.hi) return bad("lo > hi");
+  if ((r.lo_percentile && !(r.lo >= 0 && r.lo <= 100)) || (r.hi_percentile && !(r.hi >= 0 && r.hi <= 100)))
+    return bad("a percentile is outside 0..100");
+  if (r.lo_percentile == r.hi_percentile && r.lo > r.hi) return bad("lo > hi");
   return r;
+}
+
+std::string RangeSpec::text() const {
+  // Shortest decimal that reads back the same, so "p0.5:p99.5" stays as the user wrote it.
+  const auto shortest = [](double v) {
+    char b[40];
+    const auto res = std::to_chars(b, b + sizeof b, v);
+    return std::string(b, res.ptr);
+  };
+  return (lo_percentile ? "p" : "") + shortest(lo) + ":" + (hi_percentile ? "p" : "") + shortest(hi);
 }
 
 PercentileEstimator::PercentileEstimator(size_t capacity, uint64_t seed)

@@ -512,6 +512,16 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   as_step.tsp = false;
   as_step.nodes = T;
   as_step.forced_per_step = !opt.allow_tsp;
+  // Per-step: the error is the own coding's (lossless: 0; else ≤ q, measured on the leaves).
+  // Known before the metadata rounds, so the metadata of either layout states its own error.
+  for (size_t f = 0; f < F; ++f) {
+    uint64_t m = 0;
+    for (size_t t = 0; t < T; ++t)
+      for (int64_t o = 0; o < K; ++o)
+        if (opt.fields[f].step > 0)
+          m = std::max<uint64_t>(m, static_cast<uint64_t>(std::llround(leaf_err[t][f][static_cast<size_t>(o)].temporal_max_abs / opt.fields[f].step)));
+    as_step.max_error_samples[f] = m;
+  }
 
   // Streams one layout's nodes [skip, end) from the spill into `w`.
   std::vector<std::vector<formats::BlockPayload>> blocks(F, std::vector<formats::BlockPayload>(static_cast<size_t>(K)));
@@ -570,18 +580,6 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   out.tsp_bytes = total_tsp;
   out.per_step_bytes = total_step;
   out.payload_bytes = use_tsp ? tsp_payload : own_payload;
-  if (!use_tsp) {
-    // Per-step: the error is the own coding's (lossless: 0; else ≤ q, measured on the leaves).
-    for (size_t f = 0; f < F; ++f) {
-      uint64_t m = 0;
-      for (size_t t = 0; t < T; ++t)
-        for (int64_t o = 0; o < K; ++o)
-          if (opt.fields[f].step > 0)
-            m = std::max<uint64_t>(m, static_cast<uint64_t>(std::llround(leaf_err[t][f][static_cast<size_t>(o)].temporal_max_abs / opt.fields[f].step)));
-      out.max_error_samples[f] = m;
-    }
-  }
-
   auto writer = opt.resume ? formats::ArchiveWriter::resume(path, layout, use_tsp ? meta_tsp : meta_step)
                            : formats::ArchiveWriter::create(path, layout, use_tsp ? meta_tsp : meta_step);
   if (!writer) return writer.error();

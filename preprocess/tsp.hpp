@@ -127,7 +127,9 @@ struct TemporalSummary {
   size_t nodes = 0;                            // time nodes written
   std::array<uint64_t, 4> modes{};             // (node, field, block) count per BlockMode, TSP layout
   std::vector<uint64_t> payload_bytes;         // per field, of the layout written
-  std::vector<uint64_t> max_error_samples;     // per field: max |reconstruction − quantized step| (sample units)
+  // Per field: max |reconstruction − quantized step| (sample units) of this summary's layout,
+  // also in the summaries passed to `metadata`.
+  std::vector<uint64_t> max_error_samples;
 };
 struct TemporalArchiveOptions {
   size_t steps = 0;

@@ -116,8 +116,6 @@ PipelineOptions options(const char* features) {
 TEST(Pipeline, RangesComeFromTheWholeSeriesAndExplicitRangesWin) {
   Series s;
   PipelineOptions o = options("q,pressure,vorticity");
-  o.lo_percentile = 0;
-  o.hi_percentile = 100;
   o.bits = 12;
   o.ranges.push_back(parse_range_spec("vorticity=-1:1").value());
   auto q = estimate_ranges(s.input(), o);
@@ -134,6 +132,54 @@ TEST(Pipeline, RangesComeFromTheWholeSeriesAndExplicitRangesWin) {
   auto q2 = estimate_ranges(s.input(), o);
   ASSERT_TRUE(q2.ok());
   EXPECT_NEAR((*q2)[1].hi, 43.2, 1e-4);
+}
+
+TEST(Pipeline, DefaultRangeIsTheFullMinMaxSoNoVoxelIsClippedAndPercentilesComeOnlyWhenAsked) {
+  Series s;
+  // pressure = 10·step + x over x in {0 .. 3.2}, steps 0..4: every value is exact in float.
+  PipelineOptions o = options("pressure,lambda2,speed");
+  o.resample = false;
+  o.ranges.push_back(parse_range_spec("lambda2=p30:p70").value());
+  o.ranges.push_back(parse_range_spec("speed=0:2").value());
+  auto r = estimate_field_ranges(s.input(), o);
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  ASSERT_EQ(r->size(), 3u);
+  EXPECT_EQ((*r)[0].kind, FieldRange::Kind::full);
+  EXPECT_EQ((*r)[0].quantizer.lo, 0);
+  EXPECT_EQ((*r)[0].quantizer.hi, static_cast<double>(static_cast<float>(43.2)));
+  EXPECT_EQ((*r)[0].min, (*r)[0].quantizer.lo);
+  EXPECT_EQ((*r)[0].max, (*r)[0].quantizer.hi);
+  // λ2 of rotation at rate w is −w²: the percentiles lie strictly inside [min, max] = [−25, −1].
+  std::vector<float> all;
+  Status st = run_series(s.input(), o, {}, [&](const StepFeature& f) -> Status {
+    if (f.feature == 1) all.insert(all.end(), f.values->values.begin(), f.values->values.end());
+    return {};
+  });
+  ASSERT_TRUE(st.ok());
+  EXPECT_EQ((*r)[1].kind, FieldRange::Kind::percentiles);
+  EXPECT_EQ((*r)[1].spec, "p30:p70");
+  EXPECT_DOUBLE_EQ((*r)[1].quantizer.lo, numpy_percentile(all, 30));
+  EXPECT_DOUBLE_EQ((*r)[1].quantizer.hi, numpy_percentile(all, 70));
+  EXPECT_EQ((*r)[1].min, *std::min_element(all.begin(), all.end()));
+  EXPECT_GT((*r)[1].quantizer.lo, (*r)[1].min);
+  EXPECT_EQ((*r)[2].kind, FieldRange::Kind::values);
+  EXPECT_EQ((*r)[2].spec, "0:2");
+  EXPECT_TRUE(std::isnan((*r)[2].min));  // not read: the range was given
+  EXPECT_STREQ(range_kind_name((*r)[1].kind), "percentiles");
+
+  // Only ranges of two values: the pass reads nothing.
+  PipelineOptions given = options("pressure");
+  given.ranges.push_back(parse_range_spec("pressure=-1:1").value());
+  s.reads = 0;
+  ASSERT_TRUE(estimate_field_ranges(s.input(), given).ok());
+  EXPECT_EQ(s.reads, 0);
+  // A mixed spec whose ends cross on this data is refused, naming the field and the input.
+  PipelineOptions crossed = options("pressure");
+  crossed.ranges.push_back(parse_range_spec("pressure=p90:5").value());
+  auto bad = estimate_field_ranges(s.input(), crossed);
+  ASSERT_EQ(bad.code(), ErrorCode::bad_argument);
+  EXPECT_NE(bad.error().message.find("pressure=p90:5"), std::string::npos) << bad.error().message;
+  EXPECT_NE(bad.error().message.find("mem"), std::string::npos) << bad.error().message;
 }
 
 TEST(Pipeline, RunsStepByStepWithOneMappingAndQuantizedCodes) {

@@ -128,6 +128,29 @@ TEST(RangeSpec, ParsesNameLoHiAndRejectsMalformedText) {
   EXPECT_TRUE(parse_range_spec("p=3:3").ok());
   for (const char* bad : {"", "=0:1", "q", "q=", "q=1", "q=1:", "q=:1", "q=2:1", "q=nan:1", "q=0:inf", "q=0:1x"})
     EXPECT_EQ(parse_range_spec(bad).code(), ErrorCode::bad_argument) << bad;
+  EXPECT_TRUE(r->values_only());
+  EXPECT_EQ(r->text(), "-0.5:0");
+}
+
+TEST(RangeSpec, PercentileEndsAreMarkedWithPAndKeptInCanonicalText) {
+  auto r = parse_range_spec("lambda2=p0.5:p99.5");
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  EXPECT_TRUE(r->lo_percentile && r->hi_percentile);
+  EXPECT_FALSE(r->values_only());
+  EXPECT_EQ(r->lo, 0.5);
+  EXPECT_EQ(r->hi, 99.5);
+  EXPECT_EQ(r->text(), "p0.5:p99.5");
+  auto mixed = parse_range_spec("q=P1:0.25");
+  ASSERT_TRUE(mixed.ok());
+  EXPECT_TRUE(mixed->lo_percentile);
+  EXPECT_FALSE(mixed->hi_percentile);
+  EXPECT_EQ(mixed->text(), "p1:0.25");
+  // A mixed spec may have lo > hi as numbers (p99 of a negative field can be below 0.5).
+  EXPECT_TRUE(parse_range_spec("q=p99:0.5").ok());
+  for (const char* bad : {"q=p:1", "q=p-1:p50", "q=p0:p101", "q=p60:p40", "q=pp1:p2", "q=p1:px"})
+    EXPECT_EQ(parse_range_spec(bad).code(), ErrorCode::bad_argument) << bad;
+  auto e = parse_range_spec("q=p0:p101");
+  EXPECT_NE(e.error().message.find("0..100"), std::string::npos) << e.error().message;
 }
 
 }  // namespace

@@ -56,8 +56,8 @@ struct Volume {
   std::vector<std::vector<uint16_t>> codes;  // per field, x fastest
 };
 
-// Quantizes a float volume over its 0.5–99.5 percentile range (as `tvz convert` does by
-// default), clamping the rest.
+// Quantizes a float volume over its 0.5–99.5 percentile range (as `tvz convert --range
+// NAME=p0.5:p99.5` does), clamping the rest.
 void add_field(Volume& v, const std::string& name, const std::vector<float>& values) {
   std::vector<float> sorted = values;
   std::sort(sorted.begin(), sorted.end());
