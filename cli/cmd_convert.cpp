@@ -114,7 +114,8 @@ ErrorSpec error_for(const std::vector<ErrorSpec>& errors, const std::string& nam
   }
   throw InputError("--error " + (e.field.empty() ? std::string() : e.field + "=") + asked + ": field " + field + ": the " +
                    std::to_string(bits) + "-bit grid" + over + " cannot meet a bound that fine; the finest is " + finest +
-                   " (half a quantization step); use a larger --error, --lossless, or a narrower --range " + field + "=LO:HI");
+                   " (half a quantization step, what --lossless gives); use a larger --error or --lossless" +
+                   (e.relative ? std::string() : ", or a narrower --range " + field + "=LO:HI"));
 }
 
 // The measured figures convert stores per field (FORMAT.md, metadata "fields"): voxels clipped

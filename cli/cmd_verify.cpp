@@ -47,7 +47,8 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
   report["decoded_nodes"] = nodes;
   report["absent_blocks"] = absent;
   if (!as_json)
-    std::printf("%s: all chunk checksums match; %zu nodes x %d fields decode%s\n", path.c_str(), nodes, layout.fields,
+    std::printf("%s: all chunk checksums match; %zu %s x %d %s decode%s\n", path.c_str(), nodes, nodes == 1 ? "node" : "nodes",
+                layout.fields, layout.fields == 1 ? "field" : "fields",
                 absent ? (" (" + std::to_string(absent) + " absent blocks of inner time nodes skipped)").c_str() : "");
   if (against.empty()) {
     if (as_json) std::printf("%s\n", report.dump(2).c_str());
