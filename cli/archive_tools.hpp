@@ -21,9 +21,9 @@ struct ArchiveField {
   uint32_t tolerance = 0;    // codec tolerance, sample units
   double error_bound = 0;    // guaranteed |decoded − feature| in physical units (quantization included)
   std::string mode;          // "lossless" or "error-bounded"
-  // How convert chose [lo, hi] ("full", "values", "percentiles"; "" in archives written before
-  // the key) and, where convert measured every step (not after a resumed per-step run), the
-  // voxels clipped to the range and the max error inside it and over every voxel; NaN/−1 absent.
+  // How convert chose [lo, hi] ("full", "values", "percentiles") and the voxels clipped to the
+  // range, the max error inside it and over every voxel, measured on every step; "", −1 and
+  // NaN in archives of earlier tvz versions, which lack the keys.
   std::string range_kind, range_spec;
   int64_t clipped_voxels = -1;
   double max_error_in_range = std::numeric_limits<double>::quiet_NaN();

@@ -463,7 +463,9 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     writer = unwrap(formats::ArchiveWriter::create(o.output, layout, meta_text));
   }
   const size_t skip = writer->node_count();
-  popt.first_step = skip;  // ranges came from the whole series above; the rest starts after the done steps
+  // Resume: the steps already written are read and coded again, not written, so the clipped
+  // voxels and errors in the metadata cover every step and the archive is byte-identical to
+  // an uninterrupted run's (as the TSP path does).
 
   const int B = o.block_size;
   const int64_t nblocks = layout.block_count();
@@ -532,10 +534,14 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     fs.max_error_all = std::max(fs.max_error_all, max_err_all);
     for (float v : sf.values->values) fs.clamped += (v < sf.quantizer->lo || v > sf.quantizer->hi) ? 1 : 0;
     fs.voxels += sf.values->values.size();
-    for (const auto& p : blocks) fs.bytes += p.bytes.size();
+    if (sf.step >= skip)
+      for (const auto& p : blocks) fs.bytes += p.bytes.size();
     // Features of a step arrive grouped by input field, not in feature order: write the node
     // when all of them are in.
-    if (++features_in_step == nfeat) {
+    if (++features_in_step == nfeat && sf.step < skip) {
+      features_in_step = 0;
+      progress.update(static_cast<double>(sf.step + 1));
+    } else if (features_in_step == nfeat) {
       features_in_step = 0;
       formats::TimeNode node;
       node.first_step = node.last_step = static_cast<uint32_t>(sf.step);
@@ -547,9 +553,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     return {};
   };
   check(preprocess::run_series(in, popt, quantizers, sink));
-  // The measured errors go into the archive when this run saw every step (a resumed per-step
-  // run did not see the steps written before the interruption).
-  if (skip == 0) {
+  {
     nlohmann::json m = meta;
     for (size_t f = 0; f < nfeat; ++f)
       add_measured_errors(m["fields"][f], sum.fields[f].clamped, sum.fields[f].max_error, sum.fields[f].max_error_all);
@@ -668,8 +672,9 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
       ->check(CLI::IsMember({"auto", "tsp", "none"}))
       ->capture_default_str();
   cmd->add_flag("--resume", o->resume,
-                "Continue an interrupted conversion of the same input and settings (tsp: reading and coding are redone, "
-                "writing continues after the last complete node)");
+                "Continue an interrupted conversion of the same input and settings: reading and coding are redone (so the "
+                "errors and clipped voxels the archive records cover every step), writing continues after the last "
+                "complete node or step");
   cmd->add_flag("--force", o->force, "Replace an existing output");
   cmd->callback([o, cmd, &g] {
     o->command_line = "tvz convert";

@@ -148,7 +148,7 @@ void run_archive_info(const std::string& path, bool as_json) {
                     static_cast<long long>(fi.clipped_voxels), format_double(fi.max_error_in_range, 4).c_str(),
                     format_double(fi.max_error_all_voxels, 4).c_str());
       else
-        std::printf("          %s; clipped voxels and max error not measured over every step (resumed or older archive)\n", how.c_str());
+        std::printf("          %s; clipped voxels and max error over all voxels not recorded (archive of an earlier tvz)\n", how.c_str());
     }
     std::printf("          bytes to fetch per level (all steps):");
     for (int li = 0, level = 1; li < levels; ++li, level *= 2)
