@@ -654,7 +654,10 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
                   "Range of interest per field: values, e.g. lambda2=-0.5:0, or percentiles over the series, e.g. "
                   "lambda2=p0.5:p99.5; voxels outside are clipped to it (default: the full [min, max] over the series, "
                   "nothing clipped; --error ...r is relative to the range)");
-  cmd->add_option("--range-stride", o->range_stride, "Estimate ranges from every n-th step")->capture_default_str();
+  cmd->add_option("--range-stride", o->range_stride,
+                  "Estimate ranges from every n-th step (values of the steps not read may fall outside: they are clipped "
+                  "and counted)")
+      ->capture_default_str();
   cmd->add_option("--bits", o->bits, "Quantization bits (16; 12 matches the seed)")->check(CLI::IsMember({12, 16}))->capture_default_str();
   cmd->add_option("--nan", o->nan, "NaN/Inf in the input: reject (default) or a replacement value")->capture_default_str();
   cmd->add_option("--block", o->block_size, "Block edge: 8, 16 or 32")->check(CLI::IsMember({8, 16, 32}))->capture_default_str();
