@@ -1,13 +1,16 @@
 // tvz convert INPUT -o OUT.tvz: the whole pipeline. Features from the input series (preprocess),
 // resampled to a uniform grid and quantized with one mapping per field for the whole series,
 // cut into blocks, each block coded progressively (codec), written as a crash-safe .tvz archive.
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <csignal>
 #include <cstdlib>
 #include <cstdio>
 
 #include <filesystem>
 #include <mutex>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <xxhash.h>
 
@@ -20,6 +23,7 @@
 #include "formats/archive.hpp"
 #include "formats/io.hpp"
 #include "preprocess/blocks.hpp"
+#include "preprocess/convert_state.hpp"
 #include "preprocess/tsp.hpp"
 #include "preprocess/tsp_codec.hpp"
 #include "tvz/version.hpp"
@@ -68,6 +72,196 @@ std::string file_hash_hex(const std::string& path) {
   return hex;
 }
 
+// ---- Interrupted conversions (docs/ARCHITECTURE.md "Interrupted conversions") ----------------
+
+// The first SIGINT/SIGTERM only sets this; the work checks it at its durable points (a spilled
+// step, a checkpoint of coded blocks, a written node) and stops there, keeping what is done.
+volatile std::sig_atomic_t g_stop_signal = 0;
+void on_stop_signal(int sig) { g_stop_signal = sig; }
+bool stop_requested() { return g_stop_signal != 0; }
+
+// Installs the handlers for the life of a conversion. SA_RESETHAND: a second signal kills at
+// once (what is durable stays resumable). A SIGINT the parent ignores (a background job) stays
+// ignored.
+class StopSignals {
+ public:
+  StopSignals() {
+    g_stop_signal = 0;
+    struct sigaction sa {};
+    sa.sa_handler = on_stop_signal;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_RESETHAND;
+    for (size_t i = 0; i < 2; ++i) {
+      if (sigaction(kSignals[i], nullptr, &old_[i]) != 0) continue;
+      if (kSignals[i] == SIGINT && old_[i].sa_handler == SIG_IGN) continue;
+      installed_[i] = sigaction(kSignals[i], &sa, nullptr) == 0;
+    }
+  }
+  ~StopSignals() {
+    for (size_t i = 0; i < 2; ++i)
+      if (installed_[i]) sigaction(kSignals[i], &old_[i], nullptr);
+  }
+  StopSignals(const StopSignals&) = delete;
+  StopSignals& operator=(const StopSignals&) = delete;
+
+ private:
+  static constexpr int kSignals[2] = {SIGINT, SIGTERM};
+  struct sigaction old_[2] {};
+  bool installed_[2] = {false, false};
+};
+
+// Test hook (tests/cli/resume_test.sh): TVZ_TEST_CRASH_AT=PHASE:N[:SIGNAL] raises SIGNAL (KILL,
+// or INT, TERM, STOP) at the N-th event of PHASE: "ranges" (input reads of the range pass),
+// "steps" (step N has its first feature spilled, not yet recorded), "coding" (blocks coded in
+// this run), "writing" (archive nodes written in this run).
+struct CrashHook {
+  std::string phase;
+  long count = 0;
+  int signal = SIGKILL;
+  static CrashHook from_env() {
+    CrashHook h;
+    const char* env = std::getenv("TVZ_TEST_CRASH_AT");
+    if (!env) return h;
+    const std::string v = env;
+    const auto c1 = v.find(':');
+    if (c1 == std::string::npos) return h;
+    h.phase = v.substr(0, c1);
+    const auto c2 = v.find(':', c1 + 1);
+    h.count = std::atol(v.substr(c1 + 1, c2 == std::string::npos ? std::string::npos : c2 - c1 - 1).c_str());
+    const std::string sig = c2 == std::string::npos ? "KILL" : v.substr(c2 + 1);
+    h.signal = sig == "INT" ? SIGINT : sig == "TERM" ? SIGTERM : sig == "STOP" ? SIGSTOP : SIGKILL;
+    return h;
+  }
+  void at(const char* p, long n) const {
+    if (count > 0 && n == count && phase == p) std::raise(signal);
+  }
+};
+
+// What an interrupted conversion to `out` may leave next to it.
+struct Leftover {
+  std::string path;
+  uint64_t bytes = 0;
+};
+std::vector<Leftover> leftovers(const std::string& out) {
+  std::vector<Leftover> l;
+  for (const char* suffix : {".tsp.state", ".steps.tmp", ".payloads.tmp", ".partial", ".partial.journal"}) {
+    const std::string p = out + suffix;
+    if (auto size = formats::file_size(p)) l.push_back({p, *size});
+  }
+  return l;
+}
+std::string shell_quote(const std::string& s) {
+  if (s.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-./+=:,") == std::string::npos) return s;
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+std::string describe(const std::vector<Leftover>& l) {
+  std::string m;
+  for (const auto& f : l) m += "  " + f.path + " (" + format_bytes(static_cast<double>(f.bytes)) + ")\n";
+  return m;
+}
+std::string rm_command(const std::vector<Leftover>& l) {
+  std::string m = "rm";
+  for (const auto& f : l) m += " " + shell_quote(f.path);
+  return m;
+}
+
+// Stops the conversion to `out` with exit 128 + signal, saying what it got done and what it kept.
+[[noreturn]] void throw_interrupted(const std::string& out, const std::string& progress) {
+  const int sig = g_stop_signal == SIGTERM ? SIGTERM : SIGINT;
+  const auto left = leftovers(out);
+  std::string m = std::string("interrupted by ") + (sig == SIGTERM ? "SIGTERM" : "SIGINT") + ": " + progress;
+  if (left.empty())
+    m += "; nothing was kept";
+  else
+    m += "; kept to resume from there:\n" + describe(left) + "continue with the same command and --resume, or remove them: " + rm_command(left);
+  throw Interrupted(m, 128 + sig);
+}
+
+// What a resumed run must match: the command line (every option, in order: it is also the
+// archive's provenance), the input files' sizes and times, and the tvz version.
+std::string run_key(const ConvertOptions& o, const formats::Dataset& ds) {
+  nlohmann::json k;
+  k["tvz_version"] = kVersion;
+  k["command"] = o.command_line;
+  std::vector<std::string> files = ds.info().step_files;
+  if (std::find(files.begin(), files.end(), o.input) == files.end()) files.insert(files.begin(), o.input);
+  k["inputs"] = nlohmann::json::array();
+  for (const auto& f : files) {
+    std::error_code ec;
+    const auto t = std::filesystem::last_write_time(f, ec);
+    auto size = formats::file_size(f);
+    k["inputs"].push_back({{"file", f}, {"bytes", size ? *size : 0}, {"mtime", ec ? 0 : static_cast<long long>(t.time_since_epoch().count())}});
+  }
+  return k.dump();
+}
+
+// Why an interrupted run's key differs from this run's, for the message.
+std::string key_difference(const std::string& was, const std::string& now) {
+  const auto a = nlohmann::json::parse(was, nullptr, false), b = nlohmann::json::parse(now, nullptr, false);
+  if (!a.is_object() || !b.is_object()) return "it is not a state this tvz wrote";
+  if (a.value("command", "") != b.value("command", ""))
+    return "it was `" + a.value("command", "") + "`, this is `" + b.value("command", "") + "`";
+  if (a.value("tvz_version", "") != b.value("tvz_version", ""))
+    return "it was made by tvz " + a.value("tvz_version", "") + ", this is tvz " + b.value("tvz_version", "");
+  if (a.contains("inputs") && b.contains("inputs") && a["inputs"].is_array() && b["inputs"].is_array())
+    for (const auto& x : b["inputs"])
+      if (std::find(a["inputs"].begin(), a["inputs"].end(), x) == a["inputs"].end())
+        return "input " + x.value("file", "") + " changed since (size or modification time)";
+  return "its input files differ";
+}
+
+// The leftovers check and, for --temporal tsp, the state: before any long pass, a new run that
+// finds leftovers of an interrupted one stops and lists them (or, with --force, removes them);
+// --resume opens the state and refuses one of another command line or input.
+std::optional<preprocess::ConvertState> prepare_run(const ConvertOptions& o, const GlobalOptions& g, const formats::Dataset& ds, bool tsp) {
+  const std::string state_path = o.output + ".tsp.state", journal = o.output + ".partial.journal";
+  if (!o.resume) {
+    const auto left = leftovers(o.output);
+    if (!left.empty() && !o.force)
+      throw InputError(o.output + ": an interrupted conversion to this output left:\n" + describe(left) +
+                       "resume it with the same command and --resume, or start over with --force (removes them), or remove them: " +
+                       rm_command(left));
+    if (!left.empty()) {
+      for (const auto& f : left) std::filesystem::remove(f.path);
+      if (!g.quiet) std::fprintf(stderr, "--force: removed the leftovers of an interrupted conversion:\n%s", describe(left).c_str());
+    }
+    if (!tsp) return std::nullopt;
+    if (std::filesystem::exists(o.output) && !o.force) throw InputError(o.output + ": exists; use --force to replace it");
+    return unwrap(preprocess::ConvertState::create(state_path, run_key(o, ds)));
+  }
+  if (!tsp) {
+    if (std::filesystem::exists(state_path))
+      throw InputError(state_path + ": the interrupted conversion used --temporal tsp; resume it with its command line and --resume");
+    return std::nullopt;
+  }
+  if (!std::filesystem::exists(state_path))
+    throw InputError(state_path + ": no interrupted run to resume" +
+                     (std::filesystem::exists(journal) ? " (" + journal + " is left by a --temporal none run: resume that with --temporal none)" : ""));
+  auto state = unwrap(preprocess::ConvertState::open(state_path));
+  const std::string key = run_key(o, ds);
+  if (state.key() != key)
+    throw InputError(state_path + ": the interrupted run used other settings or input (" + key_difference(state.key(), key) +
+                     "); resume with the same command, or start over with --force");
+  return state;
+}
+
+// Removes the state of a new --temporal tsp run that fails before its first step is spilled
+// (a wrong option found after the range pass): nothing worth resuming, and it would only make the
+// corrected command stop at the leftovers.
+struct DiscardState {
+  std::string out;
+  bool armed = false;
+  ~DiscardState() {
+    if (!armed || stop_requested()) return;  // an interrupted run keeps its state
+    std::error_code ec;
+    for (const char* suffix : {".tsp.state", ".steps.tmp"}) std::filesystem::remove(out + suffix, ec);
+  }
+};
+
+bool uses_tsp(const ConvertOptions& o, size_t steps) { return o.temporal == "tsp" || (o.temporal == "auto" && steps > 1); }
+
 }  // namespace
 
 preprocess::SeriesInput series_input(formats::Dataset& ds) {
@@ -83,14 +277,17 @@ preprocess::SeriesInput series_input(formats::Dataset& ds) {
 namespace {
 
 // --temporal tsp: every step's quantized features are spilled block-major to
-// "<out>.steps.tmp" (2 bytes per sample, padded blocks; removed at the end), so one step is in
-// memory while reading; then each block's time series is read back and coded along the time
-// tree (preprocess/tsp.hpp), and the smaller of the TSP and per-step layouts is written.
+// "<out>.steps.tmp" (2 bytes per sample, padded blocks; removed once coding is done), so one step
+// is in memory while reading; then each block's time series is read back and coded along the
+// time tree (preprocess/tsp.hpp), and the smaller of the TSP and per-step layouts is written.
+// Every phase is resumable: `state` ("<out>.tsp.state") records the spilled steps and the coded
+// blocks, the archive journal the written nodes.
 ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, const preprocess::SeriesInput& in,
                                preprocess::PipelineOptions popt, const std::vector<preprocess::Quantizer>& quantizers,
                                const std::vector<uint32_t>& tolerance, const std::vector<double>& bound,
                                const formats::ArchiveLayout& layout, nlohmann::json meta,
-                               std::chrono::steady_clock::time_point t_start, int64_t voxels) {
+                               std::chrono::steady_clock::time_point t_start, int64_t voxels, preprocess::ConvertState& state,
+                               const CrashHook& crash, DiscardState& discard) {
   const size_t nfeat = popt.features.size(), T = in.steps;
   const int B = layout.block_size;
   const int64_t K = layout.block_count();
@@ -98,35 +295,70 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
   const uint64_t b3 = static_cast<uint64_t>(B) * B * B;
   const uint64_t spill_bytes = static_cast<uint64_t>(nfeat) * static_cast<uint64_t>(K) * T * b3 * 2;
   const std::string spill = o.output + ".steps.tmp";
+  const size_t steps_done = state.steps().size();
+  if (steps_done > T) throw InputError(state.path() + ": records " + std::to_string(steps_done) + " spilled steps of a " + std::to_string(T) + "-step series");
+  const size_t blocks_total = nfeat * static_cast<size_t>(K);
+  std::atomic<size_t> blocks_done{state.coding_complete() ? blocks_total : std::min(blocks_total, state.blocks().size())};
+  std::atomic<size_t> nodes_written{0};
+  size_t steps_spilled = steps_done;
+  auto where = [&] {
+    return std::to_string(steps_spilled) + " of " + std::to_string(T) + " steps spilled, " + std::to_string(blocks_done.load()) + " of " +
+           std::to_string(blocks_total) + " blocks coded" +
+           (nodes_written.load() ? ", " + std::to_string(nodes_written.load()) + " archive nodes written" : std::string());
+  };
+  if (o.resume && !g.quiet) std::fprintf(stderr, "resuming %s: ranges known, %s\n", o.output.c_str(), where().c_str());
   {
+    // Space still needed: what the spills will grow to, less what an interrupted run left.
+    uint64_t have = 0;
+    for (const auto& f : leftovers(o.output)) have += f.bytes;
+    const uint64_t need = spill_bytes + spill_bytes / 8;
     std::error_code ec;
     const auto dir = std::filesystem::absolute(o.output).parent_path();
     const auto space = std::filesystem::space(dir, ec);
-    if (!ec && space.available < spill_bytes + spill_bytes / 8)
-      throw InputError(o.output + ": --temporal tsp needs " + format_bytes(static_cast<double>(spill_bytes)) +
+    if (!state.coding_complete() && !ec && space.available + have < need)
+      throw InputError(o.output + ": --temporal tsp needs " + format_bytes(static_cast<double>(need - std::min(need, have))) +
                        " of temporary space next to the output (" + format_bytes(static_cast<double>(space.available)) +
                        " free); free some, or use --temporal none");
   }
-  auto spill_file = formats::SpillFile::create(spill);
-  if (!spill_file) throw InputError(spill_file.error().message);
-  const formats::SpillFile& spill_io = *spill_file;
+  // The step spill; kept when the run stops (removed explicitly once coding is complete).
+  std::optional<formats::SpillFile> spill_file;
+  if (!state.coding_complete()) {
+    if (steps_done > 0 && !std::filesystem::exists(spill))
+      throw InputError(spill + ": missing, but " + state.path() + " says " + std::to_string(steps_done) +
+                       " steps were spilled into it; start over with --force");
+    auto f = steps_done > 0 ? formats::SpillFile::open(spill) : formats::SpillFile::create(spill);
+    if (!f) throw_error(f.error());
+    spill_file.emplace(std::move(*f));
+    spill_file->keep();
+  }
 
   ConvertSummary sum;
   sum.fields.resize(nfeat);
   std::vector<double> quant_err(nfeat, 0);
-  std::vector<std::array<int, 3>> extents(static_cast<size_t>(K));
+  auto add_tally = [&](const preprocess::StepTally& t) {
+    for (size_t f = 0; f < nfeat; ++f) {
+      sum.fields[f].clamped += t.clamped[f];
+      sum.fields[f].voxels += t.voxels[f];
+      quant_err[f] = std::max(quant_err[f], t.quant_err[f]);
+    }
+  };
+  for (const auto& t : state.steps()) add_tally(t);
+  if (steps_done > 0) discard.armed = false;
   std::mutex mutex;
-  {
+  if (steps_done < T) {
+    const formats::SpillFile& spill_io = *spill_file;
     Progress progress("read steps", static_cast<double>(T), "steps", g.quiet);
     size_t features_in_step = 0;
-    check(preprocess::run_series(in, popt, quantizers, [&](const preprocess::StepFeature& sf) -> Status {
+    preprocess::StepTally tally;
+    popt.first_step = steps_done;
+    const Status st = preprocess::run_series(in, popt, quantizers, [&](const preprocess::StepFeature& sf) -> Status {
       const auto& codes = *sf.codes;
       Status failure;
       parallel_for(K, 4, [&](int64_t b0, int64_t b1) {
         std::vector<uint16_t> block(b3);
         for (int64_t b = b0; b < b1; ++b) {
           const int64_t bx = b % bg[0], by = b / bg[0] % bg[1], bz = b / (bg[0] * bg[1]);
-          extents[static_cast<size_t>(b)] = preprocess::extract_block(codes.data(), layout.dims, B, bx, by, bz, block.data());
+          preprocess::extract_block(codes.data(), layout.dims, B, bx, by, bz, block.data());
           Status s = spill_io.write(block.data(), b3 * 2, ((sf.feature * static_cast<uint64_t>(K) + static_cast<uint64_t>(b)) * T + sf.step) * b3 * 2);
           if (!s.ok()) {
             std::lock_guard<std::mutex> lock(mutex);
@@ -136,20 +368,33 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
         }
       });
       TVZ_TRY(failure);
-      auto& fs = sum.fields[sf.feature];
+      if (features_in_step == 0) {
+        crash.at("steps", static_cast<long>(sf.step + 1));
+        tally = {sf.step, std::vector<uint64_t>(nfeat, 0), std::vector<uint64_t>(nfeat, 0), std::vector<double>(nfeat, 0)};
+      }
       const auto& qz = *sf.quantizer;
       for (size_t i = 0; i < codes.size(); ++i) {
         const double v = sf.values->values[i];
-        fs.clamped += (v < qz.lo || v > qz.hi) ? 1 : 0;
-        quant_err[sf.feature] = std::max(quant_err[sf.feature], std::abs(qz.dequantize(codes[i]) - std::clamp(v, qz.lo, qz.hi)));
+        tally.clamped[sf.feature] += (v < qz.lo || v > qz.hi) ? 1 : 0;
+        tally.quant_err[sf.feature] =
+            std::max(tally.quant_err[sf.feature], std::abs(qz.dequantize(codes[i]) - std::clamp(v, qz.lo, qz.hi)));
       }
-      fs.voxels += codes.size();
+      tally.voxels[sf.feature] += codes.size();
       if (++features_in_step == nfeat) {
+        // The step is durable (spill synced) before it is recorded.
         features_in_step = 0;
+        TVZ_TRY(spill_io.sync());
+        TVZ_TRY(state.record_step(tally));
+        add_tally(tally);
+        steps_spilled = sf.step + 1;
+        discard.armed = false;
         progress.update(static_cast<double>(sf.step + 1));
+        if (stop_requested() && sf.step + 1 < T) return Error{ErrorCode::interrupted, o.output + ": interrupted while reading steps"};
       }
       return {};
-    }));
+    });
+    if (st.code() == ErrorCode::interrupted || (!st.ok() && stop_requested())) throw_interrupted(o.output, where());
+    check(st);
     progress.finish();
   }
 
@@ -164,8 +409,8 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
     topt.fields.push_back(std::move(c));
   }
   topt.read = [&](int field, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
-    *extent = extents[static_cast<size_t>(b)];
-    return spill_io.read(out, T * b3 * 2, (static_cast<uint64_t>(field) * static_cast<uint64_t>(K) + static_cast<uint64_t>(b)) * T * b3 * 2);
+    *extent = preprocess::block_extent(layout.dims, B, b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1]));
+    return spill_file->read(out, T * b3 * 2, (static_cast<uint64_t>(field) * static_cast<uint64_t>(K) + static_cast<uint64_t>(b)) * T * b3 * 2);
   };
   topt.metadata = [&](const preprocess::TemporalSummary& ts) {
     nlohmann::json m = meta;
@@ -176,23 +421,52 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
                      {"modes", {{"own", ts.modes[0]}, {"residual", ts.modes[1]}, {"same", ts.modes[2]}, {"absent", ts.modes[3]}}}};
     return m.dump();
   };
-  // Resume: reading and coding are redone (deterministic), writing continues after the nodes
-  // the journal holds, so the result is byte-identical to an uninterrupted run.
-  topt.resume = o.resume;
+  // Resume: blocks the state lists are not coded again (their payloads are in the payload spill);
+  // writing continues after the nodes the journal holds, so the result is byte-identical to an
+  // uninterrupted run.
+  topt.checkpoint = [&](const std::vector<preprocess::CodedBlock>& batch) -> Status {
+    TVZ_TRY(state.record_blocks(batch));
+    blocks_done += batch.size();
+    return {};
+  };
+  topt.coded = &state.blocks();
+  topt.on_coded = [&]() -> Status {
+    if (state.coding_complete()) return {};
+    TVZ_TRY(state.record_coding_complete());
+    spill_file.reset();
+    std::error_code ec;
+    std::filesystem::remove(spill, ec);
+    return {};
+  };
+  topt.interrupted = stop_requested;
+  topt.after_block = [&crash](size_t coded) { crash.at("coding", static_cast<long>(coded)); };
+  topt.resume = o.resume && std::filesystem::exists(o.output + ".partial.journal");
   topt.on_resume = [&](size_t done, bool tsp_layout) {
+    nodes_written = done;
     if (!g.quiet)
       std::fprintf(stderr, "resuming %s after %zu complete %s\n", o.output.c_str(), done, tsp_layout ? "time nodes" : "steps");
   };
   const char* crash_env = std::getenv("TVZ_TEST_CRASH_AFTER_STEPS");
   const long crash_after = crash_env ? std::atol(crash_env) : 0;
-  topt.after_node = [crash_after](size_t written) {
+  topt.after_node = [crash_after, &crash, &nodes_written](size_t written) {
+    ++nodes_written;
     // Crash test hook (tests/cli): die like a killed process after N written nodes.
     if (crash_after > 0 && written == static_cast<size_t>(crash_after)) std::_Exit(3);
+    crash.at("writing", static_cast<long>(nodes_written.load()));
   };
   Progress progress("code time tree", 1.0, "", g.quiet);
   topt.progress = [&](double fr) { progress.update(fr); };
-  const auto ts = unwrap(preprocess::write_temporal_archive(o.output, layout, topt));
+  auto written = preprocess::write_temporal_archive(o.output, layout, topt);
+  if (written.code() == ErrorCode::interrupted || (!written.ok() && stop_requested())) throw_interrupted(o.output, where());
+  if (!written.ok()) {
+    const auto left = leftovers(o.output);
+    throw InputError(written.error().message + " [" + error_code_name(written.code()) + "]" +
+                     (left.empty() ? std::string() : "\nkept to resume after the cause is fixed:\n" + describe(left) +
+                                                         "continue with the same command and --resume, or remove them: " + rm_command(left)));
+  }
+  const auto ts = std::move(written).value();
   progress.finish();
+  std::filesystem::remove(state.path());
 
   for (size_t f = 0; f < nfeat; ++f) {
     auto& fs = sum.fields[f];
@@ -238,11 +512,33 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   const auto out_grid = unwrap(preprocess::plan(in, popt));
   const size_t nfeat = popt.features.size();
 
-  // Pass 1: one mapping per field for the whole series.
+  // Leftovers of an interrupted run, and the state that makes a --temporal tsp run resumable,
+  // are settled before any long pass; SIGINT/SIGTERM stop at the next durable point.
+  const bool tsp = uses_tsp(o, in.steps);
+  StopSignals stop_signals;
+  const CrashHook crash = CrashHook::from_env();
+  auto state = prepare_run(o, g, *ds, tsp);
+  DiscardState discard{o.output, tsp && !o.resume};
+
+  // Pass 1: one mapping per field for the whole series (a resumed run takes the recorded one).
   std::vector<preprocess::Quantizer> quantizers;
-  {
+  if (state && state->ranges()) {
+    quantizers = *state->ranges();
+    if (quantizers.size() != nfeat) throw InputError(state->path() + ": records ranges of " + std::to_string(quantizers.size()) + " fields, not " + std::to_string(nfeat));
+  } else {
+    if (o.resume && !g.quiet) std::fprintf(stderr, "resuming %s: the range pass is redone\n", o.output.c_str());
     Progress p("ranges", 1, "pass", g.quiet);
-    quantizers = unwrap(preprocess::estimate_ranges(in, popt));
+    preprocess::SeriesInput range_in = in;  // reads through the stop check and the crash hook
+    std::atomic<long> reads{0};
+    range_in.read = [&](size_t step, size_t field) -> Result<formats::FieldData> {
+      crash.at("ranges", ++reads);
+      if (stop_requested()) return Error{ErrorCode::interrupted, o.output + ": interrupted in the range pass"};
+      return in.read(step, field);
+    };
+    auto r = preprocess::estimate_ranges(range_in, popt);
+    if (!r && stop_requested()) throw_interrupted(o.output, "in the range pass (it is redone on --resume)");
+    quantizers = unwrap(std::move(r));
+    if (state) check(state->record_ranges(quantizers));
     p.update(1);
     p.finish();
   }
@@ -311,13 +607,9 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   meta["provenance"] = {{"tvz_version", kVersion}, {"command", o.command_line}, {"inputs", inputs}};
   if (o.temporal != "auto" && o.temporal != "tsp" && o.temporal != "none")
     throw InputError("--temporal \"" + o.temporal + "\": expected tsp, none or auto");
-  const bool tsp = o.temporal == "tsp" || (o.temporal == "auto" && in.steps > 1);
-  if (tsp) {
-    if (!o.resume && std::filesystem::exists(o.output) && !o.force) throw InputError(o.output + ": exists; use --force to replace it");
-    if (o.resume && !std::filesystem::exists(o.output + ".partial.journal"))
-      throw InputError(o.output + ".partial.journal: no interrupted run to resume");
-    return run_convert_tsp(o, g, in, popt, quantizers, tolerance, bound, layout, meta, t_start, out_grid.voxel_count());
-  }
+  if (tsp)
+    return run_convert_tsp(o, g, in, popt, quantizers, tolerance, bound, layout, meta, t_start, out_grid.voxel_count(), *state, crash,
+                           discard);
   meta["temporal"] = {{"layout", "per-step"}};
   const std::string meta_text = meta.dump();
 
@@ -407,10 +699,14 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
       progress.update(static_cast<double>(sf.step + 1));
       // Crash test hook (tests/cli/cli_test.sh): die like a killed process after N steps.
       if (crash_after > 0 && writer->node_count() == static_cast<size_t>(crash_after)) std::_Exit(3);
+      if (stop_requested() && writer->node_count() < in.steps) return Error{ErrorCode::interrupted, o.output + ": interrupted"};
     }
     return {};
   };
-  check(preprocess::run_series(in, popt, quantizers, sink));
+  const Status st = preprocess::run_series(in, popt, quantizers, sink);
+  if (!st.ok() && stop_requested())
+    throw_interrupted(o.output, std::to_string(writer->node_count()) + " of " + std::to_string(in.steps) + " steps written");
+  check(st);
   check(writer->finish());
   progress.finish();
 
@@ -487,9 +783,12 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
       ->check(CLI::IsMember({"auto", "tsp", "none"}))
       ->capture_default_str();
   cmd->add_flag("--resume", o->resume,
-                "Continue an interrupted conversion of the same input and settings (tsp: reading and coding are redone, "
-                "writing continues after the last complete node)");
-  cmd->add_flag("--force", o->force, "Replace an existing output");
+                "Continue an interrupted conversion (same command line and input) from its last durable point: tsp keeps "
+                "the ranges, the spilled steps and the coded blocks in OUT.tsp.state, OUT.steps.tmp and OUT.payloads.tmp, "
+                "and the written nodes in OUT.partial(.journal). The first Ctrl-C (SIGINT) or SIGTERM finishes the current "
+                "step, block or node, keeps these files, says how far it got and exits 130 (143); a second one kills at once. "
+                "A new run that finds such leftovers stops and lists them");
+  cmd->add_flag("--force", o->force, "Replace an existing output, and remove the leftovers of an interrupted conversion to it");
   cmd->callback([o, cmd, &g] {
     o->command_line = "tvz convert";
     for (const auto& a : cmd->get_options())

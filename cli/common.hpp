@@ -3,6 +3,7 @@
 //   exit 0  success
 //   exit 1  bad input or usage (message names the file, field or offset, and what was expected)
 //   exit 2  internal error
+//   exit 130/143  stopped by SIGINT/SIGTERM (tvz convert; the message says what was kept)
 #include <CLI/CLI.hpp>
 #include <stdexcept>
 #include <string>
@@ -24,6 +25,13 @@ struct GlobalOptions {
 // doing its work): exit code 2, with a request to report it.
 struct InternalError : std::runtime_error {
   using std::runtime_error::runtime_error;
+};
+
+// A run stopped on request (SIGINT/SIGTERM) at a durable point: main prints the message and
+// exits with `exit_code` (128 + the signal: 130 for SIGINT, 143 for SIGTERM).
+struct Interrupted : std::runtime_error {
+  Interrupted(const std::string& message, int code) : std::runtime_error(message), exit_code(code) {}
+  int exit_code;
 };
 
 // Throws InputError carrying the error's message (suffixed with the error code name), or

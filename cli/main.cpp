@@ -59,6 +59,9 @@ int main(int argc, char** argv) {
     // --help and --version are "errors" with exit code 0 in CLI11.
     const int rc = app.exit(e);
     return rc == 0 ? 0 : 1;
+  } catch (const Interrupted& e) {
+    std::fprintf(stderr, "tvz: %s\n", e.what());
+    return e.exit_code;
   } catch (const InputError& e) {
     std::fprintf(stderr, "tvz: error: %s\n", e.what());
     return 1;

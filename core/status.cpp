@@ -21,6 +21,7 @@ const char* error_code_name(ErrorCode code) {
     case ErrorCode::bad_argument: return "bad_argument";
     case ErrorCode::too_large: return "too_large";
     case ErrorCode::internal: return "internal";
+    case ErrorCode::interrupted: return "interrupted";
   }
   return "unknown";
 }

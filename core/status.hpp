@@ -27,6 +27,7 @@ enum class ErrorCode : int {
   bad_argument = 14, // the caller asked for something that does not exist
   too_large = 15,    // exceeds a resource limit tvz enforces
   internal = 16,     // a guarantee of tvz itself was broken (a defect, not bad input)
+  interrupted = 17,  // stopped on request (SIGINT/SIGTERM) at a durable point; the work so far is kept
 };
 
 // Stable short name of a code ("truncated", "non_monotone", ...); used in test expectations.

@@ -9,5 +9,6 @@ add_library(tvz_formats STATIC
   vtk_legacy.cpp
   image.cpp
   archive.cpp
+  record_log.cpp
 )
 target_link_libraries(tvz_formats PUBLIC tvz_core PRIVATE ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR nlohmann_json::nlohmann_json PkgConfig::XXHASH PkgConfig::ZSTD)

@@ -1,6 +1,7 @@
 #include "formats/io.hpp"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 #include <zlib.h>
 
@@ -195,11 +196,29 @@ Result<SpillFile> SpillFile::create(const std::string& path) {
   return SpillFile(path, fd);
 }
 
+Result<SpillFile> SpillFile::open(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDWR | O_CLOEXEC);
+  if (fd < 0) return Error{ErrorCode::io, path + ": cannot open: " + std::strerror(errno)};
+  return SpillFile(path, fd);
+}
+
 SpillFile::~SpillFile() {
   if (fd_ < 0) return;
   ::close(fd_);
+  if (keep_) return;
   std::error_code ec;
   std::filesystem::remove(path_, ec);
+}
+
+Status SpillFile::sync() const {
+  if (::fdatasync(fd_) != 0) return Error{ErrorCode::io, path_ + ": fdatasync failed: " + std::strerror(errno)};
+  return {};
+}
+
+Result<uint64_t> SpillFile::size() const {
+  struct stat st{};
+  if (::fstat(fd_, &st) != 0) return Error{ErrorCode::io, path_ + ": stat failed: " + std::strerror(errno)};
+  return static_cast<uint64_t>(st.st_size);
 }
 
 Status SpillFile::write(const void* data, size_t n, uint64_t offset) const {

@@ -46,17 +46,26 @@ bool mul_overflows(uint64_t a, uint64_t b, uint64_t* out);
 // Lower-cased copy; whitespace trimmed from both ends.
 // A scratch file for data that does not fit in memory (the TSP spills): created (truncated) at
 // `path`, written and read at explicit offsets from any number of threads (pwrite/pread, retried
-// on EINTR and short transfers), closed and removed when the object goes away. Errors: io, with
-// the path, the operation and the offset.
+// on EINTR and short transfers), closed and removed when the object goes away unless keep() was
+// called (an interrupted conversion keeps its spills for --resume). Errors: io, with the path,
+// the operation and the offset.
 class SpillFile {
  public:
   static Result<SpillFile> create(const std::string& path);
-  SpillFile(SpillFile&& o) noexcept : path_(std::move(o.path_)), fd_(o.fd_) { o.fd_ = -1; }
+  // Opens an existing spill without truncating it (resume); io when it does not exist.
+  static Result<SpillFile> open(const std::string& path);
+  SpillFile(SpillFile&& o) noexcept : path_(std::move(o.path_)), fd_(o.fd_), keep_(o.keep_) { o.fd_ = -1; }
   SpillFile& operator=(SpillFile&&) = delete;
   SpillFile(const SpillFile&) = delete;
   ~SpillFile();
   Status write(const void* data, size_t n, uint64_t offset) const;
   Status read(void* data, size_t n, uint64_t offset) const;
+  // Makes everything written so far durable (fdatasync): what a resume record may then rely on.
+  Status sync() const;
+  // Current size in bytes (io on failure).
+  Result<uint64_t> size() const;
+  // Leave the file on disk when the object goes away.
+  void keep() { keep_ = true; }
   const std::string& path() const { return path_; }
 
  private:
@@ -64,6 +73,7 @@ class SpillFile {
   Status transfer(bool write, void* data, size_t n, uint64_t offset) const;
   std::string path_;
   int fd_ = -1;
+  bool keep_ = false;
 };
 
 std::string to_lower(std::string_view s);

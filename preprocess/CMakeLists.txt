@@ -10,5 +10,6 @@ add_library(tvz_preprocess STATIC
   pipeline.cpp
   blocks.cpp
   tsp.cpp
+  convert_state.cpp
 )
 target_link_libraries(tvz_preprocess PUBLIC tvz_formats tvz_core)

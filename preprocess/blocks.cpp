@@ -10,12 +10,16 @@ std::array<int64_t, 3> block_grid(const std::array<int64_t, 3>& dims, int block_
           (dims[2] + block_size - 1) / block_size};
 }
 
+std::array<int, 3> block_extent(const std::array<int64_t, 3>& dims, int block_size, int64_t bx, int64_t by, int64_t bz) {
+  return {static_cast<int>(std::min<int64_t>(block_size, dims[0] - bx * block_size)),
+          static_cast<int>(std::min<int64_t>(block_size, dims[1] - by * block_size)),
+          static_cast<int>(std::min<int64_t>(block_size, dims[2] - bz * block_size))};
+}
+
 std::array<int, 3> extract_block(const uint16_t* volume, const std::array<int64_t, 3>& dims, int block_size,
                                  int64_t bx, int64_t by, int64_t bz, uint16_t* out) {
   const int64_t x0 = bx * block_size, y0 = by * block_size, z0 = bz * block_size;
-  const std::array<int, 3> extent{static_cast<int>(std::min<int64_t>(block_size, dims[0] - x0)),
-                                  static_cast<int>(std::min<int64_t>(block_size, dims[1] - y0)),
-                                  static_cast<int>(std::min<int64_t>(block_size, dims[2] - z0))};
+  const std::array<int, 3> extent = block_extent(dims, block_size, bx, by, bz);
   for (int k = 0; k < block_size; ++k) {
     const int64_t z = z0 + std::min(k, extent[2] - 1);
     for (int j = 0; j < block_size; ++j) {

@@ -13,6 +13,10 @@ namespace tvz::preprocess {
 // Blocks per axis of a volume of `dims` voxels: ceil(dims / B).
 std::array<int64_t, 3> block_grid(const std::array<int64_t, 3>& dims, int block_size);
 
+// Real voxels of block (bx, by, bz) along each axis: B for interior blocks, fewer at the far
+// faces of a volume of `dims` voxels.
+std::array<int, 3> block_extent(const std::array<int64_t, 3>& dims, int block_size, int64_t bx, int64_t by, int64_t bz);
+
 // Copies block (bx, by, bz) of `volume` (dims voxels, x fastest) into `out` (B³ samples, x
 // fastest); samples beyond the volume repeat the nearest real one. Returns the real extent of
 // the block along each axis (B for interior blocks).

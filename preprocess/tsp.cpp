@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -388,13 +389,6 @@ Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const
 
 namespace {
 
-struct PayloadRef {
-  uint64_t offset = 0;
-  uint32_t size = 0;
-  std::array<uint32_t, formats::kArchiveMaxLevels> ends{};
-  formats::BlockStats stats;
-};
-
 // Relative summaries for the time node entry: max over fields of the octree leaves' temporal
 // max-abs and of the top nodes' spatial max-abs, each divided by the field range.
 void summarize(formats::TimeNode& tn, const formats::ArchiveLayout& l, const std::vector<std::vector<formats::NodeErrors>>& e,
@@ -424,9 +418,19 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   const int B = layout.block_size;
   const size_t n3 = static_cast<size_t>(B) * B * B;
   const std::string spill = path + ".payloads.tmp";
-  auto spill_file = formats::SpillFile::create(spill);
+  const bool reuse = opt.coded && !opt.coded->empty();
+  auto spill_file = reuse ? formats::SpillFile::open(spill) : formats::SpillFile::create(spill);
   if (!spill_file) return spill_file.error();
-  const formats::SpillFile& spill_io = *spill_file;
+  formats::SpillFile& spill_io = *spill_file;
+  // Declared after the spill, so it runs first: a failed or interrupted resumable run keeps its
+  // payloads for --resume.
+  struct KeepOnFailure {
+    formats::SpillFile& file;
+    bool resumable, done = false;
+    ~KeepOnFailure() {
+      if (resumable && !done) file.keep();
+    }
+  } keep_on_failure{spill_io, static_cast<bool>(opt.checkpoint)};
 
   std::vector<PayloadRef> tree_refs(n * F * static_cast<size_t>(K)), leaf_refs(T * F * static_cast<size_t>(K));
   std::vector<std::vector<std::vector<formats::NodeErrors>>> tree_err(n, std::vector<std::vector<formats::NodeErrors>>(F)),
@@ -435,10 +439,46 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   sum.payload_bytes.assign(F, 0);
   sum.max_error_samples.assign(F, 0);
   std::vector<uint64_t> tsp_payload(F, 0), own_payload(F, 0);
+  // Error sums of the field being coded (one field at a time keeps them to n·K + T·K entries).
+  std::vector<BlockErrorSums> tsums, lsums;
   std::mutex mutex;
   uint64_t spill_end = 0;
   std::atomic<int64_t> done{0};
-  Status failure;
+  std::atomic<size_t> coded_here{0};
+  std::vector<uint8_t> is_coded(F * static_cast<size_t>(K), 0);
+  // The results of one coded block go to the tables (and the aggregates, which are sums and
+  // maxima, so the order blocks finish in does not matter).
+  auto adopt = [&](const CodedBlock& cb) {
+    const size_t f = cb.field, b = static_cast<size_t>(cb.block), k = static_cast<size_t>(K);
+    for (size_t i = 0; i < n; ++i) {
+      tree_refs[(i * F + f) * k + b] = cb.tree[i];
+      tsums[i * k + b] = cb.tree_sums[i];
+    }
+    for (size_t t = 0; t < T; ++t) {
+      leaf_refs[(t * F + f) * k + b] = cb.leaves[t];
+      lsums[t * k + b] = cb.leaf_sums[t];
+    }
+    tsp_payload[f] += cb.tsp_bytes;
+    own_payload[f] += cb.own_bytes;
+    sum.max_error_samples[f] = std::max(sum.max_error_samples[f], cb.max_leaf_error);
+    for (size_t m = 0; m < 4; ++m) sum.modes[m] += cb.modes[m];
+    is_coded[f * k + b] = 1;
+  };
+  std::vector<const CodedBlock*> earlier;  // blocks an interrupted run finished, checked
+  if (reuse) {
+    auto have = spill_io.size();
+    if (!have) return have.error();
+    spill_end = *have;
+    for (const CodedBlock& cb : *opt.coded) {
+      bool fits = cb.field < F && cb.block >= 0 && cb.block < K && cb.tree.size() == n && cb.leaves.size() == T &&
+                  cb.tree_sums.size() == n && cb.leaf_sums.size() == T && !is_coded[cb.field * static_cast<size_t>(K) + static_cast<size_t>(cb.block)];
+      for (const auto* refs : {&cb.tree, &cb.leaves})
+        for (const PayloadRef& r : *refs) fits = fits && r.offset <= *have && r.size <= *have - r.offset;
+      if (!fits) continue;
+      is_coded[cb.field * static_cast<size_t>(K) + static_cast<size_t>(cb.block)] = 1;
+      earlier.push_back(&cb);
+    }
+  }
   auto put = [&](const formats::BlockPayload& p, PayloadRef& ref) -> Status {
     ref.size = static_cast<uint32_t>(p.bytes.size());
     ref.ends = p.level_ends;
@@ -450,8 +490,40 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
     }
     return spill_io.write(p.bytes.data(), p.bytes.size(), ref.offset);
   };
+  // Checkpoints: the spill is fsynced before the blocks whose payloads it holds are recorded.
+  // Every kCheckpointBlocks blocks or kCheckpointSeconds, so at most that much coding is redone.
+  constexpr size_t kCheckpointBlocks = 16;
+  constexpr double kCheckpointSeconds = 2.0;
+  std::vector<CodedBlock> pending;
+  std::mutex checkpoint_mutex;
+  auto last_checkpoint = std::chrono::steady_clock::now();
+  auto flush = [&](bool force) -> Status {
+    if (!opt.checkpoint) return {};
+    std::lock_guard<std::mutex> serial(checkpoint_mutex);
+    std::vector<CodedBlock> batch;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      const double age = std::chrono::duration<double>(std::chrono::steady_clock::now() - last_checkpoint).count();
+      if (pending.empty() || (!force && pending.size() < kCheckpointBlocks && age < kCheckpointSeconds)) return {};
+      batch.swap(pending);
+      last_checkpoint = std::chrono::steady_clock::now();
+    }
+    TVZ_TRY(spill_io.sync());
+    return opt.checkpoint(batch);
+  };
+  Status failure;
+  auto fail = [&](Status s) {
+    std::lock_guard<std::mutex> lock(mutex);
+    if (failure.ok()) failure = std::move(s);
+  };
   for (size_t f = 0; f < F; ++f) {
-    std::vector<BlockErrorSums> tsums(n * static_cast<size_t>(K)), lsums(T * static_cast<size_t>(K));
+    tsums.assign(n * static_cast<size_t>(K), {});
+    lsums.assign(T * static_cast<size_t>(K), {});
+    for (const CodedBlock* cb : earlier)
+      if (cb->field == f) {
+        adopt(*cb);
+        ++done;
+      }
     parallel_for(K, 1, [&](int64_t b0, int64_t b1) {
       std::vector<uint16_t> series(T * n3);
       for (int64_t b = b0; b < b1; ++b) {
@@ -459,33 +531,51 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
           std::lock_guard<std::mutex> lock(mutex);
           if (!failure.ok()) return;
         }
+        {
+          std::lock_guard<std::mutex> lock(mutex);
+          if (is_coded[f * static_cast<size_t>(K) + static_cast<size_t>(b)]) continue;
+        }
+        if (opt.interrupted && opt.interrupted()) {
+          fail(Error{ErrorCode::interrupted, path + ": interrupted while coding"});
+          return;
+        }
         std::array<int, 3> extent{B, B, B};
         Status s = opt.read(static_cast<int>(f), b, series.data(), &extent);
         Result<BlockTree> bt = s.ok() ? encode_block_tree(tree, series.data(), B, extent, opt.fields[f].tolerance, opt.fields[f].codec)
                                       : Result<BlockTree>(s.error());
-        if (bt.ok()) {
-          uint64_t tb = 0, ob = 0;
-          for (size_t i = 0; i < n && s.ok(); ++i) {
-            s = put(bt->nodes[i], tree_refs[(i * F + f) * static_cast<size_t>(K) + static_cast<size_t>(b)]);
-            tsums[i * static_cast<size_t>(K) + static_cast<size_t>(b)] = bt->node_errors[i];
-            tb += bt->nodes[i].bytes.size();
-          }
-          for (size_t t = 0; t < T && s.ok(); ++t) {
-            s = put(bt->own_leaves[t], leaf_refs[(t * F + f) * static_cast<size_t>(K) + static_cast<size_t>(b)]);
-            lsums[t * static_cast<size_t>(K) + static_cast<size_t>(b)] = bt->own_leaf_errors[t];
-            ob += bt->own_leaves[t].bytes.size();
-          }
-          std::lock_guard<std::mutex> lock(mutex);
-          tsp_payload[f] += tb;
-          own_payload[f] += ob;
-          sum.max_error_samples[f] = std::max(sum.max_error_samples[f], bt->max_leaf_error);
-          for (const auto& p : bt->nodes) ++sum.modes[static_cast<size_t>(formats::block_mode(p.stats))];
-        } else {
-          s = bt.error();
+        if (!bt.ok()) {
+          fail(bt.error());
+          return;
+        }
+        CodedBlock cb;
+        cb.field = static_cast<uint32_t>(f);
+        cb.block = b;
+        cb.tree.resize(n);
+        cb.leaves.resize(T);
+        cb.tree_sums = std::move(bt->node_errors);
+        cb.leaf_sums = std::move(bt->own_leaf_errors);
+        cb.max_leaf_error = bt->max_leaf_error;
+        for (size_t i = 0; i < n && s.ok(); ++i) {
+          s = put(bt->nodes[i], cb.tree[i]);
+          cb.tsp_bytes += bt->nodes[i].bytes.size();
+          ++cb.modes[static_cast<size_t>(formats::block_mode(bt->nodes[i].stats))];
+        }
+        for (size_t t = 0; t < T && s.ok(); ++t) {
+          s = put(bt->own_leaves[t], cb.leaves[t]);
+          cb.own_bytes += bt->own_leaves[t].bytes.size();
         }
         if (!s.ok()) {
+          fail(s);
+          return;
+        }
+        {
           std::lock_guard<std::mutex> lock(mutex);
-          if (failure.ok()) failure = s;
+          adopt(cb);
+          if (opt.checkpoint) pending.push_back(std::move(cb));
+        }
+        if (opt.after_block) opt.after_block(++coded_here);
+        if (Status c = flush(false); !c.ok()) {
+          fail(c);
           return;
         }
         const int64_t d = ++done;
@@ -495,7 +585,10 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
         }
       }
     });
+    // What is complete becomes durable even when the run stops here.
+    Status c = flush(true);
     TVZ_TRY(failure);
+    TVZ_TRY(c);
     std::vector<BlockErrorSums> one(static_cast<size_t>(K));
     for (size_t i = 0; i < n; ++i) {
       std::copy_n(tsums.begin() + static_cast<ptrdiff_t>(i * static_cast<size_t>(K)), K, one.begin());
@@ -506,6 +599,7 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
       leaf_err[t][f] = octree_errors(layout, one, opt.fields[f].step, opt.fields[f].range);
     }
   }
+  if (opt.on_coded) TVZ_TRY(opt.on_coded());
   TemporalSummary as_tsp = sum, as_step = sum;
   as_tsp.tsp = true;
   as_tsp.nodes = n;
@@ -539,6 +633,8 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
       summarize(tn, layout, errs, opt.fields);
       TVZ_TRY(w.add_node(tn, blocks, errs));
       if (report && opt.after_node) opt.after_node(i + 1);
+      if (i + 1 < nodes && opt.interrupted && opt.interrupted())
+        return Error{ErrorCode::interrupted, path + (report ? ": interrupted while writing" : ": interrupted while measuring the layouts")};
       if (report && opt.progress) opt.progress(0.9 + 0.1 * static_cast<double>(i + 1) / static_cast<double>(nodes));
     }
     return {};
@@ -589,6 +685,7 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   if (opt.resume && opt.on_resume) opt.on_resume(skip, use_tsp);
   TVZ_TRY(emit(**writer, use_tsp, skip, true));
   TVZ_TRY((*writer)->finish());
+  keep_on_failure.done = true;
   return out;
 }
 

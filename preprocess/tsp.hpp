@@ -129,6 +129,25 @@ struct TemporalSummary {
   std::vector<uint64_t> payload_bytes;         // per field, of the layout written
   std::vector<uint64_t> max_error_samples;     // per field: max |reconstruction − quantized step| (sample units)
 };
+// Where one coded (node or step, field, block) payload lies in the payload spill, and its index
+// entries.
+struct PayloadRef {
+  uint64_t offset = 0;
+  uint32_t size = 0;
+  std::array<uint32_t, formats::kArchiveMaxLevels> ends{};
+  formats::BlockStats stats;
+};
+// One (field, block) coded along the time tree, its payloads in the payload spill: what the
+// driver needs of it to write either layout. Resume records (ConvertState) hold these, so a
+// resumed run skips the blocks an interrupted one finished.
+struct CodedBlock {
+  uint32_t field = 0;
+  int64_t block = 0;
+  std::vector<PayloadRef> tree, leaves;           // per tree node; per step (own coding)
+  std::vector<BlockErrorSums> tree_sums, leaf_sums;
+  uint64_t tsp_bytes = 0, own_bytes = 0, max_leaf_error = 0;
+  std::array<uint64_t, 4> modes{};                // this block's tree nodes per BlockMode
+};
 struct TemporalArchiveOptions {
   size_t steps = 0;
   bool allow_tsp = true;  // false: per-step layout only (still a version-2+ archive with errors)
@@ -144,6 +163,22 @@ struct TemporalArchiveOptions {
   bool resume = false;
   std::function<void(size_t nodes_done, bool tsp)> on_resume;
   std::function<void(size_t nodes_written)> after_node;  // optional (crash tests)
+  // Resumable coding (all optional). With `checkpoint` set, the payload spill is kept when the
+  // driver fails or is interrupted, and every few blocks (and at the end of each field) the
+  // payloads coded so far are fsynced and the blocks handed to `checkpoint`, in no particular
+  // order, from one thread at a time. `coded` lists blocks an earlier run finished (their
+  // payloads in "<path>.payloads.tmp", which is then opened, not truncated): they are not coded
+  // again; entries that do not fit this layout, tree or spill are coded again.
+  std::function<Status(const std::vector<CodedBlock>&)> checkpoint;
+  const std::vector<CodedBlock>* coded = nullptr;
+  // Called once every block is coded and checkpointed (before the layouts are measured): `read`
+  // is not called after it.
+  std::function<Status()> on_coded;
+  // Polled between blocks and between nodes: true stops the run at the next durable point with
+  // ErrorCode::interrupted (completed blocks are checkpointed first; written nodes are in the
+  // archive journal).
+  std::function<bool()> interrupted;
+  std::function<void(size_t blocks_coded_in_this_run)> after_block;  // optional (crash tests); any thread
 };
 Result<TemporalSummary> write_temporal_archive(const std::string& path, const formats::ArchiveLayout& layout,
                                                const TemporalArchiveOptions& options);

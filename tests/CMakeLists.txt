@@ -48,6 +48,9 @@ set_tests_properties(cli_end_to_end PROPERTIES LABELS "unit")
 # Temporal coding (TSP tree) end to end: convert, info, verify, decode, resume.
 add_test(NAME cli_tsp COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tsp_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_tsp PROPERTIES LABELS "unit")
+
+add_test(NAME cli_resume COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_resume PROPERTIES LABELS "unit")
 # Temporal reuse in rendering (--tau-t): fewer bytes over a played series, stats, bad values.
 add_test(NAME cli_tau COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tau_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_tau PROPERTIES LABELS "unit")
