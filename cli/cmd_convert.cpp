@@ -113,7 +113,7 @@ class StopSignals {
 // Test hook (tests/cli/resume_test.sh): TVZ_TEST_CRASH_AT=PHASE:N[:SIGNAL] raises SIGNAL (KILL,
 // or INT, TERM, STOP) at the N-th event of PHASE: "ranges" (input reads of the range pass),
 // "steps" (step N has its first feature spilled, not yet recorded), "coding" (blocks coded in
-// this run), "writing" (archive nodes written in this run).
+// this run), "writing" (nodes in the archive journal).
 struct CrashHook {
   std::string phase;
   long count = 0;
@@ -177,6 +177,14 @@ std::string rm_command(const std::vector<Leftover>& l) {
   else
     m += "; kept to resume from there:\n" + describe(left) + "continue with the same command and --resume, or remove them: " + rm_command(left);
   throw Interrupted(m, 128 + sig);
+}
+
+// A failure (not an interruption) of a run that keeps its temporaries: the error, and what is kept.
+[[noreturn]] void throw_kept(const std::string& out, const Error& e) {
+  const auto left = leftovers(out);
+  if (left.empty() || e.code == ErrorCode::internal) throw_error(e);
+  throw InputError(e.message + " [" + error_code_name(e.code) + "]\nkept to resume once the cause is fixed:\n" + describe(left) +
+                   "continue with the same command and --resume, or remove them: " + rm_command(left));
 }
 
 // What a resumed run must match: the command line (every option, in order: it is also the
@@ -394,6 +402,7 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
       return {};
     });
     if (st.code() == ErrorCode::interrupted || (!st.ok() && stop_requested())) throw_interrupted(o.output, where());
+    if (!st.ok() && !discard.armed) throw_kept(o.output, st.error());
     check(st);
     progress.finish();
   }
@@ -429,6 +438,9 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
     blocks_done += batch.size();
     return {};
   };
+  if (!state.blocks().empty() && !std::filesystem::exists(o.output + ".payloads.tmp"))
+    throw InputError(o.output + ".payloads.tmp: missing, but " + state.path() + " says " + std::to_string(state.blocks().size()) +
+                     " blocks were coded into it; start over with --force");
   topt.coded = &state.blocks();
   topt.on_coded = [&]() -> Status {
     if (state.coding_complete()) return {};
@@ -449,21 +461,16 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
   const char* crash_env = std::getenv("TVZ_TEST_CRASH_AFTER_STEPS");
   const long crash_after = crash_env ? std::atol(crash_env) : 0;
   topt.after_node = [crash_after, &crash, &nodes_written](size_t written) {
-    ++nodes_written;
+    nodes_written = written;
     // Crash test hook (tests/cli): die like a killed process after N written nodes.
     if (crash_after > 0 && written == static_cast<size_t>(crash_after)) std::_Exit(3);
-    crash.at("writing", static_cast<long>(nodes_written.load()));
+    crash.at("writing", static_cast<long>(written));
   };
   Progress progress("code time tree", 1.0, "", g.quiet);
   topt.progress = [&](double fr) { progress.update(fr); };
   auto written = preprocess::write_temporal_archive(o.output, layout, topt);
   if (written.code() == ErrorCode::interrupted || (!written.ok() && stop_requested())) throw_interrupted(o.output, where());
-  if (!written.ok()) {
-    const auto left = leftovers(o.output);
-    throw InputError(written.error().message + " [" + error_code_name(written.code()) + "]" +
-                     (left.empty() ? std::string() : "\nkept to resume after the cause is fixed:\n" + describe(left) +
-                                                         "continue with the same command and --resume, or remove them: " + rm_command(left)));
-  }
+  if (!written.ok()) throw_kept(o.output, written.error());
   const auto ts = std::move(written).value();
   progress.finish();
   std::filesystem::remove(state.path());

@@ -18,7 +18,7 @@ expect_grep out "temporal: TSP tree" "the default layout is the temporal one"
 resume_case() {  # resume_case NAME HOOK RESUME_PATTERN
   local name=$1 hook=$2 pattern=$3
   mkdir -p "$name"
-  (cd "$name" && TVZ_TEST_CRASH_AT=$hook exec "$tvz" --quiet convert "${args[@]}" >/dev/null 2>&1)
+  (cd "$name" && TVZ_TEST_CRASH_AT=$hook "$tvz" --quiet convert "${args[@]}") >/dev/null 2>&1
   local rc=$?
   check "$name: killed by SIGKILL at $hook (exit $rc)" -- test $rc -eq 137
   check "$name: the kill leaves no archive under the final name" -- test ! -e "$name/t.tvz"
@@ -46,10 +46,11 @@ expect_grep err "removed the leftovers" "--force says what it removed"
 check "the forced run is byte-identical too" -- cmp -s other/t.tvz full/t.tvz
 
 # SIGINT from outside: the hook stops the process (SIGSTOP) while step 3 is half spilled; the
-# test sends SIGINT and continues it. Job control keeps SIGINT deliverable to the background job.
+# test sends SIGINT and continues it. A background job of a script starts with SIGINT ignored
+# (which convert respects), so it is started through a wrapper that restores the default.
 mkdir -p int
-set -m
-(cd int && TVZ_TEST_CRASH_AT=steps:3:STOP exec "$tvz" --quiet convert "${args[@]}" >"$work/int.out" 2>"$work/int.err") &
+(cd int && TVZ_TEST_CRASH_AT=steps:3:STOP exec /usr/bin/python3 -c "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])" \
+   "$tvz" --quiet convert "${args[@]}" >"$work/int.out" 2>"$work/int.err") &
 pid=$!
 for _ in $(seq 1 200); do
   [[ "$(awk '{print $3}' /proc/$pid/stat 2>/dev/null)" == T ]] && break
@@ -59,7 +60,6 @@ kill -INT $pid
 kill -CONT $pid
 wait $pid
 rc=$?
-set +m
 check "SIGINT exits with 130 (exit $rc)" -- test $rc -eq 130
 cp "$work/int.err" "$work/err"
 expect_grep err "interrupted by SIGINT: 3 of 5 steps spilled, 0 of 60 blocks coded" "SIGINT finishes the step and says how far it got"

@@ -25,12 +25,11 @@ struct CodeSeries {
   uint16_t& at(size_t t, int64_t x, int64_t y, int64_t z) { return steps[t][static_cast<size_t>((z * dims[1] + y) * dims[0] + x)]; }
 };
 
-// Writes `s` at `path` through the TSP driver with tvz's block codec (blocks of B, groups of 2,
-// leaf tolerance q; allow_tsp = false forces the per-step layout) and returns the summary. The
-// metadata is {"tsp": true|false}. A failure is reported and an empty summary returned.
-inline preprocess::TemporalSummary write_code_series(const std::filesystem::path& path, const CodeSeries& s, int B, uint32_t q,
-                                                     bool allow_tsp = true) {
-  formats::ArchiveLayout layout;
+// The TSP driver's options for `s` with tvz's block codec (blocks of B, groups of 2, leaf
+// tolerance q; allow_tsp = false forces the per-step layout; metadata {"tsp": true|false}), and
+// the layout in `layout`. `read` refers to `s`, which must outlive the options.
+inline preprocess::TemporalArchiveOptions code_series_options(const CodeSeries& s, int B, uint32_t q, bool allow_tsp,
+                                                              formats::ArchiveLayout& layout) {
   layout.dims = s.dims;
   layout.block_size = B;
   layout.group_size = 2;
@@ -41,12 +40,21 @@ inline preprocess::TemporalSummary write_code_series(const std::filesystem::path
   o.fields.push_back({q, 1.0, 65535.0, preprocess::tvz_block_codec(B)});
   const auto bg = layout.block_grid();
   const size_t b3 = static_cast<size_t>(B) * B * B;
-  o.read = [&, B, b3](int, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
+  o.read = [&s, bg, B, b3](int, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
     for (size_t t = 0; t < s.steps.size(); ++t)
       *extent = preprocess::extract_block(s.steps[t].data(), s.dims, B, b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1]), out + t * b3);
     return {};
   };
   o.metadata = [](const preprocess::TemporalSummary& ts) { return std::string(R"({"tsp": )") + (ts.tsp ? "true" : "false") + "}"; };
+  return o;
+}
+
+// Writes `s` at `path` through the TSP driver with code_series_options and returns the summary.
+// A failure is reported and an empty summary returned.
+inline preprocess::TemporalSummary write_code_series(const std::filesystem::path& path, const CodeSeries& s, int B, uint32_t q,
+                                                     bool allow_tsp = true) {
+  formats::ArchiveLayout layout;
+  const auto o = code_series_options(s, B, q, allow_tsp, layout);
   auto r = preprocess::write_temporal_archive(path.string(), layout, o);
   EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().message);
   return r.ok() ? *r : preprocess::TemporalSummary{};

@@ -6,6 +6,7 @@
 #include <xxhash.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -17,6 +18,7 @@
 #include "codec/encoder.hpp"
 #include "formats/archive.hpp"
 #include "preprocess/blocks.hpp"
+#include "preprocess/convert_state.hpp"
 #include "preprocess/tsp.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
@@ -195,6 +197,127 @@ TEST(TspArchive, ErrorBoundedReconstructionKeepsEveryVoxelOfEveryStepWithinTheTo
     EXPECT_EQ(static_cast<uint64_t>(err), sum.max_error_samples[0]) << "the summary reports the measured error";
     fs::remove(p);
   }
+}
+
+std::string file_bytes(const fs::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
+}
+
+// Resumable coding: a run stopped after 3 of 6 blocks records exactly those in the conversion
+// state (through its file), keeps the payload spill, and a second run given the recorded blocks
+// codes only the other 3 and writes the bytes of an uninterrupted run.
+TEST(TspArchive, CodingInterruptedAfterSomeBlocksResumesFromTheStateIntoTheSameBytes) {
+  const Series s = smooth_series({24, 16, 8}, 6, 0.08, 40);  // 3 × 2 × 1 blocks of 8
+  const auto full = tmp("resume_full.tvz"), part = tmp("resume_part.tvz"), state_path = tmp("resume_part.tvz.tsp.state");
+  write(full, s, 8, 7);
+  formats::ArchiveLayout layout;
+  {
+    auto state = preprocess::ConvertState::create(state_path.string(), "key");
+    ASSERT_TRUE(state.ok());
+    auto o = test::code_series_options(s, 8, 7, true, layout);
+    std::atomic<int> polls{0};
+    o.interrupted = [&] { return polls++ >= 3; };
+    o.checkpoint = [&](const std::vector<preprocess::CodedBlock>& batch) { return state->record_blocks(batch); };
+    auto r = preprocess::write_temporal_archive(part.string(), layout, o);
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.code(), ErrorCode::interrupted) << r.error().message;
+    EXPECT_FALSE(fs::exists(part));
+    EXPECT_TRUE(fs::exists(part.string() + ".payloads.tmp")) << "an interrupted run keeps its payloads";
+  }
+  auto state = preprocess::ConvertState::open(state_path.string());
+  ASSERT_TRUE(state.ok()) << state.error().message;
+  EXPECT_EQ(state->key(), "key");
+  ASSERT_EQ(state->blocks().size(), 3u) << "every block coded before the stop is checkpointed";
+  auto o = test::code_series_options(s, 8, 7, true, layout);
+  const auto read = o.read;
+  std::atomic<int> reads{0}, checkpointed{0};
+  o.read = [&](int f, int64_t b, uint16_t* out, std::array<int, 3>* e) {
+    ++reads;
+    return read(f, b, out, e);
+  };
+  o.coded = &state->blocks();
+  o.checkpoint = [&](const std::vector<preprocess::CodedBlock>& batch) {
+    checkpointed += static_cast<int>(batch.size());
+    return Status{};
+  };
+  auto r = preprocess::write_temporal_archive(part.string(), layout, o);
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  EXPECT_EQ(reads.load(), 3) << "the recorded blocks are not coded again";
+  EXPECT_EQ(checkpointed.load(), 3);
+  EXPECT_EQ(file_bytes(part), file_bytes(full)) << "resumed archive differs from the uninterrupted one";
+  EXPECT_FALSE(fs::exists(part.string() + ".payloads.tmp"));
+  for (const auto& p : {full, part, state_path}) fs::remove(p);
+}
+
+// The state's records survive a reopen bit for bit, and a torn last record (a kill during an
+// append) is cut off.
+TEST(ConvertState, RecordsRoundTripAndATornLastRecordIsCutOff) {
+  const auto path = tmp("state_roundtrip");
+  std::vector<preprocess::Quantizer> q(2);
+  q[0].lo = -0.1;
+  q[0].hi = 1.0 / 3.0;
+  q[1].bits = 12;
+  preprocess::StepTally t0{0, {1, 2}, {100, 100}, {1e-5, 0.1 + 0.2}}, t1{1, {0, 0}, {100, 100}, {0, 0}};
+  preprocess::CodedBlock cb;
+  cb.field = 1;
+  cb.block = 5;
+  cb.tree.resize(3);
+  cb.leaves.resize(2);
+  cb.tree[2].offset = 1234567890123ull;
+  cb.tree[2].size = 77;
+  cb.tree[2].ends = {1, 2, 3, 4, 5, 77};
+  cb.tree[2].stats.segment_fraction[3] = 999;
+  cb.tree_sums.resize(3);
+  cb.leaf_sums.resize(2);
+  cb.tree_sums[1].stored = false;
+  cb.tree_sums[0].spatial_max[4] = 0.7;
+  cb.leaf_sums[1].sum2 = 1e300;
+  cb.modes = {1, 0, 2, 0};
+  cb.max_leaf_error = 6;
+  {
+    auto st = preprocess::ConvertState::create(path.string(), "{\"command\": \"x\"}");
+    ASSERT_TRUE(st.ok());
+    ASSERT_TRUE(st->record_ranges(q).ok());
+    ASSERT_TRUE(st->record_step(t0).ok());
+    ASSERT_TRUE(st->record_blocks({cb}).ok());
+    ASSERT_TRUE(st->record_step(t1).ok());
+  }
+  const auto whole = fs::file_size(path);
+  fs::resize_file(path, whole - 3);  // the last step record torn
+  auto st = preprocess::ConvertState::open(path.string());
+  ASSERT_TRUE(st.ok()) << st.error().message;
+  EXPECT_EQ(st->key(), "{\"command\": \"x\"}");
+  ASSERT_TRUE(st->ranges().has_value());
+  EXPECT_EQ((*st->ranges())[0].hi, 1.0 / 3.0);
+  EXPECT_EQ((*st->ranges())[1].bits, 12);
+  ASSERT_EQ(st->steps().size(), 1u) << "the torn step record is not counted";
+  EXPECT_EQ(st->steps()[0].quant_err[1], 0.1 + 0.2);
+  ASSERT_EQ(st->blocks().size(), 1u);
+  const auto& b = st->blocks()[0];
+  EXPECT_EQ(b.block, 5);
+  EXPECT_EQ(b.tree[2].offset, 1234567890123ull);
+  EXPECT_EQ(b.tree[2].ends[5], 77u);
+  EXPECT_EQ(b.tree[2].stats.segment_fraction[3], 999);
+  EXPECT_FALSE(b.tree_sums[1].stored);
+  EXPECT_EQ(b.tree_sums[0].spatial_max[4], 0.7);
+  EXPECT_EQ(b.leaf_sums[1].sum2, 1e300);
+  EXPECT_EQ(b.modes[2], 2u);
+  EXPECT_LT(fs::file_size(path), whole - 3) << "open cuts the file at the last whole record";
+  ASSERT_TRUE(st->record_step(t1).ok()) << "appending continues after the cut";
+  auto again = preprocess::ConvertState::open(path.string());
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(again->steps().size(), 2u);
+  // A damaged header is corrupt; another file is bad_magic.
+  {
+    std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(18);
+    f.put('#');
+  }
+  EXPECT_EQ(preprocess::ConvertState::open(path.string()).code(), ErrorCode::corrupt);
+  std::ofstream(path, std::ios::binary) << "not a log at all";
+  EXPECT_EQ(preprocess::ConvertState::open(path.string()).code(), ErrorCode::bad_magic);
+  fs::remove(path);
 }
 
 TEST(TspArchive, ConstantSeriesIsOneRootAndEverythingElseSame) {
