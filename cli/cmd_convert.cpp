@@ -543,7 +543,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
       return in.read(step, field);
     };
     auto r = preprocess::estimate_ranges(range_in, popt);
-    if (!r && stop_requested()) throw_interrupted(o.output, "in the range pass (it is redone on --resume)");
+    if (!r && stop_requested()) throw_interrupted(o.output, state ? "in the range pass (--resume redoes it)" : "in the range pass");
     quantizers = unwrap(std::move(r));
     if (state) check(state->record_ranges(quantizers));
     p.update(1);

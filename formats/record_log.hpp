@@ -36,6 +36,8 @@ class RecordLog {
   const std::string& key() const { return key_; }
   // The records open() found, in order (create: none). Appends do not add to it.
   const std::vector<Record>& records() const { return records_; }
+  // Frees the records open() read (a caller that has parsed them need not hold them twice).
+  void release_records() { std::vector<Record>().swap(records_); }
   // Appends one record and fsyncs. Errors: io.
   Status append(uint32_t type, const std::vector<uint8_t>& bytes);
 

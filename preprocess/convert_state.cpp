@@ -168,6 +168,7 @@ Result<ConvertState> ConvertState::open(const std::string& path) {
         return Error{ErrorCode::corrupt, where + ": unknown record type " + std::to_string(rec.type)};
     }
   }
+  st.log_.release_records();
   return st;
 }
 
