@@ -473,7 +473,13 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
   if (!written.ok()) throw_kept(o.output, written.error());
   const auto ts = std::move(written).value();
   progress.finish();
-  std::filesystem::remove(state.path());
+  // The archive is complete: the state goes, and a step spill that a kill right after "coding
+  // complete" left behind too.
+  {
+    std::error_code ec;
+    std::filesystem::remove(state.path(), ec);
+    std::filesystem::remove(spill, ec);
+  }
 
   for (size_t f = 0; f < nfeat; ++f) {
     auto& fs = sum.fields[f];
