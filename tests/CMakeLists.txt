@@ -66,6 +66,9 @@ set_tests_properties(cli_tsp PROPERTIES LABELS "unit")
 # error over every voxel in convert/info/verify, and the checks before any long pass.
 add_test(NAME cli_range COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/range_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_range PROPERTIES LABELS "unit")
+# Interrupted conversions: SIGKILL in every phase, resume, byte-identical archives; SIGINT; leftovers.
+add_test(NAME cli_resume COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_resume PROPERTIES LABELS "unit")
 # Temporal reuse in rendering (--tau-t): fewer bytes over a played series, stats, bad values.
 add_test(NAME cli_tau COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tau_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_tau PROPERTIES LABELS "unit")
