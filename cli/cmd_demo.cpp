@@ -128,7 +128,7 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
   const auto t_render = std::chrono::steady_clock::now();
   {
     FrameSettings frame;
-    frame.fields = parse_field_choices({"lambda2=vortex", "udist=disturbance"}, info, rows[1].archive);
+    frame.fields = parse_field_choices({"lambda2=vortex", "udist=disturbance"}, info, rows[1].archive, *reader);
     frame.weight = 0.6;
     frame.light = true;
     std::array<double, 3> lo = info.grid.origin, hi;

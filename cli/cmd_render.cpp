@@ -68,7 +68,7 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
   const auto info = read_archive_info(*reader, a.archive);
   const auto steps = parse_steps(a.time, info.times.size(), a.archive);
 
-  FrameSettings s = make_frame_settings(a.scene, info, a.archive, size[0], size[1]);
+  FrameSettings s = make_frame_settings(a.scene, info, a.archive, *reader, size[0], size[1]);
 
   if (!a.stats.empty()) {
     // Fail before the work, not after it, when the stats file cannot be written.
@@ -180,10 +180,7 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
   auto* projection = cmd->add_option("--projection", a->scene.projection, "perspective or orthographic (preset views)")->capture_default_str();
   auto* fov = cmd->add_option("--fov", a->scene.fov, "Vertical field of view in degrees (perspective preset views)")->capture_default_str();
   cmd->add_option("--tf", a->scene.tf,
-                  "FIELD=PRESET or FIELD=FILE.json, once per visible field (at most two). Presets (placed over the field's range): " +
-                      render::preset_names() +
-                      ". Files: tvz TF JSON or ParaView colour-map JSON. Default: the first field, lambda2 -> vortex, udist -> "
-                      "disturbance, others grey")
+                  tf_help())
       ->expected(1)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
   cmd->add_option("--weight", a->scene.weight, "Convex weight of the first --tf field when two fields are shown (colour = w c1 + (1-w) c2)")

@@ -108,7 +108,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   const auto info = read_archive_info(*reader, a.archive);
   const size_t start_step = parse_start_step(a.time, info.times.size(), a.archive);
 
-  FrameSettings s = make_frame_settings(a.scene, info, a.archive, size[0], size[1]);
+  FrameSettings s = make_frame_settings(a.scene, info, a.archive, *reader, size[0], size[1]);
   std::array<double, 3> lo, hi;
   archive_box(info, &lo, &hi);
   const ViewRequest view = view_request(a.scene);
@@ -391,8 +391,7 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   auto* projection = cmd->add_option("--projection", a->scene.projection, "perspective or orthographic (preset views)")->capture_default_str();
   auto* fov = cmd->add_option("--fov", a->scene.fov, "Vertical field of view in degrees (perspective preset views)")->capture_default_str();
   cmd->add_option("--tf", a->scene.tf,
-                  "FIELD=PRESET or FIELD=FILE.json, once per visible field (at most two), as for tvz render. Presets: " +
-                      render::preset_names())
+                  tf_help())
       ->expected(1)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
   cmd->add_option("--weight", a->scene.weight, "Convex weight of the first --tf field when two fields are shown ([ and ] change it)")

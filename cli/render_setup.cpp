@@ -200,13 +200,49 @@ render::Camera load_camera_file(const std::string& path, int width, int height) 
 // ---------------------------------------------------------------------------------------------
 // Fields and transfer functions
 
-std::string default_preset_for(const std::string& name) {
-  if (name == "lambda2" || name == "l2") return "vortex";
-  if (name.rfind("udist", 0) == 0) return "disturbance";
+std::string default_preset_for(const std::string& name, const std::string& source) {
+  switch (render::field_kind(source, name)) {
+    case render::FieldKind::lambda2:
+    case render::FieldKind::q: return "vortex";
+    case render::FieldKind::vorticity: return "vorticity";
+    case render::FieldKind::speed: return "speed";
+    case render::FieldKind::udist: return "disturbance";
+    case render::FieldKind::other: break;
+  }
   return "grey";
 }
 
-std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& specs, const ArchiveInfo& info, const std::string& archive) {
+std::string tf_help() {
+  return "FIELD=PRESET, FIELD=FILE.json or FIELD=FILE.json:own-range, once per visible field (at most two). Presets are placed "
+         "with the field's statistics from the archive: " + render::preset_help() +
+         ". Files: tvz TF JSON (in the field's own values, see README) or a ParaView colour map (RGBPoints, opacity Points), "
+         "stretched over the field's data range as ParaView applies a preset; :own-range keeps the map's own values. Default: "
+         "the first field with the preset of its kind (lambda2, q -> vortex; udist -> disturbance; vorticity, speed -> their "
+         "own; others grey)";
+}
+
+render::FieldStatistics archive_field_statistics(const formats::ArchiveReader& reader, const ArchiveInfo& info, int field) {
+  const auto& layout = reader.layout();
+  std::vector<const formats::BlockStats*> nodes;
+  if (layout.block_count() > 0)
+    for (size_t n = 0; n < reader.nodes().size(); ++n)
+      if (reader.nodes()[n].first_step == reader.nodes()[n].last_step) nodes.push_back(&reader.stats(n, field, 0));
+  const auto& f = info.fields[static_cast<size_t>(field)];
+  return render::field_statistics(nodes, layout.dims, layout.block_size, f.lo, f.hi, f.bits);
+}
+
+namespace {
+// Each warning once per process (tvz view builds its frame settings again on a reload).
+void warn_once(const std::string& message) {
+  static std::vector<std::string> said;
+  if (std::find(said.begin(), said.end(), message) != said.end()) return;
+  said.push_back(message);
+  std::fprintf(stderr, "warning: %s\n", message.c_str());
+}
+}  // namespace
+
+std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& specs, const ArchiveInfo& info, const std::string& archive,
+                                             const formats::ArchiveReader& reader) {
   auto field_names = [&] {
     std::string names;
     for (const auto& f : info.fields) names += (names.empty() ? "" : ", ") + f.name;
@@ -219,27 +255,44 @@ std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& spe
   };
   auto place = [&](FieldChoice& c) {
     const auto& af = info.fields[static_cast<size_t>(c.field)];
-    const std::string presets = render::preset_names();
-    const bool is_preset = c.tf_source == "vortex" || c.tf_source == "disturbance" || c.tf_source == "grey" || c.tf_source == "transparent";
-    if (is_preset) {
-      auto tf = render::preset(c.tf_source, af.lo, af.hi);
-      if (!tf) throw InputError("--tf " + c.name + "=" + c.tf_source + ": " + tf.error().message);
-      c.tf = std::move(tf).value();
+    const std::string where = "--tf " + c.name + "=" + c.tf_source;
+    const auto stats = archive_field_statistics(reader, info, c.field);
+    if (render::is_preset_name(c.tf_source)) {
+      auto placed = render::place_preset(c.tf_source, render::field_kind(af.source, af.name), stats, c.name);
+      if (!placed) throw InputError(where + ": " + placed.error().message);
+      if (!placed->warning.empty()) warn_once(where + ": " + placed->warning);
+      c.tf = std::move(placed->tf);
       return;
     }
-    if (!std::filesystem::exists(c.tf_source))
-      throw InputError("--tf " + c.name + "=" + c.tf_source + ": " + c.tf_source + " is neither a preset (" + presets +
+    std::string file = c.tf_source;
+    const std::string kOwn = ":own-range";
+    const bool own_range = file.size() > kOwn.size() && file.compare(file.size() - kOwn.size(), kOwn.size(), kOwn) == 0 &&
+                           !std::filesystem::exists(file);
+    if (own_range) file.resize(file.size() - kOwn.size());
+    if (!std::filesystem::exists(file))
+      throw InputError(where + ": " + file + " is neither a preset (" + render::preset_names() +
                        ") nor an existing transfer function file");
-    auto tf = render::load_transfer_function(c.tf_source);
-    if (!tf) throw InputError("--tf " + c.name + "=" + c.tf_source + ": " + tf.error().message);
-    c.tf = std::move(tf).value();
+    auto tf = render::read_transfer_function_file(file);
+    if (!tf) throw InputError(where + ": " + tf.error().message);
+    if (tf->format == render::TfFileFormat::paraview && !own_range) {
+      // As ParaView applies a preset: the map's own range stretched over the field's data range.
+      auto r = render::rescale(tf->tf, tf->lo, tf->hi, stats.min, stats.max);
+      if (!r) throw InputError(where + ": " + file + ": " + r.error().message);
+      c.tf = std::move(r).value();
+      return;
+    }
+    if (tf->hi < stats.min || tf->lo > stats.max)
+      warn_once(where + ": " + file + " covers [" + format_double(tf->lo) + ", " + format_double(tf->hi) + "], which does not overlap field \"" +
+                c.name + "\"'s range [" + format_double(stats.min) + ", " + format_double(stats.max) + "]" +
+                (tf->format == render::TfFileFormat::paraview ? "; drop :own-range to stretch the map over the field's range" : ""));
+    c.tf = std::move(tf->tf);
   };
   std::vector<FieldChoice> out;
   if (specs.empty()) {
     FieldChoice c;
     c.field = 0;
     c.name = info.fields[0].name;
-    c.tf_source = default_preset_for(c.name);
+    c.tf_source = default_preset_for(c.name, info.fields[0].source);
     place(c);
     out.push_back(std::move(c));
     return out;
@@ -250,7 +303,8 @@ std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& spe
   for (const auto& spec : specs) {
     const size_t eq = spec.find('=');
     if (eq == std::string::npos || eq == 0 || eq + 1 == spec.size())
-      throw InputError("--tf \"" + spec + "\": expected FIELD=PRESET or FIELD=FILE.json (presets: " + render::preset_names() + ")");
+      throw InputError("--tf \"" + spec + "\": expected FIELD=PRESET, FIELD=FILE.json or FIELD=FILE.json:own-range (presets: " +
+                       render::preset_names() + ")");
     FieldChoice c;
     c.name = spec.substr(0, eq);
     c.tf_source = spec.substr(eq + 1);
@@ -295,9 +349,10 @@ void archive_box(const ArchiveInfo& info, std::array<double, 3>* lo, std::array<
   for (int ax = 0; ax < 3; ++ax) (*hi)[ax] = (*lo)[ax] + static_cast<double>(info.grid.dims[ax] - 1) * info.grid.spacing[ax];
 }
 
-FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info, const std::string& archive, int width, int height) {
+FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info, const std::string& archive,
+                                  const formats::ArchiveReader& reader, int width, int height) {
   FrameSettings s;
-  s.fields = parse_field_choices(o.tf, info, archive);
+  s.fields = parse_field_choices(o.tf, info, archive, reader);
   s.weight = o.weight;
   s.budget_bytes = o.budget_given ? static_cast<uint64_t>(std::llround(o.budget_mb * 1e6)) : UINT64_MAX;
   s.mode = o.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;

@@ -59,9 +59,13 @@ render::Camera fit_camera(const std::array<double, 3>& dir, const std::array<dou
 // Reads a camera file as described above (width and height come from --size).
 render::Camera load_camera_file(const std::string& path, int width, int height);
 
-// One visible field: "FIELD=PRESET" (presets of render/transfer_function.hpp placed over the
-// field's quantization range) or "FIELD=FILE" (tvz TF JSON or ParaView colour-map JSON). A value
-// that is a preset name is the preset; anything else is read as a file.
+// One visible field: "FIELD=PRESET" (render::place_preset with the field's statistics over the
+// archive's steps, archive_field_statistics; a preset made for another kind of field warns on
+// stderr, once), "FIELD=FILE" (tvz TF JSON in the field's values, or a ParaView colour map
+// stretched from its own range over the field's data range [min, max], as ParaView applies a
+// preset) or "FIELD=FILE:own-range" (a ParaView map at the file's own values). A file whose
+// values do not overlap the field's range warns. A value that is a preset name is the preset;
+// anything else is read as a file.
 struct FieldChoice {
   int field = 0;            // archive field index
   std::string name;         // archive field name
@@ -69,12 +73,16 @@ struct FieldChoice {
   render::TransferFunction tf;
 };
 // Parses up to render::kMaxRenderFields specs against the archive's fields (distinct fields).
-// Empty `specs`: the first field with the preset its name suggests (lambda2 → vortex, udist →
-// disturbance, anything else → grey). Throws InputError naming the spec, the field or the file.
+// Empty `specs`: the first field with the preset its kind suggests (default_preset_for). Throws
+// InputError naming the spec, the field or the file.
 std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& specs, const ArchiveInfo& info,
-                                             const std::string& archive);
-// Preset that fits a field's name (see above).
-std::string default_preset_for(const std::string& field_name);
+                                             const std::string& archive, const formats::ArchiveReader& reader);
+// Preset that fits a field (by render::field_kind of its source and name): lambda2 and q →
+// vortex, vorticity → vorticity, speed → speed, udist → disturbance, anything else → grey.
+std::string default_preset_for(const std::string& field_name, const std::string& source = "");
+// The statistics of archive field `field` over the nodes that stand for one step each (every node
+// of a per-step archive, the leaves of a TSP tree), from the block statistics alone.
+render::FieldStatistics archive_field_statistics(const formats::ArchiveReader& reader, const ArchiveInfo& info, int field);
 
 // PNG background: "black" (default), "white", "grey", "transparent" (keeps alpha), "#rrggbb"
 // (sRGB hex) or "r,g,b" (sRGB in [0, 1]). Returns linear RGB and whether it is opaque.
@@ -116,11 +124,14 @@ inline constexpr const char* kTauTHelp =
     "of the archive's TSP tree while that node is within X (hi - lo) of every step of its span, so its brick is reused "
     "across frames instead of decoded and uploaded again. 0 = every block shows its exact step; above 0 the error grows "
     "to at most X (hi - lo) (plus the archive's error bound). Only TSP archives gain; per-step archives are unaffected";
+// Help text of --tf (both commands).
+std::string tf_help();
 // Checks what can be checked without the archive; throws InputError naming the option.
 void check_scene_options(const SceneOptions& o);
 // FrameSettings from checked options for an archive (TFs parsed against its fields); the camera
 // is fitted to the archive's box at width × height (the view request of `o`).
-FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info, const std::string& archive, int width, int height);
+FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info, const std::string& archive,
+                                  const formats::ArchiveReader& reader, int width, int height);
 // The view request of `o` (preset or camera file, projection, field of view).
 ViewRequest view_request(const SceneOptions& o);
 // World box of the archive's grid: origin to the last sample along each axis.

@@ -1,12 +1,14 @@
 #pragma once
-// Piecewise-linear RGBA transfer functions over a field's physical values: presets that fit the
-// seed thesis's figures, tvz's JSON format, and ParaView's exported colour maps (RGBPoints).
+// Piecewise-linear RGBA transfer functions over a field's physical values: presets placed with a
+// field's statistics (or, for the seed thesis's figures, its range), tvz's JSON format, and
+// ParaView's exported colour maps (RGBPoints, opacity Points).
 #include <array>
 #include <string>
 #include <string_view>
 #include <vector>
 
 #include "core/status.hpp"
+#include "render/field_stats.hpp"
 
 namespace tvz::render {
 
@@ -32,19 +34,83 @@ class TransferFunction {
   std::vector<TfPoint> points_;
 };
 
-// Presets, placed over a field's range [lo, hi]:
+// Presets placed over a field's range [lo, hi] alone, with no statistics (the seed thesis's
+// figures; the committed reference scenes and benches use them):
 //   "vortex"       green, opaque where λ2 < 0 (vortex cores), transparent for λ2 ≥ 0
 //   "disturbance"  red for u′ > 0, blue for u′ < 0, transparent near 0
 //   "grey"         a grey ramp, opacity rising with the value
 //   "transparent"  fully transparent (the field costs nothing)
+// `tvz render` and `tvz view` place presets with the field's statistics instead (place_preset).
 Result<TransferFunction> preset(std::string_view name, double lo, double hi);
+// The names place_preset knows, comma separated (for messages and --help).
 std::string preset_names();
+bool is_preset_name(std::string_view name);
+// One line per preset of place_preset with its thresholds (for --help).
+std::string preset_help();
 
-// tvz JSON: {"points": [{"value": v, "rgba": [r, g, b, a]}, ...]}. ParaView colour-map JSON
-// (a list of maps or one map with "RGBPoints": [x, r, g, b, ...] and optionally
-// "Points": [x, opacity, midpoint, sharpness, ...]; without opacity points the ramp is opaque).
-// `path` names the file in messages; errors: io, syntax, bad_argument.
+// What a field holds, as far as presets care.
+enum class FieldKind { lambda2, q, vorticity, speed, udist, other };
+// From the archive field's "source" (the feature kind `tvz convert` wrote: "lambda2", "q",
+// "vorticity", "speed", "udist") or, when that names none of them, from the field's name
+// ("lambda2"/"l2", "q", "vorticity", "speed", "udist*"). Anything else is other.
+FieldKind field_kind(std::string_view source, std::string_view name);
+const char* field_kind_name(FieldKind kind);
+
+// Thresholds of the statistics-placed presets, in standard deviations σ of the field (chosen so
+// that on isoturb and the built-in flows at most about 10 % of the voxels are visible; README
+// "Transfer functions" lists the measured fractions).
+inline constexpr double kVortexLambda2Sigmas = 1.0;  // vortex on λ2: λ2 < −k σ
+inline constexpr double kVortexQSigmas = 1.0;        // vortex on Q: Q > k σ
+inline constexpr double kDisturbanceSigmas = 1.5;    // disturbance: |u′| > k σ
+inline constexpr double kMagnitudeSigmas = 1.5;      // vorticity, speed: value > mean + k σ
+
+// A preset placed with a field's statistics (field_statistics over the steps shown):
+//   "vortex"       vortex cores in green, the strongest darkest and most opaque: on λ2 where
+//                  λ2 < −kVortexLambda2Sigmas σ, on Q where Q > kVortexQSigmas σ; the rest clear
+//   "disturbance"  u′ (udist): red where u′ > kDisturbanceSigmas σ, blue where u′ < −that
+//   "vorticity"    |ω|: yellow to orange where |ω| > mean + kMagnitudeSigmas σ
+//   "speed"        |u|: light to deep blue where |u| > mean + kMagnitudeSigmas σ
+//   "grey", "transparent"  as preset(), over [stats.min, stats.max]; fit any field
+// `kind` is the field's (field_kind); a preset used on a field it does not fit is placed as on
+// the field it was made for (vortex as on λ2, disturbance about 0, vorticity and speed above the
+// mean) and `warning` says so, naming `field`; empty when the preset fits. Statistics with
+// σ = 0 or no voxels give a fully transparent vortex, disturbance, vorticity or speed preset.
+// Errors: bad_argument for an unknown name or non-finite statistics.
+struct PlacedPreset {
+  TransferFunction tf;
+  std::string warning;
+};
+Result<PlacedPreset> place_preset(std::string_view name, FieldKind kind, const FieldStatistics& stats, std::string_view field);
+
+// Fraction of `n` values at which `tf` has opacity > 0 (the voxels a preset leaves visible);
+// 0 for n = 0. Non-finite values count as not visible.
+double visible_fraction(const TransferFunction& tf, const float* values, size_t n);
+
+// tvz's own TF JSON (README "Transfer functions"): an object with exactly one key,
+//   {"points": [{"value": v, "rgba": [r, g, b, a]}, ...]}
+// values in the field's physical units, sorted (equal values make a step), linear RGB and
+// opacity in [0, 1], at least one point. ParaView colour-map JSON ("Export color map" / preset
+// files): a list of maps (the first is used) or one map with "RGBPoints": [x, r, g, b, ...]
+// (sRGB, decoded to linear) and optionally "Points": [x, opacity, midpoint, sharpness, ...]
+// (midpoint and sharpness ignored: linear between the points). Without "Points" the opacity is
+// ParaView's default for volumes, a ramp from 0 at the first x to 1 at the last.
+// `path` names the file in messages; a file of the wrong shape is a syntax error naming the file,
+// the key and the expected shape. Errors: io, syntax, bad_argument (colours outside [0, 1]).
+enum class TfFileFormat { tvz, paraview };
+struct TfFile {
+  TransferFunction tf;
+  TfFileFormat format = TfFileFormat::tvz;
+  std::string name;        // ParaView: the map's "Name", if any
+  double lo = 0, hi = 0;   // the file's own range: its first and last control point
+};
+Result<TfFile> read_transfer_function_file(const std::string& path);
+// read_transfer_function_file(path).tf: the file's own values, never rescaled.
 Result<TransferFunction> load_transfer_function(const std::string& path);
 Status save_transfer_function(const std::string& path, const TransferFunction& tf);
+
+// `tf` with its control points mapped linearly from [from_lo, from_hi] onto [to_lo, to_hi] (how
+// ParaView applies a preset to a field's range). A degenerate source range maps every point to
+// to_lo. Errors: bad_argument for non-finite ranges or to_hi < to_lo.
+Result<TransferFunction> rescale(const TransferFunction& tf, double from_lo, double from_hi, double to_lo, double to_hi);
 
 }  // namespace tvz::render
