@@ -201,15 +201,7 @@ render::Camera load_camera_file(const std::string& path, int width, int height) 
 // Fields and transfer functions
 
 std::string default_preset_for(const std::string& name, const std::string& source) {
-  switch (render::field_kind(source, name)) {
-    case render::FieldKind::lambda2:
-    case render::FieldKind::q: return "vortex";
-    case render::FieldKind::vorticity: return "vorticity";
-    case render::FieldKind::speed: return "speed";
-    case render::FieldKind::udist: return "disturbance";
-    case render::FieldKind::other: break;
-  }
-  return "grey";
+  return render::default_preset(render::field_kind(source, name));
 }
 
 std::string tf_help() {

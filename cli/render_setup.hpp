@@ -77,8 +77,7 @@ struct FieldChoice {
 // InputError naming the spec, the field or the file.
 std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& specs, const ArchiveInfo& info,
                                              const std::string& archive, const formats::ArchiveReader& reader);
-// Preset that fits a field (by render::field_kind of its source and name): lambda2 and q →
-// vortex, vorticity → vorticity, speed → speed, udist → disturbance, anything else → grey.
+// Preset that fits a field: render::default_preset of render::field_kind(source, name).
 std::string default_preset_for(const std::string& field_name, const std::string& source = "");
 // The statistics of archive field `field` over the nodes that stand for one step each (every node
 // of a per-step archive, the leaves of a TSP tree), from the block statistics alone.

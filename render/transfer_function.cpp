@@ -124,6 +124,18 @@ const char* field_kind_name(FieldKind kind) {
   return "other";
 }
 
+const char* default_preset(FieldKind kind) {
+  switch (kind) {
+    case FieldKind::lambda2:
+    case FieldKind::q: return "vortex";
+    case FieldKind::vorticity: return "vorticity";
+    case FieldKind::speed: return "speed";
+    case FieldKind::udist: return "disturbance";
+    case FieldKind::other: break;
+  }
+  return "grey";
+}
+
 Result<PlacedPreset> place_preset(std::string_view name, FieldKind kind, const FieldStatistics& st, std::string_view field) {
   if (!is_preset_name(name))
     return Error{ErrorCode::bad_argument, "unknown transfer function preset \"" + std::string(name) + "\", expected " + preset_names()};

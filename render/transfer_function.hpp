@@ -55,6 +55,9 @@ enum class FieldKind { lambda2, q, vorticity, speed, udist, other };
 // ("lambda2"/"l2", "q", "vorticity", "speed", "udist*"). Anything else is other.
 FieldKind field_kind(std::string_view source, std::string_view name);
 const char* field_kind_name(FieldKind kind);
+// The preset made for a kind of field: lambda2 and q → "vortex", udist → "disturbance",
+// vorticity → "vorticity", speed → "speed", other → "grey".
+const char* default_preset(FieldKind kind);
 
 // Thresholds of the statistics-placed presets, in standard deviations σ of the field (chosen so
 // that on isoturb and the built-in flows at most about 10 % of the voxels are visible; README

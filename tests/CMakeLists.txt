@@ -59,3 +59,7 @@ set_tests_properties(cli_view PROPERTIES LABELS "gl" SKIP_RETURN_CODE 77 TIMEOUT
 # the input, creating output folders.
 add_test(NAME cli_features COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/features_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_features PROPERTIES LABELS "unit")
+# Transfer functions end to end: presets placed with the field's statistics and their warnings,
+# ParaView maps stretched over the field's range (or :own-range), TF JSON shape errors.
+add_test(NAME cli_tf COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tf_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_tf PROPERTIES LABELS "unit")
