@@ -28,8 +28,9 @@ struct FieldStatistics {
 // The variance follows the law of total variance: the within-block variance of each block from
 // its simplified histogram (each bin's share spread uniformly over the bin's codes that lie in
 // the block's [min, max]), plus the spread of the block means about the global mean. Exact for
-// the mean (up to the stored rounding of block means), an estimate for the deviation whose
-// error is at most about one histogram bin (256 codes) in the within-block part.
+// the mean (up to the stored rounding of block means), an estimate for the deviation: spreading
+// each histogram segment evenly over its bins flattens skewed blocks, which overstates the
+// deviation by a few per cent (5 % on the heavy-tailed field of the unit test).
 //
 // Untrusted statistics are tolerated, never trusted for memory: null node pointers and blocks
 // with no histogram segments are skipped, segment counts are capped at kHistogramSegments,

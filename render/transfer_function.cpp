@@ -158,11 +158,12 @@ Result<PlacedPreset> place_preset(std::string_view name, FieldKind kind, const F
   std::vector<TfPoint> p;
   using C = std::array<float, 4>;
   // Each feature preset is transparent up to its threshold t and ramps to nearly opaque over
-  // the next 3 σ, so the strongest features read darkest while the fringe stays faint.
-  auto above = [&](double t, C a, C b, C c) { p = {{t, a}, {t + s, b}, {t + 3 * s, c}}; };
-  auto below = [&](double t, C a, C b, C c) { p = {{t - 3 * s, c}, {t - s, b}, {t, a}}; };
+  // the next 1.5 σ (half opaque after 0.5 σ), so the strongest features read darkest while the
+  // fringe stays faint.
+  auto above = [&](double t, C a, C b, C c) { p = {{t, a}, {t + 0.5 * s, b}, {t + 1.5 * s, c}}; };
+  auto below = [&](double t, C a, C b, C c) { p = {{t - 1.5 * s, c}, {t - 0.5 * s, b}, {t, a}}; };
   if (name == "vortex") {
-    const C faint{0.2f, 0.9f, 0.2f, 0.0f}, mid{0.1f, 0.8f, 0.15f, 0.6f}, core{0.05f, 0.55f, 0.1f, 0.9f};
+    const C faint{0.2f, 0.9f, 0.2f, 0.0f}, mid{0.1f, 0.8f, 0.15f, 0.5f}, core{0.05f, 0.55f, 0.1f, 0.9f};
     if (kind == FieldKind::q) {
       above(kVortexQSigmas * s, faint, mid, core);
     } else {

@@ -62,9 +62,9 @@ const char* default_preset(FieldKind kind);
 // Thresholds of the statistics-placed presets, in standard deviations σ of the field (chosen so
 // that on isoturb and the built-in flows at most about 10 % of the voxels are visible; README
 // "Transfer functions" lists the measured fractions).
-inline constexpr double kVortexLambda2Sigmas = 1.0;  // vortex on λ2: λ2 < −k σ
-inline constexpr double kVortexQSigmas = 1.0;        // vortex on Q: Q > k σ
-inline constexpr double kDisturbanceSigmas = 1.5;    // disturbance: |u′| > k σ
+inline constexpr double kVortexLambda2Sigmas = 1.5;  // vortex on λ2: λ2 < −k σ
+inline constexpr double kVortexQSigmas = 1.5;        // vortex on Q: Q > k σ
+inline constexpr double kDisturbanceSigmas = 2.0;    // disturbance: |u′| > k σ
 inline constexpr double kMagnitudeSigmas = 1.5;      // vorticity, speed: value > mean + k σ
 
 // A preset placed with a field's statistics (field_statistics over the steps shown):
