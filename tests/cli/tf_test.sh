@@ -44,11 +44,11 @@ expect_rc 0 "a ParaView map is stretched over the field's range" -- render pv --
 check "the stretched map shows the strongest u' > 0" -- test "$(loaded pv.json)" -gt 0
 expect_rc 0 "udist=cool.json:own-range" -- render own --tf udist=cool.json:own-range
 check "at its own values (u' < 0.9 everywhere) the map shows nothing" -- test "$(loaded own.json)" -eq 0
-sed 's/"RGBPoints": \[0,/"RGBPoints": [10,/; s/0.5, 0.865/10.5, 0.865/; s/ 1, 0.706/ 11, 0.706/; s/"Points": .*/"Points": [10, 1, 0.5, 0, 11, 1, 0.5, 0]}]/' cool.json > far.json
-expect_rc 0 "a map far from the field's range at its own values" -- render far --tf udist=far.json:own-range
+sed 's/"RGBPoints": \[0,/"RGBPoints": [10,/; s/0.5, 0.865/10.5, 0.865/; s/ 1, 0.706/ 11, 0.706/; s/"Points": .*/"Points": [10, 1, 0.5, 0, 11, 1, 0.5, 0]}]/' cool.json > farmap.json
+expect_rc 0 "a map far from the field's range at its own values" -- render far --tf udist=farmap.json:own-range
 expect_grep err "does not overlap" "a map that misses the field's range warns"
-expect_grep err "far.json" "the warning names the file"
-expect_rc 0 "the same map stretched" -- render farfit --tf udist=far.json
+expect_grep err "farmap.json" "the warning names the file"
+expect_rc 0 "the same map stretched" -- render farfit --tf udist=farmap.json
 check "stretched, it does not warn" -- test ! -s "$work/err"
 
 # tvz TF JSON of the wrong shape.
