@@ -94,7 +94,7 @@ bool is_preset_name(std::string_view name) {
 std::string preset_help() {
   return "vortex (green cores: lambda2 < -" + format_sigmas(kVortexLambda2Sigmas) + ", or Q > " + format_sigmas(kVortexQSigmas) +
          " on q), disturbance (udist: blue u' < -" + format_sigmas(kDisturbanceSigmas) + ", red u' > " + format_sigmas(kDisturbanceSigmas) +
-         "), vorticity (|omega| > mean + " + format_sigmas(kMagnitudeSigmas) + "), speed (|u| > mean + " + format_sigmas(kMagnitudeSigmas) +
+         "), vorticity (|omega| > mean + " + format_sigmas(kVorticitySigmas) + "), speed (|u| > mean + " + format_sigmas(kSpeedSigmas) +
          "), grey (a ramp over the field's range), transparent; sigma is the field's standard deviation, and a preset used on a "
          "field it is not made for warns";
 }
@@ -180,10 +180,11 @@ Result<PlacedPreset> place_preset(std::string_view name, FieldKind kind, const F
   } else {
     const bool vort = name == "vorticity";
     const FieldKind fits = vort ? FieldKind::vorticity : FieldKind::speed;
+    const double k = vort ? kVorticitySigmas : kSpeedSigmas;
     if (kind != fits)
-      misfit(std::string(field_kind_name(fits)) + " (visible where it exceeds mean + " + format_sigmas(kMagnitudeSigmas) + ")",
-             "above the mean (visible where value > mean + " + format_sigmas(kMagnitudeSigmas) + ")");
-    const double t = st.mean + kMagnitudeSigmas * s;
+      misfit(std::string(field_kind_name(fits)) + " (visible where it exceeds mean + " + format_sigmas(k) + ")",
+             "above the mean (visible where value > mean + " + format_sigmas(k) + ")");
+    const double t = st.mean + k * s;
     if (vort)
       above(t, {1.0f, 0.85f, 0.3f, 0.0f}, {1.0f, 0.6f, 0.15f, 0.5f}, {0.9f, 0.25f, 0.05f, 0.9f});
     else

@@ -62,17 +62,18 @@ const char* default_preset(FieldKind kind);
 // Thresholds of the statistics-placed presets, in standard deviations σ of the field (chosen so
 // that on isoturb and the built-in flows at most about 10 % of the voxels are visible; README
 // "Transfer functions" lists the measured fractions).
-inline constexpr double kVortexLambda2Sigmas = 1.5;  // vortex on λ2: λ2 < −k σ
+inline constexpr double kVortexLambda2Sigmas = 1.75;  // vortex on λ2: λ2 < −k σ
 inline constexpr double kVortexQSigmas = 1.5;        // vortex on Q: Q > k σ
 inline constexpr double kDisturbanceSigmas = 2.0;    // disturbance: |u′| > k σ
-inline constexpr double kMagnitudeSigmas = 1.5;      // vorticity, speed: value > mean + k σ
+inline constexpr double kVorticitySigmas = 1.75;     // vorticity: |ω| > mean + k σ
+inline constexpr double kSpeedSigmas = 2.0;          // speed: |u| > mean + k σ
 
 // A preset placed with a field's statistics (field_statistics over the steps shown):
 //   "vortex"       vortex cores in green, the strongest darkest and most opaque: on λ2 where
 //                  λ2 < −kVortexLambda2Sigmas σ, on Q where Q > kVortexQSigmas σ; the rest clear
 //   "disturbance"  u′ (udist): red where u′ > kDisturbanceSigmas σ, blue where u′ < −that
-//   "vorticity"    |ω|: yellow to orange where |ω| > mean + kMagnitudeSigmas σ
-//   "speed"        |u|: light to deep blue where |u| > mean + kMagnitudeSigmas σ
+//   "vorticity"    |ω|: yellow to orange where |ω| > mean + kVorticitySigmas σ
+//   "speed"        |u|: light to deep blue where |u| > mean + kSpeedSigmas σ
 //   "grey", "transparent"  as preset(), over [stats.min, stats.max]; fit any field
 // `kind` is the field's (field_kind); a preset used on a field it does not fit is placed as on
 // the field it was made for (vortex as on λ2, disturbance about 0, vorticity and speed above the

@@ -1,8 +1,9 @@
 // Transfer functions placed with a field's statistics: field_statistics from block statistics
 // against the exact moments; presets that know their field (thresholds in σ, misfit warnings)
-// and leave at most about 10 % of the voxels visible on the built-in flows and on isoturb
-// (../shared/data, skipped when absent), measured through the `tvz convert` path (features,
-// percentile quantization, 16³ block statistics); tvz TF JSON shape errors; ParaView maps
+// and leave at most 10 % of the voxels visible on the built-in flows (one step) and on every
+// step of isoturb (../shared/data, skipped when absent), measured through the `tvz convert` and
+// `tvz render` path (features, percentile quantization over the series, 16³ block statistics,
+// thresholds from the statistics of every step); tvz TF JSON shape errors; ParaView maps
 // rescaled to a field's range with their opacity points.
 #include <gtest/gtest.h>
 
@@ -88,53 +89,82 @@ Exact exact(const std::vector<float>& v) {
 
 // Visible fraction of a field under its default preset (after) and under the range-placed
 // preset `tvz render` used before (before: vortex for lambda2 and for --tf q=vortex,
-// disturbance for udist, grey otherwise).
+// disturbance for udist, grey otherwise), per step of a series quantized with one mapping over
+// the series and placed with the statistics of every step's blocks, as `tvz render` does.
 struct Measured {
   std::string field;
-  double before = 0, after = 0;
-  double core_opacity = 0;   // mean opacity of the 1 % strongest voxels (the cores must show)
+  std::vector<double> before, after;  // per step
+  double core_opacity = 0;   // mean opacity of the series' 1 % strongest voxels (the cores must show)
   std::string warning;
 };
-Measured measure(const std::string& feature, const std::array<int64_t, 3>& dims, const std::vector<float>& values) {
+Measured measure(const std::string& feature, const std::array<int64_t, 3>& dims, const std::vector<std::vector<float>>& steps) {
   Measured m;
   m.field = feature;
-  const Quantized v = quantize(dims, values);
+  std::vector<float> all;
+  for (const auto& v : steps) all.insert(all.end(), v.begin(), v.end());
+  const Quantized series = quantize(dims, all);  // the series' percentile range
+  std::vector<Quantized> q;
+  std::vector<std::vector<formats::BlockStats>> blocks;
+  std::vector<const formats::BlockStats*> nodes;
+  for (const auto& v : steps) {
+    Quantized one;
+    one.dims = dims;
+    one.q = series.q;
+    for (float x : v) {
+      one.codes.push_back(series.q.quantize(x));
+      one.decoded.push_back(static_cast<float>(series.q.dequantize(one.codes.back())));
+    }
+    blocks.push_back(blocks_of(one, 16));
+    q.push_back(std::move(one));
+  }
+  for (const auto& b : blocks) nodes.push_back(b.data());
+  const FieldStatistics stats = field_statistics(nodes, dims, 16, series.q.lo, series.q.hi, 16);
   const FieldKind kind = field_kind(feature, feature);
   const char* old_name = kind == FieldKind::lambda2 || kind == FieldKind::q ? "vortex" : kind == FieldKind::udist ? "disturbance" : "grey";
-  auto before = preset(old_name, v.q.lo, v.q.hi);
-  EXPECT_TRUE(before.ok());
-  if (before.ok()) m.before = visible_fraction(*before, v.decoded.data(), v.decoded.size());
-  auto placed = place_preset(default_preset(kind), kind, stats_of(v), feature);
-  EXPECT_TRUE(placed.ok()) << feature;
-  if (!placed.ok()) return m;
+  auto before = preset(old_name, series.q.lo, series.q.hi);
+  auto placed = place_preset(default_preset(kind), kind, stats, feature);
+  EXPECT_TRUE(before.ok() && placed.ok()) << feature;
+  if (!before.ok() || !placed.ok()) return m;
   m.warning = placed->warning;
-  m.after = visible_fraction(placed->tf, v.decoded.data(), v.decoded.size());
+  for (const auto& one : q) {
+    m.before.push_back(visible_fraction(*before, one.decoded.data(), one.decoded.size()));
+    m.after.push_back(visible_fraction(placed->tf, one.decoded.data(), one.decoded.size()));
+  }
   // The strongest 1 %: lowest λ2, highest Q, |ω|, speed, largest |u′|.
-  std::vector<float> key = v.decoded;
+  std::vector<float> key = series.decoded;
   for (auto& x : key) x = kind == FieldKind::lambda2 ? -x : kind == FieldKind::udist ? std::abs(x) : x;
   std::vector<size_t> idx(key.size());
   for (size_t i = 0; i < idx.size(); ++i) idx[i] = i;
   const size_t top = std::max<size_t>(1, idx.size() / 100);
   std::partial_sort(idx.begin(), idx.begin() + static_cast<std::ptrdiff_t>(top), idx.end(), [&](size_t a, size_t b) { return key[a] > key[b]; });
   double sum = 0;
-  for (size_t i = 0; i < top; ++i) sum += placed->tf(v.decoded[idx[i]])[3];
+  for (size_t i = 0; i < top; ++i) sum += placed->tf(series.decoded[idx[i]])[3];
   m.core_opacity = sum / static_cast<double>(top);
   return m;
 }
 
 void expect_fits(const std::vector<Measured>& ms, const std::string& what) {
   for (const auto& m : ms) {
-    std::printf("  %-14s %-10s visible before %5.1f %%  after %5.1f %%  strongest 1 %% opacity %.2f\n", what.c_str(), m.field.c_str(),
-                100 * m.before, 100 * m.after, m.core_opacity);
-    EXPECT_LE(m.after, 0.10) << what << " " << m.field << ": the default preset leaves more than 10 % of the voxels visible";
-    EXPECT_GT(m.after, 0.001) << what << " " << m.field << ": nothing visible";
+    if (m.after.empty()) continue;
+    auto range = [](const std::vector<double>& v) {
+      const auto [lo, hi] = std::minmax_element(v.begin(), v.end());
+      char buf[64];
+      std::snprintf(buf, sizeof buf, *lo == *hi ? "%5.1f %%" : "%.1f-%.1f %%", 100 * *lo, 100 * *hi);
+      return std::string(buf);
+    };
+    std::printf("  %-14s %-10s visible before %-12s after %-12s strongest 1 %% opacity %.2f\n", what.c_str(), m.field.c_str(),
+                range(m.before).c_str(), range(m.after).c_str(), m.core_opacity);
+    const double most = *std::max_element(m.after.begin(), m.after.end());
+    EXPECT_LE(most, 0.10) << what << " " << m.field << ": the default preset leaves more than 10 % of the voxels visible";
+    EXPECT_GT(most, 0.001) << what << " " << m.field << ": nothing visible";
     EXPECT_GE(m.core_opacity, 0.5) << what << " " << m.field << ": the strongest features are not clearly visible";
     EXPECT_TRUE(m.warning.empty()) << m.warning;
   }
 }
 
-// Features of one velocity step on `grid`, resampled to the uniform grid convert would use.
-std::vector<Measured> measure_features(const formats::Grid& grid, const formats::FieldData& velocity, const std::vector<std::string>& names) {
+// Features of velocity steps on `grid`, resampled to the uniform grid convert would use.
+std::vector<Measured> measure_features(const formats::Grid& grid, const std::vector<formats::FieldData>& velocity,
+                                       const std::vector<std::string>& names) {
   std::vector<Measured> out;
   auto uni = preprocess::uniform_target(grid);
   EXPECT_TRUE(uni.ok());
@@ -142,17 +172,20 @@ std::vector<Measured> measure_features(const formats::Grid& grid, const formats:
   for (const auto& name : names) {
     auto spec = preprocess::parse_feature(name);
     EXPECT_TRUE(spec.ok());
-    auto feature = preprocess::compute_feature(grid, velocity, *spec);
-    EXPECT_TRUE(feature.ok()) << name << ": " << feature.error().message;
-    if (!feature.ok()) continue;
-    std::vector<float> values = feature->values;
-    if (grid.rectilinear) {
-      auto r = preprocess::resample_trilinear(grid, *feature, *uni);
-      EXPECT_TRUE(r.ok());
-      if (!r.ok()) continue;
-      values = r->values;
+    std::vector<std::vector<float>> steps;
+    for (const auto& vel : velocity) {
+      auto feature = preprocess::compute_feature(grid, vel, *spec);
+      EXPECT_TRUE(feature.ok()) << name << ": " << feature.error().message;
+      if (!feature.ok()) return out;
+      if (grid.rectilinear) {
+        auto r = preprocess::resample_trilinear(grid, *feature, *uni);
+        EXPECT_TRUE(r.ok());
+        if (!r.ok()) return out;
+        feature = std::move(r);
+      }
+      steps.push_back(std::move(feature->values));
     }
-    out.push_back(measure(name, uni->dims, values));
+    out.push_back(measure(name, uni->dims, steps));
   }
   return out;
 }
@@ -259,7 +292,7 @@ TEST(Presets, KnowTheirFieldAndPlaceThresholdsInStandardDeviations) {
   EXPECT_GT(d->tf(-20)[2], d->tf(-20)[0]) << "u' < 0 blue";
   EXPECT_GT(d->tf(20)[0], d->tf(20)[2]) << "u' > 0 red";
   auto w = place_preset("vorticity", FieldKind::vorticity, s, "vorticity");
-  EXPECT_TRUE(w->tf.transparent_on(-40, s.mean + kMagnitudeSigmas * 4));
+  EXPECT_TRUE(w->tf.transparent_on(-40, s.mean + kVorticitySigmas * 4));
   EXPECT_GT(w->tf(10)[3], 0.0f);
   // No spread, no features; bad names and statistics are errors.
   FieldStatistics flat = s;
@@ -291,7 +324,7 @@ TEST(Presets, LeaveAtMostTenPercentVisibleOnTheBuiltInFlows) {
     ASSERT_TRUE(vel.ok()) << vel.error().message;
     std::vector<std::string> names = {"lambda2", "q", "vorticity"};
     if (flow == synth::Flow::boundary_layer) names.push_back("udist");
-    expect_fits(measure_features(info->grid, *vel, names), synth::flow_name(flow));
+    expect_fits(measure_features(info->grid, {*vel}, names), synth::flow_name(flow));
   }
 }
 
@@ -303,11 +336,15 @@ TEST(Presets, LeaveAtMostTenPercentVisibleOnIsoturb) {
   size_t velocity = 0;
   while (velocity < (*ds)->info().fields.size() && (*ds)->info().fields[velocity].components != 3) ++velocity;
   ASSERT_LT(velocity, (*ds)->info().fields.size()) << "isoturb has no vector field";
-  for (size_t step : {size_t{0}, (*ds)->step_count() / 2, (*ds)->step_count() - 1}) {
+  // Every step: the thresholds come from the whole series, as `tvz render` places them, so the
+  // visible fraction follows the flow's energy, which falls by half over the stored window.
+  std::vector<formats::FieldData> steps;
+  for (size_t step = 0; step < (*ds)->step_count(); ++step) {
     auto vel = (*ds)->read(step, velocity);
     ASSERT_TRUE(vel.ok()) << vel.error().message;
-    expect_fits(measure_features((*ds)->info().grid, *vel, {"lambda2", "q", "vorticity", "speed"}), "isoturb " + std::to_string(step));
+    steps.push_back(std::move(*vel));
   }
+  expect_fits(measure_features((*ds)->info().grid, steps, {"lambda2", "q", "vorticity", "speed"}), "isoturb");
 }
 
 TEST(TransferFunctionFile, WrongShapesNameTheFileTheKeyAndTheShape) {
