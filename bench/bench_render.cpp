@@ -35,6 +35,7 @@
 #include "gpu/shader.hpp"
 #include "gpu/volume_renderer.hpp"
 #include "render/color.hpp"
+#include "render/field_stats.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
 #include "render/transfer_function.hpp"
@@ -98,13 +99,25 @@ Series make_series() {
     s.spacing[static_cast<size_t>(a)] = meta["grid"]["spacing"][static_cast<size_t>(a)].get<double>();
   }
   for (const auto& f : meta["fields"]) s.maps.push_back({f["lo"].get<double>(), f["hi"].get<double>(), f["bits"].get<int>()});
-  s.tf0 = render::preset("vortex", s.maps[0].lo, s.maps[0].hi).value();
-  s.tf1 = render::preset("disturbance", s.maps[1].lo, s.maps[1].hi).value();
   const auto& layout = s.reader->layout();
   const int64_t nb = layout.block_count();
   // convert may write a TSP tree: step 0 is the node that stands for step 0 alone.
   for (size_t n = 0; n < s.reader->nodes().size(); ++n)
     if (s.reader->nodes()[n].first_step == 0 && s.reader->nodes()[n].last_step == 0) s.node = n;
+  // The presets placed as tvz render places them: from the field's statistics over every step
+  // (the steps' own nodes), so the scene measured here is the one users see.
+  render::TransferFunction* tfs[2] = {&s.tf0, &s.tf1};
+  const char* names[2] = {"vortex", "disturbance"};
+  for (int f = 0; f < 2; ++f) {
+    std::vector<const formats::BlockStats*> leaves;
+    for (size_t n = 0; n < s.reader->nodes().size(); ++n)
+      if (s.reader->nodes()[n].first_step == s.reader->nodes()[n].last_step) leaves.push_back(&s.reader->stats(n, f, 0));
+    const auto& m = s.maps[static_cast<size_t>(f)];
+    const auto stats = render::field_statistics(leaves, layout.dims, layout.block_size, m.lo, m.hi, m.bits);
+    const auto& field = meta["fields"][static_cast<size_t>(f)];
+    const auto kind = render::field_kind(field.value("source", ""), field.value("name", ""));
+    *tfs[f] = render::place_preset(names[f], kind, stats, field.value("name", "")).value().tf;
+  }
   for (int f = 0; f < 2; ++f)
     for (int64_t b = 0; b < nb; ++b) {
       s.stats[f].push_back(s.reader->stats(s.node, f, b));
