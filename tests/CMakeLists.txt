@@ -56,6 +56,13 @@ if(TVZ_SANITIZE)
   set_tests_properties(sanitizer_lsan_gl_driver PROPERTIES LABELS "unit" SKIP_RETURN_CODE 77 TIMEOUT 300)
 endif()
 
+# The documents agree with the code: FORMAT.md's version, no citations of notes outside the
+# product, every relative Markdown link resolves (tests/docs_check.cmake).
+add_test(NAME docs_consistency
+         COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DFORMAT_VERSION=${TVZ_FORMAT_VERSION}
+                 -P ${CMAKE_CURRENT_SOURCE_DIR}/docs_check.cmake)
+set_tests_properties(docs_consistency PROPERTIES LABELS "unit")
+
 # The command line end to end (exit codes, help, messages, JSON output, demo).
 add_test(NAME cli_end_to_end COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_end_to_end PROPERTIES LABELS "unit")
