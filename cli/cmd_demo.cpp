@@ -105,13 +105,13 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
   const auto info = read_archive_info(*reader, rows[1].archive);
   const size_t step = info.times.size() / 2;
   std::vector<std::string> images;
-  // Colour scales from the fields' spread (block statistics, as the presets place themselves):
+  // Colour scales from the fields' robust spread (block statistics, as the presets place themselves):
   // the quantization range is the full [min, max], so one extreme voxel would otherwise set the
   // scale and leave the slices dark. Saturated at 2 (λ2) and 3 (u′) standard deviations or the range's end, about where the old percentile ranges saturated.
   const auto l2_stats = archive_field_statistics(*reader, info, 0), ud_stats = archive_field_statistics(*reader, info, 1);
-  const double lambda2_lo = std::max(info.fields[0].lo, -2 * l2_stats.stddev);
+  const double lambda2_lo = std::max(info.fields[0].lo, -2 * l2_stats.robust_stddev);
   const double udist_extreme = std::max(std::abs(info.fields[1].lo), std::abs(info.fields[1].hi));
-  const double udist_scale = ud_stats.stddev > 0 ? std::min(udist_extreme, 3 * ud_stats.stddev) : std::max(udist_extreme, 1e-30);
+  const double udist_scale = ud_stats.robust_stddev > 0 ? std::min(udist_extreme, 3 * ud_stats.robust_stddev) : std::max(udist_extreme, 1e-30);
   for (int level : {16, 4}) {
     const auto l2 = decode_volume(*reader, info, node_for_step(*reader, step), 0, level);
     const auto ud = decode_volume(*reader, info, node_for_step(*reader, step), 1, level);

@@ -31,6 +31,58 @@ bool histogram_moments(const formats::BlockStats& s, double lo_code, double hi_c
   *var = std::max(0.0, m2 / w - *mean * *mean);
   return true;
 }
+// A histogram over the continuous code axis [0, 65536), kBins bins of kBinCodes codes, each
+// bin's mass taken as uniform inside it.
+constexpr int kBinCodes = 16, kBins = 65536 / kBinCodes;
+
+// Adds `mass` spread evenly over the codes [a, b] (integers, a <= b) as the interval [a, b + 1).
+void spread(std::vector<double>& h, double a, double b, double mass) {
+  const double u = a, v = b + 1, width = v - u;
+  for (int j = static_cast<int>(u) / kBinCodes; j <= std::min(kBins - 1, static_cast<int>(b) / kBinCodes); ++j) {
+    const double lo = std::max(u, static_cast<double>(j * kBinCodes)), hi = std::min(v, static_cast<double>((j + 1) * kBinCodes));
+    if (hi > lo) h[static_cast<size_t>(j)] += mass * (hi - lo) / width;
+  }
+}
+
+// The block's histogram mass into `h`: its real voxels `n`, shared out as its bins' fractions
+// say (normalised, so fractions that do not sum to one, by rounding or from hostile statistics,
+// still place exactly n), each bin clipped to the block's [a, b]; a block without usable
+// fractions spreads n evenly over [a, b].
+void add_block(std::vector<double>& h, const formats::BlockStats& s, double a, double b, double n) {
+  const int segments = std::min<int>(s.segments, formats::kHistogramSegments);
+  auto for_each_bin = [&](auto&& fn) {
+    int first = static_cast<int>(a) >> 8;
+    for (int i = 0; i < segments; ++i) {
+      const int last = s.segment_last_bin[i];
+      const double f = s.segment_fraction[i] / 65535.0;
+      for (int bin = std::max(first, 0); bin <= std::min(last, 255) && f > 0; ++bin) {
+        const double lo = std::max(a, bin * 256.0), hi = std::min(b, bin * 256.0 + 255.0);
+        if (lo <= hi) fn(lo, hi, f);
+      }
+      first = last + 1;
+    }
+  };
+  double total = 0;
+  for_each_bin([&](double, double, double f) { total += f; });
+  if (!(total > 0)) {
+    spread(h, a, b, n);
+    return;
+  }
+  for_each_bin([&](double lo, double hi, double f) { spread(h, lo, hi, n * f / total); });
+}
+
+// The code below which a fraction `q` of the mass lies (linear inside a bin).
+double quantile(const std::vector<double>& h, double total, double q) {
+  const double target = q * total;
+  double cum = 0;
+  for (int j = 0; j < kBins; ++j) {
+    const double m = h[static_cast<size_t>(j)];
+    if (m > 0 && cum + m >= target) return j * kBinCodes + kBinCodes * std::clamp((target - cum) / m, 0.0, 1.0);
+    cum += m;
+  }
+  return 65536.0;
+}
+
 }  // namespace
 
 FieldStatistics field_statistics(const std::vector<const formats::BlockStats*>& nodes, const std::array<int64_t, 3>& dims,
@@ -46,6 +98,9 @@ FieldStatistics field_statistics(const std::vector<const formats::BlockStats*>& 
   // Two passes would need the global mean first; accumulating sums of n·mean, n·mean² and
   // n·var gives the same total variance in one.
   double n_total = 0, s_mean = 0, s_mean2 = 0, s_var = 0, cmin = max_code, cmax = 0;
+  // On the codes' own axis, as the block histograms (bin = code >> 8): a field of fewer than 16
+  // bits uses the low part of it.
+  std::vector<double> hist(kBins, 0.0);
   for (const formats::BlockStats* node : nodes) {
     if (!node) continue;
     for (int64_t k = 0; k < count; ++k) {
@@ -60,6 +115,7 @@ FieldStatistics field_statistics(const std::vector<const formats::BlockStats*>& 
       double hmean = mean, var = 0;
       if (b > a && !histogram_moments(s, a, b, &hmean, &var)) var = (b - a) * (b - a) / 12.0;
       var = std::min(var, 0.25 * (b - a) * (b - a));  // no distribution on [a, b] spreads more
+      add_block(hist, s, a, b, n);
       n_total += n;
       s_mean += n * mean;
       s_mean2 += n * mean * mean;
@@ -77,6 +133,28 @@ FieldStatistics field_statistics(const std::vector<const formats::BlockStats*>& 
   out.stddev = std::abs(scale) * std::sqrt(var);
   out.min = lo + scale * (scale >= 0 ? cmin : cmax);
   out.max = lo + scale * (scale >= 0 ? cmax : cmin);
+  // Winsorized moments on the continuous code axis: mass below ql counts as ql, above qh as qh,
+  // inside [ql, qh] as uniform over each bin's part.
+  const double ql = quantile(hist, n_total, kRobustLowPercentile / 100), qh = std::max(ql, quantile(hist, n_total, kRobustHighPercentile / 100));
+  double w = 0, m1 = 0, m2 = 0;
+  for (int j = 0; j < kBins; ++j) {
+    const double mass = hist[static_cast<size_t>(j)];
+    if (!(mass > 0)) continue;
+    const double u = j * kBinCodes, v = u + kBinCodes;
+    const double below = std::clamp((ql - u) / kBinCodes, 0.0, 1.0), above = std::clamp((v - qh) / kBinCodes, 0.0, 1.0);
+    const double inside = std::max(0.0, 1.0 - below - above);
+    const double iu = std::clamp(u, ql, qh), iv = std::clamp(v, ql, qh);
+    w += mass;
+    m1 += mass * (below * ql + above * qh + inside * 0.5 * (iu + iv));
+    m2 += mass * (below * ql * ql + above * qh * qh + inside * (iu * iu + iu * iv + iv * iv) / 3.0);
+  }
+  const double wm = w > 0 ? m1 / w : 0, wvar = w > 0 ? std::max(0.0, m2 / w - wm * wm) : 0;
+  // Back to values: code c is the value lo + scale·c, the middle of the unit interval [c, c + 1)
+  // on this axis.
+  out.robust_stddev = std::abs(scale) * std::sqrt(wvar);
+  out.p_low = lo + scale * std::clamp(ql - 0.5, 0.0, max_code);
+  out.p_high = lo + scale * std::clamp(qh - 0.5, 0.0, max_code);
+  if (scale < 0) std::swap(out.p_low, out.p_high);
   return out;
 }
 

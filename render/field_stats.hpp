@@ -17,7 +17,17 @@ struct FieldStatistics {
   double max = 0;       // the largest block maximum
   double mean = 0;      // the blocks' stored means, weighted by their real voxels
   double stddev = 0;    // standard deviation about `mean` (see field_statistics)
+  // Robust spread: the standard deviation of the field winsorized at its estimated
+  // kRobustLowPercentile and kRobustHighPercentile (values beyond them counted as those ends).
+  // Presets are placed with it: with the full [min, max] as quantization range, the default,
+  // a heavy-tailed field such as λ2 has a `stddev` dominated by a few extreme voxels (1.47 on the
+  // built-in boundary layer, whose voxels lie 99 % within −1.5 … 1.7), which would leave all
+  // but the strongest cores hidden.
+  double robust_stddev = 0;
+  double p_low = 0, p_high = 0;  // the estimated kRobustLowPercentile / kRobustHighPercentile
 };
+
+inline constexpr double kRobustLowPercentile = 0.5, kRobustHighPercentile = 99.5;
 
 // Statistics of one field over `nodes`, each pointing at the layout's block_count() BlockStats
 // of that field in one time node (ArchiveReader::stats(node, field, 0) onwards; callers pass the
@@ -31,6 +41,14 @@ struct FieldStatistics {
 // the mean (up to the stored rounding of block means), an estimate for the deviation: spreading
 // each histogram segment evenly over its bins flattens skewed blocks, which overstates the
 // deviation by a few per cent (5 % on the heavy-tailed field of the unit test).
+//
+// The robust spread comes from the blocks' histograms aggregated over the field: each bin's
+// share of a block is spread evenly over the bin's codes inside that block's [min, max] (so the
+// many quiet blocks, with narrow ranges, place their mass finely) into a global histogram of
+// 4096 bins of 16 codes; the percentiles and the winsorized moments are read from it. It is as
+// fine as the blocks allow: in a block holding an extreme value, 8 segments over its wide range
+// smear the block's bulk (tests: 13–42 % above the exact winsorized deviation on a field with
+// three extreme cores; 0–25 % on the built-in flows and isoturb, where presets are checked).
 //
 // Untrusted statistics are tolerated, never trusted for memory: null node pointers and blocks
 // with no histogram segments are skipped, segment counts are capped at kHistogramSegments,

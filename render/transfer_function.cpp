@@ -139,7 +139,8 @@ const char* default_preset(FieldKind kind) {
 Result<PlacedPreset> place_preset(std::string_view name, FieldKind kind, const FieldStatistics& st, std::string_view field) {
   if (!is_preset_name(name))
     return Error{ErrorCode::bad_argument, "unknown transfer function preset \"" + std::string(name) + "\", expected " + preset_names()};
-  if (!std::isfinite(st.min) || !std::isfinite(st.max) || !std::isfinite(st.mean) || !std::isfinite(st.stddev) || st.min > st.max)
+  if (!std::isfinite(st.min) || !std::isfinite(st.max) || !std::isfinite(st.mean) || !std::isfinite(st.stddev) ||
+      !std::isfinite(st.robust_stddev) || st.min > st.max)
     return Error{ErrorCode::bad_argument, "preset " + std::string(name) + " on field \"" + std::string(field) + "\": statistics are not finite"};
   PlacedPreset out;
   if (name == "grey" || name == "transparent") {
@@ -154,7 +155,8 @@ Result<PlacedPreset> place_preset(std::string_view name, FieldKind kind, const F
                   (kind == FieldKind::other ? std::string("an unknown quantity") : std::string(field_kind_name(kind))) +
                   ", so it is placed " + placed;
   };
-  const double s = st.stddev;
+  // The robust spread: a heavy tail (λ2's strongest cores) must not set its own threshold.
+  const double s = st.robust_stddev;
   std::vector<TfPoint> p;
   using C = std::array<float, 4>;
   // Each feature preset is transparent up to its threshold t and ramps to nearly opaque over

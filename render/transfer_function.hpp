@@ -59,7 +59,9 @@ const char* field_kind_name(FieldKind kind);
 // vorticity → "vorticity", speed → "speed", other → "grey".
 const char* default_preset(FieldKind kind);
 
-// Thresholds of the statistics-placed presets, in standard deviations σ of the field (chosen so
+// Thresholds of the statistics-placed presets, in robust standard deviations σ of the field
+// (FieldStatistics::robust_stddev: winsorized at the 0.5/99.5 percentiles, so a heavy tail does
+// not set its own threshold; chosen so
 // that on isoturb and the built-in flows at most about 10 % of the voxels are visible; README
 // "Transfer functions" lists the measured fractions).
 inline constexpr double kVortexLambda2Sigmas = 1.75;  // vortex on λ2: λ2 < −k σ
@@ -77,8 +79,8 @@ inline constexpr double kSpeedSigmas = 2.0;          // speed: |u| > mean + k σ
 //   "grey", "transparent"  as preset(), over [stats.min, stats.max]; fit any field
 // `kind` is the field's (field_kind); a preset used on a field it does not fit is placed as on
 // the field it was made for (vortex as on λ2, disturbance about 0, vorticity and speed above the
-// mean) and `warning` says so, naming `field`; empty when the preset fits. Statistics with
-// σ = 0 or no voxels give a fully transparent vortex, disturbance, vorticity or speed preset.
+// mean) and `warning` says so, naming `field`; empty when the preset fits. σ is
+// stats.robust_stddev. Statistics with σ = 0 or no voxels give a fully transparent vortex, disturbance, vorticity or speed preset.
 // Errors: bad_argument for an unknown name or non-finite statistics.
 struct PlacedPreset {
   TransferFunction tf;

@@ -34,20 +34,21 @@ std::string tmp(const std::string& name) {
   return (fs::temp_directory_path() / ("tvz_test_tf_" + std::to_string(::getpid()) + "_" + name)).string();
 }
 
-// A quantized field as `tvz convert` stores it: the 0.5–99.5 percentile range, 16 bits, clamped.
+// A quantized field as `tvz convert` stores it by default: its full [min, max], 16 bits (or,
+// with `percentiles`, over its 0.5–99.5 percentiles, clamped, as `--range F=p0.5:p99.5` does).
 struct Quantized {
   std::array<int64_t, 3> dims{};
   preprocess::Quantizer q;
   std::vector<uint16_t> codes;
   std::vector<float> decoded;  // dequantized codes: what the renderer samples
 };
-Quantized quantize(const std::array<int64_t, 3>& dims, const std::vector<float>& values) {
+Quantized quantize(const std::array<int64_t, 3>& dims, const std::vector<float>& values, bool percentiles = false) {
   Quantized out;
   out.dims = dims;
   std::vector<float> sorted = values;
   std::sort(sorted.begin(), sorted.end());
   const auto at = [&](double p) { return static_cast<double>(sorted[static_cast<size_t>(p * static_cast<double>(sorted.size() - 1))]); };
-  auto q = preprocess::Quantizer::make(at(0.005), at(0.995), 16);
+  auto q = percentiles ? preprocess::Quantizer::make(at(0.005), at(0.995), 16) : preprocess::Quantizer::make(sorted.front(), sorted.back(), 16);
   EXPECT_TRUE(q.ok()) << q.error().message;
   if (!q.ok()) return out;
   out.q = *q;
@@ -102,7 +103,7 @@ Measured measure(const std::string& feature, const std::array<int64_t, 3>& dims,
   m.field = feature;
   std::vector<float> all;
   for (const auto& v : steps) all.insert(all.end(), v.begin(), v.end());
-  const Quantized series = quantize(dims, all);  // the series' percentile range
+  const Quantized series = quantize(dims, all);  // the series' full range, convert's default
   std::vector<Quantized> q;
   std::vector<std::vector<formats::BlockStats>> blocks;
   std::vector<const formats::BlockStats*> nodes;
@@ -203,7 +204,7 @@ TEST(FieldStatistics, MeanAndDeviationFromBlockStatisticsMatchTheVoxels) {
   for (int64_t k = 0; k < dims[2]; ++k)
     for (int64_t j = 0; j < dims[1]; ++j)
       for (int64_t i = 0; i < dims[0]; ++i) values.push_back(0.3f * std::sin(0.2f * static_cast<float>(i)) + noise(rng) - tail(rng));
-  const Quantized v = quantize(dims, values);
+  const Quantized v = quantize(dims, values, /*percentiles=*/true);
   const Exact e = exact(v.decoded);
   for (int B : {8, 16}) {
     const FieldStatistics s = stats_of(v, B);
@@ -219,6 +220,52 @@ TEST(FieldStatistics, MeanAndDeviationFromBlockStatisticsMatchTheVoxels) {
   const FieldStatistics twice = field_statistics({blocks.data(), blocks.data()}, dims, 16, v.q.lo, v.q.hi, 16);
   EXPECT_EQ(twice.voxels, 2 * dims[0] * dims[1] * dims[2]);
   EXPECT_NEAR(twice.stddev, stats_of(v).stddev, 1e-9);
+}
+
+// The robust deviation (presets are placed with it) follows the bulk of a field whose full
+// range is set by a few extreme voxels, as λ2's is under convert's default full-range mapping:
+// it matches the exact deviation of the values winsorized at their 0.5 and 99.5 percentiles,
+// while the plain deviation is several times larger.
+TEST(FieldStatistics, RobustDeviationFollowsTheBulkNotAHeavyTail) {
+  const std::array<int64_t, 3> dims{40, 36, 28};
+  std::mt19937 rng(11);
+  std::normal_distribution<float> bulk(0.0f, 0.5f);
+  std::uniform_real_distribution<float> u(0.0f, 1.0f);
+  // Three small cores (radius 2 voxels, 0.25 % of the voxels) of extreme values in a noisy bulk:
+  // like vortex cores, the extremes sit in a few blocks, the other blocks have narrow ranges.
+  const std::array<std::array<int64_t, 3>, 3> cores{{{5, 6, 7}, {30, 20, 10}, {18, 30, 22}}};
+  std::vector<float> values;
+  for (int64_t k = 0; k < dims[2]; ++k)
+    for (int64_t j = 0; j < dims[1]; ++j)
+      for (int64_t i = 0; i < dims[0]; ++i) {
+        bool core = false;
+        for (const auto& c : cores) core |= (i - c[0]) * (i - c[0]) + (j - c[1]) * (j - c[1]) + (k - c[2]) * (k - c[2]) <= 4;
+        values.push_back(core ? -60.0f - 40.0f * u(rng) : bulk(rng) + 0.2f * std::sin(0.1f * static_cast<float>(i)));
+      }
+  const Quantized v = quantize(dims, values);  // full range: about -100 ... 2
+  std::vector<float> sorted = v.decoded;
+  std::sort(sorted.begin(), sorted.end());
+  const auto at = [&](double p) { return sorted[static_cast<size_t>(p * static_cast<double>(sorted.size() - 1))]; };
+  const float p_low = at(0.005), p_high = at(0.995);
+  std::vector<float> winsorized = v.decoded;
+  for (auto& x : winsorized) x = std::clamp(x, p_low, p_high);
+  const Exact robust = exact(winsorized), plain = exact(v.decoded);
+  // In the blocks that hold a core, 8 histogram segments over a range of ~100 smear the bulk:
+  // measured 13 % (B = 8) and 42 % (B = 16) above the exact winsorized deviation here, and the
+  // percentiles 0.3-0.9 too far out; still 5 times below the plain deviation, which is what
+  // keeps a heavy tail from setting the presets' thresholds.
+  for (int B : {8, 16}) {
+    const FieldStatistics s = stats_of(v, B);
+    EXPECT_GE(s.robust_stddev, 0.9 * robust.stddev) << B;
+    EXPECT_LE(s.robust_stddev, (B == 8 ? 1.2 : 1.5) * robust.stddev) << B;
+    EXPECT_GT(s.stddev, 5 * s.robust_stddev) << B << ": the tail dominates the plain deviation";
+    EXPECT_NEAR(s.p_low, p_low, (B == 8 ? 0.4 : 1.0)) << B;
+    EXPECT_NEAR(s.p_high, p_high, (B == 8 ? 0.25 : 0.6)) << B;
+    EXPECT_LT(s.p_low, 0.0);
+    EXPECT_GT(s.p_high, 0.0);
+  }
+  std::printf("  robust deviation %.4f (exact winsorized %.4f), plain %.4f (exact %.4f), p0.5 %.3f p99.5 %.3f\n",
+              stats_of(v).robust_stddev, robust.stddev, stats_of(v).stddev, plain.stddev, stats_of(v).p_low, stats_of(v).p_high);
 }
 
 TEST(FieldStatistics, ConstantEmptyAndHostileStatistics) {
@@ -253,7 +300,8 @@ TEST(Presets, KnowTheirFieldAndPlaceThresholdsInStandardDeviations) {
   s.min = -40;
   s.max = 10;
   s.mean = 0.5;
-  s.stddev = 4;
+  s.stddev = 9;  // the plain deviation, dominated by the tail; presets use the robust one
+  s.robust_stddev = 4;
   auto l2 = place_preset("vortex", FieldKind::lambda2, s, "lambda2");
   ASSERT_TRUE(l2.ok());
   EXPECT_TRUE(l2->warning.empty());
@@ -297,10 +345,14 @@ TEST(Presets, KnowTheirFieldAndPlaceThresholdsInStandardDeviations) {
   // No spread, no features; bad names and statistics are errors.
   FieldStatistics flat = s;
   flat.stddev = 0;
+  flat.robust_stddev = 0;
   EXPECT_TRUE(place_preset("vortex", FieldKind::lambda2, flat, "l")->tf.transparent_on(-40, 10));
   EXPECT_EQ(place_preset("rainbow", FieldKind::lambda2, s, "l").code(), ErrorCode::bad_argument);
   FieldStatistics bad = s;
   bad.stddev = NAN;
+  EXPECT_EQ(place_preset("vortex", FieldKind::lambda2, bad, "l").code(), ErrorCode::bad_argument);
+  bad = s;
+  bad.robust_stddev = INFINITY;
   EXPECT_EQ(place_preset("vortex", FieldKind::lambda2, bad, "l").code(), ErrorCode::bad_argument);
   EXPECT_EQ(field_kind("lambda2", "x"), FieldKind::lambda2);
   EXPECT_EQ(field_kind("passthrough", "q"), FieldKind::q);
