@@ -679,17 +679,8 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     quantizers = *state->ranges();
     if (quantizers.size() != nfeat)
       throw InputError(state->path() + ": records ranges of " + std::to_string(quantizers.size()) + " fields, not " + std::to_string(nfeat));
-    // How each range was chosen follows from the options, which the state's key pins (the
-    // measured min/max are not recorded: the summary does not need them).
-    ranges.resize(nfeat);
-    for (size_t f = 0; f < nfeat; ++f) {
-      ranges[f].quantizer = quantizers[f];
-      for (const auto& r : popt.ranges)
-        if (r.field == popt.features[f].name) {
-          ranges[f].kind = r.values_only() ? preprocess::FieldRange::Kind::values : preprocess::FieldRange::Kind::percentiles;
-          ranges[f].spec = r.text();
-        }
-    }
+    // How each range was chosen follows from the options, which the state's key pins.
+    for (size_t f = 0; f < nfeat; ++f) ranges.push_back(preprocess::chosen_field_range(popt, f, quantizers[f]));
   } else {
     if (o.resume && !g.quiet) std::fprintf(stderr, "resuming %s: the range pass is redone\n", o.output.c_str());
     Progress p("ranges", 1, "pass", g.quiet);

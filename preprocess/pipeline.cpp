@@ -148,6 +148,17 @@ const char* range_kind_name(FieldRange::Kind k) {
   return "full";
 }
 
+FieldRange chosen_field_range(const PipelineOptions& opt, size_t f, const Quantizer& q) {
+  FieldRange r;
+  r.quantizer = q;
+  for (const auto& spec : opt.ranges)
+    if (spec.field == opt.features[f].name) {
+      r.kind = spec.values_only() ? FieldRange::Kind::values : FieldRange::Kind::percentiles;
+      r.spec = spec.text();
+    }
+  return r;
+}
+
 Result<std::vector<FieldRange>> estimate_field_ranges(const SeriesInput& in, const PipelineOptions& opt) {
   auto p = make_plan(in, opt);
   if (!p) return p.error();
@@ -177,14 +188,13 @@ Result<std::vector<FieldRange>> estimate_field_ranges(const SeriesInput& in, con
   std::vector<FieldRange> out(nf);
   for (size_t f = 0; f < nf; ++f) {
     FieldRange& r = out[f];
+    r = chosen_field_range(opt, f, Quantizer{});
     if (wanted[f] && est[f].count() > 0) {
       r.min = est[f].min();
       r.max = est[f].max();
     }
     double lo = r.min, hi = r.max;
     if (given[f]) {
-      r.kind = given[f]->values_only() ? FieldRange::Kind::values : FieldRange::Kind::percentiles;
-      r.spec = given[f]->text();
       lo = given[f]->lo_percentile ? est[f].percentile(given[f]->lo) : given[f]->lo;
       hi = given[f]->hi_percentile ? est[f].percentile(given[f]->hi) : given[f]->hi;
       if (lo > hi)

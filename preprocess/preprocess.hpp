@@ -310,6 +310,10 @@ const char* range_kind_name(FieldRange::Kind k);
 // asks for them (streaming estimate, PercentileEstimator). A range that collapses (constant
 // field) gives lo == hi; lo > hi from a mixed value/percentile spec is bad_argument.
 Result<std::vector<FieldRange>> estimate_field_ranges(const SeriesInput& in, const PipelineOptions& opt);
+// How the range of feature `f` is chosen by `opt` (kind and spec, the last --range naming it
+// wins), with `q` as its mapping and min/max unknown (NaN): the FieldRange of a run that takes
+// its mapping from elsewhere (a resumed conversion's recorded ranges). f < opt.features.size().
+FieldRange chosen_field_range(const PipelineOptions& opt, size_t f, const Quantizer& q);
 // The quantizers of estimate_field_ranges.
 Result<std::vector<Quantizer>> estimate_ranges(const SeriesInput& in, const PipelineOptions& opt);
 

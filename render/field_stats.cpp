@@ -6,31 +6,40 @@
 namespace tvz::render {
 
 namespace {
-// Mean and variance (in codes) of one block from its simplified histogram; false when the
-// histogram holds no mass.
-bool histogram_moments(const formats::BlockStats& s, double lo_code, double hi_code, double* mean, double* var) {
-  double w = 0, m1 = 0, m2 = 0;
+// Calls fn(lo, hi, f) for each bin of a block's simplified histogram that holds mass: the bin's
+// codes inside the block's range [lo_code, hi_code] (taken as uniformly spread) and the bin's
+// fraction of the block's voxels. The one walk over BlockStats' segments here.
+template <typename Fn>
+void for_each_bin(const formats::BlockStats& s, double lo_code, double hi_code, Fn&& fn) {
   int first = static_cast<int>(lo_code) >> 8;
   const int segments = std::min<int>(s.segments, formats::kHistogramSegments);
   for (int i = 0; i < segments; ++i) {
     const int last = s.segment_last_bin[i];
     const double f = s.segment_fraction[i] / 65535.0;
     for (int bin = std::max(first, 0); bin <= std::min(last, 255) && f > 0; ++bin) {
-      // The bin's codes inside the block's range, taken as uniformly spread.
       const double a = std::max(lo_code, bin * 256.0), b = std::min(hi_code, bin * 256.0 + 255.0);
-      if (a > b) continue;
-      const double mid = 0.5 * (a + b), half = 0.5 * (b - a);
-      w += f;
-      m1 += f * mid;
-      m2 += f * (mid * mid + half * half / 3.0);
+      if (a <= b) fn(a, b, f);
     }
     first = last + 1;
   }
+}
+
+// Mean and variance (in codes) of one block from its simplified histogram; false when the
+// histogram holds no mass.
+bool histogram_moments(const formats::BlockStats& s, double lo_code, double hi_code, double* mean, double* var) {
+  double w = 0, m1 = 0, m2 = 0;
+  for_each_bin(s, lo_code, hi_code, [&](double a, double b, double f) {
+    const double mid = 0.5 * (a + b), half = 0.5 * (b - a);
+    w += f;
+    m1 += f * mid;
+    m2 += f * (mid * mid + half * half / 3.0);
+  });
   if (!(w > 0)) return false;
   *mean = m1 / w;
   *var = std::max(0.0, m2 / w - *mean * *mean);
   return true;
 }
+
 // A histogram over the continuous code axis [0, 65536), kBins bins of kBinCodes codes, each
 // bin's mass taken as uniform inside it.
 constexpr int kBinCodes = 16, kBins = 65536 / kBinCodes;
@@ -49,26 +58,13 @@ void spread(std::vector<double>& h, double a, double b, double mass) {
 // still place exactly n), each bin clipped to the block's [a, b]; a block without usable
 // fractions spreads n evenly over [a, b].
 void add_block(std::vector<double>& h, const formats::BlockStats& s, double a, double b, double n) {
-  const int segments = std::min<int>(s.segments, formats::kHistogramSegments);
-  auto for_each_bin = [&](auto&& fn) {
-    int first = static_cast<int>(a) >> 8;
-    for (int i = 0; i < segments; ++i) {
-      const int last = s.segment_last_bin[i];
-      const double f = s.segment_fraction[i] / 65535.0;
-      for (int bin = std::max(first, 0); bin <= std::min(last, 255) && f > 0; ++bin) {
-        const double lo = std::max(a, bin * 256.0), hi = std::min(b, bin * 256.0 + 255.0);
-        if (lo <= hi) fn(lo, hi, f);
-      }
-      first = last + 1;
-    }
-  };
   double total = 0;
-  for_each_bin([&](double, double, double f) { total += f; });
+  for_each_bin(s, a, b, [&](double, double, double f) { total += f; });
   if (!(total > 0)) {
     spread(h, a, b, n);
     return;
   }
-  for_each_bin([&](double lo, double hi, double f) { spread(h, lo, hi, n * f / total); });
+  for_each_bin(s, a, b, [&](double lo, double hi, double f) { spread(h, lo, hi, n * f / total); });
 }
 
 // The code below which a fraction `q` of the mass lies (linear inside a bin).
