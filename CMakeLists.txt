@@ -16,8 +16,8 @@ option(TVZ_FUZZ "Build libFuzzer targets (needs clang)" OFF)
 option(TVZ_BUILD_TESTS "Build tests" ON)
 option(TVZ_BUILD_BENCH "Build benchmarks" ON)
 
-# The archive format version is separate from the program version (see formats/FORMAT.md).
-set(TVZ_FORMAT_VERSION 3)  # .tvz format written; formats::kArchiveFormatVersion must agree (checked in cli/main.cpp)
+# The archive format version is separate from the program version (see archive/FORMAT.md).
+set(TVZ_FORMAT_VERSION 3)  # .tvz format written; archive::kArchiveFormatVersion must agree (checked in cli/main.cpp)
 
 add_compile_options(-Wall -Wextra)
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
@@ -55,6 +55,7 @@ configure_file(core/version.hpp.in ${CMAKE_BINARY_DIR}/generated/tvz/version.hpp
 
 add_subdirectory(core)
 add_subdirectory(formats)
+add_subdirectory(archive)
 add_subdirectory(synth)
 add_subdirectory(preprocess)
 add_subdirectory(codec)
@@ -62,7 +63,7 @@ add_subdirectory(render)
 
 # Everything tests, benchmarks and the cli may link.
 add_library(tvz_all INTERFACE)
-target_link_libraries(tvz_all INTERFACE tvz_core tvz_formats tvz_synth tvz_preprocess tvz_codec tvz_render)
+target_link_libraries(tvz_all INTERFACE tvz_core tvz_formats tvz_archive tvz_synth tvz_preprocess tvz_codec tvz_render)
 if(EXISTS ${PROJECT_SOURCE_DIR}/gpu/CMakeLists.txt)
   add_subdirectory(gpu)
   target_link_libraries(tvz_all INTERFACE tvz_gpu)

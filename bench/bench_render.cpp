@@ -30,7 +30,7 @@
 #include <vector>
 
 #include "codec/decoder.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "gpu/context.hpp"
 #include "gpu/shader.hpp"
 #include "gpu/volume_renderer.hpp"
@@ -50,11 +50,11 @@ constexpr int kSizes[] = {512, 1024};
 
 struct Series {
   std::string error;
-  std::unique_ptr<formats::ArchiveReader> reader;
+  std::unique_ptr<archive::ArchiveReader> reader;
   std::array<double, 3> origin{0, 0, 0}, spacing{1, 1, 1};
   std::vector<render::FieldMapping> maps;
   render::TransferFunction tf0, tf1;
-  std::vector<formats::BlockStats> stats[2];
+  std::vector<archive::BlockStats> stats[2];
   std::vector<uint64_t> level_bytes[2];
   size_t node = 0;                        // the time node of step 0 (a TSP leaf, or node 0)
   std::vector<render::LodSelection> lods;  // per ratio
@@ -85,7 +85,7 @@ Series make_series() {
     s.error = "could not make the series with " + tvz + " (build the tvz target or set TVZ_BIN)";
     return s;
   }
-  auto r = formats::ArchiveReader::open((dir / "bl.tvz").string());
+  auto r = archive::ArchiveReader::open((dir / "bl.tvz").string());
   if (!r.ok()) {
     s.error = r.error().message;
     return s;
@@ -109,7 +109,7 @@ Series make_series() {
   render::TransferFunction* tfs[2] = {&s.tf0, &s.tf1};
   const char* names[2] = {"vortex", "disturbance"};
   for (int f = 0; f < 2; ++f) {
-    std::vector<const formats::BlockStats*> leaves;
+    std::vector<const archive::BlockStats*> leaves;
     for (size_t n = 0; n < s.reader->nodes().size(); ++n)
       if (s.reader->nodes()[n].first_step == s.reader->nodes()[n].last_step) leaves.push_back(&s.reader->stats(n, f, 0));
     const auto& m = s.maps[static_cast<size_t>(f)];
@@ -309,7 +309,7 @@ void BM_DecodeCpu(benchmark::State& state) {
   for (int f = 0; f < 2; ++f)
     for (size_t b = 0; b < lod.level.size(); ++b)
       if (lod.level[b] > 0) {
-        if (s.reader->mode(s.node, f, static_cast<int64_t>(b)) != formats::BlockMode::own) continue;  // GPU-decoded bricks only
+        if (s.reader->mode(s.node, f, static_cast<int64_t>(b)) != archive::BlockMode::own) continue;  // GPU-decoded bricks only
         prefixes.push_back(s.reader->read_block(s.node, f, static_cast<int64_t>(b), lod.level[b]).value());
         levels.push_back(lod.level[b]);
       }

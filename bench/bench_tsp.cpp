@@ -22,13 +22,13 @@
 #include "codec/block_codec.hpp"
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "formats/dataset.hpp"
 #include "preprocess/blocks.hpp"
 #include "preprocess/preprocess.hpp"
 #include "preprocess/tsp.hpp"
 #include "preprocess/tsp_codec.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 #include "synth/synth.hpp"
 
 namespace {
@@ -38,7 +38,7 @@ namespace fs = std::filesystem;
 
 struct Features {
   std::string name;
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   std::vector<preprocess::Quantizer> q;
   std::vector<std::string> field_names;
   size_t steps = 0;
@@ -132,8 +132,8 @@ void run(const Features& f) {
   {
     write(f, dir + "/c_tsp.tvz", 1e-2, true);
     write(f, dir + "/c_step.tvz", 1e-2, false);
-    auto rt = must(formats::ArchiveReader::open(dir + "/c_tsp.tvz"), "open");
-    auto rs = must(formats::ArchiveReader::open(dir + "/c_step.tvz"), "open");
+    auto rt = must(archive::ArchiveReader::open(dir + "/c_tsp.tvz"), "open");
+    auto rs = must(archive::ArchiveReader::open(dir + "/c_step.tvz"), "open");
     const auto bgx = f.layout.block_grid();
     std::printf("where the bytes are at E = 1e-2: payload per column of blocks along x (%lld columns of %d voxels), tables\n",
                 static_cast<long long>(bgx[0]), f.layout.block_size);
@@ -153,8 +153,8 @@ void run(const Features& f) {
   // Playback at E = 1e-3 from the TSP layout (forced: written as TSP even if per-step were smaller? no:
   // the archive as convert would write it, so the figures are those of the file a user gets).
   const auto s = write(f, dir + "/p.tvz", 1e-3, true);
-  auto reader = must(formats::ArchiveReader::open(dir + "/p.tvz"), "open");
-  auto tree = must(render::TspTree::make(*reader, f.steps), "tree");
+  auto reader = must(archive::ArchiveReader::open(dir + "/p.tvz"), "open");
+  auto tree = must(archive::TspTree::make(*reader, f.steps), "tree");
   const int B = f.layout.block_size;
   const auto bg = f.layout.block_grid();
   std::vector<int> fields;
@@ -166,7 +166,7 @@ void run(const Features& f) {
   for (double tt : {0.0, 1e-3, 5e-3, 2e-2, 1e-1}) {
     std::vector<double> tau_t, tau_s(fields.size(), 0.0);
     for (const auto& q : f.q) tau_t.push_back(tt * (q.hi - q.lo));
-    std::vector<render::TspPick> prev;
+    std::vector<archive::TspPick> prev;
     uint64_t total = 0, worst_frame = 0, picks = 0, kept = 0;
     double secs = 0, max_err = 0;
     for (uint32_t t = 0; t < f.steps; ++t) {
@@ -180,7 +180,7 @@ void run(const Features& f) {
         for (int64_t b : tree.blocks_of(pk.octree))
           for (int fi : fields) {
             uint64_t bytes = 0;
-            auto rec = must(render::reconstruct_block(*reader, pk.time_node, fi, b, pk.level, &bytes), "reconstruct");
+            auto rec = must(archive::reconstruct_block(*reader, pk.time_node, fi, b, pk.level, &bytes), "reconstruct");
             if (!reuse) frame += bytes;
             // Error against the quantized original of step t (not timed as decode when reused: a
             // player keeps the brick; the check itself is outside the timing below only for kept picks).
@@ -202,7 +202,7 @@ void run(const Features& f) {
       for (const auto& pk : cur) {
         if (std::find(prev.begin(), prev.end(), pk) != prev.end()) continue;
         for (int64_t b : tree.blocks_of(pk.octree))
-          for (int fi : fields) (void)must(render::reconstruct_block(*reader, pk.time_node, fi, b, pk.level), "reconstruct");
+          for (int fi : fields) (void)must(archive::reconstruct_block(*reader, pk.time_node, fi, b, pk.level), "reconstruct");
       }
       secs += std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
       total += frame;
@@ -217,12 +217,12 @@ void run(const Features& f) {
   {
     const auto ps = write(f, dir + "/s.tvz", 1e-3, false);
     (void)ps;
-    auto r = must(formats::ArchiveReader::open(dir + "/s.tvz"), "open");
+    auto r = must(archive::ArchiveReader::open(dir + "/s.tvz"), "open");
     uint64_t total = 0;
     const auto t0 = std::chrono::steady_clock::now();
     for (size_t t = 0; t < f.steps; ++t)
       for (int fi : fields)
-        for (int64_t b = 0; b < f.layout.block_count(); ++b) (void)must(render::reconstruct_block(*r, t, fi, b, B, &total), "reconstruct");
+        for (int64_t b = 0; b < f.layout.block_count(); ++b) (void)must(archive::reconstruct_block(*r, t, fi, b, B, &total), "reconstruct");
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::printf("%-10s %14.0f %14s %10s %14.2f %16s\n", "per-step", static_cast<double>(total) / f.steps, "", "0", 1e3 * secs / f.steps,
                 "(<= E)");

@@ -5,71 +5,15 @@
 #include <string>
 
 #include "cli/common.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 #include "core/parallel.hpp"
 #include "preprocess/preprocess.hpp"
 
 namespace tvz::cli {
 
-ArchiveInfo read_archive_info(const formats::ArchiveReader& r, const std::string& path) {
-  ArchiveInfo info;
-  try {
-    info.meta = nlohmann::json::parse(r.metadata_json());
-    const auto& g = info.meta.at("grid");
-    for (int a = 0; a < 3; ++a) {
-      info.grid.dims[a] = g.at("dims").at(a).get<int64_t>();
-      info.grid.origin[a] = g.at("origin").at(a).get<double>();
-      info.grid.spacing[a] = g.at("spacing").at(a).get<double>();
-    }
-    for (const auto& f : info.meta.at("fields")) {
-      ArchiveField af;
-      af.name = f.at("name").get<std::string>();
-      af.units = f.value("units", "");
-      af.source = f.value("source", "");
-      af.lo = f.at("lo").get<double>();
-      af.hi = f.at("hi").get<double>();
-      af.bits = f.at("bits").get<int>();
-      af.tolerance = f.at("tolerance").get<uint32_t>();
-      af.error_bound = f.at("error_bound").get<double>();
-      af.mode = f.at("mode").get<std::string>();
-      // Optional keys (FORMAT.md): absent in archives of earlier tvz versions.
-      af.range_kind = f.value("range_kind", "");
-      af.range_spec = f.value("range_spec", "");
-      if (f.contains("clipped_voxels")) af.clipped_voxels = f.at("clipped_voxels").get<int64_t>();
-      if (f.contains("max_error_in_range")) af.max_error_in_range = f.at("max_error_in_range").get<double>();
-      if (f.contains("max_error_all_voxels")) af.max_error_all_voxels = f.at("max_error_all_voxels").get<double>();
-      info.fields.push_back(af);
-    }
-    info.times = info.meta.at("times").get<std::vector<double>>();
-  } catch (const nlohmann::json::exception& e) {
-    throw InputError(path + ": archive metadata is not what tvz writes: " + e.what());
-  }
-  if (info.grid.dims != r.layout().dims || static_cast<int>(info.fields.size()) != r.layout().fields)
-    throw InputError(path + ": archive metadata disagrees with the header (dims or field count)");
-  if (auto s = formats::validate_grid(info.grid, path + ": metadata grid", 1); !s.ok()) throw_error(s.error());
-  if (info.times.empty()) throw InputError(path + ": archive metadata lists no time values");
-  for (const auto& n : r.nodes())
-    if (n.last_step >= info.times.size())
-      throw InputError(path + ": a time node covers step " + std::to_string(n.last_step) + " but the metadata lists " +
-                       std::to_string(info.times.size()) + " time values");
-  for (const auto& f : info.fields)
-    if (!preprocess::Quantizer::make(f.lo, f.hi, f.bits).ok() || !std::isfinite(f.error_bound))
-      throw InputError(path + ": field " + f.name + " has an invalid quantization mapping in the metadata");
-  return info;
-}
+ArchiveInfo read_archive_info(const archive::ArchiveReader& r, const std::string& path) { return unwrap(archive::read_info(r, path)); }
 
-size_t node_for_step(const formats::ArchiveReader& r, size_t step) {
-  // The leaf whose span is [step, step]: per-step archives have node == step, TSP archives a
-  // leaf of the time tree (coded against its parents, reconstructed by reconstruct_block).
-  const auto& nodes = r.nodes();
-  if (step < nodes.size() && nodes[step].first_step == step && nodes[step].last_step == step) return step;
-  for (size_t n = 0; n < nodes.size(); ++n)
-    if (nodes[n].first_step == step && nodes[n].last_step == step) return n;
-  throw InputError("no stored node for step " + std::to_string(step) + " (the archive has " +
-                   std::to_string(nodes.size()) + " nodes)");
-}
-
-DecodedVolume decode_volume(formats::ArchiveReader& r, const ArchiveInfo& info, size_t node, int field, int level) {
+DecodedVolume decode_volume(archive::ArchiveReader& r, const ArchiveInfo& info, size_t node, int field, int level) {
   const auto& layout = r.layout();
   const int B = layout.block_size;
   if (level < 1 || level > B || (level & (level - 1)) != 0)
@@ -92,7 +36,7 @@ DecodedVolume decode_volume(formats::ArchiveReader& r, const ArchiveInfo& info, 
   // the TSP parent chain; per-step archives: one decode per block), scatter in parallel.
   std::vector<std::vector<uint16_t>> blocks(static_cast<size_t>(layout.block_count()));
   for (int64_t b = 0; b < layout.block_count(); ++b) {
-    auto rec = render::reconstruct_block(r, node, field, b, level, &out.compressed_bytes);
+    auto rec = archive::reconstruct_block(r, node, field, b, level, &out.compressed_bytes);
     if (!rec) throw InputError("node " + std::to_string(node) + " field " + f.name + " block " + std::to_string(b) + ": " + rec.error().message);
     blocks[static_cast<size_t>(b)] = std::move(*rec);
   }

@@ -20,7 +20,7 @@
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
 #include "core/parallel.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "formats/io.hpp"
 #include "preprocess/blocks.hpp"
 #include "preprocess/convert_state.hpp"
@@ -388,7 +388,7 @@ namespace {
 ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, const preprocess::SeriesInput& in,
                                preprocess::PipelineOptions popt, const std::vector<preprocess::Quantizer>& quantizers,
                                const std::vector<uint32_t>& tolerance, const std::vector<double>& bound,
-                               const formats::ArchiveLayout& layout, nlohmann::json meta,
+                               const archive::ArchiveLayout& layout, nlohmann::json meta,
                                std::chrono::steady_clock::time_point t_start, int64_t voxels, preprocess::ConvertState& state,
                                const CrashHook& crash, DiscardState& discard) {
   const size_t nfeat = popt.features.size(), T = in.steps;
@@ -717,12 +717,12 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     bound[f] = codec::tolerance_error(tolerance[f], q.lo, q.hi, q.bits);
   }
 
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   layout.dims = out_grid.dims;
   layout.block_size = o.block_size;
   layout.group_size = o.group_size;
   layout.fields = static_cast<int>(nfeat);
-  check(formats::validate_layout(layout));
+  check(archive::validate_layout(layout));
 
   nlohmann::json meta;
   meta["grid"] = {{"dims", out_grid.dims}, {"origin", out_grid.origin}, {"spacing", out_grid.spacing}};
@@ -764,14 +764,14 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   meta["temporal"] = {{"layout", "per-step"}};
   const std::string meta_text = meta.dump();
 
-  std::unique_ptr<formats::ArchiveWriter> writer;
+  std::unique_ptr<archive::ArchiveWriter> writer;
   if (o.resume) {
-    writer = unwrap(formats::ArchiveWriter::resume(o.output, layout, meta_text));
+    writer = unwrap(archive::ArchiveWriter::resume(o.output, layout, meta_text));
     if (!g.quiet) std::fprintf(stderr, "resuming %s after %zu complete steps\n", o.output.c_str(), writer->node_count());
   } else {
     if (std::filesystem::exists(o.output) && !o.force)
       throw InputError(o.output + ": exists; use --force to replace it");
-    writer = unwrap(formats::ArchiveWriter::create(o.output, layout, meta_text));
+    writer = unwrap(archive::ArchiveWriter::create(o.output, layout, meta_text));
   }
   const size_t skip = writer->node_count();
   // Resume: the steps already written are read and coded again, not written, so the clipped
@@ -790,8 +790,8 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     sum.fields[f].tolerance = tolerance[f];
     sum.fields[f].error_bound = bound[f];
   }
-  std::vector<std::vector<formats::BlockPayload>> node_blocks(nfeat);
-  std::vector<std::vector<formats::NodeErrors>> node_errors(nfeat);
+  std::vector<std::vector<archive::BlockPayload>> node_blocks(nfeat);
+  std::vector<std::vector<archive::NodeErrors>> node_errors(nfeat);
   const char* crash_env = std::getenv("TVZ_TEST_CRASH_AFTER_STEPS");
   const long crash_after = crash_env ? std::atol(crash_env) : 0;
   Progress progress("convert", static_cast<double>(in.steps), "steps", g.quiet);
@@ -854,7 +854,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
       progress.update(static_cast<double>(sf.step + 1));
     } else if (features_in_step == nfeat) {
       features_in_step = 0;
-      formats::TimeNode node;
+      archive::TimeNode node;
       node.first_step = node.last_step = static_cast<uint32_t>(sf.step);
       TVZ_TRY(writer->add_node(node, node_blocks, node_errors));
       progress.update(static_cast<double>(sf.step + 1));

@@ -34,7 +34,7 @@ void add_decode_command(CLI::App& app, GlobalOptions& /*g*/) {
       for (const auto& o : outs)
         if (std::filesystem::exists(o) && !a->force) throw InputError(o + ": exists; use --force to replace it");
     }
-    auto reader = unwrap(formats::ArchiveReader::open(a->archive));
+    auto reader = unwrap(archive::ArchiveReader::open(a->archive));
     const auto info = read_archive_info(*reader, a->archive);
     int field = 0;
     if (!a->field.empty()) {
@@ -50,7 +50,7 @@ void add_decode_command(CLI::App& app, GlobalOptions& /*g*/) {
     if (a->step >= info.times.size())
       throw InputError(a->archive + ": --time " + std::to_string(a->step) + " out of range (0.." + std::to_string(info.times.size() - 1) + ")");
     const int level = a->level == 0 ? reader->layout().block_size : a->level;
-    auto vol = decode_volume(*reader, info, node_for_step(*reader, a->step), field, level);
+    auto vol = decode_volume(*reader, info, unwrap(archive::node_for_step(*reader, a->step)), field, level);
     formats::FieldData data{1, std::move(vol.values)};
     const std::string ext = std::filesystem::path(a->out).extension().string();
     const std::string& name = info.fields[static_cast<size_t>(field)].name;

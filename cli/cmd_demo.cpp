@@ -15,7 +15,7 @@
 #include "cli/convert.hpp"
 #include "cli/progress.hpp"
 #include "cli/render_setup.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "formats/image.hpp"
 #include "synth/synth.hpp"
 
@@ -101,7 +101,7 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
   }
 
   // Decode the middle step of the 1e-3 archive at full and at a coarse level.
-  auto reader = unwrap(formats::ArchiveReader::open(rows[1].archive));
+  auto reader = unwrap(archive::ArchiveReader::open(rows[1].archive));
   const auto info = read_archive_info(*reader, rows[1].archive);
   const size_t step = info.times.size() / 2;
   std::vector<std::string> images;
@@ -113,8 +113,8 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
   const double udist_extreme = std::max(std::abs(info.fields[1].lo), std::abs(info.fields[1].hi));
   const double udist_scale = ud_stats.robust_stddev > 0 ? std::min(udist_extreme, 3 * ud_stats.robust_stddev) : std::max(udist_extreme, 1e-30);
   for (int level : {16, 4}) {
-    const auto l2 = decode_volume(*reader, info, node_for_step(*reader, step), 0, level);
-    const auto ud = decode_volume(*reader, info, node_for_step(*reader, step), 1, level);
+    const auto l2 = decode_volume(*reader, info, unwrap(archive::node_for_step(*reader, step)), 0, level);
+    const auto ud = decode_volume(*reader, info, unwrap(archive::node_for_step(*reader, step)), 1, level);
     char name[64];
     std::snprintf(name, sizeof name, "lambda2_step%02zu_level%02d.png", step, level);
     images.push_back(write_plane((fs::path(out_dir) / name).string(), l2, 0.3, 640, [&](double v, float* p) { vortex_green(v, lambda2_lo, p); }));

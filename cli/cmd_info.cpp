@@ -48,7 +48,7 @@ const char* axis_names[3] = {"x", "y", "z"};
 
 // A .tvz archive: layout, fields and their mapping, sizes per field, level and step, provenance.
 void run_archive_info(const std::string& path, bool as_json) {
-  auto reader = unwrap(formats::ArchiveReader::open(path));
+  auto reader = unwrap(archive::ArchiveReader::open(path));
   const auto info = read_archive_info(*reader, path);
   const auto& l = reader->layout();
   const size_t nodes = reader->nodes().size();
@@ -102,7 +102,7 @@ void run_archive_info(const std::string& path, bool as_json) {
     const auto& nd = reader->nodes()[n];
     if (nd.first_step == nd.last_step) ++leaves;
     size_t d = 1;
-    for (size_t p = n; reader->nodes()[p].parent != formats::TimeNode::kNoParent && d <= nodes; p = reader->nodes()[p].parent) ++d;
+    for (size_t p = n; reader->nodes()[p].parent != archive::TimeNode::kNoParent && d <= nodes; p = reader->nodes()[p].parent) ++d;
     depth = std::max(depth, d);
     for (int f = 0; f < l.fields; ++f)
       for (int64_t b = 0; b < l.block_count(); ++b) ++modes[static_cast<size_t>(reader->mode(n, f, b))];

@@ -1,6 +1,6 @@
 // tvz render IN.tvz --time T|A:B|all --out frame.{png,exr}: headless images of a compressed
 // series. Per frame: the node of the step (with --tau-t, per block the time-averaged TSP node
-// that stays within the tolerance: render::temporal_block_nodes), LOD selection from the block statistics, the transfer
+// that stays within the tolerance: archive::temporal_block_nodes), LOD selection from the block statistics, the transfer
 // functions and the byte budget (render/lod), decode of the chosen level prefixes
 // and ray casting on the CPU reference or on the GPU (cli/render_setup.hpp, FrameRenderer), image
 // out.
@@ -64,7 +64,7 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
   check_scene_options(a.scene);
   const Background bg = parse_background(a.background);
 
-  auto reader = unwrap(formats::ArchiveReader::open(a.archive));
+  auto reader = unwrap(archive::ArchiveReader::open(a.archive));
   const auto info = read_archive_info(*reader, a.archive);
   const auto steps = parse_steps(a.time, info.times.size(), a.archive);
 

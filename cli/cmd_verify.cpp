@@ -8,14 +8,14 @@
 #include "cli/common.hpp"
 #include "cli/convert.hpp"
 #include "cli/progress.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 
 namespace tvz::cli {
 
 namespace {
 
 void run_verify(const std::string& path, const std::string& against, bool as_json, const GlobalOptions& g) {
-  auto reader = unwrap(formats::ArchiveReader::open(path));
+  auto reader = unwrap(archive::ArchiveReader::open(path));
   const auto info = read_archive_info(*reader, path);
   check(reader->verify_all());
   const auto& layout = reader->layout();
@@ -28,18 +28,18 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
     for (size_t n = 0; n < nodes; ++n) {
       for (int f = 0; f < layout.fields; ++f)
         for (int64_t b = 0; b < layout.block_count(); ++b) {
-          if (reader->mode(n, f, b) == formats::BlockMode::absent) {
+          if (reader->mode(n, f, b) == archive::BlockMode::absent) {
             ++absent;
             continue;
           }
-          auto rec = render::reconstruct_block(*reader, n, f, b, layout.block_size);
+          auto rec = archive::reconstruct_block(*reader, n, f, b, layout.block_size);
           if (!rec) throw_error(rec.error());
         }
       p.update(static_cast<double>(n + 1));
     }
     p.finish();
     // Every step must have its leaf.
-    for (size_t s = 0; s < info.times.size(); ++s) (void)node_for_step(*reader, s);
+    for (size_t s = 0; s < info.times.size(); ++s) (void)unwrap(archive::node_for_step(*reader, s));
   }
   nlohmann::json report;
   report["archive"] = path;
@@ -80,7 +80,7 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
   Progress p("compare with " + against, static_cast<double>(in.steps), "steps", g.quiet || as_json);
   size_t features_in_step = 0;
   check(preprocess::run_series(in, popt, {}, [&](const preprocess::StepFeature& sf) -> Status {
-    const auto dec = decode_volume(*reader, info, node_for_step(*reader, sf.step), static_cast<int>(sf.feature), layout.block_size);
+    const auto dec = decode_volume(*reader, info, unwrap(archive::node_for_step(*reader, sf.step)), static_cast<int>(sf.feature), layout.block_size);
     const auto& f = info.fields[sf.feature];
     Acc& a = acc[sf.feature][sf.step];
     for (size_t i = 0; i < dec.values.size(); ++i) {

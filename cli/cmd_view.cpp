@@ -104,7 +104,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
     if (!probe) throw InputError("--stats " + a.stats + ": cannot write to this file");
   }
 
-  auto reader = unwrap(formats::ArchiveReader::open(a.archive));
+  auto reader = unwrap(archive::ArchiveReader::open(a.archive));
   const auto info = read_archive_info(*reader, a.archive);
   const size_t start_step = parse_start_step(a.time, info.times.size(), a.archive);
 

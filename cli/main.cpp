@@ -8,11 +8,11 @@
 #include <vector>
 
 #include "cli/common.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "tvz/version.hpp"
 
 // --version reports the build's format version; it must be the one the archive writer writes.
-static_assert(tvz::kFormatVersion == tvz::formats::kArchiveFormatVersion);
+static_assert(tvz::kFormatVersion == tvz::archive::kArchiveFormatVersion);
 
 // Edit distance with adjacent transpositions (optimal string alignment): "feilds" is one edit
 // from "fields".

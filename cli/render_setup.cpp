@@ -13,7 +13,7 @@
 #include "gpu/context.hpp"
 #include "gpu/shader.hpp"
 #include "gpu/volume_renderer.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 
 namespace tvz::cli {
 
@@ -213,9 +213,9 @@ std::string tf_help() {
          "own; others grey)";
 }
 
-render::FieldStatistics archive_field_statistics(const formats::ArchiveReader& reader, const ArchiveInfo& info, int field) {
+render::FieldStatistics archive_field_statistics(const archive::ArchiveReader& reader, const ArchiveInfo& info, int field) {
   const auto& layout = reader.layout();
-  std::vector<const formats::BlockStats*> nodes;
+  std::vector<const archive::BlockStats*> nodes;
   if (layout.block_count() > 0)
     for (size_t n = 0; n < reader.nodes().size(); ++n)
       if (reader.nodes()[n].first_step == reader.nodes()[n].last_step) nodes.push_back(&reader.stats(n, field, 0));
@@ -234,7 +234,7 @@ void warn_once(const std::string& message) {
 }  // namespace
 
 std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& specs, const ArchiveInfo& info, const std::string& archive,
-                                             const formats::ArchiveReader& reader) {
+                                             const archive::ArchiveReader& reader) {
   auto field_names = [&] {
     std::string names;
     for (const auto& f : info.fields) names += (names.empty() ? "" : ", ") + f.name;
@@ -342,7 +342,7 @@ void archive_box(const ArchiveInfo& info, std::array<double, 3>* lo, std::array<
 }
 
 FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info, const std::string& archive,
-                                  const formats::ArchiveReader& reader, int width, int height) {
+                                  const archive::ArchiveReader& reader, int width, int height) {
   FrameSettings s;
   s.fields = parse_field_choices(o.tf, info, archive, reader);
   s.weight = o.weight;
@@ -440,14 +440,14 @@ namespace {
 // Bytes a reader fetches for (node, field, block) at `level`: its own prefix, plus, in a TSP
 // archive, the prefixes along its chain of parents (residual: own + parent's; same: the
 // parent's). Bounded by the node count, so a malformed chain cannot loop.
-uint64_t chain_bytes(const formats::ArchiveReader& reader, size_t node, int field, int64_t block, int level) {
+uint64_t chain_bytes(const archive::ArchiveReader& reader, size_t node, int field, int64_t block, int level) {
   uint64_t total = 0;
   const auto& nodes = reader.nodes();
   for (size_t hops = 0; hops <= nodes.size() && node < nodes.size(); ++hops) {
-    const formats::BlockMode mode = formats::block_mode(reader.stats(node, field, block));
-    if (mode == formats::BlockMode::absent) break;
-    if (mode != formats::BlockMode::same) total += unwrap(reader.level_size(node, field, block, level));
-    if (mode == formats::BlockMode::own) break;
+    const archive::BlockMode mode = archive::block_mode(reader.stats(node, field, block));
+    if (mode == archive::BlockMode::absent) break;
+    if (mode != archive::BlockMode::same) total += unwrap(reader.level_size(node, field, block, level));
+    if (mode == archive::BlockMode::own) break;
     node = nodes[node].parent;
   }
   return total;
@@ -464,10 +464,10 @@ struct FramePlan {
   render::RenderOptions options;
 };
 
-FramePlan plan_frame(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s, FrameReport& rep) {
+FramePlan plan_frame(archive::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s, FrameReport& rep) {
   rep.step = step;
   rep.time = info.times.at(step);
-  rep.node = node_for_step(reader, step);
+  rep.node = unwrap(archive::node_for_step(reader, step));
   const auto& layout = reader.layout();
   const int B = layout.block_size;
   const int levels = layout.levels();
@@ -483,7 +483,7 @@ FramePlan plan_frame(formats::ArchiveReader& reader, const ArchiveInfo& info, si
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<size_t> chosen;  // per (s.fields i, block); empty: rep.node everywhere
   if (s.tau_t > 0) {
-    auto tree = render::TspTree::make(reader, info.times.size());
+    auto tree = archive::TspTree::make(reader, info.times.size());
     if (!tree) throw_error(tree.error());
     std::vector<int> fs;
     std::vector<double> tau_abs;
@@ -492,12 +492,12 @@ FramePlan plan_frame(formats::ArchiveReader& reader, const ArchiveInfo& info, si
       fs.push_back(c.field);
       tau_abs.push_back(s.tau_t * std::max(0.0, af.hi - af.lo));
     }
-    auto tn = render::temporal_block_nodes(reader, *tree, static_cast<uint32_t>(step), fs, tau_abs);
+    auto tn = archive::temporal_block_nodes(reader, *tree, static_cast<uint32_t>(step), fs, tau_abs);
     if (!tn) throw_error(tn.error());
     chosen = std::move(tn->node);
   }
   const auto node_of = [&](size_t i, int64_t b) { return chosen.empty() ? rep.node : chosen[i * static_cast<size_t>(nb) + static_cast<size_t>(b)]; };
-  std::vector<std::vector<formats::BlockStats>> stats(s.fields.size());
+  std::vector<std::vector<archive::BlockStats>> stats(s.fields.size());
   std::vector<std::vector<uint64_t>> level_bytes(s.fields.size());
   std::vector<render::LodField> lod_fields;
   for (size_t i = 0; i < s.fields.size(); ++i) {
@@ -582,7 +582,7 @@ struct FrameRenderer::Gpu {
 FrameRenderer::FrameRenderer(Backend backend, GpuContextSource source) : backend_(backend), source_(source) {}
 FrameRenderer::~FrameRenderer() = default;
 
-formats::ImageRGBA FrameRenderer::render(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
+formats::ImageRGBA FrameRenderer::render(archive::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
                                          FrameReport* report) {
   FrameReport rep;
   rep.backend = backend_ == Backend::gpu ? "gpu" : "cpu";
@@ -634,7 +634,7 @@ formats::ImageRGBA FrameRenderer::render(formats::ArchiveReader& reader, const A
   return out;
 }
 
-formats::ImageRGBA render_frame_cpu(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
+formats::ImageRGBA render_frame_cpu(archive::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
                                     FrameReport* report) {
   FrameRenderer r(Backend::cpu);
   return r.render(reader, info, step, s, report);
@@ -643,7 +643,7 @@ formats::ImageRGBA render_frame_cpu(formats::ArchiveReader& reader, const Archiv
 nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
   nlohmann::json per_level = nlohmann::json::object();
   per_level["0"] = r.blocks_per_level[0];
-  for (int l = 0; (1 << l) <= block_size && l < formats::kArchiveMaxLevels; ++l)
+  for (int l = 0; (1 << l) <= block_size && l < archive::kArchiveMaxLevels; ++l)
     per_level[std::to_string(1 << l)] = r.blocks_per_level[static_cast<size_t>(1 + l)];
   return {
       {"step", r.step},

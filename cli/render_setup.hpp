@@ -16,7 +16,7 @@
 #include <vector>
 
 #include "cli/archive_tools.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "formats/image.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
@@ -76,12 +76,12 @@ struct FieldChoice {
 // Empty `specs`: the first field with the preset its kind suggests (default_preset_for). Throws
 // InputError naming the spec, the field or the file.
 std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& specs, const ArchiveInfo& info,
-                                             const std::string& archive, const formats::ArchiveReader& reader);
+                                             const std::string& archive, const archive::ArchiveReader& reader);
 // Preset that fits a field: render::default_preset of render::field_kind(source, name).
 std::string default_preset_for(const std::string& field_name, const std::string& source = "");
 // The statistics of archive field `field` over the nodes that stand for one step each (every node
 // of a per-step archive, the leaves of a TSP tree), from the block statistics alone.
-render::FieldStatistics archive_field_statistics(const formats::ArchiveReader& reader, const ArchiveInfo& info, int field);
+render::FieldStatistics archive_field_statistics(const archive::ArchiveReader& reader, const ArchiveInfo& info, int field);
 
 // PNG background: "black" (default), "white", "grey", "transparent" (keeps alpha), "#rrggbb"
 // (sRGB hex) or "r,g,b" (sRGB in [0, 1]). Returns linear RGB and whether it is opaque.
@@ -102,7 +102,7 @@ struct FrameSettings {
   bool adaptive_step = false;
   // Temporal tolerance relative to each field's hi − lo, in [0, 1] (tvz render/view --tau-t): a
   // block keeps showing a time-averaged TSP node while that node is within tau_t · (hi − lo) of
-  // every step of its span (render::temporal_block_nodes), so its brick is reused across frames.
+  // every step of its span (archive::temporal_block_nodes), so its brick is reused across frames.
   // 0: every block shows the step's own leaf (exactly the step). Per-step archives: no effect.
   double tau_t = 0;
   render::Camera camera;
@@ -130,7 +130,7 @@ void check_scene_options(const SceneOptions& o);
 // FrameSettings from checked options for an archive (TFs parsed against its fields); the camera
 // is fitted to the archive's box at width × height (the view request of `o`).
 FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info, const std::string& archive,
-                                  const formats::ArchiveReader& reader, int width, int height);
+                                  const archive::ArchiveReader& reader, int width, int height);
 // The view request of `o` (preset or camera file, projection, field of view).
 ViewRequest view_request(const SceneOptions& o);
 // World box of the archive's grid: origin to the last sample along each axis.
@@ -153,7 +153,7 @@ struct FrameReport {
   uint64_t full_bytes = 0;        // every block at full resolution, every field in the scene (same)
   uint64_t base_bytes = 0;        // level 1 of every visible block
   int64_t blocks = 0;
-  std::array<int64_t, formats::kArchiveMaxLevels + 1> blocks_per_level{};  // [0] not loaded, [1 + l] level 2^l
+  std::array<int64_t, archive::kArchiveMaxLevels + 1> blocks_per_level{};  // [0] not loaded, [1 + l] level 2^l
   std::vector<std::string> fields_loaded;  // fields whose TF is not transparent on their range
   render::RenderStats render;
   // GPU only: bricks the selection uses, found resident, decoded, evicted; CPU-clock times of
@@ -181,7 +181,7 @@ class FrameRenderer {
   FrameRenderer& operator=(const FrameRenderer&) = delete;
   // Renders step `step` of the archive. Throws InputError on damaged archive data, invalid
   // settings or an unavailable backend.
-  formats::ImageRGBA render(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
+  formats::ImageRGBA render(archive::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
                             FrameReport* report);
 
  private:
@@ -192,7 +192,7 @@ class FrameRenderer {
 };
 
 // One frame with the CPU reference ray caster (a FrameRenderer(Backend::cpu) of its own).
-formats::ImageRGBA render_frame_cpu(formats::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
+formats::ImageRGBA render_frame_cpu(archive::ArchiveReader& reader, const ArchiveInfo& info, size_t step, const FrameSettings& s,
                                     FrameReport* report);
 
 nlohmann::json frame_report_json(const FrameReport& r, int block_size);

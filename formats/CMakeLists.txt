@@ -1,4 +1,4 @@
-# formats: readers and writers of outside formats, image output, and the .tvz container (FORMAT.md).
+# formats: readers and writers of outside formats, image output, the record log of resumable work (the .tvz container is archive/).
 add_library(tvz_formats STATIC
   dataset.cpp
   io.cpp
@@ -8,7 +8,6 @@ add_library(tvz_formats STATIC
   vtk_xml.cpp
   vtk_legacy.cpp
   image.cpp
-  archive.cpp
   record_log.cpp
 )
 target_link_libraries(tvz_formats PUBLIC tvz_core PRIVATE ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR nlohmann_json::nlohmann_json PkgConfig::XXHASH PkgConfig::ZSTD)

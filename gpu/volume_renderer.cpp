@@ -10,7 +10,7 @@
 #include "codec/block_codec.hpp"
 #include "gpu/context.hpp"
 #include "gpu/layout.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 
 namespace tvz::gpu {
 namespace {
@@ -76,7 +76,7 @@ VolumeRenderer::~VolumeRenderer() {
     if (t != 0) glDeleteTextures(1, &t);
 }
 
-Status VolumeRenderer::ensure_atlas(const formats::ArchiveLayout& layout, uint64_t archive_bricks) {
+Status VolumeRenderer::ensure_atlas(const archive::ArchiveLayout& layout, uint64_t archive_bricks) {
   if (atlas_ != 0 && layout.block_size == block_size_ && layout.dims == dims_ && layout.fields == archive_fields_ &&
       archive_bricks == archive_bricks_)
     return {};
@@ -122,7 +122,7 @@ Status VolumeRenderer::ensure_atlas(const formats::ArchiveLayout& layout, uint64
   return {};
 }
 
-Result<VolumeRenderer::BrickSource> VolumeRenderer::brick_source(formats::ArchiveReader& reader, const render::BrickKey& key) {
+Result<VolumeRenderer::BrickSource> VolumeRenderer::brick_source(archive::ArchiveReader& reader, const render::BrickKey& key) {
   BrickSource src;
   const int field = static_cast<int>(key.field), level = static_cast<int>(key.level);
   if (level == 1) {
@@ -133,7 +133,7 @@ Result<VolumeRenderer::BrickSource> VolumeRenderer::brick_source(formats::Archiv
     src.samples.assign(1, *mean);
     return src;
   }
-  if (reader.mode(key.node, field, key.block) == formats::BlockMode::own) {
+  if (reader.mode(key.node, field, key.block) == archive::BlockMode::own) {
     auto bytes = reader.read_block(key.node, field, key.block, level);
     if (!bytes.ok()) return bytes.error();
     src.compressed = true;
@@ -143,13 +143,13 @@ Result<VolumeRenderer::BrickSource> VolumeRenderer::brick_source(formats::Archiv
   // TSP residual / same blocks: reconstructed through the parent chain on the CPU, exactly as
   // render::load_multires_volume does, and uploaded as samples. (Decoding parent + residual on
   // the GPU would keep these compressed on the bus too.)
-  auto samples = render::reconstruct_block(reader, key.node, field, key.block, level);
+  auto samples = archive::reconstruct_block(reader, key.node, field, key.block, level);
   if (!samples.ok()) return samples.error();
   src.samples = std::move(samples).value();
   return src;
 }
 
-Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
+Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                               const std::vector<render::FieldMapping>& mappings, const std::array<double, 3>& origin,
                               const std::array<double, 3>& spacing, const render::LodSelection& lod, UpdateStats* stats,
                               const std::vector<size_t>* block_nodes) {

@@ -37,7 +37,7 @@
 #include <vector>
 
 #include "core/status.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "formats/image.hpp"
 #include "gpu/block_decoder.hpp"
 #include "gpu/shader.hpp"
@@ -60,7 +60,7 @@ struct VolumeRendererOptions {
 struct UpdateStats {
   uint64_t bytes_uploaded = 0;   // bytes sent to the GPU: compressed payloads (each block 4-aligned)
                                  // plus the samples of CPU-reconstructed and level-1 (mean) bricks
-  std::array<int64_t, formats::kArchiveMaxLevels> blocks_decoded{};  // [l]: bricks GPU-decoded at level 2^l
+  std::array<int64_t, archive::kArchiveMaxLevels> blocks_decoded{};  // [l]: bricks GPU-decoded at level 2^l
   int64_t blocks_reconstructed = 0;  // TSP residual/same bricks reconstructed on the CPU, uploaded as samples
   int64_t blocks_from_stats = 0;     // level-1 bricks: the block mean from BlockStats, one texel, no payload read
   int64_t bricks_needed = 0;     // bricks the selection uses (blocks with level > 0 × needed fields)
@@ -92,10 +92,10 @@ class VolumeRenderer {
   // error render() refuses until an update succeeds.
   // `block_nodes`, when not null, overrides `node` per (field, block) as for
   // render::load_multires_volume (entry i · block_count + b for fields[i]; e.g. from
-  // render::temporal_block_nodes): each brick is keyed by its own block's node, so a block that
+  // archive::temporal_block_nodes): each brick is keyed by its own block's node, so a block that
   // keeps showing one time-averaged node over several steps is a cache hit at each of them.
   // bad_argument for a table of another size or naming a node outside the archive.
-  Status update(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
+  Status update(archive::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                 const std::vector<render::FieldMapping>& mappings, const std::array<double, 3>& origin,
                 const std::array<double, 3>& spacing, const render::LodSelection& lod, UpdateStats* stats = nullptr,
                 const std::vector<size_t>* block_nodes = nullptr);
@@ -118,19 +118,19 @@ class VolumeRenderer {
   // (Re)creates the atlas and empties the cache when the archive's layout differs from the last
   // one. Slots: the budget's, at most `archive_bricks` (all the archive has) and what
   // GL_MAX_3D_TEXTURE_SIZE allows.
-  Status ensure_atlas(const formats::ArchiveLayout& layout, uint64_t archive_bricks);
+  Status ensure_atlas(const archive::ArchiveLayout& layout, uint64_t archive_bricks);
   // What a brick is made from, the one place update() turns a key into data: a level-1 brick is
   // its block mean from the statistics (render::level1_block_mean, the rule render/raycast.hpp
   // states), one texel; otherwise a block coded on its own gives its compressed prefix (decoded
   // on the GPU); a TSP block coded against its parent time node (residual, same) gives samples
-  // reconstructed on the CPU (render::reconstruct_block), uploaded as texels.
+  // reconstructed on the CPU (archive::reconstruct_block), uploaded as texels.
   struct BrickSource {
     bool compressed = false;
     bool from_stats = false;
     std::vector<uint8_t> bytes;
     std::vector<uint16_t> samples;
   };
-  static Result<BrickSource> brick_source(formats::ArchiveReader& reader, const render::BrickKey& key);
+  static Result<BrickSource> brick_source(archive::ArchiveReader& reader, const render::BrickKey& key);
 
   ShaderCache& shaders_;
   VolumeRendererOptions options_;
@@ -144,7 +144,7 @@ class VolumeRenderer {
   std::array<int64_t, 3> dims_{0, 0, 0};
   int archive_fields_ = 0;
   uint64_t archive_bricks_ = 0;
-  const formats::ArchiveReader* reader_ = nullptr;  // whose bricks the cache holds
+  const archive::ArchiveReader* reader_ = nullptr;  // whose bricks the cache holds
 
   // State of the last successful update.
   bool valid_ = false;

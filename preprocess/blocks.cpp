@@ -33,8 +33,8 @@ std::array<int, 3> extract_block(const uint16_t* volume, const std::array<int64_
   return extent;
 }
 
-formats::BlockStats block_stats(const uint16_t* block, int B, const std::array<int, 3>& extent) {
-  formats::BlockStats s;
+archive::BlockStats block_stats(const uint16_t* block, int B, const std::array<int, 3>& extent) {
+  archive::BlockStats s;
   uint32_t hist[256] = {};
   uint32_t lo = 65535, hi = 0;
   uint64_t sum = 0, n = 0;
@@ -52,8 +52,8 @@ formats::BlockStats block_stats(const uint16_t* block, int B, const std::array<i
   s.min = static_cast<uint16_t>(lo);
   s.max = static_cast<uint16_t>(hi);
   s.mean = static_cast<uint16_t>((sum + n / 2) / n);
-  if (extent[0] < B || extent[1] < B || extent[2] < B) s.flags |= formats::kStatsEdge;
-  if (lo == hi) s.flags |= formats::kStatsConstant;
+  if (extent[0] < B || extent[1] < B || extent[2] < B) s.flags |= archive::kStatsEdge;
+  if (lo == hi) s.flags |= archive::kStatsConstant;
 
   // Equal-width segments over [first bin, last bin], then greedy merging.
   struct Seg {
@@ -71,7 +71,7 @@ formats::BlockStats block_stats(const uint16_t* block, int B, const std::array<i
     for (int b = f; b <= l; ++b) c += hist[b];
     segs.push_back({f, l, c});
   }
-  while (segs.size() > static_cast<size_t>(formats::kHistogramSegments)) {
+  while (segs.size() > static_cast<size_t>(archive::kHistogramSegments)) {
     size_t best = 0;
     double best_cost = INFINITY;
     for (size_t i = 0; i + 1 < segs.size(); ++i) {
@@ -96,9 +96,9 @@ formats::BlockStats block_stats(const uint16_t* block, int B, const std::array<i
   return s;
 }
 
-double histogram_fraction(const formats::BlockStats& s, int bin) {
+double histogram_fraction(const archive::BlockStats& s, int bin) {
   int first = s.min >> 8;
-  for (int i = 0; i < std::min<int>(s.segments, formats::kHistogramSegments); ++i) {
+  for (int i = 0; i < std::min<int>(s.segments, archive::kHistogramSegments); ++i) {
     if (bin >= first && bin <= s.segment_last_bin[i]) return s.segment_fraction[i] / 65535.0;
     first = s.segment_last_bin[i] + 1;
   }

@@ -6,7 +6,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 
 namespace tvz::preprocess {
 
@@ -28,9 +28,9 @@ std::array<int, 3> extract_block(const uint16_t* volume, const std::array<int64_
 // into at most 32 segments of equal width, and adjacent segments are merged, cheapest first
 // (the merge that adds the least squared error to the piecewise-constant approximation), until
 // at most kHistogramSegments remain. Deterministic (ties break towards the lower bin).
-formats::BlockStats block_stats(const uint16_t* block, int block_size, const std::array<int, 3>& extent);
+archive::BlockStats block_stats(const uint16_t* block, int block_size, const std::array<int, 3>& extent);
 
 // The simplified histogram's estimate of the fraction of the block's voxels in `bin` (0..255).
-double histogram_fraction(const formats::BlockStats& s, int bin);
+double histogram_fraction(const archive::BlockStats& s, int bin);
 
 }  // namespace tvz::preprocess

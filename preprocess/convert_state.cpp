@@ -47,15 +47,15 @@ struct In {
   bool done() const { return ok && pos == v.size(); }
 };
 
-constexpr size_t kRefBytes = 8 + 4 + 4 * formats::kArchiveMaxLevels + formats::kBlockStatsBytes;
-constexpr size_t kSumsBytes = 8 + 8 * (4 + formats::kArchiveMaxLevels) + 8;
+constexpr size_t kRefBytes = 8 + 4 + 4 * archive::kArchiveMaxLevels + archive::kBlockStatsBytes;
+constexpr size_t kSumsBytes = 8 + 8 * (4 + archive::kArchiveMaxLevels) + 8;
 
 void put_ref(Out& o, const PayloadRef& r) {
   o.u64(r.offset);
   o.u32(r.size);
   for (uint32_t e : r.ends) o.u32(e);
-  static_assert(sizeof(formats::BlockStats) == formats::kBlockStatsBytes, "BlockStats has no padding");
-  uint8_t b[formats::kBlockStatsBytes];
+  static_assert(sizeof(archive::BlockStats) == archive::kBlockStatsBytes, "BlockStats has no padding");
+  uint8_t b[archive::kBlockStatsBytes];
   std::memcpy(b, &r.stats, sizeof b);
   o.v.insert(o.v.end(), b, b + sizeof b);
 }
@@ -65,7 +65,7 @@ PayloadRef get_ref(In& in) {
   r.offset = in.u64();
   r.size = in.u32();
   for (uint32_t& e : r.ends) e = in.u32();
-  uint8_t b[formats::kBlockStatsBytes];
+  uint8_t b[archive::kBlockStatsBytes];
   for (uint8_t& x : b) x = static_cast<uint8_t>(in.get(1));
   std::memcpy(&r.stats, b, sizeof b);
   return r;

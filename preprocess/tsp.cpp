@@ -69,7 +69,7 @@ void add_residual(const uint16_t* parent, const uint16_t* r, size_t n, uint16_t*
 
 struct Encoded {
   std::vector<uint8_t> bytes;
-  std::array<uint32_t, formats::kArchiveMaxLevels> ends{};
+  std::array<uint32_t, archive::kArchiveMaxLevels> ends{};
 };
 
 Status encode(const BlockCodec& c, const uint16_t* samples, uint32_t tolerance, Encoded& e) {
@@ -161,7 +161,7 @@ BlockErrorSums block_error_sums(const uint16_t* node, const std::vector<const ui
   return e;
 }
 
-std::vector<formats::NodeErrors> octree_errors(const formats::ArchiveLayout& layout, const std::vector<BlockErrorSums>& blocks,
+std::vector<archive::NodeErrors> octree_errors(const archive::ArchiveLayout& layout, const std::vector<BlockErrorSums>& blocks,
                                                double step, double range) {
   const int H = layout.octree_heights();
   const int64_t O = layout.octree_count();
@@ -187,11 +187,11 @@ std::vector<formats::NodeErrors> octree_errors(const formats::ArchiveLayout& lay
       a.voxels += s.voxels;
     }
   }
-  std::vector<formats::NodeErrors> out(static_cast<size_t>(O));
+  std::vector<archive::NodeErrors> out(static_cast<size_t>(O));
   const double inf = std::numeric_limits<double>::infinity();
   for (size_t o = 0; o < out.size(); ++o) {
     const Acc& a = acc[o];
-    formats::NodeErrors& e = out[o];
+    archive::NodeErrors& e = out[o];
     if (!a.stored) {
       e.temporal_max_abs = e.temporal_stat = e.spatial_max_abs = e.spatial_stat = static_cast<float>(inf);
       continue;
@@ -211,7 +211,7 @@ namespace {
 // One coding of a block's tree in which inner (averaged) nodes are coded with tolerance q_ref and
 // leaves with q. `own_leaf`/`own_leaf_d` are the leaves' own codings (shared by every q_ref).
 struct TreeCoding {
-  std::vector<formats::BlockPayload> nodes;
+  std::vector<archive::BlockPayload> nodes;
   std::vector<uint16_t> dec;  // n × B³ decoded node data
   uint64_t bytes = 0;
 };
@@ -269,17 +269,17 @@ Result<TreeCoding> code_tree(const std::vector<TimeTreeNode>& tree, const std::v
   out.nodes.resize(n);
   out.dec.resize(n * n3);
   for (size_t i = 0; i < n; ++i) {
-    formats::BlockPayload& p = out.nodes[i];
+    archive::BlockPayload& p = out.nodes[i];
     if (!stored[i]) {
-      formats::set_block_mode(p.stats, formats::BlockMode::absent);
+      archive::set_block_mode(p.stats, archive::BlockMode::absent);
       continue;
     }
-    formats::BlockMode mode = formats::BlockMode::own;
+    archive::BlockMode mode = archive::BlockMode::own;
     uint16_t* dec_i = out.dec.data() + i * n3;
     if (i > 0 && stored[tree[i].parent]) {
       const uint16_t* par = D(out.dec, tree[i].parent);
       if (max_abs_diff(par, D(data, i), n3) <= tol(i)) {
-        mode = formats::BlockMode::same;
+        mode = archive::BlockMode::same;
         std::memcpy(dec_i, par, n3 * 2);
       } else if (residual(D(data, i), par, n3, tmp.data())) {
         scratch.bytes.clear();
@@ -287,18 +287,18 @@ Result<TreeCoding> code_tree(const std::vector<TimeTreeNode>& tree, const std::v
         if (scratch.bytes.size() < own_enc(i).bytes.size()) {
           TVZ_TRY(codec.decode(scratch.bytes.data(), scratch.bytes.size(), tmp2.data()));
           add_residual(par, tmp2.data(), n3, dec_i);
-          mode = formats::BlockMode::residual;
+          mode = archive::BlockMode::residual;
           p.bytes = scratch.bytes;
           p.level_ends = scratch.ends;
         }
       }
     }
-    if (mode == formats::BlockMode::own) {
+    if (mode == archive::BlockMode::own) {
       p.bytes = own_enc(i).bytes;
       p.level_ends = own_enc(i).ends;
       std::memcpy(dec_i, D(own_d, i), n3 * 2);
     }
-    formats::set_block_mode(p.stats, mode);
+    archive::set_block_mode(p.stats, mode);
     out.bytes += p.bytes.size();
   }
   return out;
@@ -350,7 +350,7 @@ Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const
     if (first) {
       bool any_inner_stored = false;
       for (size_t i = 0; i < n && !any_inner_stored; ++i)
-        any_inner_stored = !tree[i].leaf() && formats::block_mode(best->nodes[i].stats) != formats::BlockMode::absent;
+        any_inner_stored = !tree[i].leaf() && archive::block_mode(best->nodes[i].stats) != archive::BlockMode::absent;
       if (!any_inner_stored) break;
     }
   }
@@ -358,11 +358,11 @@ Result<BlockTree> encode_block_tree(const std::vector<TimeTreeNode>& tree, const
   out.nodes = std::move(best->nodes);
   out.node_errors.resize(n);
   for (size_t i = 0; i < n; ++i) {
-    formats::BlockPayload& p = out.nodes[i];
-    const formats::BlockMode mode = formats::block_mode(p.stats);
+    archive::BlockPayload& p = out.nodes[i];
+    const archive::BlockMode mode = archive::block_mode(p.stats);
     p.stats = block_stats(D(data, i), B, extent);
-    formats::set_block_mode(p.stats, mode);
-    if (mode == formats::BlockMode::absent) {
+    archive::set_block_mode(p.stats, mode);
+    if (mode == archive::BlockMode::absent) {
       out.node_errors[i].stored = false;
       continue;
     }
@@ -391,7 +391,7 @@ namespace {
 
 // Relative summaries for the time node entry: max over fields of the octree leaves' temporal
 // max-abs and of the top nodes' spatial max-abs, each divided by the field range.
-void summarize(formats::TimeNode& tn, const formats::ArchiveLayout& l, const std::vector<std::vector<formats::NodeErrors>>& e,
+void summarize(archive::TimeNode& tn, const archive::ArchiveLayout& l, const std::vector<std::vector<archive::NodeErrors>>& e,
                const std::vector<TemporalFieldCoding>& fields) {
   const int64_t top = l.octree_offset(l.octree_heights() - 1);
   float t = 0, s = 0;
@@ -406,9 +406,9 @@ void summarize(formats::TimeNode& tn, const formats::ArchiveLayout& l, const std
 
 }  // namespace
 
-Result<TemporalSummary> write_temporal_archive(const std::string& path, const formats::ArchiveLayout& layout,
+Result<TemporalSummary> write_temporal_archive(const std::string& path, const archive::ArchiveLayout& layout,
                                                const TemporalArchiveOptions& opt) {
-  TVZ_TRY(formats::validate_layout(layout));
+  TVZ_TRY(archive::validate_layout(layout));
   if (opt.steps == 0 || opt.steps > (size_t{1} << 30)) return Error{ErrorCode::bad_argument, path + ": step count out of range"};
   if (opt.fields.size() != static_cast<size_t>(layout.fields))
     return Error{ErrorCode::bad_argument, path + ": one coding per field is needed"};
@@ -433,8 +433,8 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   } keep_on_failure{spill_io, static_cast<bool>(opt.checkpoint)};
 
   std::vector<PayloadRef> tree_refs(n * F * static_cast<size_t>(K)), leaf_refs(T * F * static_cast<size_t>(K));
-  std::vector<std::vector<std::vector<formats::NodeErrors>>> tree_err(n, std::vector<std::vector<formats::NodeErrors>>(F)),
-      leaf_err(T, std::vector<std::vector<formats::NodeErrors>>(F));
+  std::vector<std::vector<std::vector<archive::NodeErrors>>> tree_err(n, std::vector<std::vector<archive::NodeErrors>>(F)),
+      leaf_err(T, std::vector<std::vector<archive::NodeErrors>>(F));
   TemporalSummary sum;
   sum.payload_bytes.assign(F, 0);
   sum.max_error_samples.assign(F, 0);
@@ -479,7 +479,7 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
       earlier.push_back(&cb);
     }
   }
-  auto put = [&](const formats::BlockPayload& p, PayloadRef& ref) -> Status {
+  auto put = [&](const archive::BlockPayload& p, PayloadRef& ref) -> Status {
     ref.size = static_cast<uint32_t>(p.bytes.size());
     ref.ends = p.level_ends;
     ref.stats = p.stats;
@@ -558,7 +558,7 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
         for (size_t i = 0; i < n && s.ok(); ++i) {
           s = put(bt->nodes[i], cb.tree[i]);
           cb.tsp_bytes += bt->nodes[i].bytes.size();
-          ++cb.modes[static_cast<size_t>(formats::block_mode(bt->nodes[i].stats))];
+          ++cb.modes[static_cast<size_t>(archive::block_mode(bt->nodes[i].stats))];
         }
         for (size_t t = 0; t < T && s.ok(); ++t) {
           s = put(bt->own_leaves[t], cb.leaves[t]);
@@ -618,8 +618,8 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   }
 
   // Streams one layout's nodes [skip, end) from the spill into `w`.
-  std::vector<std::vector<formats::BlockPayload>> blocks(F, std::vector<formats::BlockPayload>(static_cast<size_t>(K)));
-  auto emit = [&](formats::ArchiveWriter& w, bool tsp, size_t skip, bool report) -> Status {
+  std::vector<std::vector<archive::BlockPayload>> blocks(F, std::vector<archive::BlockPayload>(static_cast<size_t>(K)));
+  auto emit = [&](archive::ArchiveWriter& w, bool tsp, size_t skip, bool report) -> Status {
     const size_t nodes = tsp ? n : T;
     for (size_t i = skip; i < nodes; ++i) {
       for (size_t f = 0; f < F; ++f)
@@ -631,7 +631,7 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
           p.level_ends = r.ends;
           p.stats = r.stats;
         }
-      formats::TimeNode tn;
+      archive::TimeNode tn;
       if (tsp) {
         tn.first_step = tree[i].first;
         tn.last_step = tree[i].last;
@@ -655,7 +655,7 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   // which can then state both sizes.
   auto measure = [&](bool tsp) -> Result<uint64_t> {
     const std::string meta = opt.metadata(tsp ? as_tsp : as_step);
-    auto w = formats::ArchiveWriter::measure(layout, meta);
+    auto w = archive::ArchiveWriter::measure(layout, meta);
     if (!w) return w.error();
     TVZ_TRY(emit(**w, tsp, 0, false));
     TVZ_TRY((*w)->finish());
@@ -676,8 +676,8 @@ Result<TemporalSummary> write_temporal_archive(const std::string& path, const fo
   out.tsp_bytes = total_tsp;
   out.per_step_bytes = total_step;
   out.payload_bytes = use_tsp ? tsp_payload : own_payload;
-  auto writer = opt.resume ? formats::ArchiveWriter::resume(path, layout, use_tsp ? meta_tsp : meta_step)
-                           : formats::ArchiveWriter::create(path, layout, use_tsp ? meta_tsp : meta_step);
+  auto writer = opt.resume ? archive::ArchiveWriter::resume(path, layout, use_tsp ? meta_tsp : meta_step)
+                           : archive::ArchiveWriter::create(path, layout, use_tsp ? meta_tsp : meta_step);
   if (!writer) return writer.error();
   const size_t skip = (*writer)->node_count();
   if (opt.resume && opt.on_resume) opt.on_resume(skip, use_tsp);

@@ -21,7 +21,7 @@
 #include <vector>
 
 #include "core/status.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 
 namespace tvz::preprocess {
 
@@ -29,7 +29,7 @@ namespace tvz::preprocess {
 // right): the order they are coded and written in.
 struct TimeTreeNode {
   uint32_t first = 0, last = 0;  // span of steps
-  uint32_t parent = formats::TimeNode::kNoParent;
+  uint32_t parent = archive::TimeNode::kNoParent;
   uint32_t left = kNone, right = kNone;  // children (both or neither)
   static constexpr uint32_t kNone = 0xFFFFFFFFu;
   bool leaf() const { return left == kNone; }
@@ -53,7 +53,7 @@ struct BlockErrorSums {
   bool stored = true;         // false: the block is absent in this node (errors become +inf)
   double temporal_max = 0;    // max over span steps and real voxels of |node − step|
   double temporal_sigma = 0;  // Σ over real voxels of the RMS over the span of (node − step)
-  double spatial_max[formats::kArchiveMaxLevels]{};  // per level drop h: max |coarse_h − node|
+  double spatial_max[archive::kArchiveMaxLevels]{};  // per level drop h: max |coarse_h − node|
   double sum = 0, sum2 = 0;   // Σ node, Σ node² over real voxels
   int64_t voxels = 0;         // real voxels
 };
@@ -66,7 +66,7 @@ BlockErrorSums block_error_sums(const uint16_t* node, const std::vector<const ui
 // Errors of every octree node (layout.octree_count(), FORMAT.md numbering) of one (time node,
 // field) from its blocks' sums (block order), in physical units: `step` is the quantization
 // step Δ, `range` = hi − lo (0: the statistics are 0).
-std::vector<formats::NodeErrors> octree_errors(const formats::ArchiveLayout& layout, const std::vector<BlockErrorSums>& blocks,
+std::vector<archive::NodeErrors> octree_errors(const archive::ArchiveLayout& layout, const std::vector<BlockErrorSums>& blocks,
                                                double step, double range);
 
 // The block codec at a fixed block size: encode appends the stream of `samples` coded with
@@ -74,16 +74,16 @@ std::vector<formats::NodeErrors> octree_errors(const formats::ArchiveLayout& lay
 // gives the full-resolution samples.
 struct BlockCodec {
   std::function<Status(const uint16_t* samples, uint32_t tolerance, std::vector<uint8_t>& out,
-                       std::array<uint32_t, formats::kArchiveMaxLevels>& ends)>
+                       std::array<uint32_t, archive::kArchiveMaxLevels>& ends)>
       encode;
   std::function<Status(const uint8_t* data, size_t size, uint16_t* out)> decode;
 };
 
 // Result for one block and field over the whole tree.
 struct BlockTree {
-  std::vector<formats::BlockPayload> nodes;    // per tree node; mode in stats.flags, stats of the node data
+  std::vector<archive::BlockPayload> nodes;    // per tree node; mode in stats.flags, stats of the node data
   std::vector<BlockErrorSums> node_errors;     // per tree node
-  std::vector<formats::BlockPayload> own_leaves;  // per step: the step coded on its own (per-step layout)
+  std::vector<archive::BlockPayload> own_leaves;  // per step: the step coded on its own (per-step layout)
   std::vector<BlockErrorSums> own_leaf_errors;    // per step
   uint64_t max_leaf_error = 0;                 // max |reconstruction − step| over every step (tree coding)
 };
@@ -136,8 +136,8 @@ struct TemporalSummary {
 struct PayloadRef {
   uint64_t offset = 0;
   uint32_t size = 0;
-  std::array<uint32_t, formats::kArchiveMaxLevels> ends{};
-  formats::BlockStats stats;
+  std::array<uint32_t, archive::kArchiveMaxLevels> ends{};
+  archive::BlockStats stats;
 };
 // One (field, block) coded along the time tree, its payloads in the payload spill: what the
 // driver needs of it to write either layout. Resume records (ConvertState) hold these, so a
@@ -182,7 +182,7 @@ struct TemporalArchiveOptions {
   std::function<bool()> interrupted;
   std::function<void(size_t blocks_coded_in_this_run)> after_block;  // optional (crash tests); any thread
 };
-Result<TemporalSummary> write_temporal_archive(const std::string& path, const formats::ArchiveLayout& layout,
+Result<TemporalSummary> write_temporal_archive(const std::string& path, const archive::ArchiveLayout& layout,
                                                const TemporalArchiveOptions& options);
 
 }  // namespace tvz::preprocess

@@ -19,7 +19,7 @@ namespace tvz::preprocess {
 inline BlockCodec tvz_block_codec(int block_size) {
   BlockCodec c;
   c.encode = [block_size](const uint16_t* samples, uint32_t tolerance, std::vector<uint8_t>& out,
-                          std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
+                          std::array<uint32_t, archive::kArchiveMaxLevels>& ends) -> Status {
     codec::LevelOffsets lo;
     TVZ_TRY(codec::encode_block(samples, block_size, tolerance, out, &lo));
     for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];

@@ -1,5 +1,5 @@
 # render: scene description (transfer functions), colour science, LOD selection and the CPU
-# reference ray caster. Reads archive statistics (formats value types); the ray caster's archive
+# reference ray caster. Reads archive statistics (archive value types); the ray caster's archive
 # loader decodes block payloads with the codec's decoder (never the encoder).
-add_library(tvz_render STATIC color.cpp transfer_function.cpp field_stats.cpp lod.cpp raycast.cpp brick_cache.cpp tsp.cpp)
-target_link_libraries(tvz_render PUBLIC tvz_formats tvz_core PRIVATE tvz_codec_decoder nlohmann_json::nlohmann_json)
+add_library(tvz_render STATIC color.cpp transfer_function.cpp field_stats.cpp lod.cpp raycast.cpp brick_cache.cpp)
+target_link_libraries(tvz_render PUBLIC tvz_archive tvz_formats tvz_core PRIVATE tvz_codec_decoder nlohmann_json::nlohmann_json)

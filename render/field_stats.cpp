@@ -10,9 +10,9 @@ namespace {
 // codes inside the block's range [lo_code, hi_code] (taken as uniformly spread) and the bin's
 // fraction of the block's voxels. The one walk over BlockStats' segments here.
 template <typename Fn>
-void for_each_bin(const formats::BlockStats& s, double lo_code, double hi_code, Fn&& fn) {
+void for_each_bin(const archive::BlockStats& s, double lo_code, double hi_code, Fn&& fn) {
   int first = static_cast<int>(lo_code) >> 8;
-  const int segments = std::min<int>(s.segments, formats::kHistogramSegments);
+  const int segments = std::min<int>(s.segments, archive::kHistogramSegments);
   for (int i = 0; i < segments; ++i) {
     const int last = s.segment_last_bin[i];
     const double f = s.segment_fraction[i] / 65535.0;
@@ -26,7 +26,7 @@ void for_each_bin(const formats::BlockStats& s, double lo_code, double hi_code, 
 
 // Mean and variance (in codes) of one block from its simplified histogram; false when the
 // histogram holds no mass.
-bool histogram_moments(const formats::BlockStats& s, double lo_code, double hi_code, double* mean, double* var) {
+bool histogram_moments(const archive::BlockStats& s, double lo_code, double hi_code, double* mean, double* var) {
   double w = 0, m1 = 0, m2 = 0;
   for_each_bin(s, lo_code, hi_code, [&](double a, double b, double f) {
     const double mid = 0.5 * (a + b), half = 0.5 * (b - a);
@@ -57,7 +57,7 @@ void spread(std::vector<double>& h, double a, double b, double mass) {
 // say (normalised, so fractions that do not sum to one, by rounding or from hostile statistics,
 // still place exactly n), each bin clipped to the block's [a, b]; a block without usable
 // fractions spreads n evenly over [a, b].
-void add_block(std::vector<double>& h, const formats::BlockStats& s, double a, double b, double n) {
+void add_block(std::vector<double>& h, const archive::BlockStats& s, double a, double b, double n) {
   double total = 0;
   for_each_bin(s, a, b, [&](double, double, double f) { total += f; });
   if (!(total > 0)) {
@@ -81,7 +81,7 @@ double quantile(const std::vector<double>& h, double total, double q) {
 
 }  // namespace
 
-FieldStatistics field_statistics(const std::vector<const formats::BlockStats*>& nodes, const std::array<int64_t, 3>& dims,
+FieldStatistics field_statistics(const std::vector<const archive::BlockStats*>& nodes, const std::array<int64_t, 3>& dims,
                                  int block_size, double lo, double hi, int bits) {
   FieldStatistics out;
   if (block_size <= 0 || bits < 1 || bits > 16 || !std::isfinite(lo) || !std::isfinite(hi)) return out;
@@ -97,10 +97,10 @@ FieldStatistics field_statistics(const std::vector<const formats::BlockStats*>& 
   // On the codes' own axis, as the block histograms (bin = code >> 8): a field of fewer than 16
   // bits uses the low part of it.
   std::vector<double> hist(kBins, 0.0);
-  for (const formats::BlockStats* node : nodes) {
+  for (const archive::BlockStats* node : nodes) {
     if (!node) continue;
     for (int64_t k = 0; k < count; ++k) {
-      const formats::BlockStats& s = node[k];
+      const archive::BlockStats& s = node[k];
       if (s.segments == 0) continue;  // an empty block (as LOD selection treats it)
       const int64_t bx = k % grid[0], by = (k / grid[0]) % grid[1], bz = k / (grid[0] * grid[1]);
       const double n = static_cast<double>(std::min<int64_t>(block_size, dims[0] - bx * block_size)) *

@@ -7,7 +7,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 
 namespace tvz::render {
 
@@ -55,7 +55,7 @@ inline constexpr double kRobustLowPercentile = 0.5, kRobustHighPercentile = 99.5
 // min > max is treated as the swapped pair, means are clamped to [min, max], and histograms whose
 // fractions do not sum to one are normalised. A layout with non-positive dims or block size,
 // bits outside 1..16 or a non-finite mapping give an all-zero result (voxels = 0).
-FieldStatistics field_statistics(const std::vector<const formats::BlockStats*>& nodes, const std::array<int64_t, 3>& dims,
+FieldStatistics field_statistics(const std::vector<const archive::BlockStats*>& nodes, const std::array<int64_t, 3>& dims,
                                  int block_size, double lo, double hi, int bits);
 
 }  // namespace tvz::render

@@ -19,7 +19,7 @@ int levels_of(int block_size) {
 }
 }  // namespace
 
-BlockSignificance block_significance(const formats::BlockStats& s, const TransferFunction& tf, double lo, double hi, int bits,
+BlockSignificance block_significance(const archive::BlockStats& s, const TransferFunction& tf, double lo, double hi, int bits,
                                      int block_size, double homogeneous_delta_e) {
   BlockSignificance out;
   if (s.segments == 0) return out;  // an empty block
@@ -33,7 +33,7 @@ BlockSignificance block_significance(const formats::BlockStats& s, const Transfe
   for (int bin = s.min >> 8; bin <= (s.max >> 8); ++bin) {
     const double f = [&] {
       int first = s.min >> 8;
-      for (int i = 0; i < std::min<int>(s.segments, formats::kHistogramSegments); ++i) {
+      for (int i = 0; i < std::min<int>(s.segments, archive::kHistogramSegments); ++i) {
         if (bin >= first && bin <= s.segment_last_bin[i]) return s.segment_fraction[i] / 65535.0;
         first = s.segment_last_bin[i] + 1;
       }

@@ -13,7 +13,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "render/transfer_function.hpp"
 
 namespace tvz::render {
@@ -22,7 +22,7 @@ struct LodField {
   const TransferFunction* tf = nullptr;  // null: the field is not part of the scene
   double lo = 0, hi = 1;                 // quantization mapping: code 0 -> lo, max code -> hi
   int bits = 16;
-  const formats::BlockStats* stats = nullptr;  // one per block
+  const archive::BlockStats* stats = nullptr;  // one per block
   // Bytes a reader fetches for block b at level index l (level 2^l): level_bytes[b * levels + l].
   const uint64_t* level_bytes = nullptr;
 };
@@ -41,7 +41,7 @@ struct LodSelection {
   std::vector<bool> field_needed;       // false: the field's TF is transparent on its whole range
   uint64_t bytes = 0;                   // what the selection loads
   uint64_t base_bytes = 0;              // level 1 of every visible block (always loaded)
-  std::array<int64_t, formats::kArchiveMaxLevels + 1> blocks_per_level{};  // [0]: not loaded, [1 + l]: level 2^l
+  std::array<int64_t, archive::kArchiveMaxLevels + 1> blocks_per_level{};  // [0]: not loaded, [1 + l]: level 2^l
 };
 
 // Significance and category of one block of one field (exposed for tests).
@@ -49,7 +49,7 @@ struct BlockSignificance {
   BlockCategory category = BlockCategory::invisible;
   double significance = 0;
 };
-BlockSignificance block_significance(const formats::BlockStats& s, const TransferFunction& tf, double lo, double hi,
+BlockSignificance block_significance(const archive::BlockStats& s, const TransferFunction& tf, double lo, double hi,
                                      int bits, int block_size, double homogeneous_delta_e);
 
 // Chooses a level per block. Deterministic: ties in significance go to the lower block number.

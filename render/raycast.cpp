@@ -10,10 +10,10 @@
 
 #include "codec/decoder.hpp"
 #include "core/parallel.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "formats/dataset.hpp"
 #include "render/lod.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 
 namespace tvz::render {
 
@@ -287,19 +287,19 @@ FieldSample MultiresVolume::sample(const std::array<double, 3>& p, SampleMode mo
   return out;
 }
 
-Result<uint16_t> level1_block_mean(const formats::ArchiveReader& reader, size_t node, int field, int64_t block) {
+Result<uint16_t> level1_block_mean(const archive::ArchiveReader& reader, size_t node, int field, int64_t block) {
   const auto& l = reader.layout();
   if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count())
     return Error{ErrorCode::bad_argument, "level1_block_mean: no node " + std::to_string(node) + " field " + std::to_string(field) +
                                               " block " + std::to_string(block)};
-  // The parent chain is walked as render::reconstruct_block walks it (modes only, no payload),
+  // The parent chain is walked as archive::reconstruct_block walks it (modes only, no payload),
   // so a block that cannot be reconstructed at other levels fails at level 1 too: the level
   // never decides whether a selection loads.
   size_t n = node;
   for (size_t links = 0;; ++links) {
     const auto m = reader.mode(n, field, block);
-    if (m == formats::BlockMode::own) break;
-    if (m == formats::BlockMode::absent || reader.nodes()[n].parent == formats::TimeNode::kNoParent || links > node)
+    if (m == archive::BlockMode::own) break;
+    if (m == archive::BlockMode::absent || reader.nodes()[n].parent == archive::TimeNode::kNoParent || links > node)
       return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
                                            std::to_string(block) + ": not stored (absent block in its chain)"};
     n = reader.nodes()[n].parent;
@@ -307,7 +307,7 @@ Result<uint16_t> level1_block_mean(const formats::ArchiveReader& reader, size_t 
   return reader.stats(node, field, block).mean;
 }
 
-Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
+Result<MultiresVolume> load_multires_volume(archive::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                                             const std::vector<FieldMapping>& mappings, const std::array<double, 3>& origin,
                                             const std::array<double, 3>& spacing, const LodSelection& lod,
                                             const std::vector<size_t>* block_nodes) {
@@ -348,7 +348,7 @@ Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size
         decoded[i].assign(1, *mean);
       } else {
         // Through the TSP parent chain (per-step archives: the block itself).
-        auto rec = reconstruct_block(reader, node_of(i, b), fields[i], b, level);
+        auto rec = archive::reconstruct_block(reader, node_of(i, b), fields[i], b, level);
         if (!rec) return rec.error();
         decoded[i] = std::move(*rec);
       }

@@ -150,22 +150,22 @@ class MultiresVolume {
 
 // The sample of (node, field, block) at level 1: BlockStats.mean of that time node (for TSP
 // archives the node's own statistics, whatever its coding mode), read without touching the
-// payload. The parent chain's coding modes are checked as render::reconstruct_block checks them,
+// payload. The parent chain's coding modes are checked as archive::reconstruct_block checks them,
 // so a block that cannot be reconstructed fails here too. Errors: bad_argument for indices
 // outside the archive, corrupt for an absent block or a chain that reaches one. The mean of a
 // hostile archive is only known to lie in the block's [min, max]; MultiresVolume::set_block
 // rejects a code above the field's bits.
-Result<uint16_t> level1_block_mean(const formats::ArchiveReader& reader, size_t node, int field, int64_t block);
+Result<uint16_t> level1_block_mean(const archive::ArchiveReader& reader, size_t node, int field, int64_t block);
 
 // Decodes, for archive node `node`, every block at the level `lod` chose (level 0 blocks stay
 // unloaded; level-1 blocks get their block mean, level1_block_mean, and read no payload) for the
 // archive's fields listed in `fields` (archive field indices, at most kMaxRenderFields), with
 // the given mappings (metadata of the archive). `block_nodes`, when not null, overrides `node`
 // per (field, block): entry i · block_count + b is the time node block b of fields[i] is loaded
-// from (render::temporal_block_nodes gives one), for its samples and its level-1 mean alike.
+// from (archive::temporal_block_nodes gives one), for its samples and its level-1 mean alike.
 // Errors: whatever reading or decoding reports (truncated, corrupt, ...), bad_argument for a
 // mismatched selection, a node table of another size or naming a node outside the archive.
-Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
+Result<MultiresVolume> load_multires_volume(archive::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                                             const std::vector<FieldMapping>& mappings, const std::array<double, 3>& origin,
                                             const std::array<double, 3>& spacing, const LodSelection& lod,
                                             const std::vector<size_t>* block_nodes = nullptr);

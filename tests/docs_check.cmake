@@ -1,6 +1,6 @@
 # The product's documents say what the code does (issue #10 item 8): run as
 #   cmake -DSOURCE_DIR=... -DFORMAT_VERSION=N -P docs_check.cmake
-# Checks: formats/FORMAT.md's version table and the header's format_version row name the
+# Checks: archive/FORMAT.md's version table and the header's format_version row name the
 # version the writer writes; no document of the product cites the developers' notes outside it
 # (DESIGN.md, STYLE.md, FACTS.md, PAPERS.md live in ../shared/, which a user's clone lacks); and
 # every relative link of a Markdown file in the repository resolves to a file that exists.
@@ -10,14 +10,14 @@ macro(fail msg)
   math(EXPR failures "${failures} + 1")
 endmacro()
 
-file(READ "${SOURCE_DIR}/formats/FORMAT.md" spec)
+file(READ "${SOURCE_DIR}/archive/FORMAT.md" spec)
 if(NOT spec MATCHES "\\| format version \\| ${FORMAT_VERSION} \\|")
-  fail("formats/FORMAT.md: the version table does not say format version ${FORMAT_VERSION}")
+  fail("archive/FORMAT.md: the version table does not say format version ${FORMAT_VERSION}")
 endif()
 string(REGEX MATCH "\\| 8 \\| 4 \\| format_version \\|[^\n]*" row "${spec}")
 string(REGEX REPLACE "^.*format_version \\|" "" row "${row}")
 if(NOT row MATCHES "${FORMAT_VERSION}")
-  fail("formats/FORMAT.md: the header's format_version row (${row}) does not name version ${FORMAT_VERSION}")
+  fail("archive/FORMAT.md: the header's format_version row (${row}) does not name version ${FORMAT_VERSION}")
 endif()
 
 file(GLOB_RECURSE docs RELATIVE "${SOURCE_DIR}" "${SOURCE_DIR}/*.md")

@@ -6,12 +6,12 @@
 #include <cstdint>
 #include <vector>
 
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "reseal_archive.hpp"
 
 namespace {
 void exercise(std::vector<uint8_t> image) {
-  auto r = tvz::formats::ArchiveReader::open_memory(std::move(image));
+  auto r = tvz::archive::ArchiveReader::open_memory(std::move(image));
   if (!r.ok()) return;
   auto& a = **r;
   const auto& l = a.layout();

@@ -9,14 +9,14 @@
 #include <cstdint>
 #include <vector>
 
-#include "formats/archive.hpp"
-#include "render/tsp.hpp"
+#include "archive/archive.hpp"
+#include "archive/tsp.hpp"
 #include "reseal_archive.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   std::vector<uint8_t> bytes(data, data + size);
   tvz::fuzz::reseal_archive(bytes);
-  auto r = tvz::formats::ArchiveReader::open_memory(std::move(bytes));
+  auto r = tvz::archive::ArchiveReader::open_memory(std::move(bytes));
   if (!r.ok()) return 0;
   auto& a = **r;
   const auto& l = a.layout();
@@ -30,11 +30,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     for (int f = 0; f < l.fields && budget > 0; ++f)
       for (int64_t b = 0; b < l.block_count() && budget > 0; ++b, --budget)
         for (int level : {1, l.block_size}) {
-          auto v = tvz::render::reconstruct_block(a, n, f, b, level);
+          auto v = tvz::archive::reconstruct_block(a, n, f, b, level);
           if (v.ok() && v->size() != static_cast<size_t>(level) * static_cast<size_t>(level) * static_cast<size_t>(level))
             __builtin_trap();
         }
-  auto tree = tvz::render::TspTree::make(a, static_cast<size_t>(steps));
+  auto tree = tvz::archive::TspTree::make(a, static_cast<size_t>(steps));
   if (!tree.ok()) return 0;
   std::vector<int> fields;
   for (int f = 0; f < l.fields; ++f) fields.push_back(f);

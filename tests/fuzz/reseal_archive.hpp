@@ -1,6 +1,6 @@
 #pragma once
 // For fuzz targets: recomputes every checksum of a (mutated) .tvz image — chunk XXH64s, the
-// tables' and the header's (formats/FORMAT.md) — wherever the offsets in it make that possible,
+// tables' and the header's (archive/FORMAT.md) — wherever the offsets in it make that possible,
 // so that mutations reach the table validation, the block decoder and the TSP reconstruction
 // instead of stopping at the first checksum. Never reads outside the buffer.
 #include <xxhash.h>

@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "preprocess/blocks.hpp"
 #include "preprocess/tsp.hpp"
 #include "preprocess/tsp_codec.hpp"
@@ -29,7 +29,7 @@ struct CodeSeries {
 // tolerance q; allow_tsp = false forces the per-step layout; metadata {"tsp": true|false}), and
 // the layout in `layout`. `read` refers to `s`, which must outlive the options.
 inline preprocess::TemporalArchiveOptions code_series_options(const CodeSeries& s, int B, uint32_t q, bool allow_tsp,
-                                                              formats::ArchiveLayout& layout) {
+                                                              archive::ArchiveLayout& layout) {
   layout.dims = s.dims;
   layout.block_size = B;
   layout.group_size = 2;
@@ -53,7 +53,7 @@ inline preprocess::TemporalArchiveOptions code_series_options(const CodeSeries& 
 // A failure is reported and an empty summary returned.
 inline preprocess::TemporalSummary write_code_series(const std::filesystem::path& path, const CodeSeries& s, int B, uint32_t q,
                                                      bool allow_tsp = true) {
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   const auto o = code_series_options(s, B, q, allow_tsp, layout);
   auto r = preprocess::write_temporal_archive(path.string(), layout, o);
   EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().message);

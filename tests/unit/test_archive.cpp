@@ -10,11 +10,11 @@
 #include <xxhash.h>
 #include <zstd.h>
 
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 
 namespace fs = std::filesystem;
 using namespace tvz;
-using namespace tvz::formats;
+using namespace tvz::archive;
 
 namespace {
 

@@ -36,14 +36,14 @@ TEST(Blocks, StatisticsIgnorePaddingAndFlagEdgeAndConstantBlocks) {
   EXPECT_EQ(s.min, 1000);
   EXPECT_EQ(s.max, 1003);
   EXPECT_EQ(s.mean, 1002);  // (1000+1001+1002+1003)/4 = 1001.5, rounded half up
-  EXPECT_TRUE(s.flags & formats::kStatsEdge);
-  EXPECT_FALSE(s.flags & formats::kStatsConstant);
+  EXPECT_TRUE(s.flags & archive::kStatsEdge);
+  EXPECT_FALSE(s.flags & archive::kStatsConstant);
 }
 
 TEST(Blocks, HistogramOfAConstantBlockIsOneFullSegment) {
   std::vector<uint16_t> b(4096, 12345);
   const auto s = block_stats(b.data(), 16, {16, 16, 16});
-  EXPECT_TRUE(s.flags & formats::kStatsConstant);
+  EXPECT_TRUE(s.flags & archive::kStatsConstant);
   EXPECT_EQ(s.segments, 1);
   EXPECT_EQ(s.segment_last_bin[0], 12345 >> 8);
   EXPECT_NEAR(histogram_fraction(s, 12345 >> 8), 1.0, 1e-9);
@@ -54,7 +54,7 @@ TEST(Blocks, HistogramOfASingleBinBlockWithDistinctValues) {
   std::vector<uint16_t> b(4096);
   for (size_t i = 0; i < b.size(); ++i) b[i] = static_cast<uint16_t>(0x4200 + i % 256);  // all in bin 0x42
   const auto s = block_stats(b.data(), 16, {16, 16, 16});
-  EXPECT_FALSE(s.flags & formats::kStatsConstant);
+  EXPECT_FALSE(s.flags & archive::kStatsConstant);
   EXPECT_EQ(s.segments, 1);
   EXPECT_NEAR(histogram_fraction(s, 0x42), 1.0, 1e-9);
 }
@@ -72,7 +72,7 @@ TEST(Blocks, SimplifiedHistogramKeepsMassAndSeparatesModes) {
   std::vector<uint16_t> b(4096);
   for (size_t i = 0; i < b.size(); ++i) b[i] = static_cast<uint16_t>(i < 3000 ? 10 * 256 + (i % 50) : 200 * 256 + (i % 7));
   const auto s = block_stats(b.data(), 16, {16, 16, 16});
-  EXPECT_LE(s.segments, formats::kHistogramSegments);
+  EXPECT_LE(s.segments, archive::kHistogramSegments);
   double mass = 0;
   for (int bin = 0; bin < 256; ++bin) mass += histogram_fraction(s, bin);
   EXPECT_NEAR(mass, 1.0, 0.01);

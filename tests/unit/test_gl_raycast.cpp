@@ -22,7 +22,7 @@
 #include <vector>
 
 #include "codec/encoder.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "formats/image.hpp"
 #include "gpu/context.hpp"
 #include "gpu/shader.hpp"
@@ -31,7 +31,7 @@
 #include "render/color.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 #include "tests/support/support.hpp"
 
 namespace tvz::gpu {
@@ -64,21 +64,21 @@ fs::path failure_dir() {
 }
 
 // A lossless archive of `nodes` nodes and `fields` fields whose codes are code(node, f, x, y, z).
-std::unique_ptr<formats::ArchiveReader> make_archive(const std::string& name, const std::array<int64_t, 3>& dims, int B, int fields,
+std::unique_ptr<archive::ArchiveReader> make_archive(const std::string& name, const std::array<int64_t, 3>& dims, int B, int fields,
                                                      size_t nodes, const CodeFn& code) {
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   layout.dims = dims;
   layout.block_size = B;
   layout.group_size = 2;
   layout.fields = fields;
   const std::string path = temp_file(name);
-  auto w = formats::ArchiveWriter::create(path, layout, "{}");
+  auto w = archive::ArchiveWriter::create(path, layout, "{}");
   EXPECT_TRUE(w.ok()) << w.error().message;
   if (!w.ok()) return nullptr;
   const auto grid = preprocess::block_grid(dims, B);
   const size_t voxels = static_cast<size_t>(dims[0] * dims[1] * dims[2]);
   for (size_t n = 0; n < nodes; ++n) {
-    std::vector<std::vector<formats::BlockPayload>> blocks(static_cast<size_t>(fields));
+    std::vector<std::vector<archive::BlockPayload>> blocks(static_cast<size_t>(fields));
     for (int f = 0; f < fields; ++f) {
       std::vector<uint16_t> full(voxels);
       for (int64_t z = 0; z < dims[2]; ++z)
@@ -91,7 +91,7 @@ std::unique_ptr<formats::ArchiveReader> make_archive(const std::string& name, co
           for (int64_t bx = 0; bx < grid[0]; ++bx) {
             std::vector<uint16_t> block(static_cast<size_t>(B) * B * B);
             const auto extent = preprocess::extract_block(full.data(), dims, B, bx, by, bz, block.data());
-            formats::BlockPayload p;
+            archive::BlockPayload p;
             codec::LevelOffsets ends;
             EXPECT_TRUE(codec::encode_block(block.data(), B, 0, p.bytes, &ends).ok());
             for (int i = 0; i < ends.count; ++i) p.level_ends[static_cast<size_t>(i)] = ends.end[static_cast<size_t>(i)];
@@ -102,7 +102,7 @@ std::unique_ptr<formats::ArchiveReader> make_archive(const std::string& name, co
     EXPECT_TRUE((*w)->add_node({}, blocks).ok());
   }
   EXPECT_TRUE((*w)->finish().ok());
-  auto r = formats::ArchiveReader::open(path);
+  auto r = archive::ArchiveReader::open(path);
   EXPECT_TRUE(r.ok()) << r.error().message;
   fs::remove(path);  // the reader keeps the file open
   return r.ok() ? std::move(r).value() : nullptr;
@@ -318,15 +318,15 @@ std::vector<Scene> all_scenes() {
 }
 
 // The two-field archive every scene renders, written once per test program.
-formats::ArchiveReader* scene_archive() {
-  static std::unique_ptr<formats::ArchiveReader> reader = make_archive("scenes.tvz", kDims, 8, 2, 1, blob_code);
+archive::ArchiveReader* scene_archive() {
+  static std::unique_ptr<archive::ArchiveReader> reader = make_archive("scenes.tvz", kDims, 8, 2, 1, blob_code);
   return reader.get();
 }
 
 class GlRaycastScene : public GlRaycast, public ::testing::WithParamInterface<Scene> {};
 
 TEST_P(GlRaycastScene, ImageAndCountersMatchTheCpuReference) {
-  formats::ArchiveReader* reader = scene_archive();
+  archive::ArchiveReader* reader = scene_archive();
   ASSERT_TRUE(reader);
   const int64_t nb = reader->layout().block_count();
   const TransferFunction warm = tf_warm(), cool = tf_cool();
@@ -451,10 +451,10 @@ TEST_F(GlRaycast, TransparentFieldIsNeitherUploadedNorSampled) {
 
 // Per-block statistics and level sizes of one node for select_lod.
 struct LodInputs {
-  std::vector<formats::BlockStats> stats;
+  std::vector<archive::BlockStats> stats;
   std::vector<uint64_t> level_bytes;
 };
-LodInputs lod_inputs(formats::ArchiveReader& r, size_t node, int field) {
+LodInputs lod_inputs(archive::ArchiveReader& r, size_t node, int field) {
   LodInputs in;
   const int64_t nb = r.layout().block_count();
   const int levels = r.layout().levels();
@@ -552,7 +552,7 @@ TEST_F(GlRaycast, LevelOneBlocksRenderAsTheirBlockMeanOnGpuAndCpu) {
   int differ = 0;
   for (int64_t b = 0; b < nb; ++b) {
     const std::vector<uint16_t> m{reader->stats(0, 0, b).mean};
-    auto c = render::reconstruct_block(*reader, 0, 0, b, 1);
+    auto c = archive::reconstruct_block(*reader, 0, 0, b, 1);
     ASSERT_TRUE(c.ok()) << c.error().message;
     differ += std::abs(int{m[0]} - int{(*c)[0]}) > 1000;
     const std::vector<std::span<const uint16_t>> sm{m}, sc{*c};
@@ -635,14 +635,14 @@ TEST_F(GlRaycast, BricksAreKeyedByTimeNodeAndEvictedLeastRecentlyUsedUnderABudge
 
 // Two time nodes: node 0 (steps 0-1) codes every block on its own; node 1 (step 1, parent 0)
 // codes blocks as residuals against node 0, as "same", or on its own, by block number.
-std::unique_ptr<formats::ArchiveReader> make_tsp_archive(const std::string& name, const std::array<int64_t, 3>& dims, int B) {
-  formats::ArchiveLayout layout;
+std::unique_ptr<archive::ArchiveReader> make_tsp_archive(const std::string& name, const std::array<int64_t, 3>& dims, int B) {
+  archive::ArchiveLayout layout;
   layout.dims = dims;
   layout.block_size = B;
   layout.group_size = 2;
   layout.fields = 1;
   const std::string path = temp_file(name);
-  auto w = formats::ArchiveWriter::create(path, layout, "{}");
+  auto w = archive::ArchiveWriter::create(path, layout, "{}");
   EXPECT_TRUE(w.ok()) << w.error().message;
   if (!w.ok()) return nullptr;
   const auto grid = preprocess::block_grid(dims, B);
@@ -655,12 +655,12 @@ std::unique_ptr<formats::ArchiveReader> make_tsp_archive(const std::string& name
         full0[i] = static_cast<uint16_t>(std::lround(blob_code(0, 0, x, y, z)));
         full1[i] = static_cast<uint16_t>(std::lround(blob_code(2, 0, x, y, z)));
       }
-  const auto encode = [&](const std::vector<uint16_t>& block, formats::BlockPayload& p) {
+  const auto encode = [&](const std::vector<uint16_t>& block, archive::BlockPayload& p) {
     codec::LevelOffsets ends;
     EXPECT_TRUE(codec::encode_block(block.data(), B, 0, p.bytes, &ends).ok());
     for (int i = 0; i < ends.count; ++i) p.level_ends[static_cast<size_t>(i)] = ends.end[static_cast<size_t>(i)];
   };
-  std::vector<std::vector<formats::BlockPayload>> n0(1), n1(1);
+  std::vector<std::vector<archive::BlockPayload>> n0(1), n1(1);
   int64_t b = 0;
   for (int64_t bz = 0; bz < grid[2]; ++bz)
     for (int64_t by = 0; by < grid[1]; ++by)
@@ -669,26 +669,26 @@ std::unique_ptr<formats::ArchiveReader> make_tsp_archive(const std::string& name
         std::vector<uint16_t> a(n), c(n);
         const auto extent = preprocess::extract_block(full0.data(), dims, B, bx, by, bz, a.data());
         preprocess::extract_block(full1.data(), dims, B, bx, by, bz, c.data());
-        formats::BlockPayload p0, p1;
+        archive::BlockPayload p0, p1;
         encode(a, p0);
         p0.stats = preprocess::block_stats(a.data(), B, extent);
         n0[0].push_back(std::move(p0));
         if (b % 3 == 0) {  // same: node 1 shows node 0's samples
           p1.stats = preprocess::block_stats(a.data(), B, extent);
-          formats::set_block_mode(p1.stats, formats::BlockMode::same);
+          archive::set_block_mode(p1.stats, archive::BlockMode::same);
         } else if (b % 3 == 1) {  // residual, lossless: node 1 = node 0 + (r − 32768)
           std::vector<uint16_t> r(n);
           for (size_t i = 0; i < n; ++i) r[i] = static_cast<uint16_t>(std::clamp(int{c[i]} - int{a[i]} + 32768, 0, 65535));
           encode(r, p1);
           p1.stats = preprocess::block_stats(c.data(), B, extent);
-          formats::set_block_mode(p1.stats, formats::BlockMode::residual);
+          archive::set_block_mode(p1.stats, archive::BlockMode::residual);
         } else {
           encode(c, p1);
           p1.stats = preprocess::block_stats(c.data(), B, extent);
         }
         n1[0].push_back(std::move(p1));
       }
-  formats::TimeNode t0, t1;
+  archive::TimeNode t0, t1;
   t0.first_step = 0;
   t0.last_step = 1;
   t1.first_step = t1.last_step = 1;
@@ -697,7 +697,7 @@ std::unique_ptr<formats::ArchiveReader> make_tsp_archive(const std::string& name
   const Status st = (*w)->add_node(t1, n1);
   EXPECT_TRUE(st.ok()) << st.message();
   EXPECT_TRUE((*w)->finish().ok());
-  auto r = formats::ArchiveReader::open(path);
+  auto r = archive::ArchiveReader::open(path);
   EXPECT_TRUE(r.ok()) << r.error().message;
   fs::remove(path);  // the reader keeps the file open
   return r.ok() ? std::move(r).value() : nullptr;
@@ -716,7 +716,7 @@ TEST_F(GlRaycast, TspBlocksCodedAgainstTheirParentRenderLikeTheCpuReference) {
   int64_t level1 = 0, own = 0, coded_against_parent = 0;
   for (int64_t b = 0; b < nb; ++b) {
     if (lod.level[static_cast<size_t>(b)] == 1) ++level1;
-    else if (reader->mode(1, 0, b) == formats::BlockMode::own) ++own;
+    else if (reader->mode(1, 0, b) == archive::BlockMode::own) ++own;
     else ++coded_against_parent;
   }
   ASSERT_GT(level1, 0);
@@ -749,19 +749,19 @@ TEST_F(GlRaycast, DamagedBlockStreamsFailTheUpdateWithTheCpuDecodersCode) {
   // An archive whose block 3 holds bytes that are no codec stream (the container does not
   // interpret payloads, so they pass its checksums): the GPU decoder must report what the CPU
   // decoder reports, and nothing half-decoded may stay in the cache.
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   layout.dims = {16, 16, 16};
   layout.block_size = 8;
   layout.group_size = 2;
   layout.fields = 1;
   const std::string path = temp_file("damaged.tvz");
   {
-    auto w = formats::ArchiveWriter::create(path, layout, "{}");
+    auto w = archive::ArchiveWriter::create(path, layout, "{}");
     ASSERT_TRUE(w.ok());
-    std::vector<std::vector<formats::BlockPayload>> node(1);
+    std::vector<std::vector<archive::BlockPayload>> node(1);
     for (int64_t b = 0; b < 8; ++b) {
       std::vector<uint16_t> block(512, static_cast<uint16_t>(1000 * (b + 1)));
-      formats::BlockPayload p;
+      archive::BlockPayload p;
       codec::LevelOffsets ends;
       ASSERT_TRUE(codec::encode_block(block.data(), 8, 0, p.bytes, &ends).ok());
       for (int i = 0; i < ends.count; ++i) p.level_ends[static_cast<size_t>(i)] = ends.end[static_cast<size_t>(i)];
@@ -776,7 +776,7 @@ TEST_F(GlRaycast, DamagedBlockStreamsFailTheUpdateWithTheCpuDecodersCode) {
     ASSERT_TRUE((*w)->add_node({}, node).ok());
     ASSERT_TRUE((*w)->finish().ok());
   }
-  auto reader = formats::ArchiveReader::open(path);
+  auto reader = archive::ArchiveReader::open(path);
   ASSERT_TRUE(reader.ok()) << reader.error().message;
   fs::remove(path);
   const std::vector<FieldMapping> maps{{0.0, 1.0, 16}};

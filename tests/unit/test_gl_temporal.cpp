@@ -1,5 +1,5 @@
 // Temporal reuse on the GPU (issue #5): gpu::VolumeRenderer::update with a per-(field, block)
-// time node table (render::temporal_block_nodes). Playing every step of a TSP series with a
+// time node table (archive::temporal_block_nodes). Playing every step of a TSP series with a
 // steady part uploads strictly fewer bytes at τt > 0 than at τt = 0 (the steady blocks keep
 // their time-averaged brick, a cache hit), and each frame's image agrees with the CPU reference
 // of the same node table within test_gl_raycast's tolerance (mean ΔE ≤ 0.5, 99th percentile ≤ 2,
@@ -15,7 +15,7 @@
 
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "gpu/context.hpp"
 #include "gpu/shader.hpp"
 #include "gpu/volume_renderer.hpp"
@@ -24,7 +24,7 @@
 #include "render/color.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 #include "tests/support/support.hpp"
 
 namespace tvz::gpu {
@@ -53,9 +53,9 @@ std::vector<std::vector<uint16_t>> series() {
 }
 
 // The series through the TSP driver (Δ = 1, range 65535, codec tolerance q).
-std::unique_ptr<formats::ArchiveReader> tsp_archive(uint32_t q) {
+std::unique_ptr<archive::ArchiveReader> tsp_archive(uint32_t q) {
   const auto s = series();
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   layout.dims = kDims;
   layout.block_size = 8;
   layout.group_size = 2;
@@ -63,7 +63,7 @@ std::unique_ptr<formats::ArchiveReader> tsp_archive(uint32_t q) {
   preprocess::TemporalArchiveOptions o;
   o.steps = kSteps;
   preprocess::BlockCodec c;
-  c.encode = [](const uint16_t* samples, uint32_t tol, std::vector<uint8_t>& out, std::array<uint32_t, formats::kArchiveMaxLevels>& ends) -> Status {
+  c.encode = [](const uint16_t* samples, uint32_t tol, std::vector<uint8_t>& out, std::array<uint32_t, archive::kArchiveMaxLevels>& ends) -> Status {
     codec::LevelOffsets lo;
     TVZ_TRY(codec::encode_block(samples, 8, tol, out, &lo));
     for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
@@ -83,7 +83,7 @@ std::unique_ptr<formats::ArchiveReader> tsp_archive(uint32_t q) {
   EXPECT_TRUE(sum.ok()) << (sum.ok() ? "" : sum.error().message);
   if (!sum.ok()) return nullptr;
   EXPECT_TRUE(sum->tsp) << "a half-steady series pays for the TSP layout";
-  auto r = formats::ArchiveReader::open(path);
+  auto r = archive::ArchiveReader::open(path);
   EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().message);
   fs::remove(path);  // the reader keeps the file open
   return r.ok() ? std::move(r).value() : nullptr;
@@ -162,7 +162,7 @@ class GlTemporal : public ::testing::Test {
 TEST_F(GlTemporal, PlayingASeriesWithASteadyPartUploadsFewerBytesAtPositiveTauAndImagesMatchTheCpuReference) {
   auto reader = tsp_archive(7);
   ASSERT_TRUE(reader);
-  auto tree = render::TspTree::make(*reader, kSteps);
+  auto tree = archive::TspTree::make(*reader, kSteps);
   ASSERT_TRUE(tree.ok()) << tree.error().message;
   const int64_t nb = reader->layout().block_count();
   render::LodSelection lod;
@@ -179,7 +179,7 @@ TEST_F(GlTemporal, PlayingASeriesWithASteadyPartUploadsFewerBytesAtPositiveTauAn
     auto gpu = make_renderer();
     ASSERT_TRUE(gpu);
     for (uint32_t t = 0; t < kSteps; ++t) {
-      auto table = render::temporal_block_nodes(*reader, *tree, t, {0}, {taus[k]});
+      auto table = archive::temporal_block_nodes(*reader, *tree, t, {0}, {taus[k]});
       ASSERT_TRUE(table.ok()) << table.error().message;
       if (k == 1) inner += table->inner;
       UpdateStats up;

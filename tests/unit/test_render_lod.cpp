@@ -19,7 +19,7 @@ namespace {
 std::string tmp(const std::string& n) {
   return (std::filesystem::temp_directory_path() / ("tvz_test_render_" + std::to_string(::getpid()) + n)).string();
 }
-formats::BlockStats stats_of(const std::vector<uint16_t>& block, int B) {
+archive::BlockStats stats_of(const std::vector<uint16_t>& block, int B) {
   return preprocess::block_stats(block.data(), B, {B, B, B});
 }
 }  // namespace
@@ -118,7 +118,7 @@ TEST(Lod, CategoriesFromTheSimplifiedHistogram) {
   const auto r = block_significance(stats_of(ramp, B), *tf, 0, 1, 16, B, 1.0);
   EXPECT_EQ(r.category, BlockCategory::varying);
   EXPECT_GT(r.significance, 1.0);
-  formats::BlockStats empty;
+  archive::BlockStats empty;
   EXPECT_EQ(block_significance(empty, *tf, 0, 1, 16, B, 1.0).category, BlockCategory::invisible);
 }
 
@@ -126,7 +126,7 @@ namespace {
 // A 4-block scene: block 0 invisible, 1 homogeneous, 2 and 3 varying (3 more than 2).
 struct Scene {
   const int B = 8;
-  std::vector<formats::BlockStats> stats;
+  std::vector<archive::BlockStats> stats;
   std::vector<uint64_t> level_bytes;  // 4 levels per block: 10, 30, 100, 400 bytes
   Scene() {
     std::vector<uint16_t> b0(512, 100), b1(512, 65000), b2(512), b3(512);
@@ -196,7 +196,7 @@ TEST(Lod, TransparentFieldCostsNothingAndFieldsCombineWithMax) {
   EXPECT_EQ(a.bytes, b.bytes) << "a fully transparent field adds zero bytes";
   EXPECT_FALSE(b.field_needed[1]);
   // Max over fields: a second field that makes block 0 visible lifts it from "not loaded".
-  std::vector<formats::BlockStats> other = s.stats;
+  std::vector<archive::BlockStats> other = s.stats;
   std::vector<uint16_t> ramp(512);
   for (size_t i = 0; i < 512; ++i) ramp[i] = static_cast<uint16_t>(33000 + 60 * i);
   other[0] = preprocess::block_stats(ramp.data(), s.B, {s.B, s.B, s.B});

@@ -13,7 +13,7 @@
 #include <unistd.h>
 
 #include "codec/encoder.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "preprocess/blocks.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
@@ -654,7 +654,7 @@ TEST(RaycastVolume, AnAbsentBlockFailsToLoadAtLevelOneAsAtEveryOtherLevel) {
   // Two time nodes: node 0 spans steps 0-1 with block 0 absent (stats but no data), node 1 is
   // step 1's leaf coded on its own. Level 1 reads only statistics, yet must not make an absent
   // block loadable.
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   layout.dims = {16, 8, 8};
   layout.block_size = 8;
   layout.group_size = 2;
@@ -662,35 +662,35 @@ TEST(RaycastVolume, AnAbsentBlockFailsToLoadAtLevelOneAsAtEveryOtherLevel) {
   std::vector<uint16_t> block(512);
   for (size_t i = 0; i < block.size(); ++i) block[i] = static_cast<uint16_t>(1000 + 37 * i);
   const auto own = [&] {
-    formats::BlockPayload p;
+    archive::BlockPayload p;
     codec::LevelOffsets ends;
     EXPECT_TRUE(codec::encode_block(block.data(), 8, 0, p.bytes, &ends).ok());
     for (int i = 0; i < ends.count; ++i) p.level_ends[static_cast<size_t>(i)] = ends.end[static_cast<size_t>(i)];
     p.stats = preprocess::block_stats(block.data(), 8, {8, 8, 8});
     return p;
   };
-  std::vector<std::vector<formats::BlockPayload>> n0(1), n1(1);
-  formats::BlockPayload absent;
+  std::vector<std::vector<archive::BlockPayload>> n0(1), n1(1);
+  archive::BlockPayload absent;
   absent.stats = preprocess::block_stats(block.data(), 8, {8, 8, 8});
-  formats::set_block_mode(absent.stats, formats::BlockMode::absent);
+  archive::set_block_mode(absent.stats, archive::BlockMode::absent);
   n0[0].push_back(absent);
   n0[0].push_back(own());
   n1[0].push_back(own());
   n1[0].push_back(own());
-  formats::TimeNode t0, t1;
+  archive::TimeNode t0, t1;
   t0.first_step = 0;
   t0.last_step = 1;
   t1.first_step = t1.last_step = 1;
   t1.parent = 0;
   const auto path = (std::filesystem::temp_directory_path() / ("tvz_test_raycast_absent_" + std::to_string(::getpid()) + ".tvz")).string();
   {
-    auto w = formats::ArchiveWriter::create(path, layout, "{}");
+    auto w = archive::ArchiveWriter::create(path, layout, "{}");
     ASSERT_TRUE(w.ok()) << w.error().message;
     ASSERT_TRUE((*w)->add_node(t0, n0).ok());
     ASSERT_TRUE((*w)->add_node(t1, n1).ok());
     ASSERT_TRUE((*w)->finish().ok());
   }
-  auto reader = formats::ArchiveReader::open(path);
+  auto reader = archive::ArchiveReader::open(path);
   std::filesystem::remove(path);
   ASSERT_TRUE(reader.ok()) << reader.error().message;
   EXPECT_EQ(level1_block_mean(**reader, 0, 0, 0).code(), ErrorCode::corrupt);
@@ -708,7 +708,7 @@ TEST(RaycastVolume, AnAbsentBlockFailsToLoadAtLevelOneAsAtEveryOtherLevel) {
 
 TEST(RaycastVolume, ArchiveLoaderDecodesLevelsAboveOneLikePointSamplingAndLevelOneAsTheBlockMean) {
   // 20 x 16 x 12 (edge blocks in x and z), B = 8, lossless, one node, one field.
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   layout.dims = {20, 16, 12};
   layout.block_size = 8;
   layout.group_size = 2;
@@ -718,14 +718,14 @@ TEST(RaycastVolume, ArchiveLoaderDecodesLevelsAboveOneLikePointSamplingAndLevelO
   for (int64_t z = 0; z < 12; ++z)
     for (int64_t y = 0; y < 16; ++y)
       for (int64_t x = 0; x < 20; ++x) full[static_cast<size_t>(x + 20 * (y + 16 * z))] = static_cast<uint16_t>(code(0, x, y, z));
-  std::vector<std::vector<formats::BlockPayload>> node(1);
+  std::vector<std::vector<archive::BlockPayload>> node(1);
   const auto grid = preprocess::block_grid(layout.dims, 8);
   for (int64_t bz = 0; bz < grid[2]; ++bz)
     for (int64_t by = 0; by < grid[1]; ++by)
       for (int64_t bx = 0; bx < grid[0]; ++bx) {
         std::vector<uint16_t> block(512);
         const auto extent = preprocess::extract_block(full.data(), layout.dims, 8, bx, by, bz, block.data());
-        formats::BlockPayload p;
+        archive::BlockPayload p;
         codec::LevelOffsets ends;
         ASSERT_TRUE(codec::encode_block(block.data(), 8, 0, p.bytes, &ends).ok());
         for (int i = 0; i < ends.count; ++i) p.level_ends[static_cast<size_t>(i)] = ends.end[static_cast<size_t>(i)];
@@ -734,12 +734,12 @@ TEST(RaycastVolume, ArchiveLoaderDecodesLevelsAboveOneLikePointSamplingAndLevelO
       }
   const auto path = (std::filesystem::temp_directory_path() / ("tvz_test_raycast_" + std::to_string(::getpid()) + ".tvz")).string();
   {
-    auto w = formats::ArchiveWriter::create(path, layout, "{}");
+    auto w = archive::ArchiveWriter::create(path, layout, "{}");
     ASSERT_TRUE(w.ok()) << w.error().message;
     ASSERT_TRUE((*w)->add_node({}, node).ok());
     ASSERT_TRUE((*w)->finish().ok());
   }
-  auto reader = formats::ArchiveReader::open(path);
+  auto reader = archive::ArchiveReader::open(path);
   ASSERT_TRUE(reader.ok()) << reader.error().message;
   LodSelection lod;
   const int64_t nb = grid[0] * grid[1] * grid[2];

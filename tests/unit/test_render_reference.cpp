@@ -26,7 +26,7 @@
 #include <vector>
 
 #include "codec/encoder.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "formats/image.hpp"
 #include "preprocess/blocks.hpp"
 #include "preprocess/preprocess.hpp"
@@ -128,20 +128,20 @@ Volume boundary_layer_scene() {
 
 // Writes a one-node archive of `v`: blocks of `B`, codec tolerance `tolerance` (0: lossless).
 std::string write_archive(const Volume& v, int B, uint32_t tolerance, const std::string& tag) {
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   layout.dims = v.dims;
   layout.block_size = B;
   layout.group_size = 2;
   layout.fields = static_cast<int>(v.codes.size());
   const auto grid = preprocess::block_grid(v.dims, B);
-  std::vector<std::vector<formats::BlockPayload>> node(v.codes.size());
+  std::vector<std::vector<archive::BlockPayload>> node(v.codes.size());
   std::vector<uint16_t> block(static_cast<size_t>(B) * B * B);
   for (size_t f = 0; f < v.codes.size(); ++f)
     for (int64_t bz = 0; bz < grid[2]; ++bz)
       for (int64_t by = 0; by < grid[1]; ++by)
         for (int64_t bx = 0; bx < grid[0]; ++bx) {
           const auto extent = preprocess::extract_block(v.codes[f].data(), v.dims, B, bx, by, bz, block.data());
-          formats::BlockPayload p;
+          archive::BlockPayload p;
           codec::LevelOffsets ends;
           EXPECT_TRUE(codec::encode_block(block.data(), B, tolerance, p.bytes, &ends).ok());
           for (int i = 0; i < ends.count; ++i) p.level_ends[static_cast<size_t>(i)] = ends.end[static_cast<size_t>(i)];
@@ -149,7 +149,7 @@ std::string write_archive(const Volume& v, int B, uint32_t tolerance, const std:
           node[f].push_back(std::move(p));
         }
   const auto path = (fs::temp_directory_path() / ("tvz_test_render_ref_" + tag + "_" + std::to_string(::getpid()) + ".tvz")).string();
-  auto w = formats::ArchiveWriter::create(path, layout, "{}");
+  auto w = archive::ArchiveWriter::create(path, layout, "{}");
   EXPECT_TRUE(w.ok()) << w.error().message;
   if (!w.ok()) return path;
   EXPECT_TRUE((*w)->add_node({}, node).ok());
@@ -159,10 +159,10 @@ std::string write_archive(const Volume& v, int B, uint32_t tolerance, const std:
 
 // The per-block tables select_lod reads, for node 0 and the archive's field `field`.
 struct LodTables {
-  std::vector<formats::BlockStats> stats;
+  std::vector<archive::BlockStats> stats;
   std::vector<uint64_t> level_bytes;
 };
-LodTables lod_tables(formats::ArchiveReader& r, int field) {
+LodTables lod_tables(archive::ArchiveReader& r, int field) {
   LodTables t;
   const int levels = r.layout().levels();
   for (int64_t b = 0; b < r.layout().block_count(); ++b) {
@@ -186,7 +186,7 @@ struct Frame {
 
 // The `tvz render` pipeline for node 0: TFs (one per archive field, null to leave it out), LOD
 // under `budget`, load the needed fields, ray cast.
-Frame render_archive(formats::ArchiveReader& r, const Volume& v, const std::vector<const TransferFunction*>& tfs, uint64_t budget,
+Frame render_archive(archive::ArchiveReader& r, const Volume& v, const std::vector<const TransferFunction*>& tfs, uint64_t budget,
                      const Camera& cam, const RenderScene& base_scene, const RenderOptions& options, double homogeneous_delta_e = 1.0) {
   Frame out;
   std::vector<LodTables> tables;
@@ -325,7 +325,7 @@ void expect_matches_reference(const formats::ImageRGBA& actual, const std::strin
 struct Archive {
   Volume v;
   std::string path;
-  std::unique_ptr<formats::ArchiveReader> reader;
+  std::unique_ptr<archive::ArchiveReader> reader;
   ~Archive() {
     reader.reset();
     if (!path.empty()) fs::remove(path);
@@ -336,7 +336,7 @@ std::unique_ptr<Archive> open_archive(Volume v, int B, uint32_t tolerance, const
   auto a = std::make_unique<Archive>();
   a->v = std::move(v);
   a->path = write_archive(a->v, B, tolerance, tag);
-  auto r = formats::ArchiveReader::open(a->path);
+  auto r = archive::ArchiveReader::open(a->path);
   EXPECT_TRUE(r.ok()) << r.error().message;
   if (r.ok()) a->reader = std::move(r).value();
   return a;

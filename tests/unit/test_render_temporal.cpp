@@ -1,4 +1,4 @@
-// Temporal reuse in rendering (render::temporal_block_nodes and the per-(field, block) node table
+// Temporal reuse in rendering (archive::temporal_block_nodes and the per-(field, block) node table
 // of render::load_multires_volume): on hand-made TSP series (a block constant in time, one linear
 // in time, one that switches on) the selection picks the root, an inner node exactly when its
 // stored temporal error fits, the leaf at τt = 0, never an absent node; per-step archives give
@@ -16,12 +16,12 @@
 
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "preprocess/blocks.hpp"
 #include "preprocess/tsp.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 #include "tests/support/code_series.hpp"
 #include "render/transfer_function.hpp"
 
@@ -82,25 +82,25 @@ preprocess::TemporalSummary write(const fs::path& path, const Series& s, int B, 
   return test::write_code_series(path, s, B, q, allow_tsp);
 }
 
-std::unique_ptr<formats::ArchiveReader> open(const fs::path& p) {
-  auto r = formats::ArchiveReader::open(p.string());
+std::unique_ptr<archive::ArchiveReader> open(const fs::path& p) {
+  auto r = archive::ArchiveReader::open(p.string());
   EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().message);
   fs::remove(p);  // the reader keeps the file open
   return r.ok() ? std::move(r).value() : nullptr;
 }
 
 // The time tree path from the root of step t's tree down to its leaf.
-std::vector<size_t> path_to(const formats::ArchiveReader& r, const render::TspTree& tree, uint32_t t) {
+std::vector<size_t> path_to(const archive::ArchiveReader& r, const archive::TspTree& tree, uint32_t t) {
   std::vector<size_t> path{tree.leaf_for_step(t)};
-  while (r.nodes()[path.back()].parent != formats::TimeNode::kNoParent) path.push_back(r.nodes()[path.back()].parent);
+  while (r.nodes()[path.back()].parent != archive::TimeNode::kNoParent) path.push_back(r.nodes()[path.back()].parent);
   std::reverse(path.begin(), path.end());
   return path;
 }
 
-render::TemporalBlockNodes pick(const formats::ArchiveReader& r, const render::TspTree& tree, uint32_t t, double tau) {
-  auto p = render::temporal_block_nodes(r, tree, t, {0}, {tau});
+archive::TemporalBlockNodes pick(const archive::ArchiveReader& r, const archive::TspTree& tree, uint32_t t, double tau) {
+  auto p = archive::temporal_block_nodes(r, tree, t, {0}, {tau});
   EXPECT_TRUE(p.ok()) << (p.ok() ? "" : p.error().message);
-  return p.ok() ? std::move(p).value() : render::TemporalBlockNodes{};
+  return p.ok() ? std::move(p).value() : archive::TemporalBlockNodes{};
 }
 
 render::LodSelection full_lod(int64_t nb, int B) {
@@ -138,9 +138,9 @@ TEST(TemporalBlockNodes, ConstantBlockShowsTheRootAtEveryPositiveTauAndEveryBloc
   ASSERT_TRUE(write(p, s, 8, 0).tsp);
   auto r = open(p);
   ASSERT_TRUE(r);
-  auto tree = render::TspTree::make(*r, T);
+  auto tree = archive::TspTree::make(*r, T);
   ASSERT_TRUE(tree.ok()) << tree.error().message;
-  ASSERT_EQ(r->mode(tree->root_for_step(0), 0, 0), formats::BlockMode::own) << "the constant block is stored at its root";
+  ASSERT_EQ(r->mode(tree->root_for_step(0), 0, 0), archive::BlockMode::own) << "the constant block is stored at its root";
   for (uint32_t t = 0; t < T; ++t) {
     const auto zero = pick(*r, *tree, t, 0.0);
     ASSERT_EQ(zero.node.size(), 3u);
@@ -161,7 +161,7 @@ TEST(TemporalBlockNodes, LinearBlockTakesTheFirstStoredNodeOnThePathWhoseTempora
   ASSERT_TRUE(write(p, s, 8, 0).tsp);
   auto r = open(p);
   ASSERT_TRUE(r);
-  auto tree = render::TspTree::make(*r, T);
+  auto tree = archive::TspTree::make(*r, T);
   ASSERT_TRUE(tree.ok());
   const auto& nodes = r->nodes();
   int inner_picks = 0, leaf_picks = 0;
@@ -171,13 +171,13 @@ TEST(TemporalBlockNodes, LinearBlockTakesTheFirstStoredNodeOnThePathWhoseTempora
     for (uint32_t t = 0; t < T; ++t) {
       const auto got = pick(*r, *tree, t, tau);
       const size_t n = got.node[1];
-      EXPECT_NE(r->mode(n, 0, 1), formats::BlockMode::absent) << "never an absent node";
+      EXPECT_NE(r->mode(n, 0, 1), archive::BlockMode::absent) << "never an absent node";
       EXPECT_TRUE(nodes[n].first_step <= t && t <= nodes[n].last_step);
       // The first stored node on the path whose error fits; the leaf when none does.
       size_t expected = tree->leaf_for_step(t);
       if (tau > 0)
         for (size_t c : path_to(*r, *tree, t)) {
-          if (r->mode(c, 0, 1) != formats::BlockMode::absent && r->errors(c, 0, 1).temporal_max_abs <= tau) {
+          if (r->mode(c, 0, 1) != archive::BlockMode::absent && r->errors(c, 0, 1).temporal_max_abs <= tau) {
             expected = c;
             break;
           }
@@ -201,7 +201,7 @@ TEST(TemporalBlockNodes, LinearBlockTakesTheFirstStoredNodeOnThePathWhoseTempora
   // A tolerance below every inner node's error keeps the leaves; one above the root's takes the root.
   for (uint32_t t = 0; t < T; ++t) {
     EXPECT_EQ(pick(*r, *tree, t, 1.0).node[1], tree->leaf_for_step(t));
-    if (r->mode(tree->root_for_step(t), 0, 1) != formats::BlockMode::absent) {
+    if (r->mode(tree->root_for_step(t), 0, 1) != archive::BlockMode::absent) {
       EXPECT_EQ(pick(*r, *tree, t, 1e9).node[1], tree->root_for_step(t));
     }
   }
@@ -214,19 +214,19 @@ TEST(TemporalBlockNodes, BlockThatSwitchesOnNeverShowsANodeStraddlingTheSwitchBe
   ASSERT_TRUE(write(p, s, 8, 0).tsp);
   auto r = open(p);
   ASSERT_TRUE(r);
-  auto tree = render::TspTree::make(*r, T);
+  auto tree = archive::TspTree::make(*r, T);
   ASSERT_TRUE(tree.ok());
   const auto& nodes = r->nodes();
   int reused = 0;
   for (uint32_t t = 0; t < T; ++t) {
     const size_t n = pick(*r, *tree, t, 100.0).node[2];
-    EXPECT_NE(r->mode(n, 0, 2), formats::BlockMode::absent);
+    EXPECT_NE(r->mode(n, 0, 2), archive::BlockMode::absent);
     EXPECT_FALSE(nodes[n].first_step < on && nodes[n].last_step >= on) << "t " << t << ": node [" << nodes[n].first_step << ", "
                                                                         << nodes[n].last_step << "] straddles the switch";
     reused += nodes[n].last_step > nodes[n].first_step;
     // Above the jump the root holds for every step, if it is stored.
     const size_t root = tree->root_for_step(t);
-    if (r->mode(root, 0, 2) != formats::BlockMode::absent) {
+    if (r->mode(root, 0, 2) != archive::BlockMode::absent) {
       EXPECT_EQ(pick(*r, *tree, t, 20000.0).node[2], root);
     }
   }
@@ -241,7 +241,7 @@ TEST(TemporalBlockNodes, PerStepArchiveGivesTheStepsOwnNodeAtAnyTau) {
   auto r = open(p);
   ASSERT_TRUE(r);
   ASSERT_EQ(r->nodes().size(), T);
-  auto tree = render::TspTree::make(*r, T);
+  auto tree = archive::TspTree::make(*r, T);
   ASSERT_TRUE(tree.ok());
   for (uint32_t t = 0; t < T; ++t)
     for (double tau : {0.0, 10.0, 1e30}) {
@@ -254,24 +254,24 @@ TEST(TemporalBlockNodes, PerStepArchiveGivesTheStepsOwnNodeAtAnyTau) {
 TEST(TemporalBlockNodes, UnmeasuredErrorsNeverPass) {
   // A hand-written tree without an error table (all NaN, as version-1 archives read): root [0, 1]
   // stored, both leaves "same". Even an enormous tolerance keeps the leaves.
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   layout.dims = {8, 8, 8};
   layout.block_size = 8;
   layout.group_size = 1;
   layout.fields = 1;
   const auto p = tmp("nan.tvz");
-  auto w = formats::ArchiveWriter::create(p.string(), layout, "{}");
+  auto w = archive::ArchiveWriter::create(p.string(), layout, "{}");
   ASSERT_TRUE(w.ok()) << w.error().message;
   std::vector<uint16_t> block(512, 1234);
-  formats::BlockPayload own;
+  archive::BlockPayload own;
   codec::LevelOffsets ends;
   ASSERT_TRUE(codec::encode_block(block.data(), 8, 0, own.bytes, &ends).ok());
   for (int i = 0; i < ends.count; ++i) own.level_ends[static_cast<size_t>(i)] = ends.end[static_cast<size_t>(i)];
   own.stats = preprocess::block_stats(block.data(), 8, {8, 8, 8});
-  formats::BlockPayload same;
+  archive::BlockPayload same;
   same.stats = own.stats;
-  formats::set_block_mode(same.stats, formats::BlockMode::same);
-  formats::TimeNode root{0, 1, formats::TimeNode::kNoParent}, left{0, 0, 0}, right{1, 1, 0};
+  archive::set_block_mode(same.stats, archive::BlockMode::same);
+  archive::TimeNode root{0, 1, archive::TimeNode::kNoParent}, left{0, 0, 0}, right{1, 1, 0};
   ASSERT_TRUE((*w)->add_node(root, {{own}}).ok());
   auto added = (*w)->add_node(left, {{same}});
   ASSERT_TRUE(added.ok()) << added.message();
@@ -280,7 +280,7 @@ TEST(TemporalBlockNodes, UnmeasuredErrorsNeverPass) {
   auto r = open(p);
   ASSERT_TRUE(r);
   ASSERT_TRUE(std::isnan(r->errors(0, 0, 0).temporal_max_abs));
-  auto tree = render::TspTree::make(*r, 2);
+  auto tree = archive::TspTree::make(*r, 2);
   ASSERT_TRUE(tree.ok()) << tree.error().message;
   for (uint32_t t = 0; t < 2; ++t) EXPECT_EQ(pick(*r, *tree, t, 1e30).node[0], tree->leaf_for_step(t));
 }
@@ -291,14 +291,14 @@ TEST(TemporalBlockNodes, BadArgumentsAreRejected) {
   write(p, s, 8, 0);
   auto r = open(p);
   ASSERT_TRUE(r);
-  auto tree = render::TspTree::make(*r, 4);
+  auto tree = archive::TspTree::make(*r, 4);
   ASSERT_TRUE(tree.ok());
-  EXPECT_EQ(render::temporal_block_nodes(*r, *tree, 4, {0}, {1.0}).code(), ErrorCode::bad_argument);
-  EXPECT_EQ(render::temporal_block_nodes(*r, *tree, 0, {1}, {1.0}).code(), ErrorCode::bad_argument);
-  EXPECT_EQ(render::temporal_block_nodes(*r, *tree, 0, {0}, {}).code(), ErrorCode::bad_argument);
-  EXPECT_EQ(render::temporal_block_nodes(*r, *tree, 0, {0}, {-1.0}).code(), ErrorCode::bad_argument);
-  EXPECT_EQ(render::temporal_block_nodes(*r, *tree, 0, {0}, {NAN}).code(), ErrorCode::bad_argument);
-  EXPECT_EQ(render::temporal_block_nodes(*r, *tree, 0, {0}, {INFINITY}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(archive::temporal_block_nodes(*r, *tree, 4, {0}, {1.0}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(archive::temporal_block_nodes(*r, *tree, 0, {1}, {1.0}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(archive::temporal_block_nodes(*r, *tree, 0, {0}, {}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(archive::temporal_block_nodes(*r, *tree, 0, {0}, {-1.0}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(archive::temporal_block_nodes(*r, *tree, 0, {0}, {NAN}).code(), ErrorCode::bad_argument);
+  EXPECT_EQ(archive::temporal_block_nodes(*r, *tree, 0, {0}, {INFINITY}).code(), ErrorCode::bad_argument);
   const render::LodSelection lod = full_lod(3, 8);
   const std::vector<render::FieldMapping> maps{{0.0, 65535.0, 16}};
   std::vector<size_t> short_table(2, 0), bad_node(3, r->nodes().size());
@@ -313,7 +313,7 @@ TEST(TemporalLoad, TauZeroRendersBitForBitLikeLoadingTheStepsLeaf) {
   ASSERT_TRUE(write(p, s, 8, 7).tsp);
   auto r = open(p);
   ASSERT_TRUE(r);
-  auto tree = render::TspTree::make(*r, T);
+  auto tree = archive::TspTree::make(*r, T);
   ASSERT_TRUE(tree.ok());
   const int64_t nb = r->layout().block_count();
   render::LodSelection lod = full_lod(nb, 8);
@@ -349,7 +349,7 @@ TEST(TemporalLoad, LoadedVolumeIsWithinTauOfTheStepAndRendersLikeAVolumeBuiltFro
   ASSERT_TRUE(write(p, s, 8, q).tsp);
   auto r = open(p);
   ASSERT_TRUE(r);
-  auto tree = render::TspTree::make(*r, T);
+  auto tree = archive::TspTree::make(*r, T);
   ASSERT_TRUE(tree.ok());
   const auto& l = r->layout();
   const int64_t nb = l.block_count();
@@ -383,7 +383,7 @@ TEST(TemporalLoad, LoadedVolumeIsWithinTauOfTheStepAndRendersLikeAVolumeBuiltFro
       auto manual = render::MultiresVolume::make(l.dims, {0, 0, 0}, {1, 1, 1}, 8, maps);
       ASSERT_TRUE(manual.ok());
       for (int64_t b = 0; b < nb; ++b) {
-        auto rec = render::reconstruct_block(*r, table.node[static_cast<size_t>(b)], 0, b, 8);
+        auto rec = archive::reconstruct_block(*r, table.node[static_cast<size_t>(b)], 0, b, 8);
         ASSERT_TRUE(rec.ok()) << rec.error().message;
         const std::span<const uint16_t> one(*rec);
         ASSERT_TRUE(manual->set_block(b, 8, std::span<const std::span<const uint16_t>>(&one, 1)).ok());

@@ -60,9 +60,9 @@ Quantized quantize(const std::array<int64_t, 3>& dims, const std::vector<float>&
 }
 
 // Block statistics of a quantized volume (blocks of B, x fastest) and the field's statistics.
-std::vector<formats::BlockStats> blocks_of(const Quantized& v, int B) {
+std::vector<archive::BlockStats> blocks_of(const Quantized& v, int B) {
   const auto grid = preprocess::block_grid(v.dims, B);
-  std::vector<formats::BlockStats> out;
+  std::vector<archive::BlockStats> out;
   std::vector<uint16_t> block(static_cast<size_t>(B) * B * B);
   for (int64_t bz = 0; bz < grid[2]; ++bz)
     for (int64_t by = 0; by < grid[1]; ++by)
@@ -105,8 +105,8 @@ Measured measure(const std::string& feature, const std::array<int64_t, 3>& dims,
   for (const auto& v : steps) all.insert(all.end(), v.begin(), v.end());
   const Quantized series = quantize(dims, all);  // the series' full range, convert's default
   std::vector<Quantized> q;
-  std::vector<std::vector<formats::BlockStats>> blocks;
-  std::vector<const formats::BlockStats*> nodes;
+  std::vector<std::vector<archive::BlockStats>> blocks;
+  std::vector<const archive::BlockStats*> nodes;
   for (const auto& v : steps) {
     Quantized one;
     one.dims = dims;
@@ -282,7 +282,7 @@ TEST(FieldStatistics, ConstantEmptyAndHostileStatistics) {
   EXPECT_EQ(field_statistics({blocks.data()}, dims, 16, NAN, 1, 16).voxels, 0);
   // Garbage statistics: finite results within the mapping, no reads outside the blocks given.
   std::mt19937 rng(3);
-  std::vector<formats::BlockStats> junk(64);
+  std::vector<archive::BlockStats> junk(64);
   for (auto& s : junk) {
     auto* bytes = reinterpret_cast<uint8_t*>(&s);
     for (size_t i = 0; i < sizeof s; ++i) bytes[i] = static_cast<uint8_t>(rng());

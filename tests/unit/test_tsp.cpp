@@ -16,13 +16,13 @@
 
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 #include "preprocess/blocks.hpp"
 #include "preprocess/convert_state.hpp"
 #include "preprocess/tsp.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
-#include "render/tsp.hpp"
+#include "archive/tsp.hpp"
 #include "tests/support/code_series.hpp"
 #include "tests/fuzz/reseal_archive.hpp"
 
@@ -67,13 +67,13 @@ preprocess::TemporalSummary write(const fs::path& path, const Series& s, int B, 
   return test::write_code_series(path, s, B, q, allow_tsp);
 }
 
-uint64_t lsize(const formats::ArchiveReader& r, size_t node, int field, int64_t block, int level) {
+uint64_t lsize(const archive::ArchiveReader& r, size_t node, int field, int64_t block, int level) {
   auto s = r.level_size(node, field, block, level);
   EXPECT_TRUE(s.ok());
   return s.ok() ? s.value() : 0;
 }
 
-size_t leaf_node(const formats::ArchiveReader& r, size_t step) {
+size_t leaf_node(const archive::ArchiveReader& r, size_t step) {
   for (size_t n = 0; n < r.nodes().size(); ++n)
     if (r.nodes()[n].first_step == step && r.nodes()[n].last_step == step) return n;
   ADD_FAILURE() << "no leaf for step " << step;
@@ -82,7 +82,7 @@ size_t leaf_node(const formats::ArchiveReader& r, size_t step) {
 
 // Max |reconstruction − original| over every step, block and level (coarse levels against the
 // original's samples at their positions).
-int max_reconstruction_error(formats::ArchiveReader& r, const Series& s) {
+int max_reconstruction_error(archive::ArchiveReader& r, const Series& s) {
   const auto& l = r.layout();
   const int B = l.block_size;
   const auto bg = l.block_grid();
@@ -93,7 +93,7 @@ int max_reconstruction_error(formats::ArchiveReader& r, const Series& s) {
     for (int64_t b = 0; b < l.block_count(); ++b) {
       preprocess::extract_block(s.steps[t].data(), s.dims, B, b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1]), orig.data());
       for (int level = 1; level <= B; level *= 2) {
-        auto rec = render::reconstruct_block(r, node, 0, b, level);
+        auto rec = archive::reconstruct_block(r, node, 0, b, level);
         if (!rec.ok()) {
           ADD_FAILURE() << rec.error().message;
           return 1 << 20;
@@ -166,16 +166,16 @@ TEST(TspArchive, LosslessReconstructionIsBitExactAtEveryStepAndLevelAndMatchesPe
       EXPECT_TRUE(sum.tsp) << "a partly steady series should pay for temporal coding, T = " << T;
     }
     EXPECT_EQ(sum.max_error_samples[0], 0u);
-    auto r = formats::ArchiveReader::open(p.string());
-    auto rs = formats::ArchiveReader::open(q.string());
+    auto r = archive::ArchiveReader::open(p.string());
+    auto rs = archive::ArchiveReader::open(q.string());
     ASSERT_TRUE(r.ok() && rs.ok());
-    EXPECT_EQ((*r)->format_version(), formats::kArchiveFormatVersion);
+    EXPECT_EQ((*r)->format_version(), archive::kArchiveFormatVersion);
     EXPECT_EQ(max_reconstruction_error(**r, s), 0) << T;
     ASSERT_EQ((*rs)->nodes().size(), T);
     for (size_t t = 0; t < T; ++t)
       for (int64_t b = 0; b < (*r)->layout().block_count(); ++b) {
-        auto a = render::reconstruct_block(**r, leaf_node(**r, t), 0, b, 8);
-        auto c = render::reconstruct_block(**rs, t, 0, b, 8);
+        auto a = archive::reconstruct_block(**r, leaf_node(**r, t), 0, b, 8);
+        auto c = archive::reconstruct_block(**rs, t, 0, b, 8);
         ASSERT_TRUE(a.ok() && c.ok());
         ASSERT_EQ(*a, *c) << "TSP and per-step archives differ at step " << t << " block " << b;
       }
@@ -190,7 +190,7 @@ TEST(TspArchive, ErrorBoundedReconstructionKeepsEveryVoxelOfEveryStepWithinTheTo
   for (uint32_t q : {1u, 7u, 60u, 500u}) {
     const auto p = tmp("eb.tvz");
     const auto sum = write(p, s, 8, q);
-    auto r = formats::ArchiveReader::open(p.string());
+    auto r = archive::ArchiveReader::open(p.string());
     ASSERT_TRUE(r.ok());
     const int err = max_reconstruction_error(**r, s);
     EXPECT_LE(err, static_cast<int>(q)) << "q " << q;
@@ -211,7 +211,7 @@ TEST(TspArchive, CodingInterruptedAfterSomeBlocksResumesFromTheStateIntoTheSameB
   const Series s = smooth_series({24, 16, 8}, 6, 0.08, 40);  // 3 × 2 × 1 blocks of 8
   const auto full = tmp("resume_full.tvz"), part = tmp("resume_part.tvz"), state_path = tmp("resume_part.tvz.tsp.state");
   write(full, s, 8, 7);
-  formats::ArchiveLayout layout;
+  archive::ArchiveLayout layout;
   {
     auto state = preprocess::ConvertState::create(state_path.string(), "key");
     ASSERT_TRUE(state.ok());
@@ -326,18 +326,18 @@ TEST(TspArchive, ConstantSeriesIsOneRootAndEverythingElseSame) {
   const auto p = tmp("const.tvz");
   const auto sum = write(p, s, 8, 0);
   ASSERT_TRUE(sum.tsp);
-  auto r = formats::ArchiveReader::open(p.string());
+  auto r = archive::ArchiveReader::open(p.string());
   ASSERT_TRUE(r.ok());
   const auto& l = (*r)->layout();
   for (size_t n = 0; n < (*r)->nodes().size(); ++n)
     for (int64_t b = 0; b < l.block_count(); ++b) {
-      EXPECT_EQ((*r)->mode(n, 0, b), n == 0 ? formats::BlockMode::own : formats::BlockMode::same) << n << " " << b;
+      EXPECT_EQ((*r)->mode(n, 0, b), n == 0 ? archive::BlockMode::own : archive::BlockMode::same) << n << " " << b;
       if (n > 0) {
         EXPECT_EQ(lsize(**r, n, 0, b, 8), 0u);
       }
     }
-  EXPECT_EQ(sum.modes[static_cast<size_t>(formats::BlockMode::same)], static_cast<uint64_t>((2 * 5 - 2) * l.block_count()));
-  auto tree = render::TspTree::make(**r, 5);
+  EXPECT_EQ(sum.modes[static_cast<size_t>(archive::BlockMode::same)], static_cast<uint64_t>((2 * 5 - 2) * l.block_count()));
+  auto tree = archive::TspTree::make(**r, 5);
   ASSERT_TRUE(tree.ok()) << tree.error().message;
   for (uint32_t t = 0; t < 5; ++t) {
     auto picks = tree->select(t, {0}, {0.0}, {0.0});
@@ -361,12 +361,12 @@ TEST(TspArchive, LinearInTimeGivesTemporalErrorsInClosedForm) {
     for (auto& v : s.steps[t]) v = static_cast<uint16_t>(v + c * static_cast<int>(t));
   const auto p = tmp("linear.tvz");
   write(p, s, 8, 0);
-  auto r = formats::ArchiveReader::open(p.string());
+  auto r = archive::ArchiveReader::open(p.string());
   ASSERT_TRUE(r.ok());
   int checked = 0;
   for (size_t n = 0; n < (*r)->nodes().size(); ++n) {
     const auto& nd = (*r)->nodes()[n];
-    if ((*r)->mode(n, 0, 0) == formats::BlockMode::absent) continue;
+    if ((*r)->mode(n, 0, 0) == archive::BlockMode::absent) continue;
     const auto& e = (*r)->errors(n, 0, 0);
     const double mid = std::floor(c * (nd.first_step + nd.last_step) / 2.0 + 0.5) / c;  // the rounded average, in steps
     double mx = 0, s2 = 0;
@@ -393,18 +393,18 @@ TEST(TspArchive, ABlockThatSwitchesOnPaysOnlyInTheSubtreeAroundTheSwitch) {
         for (int64_t x = 8; x < 16; ++x) s.at(t, x, y, z) = static_cast<uint16_t>(s.at(t, x, y, z) + 15000);
   const auto p = tmp("switch.tvz");
   ASSERT_TRUE(write(p, s, 8, 0).tsp);
-  auto r = formats::ArchiveReader::open(p.string());
+  auto r = archive::ArchiveReader::open(p.string());
   ASSERT_TRUE(r.ok());
   const auto& nodes = (*r)->nodes();
   auto straddles = [&](size_t n) { return nodes[n].first_step < k && nodes[n].last_step >= k; };
   for (size_t n = 0; n < nodes.size(); ++n) {
     EXPECT_EQ(lsize(**r, n, 0, 0, 8), n == 0 ? (lsize(**r, 0, 0, 0, 8)) : 0u) << "the steady block costs only its root";
-    const bool near_switch = straddles(n) || (nodes[n].parent != formats::TimeNode::kNoParent && straddles(nodes[n].parent));
+    const bool near_switch = straddles(n) || (nodes[n].parent != archive::TimeNode::kNoParent && straddles(nodes[n].parent));
     if (!near_switch) {
       EXPECT_EQ(lsize(**r, n, 0, 1, 8), 0u) << "node " << n << " [" << nodes[n].first_step << ", " << nodes[n].last_step << "]";
     }
     const auto& e = (*r)->errors(n, 0, 1);
-    if (!straddles(n) && (*r)->mode(n, 0, 1) != formats::BlockMode::absent) {
+    if (!straddles(n) && (*r)->mode(n, 0, 1) != archive::BlockMode::absent) {
       EXPECT_EQ(e.temporal_max_abs, 0.0f) << "node " << n;
     }
   }
@@ -425,7 +425,7 @@ TEST(TspArchive, IndependentNoisePerStepIsNeverLargerThanPerStepCoding) {
     write(ps, s, 8, q, false);
     EXPECT_LE(fs::file_size(p), fs::file_size(ps)) << "q " << q;
     EXPECT_EQ(fs::file_size(ps), sum.per_step_bytes);
-    auto r = formats::ArchiveReader::open(p.string());
+    auto r = archive::ArchiveReader::open(p.string());
     ASSERT_TRUE(r.ok());
     EXPECT_LE(max_reconstruction_error(**r, s), static_cast<int>(q));
     fs::remove(p);
@@ -437,9 +437,9 @@ TEST(TspTraversal, TauZeroGivesStepTAtFullResolutionAndPicksStayWithinTheirSpans
   const Series s = smooth_series({40, 24, 16}, 7, 0.06, 3, 24);  // 5 × 3 × 2 blocks of 8, 3 columns steady
   const auto p = tmp("trav.tvz");
   ASSERT_TRUE(write(p, s, 8, 0).tsp);
-  auto r = formats::ArchiveReader::open(p.string());
+  auto r = archive::ArchiveReader::open(p.string());
   ASSERT_TRUE(r.ok());
-  auto tree = render::TspTree::make(**r, 7);
+  auto tree = archive::TspTree::make(**r, 7);
   ASSERT_TRUE(tree.ok()) << tree.error().message;
   const auto& l = (*r)->layout();
   for (uint32_t t = 0; t < 7; ++t) {
@@ -453,7 +453,7 @@ TEST(TspTraversal, TauZeroGivesStepTAtFullResolutionAndPicksStayWithinTheirSpans
     for (const auto& pk : *picks) {
       ASSERT_EQ(pk.level, 8);
       ASSERT_EQ(pk.height, 0);
-      auto rec = render::reconstruct_block(**r, pk.time_node, 0, pk.octree, 8);
+      auto rec = archive::reconstruct_block(**r, pk.time_node, 0, pk.octree, 8);
       ASSERT_TRUE(rec.ok());
       preprocess::extract_block(s.steps[t].data(), s.dims, 8, pk.octree % bg[0], pk.octree / bg[0] % bg[1], pk.octree / (bg[0] * bg[1]), orig.data());
       EXPECT_EQ(*rec, orig) << "t " << t << " block " << pk.octree;
@@ -462,7 +462,7 @@ TEST(TspTraversal, TauZeroGivesStepTAtFullResolutionAndPicksStayWithinTheirSpans
   int kept = 0, coarse = 0;
   for (double ts : {0.0, 300.0, 3000.0})
     for (double tt : {0.0, 200.0, 2000.0, 1e9}) {
-      std::vector<std::vector<render::TspPick>> all;
+      std::vector<std::vector<archive::TspPick>> all;
       for (uint32_t t = 0; t < 7; ++t) {
         auto picks = tree->select(t, {0}, {ts}, {tt});
         ASSERT_TRUE(picks.ok());
@@ -498,9 +498,9 @@ TEST(TspTraversal, EveryVoxelOfAPickIsWithinTheSumOfTheTolerances) {
   const Series s = smooth_series({32, 16, 16}, 5, 0.1, 5, 16);
   const auto p = tmp("bound.tvz");
   ASSERT_TRUE(write(p, s, 8, 0).tsp);
-  auto r = formats::ArchiveReader::open(p.string());
+  auto r = archive::ArchiveReader::open(p.string());
   ASSERT_TRUE(r.ok());
-  auto tree = render::TspTree::make(**r, 5);
+  auto tree = archive::TspTree::make(**r, 5);
   ASSERT_TRUE(tree.ok());
   const auto& l = (*r)->layout();
   const int B = 8;
@@ -514,7 +514,7 @@ TEST(TspTraversal, EveryVoxelOfAPickIsWithinTheSumOfTheTolerances) {
         ASSERT_TRUE(picks.ok());
         for (const auto& pk : *picks)
           for (int64_t b : tree->blocks_of(pk.octree)) {
-            auto rec = render::reconstruct_block(**r, pk.time_node, 0, b, pk.level);
+            auto rec = archive::reconstruct_block(**r, pk.time_node, 0, b, pk.level);
             ASSERT_TRUE(rec.ok()) << rec.error().message;
             const int st = B / pk.level;
             for (int k = 0; k < pk.level; ++k)
@@ -540,12 +540,12 @@ TEST(TspArchive, DamagedVersion2TablesAreRejectedWithTypedErrors) {
   ASSERT_TRUE(write(p, s, 8, 0).tsp);
   auto good = read_bytes(p);
   fs::remove(p);
-  ASSERT_TRUE(formats::ArchiveReader::open_memory(good).ok());
+  ASSERT_TRUE(archive::ArchiveReader::open_memory(good).ok());
   // Damage goes into table entries in place: the same archive with raw tables (table coding 0).
   ASSERT_TRUE(fuzz::tables_compressed(good)) << "the writer compresses these tables";
   ASSERT_TRUE(fuzz::decode_tables(good));
   fuzz::reseal_archive(good);
-  ASSERT_TRUE(formats::ArchiveReader::open_memory(good).ok()) << "raw tables read like compressed ones";
+  ASSERT_TRUE(archive::ArchiveReader::open_memory(good).ok()) << "raw tables read like compressed ones";
   auto get64 = [](const std::vector<uint8_t>& v, size_t o) { uint64_t x = 0; for (int i = 7; i >= 0; --i) x = x << 8 | v[o + static_cast<size_t>(i)]; return x; };
   auto put32 = [](std::vector<uint8_t>& v, size_t o, uint32_t x) { for (int i = 0; i < 4; ++i) v[o + static_cast<size_t>(i)] = uint8_t(x >> (8 * i)); };
   auto reseal = [&](std::vector<uint8_t>& v) {  // recompute the table and header checksums
@@ -559,7 +559,7 @@ TEST(TspArchive, DamagedVersion2TablesAreRejectedWithTypedErrors) {
   const size_t K = 2;
   auto expect_corrupt = [&](std::vector<uint8_t> v, const char* what) {
     reseal(v);
-    auto r = formats::ArchiveReader::open_memory(v);
+    auto r = archive::ArchiveReader::open_memory(v);
     ASSERT_FALSE(r.ok()) << what;
     EXPECT_EQ(r.error().code, ErrorCode::corrupt) << what << ": " << r.error().message;
   };
@@ -575,18 +575,18 @@ TEST(TspArchive, DamagedVersion2TablesAreRejectedWithTypedErrors) {
   }
   {
     auto v = good;
-    v[stats + 40 * 0 + 6] = static_cast<uint8_t>(v[stats + 6] | (1 << formats::kStatsModeShift));  // root block 0 residual
+    v[stats + 40 * 0 + 6] = static_cast<uint8_t>(v[stats + 6] | (1 << archive::kStatsModeShift));  // root block 0 residual
     expect_corrupt(v, "residual without parent");
   }
   {
     auto v = good;
     // The leaf for step 2 is node 4 (preorder [0,2] [0,1] [0] [1] [2]): absent is illegal there.
-    v[stats + 40 * (4 * K) + 6] = static_cast<uint8_t>(v[stats + 40 * (4 * K) + 6] | (3 << formats::kStatsModeShift));
+    v[stats + 40 * (4 * K) + 6] = static_cast<uint8_t>(v[stats + 40 * (4 * K) + 6] | (3 << archive::kStatsModeShift));
     expect_corrupt(v, "absent leaf");
   }
   {
     auto v = good;
-    v[stats + 40 * 0 + 6] = static_cast<uint8_t>(v[stats + 6] | (2 << formats::kStatsModeShift));  // root "same" (no parent, and has bytes)
+    v[stats + 40 * 0 + 6] = static_cast<uint8_t>(v[stats + 6] | (2 << archive::kStatsModeShift));  // root "same" (no parent, and has bytes)
     expect_corrupt(v, "same at the root");
   }
   {
@@ -599,13 +599,13 @@ TEST(TspArchive, DamagedVersion2TablesAreRejectedWithTypedErrors) {
   }
   {
     auto v = good;
-    put32(v, 8, formats::kArchiveFormatVersion + 1);
+    put32(v, 8, archive::kArchiveFormatVersion + 1);
     reseal(v);
-    EXPECT_EQ(formats::ArchiveReader::open_memory(v).code(), ErrorCode::bad_version);
+    EXPECT_EQ(archive::ArchiveReader::open_memory(v).code(), ErrorCode::bad_version);
   }
   for (size_t cut = 0; cut < good.size(); cut += std::max<size_t>(1, good.size() / 97)) {
     std::vector<uint8_t> v(good.begin(), good.begin() + static_cast<ptrdiff_t>(cut));
-    EXPECT_FALSE(formats::ArchiveReader::open_memory(v).ok()) << cut;
+    EXPECT_FALSE(archive::ArchiveReader::open_memory(v).ok()) << cut;
   }
 }
 
@@ -634,13 +634,13 @@ TEST(TspArchive, RandomlyDamagedTablesNeverCrashReconstructionOrTraversal) {
     for (int i = 0; i < 8; ++i) v[104 + static_cast<size_t>(i)] = uint8_t(h >> (8 * i));
     h = XXH64(v.data(), 120, 0);
     for (int i = 0; i < 8; ++i) v[120 + static_cast<size_t>(i)] = uint8_t(h >> (8 * i));
-    auto r = formats::ArchiveReader::open_memory(v);
+    auto r = archive::ArchiveReader::open_memory(v);
     if (!r.ok()) continue;
     ++opened;
-    auto tree = render::TspTree::make(**r, 4);
+    auto tree = archive::TspTree::make(**r, 4);
     for (size_t n = 0; n < (*r)->nodes().size(); ++n)
       for (int64_t b = 0; b < (*r)->layout().block_count(); ++b)
-        for (int level : {1, 8}) (void)render::reconstruct_block(**r, n, 0, b, level);
+        for (int level : {1, 8}) (void)archive::reconstruct_block(**r, n, 0, b, level);
     if (!tree.ok()) continue;
     for (uint32_t t = 0; t < 4; ++t)
       for (double tau : {0.0, 1e3, 1e9}) {
@@ -659,8 +659,8 @@ TEST(TspArchive, RendererLoadsATspLeafExactlyLikeThePerStepArchive) {
   const auto p = tmp("render_tsp.tvz"), q = tmp("render_step.tvz");
   ASSERT_TRUE(write(p, s, 8, 0).tsp);
   write(q, s, 8, 0, false);
-  auto r = formats::ArchiveReader::open(p.string());
-  auto rs = formats::ArchiveReader::open(q.string());
+  auto r = archive::ArchiveReader::open(p.string());
+  auto rs = archive::ArchiveReader::open(q.string());
   ASSERT_TRUE(r.ok() && rs.ok());
   render::LodSelection lod;
   lod.level.assign(static_cast<size_t>((*r)->layout().block_count()), 8);

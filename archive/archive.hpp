@@ -1,5 +1,5 @@
 #pragma once
-// The .tvz archive container (spec: formats/FORMAT.md). It stores, for every time node, field
+// The .tvz archive container (spec: archive/FORMAT.md). It stores, for every time node, field
 // and block, the block codec's progressive byte stream split into its level segments, grouped
 // into checksummed chunks (Group-Of-Blocks) where the segments of one level lie together, so
 // coarse levels are contiguous. The container never interprets the segment bytes: formats does
@@ -19,7 +19,7 @@
 
 #include "core/status.hpp"
 
-namespace tvz::formats {
+namespace tvz::archive {
 
 inline constexpr uint32_t kArchiveFormatVersion = 3;     // written by this build
 inline constexpr uint32_t kArchiveOldestReadVersion = 1;  // readers accept 1, 2 and 3
@@ -251,4 +251,4 @@ class ArchiveReader {
   Status check_request(size_t node, int field, int64_t block, int level, int* level_index) const;
 };
 
-}  // namespace tvz::formats
+}  // namespace tvz::archive

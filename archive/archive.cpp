@@ -1,6 +1,6 @@
 // The .tvz container: writer (streaming, crash-safe, resumable) and validating reader.
-// formats/FORMAT.md is the normative description of every byte written here.
-#include "formats/archive.hpp"
+// archive/FORMAT.md is the normative description of every byte written here.
+#include "archive/archive.hpp"
 
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -15,7 +15,7 @@
 
 #include "formats/io.hpp"
 
-namespace tvz::formats {
+namespace tvz::archive {
 
 namespace {
 
@@ -395,7 +395,7 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::resume(const std::string& 
                                                              std::string metadata_json) {
   TVZ_TRY(validate_layout(layout));
   const std::string partial = path + ".partial", jpath = partial + ".journal";
-  auto journal = read_file(jpath, uint64_t{1} << 34);
+  auto journal = formats::read_file(jpath, uint64_t{1} << 34);
   if (!journal) return Error{ErrorCode::io, jpath + ": no interrupted run to resume (" + journal.error().message + ")"};
   const auto* j = reinterpret_cast<const uint8_t*>(journal->data());
   const size_t jn = journal->size();
@@ -440,7 +440,7 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::resume(const std::string& 
       chunks[c].size = get64(b + 8);
       chunks[c].hash = get64(b + 16);
       for (int l = 0; l < kArchiveMaxLevels; ++l) chunks[c].level_start[l] = get32(b + 24 + 4 * l);
-      auto bytes = read_range(partial, chunks[c].offset, chunks[c].size);
+      auto bytes = formats::read_range(partial, chunks[c].offset, chunks[c].size);
       ok = bytes.ok() && hash(bytes->data(), bytes->size()) == chunks[c].hash;
     }
     if (!ok) break;
@@ -655,7 +655,7 @@ Status ArchiveReader::parse() {
   const uint64_t nchunks = node_count * fields * static_cast<uint64_t>(layout_.group_count());
   // Every table size follows from the layout; products cannot overflow (≤ 2^32 · 64 · 2^28 · 6 · 40 would, so check).
   uint64_t idx_entries = 0, stat_entries = 0;
-  if (mul_overflows(node_count * fields, nblocks * levels, &idx_entries) || mul_overflows(node_count * fields, nblocks, &stat_entries) ||
+  if (formats::mul_overflows(node_count * fields, nblocks * levels, &idx_entries) || formats::mul_overflows(node_count * fields, nblocks, &stat_entries) ||
       idx_entries > (uint64_t{1} << 36))
     return {ErrorCode::corrupt, p + ": table sizes overflow"};
   // Version 2 appends the error table after the statistics (its offset at header byte 112).
@@ -925,4 +925,4 @@ Status ArchiveReader::verify_all() {
   return {};
 }
 
-}  // namespace tvz::formats
+}  // namespace tvz::archive

@@ -1,6 +1,6 @@
 // TSP archive reading: reconstruction through parent chains and the Shen–Chiang–Ma traversal
-// (render/tsp.hpp; definitions in formats/FORMAT.md "TSP tree").
-#include "render/tsp.hpp"
+// (archive/tsp.hpp; definitions in archive/FORMAT.md "TSP tree").
+#include "archive/tsp.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -9,9 +9,9 @@
 
 #include "codec/decoder.hpp"
 
-namespace tvz::render {
+namespace tvz::archive {
 
-Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
+Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
                                                 uint64_t* bytes_read) {
   const auto& l = reader.layout();
   const int B = l.block_size;
@@ -26,8 +26,8 @@ Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, 
   for (;;) {
     chain.push_back(n);
     const auto m = reader.mode(n, field, block);
-    if (m == formats::BlockMode::own) break;
-    if (m == formats::BlockMode::absent || reader.nodes()[n].parent == formats::TimeNode::kNoParent || chain.size() > node + 1)
+    if (m == archive::BlockMode::own) break;
+    if (m == archive::BlockMode::absent || reader.nodes()[n].parent == archive::TimeNode::kNoParent || chain.size() > node + 1)
       return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
                                            std::to_string(block) + ": not stored (absent block in its chain)"};
     n = reader.nodes()[n].parent;
@@ -38,22 +38,22 @@ Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, 
   for (size_t k = chain.size(); k-- > 0;) {
     const size_t c = chain[k];
     const auto m = reader.mode(c, field, block);
-    if (m == formats::BlockMode::same) continue;
+    if (m == archive::BlockMode::same) continue;
     auto data = reader.read_block(c, field, block, level);
     if (!data) return data.error();
     bytes += data->size();
-    uint16_t* dst = m == formats::BlockMode::own ? out.data() : r.data();
+    uint16_t* dst = m == archive::BlockMode::own ? out.data() : r.data();
     if (Status s = codec::decode_block(data->data(), data->size(), B, level, dst); !s.ok())
       return Error{s.code(), "node " + std::to_string(c) + " field " + std::to_string(field) + " block " + std::to_string(block) + ": " +
                                  s.message()};
-    if (m == formats::BlockMode::residual)
+    if (m == archive::BlockMode::residual)
       for (size_t i = 0; i < count; ++i) out[i] = static_cast<uint16_t>(std::clamp(int(out[i]) + int(r[i]) - 32768, 0, 65535));
   }
   if (bytes_read) *bytes_read += bytes;
   return out;
 }
 
-Result<TspTree> TspTree::make(const formats::ArchiveReader& reader, size_t steps) {
+Result<TspTree> TspTree::make(const archive::ArchiveReader& reader, size_t steps) {
   TspTree t;
   t.reader_ = &reader;
   t.layout_ = reader.layout();
@@ -65,7 +65,7 @@ Result<TspTree> TspTree::make(const formats::ArchiveReader& reader, size_t steps
   for (size_t i = 0; i < nodes.size(); ++i) {
     const auto& nd = nodes[i];
     if (nd.last_step >= steps) return Error{ErrorCode::corrupt, "time node " + std::to_string(i) + " covers a step past the series"};
-    if (nd.parent == formats::TimeNode::kNoParent) {
+    if (nd.parent == archive::TimeNode::kNoParent) {
       for (uint64_t s = nd.first_step; s <= nd.last_step; ++s) {
         if (root_of_step[s] != kNone) return Error{ErrorCode::corrupt, "time trees overlap at step " + std::to_string(s)};
         root_of_step[s] = i;
@@ -228,7 +228,7 @@ Result<std::vector<TspPick>> TspTree::select(uint32_t t, const std::vector<int>&
   return out;
 }
 
-Result<TemporalBlockNodes> temporal_block_nodes(const formats::ArchiveReader& reader, const TspTree& tree, uint32_t t,
+Result<TemporalBlockNodes> temporal_block_nodes(const archive::ArchiveReader& reader, const TspTree& tree, uint32_t t,
                                                 const std::vector<int>& fields, const std::vector<double>& tau_abs) {
   if (t >= tree.steps()) return Error{ErrorCode::bad_argument, "temporal_block_nodes: step " + std::to_string(t) + " outside the series"};
   if (tau_abs.size() != fields.size())
@@ -246,7 +246,7 @@ Result<TemporalBlockNodes> temporal_block_nodes(const formats::ArchiveReader& re
   // children tile their parents, so this is the descent towards t); bounded by the node count.
   const size_t leaf = tree.leaf_for_step(t);
   std::vector<size_t> path{leaf};
-  while (nodes[path.back()].parent != formats::TimeNode::kNoParent && path.size() <= nodes.size())
+  while (nodes[path.back()].parent != archive::TimeNode::kNoParent && path.size() <= nodes.size())
     path.push_back(nodes[path.back()].parent);
   std::reverse(path.begin(), path.end());
   TemporalBlockNodes out;
@@ -259,7 +259,7 @@ Result<TemporalBlockNodes> temporal_block_nodes(const formats::ArchiveReader& re
     for (int64_t b = 0; b < nb; ++b) {
       for (size_t n : path) {
         if (n == leaf) break;
-        if (reader.mode(n, fields[i], b) == formats::BlockMode::absent) continue;
+        if (reader.mode(n, fields[i], b) == archive::BlockMode::absent) continue;
         const float e = reader.errors(n, fields[i], octree0 + b).temporal_max_abs;
         if (!(static_cast<double>(e) <= tau_abs[i])) continue;  // NaN fails
         out.node[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] = n;
@@ -271,4 +271,4 @@ Result<TemporalBlockNodes> temporal_block_nodes(const formats::ArchiveReader& re
   return out;
 }
 
-}  // namespace tvz::render
+}  // namespace tvz::archive

@@ -1,5 +1,5 @@
 #pragma once
-// Reading a TSP archive (formats/FORMAT.md "TSP tree"): reconstruction of a (node, field, block,
+// Reading a TSP archive (archive/FORMAT.md "TSP tree"): reconstruction of a (node, field, block,
 // level) through its chain of parents, and the Shen–Chiang–Ma traversal that, for a time t and
 // tolerances, picks the (octree node, time node) pairs covering the volume, each with the span
 // of steps over which the same pick stays valid (so its brick is kept across frames).
@@ -10,9 +10,9 @@
 #include <vector>
 
 #include "core/status.hpp"
-#include "formats/archive.hpp"
+#include "archive/archive.hpp"
 
-namespace tvz::render {
+namespace tvz::archive {
 
 // Level `level` (1, 2, ..., B) of (node, field, block): level³ samples, x fastest, exactly the
 // samples of the full reconstruction at stride B/level. Follows the parent chain (own → decode;
@@ -21,7 +21,7 @@ namespace tvz::render {
 // the archive; corrupt for an absent block or a chain that reaches one; the reader's and the
 // decoder's errors for damaged payloads. Memory: one block per chain link (chains are at most
 // the tree depth in archives tvz writes; the reader guarantees parents precede children).
-Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
+Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
                                                 uint64_t* bytes_read = nullptr);
 
 // Which error a traversal compares with the tolerances.
@@ -46,7 +46,7 @@ class TspTree {
  public:
   // Errors: corrupt when a node's children do not tile its span (an inner node must have
   // children whose spans are disjoint and cover it), or a step in [0, steps) has no leaf.
-  static Result<TspTree> make(const formats::ArchiveReader& reader, size_t steps);
+  static Result<TspTree> make(const archive::ArchiveReader& reader, size_t steps);
 
   // Blocks of octree node `octree` (block numbers).
   std::vector<int64_t> blocks_of(int64_t octree) const;
@@ -69,8 +69,8 @@ class TspTree {
   size_t steps() const { return steps_; }
 
  private:
-  const formats::ArchiveReader* reader_ = nullptr;
-  formats::ArchiveLayout layout_;
+  const archive::ArchiveReader* reader_ = nullptr;
+  archive::ArchiveLayout layout_;
   size_t steps_ = 0;
   std::vector<std::array<size_t, 2>> children_;  // per node; SIZE_MAX when a leaf
   std::vector<size_t> roots_, leaf_;  // per step: its time tree's root, its leaf
@@ -101,8 +101,8 @@ struct TemporalBlockNodes {
 // the feature. Errors: bad_argument for t ≥ tree.steps(), a field outside the archive, a
 // tolerance list not one per field, a tolerance negative or not finite. Untrusted tables: the
 // upward walk is bounded by the node count; a chosen node whose parent chain is broken fails
-// later, when it is reconstructed (render::reconstruct_block: corrupt).
-Result<TemporalBlockNodes> temporal_block_nodes(const formats::ArchiveReader& reader, const TspTree& tree, uint32_t t,
+// later, when it is reconstructed (archive::reconstruct_block: corrupt).
+Result<TemporalBlockNodes> temporal_block_nodes(const archive::ArchiveReader& reader, const TspTree& tree, uint32_t t,
                                                 const std::vector<int>& fields, const std::vector<double>& tau_abs);
 
-}  // namespace tvz::render
+}  // namespace tvz::archive
