@@ -67,6 +67,8 @@ target_link_libraries(tvz_all INTERFACE tvz_core tvz_formats tvz_archive tvz_syn
 if(EXISTS ${PROJECT_SOURCE_DIR}/gpu/CMakeLists.txt)
   add_subdirectory(gpu)
   target_link_libraries(tvz_all INTERFACE tvz_gpu)
+  add_subdirectory(playback)
+  target_link_libraries(tvz_all INTERFACE tvz_playback)
   # The interactive viewer (tvz view) draws with gpu into a GLFW window.
   find_package(glfw3 3.3 REQUIRED)
   add_subdirectory(viewer)

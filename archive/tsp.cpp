@@ -11,6 +11,37 @@
 
 namespace tvz::archive {
 
+Result<std::vector<size_t>> block_chain(const ArchiveReader& reader, size_t node, int field, int64_t block) {
+  const auto& l = reader.layout();
+  if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count())
+    return Error{ErrorCode::bad_argument, "block_chain: no node " + std::to_string(node) + " field " + std::to_string(field) +
+                                              " block " + std::to_string(block)};
+  std::vector<size_t> chain;
+  size_t n = node;
+  for (;;) {
+    chain.push_back(n);
+    const auto m = reader.mode(n, field, block);
+    if (m == BlockMode::own) return chain;
+    if (m == BlockMode::absent || reader.nodes()[n].parent == TimeNode::kNoParent || chain.size() > node + 1)
+      return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
+                                           std::to_string(block) + ": not stored (absent block in its chain)"};
+    n = reader.nodes()[n].parent;
+  }
+}
+
+Result<uint64_t> chain_level_bytes(const ArchiveReader& reader, size_t node, int field, int64_t block, int level) {
+  auto chain = block_chain(reader, node, field, block);
+  if (!chain) return chain.error();
+  uint64_t total = 0;
+  for (size_t n : *chain) {
+    if (reader.mode(n, field, block) == BlockMode::same) continue;
+    auto size = reader.level_size(n, field, block, level);
+    if (!size) return size.error();
+    total += *size;
+  }
+  return total;
+}
+
 Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
                                                 uint64_t* bytes_read) {
   const auto& l = reader.layout();
@@ -19,19 +50,9 @@ Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, 
       level > B || (level & (level - 1)) != 0)
     return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
                                               " block " + std::to_string(block) + " level " + std::to_string(level)};
-  // The chain from the own-coded ancestor down to `node`. The reader checked that parents come
-  // before their children, so the walk ends within node + 1 steps.
-  std::vector<size_t> chain;
-  size_t n = node;
-  for (;;) {
-    chain.push_back(n);
-    const auto m = reader.mode(n, field, block);
-    if (m == archive::BlockMode::own) break;
-    if (m == archive::BlockMode::absent || reader.nodes()[n].parent == archive::TimeNode::kNoParent || chain.size() > node + 1)
-      return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
-                                           std::to_string(block) + ": not stored (absent block in its chain)"};
-    n = reader.nodes()[n].parent;
-  }
+  auto chain_or = block_chain(reader, node, field, block);
+  if (!chain_or) return chain_or.error();
+  const std::vector<size_t>& chain = *chain_or;
   const size_t count = static_cast<size_t>(level) * level * level;
   std::vector<uint16_t> out(count), r(count);
   uint64_t bytes = 0;
@@ -47,7 +68,7 @@ Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, 
       return Error{s.code(), "node " + std::to_string(c) + " field " + std::to_string(field) + " block " + std::to_string(block) + ": " +
                                  s.message()};
     if (m == archive::BlockMode::residual)
-      for (size_t i = 0; i < count; ++i) out[i] = static_cast<uint16_t>(std::clamp(int(out[i]) + int(r[i]) - 32768, 0, 65535));
+      for (size_t i = 0; i < count; ++i) out[i] = apply_residual(out[i], r[i]);
   }
   if (bytes_read) *bytes_read += bytes;
   return out;

@@ -14,6 +14,26 @@
 
 namespace tvz::archive {
 
+// The parent chain of (node, field, block), the one walk every reader of TSP blocks uses: the
+// nodes from `node` up to and including the ancestor whose block is coded on its own (`node`
+// first; per-step archives: just `node`). Every link but the last is residual or same.
+// Errors: bad_argument for indices outside the archive; corrupt for an absent block in the
+// chain or a chain that ends without an own-coded block. Untrusted tables: the walk is bounded
+// by the node count (the reader checked that parents precede their children).
+Result<std::vector<size_t>> block_chain(const ArchiveReader& reader, size_t node, int field, int64_t block);
+
+// The residual rule (FORMAT.md "TSP tree"): a residual node's sample from its parent's decoded
+// sample and the decoded residual sample. The GLSL decoder applies the same rule.
+inline uint16_t apply_residual(uint16_t parent, uint16_t residual) {
+  const int v = int(parent) + int(residual) - 32768;
+  return static_cast<uint16_t>(v < 0 ? 0 : v > 65535 ? 65535 : v);
+}
+
+// Compressed bytes that reading (node, field, block) at `level` fetches along its chain: the
+// level prefix of every link that has bytes (own, residual). Errors as block_chain, and
+// level_size's.
+Result<uint64_t> chain_level_bytes(const ArchiveReader& reader, size_t node, int field, int64_t block, int level);
+
 // Level `level` (1, 2, ..., B) of (node, field, block): level³ samples, x fastest, exactly the
 // samples of the full reconstruction at stride B/level. Follows the parent chain (own → decode;
 // residual → parent + decoded residual − 32768, clamped; same → parent). `bytes_read`, when not

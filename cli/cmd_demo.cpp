@@ -143,7 +143,7 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
     Progress p("render", static_cast<double>(render_steps.size() + 1), "frames", g.quiet);
     auto render_one = [&](size_t st, const std::string& suffix, const std::string& budget) {
       FrameReport rep;
-      const auto img = render_frame_cpu(*reader, info, st, frame, &rep);
+      const auto img = unwrap(render_frame_cpu(*reader, info, st, frame, &rep));
       char name[64];
       std::snprintf(name, sizeof name, "render_step%02zu%s.png", st, suffix.c_str());
       const std::string path = (fs::path(out_dir) / name).string();

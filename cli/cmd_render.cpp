@@ -95,7 +95,7 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
   double sum_render = 0, sum_decode = 0, sum_lod = 0;
   for (size_t i = 0; i < steps.size(); ++i) {
     FrameReport rep;
-    const auto img = renderer.render(*reader, info, steps[i], s, &rep);
+    const auto img = unwrap(renderer.render(*reader, info, steps[i], s, &rep));
     const std::string path = frame_path(a.out, steps[i], numbered);
     const auto tw = std::chrono::steady_clock::now();
     write_frame(path, img, bg);

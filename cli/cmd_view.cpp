@@ -293,7 +293,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
       const auto rs = viewer::fit_render_size(fb[0], fb[1], max_size[0], max_size[1]);
       s.camera = orbit.camera(rs[0], rs[1]);
       FrameReport rep;
-      auto img = renderer.render(*reader, info, playback.step(), s, &rep);
+      auto img = unwrap(renderer.render(*reader, info, playback.step(), s, &rep));
       const auto tp = std::chrono::steady_clock::now();
       check(presenter->present(img, fb[0], fb[1], bg_display));
       presenter->finish();

@@ -1,0 +1,222 @@
+#include "playback/frame.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <string>
+
+#include "archive/tsp.hpp"
+#include "gpu/context.hpp"
+#include "gpu/shader.hpp"
+#include "gpu/volume_renderer.hpp"
+
+namespace tvz::playback {
+
+namespace {
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+}  // namespace
+
+render::FieldStatistics archive_field_statistics(const archive::ArchiveReader& reader, const archive::ArchiveInfo& info, int field) {
+  const auto& layout = reader.layout();
+  std::vector<const archive::BlockStats*> nodes;
+  if (layout.block_count() > 0)
+    for (size_t n = 0; n < reader.nodes().size(); ++n)
+      if (reader.nodes()[n].first_step == reader.nodes()[n].last_step) nodes.push_back(&reader.stats(n, field, 0));
+  const auto& f = info.fields[static_cast<size_t>(field)];
+  return render::field_statistics(nodes, layout.dims, layout.block_size, f.lo, f.hi, f.bits);
+}
+
+Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step, const FrameSettings& s,
+                             FrameReport& rep) {
+  if (step >= info.times.size())
+    return Error{ErrorCode::bad_argument, "step " + std::to_string(step) + " of a series of " + std::to_string(info.times.size())};
+  if (s.fields.empty() || s.fields.size() > static_cast<size_t>(render::kMaxRenderFields))
+    return Error{ErrorCode::bad_argument, "a frame shows 1.." + std::to_string(render::kMaxRenderFields) + " fields"};
+  for (const auto& c : s.fields)
+    if (c.field < 0 || c.field >= reader.layout().fields)
+      return Error{ErrorCode::bad_argument, "the archive has no field " + std::to_string(c.field)};
+  rep.step = step;
+  rep.time = info.times.at(step);
+  auto leaf = archive::node_for_step(reader, step);
+  if (!leaf) return leaf.error();
+  rep.node = *leaf;
+  const auto& layout = reader.layout();
+  const int B = layout.block_size;
+  const int levels = layout.levels();
+  const int64_t nb = layout.block_count();
+  rep.blocks = nb;
+  rep.tau_t = s.tau_t;
+  if (!(std::isfinite(s.tau_t) && s.tau_t >= 0 && s.tau_t <= 1))
+    return Error{ErrorCode::bad_argument, "--tau-t " + std::to_string(s.tau_t) +
+                                              ": expected a temporal tolerance in [0, 1] (relative to each field's range)"};
+
+  // LOD: statistics and per-level sizes from the archive's tables (no payload is touched); a
+  // block's cost is what loading it fetches, its TSP parents included. With tau_t > 0 each block
+  // is planned with the time node it will show, so the budget counts what is really loaded.
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<size_t> chosen;  // per (s.fields i, block); empty: rep.node everywhere
+  if (s.tau_t > 0) {
+    auto tree = archive::TspTree::make(reader, info.times.size());
+    if (!tree) return tree.error();
+    std::vector<int> fs;
+    std::vector<double> tau_abs;
+    for (const auto& c : s.fields) {
+      const auto& af = info.fields[static_cast<size_t>(c.field)];
+      fs.push_back(c.field);
+      tau_abs.push_back(s.tau_t * std::max(0.0, af.hi - af.lo));
+    }
+    auto tn = archive::temporal_block_nodes(reader, *tree, static_cast<uint32_t>(step), fs, tau_abs);
+    if (!tn) return tn.error();
+    chosen = std::move(tn->node);
+  }
+  const auto node_of = [&](size_t i, int64_t b) { return chosen.empty() ? rep.node : chosen[i * static_cast<size_t>(nb) + static_cast<size_t>(b)]; };
+  std::vector<std::vector<archive::BlockStats>> stats(s.fields.size());
+  std::vector<std::vector<uint64_t>> level_bytes(s.fields.size());
+  std::vector<render::LodField> lod_fields;
+  for (size_t i = 0; i < s.fields.size(); ++i) {
+    const int f = s.fields[i].field;
+    const auto& af = info.fields[static_cast<size_t>(f)];
+    stats[i].resize(static_cast<size_t>(nb));
+    level_bytes[i].resize(static_cast<size_t>(nb * levels));
+    for (int64_t b = 0; b < nb; ++b) {
+      const size_t n = node_of(i, b);
+      stats[i][static_cast<size_t>(b)] = reader.stats(n, f, b);
+      for (int l = 0; l < levels; ++l) {
+        auto bytes = archive::chain_level_bytes(reader, n, f, b, 1 << l);
+        if (!bytes) return bytes.error();
+        level_bytes[i][static_cast<size_t>(b * levels + l)] = *bytes;
+      }
+    }
+    lod_fields.push_back({&s.fields[i].tf, af.lo, af.hi, af.bits, stats[i].data(), level_bytes[i].data()});
+  }
+  render::LodOptions lod_options;
+  lod_options.budget_bytes = s.budget_bytes;
+  FramePlan plan;
+  plan.load_sel = render::select_lod(lod_fields, nb, B, lod_options);
+  const render::LodSelection& sel = plan.load_sel;
+  rep.lod_ms = ms_since(t0);
+  rep.selected_bytes = sel.bytes;
+  rep.base_bytes = sel.base_bytes;
+  rep.blocks_per_level = sel.blocks_per_level;
+
+  // Only fields whose TF shows something on their range are decoded and sampled.
+  std::vector<size_t> choice_of;  // volume field -> index into s.fields
+  for (size_t i = 0; i < s.fields.size(); ++i) {
+    if (!sel.field_needed[i]) continue;
+    const auto& af = info.fields[static_cast<size_t>(s.fields[i].field)];
+    plan.load_fields.push_back(s.fields[i].field);
+    plan.mappings.push_back({af.lo, af.hi, af.bits});
+    choice_of.push_back(i);
+    rep.fields_loaded.push_back(s.fields[i].name);
+    for (int64_t b = 0; b < nb; ++b) rep.full_bytes += level_bytes[i][static_cast<size_t>(b * levels + levels - 1)];
+  }
+  for (size_t v = 0; v < choice_of.size(); ++v)
+    for (int64_t b = 0; b < nb; ++b) {
+      const int level = sel.level[static_cast<size_t>(b)];
+      if (level == 0) continue;
+      int l = 0;
+      while ((1 << l) < level) ++l;
+      rep.loaded_bytes += level_bytes[choice_of[v]][static_cast<size_t>(b * levels + l)];
+      ++rep.bricks_shown;
+      rep.bricks_from_inner += node_of(choice_of[v], b) != rep.node;
+    }
+  if (!chosen.empty() && !choice_of.empty()) {
+    plan.block_nodes.resize(choice_of.size() * static_cast<size_t>(nb));
+    for (size_t v = 0; v < choice_of.size(); ++v)
+      for (int64_t b = 0; b < nb; ++b) plan.block_nodes[v * static_cast<size_t>(nb) + static_cast<size_t>(b)] = node_of(choice_of[v], b);
+  }
+  if (plan.load_fields.empty()) {
+    // Nothing is visible: an empty volume of one field, every block unloaded, renders nothing.
+    const auto& af = info.fields[static_cast<size_t>(s.fields[0].field)];
+    plan.load_fields.push_back(s.fields[0].field);
+    plan.mappings.push_back({af.lo, af.hi, af.bits});
+    std::fill(plan.load_sel.level.begin(), plan.load_sel.level.end(), 0);
+    plan.load_sel.field_needed.assign(1, false);
+  } else {
+    for (size_t v = 0; v < choice_of.size(); ++v) plan.scene.tf[v] = &s.fields[choice_of[v]].tf;
+    std::vector<bool> needed(choice_of.size(), true);
+    plan.load_sel.field_needed = needed;  // now indexed like load_fields
+  }
+  // The weight belongs to the first --tf field; with one field left it does not apply.
+  plan.scene.weight = choice_of.size() == 2 ? s.weight : 0.5;
+  plan.scene.lighting.enabled = s.light;
+  plan.options.mode = s.mode;
+  plan.options.step = s.step;
+  plan.options.adaptive_step = s.adaptive_step;
+  return plan;
+}
+
+struct FrameRenderer::Gpu {
+  // Declaration order is destruction order reversed: the renderer and the programs go before
+  // the context they live in.
+  std::unique_ptr<gpu::Context> context;
+  std::unique_ptr<gpu::ShaderCache> shaders;
+  std::unique_ptr<gpu::VolumeRenderer> renderer;
+};
+
+FrameRenderer::FrameRenderer(Backend backend, GpuContextSource source) : backend_(backend), source_(source) {}
+FrameRenderer::~FrameRenderer() = default;
+
+Result<formats::ImageRGBA> FrameRenderer::render(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,
+                                                 const FrameSettings& s, FrameReport* report) {
+  FrameReport rep;
+  rep.backend = backend_ == Backend::gpu ? "gpu" : "cpu";
+  auto planned = plan_frame(reader, info, step, s, rep);
+  if (!planned) return planned.error();
+  FramePlan& plan = *planned;
+  formats::ImageRGBA out;
+  if (backend_ == Backend::cpu) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto vol = render::load_multires_volume(reader, rep.node, plan.load_fields, plan.mappings, info.grid.origin, info.grid.spacing,
+                                            plan.load_sel, plan.block_nodes.empty() ? nullptr : &plan.block_nodes);
+    if (!vol) return vol.error();
+    rep.decode_ms = ms_since(t0);
+    auto img = render::raycast(*vol, s.camera, plan.scene, plan.options, &rep.render);
+    if (!img) return img.error();
+    rep.render_ms = rep.render.wall_seconds * 1e3;
+    out = std::move(img).value();
+  } else {
+    if (!gpu_) {
+      auto ctx = source_ == GpuContextSource::adopt_current ? gpu::Context::adopt_current() : gpu::Context::create_headless();
+      if (!ctx)
+        return Error{ErrorCode::unsupported, source_ == GpuContextSource::adopt_current
+                                                 ? "the window's OpenGL context cannot run the GPU renderer: " + ctx.error().message
+                                                 : "--backend gpu: no headless OpenGL 4.5 context on this machine: " + ctx.error().message};
+      auto g = std::make_unique<Gpu>();
+      g->context = std::move(ctx).value();
+      g->shaders = std::make_unique<gpu::ShaderCache>();
+      auto r = gpu::VolumeRenderer::create(*g->shaders);
+      if (!r) return Error{r.error().code, "--backend gpu: " + r.error().message};
+      g->renderer = std::move(r).value();
+      gpu_ = std::move(g);
+    }
+    gpu::UpdateStats up;
+    TVZ_TRY(gpu_->renderer->update(reader, rep.node, plan.load_fields, plan.mappings, info.grid.origin, info.grid.spacing, plan.load_sel, &up,
+                                 plan.block_nodes.empty() ? nullptr : &plan.block_nodes));
+    rep.decode_ms = up.total_ms;
+    rep.upload_bytes = up.bytes_uploaded;
+    rep.bricks_needed = up.bricks_needed;
+    rep.cache_hits = up.cache_hits;
+    rep.cache_misses = up.cache_misses;
+    rep.evictions = up.evictions;
+    rep.read_ms = up.read_ms;
+    rep.upload_ms = up.upload_ms;
+    rep.gpu_decode_ms = up.decode_ms;
+    auto img = gpu_->renderer->render(s.camera, plan.scene, plan.options, &rep.render);
+    if (!img) return img.error();
+    rep.render_ms = rep.render.wall_seconds * 1e3;
+    out = std::move(img).value();
+  }
+  if (report) *report = std::move(rep);
+  return out;
+}
+
+Result<formats::ImageRGBA> render_frame_cpu(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,
+                                            const FrameSettings& s, FrameReport* report) {
+  FrameRenderer r(Backend::cpu);
+  return r.render(reader, info, step, s, report);
+}
+
+}  // namespace tvz::playback

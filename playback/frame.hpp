@@ -1,0 +1,136 @@
+#pragma once
+// The frame pipeline `tvz render`, `tvz view` (and `tvz eval`) share, from an open archive to an
+// image: frame planning (the step's time nodes, TF-based LOD selection from the block statistics
+// under a byte budget, the fields to load), loading (CPU: decoded multiresolution volume; GPU:
+// bricks decoded in GLSL into the atlas, kept resident between frames) and ray casting, with the
+// counters and timings of every stage. Library code: errors come back as Result, never thrown;
+// parsing of user options and printing stay in cli/.
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "archive/archive.hpp"
+#include "archive/info.hpp"
+#include "core/status.hpp"
+#include "formats/image.hpp"
+#include "render/field_stats.hpp"
+#include "render/lod.hpp"
+#include "render/raycast.hpp"
+#include "render/transfer_function.hpp"
+
+namespace tvz::playback {
+
+// One visible field and its transfer function (in the field's physical values).
+struct FieldChoice {
+  int field = 0;            // archive field index
+  std::string name;         // archive field name
+  std::string tf_source;    // preset name or file path, as given
+  render::TransferFunction tf;
+};
+// The statistics of archive field `field` over the nodes that stand for one step each (every node
+// of a per-step archive, the leaves of a TSP tree), from the block statistics alone.
+render::FieldStatistics archive_field_statistics(const archive::ArchiveReader& reader, const archive::ArchiveInfo& info, int field);
+
+// Everything about a frame except which step it shows.
+struct FrameSettings {
+  std::vector<FieldChoice> fields;   // 1..kMaxRenderFields
+  double weight = 0.5;               // convex weight of fields[0] when two fields are visible
+  uint64_t budget_bytes = UINT64_MAX;
+  render::SampleMode mode = render::SampleMode::interblock;
+  double step = 0;                   // world units; 0: half the smallest spacing
+  bool light = true;                 // ambient + diffuse headlight
+  bool adaptive_step = false;
+  // Temporal tolerance relative to each field's hi − lo, in [0, 1] (tvz render/view --tau-t): a
+  // block keeps showing a time-averaged TSP node while that node is within tau_t · (hi − lo) of
+  // every step of its span (archive::temporal_block_nodes), so its brick is reused across frames.
+  // 0: every block shows the step's own leaf (exactly the step). Per-step archives: no effect.
+  double tau_t = 0;
+  render::Camera camera;
+};
+
+// Counters and timings of one frame (what --stats writes).
+struct FrameReport {
+  size_t step = 0, node = 0;  // node: the step's leaf (with tau_t > 0 blocks may show an ancestor)
+  double time = 0;
+  double tau_t = 0;                  // FrameSettings::tau_t of the frame
+  int64_t bricks_shown = 0;          // (field, block) pairs loaded: level > 0, field in the scene
+  int64_t bricks_from_inner = 0;     // of those, shown from an inner (time-averaged) node, not the leaf
+  std::string backend = "cpu";
+  double lod_ms = 0;     // gathering block statistics and level sizes + select_lod
+  double decode_ms = 0;  // reading and decoding the selected block prefixes (GPU: the whole update)
+  double render_ms = 0;  // ray casting
+  uint64_t upload_bytes = 0;      // bytes sent to a GPU (0 on the CPU backend: nothing is uploaded)
+  uint64_t selected_bytes = 0;    // what the LOD selection accounts for (its budget currency)
+  uint64_t loaded_bytes = 0;      // block prefixes read, every loaded field (TSP: parents included)
+  uint64_t full_bytes = 0;        // every block at full resolution, every field in the scene (same)
+  uint64_t base_bytes = 0;        // level 1 of every visible block
+  int64_t blocks = 0;
+  std::array<int64_t, archive::kArchiveMaxLevels + 1> blocks_per_level{};  // [0] not loaded, [1 + l] level 2^l
+  std::vector<std::string> fields_loaded;  // fields whose TF is not transparent on their range
+  render::RenderStats render;
+  // GPU only: bricks the selection uses, found resident, decoded, evicted; CPU-clock times of
+  // reading prefixes, uploading and decoding (each until glFinish).
+  int64_t bricks_needed = 0, cache_hits = 0, cache_misses = 0, evictions = 0;
+  double read_ms = 0, upload_ms = 0, gpu_decode_ms = 0;
+  double reduction() const { return loaded_bytes > 0 ? static_cast<double>(full_bytes) / static_cast<double>(loaded_bytes) : 0.0; }
+};
+
+// What both backends need for a frame: the LOD selection and the fields it loads.
+struct FramePlan {
+  render::LodSelection load_sel;
+  // Per (load field, block) time node when tau_t > 0 (empty: every block shows the step's leaf).
+  std::vector<size_t> block_nodes;
+  std::vector<int> load_fields;
+  std::vector<render::FieldMapping> mappings;
+  render::RenderScene scene;  // tf pointers into the FrameSettings the plan was made from
+  render::RenderOptions options;
+};
+
+// Plans step `step`: the step's leaf node, with tau_t > 0 each block's time node
+// (archive::temporal_block_nodes), the LOD selection from block statistics, per-level byte
+// counts along the TSP chains and the settings' transfer functions and budget
+// (render::select_lod), and which fields are loaded (those whose TF shows something on their
+// range). Fills the planning part of `rep` (step, time, node, lod_ms, bytes, blocks per level,
+// bricks shown). Reads only the archive's tables, never a payload. Errors: bad_argument (a step
+// outside the series, tau_t outside [0, 1], no or too many fields, a field outside the archive),
+// corrupt (a TSP chain that reaches an absent block, a broken time tree).
+Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,
+                             const FrameSettings& s, FrameReport& rep);
+
+// Renders frames with one backend and keeps what it holds between frames: for the GPU the
+// headless GL context, the compiled shader variants and the brick cache (gpu/volume_renderer),
+// so the next frame uploads only bricks not yet resident. The GL context is created with the
+// first GPU frame; where none can be created, render() fails with unsupported saying why (the
+// CPU is never used instead).
+enum class Backend { cpu, gpu };
+// Where the GPU backend's context comes from: a headless EGL context of its own (tvz render), or
+// the context current on the calling thread when the first GPU frame renders (tvz view's window,
+// through gpu::Context::adopt_current), which the caller keeps owning and current.
+enum class GpuContextSource { headless, adopt_current };
+class FrameRenderer {
+ public:
+  explicit FrameRenderer(Backend backend, GpuContextSource source = GpuContextSource::headless);
+  ~FrameRenderer();
+  FrameRenderer(const FrameRenderer&) = delete;
+  FrameRenderer& operator=(const FrameRenderer&) = delete;
+  // Renders step `step` of the archive (step < info.times.size()). Errors: bad_argument for
+  // invalid settings or a step outside the series, unsupported for an unavailable backend, and
+  // what reading and decoding damaged archive data reports (truncated, corrupt, ...; the message
+  // names node, field and block).
+  Result<formats::ImageRGBA> render(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step, const FrameSettings& s,
+                            FrameReport* report);
+
+ private:
+  struct Gpu;
+  Backend backend_;
+  GpuContextSource source_;
+  std::unique_ptr<Gpu> gpu_;
+};
+
+// One frame with the CPU reference ray caster (a FrameRenderer(Backend::cpu) of its own).
+Result<formats::ImageRGBA> render_frame_cpu(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step, const FrameSettings& s,
+                                    FrameReport* report);
+
+}  // namespace tvz::playback
