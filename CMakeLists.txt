@@ -48,6 +48,8 @@ find_package(PNG REQUIRED)
 find_package(OpenEXR 3 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
+# Header-only vector math (Debian libglm-dev; scripts/setup.sh installs it).
+find_package(glm 0.9.9 REQUIRED)
 pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 

@@ -14,6 +14,7 @@
 #include "gpu/shader.hpp"
 #include "gpu/volume_renderer.hpp"
 #include "render/tsp.hpp"
+#include "render/vec3.hpp"
 
 namespace tvz::cli {
 
@@ -21,12 +22,12 @@ namespace {
 
 using Vec3 = std::array<double, 3>;
 
-double dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
-Vec3 cross(const Vec3& a, const Vec3& b) { return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]}; }
-Vec3 normalized(const Vec3& a) {
-  const double n = std::sqrt(dot(a, a));
-  return {a[0] / n, a[1] / n, a[2] / n};
-}
+using render::to_array;
+using render::to_glm;
+
+// a / |a|, each component divided by the length (the fitted cameras' eye and up, bit for bit as
+// they have always been; glm::normalize multiplies by 1 / |a|).
+glm::dvec3 unit(const glm::dvec3& a) { return a / glm::length(a); }
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -71,26 +72,25 @@ render::Camera fit_camera(const Vec3& dir, const Vec3& up, render::Projection pr
   // with screen coordinates x = p·r, y = p·u and depth D + p·f, the smallest distance D with
   // |y| ≤ t·depth and |x| ≤ t·aspect·depth, t = tan(fov/2); orthographic: the smallest height.
   constexpr double kMargin = 1.06;
-  const Vec3 f = normalized(dir);
-  const Vec3 r = normalized(cross(f, up));
-  const Vec3 u = cross(r, f);
+  const glm::dvec3 f = unit(to_glm(dir));
+  const glm::dvec3 r = unit(glm::cross(f, to_glm(up)));
+  const glm::dvec3 u = glm::cross(r, f);
   const double aspect = height > 0 ? static_cast<double>(width) / height : 1.0;
-  Vec3 c;
-  for (int a = 0; a < 3; ++a) c[a] = 0.5 * (lo[a] + hi[a]);
+  const glm::dvec3 c = 0.5 * (to_glm(lo) + to_glm(hi));
   double radius = 0, half_h = 0, distance = 0;
   const double t = std::tan(fov_degrees * (std::numbers::pi / 360.0));
   for (int i = 0; i < 8; ++i) {
-    const Vec3 p{(i & 1 ? hi[0] : lo[0]) - c[0], (i & 2 ? hi[1] : lo[1]) - c[1], (i & 4 ? hi[2] : lo[2]) - c[2]};
-    const double x = std::abs(dot(p, r)), y = std::abs(dot(p, u)), z = dot(p, f);
-    radius = std::max(radius, std::sqrt(dot(p, p)));
+    const glm::dvec3 p = glm::dvec3(i & 1 ? hi[0] : lo[0], i & 2 ? hi[1] : lo[1], i & 4 ? hi[2] : lo[2]) - c;
+    const double x = std::abs(glm::dot(p, r)), y = std::abs(glm::dot(p, u)), z = glm::dot(p, f);
+    radius = std::max(radius, glm::length(p));
     half_h = std::max({half_h, y, x / aspect});
     distance = std::max(distance, kMargin * std::max(y / t, x / (t * aspect)) - z);
   }
   if (!(radius > 0)) radius = half_h = 1;  // a single voxel: a box of no extent
   render::Camera cam;
   cam.projection = projection;
-  cam.target = c;
-  cam.up = u;
+  cam.target = to_array(c);
+  cam.up = to_array(u);
   cam.fov_y_degrees = fov_degrees;
   cam.width = width;
   cam.height = height;
@@ -100,7 +100,7 @@ render::Camera fit_camera(const Vec3& dir, const Vec3& up, render::Projection pr
     cam.ortho_height = 2 * kMargin * half_h;
     distance = 2 * radius + 1;  // in front of the box; orthographic rays do not care how far
   }
-  for (int a = 0; a < 3; ++a) cam.eye[a] = c[a] - distance * f[a];
+  cam.eye = to_array(c - distance * f);
   return cam;
 }
 
@@ -189,9 +189,9 @@ render::Camera load_camera_file(const std::string& path, int width, int height) 
     cam.ortho_height = number(j.at("ortho_height"), "ortho_height");
     if (!(cam.ortho_height > 0)) throw InputError(path + ": key \"ortho_height\" must be > 0");
   }
-  const Vec3 f{cam.target[0] - cam.eye[0], cam.target[1] - cam.eye[1], cam.target[2] - cam.eye[2]};
-  if (!(dot(f, f) > 0)) throw InputError(path + ": keys \"eye\" and \"target\" coincide");
-  if (!(dot(cam.up, cam.up) > 0) || std::sqrt(dot(cross(normalized(f), normalized(cam.up)), cross(normalized(f), normalized(cam.up)))) < 1e-9)
+  const glm::dvec3 f = to_glm(cam.target) - to_glm(cam.eye), up = to_glm(cam.up);
+  if (!(glm::dot(f, f) > 0)) throw InputError(path + ": keys \"eye\" and \"target\" coincide");
+  if (!(glm::dot(up, up) > 0) || glm::length(glm::cross(unit(f), unit(up))) < 1e-9)
     throw InputError(path + ": key \"up\" is zero or parallel to the view direction (target - eye)");
   if (auto s = render::validate_camera(cam); !s.ok()) throw InputError(path + ": " + s.message());
   return cam;

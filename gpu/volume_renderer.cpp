@@ -11,6 +11,7 @@
 #include "gpu/context.hpp"
 #include "gpu/layout.hpp"
 #include "render/tsp.hpp"
+#include "render/vec3.hpp"
 
 namespace tvz::gpu {
 namespace {
@@ -37,15 +38,17 @@ int log2_int(int v) {
   while ((1 << l) < v) ++l;
   return l;
 }
-Vec3 sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
-Vec3 cross(const Vec3& a, const Vec3& b) { return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]}; }
-Vec3 normalized(const Vec3& a) {
-  const double n = std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
-  return n > 0 ? Vec3{a[0] / n, a[1] / n, a[2] / n} : Vec3{0, 0, 0};
+// a / |a|, each component divided by the length; zero for a zero vector. (glm::normalize, as
+// render::camera_ray uses it, multiplies by 1 / |a| instead: equal up to the last bit of the
+// double, which the rounding to float almost always removes.)
+glm::dvec3 unit_or_zero(const glm::dvec3& a) {
+  const double n = glm::length(a);
+  return n > 0 ? a / n : glm::dvec3(0.0);
 }
 bool finite3(const Vec3& a) { return std::isfinite(a[0]) && std::isfinite(a[1]) && std::isfinite(a[2]); }
-glsl::vec4 v4(const Vec3& a, double w) {
-  return {static_cast<float>(a[0]), static_cast<float>(a[1]), static_cast<float>(a[2]), static_cast<float>(w)};
+// A double vector rounded once to the shader's float vec4.
+glsl::vec4 v4(const glm::dvec3& a, double w) {
+  return {static_cast<float>(a.x), static_cast<float>(a.y), static_cast<float>(a.z), static_cast<float>(w)};
 }
 
 }  // namespace
@@ -440,9 +443,9 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   }
 
   // Camera basis as render::camera_ray builds it, in double, then rounded once.
-  const Vec3 fwd = normalized(sub(camera.target, camera.eye));
-  const Vec3 right = normalized(cross(fwd, camera.up));
-  const Vec3 up = cross(right, fwd);
+  const glm::dvec3 fwd = unit_or_zero(render::to_glm(camera.target) - render::to_glm(camera.eye));
+  const glm::dvec3 right = unit_or_zero(glm::cross(fwd, render::to_glm(camera.up)));
+  const glm::dvec3 up = glm::cross(right, fwd);
   const double aspect = static_cast<double>(camera.width) / camera.height;
   const bool ortho = camera.projection == render::Projection::orthographic;
   const double half = ortho ? 0.5 * camera.ortho_height : std::tan(camera.fov_y_degrees * (std::numbers::pi / 360.0));
@@ -453,16 +456,16 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   glGetTextureLevelParameteriv(atlas_, 0, GL_TEXTURE_WIDTH, &tex_dims[0]);
   glGetTextureLevelParameteriv(atlas_, 0, GL_TEXTURE_HEIGHT, &tex_dims[1]);
   glGetTextureLevelParameteriv(atlas_, 0, GL_TEXTURE_DEPTH, &tex_dims[2]);
-  Vec3 light = normalized(L.direction);
-  const bool headlight = !(light[0] != 0 || light[1] != 0 || light[2] != 0);
+  const glm::dvec3 light = unit_or_zero(render::to_glm(L.direction));
+  const bool headlight = light == glm::dvec3(0.0);
 
   RaycastParams p{};
-  p.eye = v4(camera.eye, ortho ? 1 : 0);
+  p.eye = v4(render::to_glm(camera.eye), ortho ? 1 : 0);
   p.forward = v4(fwd, half);
   p.right = v4(right, aspect);
   p.up = v4(up, 0);
-  p.box_lo = v4(origin_, step);
-  p.spacing = v4(spacing_, unit);
+  p.box_lo = v4(render::to_glm(origin_), step);
+  p.spacing = v4(render::to_glm(spacing_), unit);
   p.dims = {static_cast<int32_t>(dims_[0]), static_cast<int32_t>(dims_[1]), static_cast<int32_t>(dims_[2]), block_size_};
   p.block_grid = {static_cast<int32_t>(grid[0]), static_cast<int32_t>(grid[1]), static_cast<int32_t>(grid[2]), static_cast<int32_t>(nb)};
   p.atlas = {atlas_slots_[0], atlas_slots_[1], atlas_slots_[2], static_cast<uint32_t>(active_count)};

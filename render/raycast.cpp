@@ -14,6 +14,7 @@
 #include "formats/dataset.hpp"
 #include "render/lod.hpp"
 #include "render/tsp.hpp"
+#include "render/vec3.hpp"
 
 namespace tvz::render {
 
@@ -21,18 +22,6 @@ namespace {
 
 using Vec3 = std::array<double, 3>;
 
-Vec3 sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
-Vec3 add(const Vec3& a, const Vec3& b) { return {a[0] + b[0], a[1] + b[1], a[2] + b[2]}; }
-Vec3 scale(const Vec3& a, double s) { return {a[0] * s, a[1] * s, a[2] * s}; }
-double dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
-Vec3 cross(const Vec3& a, const Vec3& b) {
-  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
-}
-double norm(const Vec3& a) { return std::sqrt(dot(a, a)); }
-Vec3 normalized(const Vec3& a) {
-  const double n = norm(a);
-  return n > 0 ? scale(a, 1.0 / n) : Vec3{0, 0, 0};
-}
 bool finite3(const Vec3& a) { return std::isfinite(a[0]) && std::isfinite(a[1]) && std::isfinite(a[2]); }
 bool is_pow2(int64_t v) { return v > 0 && (v & (v - 1)) == 0; }
 
@@ -365,9 +354,9 @@ Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size
 Status validate_camera(const Camera& cam) {
   if (!finite3(cam.eye) || !finite3(cam.target) || !finite3(cam.up))
     return Error{ErrorCode::bad_argument, "camera: eye, target and up must be finite"};
-  const Vec3 f = sub(cam.target, cam.eye);
-  if (!(norm(f) > 0)) return Error{ErrorCode::bad_argument, "camera: eye and target coincide"};
-  if (!(norm(cam.up) > 0) || norm(cross(normalized(f), normalized(cam.up))) < 1e-9)
+  const glm::dvec3 f = to_glm(cam.target) - to_glm(cam.eye), up = to_glm(cam.up);
+  if (!(glm::length(f) > 0)) return Error{ErrorCode::bad_argument, "camera: eye and target coincide"};
+  if (!(glm::length(up) > 0) || glm::length(glm::cross(normalize_or_zero(f), normalize_or_zero(up))) < 1e-9)
     return Error{ErrorCode::bad_argument, "camera: up vector is zero or parallel to the view direction"};
   if (cam.projection == Projection::perspective && !(cam.fov_y_degrees > 0 && cam.fov_y_degrees < 180))
     return Error{ErrorCode::bad_argument, "camera: fov_y_degrees must lie in (0, 180)"};
@@ -381,9 +370,10 @@ Status validate_camera(const Camera& cam) {
 }
 
 Ray camera_ray(const Camera& cam, int x, int y) {
-  const Vec3 f = normalized(sub(cam.target, cam.eye));
-  const Vec3 r = normalized(cross(f, cam.up));
-  const Vec3 u = cross(r, f);
+  // Right-handed view basis: r = f × up points right in the image, u = r × f up.
+  const glm::dvec3 f = glm::normalize(to_glm(cam.target) - to_glm(cam.eye));
+  const glm::dvec3 r = glm::normalize(glm::cross(f, to_glm(cam.up)));
+  const glm::dvec3 u = glm::cross(r, f);
   const double aspect = cam.height > 0 ? static_cast<double>(cam.width) / cam.height : 1.0;
   const double px = (2.0 * (x + 0.5) / std::max(1, cam.width) - 1.0) * aspect;
   const double py = 1.0 - 2.0 * (y + 0.5) / std::max(1, cam.height);
@@ -391,11 +381,11 @@ Ray camera_ray(const Camera& cam, int x, int y) {
   if (cam.projection == Projection::perspective) {
     const double half = std::tan(cam.fov_y_degrees * (std::numbers::pi / 360.0));
     ray.origin = cam.eye;
-    ray.dir = normalized(add(f, add(scale(r, px * half), scale(u, py * half))));
+    ray.dir = to_array(glm::normalize(f + (r * (px * half) + u * (py * half))));
   } else {
     const double half = 0.5 * cam.ortho_height;
-    ray.origin = add(cam.eye, add(scale(r, px * half), scale(u, py * half)));
-    ray.dir = f;
+    ray.origin = to_array(to_glm(cam.eye) + (r * (px * half) + u * (py * half)));
+    ray.dir = to_array(f);
   }
   return ray;
 }
@@ -451,13 +441,13 @@ struct Renderer {
   double weight[kMaxRenderFields] = {0, 0};
   int active_count = 0;
   unsigned mask = 0;
-  Vec3 light{0, 0, 0};
+  glm::dvec3 light{0, 0, 0};
   bool headlight = true;
 
   // Gradient of field f at p by central differences of the sampling function, one voxel apart;
   // one-sided where a neighbour has no value (box faces, unloaded blocks).
-  Vec3 gradient(const Vec3& p, int f, double centre) const {
-    Vec3 g{0, 0, 0};
+  glm::dvec3 gradient(const Vec3& p, int f, double centre) const {
+    glm::dvec3 g{0, 0, 0};
     for (int a = 0; a < 3; ++a) {
       const double h = vol.spacing()[a];
       Vec3 pp = p, pm = p;
@@ -473,20 +463,20 @@ struct Renderer {
   }
 
   // Shaded colour of one field's classified sample.
-  std::array<double, 3> shade(const std::array<float, 4>& rgba, const Vec3& p, int f, double value, const Vec3& view,
+  std::array<double, 3> shade(const std::array<float, 4>& rgba, const Vec3& p, int f, double value, const glm::dvec3& view,
                               Counters& cnt) const {
     std::array<double, 3> c{rgba[0], rgba[1], rgba[2]};
     const Lighting& L = scene.lighting;
     if (!L.enabled) return c;
     ++cnt.gradients;
-    const Vec3 g = gradient(p, f, value);
-    const double gn = norm(g);
-    const Vec3 l = headlight ? view : light;
+    const glm::dvec3 g = gradient(p, f, value);
+    const double gn = glm::length(g);
+    const glm::dvec3 l = headlight ? view : light;
     double diffuse = 1, spec = 0;  // no gradient (homogeneous region): lit as if facing the light
     if (gn > 0 && std::isfinite(gn)) {
-      const Vec3 n = scale(g, 1.0 / gn);
-      diffuse = std::abs(dot(n, l));  // two-sided: iso-surfaces are lit from either side
-      if (L.specular > 0) spec = std::pow(std::abs(dot(n, normalized(add(l, view)))), L.shininess);
+      const glm::dvec3 n = g * (1.0 / gn);
+      diffuse = std::abs(glm::dot(n, l));  // two-sided: iso-surfaces are lit from either side
+      if (L.specular > 0) spec = std::pow(std::abs(glm::dot(n, normalize_or_zero(l + view))), L.shininess);
     }
     for (auto& x : c) x = std::clamp(x * (L.ambient + L.diffuse * diffuse) + L.specular * spec, 0.0, 1.0);
     return c;
@@ -502,12 +492,10 @@ struct Renderer {
     const auto& spc = vol.spacing();
     const auto& nb = vol.block_grid();
     const int64_t B = vol.block_size();
-    Vec3 ov, dv;
-    for (int a = 0; a < 3; ++a) {
-      ov[a] = (ray.origin[a] - org[a]) / spc[a];
-      dv[a] = ray.dir[a] / spc[a];
-    }
-    const Vec3 view = scale(ray.dir, -1.0);
+    const glm::dvec3 origin = to_glm(ray.origin), dir = to_glm(ray.dir);
+    // The ray in voxel units.
+    const glm::dvec3 ov = (origin - to_glm(org)) / to_glm(spc), dv = dir / to_glm(spc);
+    const glm::dvec3 view = -dir;
     std::array<int64_t, 3> c;
     for (int a = 0; a < 3; ++a) {
       const double v = std::clamp(ov[a] + hit.t_near * dv[a], 0.0, static_cast<double>(vol.dims()[a] - 1));
@@ -537,7 +525,7 @@ struct Renderer {
           const double ds = len / static_cast<double>(n), ratio = ds / unit;
           for (int64_t i = 0; i < n; ++i) {
             const double tm = t + (static_cast<double>(i) + 0.5) * ds;
-            const Vec3 p = add(ray.origin, scale(ray.dir, tm));
+            const Vec3 p = to_array(origin + dir * tm);
             ++cnt.samples;
             const FieldSample s = vol.sample(p, opt.mode, mask);
             if (!s.valid) continue;
@@ -597,8 +585,8 @@ Result<formats::ImageRGBA> raycast(const MultiresVolume& volume, const Camera& c
           L.ambient >= 0 && L.diffuse >= 0 && L.specular >= 0 && L.shininess >= 0) ||
         !finite3(L.direction))
       return Error{ErrorCode::bad_argument, "raycast: lighting coefficients must be finite and >= 0"};
-    r.headlight = norm(L.direction) == 0;
-    r.light = normalized(L.direction);
+    r.headlight = glm::length(to_glm(L.direction)) == 0;
+    r.light = normalize_or_zero(to_glm(L.direction));
   }
   for (int f = 0; f < kMaxRenderFields; ++f) {
     const TransferFunction* tf = scene.tf[static_cast<size_t>(f)];

@@ -4,18 +4,14 @@
 #include <cmath>
 #include <numbers>
 
+#include "render/vec3.hpp"
+
 namespace tvz::viewer {
 
 namespace {
 
-using Vec3 = std::array<double, 3>;
-double dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
-Vec3 cross(const Vec3& a, const Vec3& b) { return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]}; }
-Vec3 sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
-Vec3 add_scaled(const Vec3& a, const Vec3& b, double k) { return {a[0] + k * b[0], a[1] + k * b[1], a[2] + k * b[2]}; }
-Vec3 scaled(const Vec3& a, double k) { return {a[0] * k, a[1] * k, a[2] * k}; }
-double norm(const Vec3& a) { return std::sqrt(dot(a, a)); }
-Vec3 normalized(const Vec3& a) { return scaled(a, 1.0 / norm(a)); }
+using render::to_array;
+using render::to_glm;
 constexpr double kDegree = std::numbers::pi / 180.0;
 
 }  // namespace
@@ -26,15 +22,15 @@ OrbitController::OrbitController(const render::Camera& initial) : initial_(initi
     initial_.width = initial.width;
     initial_.height = initial.height;
   }
-  const Vec3 offset = sub(initial_.eye, initial_.target);
-  distance0_ = norm(offset);
-  pole_ = normalized(initial_.up);
-  const Vec3 o = scaled(offset, 1.0 / distance0_);
-  const double along = std::clamp(dot(o, pole_), -1.0, 1.0);
+  const glm::dvec3 offset = to_glm(initial_.eye) - to_glm(initial_.target);
+  distance0_ = glm::length(offset);
+  pole_ = glm::normalize(to_glm(initial_.up));
+  const glm::dvec3 o = offset * (1.0 / distance0_);
+  const double along = std::clamp(glm::dot(o, pole_), -1.0, 1.0);
   pitch0_ = std::asin(along);
-  h_ = normalized(add_scaled(o, pole_, -along));  // not parallel: validate_camera refuses that
-  s_ = cross(pole_, h_);
-  target0_ = initial_.target;
+  h_ = glm::normalize(o + -along * pole_);  // not parallel: validate_camera refuses that
+  s_ = glm::cross(pole_, h_);
+  target0_ = to_glm(initial_.target);
   ortho_height0_ = initial_.ortho_height;
   reset();
 }
@@ -59,16 +55,16 @@ void OrbitController::orbit(double dx, double dy) {
 void OrbitController::pan(double dx, double dy, int viewport_height) {
   if (!std::isfinite(dx) || !std::isfinite(dy) || viewport_height <= 0) return;
   const render::Camera cam = camera(1, 1);
-  const Vec3 f = normalized(sub(cam.target, cam.eye));
-  const Vec3 r = normalized(cross(f, cam.up));
-  const Vec3 u = cross(r, f);
+  const glm::dvec3 f = glm::normalize(to_glm(cam.target) - to_glm(cam.eye));
+  const glm::dvec3 r = glm::normalize(glm::cross(f, to_glm(cam.up)));
+  const glm::dvec3 u = glm::cross(r, f);
   const double view_height = cam.projection == render::Projection::perspective
                                  ? 2 * distance_ * std::tan(0.5 * cam.fov_y_degrees * kDegree)
                                  : ortho_height_;
   const double world_per_pixel = view_height / viewport_height;
   // The scene follows the cursor: the target moves against the drag.
-  target_ = add_scaled(target_, r, -dx * world_per_pixel);
-  target_ = add_scaled(target_, u, dy * world_per_pixel);
+  target_ += (-dx * world_per_pixel) * r;
+  target_ += (dy * world_per_pixel) * u;
 }
 
 void OrbitController::zoom(double steps) {
@@ -84,11 +80,10 @@ render::Camera OrbitController::camera(int width, int height) const {
   cam.width = width;
   cam.height = height;
   const double cp = std::cos(pitch_), sp = std::sin(pitch_), cy = std::cos(yaw_), sy = std::sin(yaw_);
-  Vec3 dir{0, 0, 0};
-  for (int a = 0; a < 3; ++a) dir[a] = cp * (cy * h_[a] + sy * s_[a]) + sp * pole_[a];
-  cam.target = target_;
-  cam.eye = add_scaled(target_, dir, distance_);
-  cam.up = pole_;
+  const glm::dvec3 dir = cp * (cy * h_ + sy * s_) + sp * pole_;
+  cam.target = to_array(target_);
+  cam.eye = to_array(target_ + distance_ * dir);
+  cam.up = to_array(pole_);
   cam.ortho_height = ortho_height_;
   return cam;
 }

@@ -8,7 +8,7 @@
 //   eye = target + distance · (cos pitch · (cos yaw · h + sin yaw · s) + sin pitch · a)
 // with a the pole, h the initial horizontal offset direction and s = a × h. Pitch stays within
 // ±kMaxPitchDegrees of the equator so the view direction never becomes parallel to up.
-#include <array>
+#include <glm/vec3.hpp>
 
 #include "render/raycast.hpp"
 
@@ -53,12 +53,12 @@ class OrbitController {
 
  private:
   render::Camera initial_;
-  std::array<double, 3> pole_{0, 1, 0}, h_{0, 0, 1}, s_{1, 0, 0};
+  glm::dvec3 pole_{0, 1, 0}, h_{0, 0, 1}, s_{1, 0, 0};
   // State.
-  std::array<double, 3> target_{0, 0, 0};
+  glm::dvec3 target_{0, 0, 0};
   double distance_ = 1, yaw_ = 0, pitch_ = 0, ortho_height_ = 2;
   // Initial state, for reset().
-  std::array<double, 3> target0_{0, 0, 0};
+  glm::dvec3 target0_{0, 0, 0};
   double distance0_ = 1, pitch0_ = 0, ortho_height0_ = 2;
 };
 
