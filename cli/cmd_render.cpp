@@ -14,6 +14,7 @@
 #include "cli/common.hpp"
 #include "cli/progress.hpp"
 #include "cli/render_setup.hpp"
+#include "playback/engine.hpp"
 
 namespace tvz::cli {
 
@@ -88,14 +89,24 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
   }
 
   const bool numbered = steps.size() > 1;
-  FrameRenderer renderer(a.backend == "gpu" ? Backend::gpu : Backend::cpu);
+  // The playback engine with every frame waiting for its own step; while one frame renders and is
+  // written, the loader reads (and on the CPU decodes) the next ones of a consecutive series.
+  playback::EngineOptions eo;
+  eo.wait_for_data = true;
+  bool consecutive = true;
+  for (size_t i = 1; i < steps.size(); ++i) consecutive = consecutive && steps[i] == steps[i - 1] + 1;
+  eo.read_ahead_steps = consecutive ? static_cast<int>(std::min<size_t>(steps.size() - 1, 4)) : 0;
+  auto engine = unwrap(playback::Engine::create(*reader, info, a.backend == "gpu" ? Backend::gpu : Backend::cpu,
+                                                GpuContextSource::headless, eo));
+  engine->set_settings(s);
+  engine->set_playhead(steps[0], consecutive ? +1 : 0, false);
   nlohmann::json frames = nlohmann::json::array();
   Progress progress("render", static_cast<double>(steps.size()), "frames", g.quiet || steps.size() == 1);
   const auto t_all = std::chrono::steady_clock::now();
   double sum_render = 0, sum_decode = 0, sum_lod = 0;
   for (size_t i = 0; i < steps.size(); ++i) {
     FrameReport rep;
-    const auto img = unwrap(renderer.render(*reader, info, steps[i], s, &rep));
+    const auto img = unwrap(engine->render(steps[i], &rep));
     const std::string path = frame_path(a.out, steps[i], numbered);
     const auto tw = std::chrono::steady_clock::now();
     write_frame(path, img, bg);

@@ -11,6 +11,7 @@
 // xvfb-run and usable for captures.
 #include <algorithm>
 #include <chrono>
+#include <tuple>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -22,6 +23,7 @@
 #include "cli/render_setup.hpp"
 #include "viewer/orbit.hpp"
 #include "viewer/playback.hpp"
+#include "playback/engine.hpp"
 #include "viewer/presenter.hpp"
 #include "viewer/window.hpp"
 
@@ -34,6 +36,9 @@ struct ViewArgs {
   SceneOptions scene;
   double fps = 10;
   int frames = 0;
+  int read_ahead = 8;
+  double read_ahead_mb = 256;
+  std::string on_stall;  // "", "wait" or "show-resident"
   bool play = false, hidden = false, no_loop = false, no_vsync = false;
 };
 
@@ -91,6 +96,12 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   if (!(a.fps > 0 && a.fps <= viewer::kMaxFps))
     throw InputError("--fps " + format_double(a.fps) + ": expected steps per second in (0, " + format_double(viewer::kMaxFps) + "]");
   if (a.frames < 0) throw InputError("--frames " + std::to_string(a.frames) + ": expected a frame count >= 0 (0: until quit)");
+  if (a.read_ahead < 0 || a.read_ahead > 1024)
+    throw InputError("--read-ahead " + std::to_string(a.read_ahead) + ": expected a step count in 0..1024 (0: no loader thread)");
+  if (!(std::isfinite(a.read_ahead_mb) && a.read_ahead_mb >= 1 && a.read_ahead_mb <= 1e6))
+    throw InputError("--read-ahead-mb " + format_double(a.read_ahead_mb) + ": expected megabytes in [1, 1e6]");
+  if (!a.on_stall.empty() && a.on_stall != "wait" && a.on_stall != "show-resident")
+    throw InputError("--on-stall " + a.on_stall + ": expected wait or show-resident");
   if (!a.screenshot.empty()) {
     std::string ext = std::filesystem::path(a.screenshot).extension().string();
     for (auto& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
@@ -130,7 +141,18 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   // before the window's context.
   auto window = std::move(window_r).value();
   auto presenter = unwrap(viewer::Presenter::create());
-  FrameRenderer renderer(Backend::gpu, GpuContextSource::adopt_current);
+  // The playback engine reads ahead of the playhead on a loader thread; a step not ready yet is
+  // shown from the resident bricks (a stall, counted) unless --on-stall wait, the default of
+  // scripted runs (--frames), whose screenshots must show their own step.
+  playback::EngineOptions eo;
+  eo.read_ahead_steps = a.read_ahead;
+  eo.read_ahead_bytes = static_cast<uint64_t>(a.read_ahead_mb * 1e6);
+  eo.wait_for_data = a.on_stall.empty() ? a.frames > 0 : a.on_stall == "wait";
+  auto engine = unwrap(playback::Engine::create(*reader, info, Backend::gpu, GpuContextSource::adopt_current, eo));
+  engine->set_settings(s);
+  // What set_settings last received, but for the camera (which changes every orbit).
+  auto scene_key = [&] { return std::make_tuple(s.budget_bytes, s.mode, s.light, s.weight); };
+  auto applied = scene_key();
 
   viewer::PlaybackOptions po;
   po.fps = a.fps;
@@ -149,7 +171,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   bool dirty = true, represent = false;
   bool orbiting = false, panning = false;
   double cursor_x = 0, cursor_y = 0;
-  int64_t frames = 0;
+  int64_t frames = 0, stalls = 0;
   double sum_frame_ms = 0;
   uint64_t total_upload = 0;
   size_t first_step_shown = 0, last_step_shown = 0;
@@ -162,10 +184,11 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
     const double ratio = have_report && last_report.full_bytes > 0
                              ? static_cast<double>(last_report.loaded_bytes) / static_cast<double>(last_report.full_bytes)
                              : 0.0;
-    std::snprintf(buf, sizeof buf, "tvz view: %s | step %zu/%zu t=%g%s | %.1f ms | up %s | loaded %.3f of full | budget %s",
+    std::snprintf(buf, sizeof buf, "tvz view: %s | step %zu/%zu t=%g%s | %.1f ms | read %s | up %s | loaded %.3f of full | budget %s | %lld stalls",
                   archive_name.c_str(), playback.step(), playback.steps(), info.times.at(playback.step()), playback.playing() ? " (playing)" : "",
-                  last_frame_ms, format_bytes(have_report ? static_cast<double>(last_report.upload_bytes) : 0.0).c_str(), ratio,
-                  budget_text(s.budget_bytes).c_str());
+                  last_frame_ms, format_bytes(have_report ? static_cast<double>(last_report.read_bytes) : 0.0).c_str(),
+                  format_bytes(have_report ? static_cast<double>(last_report.upload_bytes) : 0.0).c_str(), ratio,
+                  budget_text(s.budget_bytes).c_str(), static_cast<long long>(stalls));
     window->set_title(buf);
   };
   auto screenshot = [&](const std::string& path) {
@@ -292,18 +315,25 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
       const auto t0 = std::chrono::steady_clock::now();
       const auto rs = viewer::fit_render_size(fb[0], fb[1], max_size[0], max_size[1]);
       s.camera = orbit.camera(rs[0], rs[1]);
+      if (scene_key() != applied) {
+        engine->set_settings(s);
+        applied = scene_key();
+      }
+      engine->set_camera(s.camera);
+      engine->set_playhead(playback.step(), playback.playing() ? +1 : 0, playback.loop());
       FrameReport rep;
-      auto img = unwrap(renderer.render(*reader, info, playback.step(), s, &rep));
+      auto img = unwrap(engine->render(playback.step(), &rep));
       const auto tp = std::chrono::steady_clock::now();
       check(presenter->present(img, fb[0], fb[1], bg_display));
       presenter->finish();
       const auto t1 = std::chrono::steady_clock::now();
       last_frame_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
       const double present_ms = std::chrono::duration<double, std::milli>(t1 - tp).count();
-      if (frames == 0) first_step_shown = playback.step();
-      last_step_shown = playback.step();
-      step_shown[playback.step()] = true;
+      if (frames == 0) first_step_shown = rep.step;
+      last_step_shown = rep.step;
+      step_shown[rep.step] = true;
       ++frames;
+      stalls += rep.stalls;
       sum_frame_ms += last_frame_ms;
       total_upload += rep.upload_bytes;
       if (!a.stats.empty()) {
@@ -313,6 +343,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
         j["render_size"] = {rs[0], rs[1]};
         j["framebuffer_size"] = {fb[0], fb[1]};
         j["budget_bytes"] = s.budget_bytes == UINT64_MAX ? nlohmann::json(nullptr) : nlohmann::json(s.budget_bytes);
+        j["playhead_step"] = playback.step();
         frame_stats.push_back(std::move(j));
       }
       last_report = std::move(rep);
@@ -320,6 +351,12 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
       last_image = std::move(img);
       last_fb = fb;
       dirty = represent = false;
+      if (rep.stalls > 0) {
+        // The step is not shown yet: hold it (its display time starts when it really shows, so
+        // no step is skipped) and draw again soon, from the engine's read-ahead by then.
+        playback.seek(playback.step(), now_seconds());
+        dirty = true;
+      }
       if (screenshot_key) screenshot(next_screenshot_path());
       screenshot_key = false;
       const bool done = scripted && frames >= a.frames;
@@ -346,9 +383,12 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   if (!a.screenshot.empty() && (!scripted || frames < a.frames) && last_image) screenshot(a.screenshot);
 
   const auto distinct = std::count(step_shown.begin(), step_shown.end(), true);
-  std::printf("tvz view: %lld frames, mean %.1f ms/frame, %s uploaded in total, %lld distinct steps shown (first %zu, last %zu)\n",
+  const auto ec = engine->counters();
+  std::printf("tvz view: %lld frames, mean %.1f ms/frame, %s uploaded in total, %lld distinct steps shown (first %zu, last %zu), "
+              "%lld stalls, %s read\n",
               static_cast<long long>(frames), frames > 0 ? sum_frame_ms / static_cast<double>(frames) : 0.0,
-              format_bytes(static_cast<double>(total_upload)).c_str(), static_cast<long long>(distinct), first_step_shown, last_step_shown);
+              format_bytes(static_cast<double>(total_upload)).c_str(), static_cast<long long>(distinct), first_step_shown, last_step_shown,
+              static_cast<long long>(stalls), format_bytes(static_cast<double>(ec.bytes_read)).c_str());
   std::fflush(stdout);
   if (!a.stats.empty()) {
     nlohmann::json j = {
@@ -359,7 +399,11 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
         {"totals",
          {{"frames", frames},
           {"mean_frame_ms", frames > 0 ? sum_frame_ms / static_cast<double>(frames) : 0.0},
-          {"upload_bytes", total_upload}}},
+          {"upload_bytes", total_upload},
+          {"read_bytes", ec.bytes_read},
+          {"stalls", stalls},
+          {"steps_prepared_ahead", ec.prepared},
+          {"steps_discarded", ec.discarded}}},
     };
     std::ofstream out(a.stats, std::ios::trunc);
     out << j.dump(2) << "\n";
@@ -408,9 +452,18 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--background", a->background,
                   "black, white, grey, transparent, #rrggbb or r,g,b (sRGB); the window shows transparent as black")
       ->capture_default_str();
-  cmd->add_option("--fps", a->fps, "Playback rate in steps per second; a slow frame delays the next step, no step is skipped")
+  cmd->add_option("--fps", a->fps, "Playback rate in steps per second; a slow frame or a step not read yet delays the next step, no step is skipped")
       ->capture_default_str();
   cmd->add_flag("--play", a->play, "Start playing");
+  cmd->add_option("--read-ahead", a->read_ahead,
+                  "Steps a loader thread reads ahead of the playhead (plans them and reads their compressed bytes, one gathered read "
+                  "per step), so playback does not wait for the file; 0: every step is read when it is shown")
+      ->capture_default_str();
+  cmd->add_option("--read-ahead-mb", a->read_ahead_mb, "RAM for the steps read ahead, in megabytes (10^6 bytes) of compressed data")
+      ->capture_default_str();
+  cmd->add_option("--on-stall", a->on_stall,
+                  "When a step is not read yet: show-resident (draw the bricks on the GPU now, count a stall, show the step as soon "
+                  "as it is ready; the default) or wait (block until it is read; the default of scripted --frames runs)");
   cmd->add_flag("--no-loop", a->no_loop, "Stop at the last step instead of wrapping to the first (arrows clamp too)");
   cmd->add_flag("--no-vsync", a->no_vsync, "Swap without waiting for the display's refresh");
   cmd->add_option("--frames", a->frames,

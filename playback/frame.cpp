@@ -159,58 +159,139 @@ struct FrameRenderer::Gpu {
 FrameRenderer::FrameRenderer(Backend backend, GpuContextSource source) : backend_(backend), source_(source) {}
 FrameRenderer::~FrameRenderer() = default;
 
-Result<formats::ImageRGBA> FrameRenderer::render(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,
-                                                 const FrameSettings& s, FrameReport* report) {
-  FrameReport rep;
-  rep.backend = backend_ == Backend::gpu ? "gpu" : "cpu";
-  auto planned = plan_frame(reader, info, step, s, rep);
+Result<std::vector<archive::BlockRef>> frame_reads(const archive::ArchiveReader& reader, const FramePlan& plan, size_t node) {
+  std::vector<archive::BlockRef> out;
+  const int64_t nb = reader.layout().block_count();
+  const auto& sel = plan.load_sel;
+  for (size_t v = 0; v < plan.load_fields.size(); ++v) {
+    if (!sel.field_needed.empty() && !sel.field_needed[v]) continue;
+    for (int64_t b = 0; b < nb; ++b) {
+      const int level = sel.level[static_cast<size_t>(b)];
+      if (level < 2) continue;  // 0: not loaded; 1: the mean from the statistics
+      const size_t n = plan.block_nodes.empty() ? node : plan.block_nodes[v * static_cast<size_t>(nb) + static_cast<size_t>(b)];
+      auto chain = archive::block_chain(reader, n, plan.load_fields[v], b);
+      if (!chain) return chain.error();
+      for (size_t c : *chain)
+        if (reader.mode(c, plan.load_fields[v], b) != archive::BlockMode::same) out.push_back({c, plan.load_fields[v], b, level});
+    }
+  }
+  return out;
+}
+
+Result<PreparedFrame> prepare_frame(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,
+                                    std::shared_ptr<const FrameSettings> settings, bool decode) {
+  PreparedFrame f;
+  f.step = step;
+  f.settings = std::move(settings);
+  f.origin = info.grid.origin;
+  f.spacing = info.grid.spacing;
+  auto planned = plan_frame(reader, info, step, *f.settings, f.report);
   if (!planned) return planned.error();
-  FramePlan& plan = *planned;
-  formats::ImageRGBA out;
-  if (backend_ == Backend::cpu) {
-    const auto t0 = std::chrono::steady_clock::now();
-    auto vol = render::load_multires_volume(reader, rep.node, plan.load_fields, plan.mappings, info.grid.origin, info.grid.spacing,
-                                            plan.load_sel, plan.block_nodes.empty() ? nullptr : &plan.block_nodes);
+  f.plan = std::move(planned).value();
+  f.needed_bytes = f.report.loaded_bytes;
+  auto reads = frame_reads(reader, f.plan, f.report.node);
+  if (!reads) return reads.error();
+  const uint64_t read_before = archive::ArchiveReader::thread_bytes_read();
+  const auto t0 = std::chrono::steady_clock::now();
+  TVZ_TRY(reader.prefetch(*reads));
+  f.report.read_ms = ms_since(t0);
+  if (decode) {
+    const auto t1 = std::chrono::steady_clock::now();
+    auto vol = render::load_multires_volume(reader, f.report.node, f.plan.load_fields, f.plan.mappings, info.grid.origin, info.grid.spacing,
+                                            f.plan.load_sel, f.plan.block_nodes.empty() ? nullptr : &f.plan.block_nodes);
     if (!vol) return vol.error();
-    rep.decode_ms = ms_since(t0);
-    auto img = render::raycast(*vol, s.camera, plan.scene, plan.options, &rep.render);
+    f.report.decode_ms = ms_since(t1);
+    f.volume = std::move(vol).value();
+  }
+  f.report.read_bytes = archive::ArchiveReader::thread_bytes_read() - read_before;
+  return f;
+}
+
+Status FrameRenderer::ensure_gpu() {
+  if (gpu_) return {};
+  auto ctx = source_ == GpuContextSource::adopt_current ? gpu::Context::adopt_current() : gpu::Context::create_headless();
+  if (!ctx)
+    return Error{ErrorCode::unsupported, source_ == GpuContextSource::adopt_current
+                                             ? "the window's OpenGL context cannot run the GPU renderer: " + ctx.error().message
+                                             : "--backend gpu: no headless OpenGL 4.5 context on this machine: " + ctx.error().message};
+  auto g = std::make_unique<Gpu>();
+  g->context = std::move(ctx).value();
+  g->shaders = std::make_unique<gpu::ShaderCache>();
+  auto r = gpu::VolumeRenderer::create(*g->shaders);
+  if (!r) return Error{r.error().code, "--backend gpu: " + r.error().message};
+  g->renderer = std::move(r).value();
+  gpu_ = std::move(g);
+  return {};
+}
+
+Result<formats::ImageRGBA> FrameRenderer::show(archive::ArchiveReader& reader, PreparedFrame&& frame, const render::Camera& camera,
+                                               FrameReport* report) {
+  FrameReport rep = frame.report;
+  rep.backend = backend_ == Backend::gpu ? "gpu" : "cpu";
+  const FramePlan& plan = frame.plan;
+  formats::ImageRGBA out;
+  const uint64_t read_before = archive::ArchiveReader::thread_bytes_read();
+  if (backend_ == Backend::cpu) {
+    if (!frame.volume) return Error{ErrorCode::bad_argument, "FrameRenderer::show: a CPU frame must be prepared with its volume decoded"};
+    auto img = render::raycast(*frame.volume, camera, plan.scene, plan.options, &rep.render);
     if (!img) return img.error();
     rep.render_ms = rep.render.wall_seconds * 1e3;
     out = std::move(img).value();
   } else {
-    if (!gpu_) {
-      auto ctx = source_ == GpuContextSource::adopt_current ? gpu::Context::adopt_current() : gpu::Context::create_headless();
-      if (!ctx)
-        return Error{ErrorCode::unsupported, source_ == GpuContextSource::adopt_current
-                                                 ? "the window's OpenGL context cannot run the GPU renderer: " + ctx.error().message
-                                                 : "--backend gpu: no headless OpenGL 4.5 context on this machine: " + ctx.error().message};
-      auto g = std::make_unique<Gpu>();
-      g->context = std::move(ctx).value();
-      g->shaders = std::make_unique<gpu::ShaderCache>();
-      auto r = gpu::VolumeRenderer::create(*g->shaders);
-      if (!r) return Error{r.error().code, "--backend gpu: " + r.error().message};
-      g->renderer = std::move(r).value();
-      gpu_ = std::move(g);
-    }
+    TVZ_TRY(ensure_gpu());
     gpu::UpdateStats up;
-    TVZ_TRY(gpu_->renderer->update(reader, rep.node, plan.load_fields, plan.mappings, info.grid.origin, info.grid.spacing, plan.load_sel, &up,
-                                 plan.block_nodes.empty() ? nullptr : &plan.block_nodes));
+    TVZ_TRY(gpu_->renderer->update(reader, rep.node, plan.load_fields, plan.mappings, frame.origin, frame.spacing,
+                                   plan.load_sel, &up, plan.block_nodes.empty() ? nullptr : &plan.block_nodes));
     rep.decode_ms = up.total_ms;
     rep.upload_bytes = up.bytes_uploaded;
     rep.bricks_needed = up.bricks_needed;
     rep.cache_hits = up.cache_hits;
     rep.cache_misses = up.cache_misses;
     rep.evictions = up.evictions;
-    rep.read_ms = up.read_ms;
+    rep.read_ms += up.read_ms;
     rep.upload_ms = up.upload_ms;
     rep.gpu_decode_ms = up.decode_ms;
-    auto img = gpu_->renderer->render(s.camera, plan.scene, plan.options, &rep.render);
+    auto img = gpu_->renderer->render(camera, plan.scene, plan.options, &rep.render);
     if (!img) return img.error();
     rep.render_ms = rep.render.wall_seconds * 1e3;
     out = std::move(img).value();
   }
+  rep.read_bytes += archive::ArchiveReader::thread_bytes_read() - read_before;
+  resident_ = std::make_unique<PreparedFrame>(std::move(frame));
   if (report) *report = std::move(rep);
   return out;
+}
+
+Result<formats::ImageRGBA> FrameRenderer::show_resident(const render::Camera& camera, bool stalled, FrameReport* report) {
+  if (!resident_) return Error{ErrorCode::bad_argument, "FrameRenderer::show_resident: no frame has been shown yet"};
+  FrameReport rep;
+  rep.backend = backend_ == Backend::gpu ? "gpu" : "cpu";
+  rep.step = resident_->report.step;
+  rep.node = resident_->report.node;
+  rep.time = resident_->report.time;
+  rep.tau_t = resident_->report.tau_t;
+  rep.blocks = resident_->report.blocks;
+  rep.fields_loaded = resident_->report.fields_loaded;
+  rep.blocks_per_level = resident_->report.blocks_per_level;
+  rep.loaded_bytes = resident_->report.loaded_bytes;
+  rep.full_bytes = resident_->report.full_bytes;
+  rep.selected_bytes = resident_->report.selected_bytes;
+  rep.base_bytes = resident_->report.base_bytes;
+  rep.stalls = stalled ? 1 : 0;
+  const FramePlan& plan = resident_->plan;
+  auto img = backend_ == Backend::cpu ? render::raycast(*resident_->volume, camera, plan.scene, plan.options, &rep.render)
+                                      : gpu_->renderer->render(camera, plan.scene, plan.options, &rep.render);
+  if (!img) return img.error();
+  rep.render_ms = rep.render.wall_seconds * 1e3;
+  if (report) *report = std::move(rep);
+  return std::move(img).value();
+}
+
+Result<formats::ImageRGBA> FrameRenderer::render(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,
+                                                 const FrameSettings& s, FrameReport* report) {
+  auto frame = prepare_frame(reader, info, step, std::make_shared<const FrameSettings>(s), backend_ == Backend::cpu);
+  if (!frame) return frame.error();
+  return show(reader, std::move(frame).value(), s.camera, report);
 }
 
 Result<formats::ImageRGBA> render_frame_cpu(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,

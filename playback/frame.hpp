@@ -8,6 +8,7 @@
 #include <array>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -74,6 +75,18 @@ struct FrameReport {
   // reading prefixes, uploading and decoding (each until glFinish).
   int64_t bricks_needed = 0, cache_hits = 0, cache_misses = 0, evictions = 0;
   double read_ms = 0, upload_ms = 0, gpu_decode_ms = 0;
+  // GPU only: the bricks the frame shows by how they are made: decoded from a block's own
+  // prefix, decoded against the parent's brick (TSP residual), the ancestor's brick itself (TSP
+  // "same": no upload), the block mean from the statistics (level 1).
+  int64_t bricks_own = 0, bricks_residual = 0, bricks_same = 0, bricks_mean = 0;
+  // Bytes read from the archive file for this frame (by the read-ahead when it prepared the
+  // step, and by this thread while loading), exact: every pread counted, gaps included.
+  uint64_t read_bytes = 0;
+  // 1 when the step was not ready in memory and the frame shows what was resident instead (the
+  // previous frame's bricks with this frame's camera); the stage counters are then zero.
+  int64_t stalls = 0;
+  // Steps read ahead and ready in memory when the frame was shown (playback::Engine).
+  int64_t steps_ready = 0;
   double reduction() const { return loaded_bytes > 0 ? static_cast<double>(full_bytes) / static_cast<double>(loaded_bytes) : 0.0; }
 };
 
@@ -99,6 +112,31 @@ struct FramePlan {
 Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,
                              const FrameSettings& s, FrameReport& rep);
 
+// A frame prepared ahead of showing it: planned, its compressed bytes read into the reader's
+// cache (and on the CPU backend decoded), so showing it touches no file. Made by
+// prepare_frame on any thread; shown by FrameRenderer::show on the render thread.
+struct PreparedFrame {
+  size_t step = 0;
+  std::shared_ptr<const FrameSettings> settings;  // plan.scene points into it
+  FramePlan plan;
+  FrameReport report;                          // the planning part, read_bytes and read_ms of the preparation
+  std::optional<render::MultiresVolume> volume;  // CPU backend: the decoded volume
+  uint64_t needed_bytes = 0;                   // compressed bytes the frame's bricks take (along TSP chains)
+  std::array<double, 3> origin{0, 0, 0}, spacing{1, 1, 1};  // the archive's grid
+};
+
+// Every read that loading `plan` for leaf `node` takes: the own and residual links of the TSP
+// chain of each (loaded field, block with level ≥ 2) at that level (level-1 blocks come from
+// the statistics). Errors: corrupt for a chain that reaches an absent block.
+Result<std::vector<archive::BlockRef>> frame_reads(const archive::ArchiveReader& reader, const FramePlan& plan, size_t node);
+
+// Plans step `step` (plan_frame) and reads what it needs into the reader's payload cache in one
+// gathered pass (archive::ArchiveReader::prefetch); with `decode` (the CPU backend) also decodes
+// the multiresolution volume. Thread-safe (the reader is); touches no GL. Errors: plan_frame's,
+// and reading or decoding's.
+Result<PreparedFrame> prepare_frame(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,
+                                    std::shared_ptr<const FrameSettings> settings, bool decode);
+
 // Renders frames with one backend and keeps what it holds between frames: for the GPU the
 // headless GL context, the compiled shader variants and the brick cache (gpu/volume_renderer),
 // so the next frame uploads only bricks not yet resident. The GL context is created with the
@@ -121,12 +159,24 @@ class FrameRenderer {
   // names node, field and block).
   Result<formats::ImageRGBA> render(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step, const FrameSettings& s,
                             FrameReport* report);
+  // Shows a prepared frame with `camera` (GPU: makes the resident bricks match its plan, uploads
+  // and decodes the missing ones; CPU: casts its volume) and keeps it as the resident set.
+  // Errors as render.
+  Result<formats::ImageRGBA> show(archive::ArchiveReader& reader, PreparedFrame&& frame, const render::Camera& camera,
+                                  FrameReport* report);
+  // Shows the resident set again with `camera`: the same step seen from elsewhere, or, with
+  // `stalled`, a frame whose own step is not ready (report->stalls = 1; report->step says which
+  // step it shows). Nothing is read or uploaded. Errors: bad_argument before any frame was shown.
+  Result<formats::ImageRGBA> show_resident(const render::Camera& camera, bool stalled, FrameReport* report);
+  bool has_resident() const { return resident_ != nullptr; }
 
  private:
   struct Gpu;
+  Status ensure_gpu();
   Backend backend_;
   GpuContextSource source_;
   std::unique_ptr<Gpu> gpu_;
+  std::unique_ptr<PreparedFrame> resident_;  // the last frame shown (its settings, plan, CPU volume)
 };
 
 // One frame with the CPU reference ray caster (a FrameRenderer(Backend::cpu) of its own).
