@@ -17,7 +17,7 @@ option(TVZ_BUILD_TESTS "Build tests" ON)
 option(TVZ_BUILD_BENCH "Build benchmarks" ON)
 
 # The archive format version is separate from the program version (see formats/FORMAT.md).
-set(TVZ_FORMAT_VERSION 3)  # .tvz format written; formats::kArchiveFormatVersion must agree (checked in cli/main.cpp)
+set(TVZ_FORMAT_VERSION 4)  # .tvz format written; formats::kArchiveFormatVersion must agree (checked in cli/main.cpp)
 
 add_compile_options(-Wall -Wextra)
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)

@@ -88,13 +88,29 @@ DecodedVolume decode_volume(formats::ArchiveReader& r, const ArchiveInfo& info, 
   auto quantizer = preprocess::Quantizer::make(f.lo, f.hi, f.bits);
   if (!quantizer) throw_error(quantizer.error());
   const preprocess::Quantizer q = *quantizer;
-  // The archive reader caches one chunk and is not thread-safe: reconstruct serially (through
-  // the TSP parent chain; per-step archives: one decode per block), scatter in parallel.
+  // Reconstruct serially (through the TSP parent chain; per-step archives: one decode per
+  // block), scatter in parallel. The reads are gathered per batch of blocks (a quarter of the
+  // reader's cache budget, so a batch stays cached until it is used): one pass over the file.
   std::vector<std::vector<uint16_t>> blocks(static_cast<size_t>(layout.block_count()));
-  for (int64_t b = 0; b < layout.block_count(); ++b) {
-    auto rec = render::reconstruct_block(r, node, field, b, level, &out.compressed_bytes);
-    if (!rec) throw InputError("node " + std::to_string(node) + " field " + f.name + " block " + std::to_string(b) + ": " + rec.error().message);
-    blocks[static_cast<size_t>(b)] = std::move(*rec);
+  const uint64_t batch_bytes = std::max<uint64_t>(r.cache_budget() / 4, 1);
+  for (int64_t b0 = 0; b0 < layout.block_count();) {
+    std::vector<formats::BlockRef> batch, links;
+    uint64_t bytes = 0;
+    int64_t b1 = b0;
+    for (; b1 < layout.block_count() && (b1 == b0 || bytes < batch_bytes); ++b1) {
+      batch.push_back({node, field, b1, level});
+      links.clear();
+      if (r.append_chain_reads(node, field, b1, level, links).ok())
+        for (const auto& k : links)
+          if (auto n = r.level_size(k.node, k.field, k.block, k.level)) bytes += *n;
+    }
+    check(render::prefetch_blocks(r, batch));
+    for (int64_t b = b0; b < b1; ++b) {
+      auto rec = render::reconstruct_block(r, node, field, b, level, &out.compressed_bytes);
+      if (!rec) throw InputError("node " + std::to_string(node) + " field " + f.name + " block " + std::to_string(b) + ": " + rec.error().message);
+      blocks[static_cast<size_t>(b)] = std::move(*rec);
+    }
+    b0 = b1;
   }
   parallel_for(layout.block_count(), 8, [&](int64_t b0, int64_t b1) {
     for (int64_t b = b0; b < b1; ++b) {

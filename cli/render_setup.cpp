@@ -586,6 +586,7 @@ formats::ImageRGBA FrameRenderer::render(formats::ArchiveReader& reader, const A
                                          FrameReport* report) {
   FrameReport rep;
   rep.backend = backend_ == Backend::gpu ? "gpu" : "cpu";
+  const uint64_t read_before = reader.bytes_read();
   FramePlan plan = plan_frame(reader, info, step, s, rep);
   formats::ImageRGBA out;
   if (backend_ == Backend::cpu) {
@@ -630,6 +631,7 @@ formats::ImageRGBA FrameRenderer::render(formats::ArchiveReader& reader, const A
     rep.render_ms = rep.render.wall_seconds * 1e3;
     out = std::move(img).value();
   }
+  rep.read_bytes = reader.bytes_read() - read_before;
   if (report) *report = std::move(rep);
   return out;
 }
@@ -660,7 +662,11 @@ nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
         {"selected_bytes", r.selected_bytes},
         {"base_bytes", r.base_bytes}}},
       {"bytes",
-       {{"loaded", r.loaded_bytes}, {"full", r.full_bytes}, {"reduction", r.reduction()}, {"upload", r.upload_bytes}}},
+       {{"loaded", r.loaded_bytes},
+        {"full", r.full_bytes},
+        {"reduction", r.reduction()},
+        {"upload", r.upload_bytes},
+        {"read", r.read_bytes}}},
       {"timings_ms", {{"lod", r.lod_ms}, {"decode", r.decode_ms}, {"render", r.render_ms}}},
       {"gpu",
        r.backend == "gpu" ? nlohmann::json{{"bricks_needed", r.bricks_needed},

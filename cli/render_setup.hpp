@@ -148,6 +148,7 @@ struct FrameReport {
   double decode_ms = 0;  // reading and decoding the selected block prefixes (GPU: the whole update)
   double render_ms = 0;  // ray casting
   uint64_t upload_bytes = 0;      // bytes sent to a GPU (0 on the CPU backend: nothing is uploaded)
+  uint64_t read_bytes = 0;        // bytes read from the archive file for this frame (ArchiveReader::bytes_read)
   uint64_t selected_bytes = 0;    // what the LOD selection accounts for (its budget currency)
   uint64_t loaded_bytes = 0;      // block prefixes read, every loaded field (TSP: parents included)
   uint64_t full_bytes = 0;        // every block at full resolution, every field in the scene (same)

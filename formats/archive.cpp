@@ -39,6 +39,40 @@ float getf(const uint8_t* p) { uint32_t u = get32(p); float f; std::memcpy(&f, &
 
 uint64_t hash(const uint8_t* p, size_t n) { return XXH64(p, n, 0); }
 
+// The blocks of group g in chunk order (x fastest within the group's box clipped to the grid).
+std::vector<int64_t> group_members(const ArchiveLayout& l, int64_t g) {
+  const auto bg = l.block_grid();
+  const auto gg = l.group_grid();
+  const int64_t G = l.group_size;
+  const int64_t gx = g % gg[0], gy = g / gg[0] % gg[1], gz = g / (gg[0] * gg[1]);
+  std::vector<int64_t> m;
+  for (int64_t z = gz * G; z < std::min(bg[2], (gz + 1) * G); ++z)
+    for (int64_t y = gy * G; y < std::min(bg[1], (gy + 1) * G); ++y)
+      for (int64_t x = gx * G; x < std::min(bg[0], (gx + 1) * G); ++x) m.push_back((z * bg[1] + y) * bg[0] + x);
+  return m;
+}
+
+// Version 4 verification units of one chunk (FORMAT.md "Verification units"): per level region,
+// from its start, the segments of its members in chunk order until the unit holds at least
+// kVerificationUnitBytes bytes or the region ends; empty units are not formed. start_of(k, l) is
+// member k's level-l index entry (relative to the region); emit(begin, end) gets chunk-relative
+// offsets, in order.
+template <class StartOf, class Emit>
+void chunk_units(const std::array<uint32_t, kArchiveMaxLevels>& level_start, uint64_t size, int levels, size_t members,
+                 StartOf start_of, Emit emit) {
+  for (int l = 0; l < levels; ++l) {
+    const uint64_t rs = level_start[static_cast<size_t>(l)], re = l + 1 < levels ? level_start[static_cast<size_t>(l + 1)] : size;
+    uint64_t begin = rs;
+    for (size_t k = 0; k < members; ++k) {
+      const uint64_t end = k + 1 < members ? rs + start_of(k + 1, l) : re;
+      if (end - begin >= kVerificationUnitBytes || (k + 1 == members && end > begin)) {
+        emit(begin, end);
+        begin = end;
+      }
+    }
+  }
+}
+
 void encode_node(const TimeNode& n, uint8_t* p) {
   std::memset(p, 0, kNodeBytes);
   put32(p, n.first_step); put32(p + 4, n.last_step); put32(p + 8, n.parent); put32(p + 12, n.flags);
@@ -241,7 +275,7 @@ Status ArchiveWriter::add_node(const TimeNode& node, const std::vector<std::vect
   // On failure the tables go back to the last complete node, so the writer stays consistent
   // (a later add_node or finish sees only complete nodes).
   const size_t nodes0 = nodes_.size(), chunks0 = chunks_.size(), index0 = index_.size(), stats0 = stats_.size(),
-               errors0 = errors_.size();
+               errors0 = errors_.size(), units0 = unit_hashes_.size();
   const uint64_t end0 = data_end_;
   Status s = add_node_unchecked(node, blocks, errors);
   if (!s.ok()) {
@@ -250,6 +284,7 @@ Status ArchiveWriter::add_node(const TimeNode& node, const std::vector<std::vect
     index_.resize(index0);
     stats_.resize(stats0);
     errors_.resize(errors0);
+    unit_hashes_.resize(units0);
     data_end_ = end0;
   }
   return s;
@@ -331,6 +366,9 @@ Status ArchiveWriter::add_node_unchecked(const TimeNode& node, const std::vector
       }
       e.size = chunk.size();
       e.hash = hash(chunk.data(), chunk.size());
+      chunk_units(e.level_start, e.size, levels, members.size(),
+                  [&](size_t k, int l) { return index_[index_start + static_cast<size_t>((f * nblocks + members[k]) * levels + l)]; },
+                  [&](uint64_t b0, uint64_t b1) { unit_hashes_.push_back(XXH32(chunk.data() + b0, b1 - b0, 0)); });
       if (!measuring_) TVZ_TRY(write_all(fd_, chunk.data(), chunk.size(), data_end_, path_ + ".partial"));
       data_end_ += chunk.size();
       chunks_.push_back(e);
@@ -433,6 +471,7 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::resume(const std::string& 
         get64(r + rec_size - 8) != hash(r, rec_size - 8) || get64(r + 16) > *psize)
       break;
     std::vector<ChunkEntry> chunks(chunks_per_node);
+    std::vector<std::vector<uint8_t>> chunk_data(chunks_per_node);
     bool ok = true;
     for (size_t c = 0; c < chunks_per_node && ok; ++c) {
       const uint8_t* b = r + 24 + kNodeBytes + c * kChunkBytes;
@@ -442,12 +481,27 @@ Result<std::unique_ptr<ArchiveWriter>> ArchiveWriter::resume(const std::string& 
       for (int l = 0; l < kArchiveMaxLevels; ++l) chunks[c].level_start[l] = get32(b + 24 + 4 * l);
       auto bytes = read_range(partial, chunks[c].offset, chunks[c].size);
       ok = bytes.ok() && hash(bytes->data(), bytes->size()) == chunks[c].hash;
+      if (ok) chunk_data[c].assign(bytes->begin(), bytes->end());
     }
     if (!ok) break;
     w->nodes_.push_back(decode_node(r + 24));
     w->chunks_.insert(w->chunks_.end(), chunks.begin(), chunks.end());
     const uint8_t* ix = r + 24 + kNodeBytes + chunks_per_node * kChunkBytes;
     for (size_t i = 0; i < index_per_node; ++i) w->index_.push_back(get32(ix + 4 * i));
+    // The verification units' checksums, from the chunk bytes just checked (the journal holds
+    // the chunk checksums only).
+    for (size_t c = 0; c < chunks_per_node; ++c) {
+      const int64_t f = static_cast<int64_t>(c) / layout.group_count(), g = static_cast<int64_t>(c) % layout.group_count();
+      const auto members = group_members(layout, g);
+      const auto& data = chunk_data[c];
+      chunk_units(chunks[c].level_start, chunks[c].size, levels, members.size(),
+                  [&](size_t k, int l) { return get32(ix + 4 * static_cast<size_t>((f * nblocks + members[k]) * levels + l)); },
+                  [&](uint64_t b0, uint64_t b1) {
+                    b1 = std::min<uint64_t>(b1, data.size());  // the journal's own checksum vouches for its offsets
+                    b0 = std::min(b0, b1);
+                    w->unit_hashes_.push_back(XXH32(data.data() + b0, b1 - b0, 0));
+                  });
+    }
     const uint8_t* st = ix + index_per_node * 4;
     for (size_t i = 0; i < stats_per_node; ++i) w->stats_.push_back(decode_stats(st + i * kBlockStatsBytes));
     const uint8_t* er = st + stats_per_node * kBlockStatsBytes;
@@ -499,6 +553,12 @@ Status ArchiveWriter::finish() {
     uint8_t b[kNodeErrorsBytes];
     encode_errors(e, b);
     tail.insert(tail.end(), b, b + kNodeErrorsBytes);
+  }
+  // Version 4: the verification units' XXH32s, in file order.
+  for (uint32_t h32 : unit_hashes_) {
+    uint8_t b[4];
+    put32(b, h32);
+    tail.insert(tail.end(), b, b + 4);
   }
   const uint64_t tables_end = metadata_offset + tail.size();
   // Table coding (version 3): everything after the metadata as one zstd frame, when it is smaller
@@ -599,6 +659,7 @@ Result<std::vector<uint8_t>> ArchiveReader::read_bytes(uint64_t off, uint64_t n)
       return Error{got == 0 ? ErrorCode::truncated : ErrorCode::io,
                    path_ + ": read failed at offset " + std::to_string(off + done) + (got < 0 ? std::string(": ") + std::strerror(errno) : "")};
     done += static_cast<size_t>(got);
+    bytes_read_.fetch_add(static_cast<uint64_t>(got), std::memory_order_relaxed);
   }
   return out;
 }
@@ -661,10 +722,15 @@ Status ArchiveReader::parse() {
   // Version 2 appends the error table after the statistics (its offset at header byte 112).
   const uint64_t err_entries = version >= 2 ? node_count * fields * static_cast<uint64_t>(layout_.octree_count()) : 0;
   const uint64_t errors_off = version >= 2 ? get64(h + 112) : stats_off + stat_entries * kBlockStatsBytes;
+  // Version 4 ends with the verification units' checksums, 4 bytes each, at most one unit per
+  // segment; their exact count follows from the index (checked once it is read).
+  const uint64_t errors_end = errors_off + err_entries * kNodeErrorsBytes;
+  const bool units_fit = version >= 4 ? tables_end >= errors_end && (tables_end - errors_end) % 4 == 0 &&
+                                            (tables_end - errors_end) / 4 <= idx_entries
+                                      : tables_end == errors_end;
   if (meta_off < kHeaderBytes || meta_size > kMaxMetadataBytes || nodes_off != meta_off + meta_size ||
       chunks_off != nodes_off + node_count * kNodeBytes || index_off != chunks_off + nchunks * kChunkBytes ||
-      stats_off != index_off + idx_entries * 4 || errors_off != stats_off + stat_entries * kBlockStatsBytes ||
-      tables_end != errors_off + err_entries * kNodeErrorsBytes ||
+      stats_off != index_off + idx_entries * 4 || errors_off != stats_off + stat_entries * kBlockStatsBytes || !units_fit ||
       (table_coding == 0 ? tables_end != file_size_ : nodes_off >= file_size_))
     return {ErrorCode::corrupt, p + ": table offsets in the header (offsets 48..103) are inconsistent with the layout"};
   // The stored tables: raw, or the metadata followed by one zstd frame that decodes to the
@@ -729,6 +795,9 @@ Status ArchiveReader::parse() {
       if (ch.level_start[l] > ch.size || (l > 0 && ch.level_start[l] < ch.level_start[l - 1]) || (l == 0 && ch.level_start[0] != 0))
         return {ErrorCode::corrupt, p + ": chunk " + std::to_string(c) + " level table is inconsistent"};
     expect_offset += ch.size;
+    // Versions 1 to 3: the chunk is the verification unit (version 4: below, from the index).
+    ch.first_unit = units_.size();
+    if (version < 4) units_.push_back({ch.offset, ch.offset + ch.size, ch.hash, c});
     chunks_.push_back(ch);
   }
   if (expect_offset != meta_off) return {ErrorCode::corrupt, p + ": chunks do not fill the data section"};
@@ -799,6 +868,30 @@ Status ArchiveReader::parse() {
               }
         }
       }
+  if (version >= 4) {
+    // The verification units follow from the validated index; the table holds one XXH32 each.
+    const uint64_t groups = static_cast<uint64_t>(layout_.group_count());
+    std::vector<std::vector<int64_t>> members(groups);
+    for (uint64_t g = 0; g < groups; ++g) members[g] = group_members(layout_, static_cast<int64_t>(g));
+    const uint64_t count = (tables_end - errors_end) / 4;
+    uint64_t expected = 0;  // units the index describes; at most `count` are kept
+    for (uint64_t c = 0; c < nchunks; ++c) {
+      Chunk& ch = chunks_[c];
+      ch.first_unit = units_.size();
+      const auto& m = members[c % groups];
+      const size_t base = static_cast<size_t>(c / groups) * static_cast<size_t>(nblocks);
+      chunk_units(ch.level_start, ch.size, static_cast<int>(levels), m.size(),
+                  [&](size_t k, int l) { return index_[(base + static_cast<size_t>(m[k])) * levels + static_cast<size_t>(l)]; },
+                  [&](uint64_t b0, uint64_t b1) {
+                    if (++expected <= count) units_.push_back({ch.offset + b0, ch.offset + b1, 0, c});
+                  });
+    }
+    if (expected != count)
+      return {ErrorCode::corrupt, p + ": the checksum table holds " + std::to_string(count) + " verification units, the index describes " +
+                                      std::to_string(expected)};
+    const uint8_t* up = t + (errors_end - meta_off);
+    for (uint64_t u = 0; u < count; ++u) units_[u].hash = get32(up + 4 * u);
+  }
   if (version >= 2)
     for (uint64_t node = 0; node < node_count; ++node)
       for (uint64_t f = 0; f < fields; ++f)
@@ -825,27 +918,137 @@ const NodeErrors& ArchiveReader::errors(size_t node, int field, int64_t octree_n
                  static_cast<size_t>(octree_node)];
 }
 
-Result<const uint8_t*> ArchiveReader::chunk_bytes(uint64_t c) {
-  Chunk& ch = chunks_[c];
-  const uint8_t* data = nullptr;
-  if (in_memory_) {
-    data = memory_.data() + ch.offset;
-  } else {
-    // One chunk is cached: consecutive blocks of a group hit it, memory stays bounded.
-    if (cached_chunk_ != c) {
-      auto bytes = read_bytes(ch.offset, ch.size);
-      if (!bytes) return bytes.error();
-      chunk_cache_ = std::move(*bytes);
-      cached_chunk_ = c;
+uint64_t ArchiveReader::unit_hash(const uint8_t* p, size_t n) const { return version_ >= 4 ? XXH32(p, n, 0) : hash(p, n); }
+
+uint64_t ArchiveReader::unit_at(uint64_t chunk, uint64_t offset) const {
+  // Units are sorted and tile the chunk's non-empty regions: the last one starting at or before
+  // the offset holds it.
+  const uint64_t first = chunks_[chunk].first_unit;
+  const uint64_t last = chunk + 1 < chunks_.size() ? chunks_[chunk + 1].first_unit : units_.size();
+  const uint64_t pos = chunks_[chunk].offset + offset;
+  const auto it = std::upper_bound(units_.begin() + static_cast<ptrdiff_t>(first), units_.begin() + static_cast<ptrdiff_t>(last), pos,
+                                   [](uint64_t v, const Unit& u) { return v < u.begin; });
+  return it == units_.begin() + static_cast<ptrdiff_t>(first) ? first : static_cast<uint64_t>(it - units_.begin()) - 1;
+}
+
+std::pair<uint64_t, uint64_t> ArchiveReader::verification_unit(uint64_t chunk, uint64_t offset) const {
+  const Unit& u = units_[unit_at(chunk, offset)];
+  return {u.begin, u.end - u.begin};
+}
+
+Error ArchiveReader::unit_error(uint64_t unit) const {
+  const Unit& u = units_[unit];
+  const Chunk& ch = chunks_[u.chunk];
+  const uint64_t groups = static_cast<uint64_t>(layout_.group_count()), fields = static_cast<uint64_t>(layout_.fields);
+  std::string what = "chunk " + std::to_string(u.chunk) + " (node " + std::to_string(u.chunk / groups / fields) + ", field " +
+                     std::to_string(u.chunk / groups % fields) + ", group " + std::to_string(u.chunk % groups) + ")";
+  if (version_ >= 4) {
+    int l = 0;
+    while (l + 1 < layout_.levels() && ch.offset + ch.level_start[static_cast<size_t>(l + 1)] <= u.begin) ++l;
+    what += " level " + std::to_string(1 << l) + " region";
+  }
+  return Error{ErrorCode::corrupt, path_ + ": checksum mismatch in " + what + " at offset " + std::to_string(u.begin) + " (" +
+                                       std::to_string(u.end - u.begin) + " bytes)"};
+}
+
+void ArchiveReader::cache_trim() {
+  while (cache_used_ > cache_budget_ && !lru_.empty()) {
+    auto it = cache_.find(lru_.back());
+    cache_used_ -= it->second.bytes->size();
+    cache_.erase(it);
+    lru_.pop_back();
+  }
+}
+
+void ArchiveReader::cache_insert(uint64_t unit, UnitBytes bytes) {
+  if (auto it = cache_.find(unit); it != cache_.end()) {  // another thread loaded it meanwhile
+    lru_.splice(lru_.begin(), lru_, it->second.lru);
+    return;
+  }
+  cache_used_ += bytes->size();
+  lru_.push_front(unit);
+  cache_.emplace(unit, CacheEntry{std::move(bytes), lru_.begin()});
+  cache_trim();
+}
+
+void ArchiveReader::set_cache_budget(uint64_t bytes) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  cache_budget_ = bytes;
+  cache_trim();
+}
+uint64_t ArchiveReader::cache_budget() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return cache_budget_;
+}
+uint64_t ArchiveReader::cache_bytes() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return cache_used_;
+}
+
+Status ArchiveReader::load_units(uint64_t first, uint64_t last, std::span<const uint64_t> wanted, UnitBytes* out) {
+  // One read from the first unit's start to the last one's end; the units between that nobody
+  // asked for (the gaps) are read, counted and dropped.
+  const uint64_t begin = units_[first].begin, end = units_[last].end;
+  auto bytes = read_bytes(begin, end - begin);
+  if (!bytes) return bytes.error();
+  std::vector<std::pair<uint64_t, UnitBytes>> got;
+  Status status;
+  for (uint64_t u : wanted) {
+    if (u < first || u > last) continue;
+    const Unit& un = units_[u];
+    const uint8_t* p = bytes->data() + (un.begin - begin);
+    const size_t n = static_cast<size_t>(un.end - un.begin);
+    if (unit_hash(p, n) != un.hash) {
+      if (status.ok()) status = unit_error(u);
+      continue;
     }
-    data = chunk_cache_.data();
+    auto ub = std::make_shared<const std::vector<uint8_t>>(p, p + n);
+    if (out && u == first) *out = ub;
+    got.emplace_back(u, std::move(ub));
   }
-  if (!ch.verified) {
-    if (hash(data, ch.size) != ch.hash)
-      return Error{ErrorCode::corrupt, path_ + ": checksum mismatch in chunk " + std::to_string(c) + " at offset " + std::to_string(ch.offset)};
-    ch.verified = true;
+  std::lock_guard<std::mutex> lock(mutex_);
+  for (auto& [u, b] : got) cache_insert(u, std::move(b));
+  return status;
+}
+
+Result<ArchiveReader::UnitBytes> ArchiveReader::unit_bytes(uint64_t unit) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (auto it = cache_.find(unit); it != cache_.end()) {
+      lru_.splice(lru_.begin(), lru_, it->second.lru);
+      return it->second.bytes;
+    }
   }
-  return data;
+  UnitBytes out;
+  TVZ_TRY(load_units(unit, unit, std::span<const uint64_t>(&unit, 1), &out));
+  return out;
+}
+
+Result<std::vector<size_t>> ArchiveReader::block_chain(size_t node, int field, int64_t block) const {
+  if (node >= nodes_.size() || field < 0 || field >= layout_.fields || block < 0 || block >= layout_.block_count())
+    return Error{ErrorCode::bad_argument, path_ + ": no node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
+                                              std::to_string(block)};
+  // parse() checked that parents come before their children, so the walk ends within node + 1 steps.
+  std::vector<size_t> chain;
+  for (size_t n = node;;) {
+    chain.push_back(n);
+    const BlockMode m = mode(n, field, block);
+    if (m == BlockMode::own) return chain;
+    if (m == BlockMode::absent || nodes_[n].parent == TimeNode::kNoParent || chain.size() > node + 1)
+      return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
+                                           std::to_string(block) + ": not stored (absent block in its chain)"};
+    n = nodes_[n].parent;
+  }
+}
+
+Status ArchiveReader::append_chain_reads(size_t node, int field, int64_t block, int level, std::vector<BlockRef>& out) const {
+  int li = 0;
+  TVZ_TRY(check_request(node, field, block, level, &li));
+  auto chain = block_chain(node, field, block);
+  if (!chain) return chain.error();
+  for (size_t n : *chain)
+    if (mode(n, field, block) != BlockMode::same) out.push_back({n, field, block, level});
+  return {};
 }
 
 static int level_to_index(int block_size, int level) {
@@ -904,23 +1107,101 @@ Result<uint64_t> ArchiveReader::level_size(size_t node, int field, int64_t block
   return n;
 }
 
+Result<std::vector<std::pair<uint64_t, uint64_t>>> ArchiveReader::block_ranges(size_t node, int field, int64_t block, int level) const {
+  int li = 0;
+  TVZ_TRY(check_request(node, field, block, level, &li));
+  std::vector<std::pair<uint64_t, uint64_t>> out;
+  for (int l = 0; l <= li; ++l) {
+    const auto s = segment(node, field, block, l);
+    if (s.end > s.begin) out.emplace_back(chunks_[s.chunk].offset + s.begin, s.end - s.begin);
+  }
+  return out;
+}
+
 Result<std::vector<uint8_t>> ArchiveReader::read_block(size_t node, int field, int64_t block, int level) {
   int li = 0;
   TVZ_TRY(check_request(node, field, block, level, &li));
   std::vector<uint8_t> out;
   for (int l = 0; l <= li; ++l) {
     const auto s = segment(node, field, block, l);
-    auto data = chunk_bytes(s.chunk);
-    if (!data) return data.error();
-    out.insert(out.end(), *data + s.begin, *data + s.end);
+    if (s.end == s.begin) continue;  // an empty segment needs no bytes, so no unit
+    const uint64_t from = chunks_[s.chunk].offset + s.begin, to = chunks_[s.chunk].offset + s.end;
+    for (uint64_t u = unit_at(s.chunk, s.begin); u < units_.size() && units_[u].begin < to; ++u) {
+      if (units_[u].end <= from) continue;
+      auto bytes = unit_bytes(u);
+      if (!bytes) return bytes.error();
+      const uint64_t a = std::max(from, units_[u].begin), b = std::min(to, units_[u].end);
+      const uint8_t* p = (*bytes)->data() + (a - units_[u].begin);
+      out.insert(out.end(), p, p + (b - a));
+    }
+  }
+  return out;
+}
+
+Status ArchiveReader::prefetch(std::span<const BlockRef> requests) {
+  std::vector<uint64_t> wanted;
+  for (const BlockRef& r : requests) {
+    int li = 0;
+    TVZ_TRY(check_request(r.node, r.field, r.block, r.level, &li));
+    for (int l = 0; l <= li; ++l) {
+      const auto s = segment(r.node, r.field, r.block, l);
+      if (s.end == s.begin) continue;
+      const uint64_t to = chunks_[s.chunk].offset + s.end;
+      for (uint64_t u = unit_at(s.chunk, s.begin); u < units_.size() && units_[u].begin < to; ++u)
+        if (units_[u].end > chunks_[s.chunk].offset + s.begin) wanted.push_back(u);
+    }
+  }
+  std::sort(wanted.begin(), wanted.end());
+  wanted.erase(std::unique(wanted.begin(), wanted.end()), wanted.end());
+  {
+    // What is cached stays (and becomes most recent); the rest is read below.
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::vector<uint64_t> missing;
+    for (uint64_t u : wanted) {
+      if (auto it = cache_.find(u); it != cache_.end())
+        lru_.splice(lru_.begin(), lru_, it->second.lru);
+      else
+        missing.push_back(u);
+    }
+    wanted = std::move(missing);
+  }
+  // Runs in file order, joined across gaps of less than kReadGapBytes.
+  Status first_error;
+  for (size_t i = 0; i < wanted.size();) {
+    size_t j = i;
+    while (j + 1 < wanted.size() && units_[wanted[j + 1]].begin - units_[wanted[j]].end < kReadGapBytes) ++j;
+    Status s = load_units(wanted[i], wanted[j], std::span<const uint64_t>(wanted).subspan(i, j - i + 1), nullptr);
+    if (!s.ok() && first_error.ok()) first_error = s;
+    if (!s.ok() && s.code() != ErrorCode::corrupt) return s;  // the file fails: stop reading it
+    i = j + 1;
+  }
+  return first_error;
+}
+
+Result<std::vector<std::vector<uint8_t>>> ArchiveReader::read_blocks(std::span<const BlockRef> requests) {
+  TVZ_TRY(prefetch(requests));
+  std::vector<std::vector<uint8_t>> out;
+  out.reserve(requests.size());
+  for (const BlockRef& r : requests) {
+    auto b = read_block(r.node, r.field, r.block, r.level);
+    if (!b) return b.error();
+    out.push_back(std::move(*b));
   }
   return out;
 }
 
 Status ArchiveReader::verify_all() {
+  // Chunk by chunk past the cache: every unit's checksum, and in version 4 also the whole
+  // chunk's (FORMAT.md: a reader rejects a chunk whose XXH64 differs).
   for (uint64_t c = 0; c < chunks_.size(); ++c) {
-    auto d = chunk_bytes(c);
-    if (!d) return d.error();
+    const Chunk& ch = chunks_[c];
+    auto bytes = read_bytes(ch.offset, ch.size);
+    if (!bytes) return bytes.error();
+    const uint64_t last = c + 1 < chunks_.size() ? chunks_[c + 1].first_unit : units_.size();
+    for (uint64_t u = ch.first_unit; u < last; ++u)
+      if (unit_hash(bytes->data() + (units_[u].begin - ch.offset), units_[u].end - units_[u].begin) != units_[u].hash) return unit_error(u);
+    if (version_ >= 4 && hash(bytes->data(), bytes->size()) != ch.hash)
+      return Error{ErrorCode::corrupt, path_ + ": checksum mismatch in chunk " + std::to_string(c) + " at offset " + std::to_string(ch.offset)};
   }
   return {};
 }

@@ -11,18 +11,28 @@
 // as "same as the parent", or is absent (BlockMode in BlockStats.flags). Version 2 adds a table
 // of spatial and temporal errors per (node, field, octree node).
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
+#include <list>
 #include <memory>
+#include <mutex>
+#include <span>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "core/status.hpp"
 
 namespace tvz::formats {
 
-inline constexpr uint32_t kArchiveFormatVersion = 3;     // written by this build
-inline constexpr uint32_t kArchiveOldestReadVersion = 1;  // readers accept 1, 2 and 3
+inline constexpr uint32_t kArchiveFormatVersion = 4;     // written by this build
+inline constexpr uint32_t kArchiveOldestReadVersion = 1;  // readers accept 1, 2, 3 and 4
+// Version 4 checks payload bytes per verification unit (FORMAT.md "Verification units"): the
+// segments of one level region of a chunk, in chunk order, grouped until a unit holds at least
+// this many bytes, each with an XXH32. Small enough that a frame reads few bytes it does not use,
+// large enough that the checksums cost about 1.6 % of a seed-size archive (measured, FORMAT.md).
+inline constexpr uint64_t kVerificationUnitBytes = 128;
 // Version 3 may store the tables after the metadata as one zstd frame (FORMAT.md "Table
 // coding"); a reader refuses a frame that claims to expand to more than this many times its own
 // size plus kTableExpansionSlack, so a small hostile file cannot make it allocate without bound.
@@ -174,14 +184,34 @@ class ArchiveWriter {
   std::vector<uint32_t> index_;  // per (node, field, block): levels offsets
   std::vector<BlockStats> stats_;
   std::vector<NodeErrors> errors_;  // per (node, field, octree node)
+  std::vector<uint32_t> unit_hashes_;  // version 4: XXH32 per verification unit, file order
   uint64_t metadata_hash_ = 0;
   uint64_t file_size_ = 0;
   bool measuring_ = false;
   bool finished_ = false;
 };
 
+// One block prefix to read: segments 0 .. log2(level) of (node, field, block), level 1, 2, ..., B.
+struct BlockRef {
+  size_t node = 0;
+  int field = 0;
+  int64_t block = 0;
+  int level = 1;
+};
+
+// Reads between two needed byte ranges of the data section up to this many bytes apart are
+// joined into one pread (the gap is read and discarded, and counted by bytes_read): fewer system
+// calls for a few bytes more.
+inline constexpr uint64_t kReadGapBytes = 64;
+inline constexpr uint64_t kDefaultChunkCacheBytes = uint64_t{256} << 20;
+
 // Reads an archive: open() validates header, tables, and their checksums before anything is
-// used; chunk checksums are checked when a chunk is first read (or all at once by verify()).
+// used; payload checksums are checked on every read from the file, before a byte is handed out
+// (or all at once by verify_all()). Payload bytes are read in verification units: the whole chunk
+// in format versions 1 to 3, one level region of a chunk from version 4 on (FORMAT.md "Data
+// section and chunks"), and kept in an LRU cache of a byte budget.
+// Thread-safe: read_block, read_blocks, prefetch, verify_all and the counters may be called from
+// several threads at once (one mutex guards the cache; the preads run outside it).
 class ArchiveReader {
  public:
   // Errors: io, bad_magic, bad_version, truncated, corrupt (checksums, inconsistent tables),
@@ -212,20 +242,70 @@ class ArchiveReader {
   // The block's stream prefix that decodes `level`: its segments 0..level concatenated. Checks
   // the chunk's checksum the first time the chunk is touched (corrupt on mismatch).
   Result<std::vector<uint8_t>> read_block(size_t node, int field, int64_t block, int level);
-  // Checks every chunk checksum.
+  // The TSP parent chain of (node, field, block) (FORMAT.md "TSP tree"): `node`, its parent, ...,
+  // ending at the own-coded ancestor; per-step archives: just `node`. Errors: bad_argument for
+  // indices outside the archive, corrupt when the chain reaches an absent block.
+  Result<std::vector<size_t>> block_chain(size_t node, int field, int64_t block) const;
+  // Appends to `out` the reads that reconstructing (node, field, block) at `level` takes: every
+  // own or residual link of its chain ("same" links carry no bytes). Errors as block_chain's, and
+  // bad_argument for a level that is not a power of two up to B.
+  Status append_chain_reads(size_t node, int field, int64_t block, int level, std::vector<BlockRef>& out) const;
+
+  // Checks every payload checksum (reads the whole data section once, past the cache).
   Status verify_all();
+
+  // Reads into the cache, in one pass over the file, what read_block needs for every request:
+  // the verification units holding their segments that are not cached yet, sorted in file order
+  // for all nodes and fields, neighbours less than kReadGapBytes apart joined into one pread.
+  // Every unit is verified before it enters the cache. Errors: bad_argument for a request outside
+  // the archive (nothing is read then), io, truncated, corrupt (the first damaged unit; the intact
+  // ones stay cached). A frame's requests should fit the cache budget, or its first units are
+  // evicted before they are used and read again.
+  Status prefetch(std::span<const BlockRef> requests);
+  // prefetch, then read_block of each request, in order.
+  Result<std::vector<std::vector<uint8_t>>> read_blocks(std::span<const BlockRef> requests);
+  // Bytes read from the file by this reader so far, every pread counted (tables at open, gaps
+  // between joined reads, re-reads after eviction, verify_all): exact. 0 for memory images.
+  uint64_t bytes_read() const { return bytes_read_.load(std::memory_order_relaxed); }
+  // Byte budget of the payload cache (default kDefaultChunkCacheBytes); lowering it evicts at
+  // once. 0 caches nothing (every read goes to the file).
+  void set_cache_budget(uint64_t bytes);
+  uint64_t cache_budget() const;
+  // Payload bytes held in the cache now.
+  uint64_t cache_bytes() const;
+  // Where read_block's bytes for (node, field, block, level) lie in the file: its non-empty
+  // segments 0 .. log2(level) as {file offset, size}, in segment order. bad_argument as read_block.
+  Result<std::vector<std::pair<uint64_t, uint64_t>>> block_ranges(size_t node, int field, int64_t block, int level) const;
+  // Bytes covered by one checksum: the verification unit holding byte `offset` of chunk `chunk`'s
+  // data as {file offset, size} (tests, tvz info). Unchecked chunk index; offset < chunk size.
+  std::pair<uint64_t, uint64_t> verification_unit(uint64_t chunk, uint64_t offset) const;
 
  private:
   ArchiveReader() = default;
   Status parse();
-  Result<const uint8_t*> chunk_bytes(uint64_t chunk);
   struct Chunk {
     uint64_t offset = 0, size = 0, hash = 0;
     std::array<uint32_t, kArchiveMaxLevels> level_start{};
-    bool verified = false;
+    uint64_t first_unit = 0;  // its verification units: [first_unit, next chunk's first_unit)
   };
+  // A verification unit: bytes [begin, end) of the data section with one checksum. Units tile
+  // the data section in file order, so unit numbers sort like file offsets.
+  struct Unit {
+    uint64_t begin = 0, end = 0, hash = 0, chunk = 0;
+  };
+  using UnitBytes = std::shared_ptr<const std::vector<uint8_t>>;
   // Reads n bytes at off from the open file (or the memory image); truncated past the end.
+  // Counts what the file gives into bytes_read_.
   Result<std::vector<uint8_t>> read_bytes(uint64_t off, uint64_t n) const;
+  uint64_t unit_hash(const uint8_t* p, size_t n) const;  // XXH64 (versions 1-3) or XXH32 (4)
+  // Units [first, last] (file order, gaps included) in one read, each verified and cached;
+  // `out`, when not null, gets unit `first`.
+  Status load_units(uint64_t first, uint64_t last, std::span<const uint64_t> wanted, UnitBytes* out);
+  Result<UnitBytes> unit_bytes(uint64_t unit);
+  uint64_t unit_at(uint64_t chunk, uint64_t offset) const;  // unit holding byte `offset` of the chunk
+  void cache_insert(uint64_t unit, UnitBytes bytes);        // caller holds mutex_
+  void cache_trim();                                        // caller holds mutex_
+  Error unit_error(uint64_t unit) const;
   std::string path_;
   // The file stays open: chunks are read from the file whose tables were validated, even if
   // another file is later renamed over the same path.
@@ -241,8 +321,17 @@ class ArchiveReader {
   std::vector<BlockStats> stats_;
   std::vector<NodeErrors> errors_;
   uint32_t version_ = 0;
-  std::vector<uint8_t> chunk_cache_;
-  uint64_t cached_chunk_ = UINT64_MAX;
+  std::vector<Unit> units_;
+  mutable std::atomic<uint64_t> bytes_read_{0};
+  // The payload cache: verified units, most recently used first.
+  mutable std::mutex mutex_;
+  struct CacheEntry {
+    UnitBytes bytes;
+    std::list<uint64_t>::iterator lru;
+  };
+  std::unordered_map<uint64_t, CacheEntry> cache_;
+  std::list<uint64_t> lru_;
+  uint64_t cache_used_ = 0, cache_budget_ = kDefaultChunkCacheBytes;
   struct SegmentRef {
     uint64_t chunk;
     uint32_t begin, end;

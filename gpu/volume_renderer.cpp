@@ -262,6 +262,20 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
     return {};
   };
 
+  // Read path (#11 item 3): the reads of every brick the cache misses, in one pass over the file
+  // (all fields, TSP parents included), so brick_source below hits the reader's cache. Level 1
+  // reads nothing (statistics). Only this prefetch was added; the loop below is unchanged.
+  {
+    std::vector<formats::BlockRef> reads;
+    for (int64_t b = 0; b < nb; ++b)
+      for (size_t i = 0; i < nf; ++i) {
+        const int level = lod.level[static_cast<size_t>(b)];
+        const size_t n = block_nodes ? (*block_nodes)[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] : node;
+        const render::BrickKey key{static_cast<uint32_t>(n), static_cast<uint32_t>(fields[i]), b, static_cast<uint32_t>(level)};
+        if (level > 1 && need[i] && !cache_.find(key)) reads.push_back({n, fields[i], b, level});
+      }
+    TVZ_TRY(render::prefetch_blocks(reader, reads));
+  }
   for (int64_t b = 0; b < nb; ++b) {
     const int level = lod.level[static_cast<size_t>(b)];
     if (level == 0) continue;

@@ -292,18 +292,10 @@ Result<uint16_t> level1_block_mean(const formats::ArchiveReader& reader, size_t 
   if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count())
     return Error{ErrorCode::bad_argument, "level1_block_mean: no node " + std::to_string(node) + " field " + std::to_string(field) +
                                               " block " + std::to_string(block)};
-  // The parent chain is walked as render::reconstruct_block walks it (modes only, no payload),
+  // The parent chain is checked as render::reconstruct_block checks it (modes only, no payload),
   // so a block that cannot be reconstructed at other levels fails at level 1 too: the level
   // never decides whether a selection loads.
-  size_t n = node;
-  for (size_t links = 0;; ++links) {
-    const auto m = reader.mode(n, field, block);
-    if (m == formats::BlockMode::own) break;
-    if (m == formats::BlockMode::absent || reader.nodes()[n].parent == formats::TimeNode::kNoParent || links > node)
-      return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
-                                           std::to_string(block) + ": not stored (absent block in its chain)"};
-    n = reader.nodes()[n].parent;
-  }
+  if (auto chain = reader.block_chain(node, field, block); !chain) return chain.error();
   return reader.stats(node, field, block).mean;
 }
 
@@ -336,6 +328,13 @@ Result<MultiresVolume> load_multires_volume(formats::ArchiveReader& reader, size
                                                   std::to_string(reader.nodes().size())};
   }
   const auto node_of = [&](size_t i, int64_t b) { return block_nodes ? (*block_nodes)[i * nb + static_cast<size_t>(b)] : node; };
+  // The frame's reads in one pass over the file, all fields and TSP parents together, before
+  // the blocks are reconstructed one by one (level-1 blocks read nothing).
+  std::vector<formats::BlockRef> reads;
+  for (int64_t b = 0; b < vol.block_count(); ++b)
+    if (lod.level[static_cast<size_t>(b)] > 1)
+      for (size_t i = 0; i < fields.size(); ++i) reads.push_back({node_of(i, b), fields[i], b, lod.level[static_cast<size_t>(b)]});
+  TVZ_TRY(prefetch_blocks(reader, reads));
   std::vector<std::vector<uint16_t>> decoded(fields.size());
   std::vector<std::span<const uint16_t>> spans(fields.size());
   for (int64_t b = 0; b < vol.block_count(); ++b) {

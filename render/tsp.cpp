@@ -19,19 +19,10 @@ Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, 
       level > B || (level & (level - 1)) != 0)
     return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
                                               " block " + std::to_string(block) + " level " + std::to_string(level)};
-  // The chain from the own-coded ancestor down to `node`. The reader checked that parents come
-  // before their children, so the walk ends within node + 1 steps.
-  std::vector<size_t> chain;
-  size_t n = node;
-  for (;;) {
-    chain.push_back(n);
-    const auto m = reader.mode(n, field, block);
-    if (m == formats::BlockMode::own) break;
-    if (m == formats::BlockMode::absent || reader.nodes()[n].parent == formats::TimeNode::kNoParent || chain.size() > node + 1)
-      return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
-                                           std::to_string(block) + ": not stored (absent block in its chain)"};
-    n = reader.nodes()[n].parent;
-  }
+  // The chain from `node` up to its own-coded ancestor (walked from the ancestor down).
+  auto walked = reader.block_chain(node, field, block);
+  if (!walked) return walked.error();
+  const std::vector<size_t>& chain = *walked;
   const size_t count = static_cast<size_t>(level) * level * level;
   std::vector<uint16_t> out(count), r(count);
   uint64_t bytes = 0;
@@ -51,6 +42,18 @@ Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, 
   }
   if (bytes_read) *bytes_read += bytes;
   return out;
+}
+
+Status prefetch_blocks(formats::ArchiveReader& reader, std::span<const formats::BlockRef> blocks) {
+  std::vector<formats::BlockRef> reads;
+  reads.reserve(blocks.size());
+  for (const auto& b : blocks)
+    if (!reader.append_chain_reads(b.node, b.field, b.block, b.level, reads).ok()) continue;  // reconstruct_block reports it
+  Status s = reader.prefetch(reads);
+  // Damaged bytes are reported by the read that uses them, which names its block; the intact
+  // units of the batch are cached either way.
+  if (s.code() == ErrorCode::corrupt) return {};
+  return s;
 }
 
 Result<TspTree> TspTree::make(const formats::ArchiveReader& reader, size_t steps) {

@@ -7,6 +7,7 @@
 // traversal then always picks the step's blocks at full resolution).
 #include <array>
 #include <cstdint>
+#include <span>
 #include <vector>
 
 #include "core/status.hpp"
@@ -23,6 +24,14 @@ namespace tvz::render {
 // the tree depth in archives tvz writes; the reader guarantees parents precede children).
 Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
                                                 uint64_t* bytes_read = nullptr);
+
+// Reads into the reader's cache, in one pass over the file (ArchiveReader::prefetch), what
+// reconstruct_block of every (node, field, block, level) in `blocks` will read: the own and
+// residual links of each chain, for all fields together, so the reconstructions that follow hit
+// memory. Requests whose chain is broken or that lie outside the archive are skipped (the
+// reconstruction reports them), and so are damaged bytes (the read that uses them reports
+// corrupt and names its block). Errors: io and truncated from the file.
+Status prefetch_blocks(formats::ArchiveReader& reader, std::span<const formats::BlockRef> blocks);
 
 // Which error a traversal compares with the tolerances.
 enum class TspMetric { max_abs, shen };
