@@ -11,26 +11,8 @@
 
 namespace tvz::archive {
 
-Result<std::vector<size_t>> block_chain(const ArchiveReader& reader, size_t node, int field, int64_t block) {
-  const auto& l = reader.layout();
-  if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count())
-    return Error{ErrorCode::bad_argument, "block_chain: no node " + std::to_string(node) + " field " + std::to_string(field) +
-                                              " block " + std::to_string(block)};
-  std::vector<size_t> chain;
-  size_t n = node;
-  for (;;) {
-    chain.push_back(n);
-    const auto m = reader.mode(n, field, block);
-    if (m == BlockMode::own) return chain;
-    if (m == BlockMode::absent || reader.nodes()[n].parent == TimeNode::kNoParent || chain.size() > node + 1)
-      return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
-                                           std::to_string(block) + ": not stored (absent block in its chain)"};
-    n = reader.nodes()[n].parent;
-  }
-}
-
 Result<uint64_t> chain_level_bytes(const ArchiveReader& reader, size_t node, int field, int64_t block, int level) {
-  auto chain = block_chain(reader, node, field, block);
+  auto chain = reader.block_chain(node, field, block);
   if (!chain) return chain.error();
   uint64_t total = 0;
   for (size_t n : *chain) {
@@ -50,9 +32,10 @@ Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, 
       level > B || (level & (level - 1)) != 0)
     return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
                                               " block " + std::to_string(block) + " level " + std::to_string(level)};
-  auto chain_or = block_chain(reader, node, field, block);
-  if (!chain_or) return chain_or.error();
-  const std::vector<size_t>& chain = *chain_or;
+  // The chain from `node` up to its own-coded ancestor (walked from the ancestor down).
+  auto walked = reader.block_chain(node, field, block);
+  if (!walked) return walked.error();
+  const std::vector<size_t>& chain = *walked;
   const size_t count = static_cast<size_t>(level) * level * level;
   std::vector<uint16_t> out(count), r(count);
   uint64_t bytes = 0;
@@ -72,6 +55,18 @@ Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, 
   }
   if (bytes_read) *bytes_read += bytes;
   return out;
+}
+
+Status prefetch_blocks(archive::ArchiveReader& reader, std::span<const archive::BlockRef> blocks) {
+  std::vector<archive::BlockRef> reads;
+  reads.reserve(blocks.size());
+  for (const auto& b : blocks)
+    if (!reader.append_chain_reads(b.node, b.field, b.block, b.level, reads).ok()) continue;  // reconstruct_block reports it
+  Status s = reader.prefetch(reads);
+  // Damaged bytes are reported by the read that uses them, which names its block; the intact
+  // units of the batch are cached either way.
+  if (s.code() == ErrorCode::corrupt) return {};
+  return s;
 }
 
 Result<TspTree> TspTree::make(const archive::ArchiveReader& reader, size_t steps) {

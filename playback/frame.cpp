@@ -169,10 +169,7 @@ Result<std::vector<archive::BlockRef>> frame_reads(const archive::ArchiveReader&
       const int level = sel.level[static_cast<size_t>(b)];
       if (level < 2) continue;  // 0: not loaded; 1: the mean from the statistics
       const size_t n = plan.block_nodes.empty() ? node : plan.block_nodes[v * static_cast<size_t>(nb) + static_cast<size_t>(b)];
-      auto chain = archive::block_chain(reader, n, plan.load_fields[v], b);
-      if (!chain) return chain.error();
-      for (size_t c : *chain)
-        if (reader.mode(c, plan.load_fields[v], b) != archive::BlockMode::same) out.push_back({c, plan.load_fields[v], b, level});
+      TVZ_TRY(reader.append_chain_reads(n, plan.load_fields[v], b, level, out));
     }
   }
   return out;

@@ -93,7 +93,7 @@ uint64_t chain_bytes_of(const archive::ArchiveReader& r, const playback::FramePl
       const size_t n = plan.block_nodes.empty() ? node : plan.block_nodes[v * static_cast<size_t>(nb) + static_cast<size_t>(b)];
       for (size_t c = n;;) {
         const auto m = r.mode(c, plan.load_fields[v], b);
-        if (m != archive::BlockMode::same) total += *r.level_size(c, plan.load_fields[v], b, level);
+        if (m != archive::BlockMode::same) total += r.level_size(c, plan.load_fields[v], b, level).value();
         if (m == archive::BlockMode::own) break;
         c = r.nodes()[c].parent;
       }
@@ -148,7 +148,7 @@ TEST(ArchiveInfo, RejectsMissingKeysWrongTypesAndMetadataThatDisagreesWithTheHea
       {"dims.tvz", replace("[24, 16, 16]", "[24, 16, 8]"), ErrorCode::corrupt},
       {"range.tvz", replace(R"("lo": 0, "hi": 65535)", R"("lo": 5, "hi": 1)"), ErrorCode::corrupt},
       {"bits.tvz", replace(R"("bits": 16)", R"("bits": 17)"), ErrorCode::corrupt},
-      {"times.tvz", replace("[0,0.5]", "[0]"), ErrorCode::corrupt},
+      {"times.tvz", replace("[0.000000,0.500000]", "[0.000000]"), ErrorCode::corrupt},
       {"not_json.tvz", "{\"grid\": ", ErrorCode::syntax},
   };
   for (const auto& c : cases) {
@@ -176,7 +176,7 @@ TEST(PlanFrame, UnlimitedBudgetLoadsEveryVisibleBlockAtFullResolutionAndCountsIt
       auto plan = playback::plan_frame(*r, *info, step, settings, rep);
       ASSERT_TRUE(plan.ok()) << plan.error().message;
       EXPECT_EQ(rep.step, step);
-      EXPECT_EQ(rep.node, *archive::node_for_step(*r, step));
+      EXPECT_EQ(rep.node, archive::node_for_step(*r, step).value());
       for (int level : plan->load_sel.level) EXPECT_EQ(level, kB);
       EXPECT_EQ(rep.loaded_bytes, chain_bytes_of(*r, *plan, rep.node, true));
       EXPECT_EQ(rep.full_bytes, rep.loaded_bytes);
@@ -184,7 +184,7 @@ TEST(PlanFrame, UnlimitedBudgetLoadsEveryVisibleBlockAtFullResolutionAndCountsIt
       auto reads = playback::frame_reads(*r, *plan, rep.node);
       ASSERT_TRUE(reads.ok());
       uint64_t read_total = 0;
-      for (const auto& ref : *reads) read_total += *r->level_size(ref.node, ref.field, ref.block, ref.level);
+      for (const auto& ref : *reads) read_total += r->level_size(ref.node, ref.field, ref.block, ref.level).value();
       EXPECT_EQ(read_total, rep.loaded_bytes);
     }
   }
@@ -211,7 +211,7 @@ TEST(PlanFrame, BudgetBoundsTheSelectionAndLevelOneBlocksAreNotRead) {
   uint64_t read_total = 0;
   for (const auto& ref : *reads) {
     EXPECT_GE(ref.level, 2) << "a level-1 block comes from the statistics";
-    read_total += *r->level_size(ref.node, ref.field, ref.block, ref.level);
+    read_total += r->level_size(ref.node, ref.field, ref.block, ref.level).value();
   }
   EXPECT_EQ(read_total, chain_bytes_of(*r, *plan, rep.node, false));
 }
@@ -264,7 +264,9 @@ TEST(Engine, ReadAheadFramesEqualTheSynchronousPipelineWithNoStallAndTheirBytesR
   (*engine)->set_playhead(0, +1, false);
   playback::FrameRenderer sync(playback::Backend::cpu);
   for (size_t step = 0; step < 6; ++step) {
-    if (step > 0) ASSERT_TRUE(wait_ready(**engine, 1)) << "the loader never prepared step " << step;
+    if (step > 0) {
+      ASSERT_TRUE(wait_ready(**engine, 1)) << "the loader never prepared step " << step;
+    }
     playback::FrameReport rep, ref_rep;
     auto img = (*engine)->render(step, &rep);
     ASSERT_TRUE(img.ok()) << img.error().message;
