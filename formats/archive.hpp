@@ -55,6 +55,14 @@ enum class BlockMode : uint8_t {
   same = 2,      // no bytes: the parent's decoded samples stand for this node (within its tolerance)
   absent = 3,    // no bytes, not reconstructable: an inner node temporal coding did not pay for
 };
+// The residual rule, the one place it is written (CPU reconstruction, the TSP encoder's check,
+// and GLSL through gpu::bitstream_constants_glsl()): a residual stream codes
+// child − parent + kResidualOffset, and decodes to clamp(parent + r − kResidualOffset, 0, 65535).
+inline constexpr int kResidualOffset = 32768;
+inline constexpr uint16_t apply_residual(uint16_t parent, uint16_t r) {
+  const int v = int{parent} + int{r} - kResidualOffset;
+  return static_cast<uint16_t>(v < 0 ? 0 : v > 65535 ? 65535 : v);
+}
 inline constexpr int kStatsModeShift = 2;
 inline constexpr uint16_t kStatsModeMask = 3u << kStatsModeShift;
 inline BlockMode block_mode(const BlockStats& s) { return static_cast<BlockMode>((s.flags & kStatsModeMask) >> kStatsModeShift); }

@@ -1,12 +1,16 @@
 // Driver of decode_block.comp: packs a batch into one payload upload with one descriptor per
 // block, dispatches one work group per block (fewer for B = 32, whose work groups loop over
 // the batch so the scratch stays bounded), and reads back the per-block status (and samples).
+// TSP residual blocks whose parent brick is decoded by the same call go in a later dispatch:
+// requests are ordered by their depth in the call's parent chains (own and parents outside the
+// call first), one dispatch per depth, a memory barrier between.
 #include "gpu/block_decoder.hpp"
 
 #include <algorithm>
 #include <chrono>
 #include <cstring>
 #include <string>
+#include <unordered_map>
 
 #include "codec/block_codec.hpp"
 #include "codec/decoder.hpp"
@@ -28,6 +32,8 @@ constexpr GLuint kParamsBinding = 0, kBlocksBinding = 1, kPayloadBinding = 2, kS
 constexpr uint32_t kMaxDispatchGroups = 65535;  // GL's minimum for max work group count x
 
 size_t voxels(int block_size) { return static_cast<size_t>(block_size) * block_size * block_size; }
+
+static_assert(kNoParentSlot == TVZ_NO_PARENT, "the C++ and GLSL markers of a block without parent");
 
 }  // namespace
 
@@ -95,34 +101,86 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
       static_cast<int64_t>((n + 1) * sizeof(BlockDescriptor)) > max_block)
     return Error{ErrorCode::too_large, "GpuBlockDecoder: " + std::to_string(n) + " requests exceed the buffer limit"};
 
+  // Parents decoded by this call: request i's parent is the request whose output slot is its
+  // parent_slot (buffer target: request parent_slot itself, nothing else exists there).
+  constexpr size_t kNone = SIZE_MAX;
+  std::vector<size_t> parent_req(n, kNone);
+  {
+    std::unordered_map<uint32_t, size_t> by_slot;
+    if (target != Target::buffer)
+      for (size_t i = 0; i < n; ++i) by_slot.emplace(requests[i].atlas_slot, i);
+    for (size_t i = 0; i < n; ++i) {
+      const uint32_t ps = requests[i].parent_slot;
+      if (ps == kNoParentSlot) continue;
+      size_t j = kNone;
+      if (target == Target::buffer) {
+        if (ps >= n)
+          return Error{ErrorCode::bad_argument, "GpuBlockDecoder: request " + std::to_string(i) + " names parent " + std::to_string(ps) +
+                                                    ", but the buffer target holds only the " + std::to_string(n) + " requests of the call"};
+        j = ps;
+      } else if (auto it = by_slot.find(ps); it != by_slot.end()) {
+        j = it->second;
+      }
+      if (j == i)
+        return Error{ErrorCode::bad_argument, "GpuBlockDecoder: request " + std::to_string(i) + " names its own slot as its parent's"};
+      parent_req[i] = j;
+    }
+  }
+  // Depth of each request in the call's chains (0: no parent in the call); a cycle is a caller
+  // defect, found by bounding the walk.
+  std::vector<uint32_t> depth(n, 0);
+  uint32_t max_depth = 0;
+  for (size_t i = 0; i < n; ++i) {
+    uint32_t d = 0;
+    for (size_t j = parent_req[i]; j != kNone; j = parent_req[j])
+      if (++d > n) return Error{ErrorCode::bad_argument, "GpuBlockDecoder: the parents of request " + std::to_string(i) + " form a cycle"};
+    depth[i] = d;
+    max_depth = std::max(max_depth, d);
+  }
+  // Descriptor k decodes request order[k]; descriptors of one depth are contiguous.
+  std::vector<size_t> order(n), pos(n);
+  for (size_t i = 0; i < n; ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t c) { return depth[a] < depth[c]; });
+  for (size_t k = 0; k < n; ++k) pos[order[k]] = k;
+
   // Descriptors and one payload: each block's bytes, trimmed to what its level needs when the
-  // header parses (the GPU never reads past that), 4-byte aligned.
+  // header parses (the GPU never reads past that), packed without gaps (the shader reads at any
+  // byte offset), the whole padded to 4 bytes.
   std::vector<BlockDescriptor> desc(n);
   size_t total = 0;
-  for (size_t i = 0; i < n; ++i) {
+  for (size_t k = 0; k < n; ++k) {
+    const size_t i = order[k];
     const BlockRequest& r = requests[i];
     size_t size = r.size;
     if (auto need = codec::block_level_size(r.data, r.size, b, r.level)) size = std::min(size, *need);
-    if (total + size > static_cast<size_t>(std::min<int64_t>(max_block, int64_t{1} << 31)))
+    if (total + size > static_cast<size_t>(std::min<int64_t>(max_block, int64_t{1} << 31)) - 4)
       return Error{ErrorCode::too_large, "GpuBlockDecoder: the batch holds more than " + std::to_string(max_block) +
                                              " compressed bytes (request " + std::to_string(i) + ")"};
-    desc[i].payload_offset = static_cast<uint32_t>(total);
-    desc[i].payload_size = static_cast<uint32_t>(size);
+    desc[k].payload_offset = static_cast<uint32_t>(total);
+    desc[k].payload_size = static_cast<uint32_t>(size);
     // A level outside 1..B is passed through: the GPU reports bad_argument like the CPU does.
-    desc[i].level = static_cast<uint32_t>(std::clamp(r.level, 0, 1 << 16));
-    desc[i].atlas_slot = target == Target::buffer ? static_cast<uint32_t>(i) : r.atlas_slot;
-    total += (size + 3) & ~size_t{3};
+    desc[k].level = static_cast<uint32_t>(std::clamp(r.level, 0, 1 << 16));
+    desc[k].atlas_slot = target == Target::buffer ? static_cast<uint32_t>(i) : r.atlas_slot;
+    desc[k].parent_slot = r.parent_slot;
+    desc[k].parent_index = parent_req[i] == kNone ? kNoParentSlot : static_cast<uint32_t>(pos[parent_req[i]]);
+    total += size;
   }
+  total = (total + 3) & ~size_t{3};
   staging_.assign(std::max<size_t>(total, 4), 0);
-  for (size_t i = 0; i < n; ++i)
-    if (desc[i].payload_size > 0) std::memcpy(staging_.data() + desc[i].payload_offset, requests[i].data, desc[i].payload_size);
+  for (size_t k = 0; k < n; ++k)
+    if (desc[k].payload_size > 0) std::memcpy(staging_.data() + desc[k].payload_offset, requests[order[k]].data, desc[k].payload_size);
 
   const size_t out_bytes = target == Target::buffer ? n * voxels(b) * 2 : 0;
   if (static_cast<int64_t>(out_bytes) > max_block)
     return Error{ErrorCode::too_large, "GpuBlockDecoder: " + std::to_string(n) + " blocks of " + std::to_string(b) +
                                            "³ samples exceed the buffer limit of " + std::to_string(max_block) +
                                            " bytes; decode in smaller batches"};
-  uint32_t groups = static_cast<uint32_t>(std::min<size_t>(n, kMaxDispatchGroups));
+  // Work groups of the largest dispatch (one depth of the chains).
+  std::vector<size_t> depth_begin(max_depth + 2, n);
+  for (size_t k = n; k-- > 0;) depth_begin[depth[order[k]]] = k;
+  size_t widest = 0;
+  for (uint32_t d = 0; d <= max_depth; ++d) widest = std::max(widest, depth_begin[d + 1] - depth_begin[d]);
+  uint32_t groups = static_cast<uint32_t>(std::min<size_t>(widest, kMaxDispatchGroups));
   if (b == 32) groups = std::min(groups, options_.max_scratch_groups);
   const size_t scratch_bytes = b == 32 ? static_cast<size_t>(groups) * voxels(b) * 4 : 0;
   if (static_cast<int64_t>(scratch_bytes) > max_block)
@@ -167,7 +225,7 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
 
   DecodeParams params{};
   params.atlas_slots = {slots[0], slots[1], slots[2], static_cast<uint32_t>(b)};
-  params.block_count = static_cast<uint32_t>(n);
+  params.block_count = static_cast<uint32_t>(depth_begin[1]);
   params.first_block = 0;
   params.channel = 0;
   params.value_range = {0.0f, 1.0f};
@@ -194,16 +252,29 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
     ensure(scratch_, scratch_cap_, scratch_bytes);
     glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kScratchBinding, scratch_, 0, static_cast<GLsizeiptr>(scratch_bytes));
   }
+  // Read-write: residual blocks read their parent's texels.
   if (atlas)
-    glBindImageTexture(kAtlasUnit, atlas->texture, 0, GL_TRUE, 0, GL_WRITE_ONLY,
+    glBindImageTexture(kAtlasUnit, atlas->texture, 0, GL_TRUE, 0, GL_READ_WRITE,
                        atlas->format == AtlasFormat::r16ui ? GL_R16UI : GL_R16);
   glFinish();
   result.times.upload_ms = ms_since(t_start);
   result.times.payload_bytes = total;
+  result.times.descriptor_bytes = n * sizeof(BlockDescriptor);
+  result.times.dispatches = max_depth + 1;
 
   const auto t_decode = Clock::now();
   glUseProgram(*program);
-  glDispatchCompute(groups, 1, 1);
+  for (uint32_t d = 0; d <= max_depth; ++d) {
+    const size_t first = depth_begin[d], count = depth_begin[d + 1] - first;
+    if (d > 0) {
+      params.first_block = static_cast<uint32_t>(first);
+      params.block_count = static_cast<uint32_t>(count);
+      glNamedBufferSubData(params_, 0, sizeof(params), &params);
+      // The parents' texels (or words) and statuses of the previous depth are visible to this one.
+      glMemoryBarrier(GL_SHADER_IMAGE_ACCESS_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
+    }
+    glDispatchCompute(static_cast<GLuint>(std::min<size_t>(groups, count)), 1, 1);
+  }
   glMemoryBarrier(GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_IMAGE_ACCESS_BARRIER_BIT | GL_TEXTURE_FETCH_BARRIER_BIT |
                   GL_TEXTURE_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
   glFinish();
@@ -212,11 +283,12 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
   const auto t_read = Clock::now();
   std::vector<uint32_t> status(n + 1);
   glGetNamedBufferSubData(status_, 0, static_cast<GLsizeiptr>((n + 1) * 4), status.data());
-  for (size_t i = 0; i < n; ++i) result.status[i] = static_cast<ErrorCode>(status[i + 1]);
+  for (size_t i = 0; i < n; ++i) result.status[i] = static_cast<ErrorCode>(status[pos[i] + 1]);
   size_t samples = 0;
   for (size_t i = 0; i < n; ++i) {
     result.offsets[i] = samples;
-    if (result.status[i] == ErrorCode::ok) samples += static_cast<size_t>(desc[i].level) * desc[i].level * desc[i].level;
+    const uint32_t level = desc[pos[i]].level;
+    if (result.status[i] == ErrorCode::ok) samples += static_cast<size_t>(level) * level * level;
   }
   result.offsets[n] = samples;
   result.times.output_samples = samples;

@@ -6,6 +6,13 @@
 // the CPU (decode_to_buffer, for tests and tools) or stay on the GPU in a brick-atlas texture
 // (decode_to_atlas). Needs the GL context it was created with to be current on every call.
 //
+// TSP residual blocks (formats::BlockMode::residual) decode against their parent's brick at the
+// same level: the output is formats::apply_residual(parent, r) per sample, r this stream's
+// decoding, exactly what render::reconstruct_block computes. The parent brick is the one in
+// `parent_slot`: decoded by an earlier call, or by this call (a request whose slot it is), in
+// which case it is decoded first (one dispatch per depth of the call's parent chains) and its
+// error, if any, is the residual's too (the CPU reconstruction stops at the failing parent).
+//
 // Untrusted input: the block bytes may be anything. The GPU checks every byte range, never
 // reads outside a block's bytes, never writes outside that block's destination, and reports per
 // block the ErrorCode the CPU decoder would return (bad_argument, bad_version, truncated,
@@ -24,6 +31,8 @@
 
 namespace tvz::gpu {
 
+inline constexpr uint32_t kNoParentSlot = 0xFFFFFFFFu;
+
 // One block to decode.
 struct BlockRequest {
   const uint8_t* data = nullptr;  // the block stream (a whole block or at least the level's prefix)
@@ -31,6 +40,9 @@ struct BlockRequest {
   int block_size = 16;            // 8, 16 or 32; the same for every request of one call
   int level = 16;                 // 1, 2, 4, ..., block_size
   uint32_t atlas_slot = 0;        // decode_to_atlas: linear slot index (x fastest); else unused
+  // A residual block: the slot of its parent's brick at this level (decode_to_buffer: the index
+  // of the request that decodes the parent). kNoParentSlot: a block coded on its own.
+  uint32_t parent_slot = kNoParentSlot;
 };
 
 // Wall-clock milliseconds of one call, measured with the CPU clock around glFinish (GL timer
@@ -39,8 +51,10 @@ struct DecodeTimes {
   double upload_ms = 0;    // packing + buffer uploads, finished
   double decode_ms = 0;    // dispatch until glFinish returns
   double readback_ms = 0;  // status (and samples) back to the CPU
-  size_t payload_bytes = 0;   // compressed bytes uploaded
-  size_t output_samples = 0;  // samples decoded by the blocks that succeeded
+  size_t payload_bytes = 0;     // compressed bytes uploaded (packed, the whole padded to 4 bytes)
+  size_t descriptor_bytes = 0;  // block descriptors uploaded
+  size_t output_samples = 0;    // samples decoded by the blocks that succeeded
+  uint32_t dispatches = 0;      // one per depth of the call's residual chains
 };
 
 struct DecodeResult {
@@ -81,9 +95,11 @@ class GpuBlockDecoder {
   GpuBlockDecoder& operator=(const GpuBlockDecoder&) = delete;
 
   // Decodes every request and returns the samples. Errors (the whole call): bad_argument for a
-  // block size other than 8/16/32, block sizes that differ between requests, or a null `data`
-  // with a non-zero size; too_large when the batch exceeds the GPU's buffer limits; syntax when
-  // the shader does not compile (a build defect). Per-block problems are in DecodeResult.status.
+  // block size other than 8/16/32, block sizes that differ between requests, a null `data`
+  // with a non-zero size, a parent_slot that is no other request of the call or parents that
+  // form a cycle; too_large when the batch exceeds the GPU's buffer limits; syntax when the
+  // shader does not compile (a build defect). Per-block problems are in DecodeResult.status; a
+  // residual's parent must have the residual's level (not checked: the samples would be wrong).
   Result<DecodeResult> decode_to_buffer(std::span<const BlockRequest> requests);
 
   // Decodes every request into its slot of `atlas`: the level³ samples at the slot's corner
@@ -91,7 +107,9 @@ class GpuBlockDecoder {
   // of the slot as it was. DecodeResult.samples stays empty. Errors: those of
   // decode_to_buffer, and bad_argument when the texture is not a 3D texture of the named format
   // at least slots × block_size texels large, or two requests name the same slot.
-  // A request whose slot lies outside the atlas gets out_of_range.
+  // A request whose slot (or parent_slot) lies outside the atlas gets out_of_range. A parent
+  // slot that no request of the call decodes must already hold the parent brick at the
+  // request's level; bad_argument for a request naming its own slot as its parent's.
   Result<DecodeResult> decode_to_atlas(std::span<const BlockRequest> requests, const AtlasTarget& atlas);
 
  private:

@@ -37,7 +37,7 @@ using type_ivec4 = ivec4;
 #include "gpu/shaders/common_layout.glsl"
 
 // Sizes as std430 gives them (the GPU test checks the same numbers).
-static_assert(sizeof(BlockDescriptor) == 16 && alignof(BlockDescriptor) == 4);
+static_assert(sizeof(BlockDescriptor) == 24 && alignof(BlockDescriptor) == 4);
 static_assert(sizeof(DecodeParams) == 48 && alignof(DecodeParams) == 16);
 static_assert(offsetof(DecodeParams, value_range) == 32, "vec2 is 8-byte aligned in std430");
 static_assert(sizeof(RaycastParams) == 17 * 16 && alignof(RaycastParams) == 16, "17 vec4-sized members, no padding");

@@ -97,6 +97,15 @@ Result<AssembledSource> assemble_shader(const ShaderSources& sources, std::strin
 // location outside the assembled text is left as it is.
 std::string map_compile_log(const AssembledSource& source, std::string_view log);
 
+// Name and text of the GLSL file that holds the constants GLSL shares with C++: the block
+// bitstream's (codec/block_layout.hpp, codec/stream_header.hpp, codec/block_codec.hpp), the
+// ErrorCode values (core/status.hpp, as kErr<Name>, e.g. kErrOutOfRange) and the TSP residual
+// offset (formats/archive.hpp). The text is generated from those C++ constants, never written
+// by hand, and ShaderSources::embedded() holds it under this name, so a shader includes it like
+// any other file (#include "bitstream_constants.glsl") and can never disagree with the codec.
+inline constexpr std::string_view kBitstreamConstantsFile = "bitstream_constants.glsl";
+std::string bitstream_constants_glsl();
+
 namespace detail {
 struct EmbeddedShader {
   const char* name;

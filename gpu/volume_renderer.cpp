@@ -122,33 +122,6 @@ Status VolumeRenderer::ensure_atlas(const formats::ArchiveLayout& layout, uint64
   return {};
 }
 
-Result<VolumeRenderer::BrickSource> VolumeRenderer::brick_source(formats::ArchiveReader& reader, const render::BrickKey& key) {
-  BrickSource src;
-  const int field = static_cast<int>(key.field), level = static_cast<int>(key.level);
-  if (level == 1) {
-    // The level-1 rule of render/raycast.hpp: the block mean from the statistics, no payload.
-    auto mean = render::level1_block_mean(reader, key.node, field, key.block);
-    if (!mean.ok()) return mean.error();
-    src.from_stats = true;
-    src.samples.assign(1, *mean);
-    return src;
-  }
-  if (reader.mode(key.node, field, key.block) == formats::BlockMode::own) {
-    auto bytes = reader.read_block(key.node, field, key.block, level);
-    if (!bytes.ok()) return bytes.error();
-    src.compressed = true;
-    src.bytes = std::move(bytes).value();
-    return src;
-  }
-  // TSP residual / same blocks: reconstructed through the parent chain on the CPU, exactly as
-  // render::load_multires_volume does, and uploaded as samples. (Decoding parent + residual on
-  // the GPU would keep these compressed on the bus too.)
-  auto samples = render::reconstruct_block(reader, key.node, field, key.block, level);
-  if (!samples.ok()) return samples.error();
-  src.samples = std::move(samples).value();
-  return src;
-}
-
 Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
                               const std::vector<render::FieldMapping>& mappings, const std::array<double, 3>& origin,
                               const std::array<double, 3>& spacing, const render::LodSelection& lod, UpdateStats* stats,
@@ -217,11 +190,14 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
   const auto counters_before = cache_.counters();
   cache_.begin_frame();
 
-  // Misses collect into batches: the bytes must live until their batch is decoded.
+  // Misses collect into batches: the bytes must live until their batch is decoded. A chain's
+  // links are queued parent first and flushed together or after their parents, so a residual's
+  // parent is in the atlas when it decodes (GpuBlockDecoder orders one call by chain depth).
   struct Pending {
     render::BrickKey key;
     std::vector<uint8_t> bytes;
     uint32_t slot = 0;
+    uint32_t parent_slot = kNoParentSlot;
   };
   std::vector<Pending> pending;
   uint64_t pending_bytes = 0;
@@ -234,7 +210,8 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
     if (pending.empty()) return {};
     std::vector<BlockRequest> req(pending.size());
     for (size_t i = 0; i < pending.size(); ++i)
-      req[i] = {pending[i].bytes.data(), pending[i].bytes.size(), B, static_cast<int>(pending[i].key.level), pending[i].slot};
+      req[i] = {pending[i].bytes.data(), pending[i].bytes.size(), B, static_cast<int>(pending[i].key.level), pending[i].slot,
+                pending[i].parent_slot};
     AtlasTarget target;
     target.texture = atlas_;
     target.format = AtlasFormat::unorm16;
@@ -246,7 +223,11 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
     }
     st.upload_ms += res->times.upload_ms;
     st.decode_ms += res->times.decode_ms + res->times.readback_ms;
+    st.bytes_payload += res->times.payload_bytes;
     st.bytes_uploaded += res->times.payload_bytes;
+    st.bytes_tables += res->times.descriptor_bytes + sizeof(DecodeParams) * res->times.dispatches;
+    // The first failure in queue order: parents are queued before their children, so this is
+    // the error the CPU reconstruction meets first along the chain.
     for (size_t i = 0; i < pending.size(); ++i) {
       if (res->status[i] != ErrorCode::ok) {
         const render::BrickKey k = pending[i].key;
@@ -261,7 +242,23 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
     pending_bytes = 0;
     return {};
   };
+  // Slot coordinates as decode_to_atlas places slot s, packed as the index stores them.
+  const auto index_entry = [&](uint32_t s, int level) {
+    const uint32_t sx = s % atlas_slots_[0], sy = (s / atlas_slots_[0]) % atlas_slots_[1], sz = s / (atlas_slots_[0] * atlas_slots_[1]);
+    return static_cast<uint32_t>(level) | sx << 8 | sy << 16 | sz << 24;
+  };
+  const auto too_large = [&]() {
+    return Error{ErrorCode::too_large, "VolumeRenderer::update: the selection needs more than the " + std::to_string(cache_.slot_count()) +
+                                           " bricks the cache budget of " + std::to_string(options_.cache_bytes) + " bytes holds"};
+  };
 
+  std::vector<size_t> chain;
+  struct Fresh {
+    render::BrickKey key;
+    uint32_t slot = 0;
+    uint32_t parent_slot = kNoParentSlot;
+  };
+  std::vector<Fresh> fresh;  // this chain's misses, the shown link first
   for (int64_t b = 0; b < nb; ++b) {
     const int level = lod.level[static_cast<size_t>(b)];
     if (level == 0) continue;
@@ -269,54 +266,93 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
       if (!need[i]) continue;
       ++st.bricks_needed;
       const size_t block_node = block_nodes ? (*block_nodes)[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] : node;
-      const render::BrickKey key{static_cast<uint32_t>(block_node), static_cast<uint32_t>(fields[i]), b, static_cast<uint32_t>(level)};
-      auto got = cache_.acquire(key);
-      if (!got.ok()) {
-        drop_pending();
-        return Error{ErrorCode::too_large, "VolumeRenderer::update: the selection needs more than the " +
-                                               std::to_string(cache_.slot_count()) + " bricks the cache budget of " +
-                                               std::to_string(options_.cache_bytes) + " bytes holds"};
-      }
-      // Slot coordinates as decode_to_atlas places slot s.
-      const uint32_t s = got->slot, sx = s % atlas_slots_[0], sy = (s / atlas_slots_[0]) % atlas_slots_[1],
-                     sz = s / (atlas_slots_[0] * atlas_slots_[1]);
-      index[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] = static_cast<uint32_t>(level) | sx << 8 | sy << 16 | sz << 24;
-      if (got->hit) continue;
-      const auto t_read = Clock::now();
-      auto source = brick_source(reader, key);
-      st.read_ms += ms_since(t_read);
-      if (!source.ok()) {
-        cache_.erase(key);
-        drop_pending();
-        return Error{source.error().code, "node " + std::to_string(block_node) + " field " + std::to_string(fields[i]) + " block " +
-                                              std::to_string(b) + ": " + source.error().message};
-      }
-      if (source->from_stats) {
-        // One texel, no glFinish per brick (a selection can hold thousands of level-1 blocks);
-        // the texture upload is ordered before the next dispatch that reads the atlas.
+      const int field = fields[i];
+      const size_t entry = i * static_cast<size_t>(nb) + static_cast<size_t>(b);
+      const auto where = [&]() { return "node " + std::to_string(block_node) + " field " + std::to_string(field) + " block " + std::to_string(b) + ": "; };
+      if (level == 1) {
+        // The level-1 rule of render/raycast.hpp: the block mean from the statistics, keyed by
+        // the block's own node, whatever its mode; one texel, no payload read.
+        ++st.bricks.mean;
+        const render::BrickKey key{static_cast<uint32_t>(block_node), static_cast<uint32_t>(field), b, 1u};
+        auto got = cache_.acquire(key);
+        if (!got.ok()) {
+          drop_pending();
+          return too_large();
+        }
+        index[entry] = index_entry(got->slot, 1);
+        ++(got->hit ? st.cache_hits : st.cache_misses);
+        if (got->hit) continue;
+        auto mean = render::level1_block_mean(reader, block_node, field, b);
+        if (!mean.ok()) {
+          cache_.erase(key);
+          drop_pending();
+          return Error{mean.error().code, where() + mean.error().message};
+        }
+        // No glFinish per brick (a selection can hold thousands of level-1 blocks); the texture
+        // upload is ordered before the next dispatch that reads the atlas.
         const auto t_up = Clock::now();
+        const uint32_t s = got->slot, sx = s % atlas_slots_[0], sy = (s / atlas_slots_[0]) % atlas_slots_[1],
+                       sz = s / (atlas_slots_[0] * atlas_slots_[1]);
+        const uint16_t texel = *mean;
         glPixelStorei(GL_UNPACK_ALIGNMENT, 2);
-        glTextureSubImage3D(atlas_, 0, static_cast<GLint>(sx) * B, static_cast<GLint>(sy) * B, static_cast<GLint>(sz) * B, 1, 1, 1,
-                            GL_RED, GL_UNSIGNED_SHORT, source->samples.data());
+        glTextureSubImage3D(atlas_, 0, static_cast<GLint>(sx) * B, static_cast<GLint>(sy) * B, static_cast<GLint>(sz) * B, 1, 1, 1, GL_RED,
+                            GL_UNSIGNED_SHORT, &texel);
         st.upload_ms += ms_since(t_up);
         st.bytes_uploaded += sizeof(uint16_t);
         ++st.blocks_from_stats;
         continue;
       }
-      if (!source->compressed) {
-        const auto t_up = Clock::now();
-        glPixelStorei(GL_UNPACK_ALIGNMENT, 2);
-        // GL_UNSIGNED_SHORT into GL_R16 is code / 65535: the same texel decode_to_atlas writes.
-        glTextureSubImage3D(atlas_, 0, static_cast<GLint>(sx) * B, static_cast<GLint>(sy) * B, static_cast<GLint>(sz) * B, level, level,
-                            level, GL_RED, GL_UNSIGNED_SHORT, source->samples.data());
-        glFinish();
-        st.upload_ms += ms_since(t_up);
-        st.bytes_uploaded += source->samples.size() * sizeof(uint16_t);
-        ++st.blocks_reconstructed;
-        continue;
+      // Level >= 2: the brick of the chain's first coded link ("same" blocks show their
+      // ancestor's brick, no upload, no copy), with every link above it resident.
+      const auto mode = reader.mode(block_node, field, b);
+      if (mode == formats::BlockMode::same) ++st.bricks.same;
+      else if (mode == formats::BlockMode::residual) ++st.bricks.residual;
+      else if (mode == formats::BlockMode::own) ++st.bricks.own;
+      auto walked = render::coded_chain(reader, block_node, field, b);
+      if (!walked.ok()) {
+        drop_pending();
+        return Error{walked.error().code, walked.error().message};
       }
-      pending_bytes += source->bytes.size();
-      pending.push_back({key, std::move(source->bytes), got->slot});
+      chain = std::move(walked).value();
+      // Acquire from the shown link upwards until a resident link (its parents are not needed).
+      fresh.clear();
+      uint32_t shown_slot = 0;
+      for (size_t k = 0; k < chain.size(); ++k) {
+        const render::BrickKey key{static_cast<uint32_t>(chain[k]), static_cast<uint32_t>(field), b, static_cast<uint32_t>(level)};
+        auto got = cache_.acquire(key);
+        if (!got.ok()) {
+          for (const auto& f : fresh) cache_.erase(f.key);
+          drop_pending();
+          return too_large();
+        }
+        if (k == 0) {
+          shown_slot = got->slot;
+          ++(got->hit ? st.cache_hits : st.cache_misses);
+        }
+        if (got->hit) {
+          if (!fresh.empty()) fresh.back().parent_slot = got->slot;
+          break;
+        }
+        if (!fresh.empty()) fresh.back().parent_slot = got->slot;
+        fresh.push_back({key, got->slot, kNoParentSlot});
+        if (k > 0) ++st.parent_bricks;
+      }
+      index[entry] = index_entry(shown_slot, level);
+      // Read the misses parent first (the CPU reconstruction's order, for the error it meets first).
+      for (size_t k = fresh.size(); k-- > 0;) {
+        const auto t_read = Clock::now();
+        auto bytes = reader.read_block(fresh[k].key.node, field, b, level);
+        st.read_ms += ms_since(t_read);
+        if (!bytes.ok()) {
+          // What is queued comes first in the CPU's order: its decoding error, if any, wins.
+          for (size_t j = 0; j <= k; ++j) cache_.erase(fresh[j].key);
+          TVZ_TRY(flush());
+          return Error{bytes.error().code, "node " + std::to_string(fresh[k].key.node) + " field " + std::to_string(field) + " block " +
+                                               std::to_string(b) + ": " + bytes.error().message};
+        }
+        pending_bytes += bytes->size();
+        pending.push_back({fresh[k].key, std::move(bytes).value(), fresh[k].slot, fresh[k].parent_slot});
+      }
       if (pending_bytes >= options_.max_batch_bytes) TVZ_TRY(flush());
     }
   }
@@ -342,6 +378,7 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
   glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
   glTextureSubImage3D(index_tex_, 0, 0, 0, 0, static_cast<GLsizei>(grid[0]), static_cast<GLsizei>(grid[1]), static_cast<GLsizei>(depth),
                       GL_RED_INTEGER, GL_UNSIGNED_INT, index.data());
+  st.bytes_tables += index.size() * sizeof(uint32_t);
   index_ = std::move(index);
   mappings_ = mappings;
   loaded_ = need;
@@ -349,12 +386,29 @@ Status VolumeRenderer::update(formats::ArchiveReader& reader, size_t node, const
   spacing_ = spacing;
   valid_ = true;
   const auto& c = cache_.counters();
-  st.cache_hits = c.hits - counters_before.hits;
-  st.cache_misses = c.misses - counters_before.misses;
   st.evictions = c.evictions - counters_before.evictions;
   st.total_ms = ms_since(t_start);
   if (stats) *stats = st;
   return {};
+}
+
+Result<std::vector<uint16_t>> VolumeRenderer::brick_samples(size_t field, int64_t block) const {
+  if (!valid_) return Error{ErrorCode::bad_argument, "VolumeRenderer::brick_samples: no successful update()"};
+  const int64_t nb = static_cast<int64_t>(index_.size() / std::max<size_t>(loaded_.size(), 1));
+  if (field >= loaded_.size() || block < 0 || block >= nb)
+    return Error{ErrorCode::bad_argument, "VolumeRenderer::brick_samples: no field " + std::to_string(field) + " block " +
+                                              std::to_string(block) + " in the last update"};
+  const uint32_t e = index_[field * static_cast<size_t>(nb) + static_cast<size_t>(block)];
+  const int level = static_cast<int>(e & 0xFFu);
+  if (!loaded_[field] || level == 0)
+    return Error{ErrorCode::bad_argument, "VolumeRenderer::brick_samples: field " + std::to_string(field) + " block " +
+                                              std::to_string(block) + " was not loaded"};
+  std::vector<uint16_t> out(static_cast<size_t>(level) * level * level);
+  glPixelStorei(GL_PACK_ALIGNMENT, 2);
+  glGetTextureSubImage(atlas_, 0, static_cast<GLint>((e >> 8) & 0xFFu) * block_size_, static_cast<GLint>((e >> 16) & 0xFFu) * block_size_,
+                       static_cast<GLint>(e >> 24) * block_size_, level, level, level, GL_RED, GL_UNSIGNED_SHORT,
+                       static_cast<GLsizei>(out.size() * sizeof(uint16_t)), out.data());
+  return out;
 }
 
 Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, const render::RenderScene& scene,

@@ -21,7 +21,14 @@
 //
 // Atlas: one GL_R16 3D texture whose slots each hold B³ texels; a brick of level λ fills the
 // λ³ corner of its slot. A level-1 brick is the block mean (render/raycast.hpp), uploaded as one
-// texel from the block statistics, never decoded. All fields share the atlas and its slots
+// texel from the block statistics, never decoded.
+// TSP archives: every brick is keyed by the node whose block holds its bytes. A block coded on
+// its own is decoded from its prefix; a residual block is decoded on the GPU against its
+// parent's brick at the same level, which is made resident first (keyed by its own node, so a
+// later frame reuses it), through the whole chain (render::coded_chain); a "same" block's index
+// entry points at the brick of its nearest coded ancestor (no upload, no copy). The samples are
+// bit for bit render::reconstruct_block's. Per frame only compressed prefixes, level-1 texels,
+// descriptors and the index go to the GPU. All fields share the atlas and its slots
 // (gpu/README.md says why one channel and not two interleaved). The cache budget counts whole
 // slots (B³ × 2 bytes each).
 //
@@ -57,16 +64,27 @@ struct VolumeRendererOptions {
 };
 
 // What one update() did.
+// Needed bricks (blocks with level > 0 × needed fields) by what shows them.
+struct BrickKinds {
+  int64_t own = 0;       // level >= 2, block coded on its own
+  int64_t residual = 0;  // level >= 2, TSP residual: decoded on the GPU against its parent's brick
+  int64_t same = 0;      // level >= 2, TSP "same": its nearest coded ancestor's brick
+  int64_t mean = 0;      // level 1: the block mean from the statistics, whatever the mode
+};
+
 struct UpdateStats {
-  uint64_t bytes_uploaded = 0;   // bytes sent to the GPU: compressed payloads (each block 4-aligned)
-                                 // plus the samples of CPU-reconstructed and level-1 (mean) bricks
+  uint64_t bytes_uploaded = 0;   // bytes sent to the GPU for bricks: bytes_payload plus 2 per
+                                 // level-1 (mean) brick uploaded
+  uint64_t bytes_payload = 0;    // compressed prefixes uploaded (packed; each batch padded to 4 bytes)
+  uint64_t bytes_tables = 0;     // block descriptors, dispatch parameters and the brick index
+  BrickKinds bricks;             // needed bricks by kind (hits and misses)
   std::array<int64_t, formats::kArchiveMaxLevels> blocks_decoded{};  // [l]: bricks GPU-decoded at level 2^l
-  int64_t blocks_reconstructed = 0;  // TSP residual/same bricks reconstructed on the CPU, uploaded as samples
+  int64_t parent_bricks = 0;     // of those, TSP chain links decoded only as some residual's parent
   int64_t blocks_from_stats = 0;     // level-1 bricks: the block mean from BlockStats, one texel, no payload read
   int64_t bricks_needed = 0;     // bricks the selection uses (blocks with level > 0 × needed fields)
-  int64_t cache_hits = 0;        // of those, already resident
-  int64_t cache_misses = 0;      // decoded by this update
-  int64_t evictions = 0;         // misses that reused another brick's slot
+  int64_t cache_hits = 0;        // of those, already resident (for "same": the ancestor's brick)
+  int64_t cache_misses = 0;      // the others, filled by this update (parent_bricks come on top)
+  int64_t evictions = 0;         // misses (parents included) that reused another brick's slot
   double read_ms = 0;            // reading prefixes from the archive (CPU)
   double upload_ms = 0;          // payload and descriptor uploads, finished (CPU clock around glFinish)
   double decode_ms = 0;          // decode dispatches until glFinish returns
@@ -84,11 +102,15 @@ class VolumeRenderer {
   // Makes the resident bricks match `lod` for archive node `node`: every block with a level > 0
   // gets a brick of that level for every needed field (lod.field_needed[i] for fields[i]; all
   // fields when field_needed is empty). Bricks already cached are reused; the others are read,
-  // uploaded compressed and decoded on the GPU; least recently used bricks of earlier updates are
-  // evicted when the budget requires. Errors: bad_argument (node, fields, mappings, geometry or
+  // uploaded compressed and decoded on the GPU (residual blocks with their chain's links, "same"
+  // blocks as their coded ancestor's brick; see the top of this file); least recently used
+  // bricks of earlier updates are evicted when the budget requires (the chain links a frame
+  // uses count against the budget). Errors: bad_argument (node, fields, mappings, geometry or
   // selection that do not fit the archive; block size other than 8/16/32), too_large (the
-  // selection needs more bricks than the budget holds), and whatever reading or decoding a
-  // block reports (truncated, corrupt, ...; the message names node, field and block). After an
+  // selection needs more bricks than the budget holds), corrupt for an absent block or a TSP
+  // chain that reaches one, and whatever reading or decoding a block reports (truncated,
+  // corrupt, ...; the message names node, field and block): along a chain, the error the CPU
+  // reconstruction (render::reconstruct_block) meets first. After an
   // error render() refuses until an update succeeds.
   // `block_nodes`, when not null, overrides `node` per (field, block) as for
   // render::load_multires_volume (entry i · block_count + b for fields[i]; e.g. from
@@ -109,6 +131,12 @@ class VolumeRenderer {
   Result<formats::ImageRGBA> render(const render::Camera& camera, const render::RenderScene& scene,
                                     const render::RenderOptions& options, render::RenderStats* stats = nullptr);
 
+  // The level³ samples (x fastest) the brick index shows for fields[field] (of the last
+  // successful update) and block `block`, read back from the atlas (tests, tools; slow). Errors:
+  // bad_argument before a successful update, for an index outside the update's fields and
+  // blocks, or a block the update did not load (level 0 or field not needed).
+  Result<std::vector<uint16_t>> brick_samples(size_t field, int64_t block) const;
+
   const render::BrickCache& cache() const { return cache_; }
   // Slots of the atlas (0 before the first update).
   uint32_t atlas_slots() const { return cache_.slot_count(); }
@@ -119,18 +147,6 @@ class VolumeRenderer {
   // one. Slots: the budget's, at most `archive_bricks` (all the archive has) and what
   // GL_MAX_3D_TEXTURE_SIZE allows.
   Status ensure_atlas(const formats::ArchiveLayout& layout, uint64_t archive_bricks);
-  // What a brick is made from, the one place update() turns a key into data: a level-1 brick is
-  // its block mean from the statistics (render::level1_block_mean, the rule render/raycast.hpp
-  // states), one texel; otherwise a block coded on its own gives its compressed prefix (decoded
-  // on the GPU); a TSP block coded against its parent time node (residual, same) gives samples
-  // reconstructed on the CPU (render::reconstruct_block), uploaded as texels.
-  struct BrickSource {
-    bool compressed = false;
-    bool from_stats = false;
-    std::vector<uint8_t> bytes;
-    std::vector<uint16_t> samples;
-  };
-  static Result<BrickSource> brick_source(formats::ArchiveReader& reader, const render::BrickKey& key);
 
   ShaderCache& shaders_;
   VolumeRendererOptions options_;

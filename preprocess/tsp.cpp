@@ -53,10 +53,10 @@ uint32_t max_abs_diff(const uint16_t* a, const uint16_t* b, size_t n) {
   return m;
 }
 
-// Residual samples child − parent + 32768; false when one does not fit 16 bits.
+// Residual samples child − parent + kResidualOffset; false when one does not fit 16 bits.
 bool residual(const uint16_t* child, const uint16_t* parent, size_t n, uint16_t* out) {
   for (size_t i = 0; i < n; ++i) {
-    const int r = int(child[i]) - int(parent[i]) + 32768;
+    const int r = int(child[i]) - int(parent[i]) + formats::kResidualOffset;
     if (r < 0 || r > 65535) return false;
     out[i] = static_cast<uint16_t>(r);
   }
@@ -64,7 +64,7 @@ bool residual(const uint16_t* child, const uint16_t* parent, size_t n, uint16_t*
 }
 
 void add_residual(const uint16_t* parent, const uint16_t* r, size_t n, uint16_t* out) {
-  for (size_t i = 0; i < n; ++i) out[i] = static_cast<uint16_t>(std::clamp(int(parent[i]) + int(r[i]) - 32768, 0, 65535));
+  for (size_t i = 0; i < n; ++i) out[i] = formats::apply_residual(parent[i], r[i]);
 }
 
 struct Encoded {

@@ -11,43 +11,48 @@
 
 namespace tvz::render {
 
-Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
-                                                uint64_t* bytes_read) {
+Result<std::vector<size_t>> coded_chain(const formats::ArchiveReader& reader, size_t node, int field, int64_t block) {
   const auto& l = reader.layout();
-  const int B = l.block_size;
-  if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count() || level < 1 ||
-      level > B || (level & (level - 1)) != 0)
-    return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
-                                              " block " + std::to_string(block) + " level " + std::to_string(level)};
-  // The chain from the own-coded ancestor down to `node`. The reader checked that parents come
-  // before their children, so the walk ends within node + 1 steps.
+  if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count())
+    return Error{ErrorCode::bad_argument, "coded_chain: no node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
+                                              std::to_string(block)};
   std::vector<size_t> chain;
   size_t n = node;
-  for (;;) {
-    chain.push_back(n);
+  for (size_t steps = 0;; ++steps) {
     const auto m = reader.mode(n, field, block);
-    if (m == formats::BlockMode::own) break;
-    if (m == formats::BlockMode::absent || reader.nodes()[n].parent == formats::TimeNode::kNoParent || chain.size() > node + 1)
+    if (m == formats::BlockMode::own || m == formats::BlockMode::residual) chain.push_back(n);
+    if (m == formats::BlockMode::own) return chain;
+    if (m == formats::BlockMode::absent || reader.nodes()[n].parent == formats::TimeNode::kNoParent || steps >= node)
       return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
                                            std::to_string(block) + ": not stored (absent block in its chain)"};
     n = reader.nodes()[n].parent;
   }
+}
+
+Result<std::vector<uint16_t>> reconstruct_block(formats::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
+                                                uint64_t* bytes_read) {
+  const int B = reader.layout().block_size;
+  if (level < 1 || level > B || (level & (level - 1)) != 0)
+    return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
+                                              " block " + std::to_string(block) + " level " + std::to_string(level)};
+  auto chain = coded_chain(reader, node, field, block);
+  if (!chain.ok()) return chain.error();
+  // From the block coded on its own down to `node`: own decodes, each residual adds.
   const size_t count = static_cast<size_t>(level) * level * level;
   std::vector<uint16_t> out(count), r(count);
   uint64_t bytes = 0;
-  for (size_t k = chain.size(); k-- > 0;) {
-    const size_t c = chain[k];
-    const auto m = reader.mode(c, field, block);
-    if (m == formats::BlockMode::same) continue;
+  for (size_t k = chain->size(); k-- > 0;) {
+    const size_t c = (*chain)[k];
+    const bool own = k + 1 == chain->size();
     auto data = reader.read_block(c, field, block, level);
     if (!data) return data.error();
     bytes += data->size();
-    uint16_t* dst = m == formats::BlockMode::own ? out.data() : r.data();
+    uint16_t* dst = own ? out.data() : r.data();
     if (Status s = codec::decode_block(data->data(), data->size(), B, level, dst); !s.ok())
       return Error{s.code(), "node " + std::to_string(c) + " field " + std::to_string(field) + " block " + std::to_string(block) + ": " +
                                  s.message()};
-    if (m == formats::BlockMode::residual)
-      for (size_t i = 0; i < count; ++i) out[i] = static_cast<uint16_t>(std::clamp(int(out[i]) + int(r[i]) - 32768, 0, 65535));
+    if (!own)
+      for (size_t i = 0; i < count; ++i) out[i] = formats::apply_residual(out[i], r[i]);
   }
   if (bytes_read) *bytes_read += bytes;
   return out;

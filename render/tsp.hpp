@@ -14,6 +14,16 @@
 
 namespace tvz::render {
 
+// The links of (node, field, block)'s TSP chain that hold bytes: `node` itself, or, when its
+// block is "same", the nearest ancestor whose block is coded, then that link's parent chain the
+// same way, up to the block coded on its own (the last entry). Every entry's block is own (the
+// last) or residual. The one walk of the parent chain (reconstruct_block and the GPU renderer
+// use it). Errors: bad_argument for indices outside the archive; corrupt for an absent block
+// in the chain or a chain that ends without a block coded on its own (the message names node,
+// field and block). Untrusted tables: the reader checked that parents precede their children,
+// so the walk ends within node + 1 steps.
+Result<std::vector<size_t>> coded_chain(const formats::ArchiveReader& reader, size_t node, int field, int64_t block);
+
 // Level `level` (1, 2, ..., B) of (node, field, block): level³ samples, x fastest, exactly the
 // samples of the full reconstruction at stride B/level. Follows the parent chain (own → decode;
 // residual → parent + decoded residual − 32768, clamped; same → parent). `bytes_read`, when not

@@ -1,27 +1,10 @@
-// Constants of the block bitstream (codec/README.md, version 1), mirrored from
-// codec/block_layout.hpp and codec/stream_header.hpp, and the ErrorCode values (core/status.hpp,
-// which never change) that GLSL decoders report per block.
+// Helpers of the block bitstream (codec/README.md, version 1) shared by GLSL decoders. The
+// constants (bitstream, tvz::ErrorCode values, TSP residual offset) come from
+// bitstream_constants.glsl, which gpu/shader_source.cpp generates from the C++ constants.
 #ifndef TVZ_COMMON_BLOCK_STREAM_GLSL
 #define TVZ_COMMON_BLOCK_STREAM_GLSL
 
-const uint kStreamVersion = 1u;
-const uint kTagExtentFlag = 4u;
-const uint kGroupSize = 64u;
-const uint kGroupHeaderBits = 5u;
-const uint kMaxRiceK = 17u;
-const uint kQuadBase = kMaxRiceK + 2u;
-const uint kMaxQuadK = 2u;
-const uint kMaxZigzag = 131070u;
-const uint kMaxTolerance = 65535u;
-const uint kMaxVarintBytes = 3u;
-
-// tvz::ErrorCode values.
-const uint kErrOk = 0u;
-const uint kErrBadVersion = 3u;
-const uint kErrTruncated = 8u;
-const uint kErrOutOfRange = 9u;
-const uint kErrCorrupt = 10u;
-const uint kErrBadArgument = 14u;
+#include "bitstream_constants.glsl"
 
 // Codes a level L adds to level L/2 (before edge-block trimming).
 uint level_new_samples(uint level) {

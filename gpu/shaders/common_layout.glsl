@@ -16,15 +16,23 @@
 #endif
 
 // One block to decode into the brick atlas (one work group per descriptor).
-//   payload_offset  byte offset of the block stream in the payload buffer
+//   payload_offset  byte offset of the block stream in the payload buffer (any alignment)
 //   payload_size    bytes from payload_offset that decoding `level` needs; no read goes beyond
 //   level           level to decode: 1, 2, 4, ... up to the block size
 //   atlas_slot      linear index of the atlas slot the decoded samples go to
+//   parent_slot     TSP residual block: the slot holding its parent brick at the same level
+//                   (the output is clamp(parent + decoded - kResidualOffset)); TVZ_NO_PARENT for
+//                   a block coded on its own
+//   parent_index    descriptor that decodes that parent brick in an earlier dispatch of the same
+//                   call (its status is inherited when it failed), or TVZ_NO_PARENT
+#define TVZ_NO_PARENT 0xFFFFFFFFu
 #define TVZ_BLOCK_DESCRIPTOR_MEMBERS(M) \
   M(uint, payload_offset)               \
   M(uint, payload_size)                 \
   M(uint, level)                        \
-  M(uint, atlas_slot)
+  M(uint, atlas_slot)                   \
+  M(uint, parent_slot)                  \
+  M(uint, parent_index)
 TVZ_LAYOUT_STRUCT(BlockDescriptor, TVZ_BLOCK_DESCRIPTOR_MEMBERS)
 
 // Parameters of one decode dispatch.

@@ -13,6 +13,11 @@
 //      the position that code will decode (in place: that position is not read before).
 //   3. x pass, y pass, z pass, padding fill: one invocation per sample, the integer predictor of
 //      codec/block_layout.hpp, barriers between.
+//   4. output; a TSP residual block (descriptor parent_slot set) writes clamp(parent + decoded −
+//      kResidualOffset), the parent's sample read from its slot (render::reconstruct_block's
+//      rule, formats::apply_residual). The parent brick is in its slot before this dispatch:
+//      decoded by an earlier call, or by an earlier dispatch of this call (parent_index), whose
+//      error this block then reports, as the CPU reconstruction stops at the failing parent.
 // Hostile input: every payload read is masked to the block's byte range (bytes past the end read
 // as zero, as the CPU's zero-padded copy does) and every check of the CPU decoder is made, in the
 // same order of precedence (descriptor, header, then levels in order), so the per-block status
@@ -25,8 +30,9 @@
 //   ATLAS_UNORM16  imageStore into an r16 (unorm) 3D image at image unit 0
 // Bindings: 0 DecodeParams, 1 BlockDescriptor[], 2 payload bytes as uint[], 3 status (word 0:
 // OR of 1 << code over the dispatch, word 1 + i: code of descriptor i, 0 = ok), 4 output
-// (OUTPUT_BUFFER), 5 scratch (B = 32: B^3 ints per work group, the sample grid does not fit in
-// 32 KiB of shared memory).
+// (OUTPUT_BUFFER; also where residual blocks read their parent's slot), 5 scratch (B = 32: B^3
+// ints per work group, the sample grid does not fit in 32 KiB of shared memory). The atlas
+// image is read-write: residual blocks load their parent's texels from it.
 #include "common_layout.glsl"
 #include "common_block_stream.glsl"
 
@@ -73,10 +79,10 @@ layout(std430, binding = 4) buffer Output { uint out_words[]; };
 layout(std430, binding = 5) coherent buffer Scratch { int scratch[]; };
 #endif
 #if defined(ATLAS_R16UI)
-layout(r16ui, binding = 0) writeonly uniform uimage3D atlas;
+layout(r16ui, binding = 0) uniform uimage3D atlas;
 #define HAS_ATLAS
 #elif defined(ATLAS_UNORM16)
-layout(r16, binding = 0) writeonly uniform image3D atlas;
+layout(r16, binding = 0) uniform image3D atlas;
 #define HAS_ATLAS
 #endif
 
@@ -447,16 +453,45 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
   }
 }
 
+#ifdef OUTPUT_BUFFER
+bool buffer_slot_ok(uint slot) {
+  return slot < 0x7fffffffu / (kVoxels / 2u) && (slot + 1u) * (kVoxels / 2u) <= uint(out_words.length());
+}
+#endif
+
+// The parent brick's sample i (x fastest over level^3) of a residual block.
+#ifdef OUTPUT_BUFFER
+int parent_sample(uint parent_slot, uint i) {
+  return int((out_words[parent_slot * (kVoxels / 2u) + i / 2u] >> (16u * (i & 1u))) & 0xffffu);
+}
+#endif
+#ifdef HAS_ATLAS
+int parent_sample(ivec3 p) {
+#ifdef ATLAS_R16UI
+  return int(imageLoad(atlas, p).x);
+#else
+  // code / 65535 in float32 (24-bit mantissa) rounds back to the code exactly.
+  return int(round(imageLoad(atlas, p).x * 65535.0));
+#endif
+}
+#endif
+
 void decode_one(uint block_index) {
   const BlockDescriptor d = blocks[block_index];
+  const bool residual = d.parent_slot != TVZ_NO_PARENT;
   if (t == 0u) {
     uint st = kErrOk;
     const uint level = d.level;
     if (level == 0u || level > kB || (level & (level - 1u)) != 0u) st = kErrBadArgument;
-    // The destination must lie inside the outputs: a bad descriptor never writes elsewhere.
+    // A parent that failed earlier in this call: the CPU reconstruction reports its error.
+    if (st == kErrOk && d.parent_index != TVZ_NO_PARENT) {
+      if (d.parent_index >= uint(block_status.length())) st = kErrOutOfRange;
+      else st = block_status[d.parent_index];
+    }
+    // The destination (and a residual's parent) must lie inside the outputs: a bad descriptor
+    // never writes, nor reads, elsewhere.
 #ifdef OUTPUT_BUFFER
-    if (st == kErrOk && (d.atlas_slot >= 0x7fffffffu / (kVoxels / 2u) ||
-                         (d.atlas_slot + 1u) * (kVoxels / 2u) > uint(out_words.length())))
+    if (st == kErrOk && (!buffer_slot_ok(d.atlas_slot) || (residual && !buffer_slot_ok(d.parent_slot))))
       st = kErrOutOfRange;
 #endif
 #ifdef HAS_ATLAS
@@ -464,7 +499,7 @@ void decode_one(uint block_index) {
     const ivec3 size = imageSize(atlas);
     if (st == kErrOk &&
         (params.atlas_slots.w != kB || any(greaterThan(slots * kB, uvec3(size))) ||
-         d.atlas_slot >= slots.x * slots.y * slots.z))
+         d.atlas_slot >= slots.x * slots.y * slots.z || (residual && d.parent_slot >= slots.x * slots.y * slots.z)))
       st = kErrOutOfRange;
 #endif
     if (st == kErrOk) {
@@ -535,21 +570,29 @@ void decode_one(uint block_index) {
 #ifdef OUTPUT_BUFFER
     const uint base = d.atlas_slot * (kVoxels / 2u);
     for (uint w = t; w < (nvox + 1u) / 2u; w += uint(WG_SIZE)) {
-      const uint lo = uint(GRID(2u * w));
-      const uint hi = 2u * w + 1u < nvox ? uint(GRID(2u * w + 1u)) : 0u;
-      out_words[base + w] = lo | (hi << 16u);
+      int lo = GRID(2u * w);
+      int hi = 2u * w + 1u < nvox ? GRID(2u * w + 1u) : 0;
+      if (residual) {
+        lo = clamp16(parent_sample(d.parent_slot, 2u * w) + lo - kResidualOffset);
+        if (2u * w + 1u < nvox) hi = clamp16(parent_sample(d.parent_slot, 2u * w + 1u) + hi - kResidualOffset);
+      }
+      out_words[base + w] = uint(lo) | (uint(hi) << 16u);
     }
 #endif
 #ifdef HAS_ATLAS
     const uvec3 slots = params.atlas_slots.xyz;
     const uint slot = d.atlas_slot;
     const ivec3 origin = ivec3(uvec3(slot % slots.x, (slot / slots.x) % slots.y, slot / (slots.x * slots.y)) * kB);
+    const uint ps = residual ? d.parent_slot : 0u;
+    const ivec3 parent_origin = ivec3(uvec3(ps % slots.x, (ps / slots.x) % slots.y, ps / (slots.x * slots.y)) * kB);
     for (uint i = t; i < nvox; i += uint(WG_SIZE)) {
-      const ivec3 p = origin + ivec3(i % n, (i / n) % n, i / (n * n));
+      const ivec3 q = ivec3(i % n, (i / n) % n, i / (n * n));
+      int v = GRID(i);
+      if (residual) v = clamp16(parent_sample(parent_origin + q) + v - kResidualOffset);
 #ifdef ATLAS_R16UI
-      imageStore(atlas, p, uvec4(uint(GRID(i))));
+      imageStore(atlas, origin + q, uvec4(uint(v)));
 #else
-      imageStore(atlas, p, vec4(float(GRID(i)) / 65535.0));
+      imageStore(atlas, origin + q, vec4(float(v) / 65535.0));
 #endif
     }
 #endif

@@ -17,6 +17,7 @@
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
 #include "core/status.hpp"
+#include "formats/archive.hpp"
 #include "gpu/block_decoder.hpp"
 #include "gpu/context.hpp"
 #include "gpu/shader.hpp"
@@ -537,6 +538,211 @@ TEST_F(GlBlockDecoder, B32BatchLargerThanTheScratchDecodesEveryBlock) {
     ASSERT_TRUE(codec::decode_block(blocks[i].data(), blocks[i].size(), 32, 32, cpu.data()).ok());
     EXPECT_TRUE(std::equal(cpu.begin(), cpu.end(), r->samples.begin() + static_cast<long>(r->offsets[i]))) << "block " << i;
   }
+}
+
+
+// ---- TSP residual blocks (BlockRequest::parent_slot) against formats::apply_residual on the CPU.
+
+// A chain own → residual → residual of one block: the streams and the CPU's samples per level.
+struct Chain {
+  std::vector<uint8_t> own, r1, r2;
+};
+
+Chain make_chain(int b, std::mt19937& rng) {
+  const auto p = make_block(Kind::smooth, b, false, rng);
+  const auto d1 = make_block(Kind::small_noise, b, false, rng);
+  const auto d2 = make_block(Kind::ramp, b, false, rng);
+  const size_t n = p.size();
+  std::vector<uint16_t> r1(n), r2(n);
+  // Residual codes around kResidualOffset (d1, d2 move the samples a little), some clamped.
+  for (size_t i = 0; i < n; ++i) {
+    r1[i] = static_cast<uint16_t>(std::clamp(formats::kResidualOffset + (int{d1[i]} - int{d1[0]}) * 3, 0, 65535));
+    r2[i] = static_cast<uint16_t>(std::clamp(formats::kResidualOffset + (int{d2[i]} - 32768) / 2, 0, 65535));
+  }
+  Chain c;
+  EXPECT_TRUE(codec::encode_block(p.data(), b, 3, c.own).ok());
+  EXPECT_TRUE(codec::encode_block(r1.data(), b, 1, c.r1).ok());
+  EXPECT_TRUE(codec::encode_block(r2.data(), b, 0, c.r2).ok());
+  return c;
+}
+
+// What render::reconstruct_block computes for the link `streams.back()` at `level`: decode the
+// first, add each further one with apply_residual; the first failing link's code, if any.
+Result<std::vector<uint16_t>> cpu_chain(const std::vector<const std::vector<uint8_t>*>& streams, int b, int level) {
+  const size_t count = level >= 1 && level <= b ? static_cast<size_t>(level) * level * level : 1;
+  std::vector<uint16_t> out(count), r(count);
+  for (size_t k = 0; k < streams.size(); ++k) {
+    const Status s = codec::decode_block(streams[k]->data(), streams[k]->size(), b, level, k == 0 ? out.data() : r.data());
+    if (!s.ok()) return s.error();
+    if (k > 0)
+      for (size_t i = 0; i < count; ++i) out[i] = formats::apply_residual(out[i], r[i]);
+  }
+  return out;
+}
+
+// Chains at every level and block size, with the residual (middle) link or the parent damaged
+// in the ways the own-block test damages streams: the GPU gives the CPU's samples bit for bit,
+// and for every link the CPU reconstruction's error (a residual whose parent fails reports the
+// parent's error). Requests are listed children first, so the decoder must order the chain.
+TEST_F(GlBlockDecoder, ResidualChainsDecodeBitIdenticalAndDamagedLinksGetTheCpuReconstructionsCode) {
+  std::mt19937 rng(404);
+  for (int b : {8, 16, 32}) {
+    std::vector<Chain> chains;
+    for (int i = 0; i < (b == 32 ? 2 : 4); ++i) chains.push_back(make_chain(b, rng));
+    // Variants of (own, r1) per chain: intact, then damaged r1, then damaged own.
+    struct Variant {
+      std::vector<uint8_t> own, r1, r2;
+      std::string what;
+    };
+    std::vector<Variant> vars;
+    for (size_t c = 0; c < chains.size(); ++c) {
+      const Chain& ch = chains[c];
+      const std::string name = "B=" + std::to_string(b) + " chain " + std::to_string(c);
+      vars.push_back({ch.own, ch.r1, ch.r2, name + " intact"});
+      auto damaged = [&](const std::vector<uint8_t>& src, const std::string& link, bool is_own) {
+        std::vector<std::pair<std::vector<uint8_t>, std::string>> d;
+        for (size_t cut : {size_t{0}, size_t{2}, src.size() / 2, src.size() - 1})
+          d.push_back({std::vector<uint8_t>(src.begin(), src.begin() + static_cast<long>(cut)), link + " cut at " + std::to_string(cut)});
+        for (int f = 0; f < 4; ++f) {
+          std::vector<uint8_t> v = src;
+          const size_t at = std::uniform_int_distribution<size_t>(0, v.size() - 1)(rng);
+          v[at] ^= static_cast<uint8_t>(1u << std::uniform_int_distribution<int>(0, 7)(rng));
+          d.push_back({v, link + " bit flip at " + std::to_string(at)});
+        }
+        std::vector<uint8_t> v = src;
+        v[0] = static_cast<uint8_t>((v[0] & 7) | (2 << 3));
+        d.push_back({v, link + " version 2"});
+        v = src;
+        for (size_t i = std::min<size_t>(v.size(), 8); i < v.size(); ++i) v[i] = static_cast<uint8_t>(rng());
+        d.push_back({v, link + " random segments"});
+        for (auto& [bytes, how] : d)
+          vars.push_back({is_own ? bytes : ch.own, is_own ? ch.r1 : bytes, ch.r2, name + " " + how});
+      };
+      damaged(ch.r1, "residual", false);
+      damaged(ch.own, "own", true);
+    }
+    std::map<ErrorCode, int> residual_codes;
+    for (int lv : levels_of(b)) {
+      // Per variant three requests, listed r2, own, r1 (children before parents).
+      std::vector<BlockRequest> req;
+      for (const Variant& v : vars) {
+        const uint32_t base = static_cast<uint32_t>(req.size());
+        req.push_back({v.r2.data(), v.r2.size(), b, lv, 0, base + 2});  // parent: r1
+        req.push_back({v.own.data(), v.own.size(), b, lv, 0});
+        req.push_back({v.r1.data(), v.r1.size(), b, lv, 0, base + 1});  // parent: own
+      }
+      auto r = decoder_->decode_to_buffer(req);
+      ASSERT_TRUE(r.ok()) << r.error().message;
+      EXPECT_EQ(r->times.dispatches, 3u) << "one dispatch per depth of the chains";
+      int bad = 0;
+      for (size_t k = 0; k < vars.size() && bad < 10; ++k) {
+        const Variant& v = vars[k];
+        const std::vector<const std::vector<uint8_t>*> links[3] = {{&v.own, &v.r1, &v.r2}, {&v.own}, {&v.own, &v.r1}};
+        for (int j = 0; j < 3; ++j) {
+          const size_t i = 3 * k + static_cast<size_t>(j);
+          const auto want = cpu_chain(links[j], b, lv);
+          const ErrorCode code = want.ok() ? ErrorCode::ok : want.error().code;
+          if (j == 2) residual_codes[code]++;
+          if (r->status[i] != code) {
+            ++bad;
+            ADD_FAILURE() << v.what << " level " << lv << " link " << j << ": GPU " << error_code_name(r->status[i]) << ", CPU "
+                          << error_code_name(code);
+            continue;
+          }
+          if (!want.ok()) {
+            EXPECT_EQ(r->offsets[i + 1], r->offsets[i]) << v.what << ": a failed link returned samples";
+            continue;
+          }
+          ASSERT_EQ(r->offsets[i + 1] - r->offsets[i], want->size());
+          if (!std::equal(want->begin(), want->end(), r->samples.begin() + static_cast<long>(r->offsets[i]))) {
+            ++bad;
+            ADD_FAILURE() << v.what << " level " << lv << " link " << j << ": samples differ from the CPU reconstruction";
+          }
+        }
+      }
+    }
+    EXPECT_GT(residual_codes[ErrorCode::ok], 0) << "B=" << b;
+    EXPECT_GT(residual_codes[ErrorCode::truncated], 0) << "B=" << b;
+    EXPECT_GT(residual_codes[ErrorCode::corrupt], 0) << "B=" << b;
+    EXPECT_GT(residual_codes[ErrorCode::bad_version], 0) << "B=" << b;
+  }
+}
+
+// The atlas: a parent decoded by an earlier call stays the parent of a residual decoded later
+// (its slot is read, not re-decoded), a chain inside one call is ordered, both atlas formats
+// hold the CPU reconstruction exactly, and parent slots outside the atlas are out_of_range.
+void residual_atlas_round_trip(GpuBlockDecoder& decoder, AtlasFormat format) {
+  constexpr int b = 8;
+  constexpr uint32_t sx = 4, sy = 2, sz = 1;
+  constexpr int w = sx * b, h = sy * b, d = sz * b;
+  const GLenum internal = format == AtlasFormat::r16ui ? GL_R16UI : GL_R16;
+  const GLenum pixel = format == AtlasFormat::r16ui ? GL_RED_INTEGER : GL_RED;
+  GLuint tex = 0;
+  glCreateTextures(GL_TEXTURE_3D, 1, &tex);
+  glTextureStorage3D(tex, 1, internal, w, h, d);
+  const std::vector<uint16_t> fill(static_cast<size_t>(w) * h * d, 0x5A5A);
+  glTextureSubImage3D(tex, 0, 0, 0, 0, w, h, d, pixel, GL_UNSIGNED_SHORT, fill.data());
+  AtlasTarget target;
+  target.texture = tex;
+  target.format = format;
+  target.slots[0] = sx;
+  target.slots[1] = sy;
+  target.slots[2] = sz;
+  std::mt19937 rng(17);
+  const Chain c = make_chain(b, rng);
+  const int lv = 8;
+  // Call 1: the own block into slot 6.
+  const std::vector<BlockRequest> first = {{c.own.data(), c.own.size(), b, lv, 6}};
+  auto r1 = decoder.decode_to_atlas(first, target);
+  ASSERT_TRUE(r1.ok()) << r1.error().message;
+  ASSERT_EQ(r1->status[0], ErrorCode::ok);
+  // Call 2: r2 (slot 1, parent r1) listed before r1 (slot 3, parent slot 6 from call 1); a
+  // residual whose parent slot does not exist.
+  const std::vector<BlockRequest> second = {{c.r2.data(), c.r2.size(), b, lv, 1, 3},
+                                            {c.r1.data(), c.r1.size(), b, lv, 3, 6},
+                                            {c.r1.data(), c.r1.size(), b, lv, 4, sx * sy * sz}};
+  auto r2 = decoder.decode_to_atlas(second, target);
+  ASSERT_TRUE(r2.ok()) << r2.error().message;
+  EXPECT_EQ(r2->status[0], ErrorCode::ok);
+  EXPECT_EQ(r2->status[1], ErrorCode::ok);
+  EXPECT_EQ(r2->status[2], ErrorCode::out_of_range);
+  const std::vector<uint16_t> got = read_texture(tex, pixel, w, h, d);
+  glDeleteTextures(1, &tex);
+  std::vector<uint16_t> want = fill;
+  const auto put = [&](uint32_t slot, const std::vector<uint16_t>& s) {
+    const int ox = static_cast<int>(slot % sx) * b, oy = static_cast<int>((slot / sx) % sy) * b, oz = static_cast<int>(slot / (sx * sy)) * b;
+    for (int z = 0; z < lv; ++z)
+      for (int y = 0; y < lv; ++y)
+        for (int x = 0; x < lv; ++x) want[(static_cast<size_t>(oz + z) * h + oy + y) * w + ox + x] = s[(static_cast<size_t>(z) * lv + y) * lv + x];
+  };
+  put(6, cpu_chain({&c.own}, b, lv).value());
+  put(3, cpu_chain({&c.own, &c.r1}, b, lv).value());
+  put(1, cpu_chain({&c.own, &c.r1, &c.r2}, b, lv).value());
+  int bad = 0;
+  for (size_t i = 0; i < want.size() && bad < 10; ++i)
+    if (got[i] != want[i]) {
+      ++bad;
+      ADD_FAILURE() << "texel " << i % w << "," << (i / w) % h << "," << i / (static_cast<size_t>(w) * h) << ": got " << got[i]
+                    << ", want " << want[i];
+    }
+}
+
+TEST_F(GlBlockDecoder, AtlasR16uiResidualsReadTheirParentSlotAndHoldTheCpuReconstruction) {
+  residual_atlas_round_trip(*decoder_, AtlasFormat::r16ui);
+}
+TEST_F(GlBlockDecoder, AtlasUnorm16ResidualsReadTheirParentSlotAndHoldTheCpuReconstruction) {
+  residual_atlas_round_trip(*decoder_, AtlasFormat::unorm16);
+}
+
+TEST_F(GlBlockDecoder, ParentsThatAreNoRequestOfTheCallOrFormACycleAreRejected) {
+  std::mt19937 rng(8);
+  const Chain c = make_chain(8, rng);
+  const std::vector<BlockRequest> outside = {{c.r1.data(), c.r1.size(), 8, 8, 0, 5}};
+  EXPECT_EQ(decoder_->decode_to_buffer(outside).code(), ErrorCode::bad_argument) << "the buffer target holds only the call's requests";
+  const std::vector<BlockRequest> self = {{c.r1.data(), c.r1.size(), 8, 8, 0, 0}};
+  EXPECT_EQ(decoder_->decode_to_buffer(self).code(), ErrorCode::bad_argument);
+  const std::vector<BlockRequest> cycle = {{c.r1.data(), c.r1.size(), 8, 8, 0, 1}, {c.r2.data(), c.r2.size(), 8, 8, 0, 0}};
+  EXPECT_EQ(decoder_->decode_to_buffer(cycle).code(), ErrorCode::bad_argument);
 }
 
 }  // namespace

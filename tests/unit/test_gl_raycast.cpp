@@ -713,19 +713,26 @@ TEST_F(GlRaycast, TspBlocksCodedAgainstTheirParentRenderLikeTheCpuReference) {
   ASSERT_TRUE(renderer_);
   UpdateStats st;
   ASSERT_TRUE(renderer_->update(*reader, 1, {0}, maps, kOrigin, kSpacing, lod, &st).ok());
-  int64_t level1 = 0, own = 0, coded_against_parent = 0;
+  int64_t level1 = 0, own = 0, residual = 0, same = 0;
   for (int64_t b = 0; b < nb; ++b) {
     if (lod.level[static_cast<size_t>(b)] == 1) ++level1;
     else if (reader->mode(1, 0, b) == formats::BlockMode::own) ++own;
-    else ++coded_against_parent;
+    else if (reader->mode(1, 0, b) == formats::BlockMode::residual) ++residual;
+    else ++same;
   }
   ASSERT_GT(level1, 0);
-  ASSERT_GT(coded_against_parent, 0);
+  ASSERT_GT(residual, 0);
+  ASSERT_GT(same, 0);
   EXPECT_EQ(st.blocks_from_stats, level1) << "level-1 bricks, whatever their mode, are node 1's block means";
-  EXPECT_EQ(st.blocks_reconstructed, coded_against_parent) << "residual and same blocks go through the CPU reconstruction";
+  EXPECT_EQ(st.bricks.mean, level1);
+  EXPECT_EQ(st.bricks.own, own);
+  EXPECT_EQ(st.bricks.residual, residual);
+  EXPECT_EQ(st.bricks.same, same);
+  EXPECT_EQ(st.parent_bricks, residual) << "each residual block brings in its parent's brick (node 0, coded on its own)";
   int64_t decoded = 0;
   for (int64_t d : st.blocks_decoded) decoded += d;
-  EXPECT_EQ(decoded, own) << "blocks coded on their own are decoded on the GPU";
+  EXPECT_EQ(decoded, own + 2 * residual + same)
+      << "own blocks, residual blocks and their parents, and the coded ancestors that same blocks show are all decoded on the GPU";
   auto vol = render::load_multires_volume(*reader, 1, {0}, maps, kOrigin, kSpacing, lod);
   ASSERT_TRUE(vol.ok()) << vol.error().message;
   const TransferFunction warm = tf_warm();

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -36,7 +37,9 @@ constexpr float kBackground[3] = {0.15f, 0.15f, 0.2f};
 constexpr std::array<int64_t, 3> kDims{32, 16, 16};  // B = 8: 4 × 2 × 2 blocks
 constexpr size_t kSteps = 6;
 
-// x < 16 steady, the rest drifting: a laminar inflow beside moving structures.
+// x < 16 nearly steady (drifting by a few codes per step: its leaves are residual blocks whose
+// bytes temporal reuse at τt > 0 saves), the rest drifting: a laminar inflow beside moving
+// structures.
 std::vector<std::vector<uint16_t>> series() {
   const size_t voxels = static_cast<size_t>(kDims[0] * kDims[1] * kDims[2]);
   std::vector<std::vector<uint16_t>> s(kSteps, std::vector<uint16_t>(voxels));
@@ -44,7 +47,7 @@ std::vector<std::vector<uint16_t>> series() {
     for (int64_t z = 0; z < kDims[2]; ++z)
       for (int64_t y = 0; y < kDims[1]; ++y)
         for (int64_t x = 0; x < kDims[0]; ++x) {
-          const double tt = x < 16 ? 0.0 : static_cast<double>(t);
+          const double tt = x < 16 ? 0.05 * static_cast<double>(t) : static_cast<double>(t);
           const double v = 30000 + 14000 * std::sin(0.23 * static_cast<double>(x) + 0.04 * tt) * std::cos(0.19 * static_cast<double>(y)) +
                            7000 * std::sin(0.31 * static_cast<double>(z) + 0.02 * tt);
           s[t][static_cast<size_t>((z * kDims[1] + y) * kDims[0] + x)] = static_cast<uint16_t>(std::clamp<long>(std::lround(v), 0, 65535));
@@ -52,14 +55,31 @@ std::vector<std::vector<uint16_t>> series() {
   return s;
 }
 
-// The series through the TSP driver (Δ = 1, range 65535, codec tolerance q).
-std::unique_ptr<formats::ArchiveReader> tsp_archive(uint32_t q) {
-  const auto s = series();
+// A second field: steady except for the slab y >= 8, which drifts faster than field 0 (so its
+// blocks are coded on their own, residual or same at other nodes than field 0's).
+std::vector<std::vector<uint16_t>> series2() {
+  const size_t voxels = static_cast<size_t>(kDims[0] * kDims[1] * kDims[2]);
+  std::vector<std::vector<uint16_t>> s(kSteps, std::vector<uint16_t>(voxels));
+  for (size_t t = 0; t < kSteps; ++t)
+    for (int64_t z = 0; z < kDims[2]; ++z)
+      for (int64_t y = 0; y < kDims[1]; ++y)
+        for (int64_t x = 0; x < kDims[0]; ++x) {
+          const double tt = y < 8 ? 0.0 : static_cast<double>(t);
+          const double v = 33000 + 20000 * std::cos(0.17 * static_cast<double>(x + y) + 0.09 * tt) * std::sin(0.27 * static_cast<double>(z) + 0.05 * tt);
+          s[t][static_cast<size_t>((z * kDims[1] + y) * kDims[0] + x)] = static_cast<uint16_t>(std::clamp<long>(std::lround(v), 0, 65535));
+        }
+  return s;
+}
+
+// The series through the TSP driver (Δ = 1, range 65535, codec tolerance q); with two fields,
+// series() and series2().
+std::unique_ptr<formats::ArchiveReader> tsp_archive(uint32_t q, int fields = 1) {
+  const std::vector<std::vector<uint16_t>> per_field[2] = {series(), fields > 1 ? series2() : std::vector<std::vector<uint16_t>>{}};
   formats::ArchiveLayout layout;
   layout.dims = kDims;
   layout.block_size = 8;
   layout.group_size = 2;
-  layout.fields = 1;
+  layout.fields = fields;
   preprocess::TemporalArchiveOptions o;
   o.steps = kSteps;
   preprocess::BlockCodec c;
@@ -70,9 +90,10 @@ std::unique_ptr<formats::ArchiveReader> tsp_archive(uint32_t q) {
     return Status{};
   };
   c.decode = [](const uint8_t* d, size_t n, uint16_t* out) { return codec::decode_block(d, n, 8, 8, out); };
-  o.fields.push_back({q, 1.0, 65535.0, c});
+  for (int f = 0; f < fields; ++f) o.fields.push_back({q, 1.0, 65535.0, c});
   const auto bg = layout.block_grid();
-  o.read = [&](int, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
+  o.read = [&](int f, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
+    const auto& s = per_field[f];
     for (size_t t = 0; t < kSteps; ++t)
       *extent = preprocess::extract_block(s[t].data(), kDims, 8, b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1]), out + t * 512);
     return {};
@@ -202,6 +223,70 @@ TEST_F(GlTemporal, PlayingASeriesWithASteadyPartUploadsFewerBytesAtPositiveTauAn
   EXPECT_GT(inner, 0);
   EXPECT_LT(uploaded[1], uploaded[0]) << "reused bricks are not uploaded again";
   EXPECT_GT(hits[1], hits[0]);
+}
+
+// The compressed bytes one frame needs, counted from the archive's tables alone (not by the
+// renderer): for every needed brick (level >= 2; level 1 is the block mean from the statistics)
+// every link of its TSP chain that holds bytes (own, residual; "same" holds none) at the
+// brick's level, unless an earlier frame already brought that link in (`resident`, updated).
+// Returns the sum of ArchiveReader::level_size over those links.
+uint64_t compressed_bytes_needed(const formats::ArchiveReader& reader, const std::vector<int>& fields, const render::LodSelection& lod,
+                                 const std::vector<size_t>& node_table, std::set<std::array<int64_t, 4>>& resident) {
+  const int64_t nb = reader.layout().block_count();
+  uint64_t bytes = 0;
+  for (size_t i = 0; i < fields.size(); ++i)
+    for (int64_t b = 0; b < nb; ++b) {
+      const int level = lod.level[static_cast<size_t>(b)];
+      if (level < 2) continue;
+      for (size_t n = node_table[i * static_cast<size_t>(nb) + static_cast<size_t>(b)];;) {
+        const auto m = reader.mode(n, fields[i], b);
+        EXPECT_NE(m, formats::BlockMode::absent);
+        if (m == formats::BlockMode::absent) break;
+        if (m != formats::BlockMode::same && resident.insert({static_cast<int64_t>(n), fields[i], b, level}).second)
+          bytes += reader.level_size(n, fields[i], b, level).value();
+        if (m == formats::BlockMode::own) break;
+        n = reader.nodes()[n].parent;
+      }
+    }
+  return bytes;
+}
+
+TEST_F(GlTemporal, PlayingATspSeriesUploadsAtMostATenthMoreThanTheCompressedBytesItNeeds) {
+  auto reader = tsp_archive(7, 2);
+  ASSERT_TRUE(reader);
+  auto tree = render::TspTree::make(*reader, kSteps);
+  ASSERT_TRUE(tree.ok()) << tree.error().message;
+  const int64_t nb = reader->layout().block_count();
+  render::LodSelection lod;
+  for (int64_t b = 0; b < nb; ++b) lod.level.push_back(b % 7 == 3 ? 1 : b % 5 == 2 ? 2 : b % 3 == 1 ? 4 : 8);
+  const std::vector<render::FieldMapping> maps{{0.0, 65535.0, 16}, {0.0, 65535.0, 16}};
+  const std::vector<int> fields{0, 1};
+  for (double tau : {0.0, 2e-3 * 65535.0}) {
+    auto gpu = make_renderer();
+    ASSERT_TRUE(gpu);
+    std::set<std::array<int64_t, 4>> resident;
+    uint64_t uploaded = 0, needed = 0;
+    for (uint32_t t = 0; t < kSteps; ++t) {
+      auto table = render::temporal_block_nodes(*reader, *tree, t, fields, {tau, tau});
+      ASSERT_TRUE(table.ok()) << table.error().message;
+      UpdateStats up;
+      auto st = gpu->update(*reader, tree->leaf_for_step(t), fields, maps, {0, 0, 0}, {1, 1, 1}, lod, &up, &table->node);
+      ASSERT_TRUE(st.ok()) << st.message();
+      ASSERT_EQ(up.evictions, 0) << "the cache holds the whole series";
+      const uint64_t need = compressed_bytes_needed(*reader, fields, lod, table->node, resident);
+      const uint64_t payload = up.bytes_uploaded - static_cast<uint64_t>(up.blocks_from_stats) * sizeof(uint16_t);
+      std::printf("[ upload   ] tau %.3g step %u: %llu bytes uploaded (+%lld mean texels), %llu compressed bytes needed: %.3fx\n", tau, t,
+                  static_cast<unsigned long long>(payload), static_cast<long long>(up.blocks_from_stats),
+                  static_cast<unsigned long long>(need), need ? static_cast<double>(payload) / static_cast<double>(need) : 0.0);
+      uploaded += payload;
+      needed += need;
+      EXPECT_LE(static_cast<double>(payload), 1.1 * static_cast<double>(need)) << "tau " << tau << " step " << t;
+    }
+    std::printf("[ upload   ] tau %.3g, all steps: %llu bytes uploaded, %llu compressed bytes needed: %.3fx\n", tau,
+                static_cast<unsigned long long>(uploaded), static_cast<unsigned long long>(needed),
+                static_cast<double>(uploaded) / static_cast<double>(needed));
+    EXPECT_GT(needed, 0u);
+  }
 }
 
 TEST_F(GlTemporal, NodeTableOfTheWrongSizeOrNamingAMissingNodeIsRejected) {
