@@ -292,18 +292,10 @@ Result<uint16_t> level1_block_mean(const formats::ArchiveReader& reader, size_t 
   if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count())
     return Error{ErrorCode::bad_argument, "level1_block_mean: no node " + std::to_string(node) + " field " + std::to_string(field) +
                                               " block " + std::to_string(block)};
-  // The parent chain is walked as render::reconstruct_block walks it (modes only, no payload),
-  // so a block that cannot be reconstructed at other levels fails at level 1 too: the level
-  // never decides whether a selection loads.
-  size_t n = node;
-  for (size_t links = 0;; ++links) {
-    const auto m = reader.mode(n, field, block);
-    if (m == formats::BlockMode::own) break;
-    if (m == formats::BlockMode::absent || reader.nodes()[n].parent == formats::TimeNode::kNoParent || links > node)
-      return Error{ErrorCode::corrupt, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
-                                           std::to_string(block) + ": not stored (absent block in its chain)"};
-    n = reader.nodes()[n].parent;
-  }
+  // The parent chain is walked as render::reconstruct_block walks it (coded_chain: modes only,
+  // no payload), so a block that cannot be reconstructed at other levels fails at level 1 too:
+  // the level never decides whether a selection loads.
+  if (auto chain = coded_chain(reader, node, field, block); !chain.ok()) return chain.error();
   return reader.stats(node, field, block).mean;
 }
 

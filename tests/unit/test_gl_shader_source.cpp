@@ -5,9 +5,15 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <regex>
 #include <sstream>
 #include <string>
 
+#include "codec/block_codec.hpp"
+#include "codec/block_layout.hpp"
+#include "codec/stream_header.hpp"
+#include "formats/archive.hpp"
 #include "gpu/shader_source.hpp"
 
 namespace tvz::gpu {
@@ -142,8 +148,56 @@ TEST(EmbeddedShaders, AreByteIdenticalToTheFilesInGpuShaders) {
     ASSERT_NE(embedded, nullptr) << entry.path() << " is not embedded (re-run cmake?)";
     EXPECT_EQ(*embedded, text.str()) << entry.path();
   }
-  EXPECT_EQ(ShaderSources::embedded().names().size(), on_disk);
+  // The files on disk, and the constants file generated from C++ (kBitstreamConstantsFile).
+  EXPECT_EQ(ShaderSources::embedded().names().size(), on_disk + 1);
   EXPECT_NE(ShaderSources::embedded().find("common_layout.glsl"), nullptr);
+}
+
+// The constants GLSL shares with C++ come from one source: the generated file holds exactly the
+// C++ values, and no shader file defines one of its names by hand (a mirrored copy could drift
+// from the codec). Fails if someone re-adds `const uint kGroupSize = 64u;` to a .glsl file, or
+// if a generated value stops matching its C++ constant.
+TEST(BitstreamConstants, GlslGetsTheCppValuesFromOneSourceAndNoShaderMirrorsThem) {
+  const std::string* gen = ShaderSources::embedded().find(kBitstreamConstantsFile);
+  ASSERT_NE(gen, nullptr);
+  EXPECT_EQ(*gen, bitstream_constants_glsl());
+  std::map<std::string, long long> value;
+  const std::regex line(R"(^const (uint|int) (k\w+) = (-?\d+)u?;$)");
+  std::istringstream in(*gen);
+  for (std::string l; std::getline(in, l);) {
+    if (l.empty() || l.rfind("//", 0) == 0) continue;
+    std::smatch m;
+    ASSERT_TRUE(std::regex_match(l, m, line)) << "unexpected line in the generated file: " << l;
+    value[m[2]] = std::stoll(m[3]);
+  }
+  namespace cd = codec::detail;
+  const std::map<std::string, long long> want = {
+      {"kStreamVersion", cd::kStreamVersion}, {"kTagExtentFlag", cd::kTagExtentFlag}, {"kGroupSize", cd::kGroupSize},
+      {"kGroupHeaderBits", cd::kGroupHeaderBits}, {"kMaxRiceK", cd::kMaxRiceK}, {"kQuadBase", cd::kQuadBase},
+      {"kMaxQuadK", cd::kMaxQuadK}, {"kQuad", cd::kQuad}, {"kMaxZigzag", cd::kMaxZigzag},
+      {"kMaxTolerance", codec::kMaxTolerance}, {"kMaxVarintBytes", cd::kMaxVarintBytes},
+      {"kResidualOffset", formats::kResidualOffset}, {"kErrOk", 0},
+      {"kErrBadVersion", static_cast<int>(ErrorCode::bad_version)}, {"kErrTruncated", static_cast<int>(ErrorCode::truncated)},
+      {"kErrOutOfRange", static_cast<int>(ErrorCode::out_of_range)}, {"kErrCorrupt", static_cast<int>(ErrorCode::corrupt)},
+      {"kErrBadArgument", static_cast<int>(ErrorCode::bad_argument)}, {"kErrInterrupted", static_cast<int>(ErrorCode::interrupted)}};
+  for (const auto& [name, v] : want) {
+    ASSERT_TRUE(value.count(name)) << name << " is not generated";
+    EXPECT_EQ(value[name], v) << name;
+  }
+  EXPECT_EQ(value.size(), want.size() - 7 + (static_cast<size_t>(ErrorCode::interrupted) + 1)) << "every ErrorCode, and no stray name";
+  // No other shader file defines any of these names (const declaration or #define).
+  for (const std::string& file : ShaderSources::embedded().names()) {
+    if (file == kBitstreamConstantsFile) continue;
+    const std::string& text = *ShaderSources::embedded().find(file);
+    for (const auto& [name, v] : value) {
+      const std::regex def("(const\\s+\\w+\\s+" + name + "\\b|#define\\s+" + name + "\\b)");
+      EXPECT_FALSE(std::regex_search(text, def)) << file << " defines " << name << " by hand; include " << kBitstreamConstantsFile;
+    }
+  }
+  // The decoder really compiles with them.
+  auto dec = assemble_shader(ShaderSources::embedded(), "decode_block.comp", VariantKey::parse("BLOCK_SIZE=8 OUTPUT_BUFFER").value());
+  ASSERT_TRUE(dec.ok()) << dec.error().message;
+  EXPECT_NE(dec->text.find(bitstream_constants_glsl()), std::string::npos);
 }
 
 }  // namespace

@@ -10,6 +10,8 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <map>
+#include <random>
 #include <set>
 #include <string>
 #include <vector>
@@ -266,6 +268,7 @@ TEST_F(GlTemporal, PlayingATspSeriesUploadsAtMostATenthMoreThanTheCompressedByte
     ASSERT_TRUE(gpu);
     std::set<std::array<int64_t, 4>> resident;
     uint64_t uploaded = 0, needed = 0;
+    int64_t kinds[4] = {0, 0, 0, 0};
     for (uint32_t t = 0; t < kSteps; ++t) {
       auto table = render::temporal_block_nodes(*reader, *tree, t, fields, {tau, tau});
       ASSERT_TRUE(table.ok()) << table.error().message;
@@ -274,7 +277,14 @@ TEST_F(GlTemporal, PlayingATspSeriesUploadsAtMostATenthMoreThanTheCompressedByte
       ASSERT_TRUE(st.ok()) << st.message();
       ASSERT_EQ(up.evictions, 0) << "the cache holds the whole series";
       const uint64_t need = compressed_bytes_needed(*reader, fields, lod, table->node, resident);
-      const uint64_t payload = up.bytes_uploaded - static_cast<uint64_t>(up.blocks_from_stats) * sizeof(uint16_t);
+      const uint64_t payload = up.bytes_payload;
+      EXPECT_EQ(up.bytes_uploaded, payload + static_cast<uint64_t>(up.blocks_from_stats) * sizeof(uint16_t))
+          << "bricks get compressed prefixes and level-1 texels, no decoded samples";
+      EXPECT_EQ(up.bricks.own + up.bricks.residual + up.bricks.same + up.bricks.mean, up.bricks_needed);
+      kinds[0] += up.bricks.own;
+      kinds[1] += up.bricks.residual;
+      kinds[2] += up.bricks.same;
+      kinds[3] += up.bricks.mean;
       std::printf("[ upload   ] tau %.3g step %u: %llu bytes uploaded (+%lld mean texels), %llu compressed bytes needed: %.3fx\n", tau, t,
                   static_cast<unsigned long long>(payload), static_cast<long long>(up.blocks_from_stats),
                   static_cast<unsigned long long>(need), need ? static_cast<double>(payload) / static_cast<double>(need) : 0.0);
@@ -285,8 +295,194 @@ TEST_F(GlTemporal, PlayingATspSeriesUploadsAtMostATenthMoreThanTheCompressedByte
     std::printf("[ upload   ] tau %.3g, all steps: %llu bytes uploaded, %llu compressed bytes needed: %.3fx\n", tau,
                 static_cast<unsigned long long>(uploaded), static_cast<unsigned long long>(needed),
                 static_cast<double>(uploaded) / static_cast<double>(needed));
+    std::printf("[ bricks   ] tau %.3g: own %lld, residual %lld, same %lld, mean %lld\n", tau, static_cast<long long>(kinds[0]),
+                static_cast<long long>(kinds[1]), static_cast<long long>(kinds[2]), static_cast<long long>(kinds[3]));
     EXPECT_GT(needed, 0u);
+    if (tau == 0) {
+      for (int64_t k : kinds) EXPECT_GT(k, 0) << "the series shows bricks of every kind at τt = 0";
+    }
   }
+}
+
+// Every brick of every node, field, block and level 2..B that the archive can reconstruct, as
+// VolumeRenderer::update leaves it in the atlas, equals render::reconstruct_block bit for bit:
+// own blocks, residual chains (residual of residual of own) and "same" blocks, with one renderer
+// playing through every node (chain links cached and reused across frames), and again with a
+// cache too small for the series (evictions between frames). Nodes whose block is absent fail
+// the update with corrupt, as the CPU reconstruction does.
+TEST_F(GlTemporal, EveryBrickOfEveryNodeFieldBlockAndLevelIsTheCpuReconstructionBitForBit) {
+  for (uint32_t q : {0u, 7u}) {
+    auto reader = tsp_archive(q, 2);
+    ASSERT_TRUE(reader);
+    const auto& layout = reader->layout();
+    const int64_t nb = layout.block_count();
+    const size_t nodes = reader->nodes().size();
+    const std::vector<int> fields{0, 1};
+    const std::vector<render::FieldMapping> maps{{0.0, 65535.0, 16}, {0.0, 65535.0, 16}};
+    int64_t chains_of_three = 0, same = 0, absent = 0, compared = 0;
+    for (uint64_t cache_bytes : {uint64_t{16} << 20, uint64_t{160} * 1024}) {
+      VolumeRendererOptions o;
+      o.cache_bytes = cache_bytes;
+      auto made = VolumeRenderer::create(*shaders_, o);
+      ASSERT_TRUE(made.ok()) << made.error().message;
+      auto gpu = std::move(made).value();
+      int64_t evictions = 0;
+      for (int level = 2; level <= layout.block_size; level *= 2)
+        for (size_t n = 0; n < nodes; ++n) {
+          // Blocks node n cannot show (absent in their chain) show node n's first leaf instead.
+          std::vector<size_t> table(fields.size() * static_cast<size_t>(nb), n);
+          bool any_absent = false;
+          for (size_t i = 0; i < fields.size(); ++i)
+            for (int64_t b = 0; b < nb; ++b) {
+              auto chain = render::coded_chain(*reader, n, fields[i], b);
+              if (chain.ok()) {
+                if (cache_bytes > (uint64_t{1} << 20) && level == 2) {
+                  chains_of_three += chain->size() >= 3;
+                  same += reader->mode(n, fields[i], b) == formats::BlockMode::same;
+                }
+                continue;
+              }
+              EXPECT_EQ(chain.error().code, ErrorCode::corrupt);
+              any_absent = true;
+              absent += cache_bytes > (uint64_t{1} << 20) && level == 2;
+              size_t leaf = 0;
+              for (size_t k = 0; k < nodes; ++k)
+                if (reader->nodes()[k].first_step == reader->nodes()[n].first_step && reader->nodes()[k].last_step == reader->nodes()[k].first_step)
+                  leaf = k;
+              table[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] = leaf;
+            }
+          render::LodSelection lod;
+          lod.level.assign(static_cast<size_t>(nb), level);
+          if (any_absent) {
+            const Status bad = gpu->update(*reader, n, fields, maps, {0, 0, 0}, {1, 1, 1}, lod);
+            EXPECT_EQ(bad.code(), ErrorCode::corrupt) << "node " << n << ": " << bad.message();
+          }
+          UpdateStats up;
+          const Status st = gpu->update(*reader, n, fields, maps, {0, 0, 0}, {1, 1, 1}, lod, &up, &table);
+          ASSERT_TRUE(st.ok()) << "node " << n << " level " << level << ": " << st.message();
+          evictions += up.evictions;
+          for (size_t i = 0; i < fields.size(); ++i)
+            for (int64_t b = 0; b < nb; ++b) {
+              const size_t shown = table[i * static_cast<size_t>(nb) + static_cast<size_t>(b)];
+              auto want = render::reconstruct_block(*reader, shown, fields[i], b, level);
+              ASSERT_TRUE(want.ok()) << want.error().message;
+              auto got = gpu->brick_samples(i, b);
+              ASSERT_TRUE(got.ok()) << got.error().message;
+              ASSERT_EQ(*got, *want) << "q " << q << " node " << shown << " field " << fields[i] << " block " << b << " level " << level
+                                     << " (" << formats::block_mode_name(reader->mode(shown, fields[i], b)) << ")";
+              ++compared;
+            }
+        }
+      if (cache_bytes < (uint64_t{1} << 20)) {
+        EXPECT_GT(evictions, 0) << "the small cache must evict between frames";
+      }
+    }
+    std::printf("[ bricks   ] q %u: %lld bricks compared; at level 2: %lld chains of 3+ links, %lld same, %lld absent\n", q,
+                static_cast<long long>(compared), static_cast<long long>(chains_of_three), static_cast<long long>(same),
+                static_cast<long long>(absent));
+    EXPECT_GT(chains_of_three, 0) << "residual of residual of own must occur";
+    EXPECT_GT(same, 0);
+  }
+}
+
+// A two-node archive (node 1 coded against node 0) whose streams pass the container's checks
+// but are damaged as codec streams: block b of node 1 is residual with damage b (0 intact, 1
+// truncated, 2 last byte flipped, 3 version 2, 4 random segments, 5 intact over a damaged
+// parent, 6 "same", 7 intact).
+std::unique_ptr<formats::ArchiveReader> damaged_residual_archive() {
+  formats::ArchiveLayout layout;
+  layout.dims = {32, 16, 8};
+  layout.block_size = 8;
+  layout.group_size = 2;
+  layout.fields = 1;
+  const std::string path = (fs::temp_directory_path() / ("tvz_test_gl_temporal_damaged_" + std::to_string(::getpid()) + ".tvz")).string();
+  auto w = formats::ArchiveWriter::create(path, layout, "{}");
+  EXPECT_TRUE(w.ok()) << w.error().message;
+  if (!w.ok()) return nullptr;
+  const auto s0 = series(), s1 = series2();
+  std::mt19937 rng(31);
+  const auto bg = layout.block_grid();
+  std::vector<std::vector<formats::BlockPayload>> n0(1), n1(1);
+  const auto encode = [](const std::vector<uint16_t>& v, formats::BlockPayload& p) {
+    codec::LevelOffsets lo;
+    EXPECT_TRUE(codec::encode_block(v.data(), 8, 3, p.bytes, &lo).ok());
+    for (int l = 0; l < lo.count; ++l) p.level_ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
+  };
+  for (int64_t b = 0; b < layout.block_count(); ++b) {
+    std::vector<uint16_t> a(512), c(512), r(512);
+    const auto ext = preprocess::extract_block(s0[0].data(), kDims, 8, b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1]), a.data());
+    preprocess::extract_block(s1[3].data(), kDims, 8, b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1]), c.data());
+    for (size_t i = 0; i < 512; ++i) r[i] = static_cast<uint16_t>(std::clamp(int{c[i]} - int{a[i]} + formats::kResidualOffset, 0, 65535));
+    formats::BlockPayload p0, p1;
+    encode(a, p0);
+    p0.stats = preprocess::block_stats(a.data(), 8, ext);
+    if (b == 5) p0.bytes[p0.bytes.size() - 1] ^= 0x80;  // the parent's last segment damaged
+    p1.stats = preprocess::block_stats(c.data(), 8, ext);
+    if (b == 6) {
+      formats::set_block_mode(p1.stats, formats::BlockMode::same);
+    } else {
+      encode(r, p1);
+      formats::set_block_mode(p1.stats, formats::BlockMode::residual);
+      auto& v = p1.bytes;
+      if (b == 1) {
+        v.resize(v.size() / 2);
+        for (auto& e : p1.level_ends) e = std::min<uint32_t>(e, static_cast<uint32_t>(v.size()));
+      }
+      if (b == 2) v.back() ^= 0x81;
+      if (b == 3) v[0] = static_cast<uint8_t>((v[0] & 7) | (2 << 3));
+      if (b == 4)
+        for (size_t i = 8; i < v.size(); ++i) v[i] = static_cast<uint8_t>(rng());
+    }
+    n0[0].push_back(std::move(p0));
+    n1[0].push_back(std::move(p1));
+  }
+  formats::TimeNode t0, t1;
+  t0.first_step = 0;
+  t0.last_step = 1;
+  t1.first_step = t1.last_step = 1;
+  t1.parent = 0;
+  EXPECT_TRUE((*w)->add_node(t0, n0).ok());
+  EXPECT_TRUE((*w)->add_node(t1, n1).ok());
+  EXPECT_TRUE((*w)->finish().ok());
+  auto r = formats::ArchiveReader::open(path);
+  EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().message);
+  fs::remove(path);
+  return r.ok() ? std::move(r).value() : nullptr;
+}
+
+// Damaged residual streams (and a residual over a damaged parent) fail the update with the
+// code render::reconstruct_block reports for the same brick, leave nothing of the failed chain
+// in the cache, and intact blocks still give the CPU's samples; one renderer throughout.
+TEST_F(GlTemporal, DamagedResidualStreamsFailTheUpdateWithTheCpuReconstructionsCode) {
+  auto reader = damaged_residual_archive();
+  ASSERT_TRUE(reader);
+  auto gpu = make_renderer();
+  ASSERT_TRUE(gpu);
+  const int64_t nb = reader->layout().block_count();
+  const std::vector<render::FieldMapping> maps{{0.0, 65535.0, 16}};
+  std::map<ErrorCode, int> codes;
+  for (int level : {2, 4, 8})
+    for (int64_t b = 0; b < nb; ++b) {
+      render::LodSelection lod;
+      lod.level.assign(static_cast<size_t>(nb), 0);
+      lod.level[static_cast<size_t>(b)] = level;
+      auto want = render::reconstruct_block(*reader, 1, 0, b, level);
+      const Status got = gpu->update(*reader, 1, {0}, maps, {0, 0, 0}, {1, 1, 1}, lod);
+      const ErrorCode code = want.ok() ? ErrorCode::ok : want.error().code;
+      ++codes[code];
+      ASSERT_EQ(got.code(), code) << "block " << b << " level " << level << ": GPU " << got.message() << "; CPU "
+                                  << (want.ok() ? "ok" : want.error().message);
+      const render::BrickKey key{1, 0, b, static_cast<uint32_t>(level)};
+      if (!want.ok()) {
+        EXPECT_FALSE(gpu->cache().find(key).has_value()) << "block " << b << ": a failed brick stays cached";
+        continue;
+      }
+      auto samples = gpu->brick_samples(0, b);
+      ASSERT_TRUE(samples.ok()) << samples.error().message;
+      EXPECT_EQ(*samples, *want) << "block " << b << " level " << level;
+    }
+  for (ErrorCode c : {ErrorCode::ok, ErrorCode::truncated, ErrorCode::corrupt, ErrorCode::bad_version})
+    EXPECT_GT(codes[c], 0) << error_code_name(c) << " must occur";
 }
 
 TEST_F(GlTemporal, NodeTableOfTheWrongSizeOrNamingAMissingNodeIsRejected) {
