@@ -280,14 +280,14 @@ uint group_count_of(uint g, uint ncodes) { return min(kGroupSize, ncodes - g * k
 uint static_bits(uint h, uint count) {
   if (h == 0u) return 0u;
   if (h < kQuadBase) return count * (h - 1u);
-  return (count + 3u) / 4u;
+  return (count + kQuad - 1u) / kQuad;
 }
 
 // Codes a quad group stores, given its flags.
 uint quad_stored(uint flags, uint count) {
-  const uint quads = (count + 3u) / 4u;
-  uint stored = 4u * uint(bitCount(flags));
-  if (((flags >> (quads - 1u)) & 1u) != 0u) stored -= 4u * quads - count;
+  const uint quads = (count + kQuad - 1u) / kQuad;
+  uint stored = kQuad * uint(bitCount(flags));
+  if (((flags >> (quads - 1u)) & 1u) != 0u) stored -= kQuad * quads - count;
   return stored;
 }
 
@@ -316,10 +316,10 @@ void emit_code(uint sb, uint groups, uint ncodes, uint j, uint quotient, int max
   } else {
     k = h - kQuadBase;
     uint f = s_flags[g];
-    for (uint c = 0u; c < (r >> 2u); ++c) f &= f - 1u;
+    for (uint c = 0u; c < r / kQuad; ++c) f &= f - 1u;
     const uint qi = uint(findLSB(f));
-    i = g * kGroupSize + 4u * qi + (r & 3u);
-    low_pos = s_low[g] + (group_count_of(g, ncodes) + 3u) / 4u + r * k;
+    i = g * kGroupSize + kQuad * qi + r % kQuad;
+    low_pos = s_low[g] + (group_count_of(g, ncodes) + kQuad - 1u) / kQuad + r * k;
   }
   if (quotient > (kMaxZigzag >> k)) {
     atomicOr(s_err, 1u);
@@ -372,7 +372,7 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
         s_low[g] += extra;
         if (h > kQuadBase) {
           const uint count = group_count_of(g, ncodes);
-          const uint flags = bits_at(sb + s_low[g], (count + 3u) / 4u);
+          const uint flags = bits_at(sb + s_low[g], (count + kQuad - 1u) / kQuad);
           extra += quad_stored(flags, count) * (h - kQuadBase);
         }
       }
@@ -385,7 +385,7 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
   for (uint g = g0; g < g1; ++g) {
     const uint h = s_h[g], count = group_count_of(g, ncodes);
     if (h >= kQuadBase) {
-      const uint flags = bits_at(sb + s_low[g], (count + 3u) / 4u);
+      const uint flags = bits_at(sb + s_low[g], (count + kQuad - 1u) / kQuad);
       s_flags[g] = flags;
       local_stored += quad_stored(flags, count);
     } else {
@@ -419,7 +419,7 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
   // 3. Codes of groups that store nothing, then the unary part.
   for (uint i = t; i < ncodes; i += uint(WG_SIZE)) {
     const uint g = i / kGroupSize, h = s_h[g];
-    if (h == 0u || (h >= kQuadBase && ((s_flags[g] >> ((i % kGroupSize) / 4u)) & 1u) == 0u))
+    if (h == 0u || (h >= kQuadBase && ((s_flags[g] >> ((i % kGroupSize) / kQuad)) & 1u) == 0u))
       GRID(code_position(i)) = 0;
   }
   const uint words = (end_bits - unary + 31u) / 32u;
