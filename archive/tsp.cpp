@@ -24,34 +24,39 @@ Result<uint64_t> chain_level_bytes(const ArchiveReader& reader, size_t node, int
   return total;
 }
 
+Result<std::vector<size_t>> coded_chain(const archive::ArchiveReader& reader, size_t node, int field, int64_t block) {
+  auto chain = reader.block_chain(node, field, block);  // the one walk; "same" links carry no bytes
+  if (!chain) return chain.error();
+  std::vector<size_t> coded;
+  for (size_t n : *chain)
+    if (reader.mode(n, field, block) != BlockMode::same) coded.push_back(n);
+  return coded;
+}
+
 Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
                                                 uint64_t* bytes_read) {
-  const auto& l = reader.layout();
-  const int B = l.block_size;
-  if (node >= reader.nodes().size() || field < 0 || field >= l.fields || block < 0 || block >= l.block_count() || level < 1 ||
-      level > B || (level & (level - 1)) != 0)
+  const int B = reader.layout().block_size;
+  if (level < 1 || level > B || (level & (level - 1)) != 0)
     return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
                                               " block " + std::to_string(block) + " level " + std::to_string(level)};
-  // The chain from `node` up to its own-coded ancestor (walked from the ancestor down).
-  auto walked = reader.block_chain(node, field, block);
-  if (!walked) return walked.error();
-  const std::vector<size_t>& chain = *walked;
+  auto chain = coded_chain(reader, node, field, block);
+  if (!chain.ok()) return chain.error();
+  // From the block coded on its own down to `node`: own decodes, each residual adds.
   const size_t count = static_cast<size_t>(level) * level * level;
   std::vector<uint16_t> out(count), r(count);
   uint64_t bytes = 0;
-  for (size_t k = chain.size(); k-- > 0;) {
-    const size_t c = chain[k];
-    const auto m = reader.mode(c, field, block);
-    if (m == archive::BlockMode::same) continue;
+  for (size_t k = chain->size(); k-- > 0;) {
+    const size_t c = (*chain)[k];
+    const bool own = k + 1 == chain->size();
     auto data = reader.read_block(c, field, block, level);
     if (!data) return data.error();
     bytes += data->size();
-    uint16_t* dst = m == archive::BlockMode::own ? out.data() : r.data();
+    uint16_t* dst = own ? out.data() : r.data();
     if (Status s = codec::decode_block(data->data(), data->size(), B, level, dst); !s.ok())
       return Error{s.code(), "node " + std::to_string(c) + " field " + std::to_string(field) + " block " + std::to_string(block) + ": " +
                                  s.message()};
-    if (m == archive::BlockMode::residual)
-      for (size_t i = 0; i < count; ++i) out[i] = apply_residual(out[i], r[i]);
+    if (!own)
+      for (size_t i = 0; i < count; ++i) out[i] = archive::apply_residual(out[i], r[i]);
   }
   if (bytes_read) *bytes_read += bytes;
   return out;

@@ -15,17 +15,18 @@
 
 namespace tvz::archive {
 
-// The residual rule (FORMAT.md "TSP tree"): a residual node's sample from its parent's decoded
-// sample and the decoded residual sample. The GLSL decoder applies the same rule.
-inline uint16_t apply_residual(uint16_t parent, uint16_t residual) {
-  const int v = int(parent) + int(residual) - 32768;
-  return static_cast<uint16_t>(v < 0 ? 0 : v > 65535 ? 65535 : v);
-}
-
 // Compressed bytes that reading (node, field, block) at `level` fetches along its chain: the
 // level prefix of every link that has bytes (own, residual), along ArchiveReader::block_chain
 // (the one walk of a parent chain). Errors as block_chain's, and level_size's.
 Result<uint64_t> chain_level_bytes(const ArchiveReader& reader, size_t node, int field, int64_t block, int level);
+
+// The links of (node, field, block)'s TSP chain that hold bytes: `node` itself, or, when its
+// block is "same", the nearest ancestor whose block is coded, then that link's parent chain the
+// same way, up to the block coded on its own (the last entry). Every entry's block is own (the
+// last) or residual: ArchiveReader::block_chain (the one walk of the parent chain) without its
+// "same" links (reconstruct_block and the GPU renderer use it). Errors as block_chain's:
+// bad_argument for indices outside the archive; corrupt for an absent block in the chain.
+Result<std::vector<size_t>> coded_chain(const archive::ArchiveReader& reader, size_t node, int field, int64_t block);
 
 // Level `level` (1, 2, ..., B) of (node, field, block): level³ samples, x fastest, exactly the
 // samples of the full reconstruction at stride B/level. Follows the parent chain (own → decode;
