@@ -931,9 +931,10 @@ uint64_t ArchiveReader::unit_at(uint64_t chunk, uint64_t offset) const {
   return it == units_.begin() + static_cast<ptrdiff_t>(first) ? first : static_cast<uint64_t>(it - units_.begin()) - 1;
 }
 
-std::pair<uint64_t, uint64_t> ArchiveReader::verification_unit(uint64_t chunk, uint64_t offset) const {
-  const Unit& u = units_[unit_at(chunk, offset)];
-  return {u.begin, u.end - u.begin};
+std::pair<uint64_t, uint64_t> ArchiveReader::verification_unit(uint64_t offset) const {
+  const auto it = std::upper_bound(units_.begin(), units_.end(), offset, [](uint64_t v, const Unit& u) { return v < u.begin; });
+  if (it == units_.begin() || std::prev(it)->end <= offset) return {offset, 0};
+  return {std::prev(it)->begin, std::prev(it)->end - std::prev(it)->begin};
 }
 
 Error ArchiveReader::unit_error(uint64_t unit) const {

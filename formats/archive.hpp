@@ -276,9 +276,9 @@ class ArchiveReader {
   // Where read_block's bytes for (node, field, block, level) lie in the file: its non-empty
   // segments 0 .. log2(level) as {file offset, size}, in segment order. bad_argument as read_block.
   Result<std::vector<std::pair<uint64_t, uint64_t>>> block_ranges(size_t node, int field, int64_t block, int level) const;
-  // Bytes covered by one checksum: the verification unit holding byte `offset` of chunk `chunk`'s
-  // data as {file offset, size} (tests, tvz info). Unchecked chunk index; offset < chunk size.
-  std::pair<uint64_t, uint64_t> verification_unit(uint64_t chunk, uint64_t offset) const;
+  // Bytes covered by one checksum: the verification unit holding the payload byte at file offset
+  // `offset`, as {file offset, size}; {offset, 0} outside every unit (tables, header, past the end).
+  std::pair<uint64_t, uint64_t> verification_unit(uint64_t offset) const;
 
  private:
   ArchiveReader() = default;
