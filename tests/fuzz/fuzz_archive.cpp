@@ -1,7 +1,7 @@
 // Fuzz target: hostile bytes as a .tvz archive, as they are and with every checksum recomputed
 // (reseal_archive.hpp, so mutations also reach the table validation behind the checksums).
-// Opening validates every table; every block and level the tables describe is then read and all
-// checksums verified. Must never crash, leak or allocate without bound.
+// Opening validates every table; every block and level the tables describe is then read, a node's
+// blocks once more through the batched read path, and all checksums verified. Must never crash, leak or allocate without bound.
 #include <cstddef>
 #include <cstdint>
 #include <vector>
@@ -26,6 +26,17 @@ void exercise(std::vector<uint8_t> image) {
           if (sz.ok() && bytes.ok() && *sz != bytes->size()) __builtin_trap();
         }
       }
+  // The batched path: one prefetch for a node's blocks at full level, then the same bytes as
+  // read_block gives (a small cache budget makes units evict each other).
+  a.set_cache_budget(1u << 12);
+  std::vector<tvz::formats::BlockRef> refs;
+  for (int64_t b = 0; b < l.block_count() && b < 256; ++b) refs.push_back({a.nodes().size() - 1, 0, b, l.block_size});
+  auto batch = a.read_blocks(refs);
+  if (batch.ok())
+    for (size_t i = 0; i < refs.size(); ++i) {
+      auto one = a.read_block(refs[i].node, refs[i].field, refs[i].block, refs[i].level);
+      if (one.ok() && *one != (*batch)[i]) __builtin_trap();
+    }
   (void)a.verify_all();
 }
 }  // namespace
