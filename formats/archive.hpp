@@ -208,8 +208,9 @@ inline constexpr uint64_t kDefaultChunkCacheBytes = uint64_t{256} << 20;
 // Reads an archive: open() validates header, tables, and their checksums before anything is
 // used; payload checksums are checked on every read from the file, before a byte is handed out
 // (or all at once by verify_all()). Payload bytes are read in verification units: the whole chunk
-// in format versions 1 to 3, one level region of a chunk from version 4 on (FORMAT.md "Data
-// section and chunks"), and kept in an LRU cache of a byte budget.
+// in format versions 1 to 3, from version 4 on a run of segments of at least
+// kVerificationUnitBytes within one level region (FORMAT.md "Verification units"), and kept in an
+// LRU cache of a byte budget.
 // Thread-safe: read_block, read_blocks, prefetch, verify_all and the counters may be called from
 // several threads at once (one mutex guards the cache; the preads run outside it).
 class ArchiveReader {
@@ -239,8 +240,9 @@ class ArchiveReader {
 
   // Byte count of the prefix for `level` (1, 2, ..., B) of one block, from the index alone.
   Result<uint64_t> level_size(size_t node, int field, int64_t block, int level) const;
-  // The block's stream prefix that decodes `level`: its segments 0..level concatenated. Checks
-  // the chunk's checksum the first time the chunk is touched (corrupt on mismatch).
+  // The block's stream prefix that decodes `level`: its segments 0..level concatenated. Served
+  // from the cache where prefetch (or an earlier read) put its units; a unit read from the file
+  // is verified first (corrupt on mismatch).
   Result<std::vector<uint8_t>> read_block(size_t node, int field, int64_t block, int level);
   // The TSP parent chain of (node, field, block) (FORMAT.md "TSP tree"): `node`, its parent, ...,
   // ending at the own-coded ancestor; per-step archives: just `node`. Errors: bad_argument for
