@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Issue 11, item 7 on a machine with an NVIDIA GPU (headless EGL): builds tvz and bench_playback
+# in Release and plays the seed-size built-in boundary layer (512x128x128, two fields, 48 steps)
+# at 1024x576 and 1024x1024, paths (a) synchronous FrameRenderer and (b) raw 16-bit volumes side
+# by side (bench/bench_playback.cpp says what each column measures). Run from anywhere:
+#   OUT=/some/dir bench/device_playback.sh
+# Writes to $OUT (default ./device-out): gpu.txt (nvidia-smi), build.log, bench_playback.txt.
+# Sized for about 5 minutes on 16 cores (build from scratch ~2, making the series ~1-2, frames
+# ~1); the bench is cut at $BENCH_TIMEOUT seconds (default 330) and keeps what it printed.
+# Knobs: BUILD (build folder, default build-device; reused when it exists), STEPS (default 48),
+# DIMS (default 512,128,128), SIZES (default 1024x576,1024x1024), BENCH_ARGS (more options).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-$PWD/device-out}
+BUILD=${BUILD:-build-device}
+mkdir -p "$OUT"
+
+{ nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv || echo "nvidia-smi: not available"; nproc; } > "$OUT/gpu.txt" 2>&1
+
+# Only NVIDIA's EGL vendor library, so that create_headless cannot land on Mesa's llvmpipe
+# (surfaceless is tried first; with the NVIDIA library alone it fails over to the device platform).
+for f in /usr/share/glvnd/egl_vendor.d/10_nvidia.json /etc/glvnd/egl_vendor.d/10_nvidia.json; do
+  if [ -f "$f" ]; then export __EGL_VENDOR_LIBRARY_FILENAMES="$f"; break; fi
+done
+
+launcher=()
+if command -v ccache > /dev/null; then launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache); fi
+{
+  cmake -S . -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=Release -DTVZ_BUILD_TESTS=OFF -DTVZ_BUILD_BENCH=ON "${launcher[@]}"
+  cmake --build "$BUILD" -j "$(nproc)" --target tvz bench_playback
+} > "$OUT/build.log" 2>&1 || { tail -40 "$OUT/build.log"; exit 1; }
+
+# The series (velocity steps, archive, raw 16-bit volumes: several GB at this size) goes to the
+# machine's temporary folder and is removed at the end.
+status=0
+TVZ_BIN="$PWD/$BUILD/tvz" timeout "${BENCH_TIMEOUT:-330}" "$BUILD/bench/bench_playback" \
+  --dims "${DIMS:-512,128,128}" --steps "${STEPS:-48}" --size "${SIZES:-1024x576,1024x1024}" --per-frame ${BENCH_ARGS:-} \
+  > "$OUT/bench_playback.txt" 2>&1 || status=$?
+grep -v '^  \(sync\|raw\)  ' "$OUT/bench_playback.txt" || true
+if grep -q 'llvmpipe' "$OUT/bench_playback.txt"; then echo "device_playback.sh: the GL context is Mesa llvmpipe, not the GPU" >&2; fi
+exit "$status"
