@@ -392,6 +392,9 @@ struct PathRun {
   std::vector<Frame> frames;  // in play order; [0] is the first frame
   std::string note;           // why there are no frames
   bool exact_decoded = true;  // decoded/rebuilt are exact (see attribute)
+  // (a): what the images show, so that a table of an empty scene is not mistaken for a result:
+  // pixels with opacity > 0.01 in the last image, and ray samples per frame (mean).
+  double covered = 0, samples = 0;
 };
 
 void print_frame(const char* path, const Frame& f) {
@@ -473,6 +476,12 @@ PathRun play_sync(Series& s, const Options& o, Size size) {
     f.render_ms = rep.render_ms;
     f.frame_ms = frame_ms;
     run.exact_decoded = attribute(at, s, *plan, rep, f) && run.exact_decoded;
+    run.samples += static_cast<double>(rep.render.samples);
+    if (i + 1 == steps * static_cast<size_t>(o.loops)) {
+      int64_t covered = 0;
+      for (size_t p = 3; p < img->pixels.size(); p += 4) covered += img->pixels[p] > 0.01f;
+      run.covered = static_cast<double>(covered) / static_cast<double>(std::max<int64_t>(1, int64_t{size.width} * size.height));
+    }
     run.frames.push_back(f);
     if (o.per_frame) print_frame("sync", f);
   }
@@ -629,10 +638,11 @@ void print_table(const std::vector<PathRun>& runs, Size size) {
 
 int main(int argc, char** argv) {
   const Options o = parse_options(argc, argv);
+  char cam[64] = "fixed";
+  if (o.orbit_degrees != 0) std::snprintf(cam, sizeof cam, "orbiting %g deg/frame", o.orbit_degrees);
   std::printf("bench_playback: built-in boundary layer %lldx%lldx%lld, %d steps, fields lambda2 (vortex) + udist (disturbance), "
               "weight 0.5, lit, interblock, no budget, camera %s\n",
-              static_cast<long long>(o.dims[0]), static_cast<long long>(o.dims[1]), static_cast<long long>(o.dims[2]), o.steps,
-              o.orbit_degrees != 0 ? ("orbiting " + std::to_string(o.orbit_degrees) + " deg/frame").c_str() : "fixed");
+              static_cast<long long>(o.dims[0]), static_cast<long long>(o.dims[1]), static_cast<long long>(o.dims[2]), o.steps, cam);
   std::fflush(stdout);
   Series s = make_series(o);
   const auto& layout = s.reader->layout();
@@ -654,15 +664,20 @@ int main(int argc, char** argv) {
     runs.push_back(play_raw(s, o, runs[0]));
     runs.push_back(play_engine(s, o, size));
     print_table(runs, size);
+    if (!runs[0].frames.empty())
+      std::printf("(a) images: %.1f %% of the pixels have opacity > 0.01 (last frame); %.2f M ray samples per frame\n", 100 * runs[0].covered,
+                  runs[0].samples / static_cast<double>(runs[0].frames.size()) / 1e6);
     std::fflush(stdout);
   }
   std::printf("\nread: (a) /proc/self/io rchar around each frame (the archive reader's reads, page cache included); (b) bytes its preads returned.\n"
               "needed: (a) compressed bytes of the frame's bricks, TSP parents included (FrameReport::loaded_bytes); (b) = read.\n"
-              "decoded: 16-bit samples made by the frame's cache misses (GPU decode + CPU rebuild); rebuilt: of those, TSP residual/same\n"
-              "bricks rebuilt on the CPU (their time is in (a)'s read column). upload: bytes sent to the GPU.\n"
+              "decoded: 16-bit samples of the bricks the frame's cache misses made (GPU decode + CPU rebuild; the parent-chain decodes a\n"
+              "rebuild does are not counted; level-1 bricks are block means, not decoded); rebuilt: of those, TSP residual/same bricks\n"
+              "rebuilt on the CPU (their time is in (a)'s read column). upload: bytes sent to the GPU. ?: not exact (cache evictions).\n"
               "stalls: frames in which the render thread waited for reading, decoding or uploading.\n"
               "(b) render = (a)'s measured ray cast of the same step with its bricks resident (not a ray cast of the raw texture);\n"
-              "(b) frame = read + upload + that render time; (b) 1st frame includes allocating the two textures.\n");
+              "(b) frame = read + upload + that render time. 1st frame: (a) includes creating the GL context and compiling shaders (and\n"
+              "its rchar the driver's reads), (b) allocating its two textures and (a)'s first ray cast.\n");
   if (!o.keep) {
     s.reader.reset();
     std::error_code ec;
