@@ -67,6 +67,9 @@
 #include "archive/tsp.hpp"
 #include "gpu/context.hpp"
 #include "playback/frame.hpp"
+#if __has_include("playback/engine.hpp")
+#include "playback/engine.hpp"
+#endif
 #include "render/brick_cache.hpp"
 #include "render/transfer_function.hpp"
 
@@ -409,12 +412,15 @@ void print_frame(const char* path, const Frame& f) {
 // same plan_frame FrameRenderer makes, all of its tables, no payload) not yet seen are the
 // misses as long as the cache has evicted nothing (BrickKey: node, field, block, level). A
 // level-1 brick is the block mean from the statistics (nothing decoded); an "own" block is
-// decoded on the GPU, a residual or "same" block rebuilt on the CPU. Returns false when the
-// count disagrees with the renderer's (then decoded/rebuilt are not printed as exact).
+// decoded on the GPU; a residual or "same" block rebuilt on the CPU (`gpu_residuals`: the
+// engine's way, a residual decoded on the GPU against its parent's brick, a "same" block the
+// parent's brick itself, nothing decoded). Returns false when the count disagrees with the
+// renderer's (then decoded/rebuilt are not printed as exact).
 struct Attribution {
   std::unordered_set<render::BrickKey, render::BrickKeyHash> seen;
 };
-bool attribute(Attribution& at, const Series& s, const playback::FramePlan& plan, const playback::FrameReport& rep, Frame& f) {
+bool attribute(Attribution& at, const Series& s, const playback::FramePlan& plan, const playback::FrameReport& rep, Frame& f,
+               bool gpu_residuals = false) {
   const int64_t nb = s.reader->layout().block_count();
   int64_t misses = 0;
   for (size_t i = 0; i < plan.load_fields.size(); ++i) {
@@ -427,8 +433,10 @@ bool attribute(Attribution& at, const Series& s, const playback::FramePlan& plan
       if (!at.seen.insert(key).second) continue;
       ++misses;
       if (level == 1) continue;
+      const archive::BlockMode mode = s.reader->mode(node, plan.load_fields[i], b);
+      if (gpu_residuals && mode == archive::BlockMode::same) continue;
       f.decoded += static_cast<uint64_t>(level) * level * level * sizeof(uint16_t);
-      if (s.reader->mode(node, plan.load_fields[i], b) != archive::BlockMode::own) ++f.rebuilt;
+      if (!gpu_residuals && mode != archive::BlockMode::own) ++f.rebuilt;
     }
   }
   return misses == rep.cache_misses && rep.evictions == 0;
@@ -562,18 +570,72 @@ PathRun play_raw(const Series& s, const Options& o, const PathRun& sync) {
   return run;
 }
 
-// (c) THE STREAMING ENGINE GOES HERE (issue 11, items 2-4): play the same series with the same
-// options and size through playback::Engine (playback/engine.hpp, being written) and fill one
-// Frame per displayed frame as play_sync does (stall: a frame shown from what was resident
-// because its step was not ready; read: /proc/self/io rchar or the reader's own count; ms per
-// stage as the engine reports them, the render thread's frame time in frame_ms). Until then the
-// column says it is missing; nothing is measured for it.
+// (c) THE STREAMING ENGINE (issue 11, items 2-4): the same series, options and size through
+// playback::Engine (playback/engine.hpp): the loader thread reads ahead of the playhead, the
+// render thread shows each step when it is ready and otherwise the resident bricks (a stall).
+// The playhead moves one step per frame, as fast as frames render. Written against the engine's
+// interface of main 4e7c8b0 (work in progress: compiled there, never run here); without that
+// header the column says it is missing and nothing is measured.
+#if __has_include("playback/engine.hpp")
 PathRun play_engine(Series& s, const Options& o, Size size) {
-  (void)s;
-  (void)o;
-  (void)size;
-  return {"(c) streaming engine", {}, "not built yet: playback/engine.hpp is not in this tree", true};
+  PathRun run{"(c) streaming engine", {}, {}, true};
+  auto engine = playback::Engine::create(*s.reader, s.info, playback::Backend::gpu, playback::GpuContextSource::headless, {});
+  if (!engine) {
+    run.note = engine.error().message;
+    return run;
+  }
+  playback::FrameSettings st = s.settings;
+  st.camera = camera(s, size, 0);
+  (*engine)->set_settings(st);
+  const bool loop = o.loops > 1;
+  (*engine)->set_playhead(0, +1, loop);
+  Attribution at;
+  const size_t steps = s.info.times.size();
+  for (size_t i = 0; i < steps * static_cast<size_t>(o.loops); ++i) {
+    const size_t step = i % steps;
+    st.camera = camera(s, size, o.orbit_degrees * static_cast<double>(i));
+    (*engine)->set_camera(st.camera);
+    (*engine)->set_playhead(step, +1, loop);
+    playback::FrameReport plan_rep;
+    auto plan = playback::plan_frame(*s.reader, s.info, step, st, plan_rep);  // untimed: for the attribution only
+    if (!plan) {
+      run.note = "step " + std::to_string(step) + ": " + plan.error().message;
+      run.frames.clear();
+      return run;
+    }
+    playback::FrameReport rep;
+    const auto t0 = Clock::now();
+    auto img = (*engine)->render(step, &rep);
+    const double frame_ms = ms_since(t0);
+    if (!img) {
+      run.note = "step " + std::to_string(step) + ": " + img.error().message;
+      run.frames.clear();
+      return run;
+    }
+    Frame f;
+    f.step = step;
+    f.stall = rep.stalls > 0;
+    f.read = rep.read_bytes;  // counted by the reader: the loader's reads for this step included
+    f.needed = rep.loaded_bytes;
+    f.upload = rep.upload_bytes;
+    f.plan_ms = rep.lod_ms;
+    f.read_ms = rep.read_ms;
+    f.upload_ms = rep.upload_ms;
+    f.decode_ms = rep.gpu_decode_ms;
+    f.render_ms = rep.render_ms;
+    f.frame_ms = frame_ms;
+    // A stalled frame loads nothing; its step's bricks are counted when a later frame shows it.
+    if (!f.stall) run.exact_decoded = attribute(at, s, *plan, rep, f, true) && run.exact_decoded;
+    run.frames.push_back(f);
+    if (o.per_frame) print_frame("engine", f);
+  }
+  return run;
 }
+#else
+PathRun play_engine(Series&, const Options&, Size) {
+  return {"(c) streaming engine", {}, "not built yet: playback/engine.hpp is not in this tree", true, 0, 0};
+}
+#endif
 
 // ---------------------------------------------------------------------------------------------
 
