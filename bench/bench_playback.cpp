@@ -17,8 +17,10 @@
 //             bricks resident in the atlas, only visible blocks sampled), added to (b)'s frame
 //             time. A ray caster of the raw texture would sample the invisible blocks too, so
 //             (b)'s frame time is a lower bound.
-//  (c) engine: the streaming engine (playback::Engine, playback/engine.hpp), added here when
-//             it lands (play_engine below).
+//  (c) engine: the streaming engine (playback::Engine, playback/engine.hpp; play_engine below),
+//             compiled in when that header is in the tree: a loader thread reads ahead, the
+//             render thread shows a step when it is ready and the resident bricks otherwise
+//             (a stall); bytes read and stalls as the engine's FrameReport counts them.
 //
 // Per path: frames per second (1000 / mean frame ms), stalls (frames in which the render thread
 // waited for reading, decoding or uploading), per frame MB read from the files, MB the frame's
