@@ -25,7 +25,8 @@
 // Per path: frames per second (1000 / mean frame ms), stalls (frames in which the render thread
 // waited for reading, decoding or uploading), per frame MB read from the files, MB the frame's
 // bricks need (compressed, TSP parents included: FrameReport::loaded_bytes), MB of 16-bit
-// samples decoded on the GPU, bricks rebuilt on the CPU, MB uploaded, and ms per stage. The
+// samples the frame's new bricks hold (decoded on the GPU or rebuilt on the CPU), bricks rebuilt
+// on the CPU, MB uploaded, and ms per stage. The
 // first frame (GL context, shader compilation, texture allocation) is reported apart and left
 // out of the means. Bytes read by (a): /proc/self/io rchar deltas around each frame (every
 // read() and pread() of the process, page cache hits included; the archive reader does not
@@ -37,17 +38,20 @@
 // `tvz synth boundary-layer --dims W,H,D --steps N` and `tvz convert --fields lambda2,udist
 // --error 1e-3r` (the TSP layout convert chooses). Scene as `tvz render --tf lambda2=vortex
 // --tf udist=disturbance` places it (presets from playback::archive_field_statistics), weight
-// 0.5, lit, interblock sampling, a diagonal perspective view, fixed or slowly orbiting.
+// 0.5, lit, interblock sampling, tvz render's default view (diagonal), fixed or slowly orbiting.
 //
 // Run (defaults finish in minutes on llvmpipe):
 //   ninja -C build tvz bench_playback && build/bench/bench_playback
 //   build/bench/bench_playback --seed-size          # 512x128x128, 48 steps, 1024x576
 //   build/bench/bench_playback --dims 512,128,128 --steps 48 --size 1024x576,1024x1024 --orbit 0.5
+// --image last_%s.png writes (a)'s last frame of each size (to see what is measured).
 // Environment: TVZ_BENCH_DIMS, TVZ_BENCH_STEPS, TVZ_BENCH_SIZE (as the options), TVZ_BIN,
-// TVZ_BENCH_DIR (where the temporary folder goes; it needs steps x fields x voxels x 2 bytes).
+// TVZ_BENCH_DIR (where the temporary folder goes; about 16 bytes per voxel and step at the
+// peak, while convert runs beside the velocity steps: about 7 GB at the seed size).
 #include <epoxy/gl.h>
 #include <fcntl.h>
 #include <unistd.h>
+#include <glm/glm.hpp>
 
 #include <algorithm>
 #include <chrono>
@@ -57,7 +61,6 @@
 #include <cstring>
 #include <filesystem>
 #include <memory>
-#include <numbers>
 #include <optional>
 #include <string>
 #include <thread>
@@ -67,6 +70,7 @@
 #include "archive/archive.hpp"
 #include "archive/info.hpp"
 #include "archive/tsp.hpp"
+#include "formats/image.hpp"
 #include "gpu/context.hpp"
 #include "playback/frame.hpp"
 #if __has_include("playback/engine.hpp")
@@ -81,7 +85,9 @@ namespace fs = std::filesystem;
 using namespace tvz;
 using Clock = std::chrono::steady_clock;
 
-double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
 
 struct Size {
   int width = 0, height = 0;
@@ -96,13 +102,14 @@ struct Options {
   bool cold = false;         // drop the files' pages before each frame
   bool per_frame = false;    // print every frame
   bool keep = false;         // keep the temporary folder
+  std::string image;         // write (a)'s last frame of each size here (PNG; "%s" replaced by WxH)
 };
 
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(stderr,
                "bench_playback: %s\n"
                "usage: bench_playback [--dims W,H,D] [--steps N] [--size WxH[,WxH...]] [--seed-size] [--orbit DEG]\n"
-               "                      [--loops L] [--cold] [--per-frame] [--keep]\n",
+               "                      [--loops L] [--cold] [--per-frame] [--keep] [--image FILE.png]\n",
                why.c_str());
   std::exit(2);
 }
@@ -136,7 +143,8 @@ std::vector<Size> parse_sizes(const std::string& s) {
 int parse_int(const std::string& s, const char* what, int lo) {
   char* end = nullptr;
   const long v = std::strtol(s.c_str(), &end, 10);
-  if (end == s.c_str() || *end || v < lo || v > 100000) usage(std::string(what) + " " + s + ": expected an integer >= " + std::to_string(lo));
+  if (end == s.c_str() || *end || v < lo || v > 100000)
+    usage(std::string(what) + " " + s + ": expected an integer >= " + std::to_string(lo));
   return static_cast<int>(v);
 }
 
@@ -151,9 +159,12 @@ Options parse_options(int argc, char** argv) {
       if (i + 1 >= argc) usage(a + " needs a value");
       return argv[++i];
     };
-    if (a == "--dims") o.dims = parse_dims(value());
-    else if (a == "--steps") o.steps = parse_int(value(), "--steps", 2);
-    else if (a == "--size") o.sizes = parse_sizes(value());
+    if (a == "--dims")
+      o.dims = parse_dims(value());
+    else if (a == "--steps")
+      o.steps = parse_int(value(), "--steps", 2);
+    else if (a == "--size")
+      o.sizes = parse_sizes(value());
     else if (a == "--seed-size") {
       o.dims = {512, 128, 128};
       o.steps = 48;
@@ -162,12 +173,20 @@ Options parse_options(int argc, char** argv) {
       const std::string v = value();
       char* end = nullptr;
       o.orbit_degrees = std::strtod(v.c_str(), &end);
-      if (end == v.c_str() || *end || !std::isfinite(o.orbit_degrees)) usage("--orbit " + v + ": expected degrees per frame");
-    } else if (a == "--loops") o.loops = parse_int(value(), "--loops", 1);
-    else if (a == "--cold") o.cold = true;
-    else if (a == "--per-frame") o.per_frame = true;
-    else if (a == "--keep") o.keep = true;
-    else usage("unknown argument " + a);
+      if (end == v.c_str() || *end || !std::isfinite(o.orbit_degrees))
+        usage("--orbit " + v + ": expected degrees per frame");
+    } else if (a == "--loops")
+      o.loops = parse_int(value(), "--loops", 1);
+    else if (a == "--cold")
+      o.cold = true;
+    else if (a == "--per-frame")
+      o.per_frame = true;
+    else if (a == "--keep")
+      o.keep = true;
+    else if (a == "--image")
+      o.image = value();
+    else
+      usage("unknown argument " + a);
   }
   return o;
 }
@@ -213,8 +232,8 @@ struct Series {
   std::string archive_path;
   std::unique_ptr<archive::ArchiveReader> reader;
   archive::ArchiveInfo info;
-  playback::FrameSettings settings;  // camera filled per frame
-  std::array<double, 3> lo{}, hi{};  // world box
+  playback::FrameSettings settings;             // camera filled per frame
+  std::array<double, 3> lo{}, hi{};             // world box
   std::vector<std::array<std::string, 2>> raw;  // per step: lambda2, udist raw 16-bit files
   uint64_t archive_bytes = 0;
   size_t nodes = 0;
@@ -228,15 +247,16 @@ std::string tvz_binary() {
   return (self.parent_path().parent_path() / "tvz").string();
 }
 
-std::string quote(const std::string& s) { return "'" + s + "'"; }
+std::string quote(const std::string& s) {
+  return "'" + s + "'";
+}
 
-int run_or_die(const std::string& cmd, const std::string& log) {
+void run_or_die(const std::string& cmd, const std::string& log) {
   const int rc = std::system((cmd + " > " + quote(log) + " 2>&1").c_str());
   if (rc != 0) {
     std::fprintf(stderr, "bench_playback: failed (%d): %s\n(output in %s)\n", rc, cmd.c_str(), log.c_str());
     std::exit(1);
   }
-  return rc;
 }
 
 // Every step's two fields at full resolution, decoded once with the CPU reference
@@ -249,7 +269,8 @@ std::string write_raw_volumes(Series& s) {
   const auto d = layout.dims;
   const size_t steps = s.info.times.size();
   s.raw.resize(steps);
-  const unsigned threads = std::max(1u, std::min<unsigned>(std::thread::hardware_concurrency(), static_cast<unsigned>(steps)));
+  const unsigned threads =
+      std::max(1u, std::min<unsigned>(std::thread::hardware_concurrency(), static_cast<unsigned>(steps)));
   std::vector<std::string> errors(threads);
   std::vector<std::thread> pool;
   for (unsigned t = 0; t < threads; ++t)
@@ -271,8 +292,8 @@ std::string write_raw_volumes(Series& s) {
           for (int64_t b = 0; b < layout.block_count(); ++b) {
             auto samples = archive::reconstruct_block(reader, *node, f, b, B);
             if (!samples) {
-              errors[t] = "step " + std::to_string(step) + " field " + std::to_string(f) + " block " + std::to_string(b) + ": " +
-                          samples.error().message;
+              errors[t] = "step " + std::to_string(step) + " field " + std::to_string(f) + " block " +
+                          std::to_string(b) + ": " + samples.error().message;
               return;
             }
             const int64_t bx = b % grid[0], by = (b / grid[0]) % grid[1], bz = b / (grid[0] * grid[1]);
@@ -280,12 +301,17 @@ std::string write_raw_volumes(Series& s) {
               for (int64_t y = 0; y < B && by * B + y < d[1]; ++y) {
                 const int64_t nx = std::min<int64_t>(B, d[0] - bx * B);
                 std::memcpy(&vol[static_cast<size_t>(bx * B + d[0] * (by * B + y + d[1] * (bz * B + z)))],
-                            &(*samples)[static_cast<size_t>(B * (y + B * z))], static_cast<size_t>(nx) * sizeof(uint16_t));
+                            &(*samples)[static_cast<size_t>(B * (y + B * z))],
+                            static_cast<size_t>(nx) * sizeof(uint16_t));
               }
           }
-          const std::string path = (s.dir / ("step" + std::to_string(step) + "_" + s.info.fields[static_cast<size_t>(f)].name + ".u16")).string();
+          const std::string path =
+              (s.dir / ("step" + std::to_string(step) + "_" + s.info.fields[static_cast<size_t>(f)].name + ".u16"))
+                  .string();
           FILE* out = std::fopen(path.c_str(), "wb");
-          if (!out || std::fwrite(vol.data(), sizeof(uint16_t), vol.size(), out) != vol.size() || std::fclose(out) != 0) {
+          const bool written = out && std::fwrite(vol.data(), sizeof(uint16_t), vol.size(), out) == vol.size();
+          if (out && std::fclose(out) != 0) out = nullptr;
+          if (!written || !out) {
             errors[t] = "cannot write " + path;
             return;
           }
@@ -302,17 +328,21 @@ std::string write_raw_volumes(Series& s) {
 Series make_series(const Options& o) {
   Series s;
   const auto t0 = Clock::now();
-  const fs::path base = std::getenv("TVZ_BENCH_DIR") ? fs::path(std::getenv("TVZ_BENCH_DIR")) : fs::temp_directory_path();
+  const fs::path base =
+      std::getenv("TVZ_BENCH_DIR") ? fs::path(std::getenv("TVZ_BENCH_DIR")) : fs::temp_directory_path();
   s.dir = base / ("tvz_bench_playback_" + std::to_string(::getpid()));
   fs::create_directories(s.dir);
   const std::string tvz = tvz_binary();
   const std::string json = (s.dir / "bl.json").string();
   s.archive_path = (s.dir / "bl.tvz").string();
-  const std::string dims = std::to_string(o.dims[0]) + "," + std::to_string(o.dims[1]) + "," + std::to_string(o.dims[2]);
-  run_or_die(quote(tvz) + " synth boundary-layer --dims " + dims + " --steps " + std::to_string(o.steps) + " -o " + quote(json),
+  const std::string dims =
+      std::to_string(o.dims[0]) + "," + std::to_string(o.dims[1]) + "," + std::to_string(o.dims[2]);
+  run_or_die(quote(tvz) + " synth boundary-layer --dims " + dims + " --steps " + std::to_string(o.steps) + " -o " +
+                 quote(json),
              (s.dir / "synth.log").string());
-  run_or_die(quote(tvz) + " convert " + quote(json) + " -o " + quote(s.archive_path) + " --fields lambda2,udist --error 1e-3r",
-             (s.dir / "convert.log").string());
+  run_or_die(
+      quote(tvz) + " convert " + quote(json) + " -o " + quote(s.archive_path) + " --fields lambda2,udist --error 1e-3r",
+      (s.dir / "convert.log").string());
   // The source steps (float velocity) are not needed any more and are the largest files.
   for (const auto& e : fs::directory_iterator(s.dir))
     if (e.path() != s.archive_path && e.path().extension() != ".log") fs::remove_all(e.path());
@@ -342,7 +372,8 @@ Series make_series(const Options& o) {
     const auto stats = playback::archive_field_statistics(*s.reader, s.info, f);
     auto placed = render::place_preset(presets[f], render::field_kind(af.source, af.name), stats, af.name);
     if (!placed) {
-      std::fprintf(stderr, "bench_playback: preset %s on %s: %s\n", presets[f], af.name.c_str(), placed.error().message.c_str());
+      std::fprintf(stderr, "bench_playback: preset %s on %s: %s\n", presets[f], af.name.c_str(),
+                   placed.error().message.c_str());
       std::exit(1);
     }
     s.settings.fields.push_back({f, af.name, presets[f], std::move(placed->tf)});
@@ -363,19 +394,33 @@ Series make_series(const Options& o) {
   return s;
 }
 
-// A diagonal perspective view of the whole box, turned by `degrees` about the vertical axis.
+// The view `tvz render` frames by default (--view diagonal, perspective, fov 30: direction
+// (0.6, -0.7, -1) fitted so that the box's eight corners lie inside the image with a 6 % margin,
+// as cli's fit_camera does; cli is not linked here), the direction turned by `degrees` about the
+// vertical axis (y).
 render::Camera camera(const Series& s, Size size, double degrees) {
-  std::array<double, 3> c{};
-  double ext = 0;
-  for (size_t a = 0; a < 3; ++a) {
-    c[a] = 0.5 * (s.lo[a] + s.hi[a]);
-    ext = std::max(ext, s.hi[a] - s.lo[a]);
+  constexpr double kMargin = 1.06, kFov = 30;
+  const glm::dvec3 lo(s.lo[0], s.lo[1], s.lo[2]), hi(s.hi[0], s.hi[1], s.hi[2]), c = 0.5 * (lo + hi);
+  const double t = glm::radians(degrees);
+  const glm::dvec3 d0(0.6, -0.7, -1.0);
+  const glm::dvec3 f = glm::normalize(
+      glm::dvec3(d0.x * std::cos(t) + d0.z * std::sin(t), d0.y, -d0.x * std::sin(t) + d0.z * std::cos(t)));
+  const glm::dvec3 r = glm::normalize(glm::cross(f, glm::dvec3(0, 1, 0))), u = glm::cross(r, f);
+  const double aspect = static_cast<double>(size.width) / size.height, tn = std::tan(glm::radians(kFov) / 2);
+  double distance = 0, radius = 0;
+  for (int i = 0; i < 8; ++i) {
+    const glm::dvec3 p = glm::dvec3(i & 1 ? hi.x : lo.x, i & 2 ? hi.y : lo.y, i & 4 ? hi.z : lo.z) - c;
+    const double x = std::abs(glm::dot(p, r)), y = std::abs(glm::dot(p, u)), z = glm::dot(p, f);
+    radius = std::max(radius, glm::length(p));
+    distance = std::max(distance, kMargin * std::max(y / tn, x / (tn * aspect)) - z);
   }
-  const double t = degrees * std::numbers::pi / 180, ox = 0.55 * ext, oz = 1.2 * ext;
+  distance = std::max(distance, 1.5 * radius);
+  const glm::dvec3 eye = c - distance * f;
   render::Camera cam;
-  cam.eye = {c[0] + ox * std::cos(t) + oz * std::sin(t), c[1] + 0.45 * ext, c[2] - ox * std::sin(t) + oz * std::cos(t)};
-  cam.target = c;
-  cam.fov_y_degrees = 40;
+  cam.eye = {eye.x, eye.y, eye.z};
+  cam.target = {c.x, c.y, c.z};
+  cam.up = {u.x, u.y, u.z};
+  cam.fov_y_degrees = kFov;
   cam.width = size.width;
   cam.height = size.height;
   return cam;
@@ -403,10 +448,13 @@ struct PathRun {
 };
 
 void print_frame(const char* path, const Frame& f) {
-  std::printf("  %-6s step %3zu %s read %8.3f MB needed %7.3f decoded %7.3f rebuilt %5lld upload %8.3f | plan %6.2f read %7.2f upload %7.2f "
-              "decode %7.2f render %8.2f frame %8.2f ms\n",
-              path, f.step, f.stall ? "stall" : "     ", f.read / 1e6, f.needed / 1e6, f.decoded / 1e6, static_cast<long long>(f.rebuilt),
-              f.upload / 1e6, f.plan_ms, f.read_ms, f.upload_ms, f.decode_ms, f.render_ms, f.frame_ms);
+  std::printf(
+      "  %-6s step %3zu %s read %8.3f MB needed %7.3f decoded %7.3f rebuilt %5lld upload %8.3f | plan %6.2f read %7.2f "
+      "upload %7.2f "
+      "decode %7.2f render %8.2f frame %8.2f ms\n",
+      path, f.step, f.stall ? "stall" : "     ", f.read / 1e6, f.needed / 1e6, f.decoded / 1e6,
+      static_cast<long long>(f.rebuilt), f.upload / 1e6, f.plan_ms, f.read_ms, f.upload_ms, f.decode_ms, f.render_ms,
+      f.frame_ms);
   std::fflush(stdout);  // a run cut by a timeout keeps its frames
 }
 
@@ -421,8 +469,8 @@ void print_frame(const char* path, const Frame& f) {
 struct Attribution {
   std::unordered_set<render::BrickKey, render::BrickKeyHash> seen;
 };
-bool attribute(Attribution& at, const Series& s, const playback::FramePlan& plan, const playback::FrameReport& rep, Frame& f,
-               bool gpu_residuals = false) {
+bool attribute(Attribution& at, const Series& s, const playback::FramePlan& plan, const playback::FrameReport& rep,
+               Frame& f, bool gpu_residuals = false) {
   const int64_t nb = s.reader->layout().block_count();
   int64_t misses = 0;
   for (size_t i = 0; i < plan.load_fields.size(); ++i) {
@@ -430,8 +478,10 @@ bool attribute(Attribution& at, const Series& s, const playback::FramePlan& plan
     for (int64_t b = 0; b < nb; ++b) {
       const int level = plan.load_sel.level[static_cast<size_t>(b)];
       if (level == 0) continue;
-      const size_t node = plan.block_nodes.empty() ? rep.node : plan.block_nodes[i * static_cast<size_t>(nb) + static_cast<size_t>(b)];
-      const render::BrickKey key{static_cast<uint32_t>(node), static_cast<uint32_t>(plan.load_fields[i]), b, static_cast<uint32_t>(level)};
+      const size_t node =
+          plan.block_nodes.empty() ? rep.node : plan.block_nodes[i * static_cast<size_t>(nb) + static_cast<size_t>(b)];
+      const render::BrickKey key{static_cast<uint32_t>(node), static_cast<uint32_t>(plan.load_fields[i]), b,
+                                 static_cast<uint32_t>(level)};
       if (!at.seen.insert(key).second) continue;
       ++misses;
       if (level == 1) continue;
@@ -490,7 +540,15 @@ PathRun play_sync(Series& s, const Options& o, Size size) {
     if (i + 1 == steps * static_cast<size_t>(o.loops)) {
       int64_t covered = 0;
       for (size_t p = 3; p < img->pixels.size(); p += 4) covered += img->pixels[p] > 0.01f;
-      run.covered = static_cast<double>(covered) / static_cast<double>(std::max<int64_t>(1, int64_t{size.width} * size.height));
+      run.covered =
+          static_cast<double>(covered) / static_cast<double>(std::max<int64_t>(1, int64_t{size.width} * size.height));
+      if (!o.image.empty()) {
+        std::string path = o.image;
+        if (const size_t at = path.find("%s"); at != std::string::npos)
+          path.replace(at, 2, std::to_string(size.width) + "x" + std::to_string(size.height));
+        if (const Status w = formats::write_png(path, *img); !w.ok())
+          std::fprintf(stderr, "bench_playback: --image %s: %s\n", path.c_str(), w.message().c_str());
+      }
     }
     run.frames.push_back(f);
     if (o.per_frame) print_frame("sync", f);
@@ -517,12 +575,15 @@ PathRun play_raw(const Series& s, const Options& o, const PathRun& sync) {
   GLuint tex[2] = {0, 0};
   const auto t_alloc = Clock::now();
   glCreateTextures(GL_TEXTURE_3D, 2, tex);
-  for (GLuint t : tex) glTextureStorage3D(t, 1, GL_R16, static_cast<GLsizei>(d[0]), static_cast<GLsizei>(d[1]), static_cast<GLsizei>(d[2]));
+  for (GLuint t : tex)
+    glTextureStorage3D(t, 1, GL_R16, static_cast<GLsizei>(d[0]), static_cast<GLsizei>(d[1]),
+                       static_cast<GLsizei>(d[2]));
   glFinish();
   const double alloc_ms = ms_since(t_alloc);
   if (glGetError() != GL_NO_ERROR) {
     glDeleteTextures(2, tex);
-    run.note = "cannot allocate two GL_R16 textures of " + std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]);
+    run.note = "cannot allocate two GL_R16 textures of " + std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" +
+               std::to_string(d[2]);
     return run;
   }
   glPixelStorei(GL_UNPACK_ALIGNMENT, 2);
@@ -555,8 +616,8 @@ PathRun play_raw(const Series& s, const Options& o, const PathRun& sync) {
       }
       f.read += got;
       const auto t_up = Clock::now();
-      glTextureSubImage3D(tex[field], 0, 0, 0, 0, static_cast<GLsizei>(d[0]), static_cast<GLsizei>(d[1]), static_cast<GLsizei>(d[2]), GL_RED,
-                          GL_UNSIGNED_SHORT, host.data());
+      glTextureSubImage3D(tex[field], 0, 0, 0, 0, static_cast<GLsizei>(d[0]), static_cast<GLsizei>(d[1]),
+                          static_cast<GLsizei>(d[2]), GL_RED, GL_UNSIGNED_SHORT, host.data());
       glFinish();
       f.upload_ms += ms_since(t_up);
       f.upload += want;
@@ -581,7 +642,8 @@ PathRun play_raw(const Series& s, const Options& o, const PathRun& sync) {
 #if __has_include("playback/engine.hpp")
 PathRun play_engine(Series& s, const Options& o, Size size) {
   PathRun run{"(c) streaming engine", {}, {}, true};
-  auto engine = playback::Engine::create(*s.reader, s.info, playback::Backend::gpu, playback::GpuContextSource::headless, {});
+  auto engine =
+      playback::Engine::create(*s.reader, s.info, playback::Backend::gpu, playback::GpuContextSource::headless, {});
   if (!engine) {
     run.note = engine.error().message;
     return run;
@@ -680,8 +742,9 @@ Mean summarize(const PathRun& run) {
 
 void print_table(const std::vector<PathRun>& runs, Size size) {
   std::printf("\n%dx%d  (means per frame over frames 2..N; MB = 10^6 bytes)\n", size.width, size.height);
-  std::printf("%-30s %7s %8s %9s %9s %9s %8s %9s %7s %7s %7s %7s %8s %8s %9s\n", "path", "fps", "stalls", "read MB", "needed MB",
-              "decoded MB", "rebuilt", "upload MB", "plan", "read", "upload", "decode", "render", "frame ms", "1st frame");
+  std::printf("%-30s %7s %8s %9s %9s %9s %8s %9s %7s %7s %7s %7s %8s %8s %9s\n", "path", "fps", "stalls", "read MB",
+              "needed MB", "decoded MB", "rebuilt", "upload MB", "plan", "read", "upload", "decode", "render",
+              "frame ms", "1st frame");
   for (const auto& run : runs) {
     if (run.frames.size() < 2) {
       std::printf("%-30s %s\n", run.name.c_str(), run.note.empty() ? "fewer than two frames" : run.note.c_str());
@@ -691,10 +754,10 @@ void print_table(const std::vector<PathRun>& runs, Size size) {
     char decoded[32], rebuilt[32];
     std::snprintf(decoded, sizeof decoded, run.exact_decoded ? "%.3f" : "?", r.m.decoded / 1e6);
     std::snprintf(rebuilt, sizeof rebuilt, run.exact_decoded ? "%lld" : "?", static_cast<long long>(r.m.rebuilt));
-    std::printf("%-30s %7.2f %4lld/%-3lld %9.3f %9.3f %9s %8s %9.3f %7.2f %7.2f %7.2f %7.2f %8.2f %8.2f %9.1f\n", run.name.c_str(), r.fps,
-                static_cast<long long>(r.stalls), static_cast<long long>(r.frames), r.m.read / 1e6, r.m.needed / 1e6, decoded, rebuilt,
-                r.m.upload / 1e6, r.m.plan_ms, r.m.read_ms, r.m.upload_ms, r.m.decode_ms, r.m.render_ms, r.m.frame_ms,
-                run.frames[0].frame_ms);
+    std::printf("%-30s %7.2f %4lld/%-3lld %9.3f %9.3f %9s %8s %9.3f %7.2f %7.2f %7.2f %7.2f %8.2f %8.2f %9.1f\n",
+                run.name.c_str(), r.fps, static_cast<long long>(r.stalls), static_cast<long long>(r.frames),
+                r.m.read / 1e6, r.m.needed / 1e6, decoded, rebuilt, r.m.upload / 1e6, r.m.plan_ms, r.m.read_ms,
+                r.m.upload_ms, r.m.decode_ms, r.m.render_ms, r.m.frame_ms, run.frames[0].frame_ms);
   }
 }
 
@@ -704,23 +767,30 @@ int main(int argc, char** argv) {
   const Options o = parse_options(argc, argv);
   char cam[64] = "fixed";
   if (o.orbit_degrees != 0) std::snprintf(cam, sizeof cam, "orbiting %g deg/frame", o.orbit_degrees);
-  std::printf("bench_playback: built-in boundary layer %lldx%lldx%lld, %d steps, fields lambda2 (vortex) + udist (disturbance), "
-              "weight 0.5, lit, interblock, no budget, camera %s\n",
-              static_cast<long long>(o.dims[0]), static_cast<long long>(o.dims[1]), static_cast<long long>(o.dims[2]), o.steps, cam);
+  std::printf(
+      "bench_playback: built-in boundary layer %lldx%lldx%lld, %d steps, fields lambda2 (vortex) + udist "
+      "(disturbance), "
+      "weight 0.5, lit, interblock, no budget, camera %s\n",
+      static_cast<long long>(o.dims[0]), static_cast<long long>(o.dims[1]), static_cast<long long>(o.dims[2]), o.steps,
+      cam);
   std::fflush(stdout);
   Series s = make_series(o);
   const auto& layout = s.reader->layout();
   const double raw_mb = static_cast<double>(layout.dims[0] * layout.dims[1] * layout.dims[2]) * 2 * 2 / 1e6;
-  std::printf("archive: %.2f MB, B=%d, %zu time nodes (%s), made in %.1f s; raw 16-bit: %.2f MB per step (2 fields), decoded in %.1f s; "
-              "%s page cache%s\n",
-              static_cast<double>(s.archive_bytes) / 1e6, layout.block_size, s.nodes,
-              s.nodes > s.info.times.size() ? "TSP tree" : "per step", s.make_s, raw_mb, s.raw_s, o.cold ? "cold" : "warm",
-              o.loops > 1 ? (", " + std::to_string(o.loops) + " loops").c_str() : "");
+  std::printf(
+      "archive: %.2f MB, B=%d, %zu time nodes (%s), made in %.1f s; raw 16-bit: %.2f MB per step (2 fields), decoded "
+      "in %.1f s; "
+      "%s page cache%s\n",
+      static_cast<double>(s.archive_bytes) / 1e6, layout.block_size, s.nodes,
+      s.nodes > s.info.times.size() ? "TSP tree" : "per step", s.make_s, raw_mb, s.raw_s, o.cold ? "cold" : "warm",
+      o.loops > 1 ? (", " + std::to_string(o.loops) + " loops").c_str() : "");
   {
     auto probe = gpu::Context::create_headless();
-    if (probe) std::printf("GL: %s, %s; %u hardware threads\n", (*probe)->info().renderer.c_str(), (*probe)->info().version.c_str(),
-                           std::thread::hardware_concurrency());
-    else std::printf("GL: none (%s)\n", probe.error().message.c_str());
+    if (probe)
+      std::printf("GL: %s, %s; %u hardware threads\n", (*probe)->info().renderer.c_str(),
+                  (*probe)->info().version.c_str(), std::thread::hardware_concurrency());
+    else
+      std::printf("GL: none (%s)\n", probe.error().message.c_str());
   }
   for (const Size size : o.sizes) {
     std::vector<PathRun> runs;
@@ -729,19 +799,27 @@ int main(int argc, char** argv) {
     runs.push_back(play_engine(s, o, size));
     print_table(runs, size);
     if (!runs[0].frames.empty())
-      std::printf("(a) images: %.1f %% of the pixels have opacity > 0.01 (last frame); %.2f M ray samples per frame\n", 100 * runs[0].covered,
-                  runs[0].samples / static_cast<double>(runs[0].frames.size()) / 1e6);
+      std::printf("(a) images: %.1f %% of the pixels have opacity > 0.01 (last frame); %.2f M ray samples per frame\n",
+                  100 * runs[0].covered, runs[0].samples / static_cast<double>(runs[0].frames.size()) / 1e6);
     std::fflush(stdout);
   }
-  std::printf("\nread: (a) /proc/self/io rchar around each frame (the archive reader's reads, page cache included); (b) bytes its preads returned.\n"
-              "needed: (a) compressed bytes of the frame's bricks, TSP parents included (FrameReport::loaded_bytes); (b) = read.\n"
-              "decoded: 16-bit samples of the bricks the frame's cache misses made (GPU decode + CPU rebuild; the parent-chain decodes a\n"
-              "rebuild does are not counted; level-1 bricks are block means, not decoded); rebuilt: of those, TSP residual/same bricks\n"
-              "rebuilt on the CPU (their time is in (a)'s read column). upload: bytes sent to the GPU. ?: not exact (cache evictions).\n"
-              "stalls: frames in which the render thread waited for reading, decoding or uploading.\n"
-              "(b) render = (a)'s measured ray cast of the same step with its bricks resident (not a ray cast of the raw texture);\n"
-              "(b) frame = read + upload + that render time. 1st frame: (a) includes creating the GL context and compiling shaders (and\n"
-              "its rchar the driver's reads), (b) allocating its two textures and (a)'s first ray cast.\n");
+  std::printf(
+      "\nread: (a) /proc/self/io rchar around each frame (the archive reader's reads, page cache included); (b) bytes "
+      "its preads returned.\n"
+      "needed: (a) compressed bytes of the frame's bricks, TSP parents included (FrameReport::loaded_bytes); (b) = "
+      "read.\n"
+      "decoded: 16-bit samples of the bricks the frame's cache misses made (GPU decode + CPU rebuild; the parent-chain "
+      "decodes a\n"
+      "rebuild does are not counted; level-1 bricks are block means, not decoded); rebuilt: of those, TSP "
+      "residual/same bricks\n"
+      "rebuilt on the CPU (their time is in (a)'s read column). upload: bytes sent to the GPU. ?: not exact (cache "
+      "evictions).\n"
+      "stalls: frames in which the render thread waited for reading, decoding or uploading.\n"
+      "(b) render = (a)'s measured ray cast of the same step with its bricks resident (not a ray cast of the raw "
+      "texture);\n"
+      "(b) frame = read + upload + that render time. 1st frame: (a) includes creating the GL context and compiling "
+      "shaders (and\n"
+      "its rchar the driver's reads), (b) allocating its two textures and (a)'s first ray cast.\n");
   if (!o.keep) {
     s.reader.reset();
     std::error_code ec;
