@@ -1,15 +1,17 @@
 #!/usr/bin/env bash
 # Issue 11, item 7 on a machine with an NVIDIA GPU (headless EGL): builds tvz and bench_playback
 # in Release and plays the seed-size built-in boundary layer (512x128x128, two fields, 48 steps)
-# at 1024x576 and 1024x1024, paths (a) synchronous FrameRenderer and (b) raw 16-bit volumes side
-# by side (bench/bench_playback.cpp says what each column measures). Run from anywhere:
+# at 1024x576 and 1024x1024: paths (a) synchronous FrameRenderer, (b) raw 16-bit volumes and,
+# when playback/engine.hpp is in the tree, (c) the streaming engine, side by side
+# (bench/bench_playback.cpp says what each column measures). Run from anywhere:
 #   OUT=/some/dir bench/device_playback.sh
-# Writes to $OUT (default ./device-out): gpu.txt (nvidia-smi), build.log, bench_playback.txt.
+# Writes to $OUT (default device-out/ in the repository): gpu.txt (nvidia-smi), build.log, bench_playback.txt.
 # Sized for about 5 minutes on 16 cores (build from scratch ~2, making the series ~1-2, frames
 # ~1); the whole script keeps within $TOTAL seconds (default 450): the bench gets what the build
 # left, is cut there (exit 3, not timeout's 124) and keeps what it printed (every frame, each
 # size's table when that size is done).
-# Knobs: BUILD (build folder, default build-device; reused when it exists), STEPS (default 48),
+# Knobs: BUILD (build folder, default build-device; reused when it was configured for this
+# source folder, else made afresh beside it), STEPS (default 48),
 # DIMS (default 512,128,128), SIZES (default 1024x576,1024x1024), BENCH_ARGS (more options).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,11 +29,15 @@ done
 
 generator=Ninja
 command -v ninja > /dev/null || generator="Unix Makefiles"
+if [ -f "$BUILD/CMakeCache.txt" ]; then
+  # A build folder carried from another checkout names another source folder: cmake refuses it.
+  if [ "$(sed -n 's/^CMAKE_HOME_DIRECTORY:INTERNAL=//p' "$BUILD/CMakeCache.txt")" != "$PWD" ]; then BUILD="$BUILD-here"; fi
+fi
 if [ -f "$BUILD/CMakeCache.txt" ]; then generator=$(sed -n 's/^CMAKE_GENERATOR:INTERNAL=//p' "$BUILD/CMakeCache.txt"); fi
 launcher=()
 if command -v ccache > /dev/null; then launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache); fi
 {
-  cmake -S . -B "$BUILD" -G "$generator" -DCMAKE_BUILD_TYPE=Release -DTVZ_BUILD_TESTS=OFF -DTVZ_BUILD_BENCH=ON "${launcher[@]}"
+  cmake -S . -B "$BUILD" -G "$generator" -DCMAKE_BUILD_TYPE=Release -DTVZ_BUILD_TESTS=OFF -DTVZ_BUILD_BENCH=ON ${launcher[@]+"${launcher[@]}"}
   cmake --build "$BUILD" -j "$(nproc)" --target tvz bench_playback
 } > "$OUT/build.log" 2>&1 || { tail -40 "$OUT/build.log"; exit 1; }
 
