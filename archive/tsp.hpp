@@ -7,20 +7,13 @@
 // traversal then always picks the step's blocks at full resolution).
 #include <array>
 #include <cstdint>
+#include <span>
 #include <vector>
 
 #include "core/status.hpp"
 #include "archive/archive.hpp"
 
 namespace tvz::archive {
-
-// The parent chain of (node, field, block), the one walk every reader of TSP blocks uses: the
-// nodes from `node` up to and including the ancestor whose block is coded on its own (`node`
-// first; per-step archives: just `node`). Every link but the last is residual or same.
-// Errors: bad_argument for indices outside the archive; corrupt for an absent block in the
-// chain or a chain that ends without an own-coded block. Untrusted tables: the walk is bounded
-// by the node count (the reader checked that parents precede their children).
-Result<std::vector<size_t>> block_chain(const ArchiveReader& reader, size_t node, int field, int64_t block);
 
 // The residual rule (FORMAT.md "TSP tree"): a residual node's sample from its parent's decoded
 // sample and the decoded residual sample. The GLSL decoder applies the same rule.
@@ -30,8 +23,8 @@ inline uint16_t apply_residual(uint16_t parent, uint16_t residual) {
 }
 
 // Compressed bytes that reading (node, field, block) at `level` fetches along its chain: the
-// level prefix of every link that has bytes (own, residual). Errors as block_chain, and
-// level_size's.
+// level prefix of every link that has bytes (own, residual), along ArchiveReader::block_chain
+// (the one walk of a parent chain). Errors as block_chain's, and level_size's.
 Result<uint64_t> chain_level_bytes(const ArchiveReader& reader, size_t node, int field, int64_t block, int level);
 
 // Level `level` (1, 2, ..., B) of (node, field, block): level³ samples, x fastest, exactly the
@@ -43,6 +36,14 @@ Result<uint64_t> chain_level_bytes(const ArchiveReader& reader, size_t node, int
 // the tree depth in archives tvz writes; the reader guarantees parents precede children).
 Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
                                                 uint64_t* bytes_read = nullptr);
+
+// Reads into the reader's cache, in one pass over the file (ArchiveReader::prefetch), what
+// reconstruct_block of every (node, field, block, level) in `blocks` will read: the own and
+// residual links of each chain, for all fields together, so the reconstructions that follow hit
+// memory. Requests whose chain is broken or that lie outside the archive are skipped (the
+// reconstruction reports them), and so are damaged bytes (the read that uses them reports
+// corrupt and names its block). Errors: io and truncated from the file.
+Status prefetch_blocks(archive::ArchiveReader& reader, std::span<const archive::BlockRef> blocks);
 
 // Which error a traversal compares with the tolerances.
 enum class TspMetric { max_abs, shen };
