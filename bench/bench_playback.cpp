@@ -28,11 +28,12 @@
 // samples the frame's new bricks hold (decoded on the GPU or rebuilt on the CPU), bricks rebuilt
 // on the CPU, MB uploaded, and ms per stage. The
 // first frame (GL context, shader compilation, texture allocation) is reported apart and left
-// out of the means. Bytes read by (a): /proc/self/io rchar deltas around each frame (every
-// read() and pread() of the process, page cache hits included; the archive reader does not
-// count its own bytes yet); by (b): the bytes its preads return. Both read through a warm page
-// cache unless --cold (posix_fadvise DONTNEED on the archive and the raw files before each
-// frame).
+// out of the means. Bytes read by (a) and (c): FrameReport::read_bytes, the archive reader's own
+// count (every pread, gaps included), each path with a fresh reader so that no payload cache
+// carries over; (a) is checked against /proc/self/io rchar deltas around each frame (every
+// read() of the process, page cache hits included). (b): the bytes its preads return. All read
+// through a warm page cache unless --cold (posix_fadvise DONTNEED on the archive and the raw
+// files before each frame).
 //
 // The series is made with the tvz binary (beside bench/, or $TVZ_BIN) in a temporary folder:
 // `tvz synth boundary-layer --dims W,H,D --steps N` and `tvz convert --fields lambda2,udist
@@ -433,6 +434,7 @@ struct Frame {
   size_t step = 0;
   bool stall = false;
   uint64_t read = 0, needed = 0, decoded = 0, upload = 0;
+  uint64_t rchar = 0;  // (a): /proc/self/io rchar delta around the frame, to check `read` against
   int64_t rebuilt = 0;
   double plan_ms = 0, read_ms = 0, upload_ms = 0, decode_ms = 0, render_ms = 0, frame_ms = 0;
 };
@@ -458,45 +460,68 @@ void print_frame(const char* path, const Frame& f) {
   std::fflush(stdout);  // a run cut by a timeout keeps its frames
 }
 
-// What the frame's cache misses decode, attributed brick by brick: the bricks of the plan (the
-// same plan_frame FrameRenderer makes, all of its tables, no payload) not yet seen are the
-// misses as long as the cache has evicted nothing (BrickKey: node, field, block, level). A
-// level-1 brick is the block mean from the statistics (nothing decoded); an "own" block is
-// decoded on the GPU; a residual or "same" block rebuilt on the CPU (`gpu_residuals`: the
-// engine's way, a residual decoded on the GPU against its parent's brick, a "same" block the
-// parent's brick itself, nothing decoded). Returns false when the count disagrees with the
-// renderer's (then decoded/rebuilt are not printed as exact).
+// A reader of its own for one path and size: the reader's payload cache would otherwise hand
+// a later path the bytes an earlier one read, and its byte counter would mix them.
+Result<std::unique_ptr<archive::ArchiveReader>> fresh_reader(const Series& s) {
+  return archive::ArchiveReader::open(s.archive_path);
+}
+
+// What the frame's cache misses decode, attributed brick by brick, as gpu::VolumeRenderer makes
+// bricks today: a level-1 brick is the block mean from the statistics (one texel, nothing
+// decoded), an "own" block's prefix is uploaded and decoded on the GPU, a residual or "same"
+// block is rebuilt on the CPU along its chain and uploaded as samples. The bricks of the plan
+// (the plan_frame the renderer makes; tables only, no payload) not seen before are the misses
+// while the cache has evicted nothing (BrickKey: node, field, block, level). Returns true when
+// this model is what happened: the misses are the renderer's and the bytes it uploaded are the
+// model's to the byte (4-aligned prefixes, 2 bytes per sample). Otherwise (evictions, or bricks
+// made another way, e.g. residuals decoded on the GPU) decoded/rebuilt are printed as "?".
 struct Attribution {
   std::unordered_set<render::BrickKey, render::BrickKeyHash> seen;
 };
 bool attribute(Attribution& at, const Series& s, const playback::FramePlan& plan, const playback::FrameReport& rep,
-               Frame& f, bool gpu_residuals = false) {
+               Frame& f) {
   const int64_t nb = s.reader->layout().block_count();
   int64_t misses = 0;
+  uint64_t upload = 0;
   for (size_t i = 0; i < plan.load_fields.size(); ++i) {
     if (!plan.load_sel.field_needed.empty() && !plan.load_sel.field_needed[i]) continue;
+    const int field = plan.load_fields[i];
     for (int64_t b = 0; b < nb; ++b) {
       const int level = plan.load_sel.level[static_cast<size_t>(b)];
       if (level == 0) continue;
       const size_t node =
           plan.block_nodes.empty() ? rep.node : plan.block_nodes[i * static_cast<size_t>(nb) + static_cast<size_t>(b)];
-      const render::BrickKey key{static_cast<uint32_t>(node), static_cast<uint32_t>(plan.load_fields[i]), b,
+      const render::BrickKey key{static_cast<uint32_t>(node), static_cast<uint32_t>(field), b,
                                  static_cast<uint32_t>(level)};
       if (!at.seen.insert(key).second) continue;
       ++misses;
-      if (level == 1) continue;
-      const archive::BlockMode mode = s.reader->mode(node, plan.load_fields[i], b);
-      if (gpu_residuals && mode == archive::BlockMode::same) continue;
-      f.decoded += static_cast<uint64_t>(level) * level * level * sizeof(uint16_t);
-      if (!gpu_residuals && mode != archive::BlockMode::own) ++f.rebuilt;
+      if (level == 1) {
+        upload += sizeof(uint16_t);
+        continue;
+      }
+      const uint64_t samples = static_cast<uint64_t>(level) * level * level * sizeof(uint16_t);
+      f.decoded += samples;
+      if (s.reader->mode(node, field, b) == archive::BlockMode::own) {
+        auto bytes = s.reader->level_size(node, field, b, level);
+        if (!bytes) return false;
+        upload += (*bytes + 3) & ~uint64_t{3};
+      } else {
+        ++f.rebuilt;
+        upload += samples;
+      }
     }
   }
-  return misses == rep.cache_misses && rep.evictions == 0;
+  return misses == rep.cache_misses && rep.evictions == 0 && upload == rep.upload_bytes;
 }
 
 // (a) the synchronous pipeline of tvz render / tvz view.
 PathRun play_sync(Series& s, const Options& o, Size size) {
   PathRun run{"(a) sync FrameRenderer", {}, {}, true};
+  auto reader = fresh_reader(s);
+  if (!reader) {
+    run.note = reader.error().message;
+    return run;
+  }
   playback::FrameRenderer renderer(playback::Backend::gpu);
   playback::FrameSettings st = s.settings;
   Attribution at;
@@ -515,7 +540,7 @@ PathRun play_sync(Series& s, const Options& o, Size size) {
     playback::FrameReport rep;
     const IoSample io0 = io_sample();
     const auto t0 = Clock::now();
-    auto img = renderer.render(*s.reader, s.info, step, st, &rep);
+    auto img = renderer.render(**reader, s.info, step, st, &rep);
     const double frame_ms = ms_since(t0);
     const IoSample io1 = io_sample();
     if (!img) {
@@ -526,7 +551,8 @@ PathRun play_sync(Series& s, const Options& o, Size size) {
     Frame f;
     f.step = step;
     f.stall = rep.cache_misses > 0;
-    f.read = io_delta(io0, io1);
+    f.read = rep.read_bytes;  // the reader's own count (every pread, gaps included)
+    f.rchar = io_delta(io0, io1);
     f.needed = rep.loaded_bytes;
     f.upload = rep.upload_bytes;
     f.plan_ms = rep.lod_ms;
@@ -636,14 +662,19 @@ PathRun play_raw(const Series& s, const Options& o, const PathRun& sync) {
 // (c) THE STREAMING ENGINE (issue 11, items 2-4): the same series, options and size through
 // playback::Engine (playback/engine.hpp): the loader thread reads ahead of the playhead, the
 // render thread shows each step when it is ready and otherwise the resident bricks (a stall).
-// The playhead moves one step per frame, as fast as frames render. Written against the engine's
-// interface of main 4e7c8b0 (work in progress: compiled there, never run here); without that
-// header the column says it is missing and nothing is measured.
+// The playhead moves one step per frame, as fast as frames render; the engine's options are its
+// defaults (EngineOptions: read-ahead depth and RAM budget, never wait). Without that header (a
+// tree before the engine) the column says it is missing and nothing is measured.
 #if __has_include("playback/engine.hpp")
 PathRun play_engine(Series& s, const Options& o, Size size) {
   PathRun run{"(c) streaming engine", {}, {}, true};
+  auto reader = fresh_reader(s);
+  if (!reader) {
+    run.note = reader.error().message;
+    return run;
+  }
   auto engine =
-      playback::Engine::create(*s.reader, s.info, playback::Backend::gpu, playback::GpuContextSource::headless, {});
+      playback::Engine::create(**reader, s.info, playback::Backend::gpu, playback::GpuContextSource::headless, {});
   if (!engine) {
     run.note = engine.error().message;
     return run;
@@ -689,7 +720,7 @@ PathRun play_engine(Series& s, const Options& o, Size size) {
     f.render_ms = rep.render_ms;
     f.frame_ms = frame_ms;
     // A stalled frame loads nothing; its step's bricks are counted when a later frame shows it.
-    if (!f.stall) run.exact_decoded = attribute(at, s, *plan, rep, f, true) && run.exact_decoded;
+    if (!f.stall) run.exact_decoded = attribute(at, s, *plan, rep, f) && run.exact_decoded;
     run.frames.push_back(f);
     if (o.per_frame) print_frame("engine", f);
   }
@@ -713,7 +744,7 @@ Mean summarize(const PathRun& run) {
   const size_t n = run.frames.size();
   if (n < 2) return r;
   r.frames = static_cast<int64_t>(n - 1);
-  double read = 0, needed = 0, decoded = 0, upload = 0, rebuilt = 0;
+  double read = 0, needed = 0, decoded = 0, upload = 0, rebuilt = 0, rchar = 0;
   for (size_t i = 1; i < n; ++i) {
     const Frame& f = run.frames[i];
     r.stalls += f.stall;
@@ -722,6 +753,7 @@ Mean summarize(const PathRun& run) {
     decoded += static_cast<double>(f.decoded);
     upload += static_cast<double>(f.upload);
     rebuilt += static_cast<double>(f.rebuilt);
+    rchar += static_cast<double>(f.rchar);
     r.m.plan_ms += f.plan_ms;
     r.m.read_ms += f.read_ms;
     r.m.upload_ms += f.upload_ms;
@@ -735,6 +767,7 @@ Mean summarize(const PathRun& run) {
   r.m.decoded = static_cast<uint64_t>(decoded / k);
   r.m.upload = static_cast<uint64_t>(upload / k);
   r.m.rebuilt = static_cast<int64_t>(std::lround(rebuilt / k));
+  r.m.rchar = static_cast<uint64_t>(rchar / k);
   for (double* v : {&r.m.plan_ms, &r.m.read_ms, &r.m.upload_ms, &r.m.decode_ms, &r.m.render_ms, &r.m.frame_ms}) *v /= k;
   r.fps = r.m.frame_ms > 0 ? 1000.0 / r.m.frame_ms : 0;
   return r;
@@ -799,27 +832,36 @@ int main(int argc, char** argv) {
     runs.push_back(play_engine(s, o, size));
     print_table(runs, size);
     if (!runs[0].frames.empty())
-      std::printf("(a) images: %.1f %% of the pixels have opacity > 0.01 (last frame); %.2f M ray samples per frame\n",
-                  100 * runs[0].covered, runs[0].samples / static_cast<double>(runs[0].frames.size()) / 1e6);
+      std::printf(
+          "(a) images: %.1f %% of the pixels have opacity > 0.01 (last frame); %.2f M ray samples per frame; "
+          "/proc/self/io rchar %.3f MB per frame (the reader counted %.3f)\n",
+          100 * runs[0].covered, runs[0].samples / static_cast<double>(runs[0].frames.size()) / 1e6,
+          summarize(runs[0]).m.rchar / 1e6, summarize(runs[0]).m.read / 1e6);
     std::fflush(stdout);
   }
   std::printf(
-      "\nread: (a) /proc/self/io rchar around each frame (the archive reader's reads, page cache included); (b) bytes "
-      "its preads returned.\n"
+      "\nread: (a), (c) bytes the archive reader read from the file for the frame (FrameReport::read_bytes, page cache "
+      "included); (b) its preads.\n"
       "needed: (a) compressed bytes of the frame's bricks, TSP parents included (FrameReport::loaded_bytes); (b) = "
       "read.\n"
       "decoded: 16-bit samples of the bricks the frame's cache misses made (GPU decode + CPU rebuild; the parent-chain "
       "decodes a\n"
       "rebuild does are not counted; level-1 bricks are block means, not decoded); rebuilt: of those, TSP "
       "residual/same bricks\n"
-      "rebuilt on the CPU (their time is in (a)'s read column). upload: bytes sent to the GPU. ?: not exact (cache "
-      "evictions).\n"
-      "stalls: frames in which the render thread waited for reading, decoding or uploading.\n"
+      "rebuilt on the CPU (their time is in the read column). upload: bytes sent to the GPU. ?: the renderer did not "
+      "make its\n"
+      "bricks as the bench models them (evictions, or residuals decoded on the GPU): see attribute().\n"
+      "stalls: (a), (b) frames in which the render thread waited for reading, decoding or uploading; (c) frames "
+      "shown from the\n"
+      "resident bricks because their step was not ready (FrameReport::stalls). (c): plan and the file reads run on "
+      "the loader\n"
+      "thread ahead of the frame (their ms are still shown); frame ms is the render thread's.\n"
       "(b) render = (a)'s measured ray cast of the same step with its bricks resident (not a ray cast of the raw "
       "texture);\n"
       "(b) frame = read + upload + that render time. 1st frame: (a) includes creating the GL context and compiling "
       "shaders (and\n"
-      "its rchar the driver's reads), (b) allocating its two textures and (a)'s first ray cast.\n");
+      "its rchar the driver's reads), (b) allocating its two textures and (a)'s first ray cast, (c) waits for its "
+      "first step.\n");
   if (!o.keep) {
     s.reader.reset();
     std::error_code ec;
