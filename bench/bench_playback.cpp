@@ -17,16 +17,16 @@
 //             bricks resident in the atlas, only visible blocks sampled), added to (b)'s frame
 //             time. A ray caster of the raw texture would sample the invisible blocks too, so
 //             (b)'s frame time is a lower bound.
-//  (c) engine: the streaming engine (playback::Engine, playback/engine.hpp; play_engine below),
-//             compiled in when that header is in the tree: a loader thread reads ahead, the
-//             render thread shows a step when it is ready and the resident bricks otherwise
-//             (a stall); bytes read and stalls as the engine's FrameReport counts them.
+//  (c) engine: the streaming engine (playback::Engine, playback/engine.hpp; play_engine below):
+//             a loader thread reads ahead, the render thread shows a step when it is ready and
+//             the resident bricks otherwise (a stall); bytes read and stalls as the engine's
+//             FrameReport counts them.
 //
-// Per path: frames per second (1000 / mean frame ms), stalls (frames in which the render thread
-// waited for reading, decoding or uploading), per frame MB read from the files, MB the frame's
-// bricks need (compressed, TSP parents included: FrameReport::loaded_bytes), MB of 16-bit
-// samples the frame's new bricks hold (decoded on the GPU or rebuilt on the CPU), bricks rebuilt
-// on the CPU, MB uploaded, and ms per stage. The
+// Per path: frames per second (1000 / mean frame ms), stalls ((a), (b): frames in which the
+// render thread waited for reading, decoding or uploading; (c): the engine's), per frame MB read
+// from the files, MB the frame's bricks need (compressed, TSP parents included:
+// FrameReport::loaded_bytes), MB of 16-bit samples the frame's new bricks hold (decoded on the
+// GPU or rebuilt on the CPU), bricks rebuilt on the CPU, MB uploaded, and ms per stage. The
 // first frame (GL context, shader compilation, texture allocation) is reported apart and left
 // out of the means. Bytes read by (a) and (c): FrameReport::read_bytes, the archive reader's own
 // count (every pread, gaps included), each path with a fresh reader so that no payload cache
@@ -73,10 +73,8 @@
 #include "archive/tsp.hpp"
 #include "formats/image.hpp"
 #include "gpu/context.hpp"
-#include "playback/frame.hpp"
-#if __has_include("playback/engine.hpp")
 #include "playback/engine.hpp"
-#endif
+#include "playback/frame.hpp"
 #include "render/brick_cache.hpp"
 #include "render/transfer_function.hpp"
 
@@ -663,9 +661,7 @@ PathRun play_raw(const Series& s, const Options& o, const PathRun& sync) {
 // playback::Engine (playback/engine.hpp): the loader thread reads ahead of the playhead, the
 // render thread shows each step when it is ready and otherwise the resident bricks (a stall).
 // The playhead moves one step per frame, as fast as frames render; the engine's options are its
-// defaults (EngineOptions: read-ahead depth and RAM budget, never wait). Without that header (a
-// tree before the engine) the column says it is missing and nothing is measured.
-#if __has_include("playback/engine.hpp")
+// defaults (EngineOptions: read-ahead depth and RAM budget, never wait).
 PathRun play_engine(Series& s, const Options& o, Size size) {
   PathRun run{"(c) streaming engine", {}, {}, true};
   auto reader = fresh_reader(s);
@@ -726,11 +722,6 @@ PathRun play_engine(Series& s, const Options& o, Size size) {
   }
   return run;
 }
-#else
-PathRun play_engine(Series&, const Options&, Size) {
-  return {"(c) streaming engine", {}, "not built yet: playback/engine.hpp is not in this tree", true, 0, 0};
-}
-#endif
 
 // ---------------------------------------------------------------------------------------------
 
