@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Issue 11, item 7 on a machine with an NVIDIA GPU (headless EGL): builds tvz and bench_playback
 # in Release and plays the seed-size built-in boundary layer (512x128x128, two fields, 48 steps)
-# at 1024x576 and 1024x1024: paths (a) synchronous FrameRenderer, (b) raw 16-bit volumes and,
-# when playback/engine.hpp is in the tree, (c) the streaming engine, side by side
+# at 1024x576 and 1024x1024: paths (a) synchronous FrameRenderer, (b) raw 16-bit volumes and
+# (c) the streaming engine playback::Engine, side by side
 # (bench/bench_playback.cpp says what each column measures). Run from anywhere:
 #   OUT=/some/dir bench/device_playback.sh
 # Writes to $OUT (default device-out/ in the repository): gpu.txt (nvidia-smi), build.log, bench_playback.txt.
