@@ -248,6 +248,10 @@ Result<formats::ImageRGBA> FrameRenderer::show(archive::ArchiveReader& reader, P
     rep.read_ms += up.read_ms;
     rep.upload_ms = up.upload_ms;
     rep.gpu_decode_ms = up.decode_ms;
+    rep.bricks_own = up.bricks.own;
+    rep.bricks_residual = up.bricks.residual;
+    rep.bricks_same = up.bricks.same;
+    rep.bricks_mean = up.bricks.mean;
     auto img = gpu_->renderer->render(camera, plan.scene, plan.options, &rep.render);
     if (!img) return img.error();
     rep.render_ms = rep.render.wall_seconds * 1e3;
