@@ -4,9 +4,10 @@
 //  (a) sync:  today's synchronous pipeline, playback::FrameRenderer with the GPU backend (what
 //             `tvz render` and `tvz view` run): per frame plan_frame (LOD from the block
 //             statistics, no budget: full resolution wherever the TFs show something), read the
-//             block prefixes (TSP residual/"same" blocks: rebuilt on the CPU along their parent
-//             chain), upload, decode in GLSL, ray cast, read the image back. All on the render
-//             thread: every frame that has to load something waits for it (a stall).
+//             block prefixes in one gathered pass, upload them, decode in GLSL (TSP residual
+//             blocks against their parent's brick, "same" blocks show the coded ancestor's
+//             brick), ray cast, read the image back. All on the render thread: every frame that
+//             has to load something waits for it (a stall).
 //  (b) raw:   the uncompressed alternative. Before playing, every step is decoded once (full
 //             resolution, archive::reconstruct_block) to one raw 16-bit file per step and field
 //             in the temporary folder. Per frame both files are read (pread, page cache) and
@@ -25,8 +26,8 @@
 // Per path: frames per second (1000 / mean frame ms), stalls ((a), (b): frames in which the
 // render thread waited for reading, decoding or uploading; (c): the engine's), per frame MB read
 // from the files, MB the frame's bricks need (compressed, TSP parents included:
-// FrameReport::loaded_bytes), MB of 16-bit samples the frame's new bricks hold (decoded on the
-// GPU or rebuilt on the CPU), bricks rebuilt on the CPU, MB uploaded, and ms per stage. The
+// FrameReport::loaded_bytes), MB of 16-bit samples and the bricks the frame decodes (TSP parents
+// decoded for a residual included), MB uploaded, and ms per stage. The
 // first frame (GL context, shader compilation, texture allocation) is reported apart and left
 // out of the means. Bytes read by (a) and (c): FrameReport::read_bytes, the archive reader's own
 // count (every pread, gaps included), each path with a fresh reader so that no payload cache
@@ -433,7 +434,8 @@ struct Frame {
   bool stall = false;
   uint64_t read = 0, needed = 0, decoded = 0, upload = 0;
   uint64_t rchar = 0;  // (a): /proc/self/io rchar delta around the frame, to check `read` against
-  int64_t rebuilt = 0;
+  int64_t bricks = 0;  // bricks decoded (parents included)
+  int64_t own = 0, residual = 0, same = 0, mean = 0;  // bricks shown, by kind (FrameReport)
   double plan_ms = 0, read_ms = 0, upload_ms = 0, decode_ms = 0, render_ms = 0, frame_ms = 0;
 };
 
@@ -441,7 +443,7 @@ struct PathRun {
   std::string name;
   std::vector<Frame> frames;  // in play order; [0] is the first frame
   std::string note;           // why there are no frames
-  bool exact_decoded = true;  // decoded/rebuilt are exact (see attribute)
+  bool exact_decoded = true;  // decoded/bricks are exact (see attribute)
   // (a): what the images show, so that a table of an empty scene is not mistaken for a result:
   // pixels with opacity > 0.01 in the last image, and ray samples per frame (mean).
   double covered = 0, samples = 0;
@@ -449,11 +451,11 @@ struct PathRun {
 
 void print_frame(const char* path, const Frame& f) {
   std::printf(
-      "  %-6s step %3zu %s read %8.3f MB needed %7.3f decoded %7.3f rebuilt %5lld upload %8.3f | plan %6.2f read %7.2f "
+      "  %-6s step %3zu %s read %8.3f MB needed %7.3f decoded %7.3f bricks %5lld upload %8.3f | plan %6.2f read %7.2f "
       "upload %7.2f "
       "decode %7.2f render %8.2f frame %8.2f ms\n",
       path, f.step, f.stall ? "stall" : "     ", f.read / 1e6, f.needed / 1e6, f.decoded / 1e6,
-      static_cast<long long>(f.rebuilt), f.upload / 1e6, f.plan_ms, f.read_ms, f.upload_ms, f.decode_ms, f.render_ms,
+      static_cast<long long>(f.bricks), f.upload / 1e6, f.plan_ms, f.read_ms, f.upload_ms, f.decode_ms, f.render_ms,
       f.frame_ms);
   std::fflush(stdout);  // a run cut by a timeout keeps its frames
 }
@@ -464,15 +466,16 @@ Result<std::unique_ptr<archive::ArchiveReader>> fresh_reader(const Series& s) {
   return archive::ArchiveReader::open(s.archive_path);
 }
 
-// What the frame's cache misses decode, attributed brick by brick, as gpu::VolumeRenderer makes
-// bricks today: a level-1 brick is the block mean from the statistics (one texel, nothing
-// decoded), an "own" block's prefix is uploaded and decoded on the GPU, a residual or "same"
-// block is rebuilt on the CPU along its chain and uploaded as samples. The bricks of the plan
-// (the plan_frame the renderer makes; tables only, no payload) not seen before are the misses
-// while the cache has evicted nothing (BrickKey: node, field, block, level). Returns true when
-// this model is what happened: the misses are the renderer's and the bytes it uploaded are the
-// model's to the byte (4-aligned prefixes, 2 bytes per sample). Otherwise (evictions, or bricks
-// made another way, e.g. residuals decoded on the GPU) decoded/rebuilt are printed as "?".
+// What the frame decodes, brick by brick, as gpu::VolumeRenderer::update makes bricks: a
+// level-1 brick is the block mean from the statistics (2 bytes up, nothing decoded); a brick of
+// level >= 2 is the one of the first link of its coded chain (archive::coded_chain: a "same"
+// block shows its coded ancestor's brick), decoded on the GPU from that link's prefix together
+// with every link above it that is not resident (a residual needs its parent's brick). Bricks
+// are keyed (node, field, block, level); those not seen before are the ones decoded while the
+// cache has evicted nothing. Returns true when this model is what happened: the misses of the
+// bricks shown are the renderer's and the bytes it uploaded are the model's (the prefixes packed,
+// each batch of up to 32 MB padded to 4 bytes). Otherwise (evictions, or bricks made another
+// way) decoded and bricks are printed as "?".
 struct Attribution {
   std::unordered_set<render::BrickKey, render::BrickKeyHash> seen;
 };
@@ -480,7 +483,7 @@ bool attribute(Attribution& at, const Series& s, const playback::FramePlan& plan
                Frame& f) {
   const int64_t nb = s.reader->layout().block_count();
   int64_t misses = 0;
-  uint64_t upload = 0;
+  uint64_t payload = 0, means = 0;
   for (size_t i = 0; i < plan.load_fields.size(); ++i) {
     if (!plan.load_sel.field_needed.empty() && !plan.load_sel.field_needed[i]) continue;
     const int field = plan.load_fields[i];
@@ -489,27 +492,31 @@ bool attribute(Attribution& at, const Series& s, const playback::FramePlan& plan
       if (level == 0) continue;
       const size_t node =
           plan.block_nodes.empty() ? rep.node : plan.block_nodes[i * static_cast<size_t>(nb) + static_cast<size_t>(b)];
-      const render::BrickKey key{static_cast<uint32_t>(node), static_cast<uint32_t>(field), b,
-                                 static_cast<uint32_t>(level)};
-      if (!at.seen.insert(key).second) continue;
-      ++misses;
+      const auto key = [&](size_t n) {
+        return render::BrickKey{static_cast<uint32_t>(n), static_cast<uint32_t>(field), b,
+                                static_cast<uint32_t>(level)};
+      };
       if (level == 1) {
-        upload += sizeof(uint16_t);
+        if (at.seen.insert(key(node)).second) ++misses, ++means;
         continue;
       }
-      const uint64_t samples = static_cast<uint64_t>(level) * level * level * sizeof(uint16_t);
-      f.decoded += samples;
-      if (s.reader->mode(node, field, b) == archive::BlockMode::own) {
-        auto bytes = s.reader->level_size(node, field, b, level);
+      auto chain = archive::coded_chain(*s.reader, node, field, b);
+      if (!chain || chain->empty()) return false;
+      for (size_t k = 0; k < chain->size(); ++k) {
+        if (!at.seen.insert(key((*chain)[k])).second) break;  // resident: its parents are not needed
+        if (k == 0) ++misses;
+        auto bytes = s.reader->level_size((*chain)[k], field, b, level);
         if (!bytes) return false;
-        upload += (*bytes + 3) & ~uint64_t{3};
-      } else {
-        ++f.rebuilt;
-        upload += samples;
+        payload += *bytes;
+        f.decoded += static_cast<uint64_t>(level) * level * level * sizeof(uint16_t);
+        ++f.bricks;
       }
     }
   }
-  return misses == rep.cache_misses && rep.evictions == 0 && upload == rep.upload_bytes;
+  const uint64_t padding = 3 * (1 + payload / (uint64_t{32} << 20));
+  const uint64_t upload = payload + 2 * means;
+  return misses == rep.cache_misses && rep.evictions == 0 && rep.upload_bytes >= upload &&
+         rep.upload_bytes <= upload + padding;
 }
 
 // (a) the synchronous pipeline of tvz render / tvz view.
@@ -553,6 +560,10 @@ PathRun play_sync(Series& s, const Options& o, Size size) {
     f.rchar = io_delta(io0, io1);
     f.needed = rep.loaded_bytes;
     f.upload = rep.upload_bytes;
+    f.own = rep.bricks_own;
+    f.residual = rep.bricks_residual;
+    f.same = rep.bricks_same;
+    f.mean = rep.bricks_mean;
     f.plan_ms = rep.lod_ms;
     f.read_ms = rep.read_ms;
     f.upload_ms = rep.upload_ms;
@@ -709,6 +720,10 @@ PathRun play_engine(Series& s, const Options& o, Size size) {
     f.read = rep.read_bytes;  // counted by the reader: the loader's reads for this step included
     f.needed = rep.loaded_bytes;
     f.upload = rep.upload_bytes;
+    f.own = rep.bricks_own;
+    f.residual = rep.bricks_residual;
+    f.same = rep.bricks_same;
+    f.mean = rep.bricks_mean;
     f.plan_ms = rep.lod_ms;
     f.read_ms = rep.read_ms;
     f.upload_ms = rep.upload_ms;
@@ -735,7 +750,8 @@ Mean summarize(const PathRun& run) {
   const size_t n = run.frames.size();
   if (n < 2) return r;
   r.frames = static_cast<int64_t>(n - 1);
-  double read = 0, needed = 0, decoded = 0, upload = 0, rebuilt = 0, rchar = 0;
+  double read = 0, needed = 0, decoded = 0, upload = 0, bricks = 0, rchar = 0, own = 0, residual = 0, same = 0,
+         mean = 0;
   for (size_t i = 1; i < n; ++i) {
     const Frame& f = run.frames[i];
     r.stalls += f.stall;
@@ -743,7 +759,11 @@ Mean summarize(const PathRun& run) {
     needed += static_cast<double>(f.needed);
     decoded += static_cast<double>(f.decoded);
     upload += static_cast<double>(f.upload);
-    rebuilt += static_cast<double>(f.rebuilt);
+    bricks += static_cast<double>(f.bricks);
+    own += static_cast<double>(f.own);
+    residual += static_cast<double>(f.residual);
+    same += static_cast<double>(f.same);
+    mean += static_cast<double>(f.mean);
     rchar += static_cast<double>(f.rchar);
     r.m.plan_ms += f.plan_ms;
     r.m.read_ms += f.read_ms;
@@ -757,7 +777,11 @@ Mean summarize(const PathRun& run) {
   r.m.needed = static_cast<uint64_t>(needed / k);
   r.m.decoded = static_cast<uint64_t>(decoded / k);
   r.m.upload = static_cast<uint64_t>(upload / k);
-  r.m.rebuilt = static_cast<int64_t>(std::lround(rebuilt / k));
+  r.m.bricks = std::lround(bricks / k);
+  r.m.own = std::lround(own / k);
+  r.m.residual = std::lround(residual / k);
+  r.m.same = std::lround(same / k);
+  r.m.mean = std::lround(mean / k);
   r.m.rchar = static_cast<uint64_t>(rchar / k);
   for (double* v : {&r.m.plan_ms, &r.m.read_ms, &r.m.upload_ms, &r.m.decode_ms, &r.m.render_ms, &r.m.frame_ms}) *v /= k;
   r.fps = r.m.frame_ms > 0 ? 1000.0 / r.m.frame_ms : 0;
@@ -767,7 +791,7 @@ Mean summarize(const PathRun& run) {
 void print_table(const std::vector<PathRun>& runs, Size size) {
   std::printf("\n%dx%d  (means per frame over frames 2..N; MB = 10^6 bytes)\n", size.width, size.height);
   std::printf("%-30s %7s %8s %9s %9s %9s %8s %9s %7s %7s %7s %7s %8s %8s %9s\n", "path", "fps", "stalls", "read MB",
-              "needed MB", "decoded MB", "rebuilt", "upload MB", "plan", "read", "upload", "decode", "render",
+              "needed MB", "decoded MB", "bricks", "upload MB", "plan", "read", "upload", "decode", "render",
               "frame ms", "1st frame");
   for (const auto& run : runs) {
     if (run.frames.size() < 2) {
@@ -775,12 +799,12 @@ void print_table(const std::vector<PathRun>& runs, Size size) {
       continue;
     }
     const Mean r = summarize(run);
-    char decoded[32], rebuilt[32];
+    char decoded[32], bricks[32];
     std::snprintf(decoded, sizeof decoded, run.exact_decoded ? "%.3f" : "?", r.m.decoded / 1e6);
-    std::snprintf(rebuilt, sizeof rebuilt, run.exact_decoded ? "%lld" : "?", static_cast<long long>(r.m.rebuilt));
+    std::snprintf(bricks, sizeof bricks, run.exact_decoded ? "%lld" : "?", static_cast<long long>(r.m.bricks));
     std::printf("%-30s %7.2f %4lld/%-3lld %9.3f %9.3f %9s %8s %9.3f %7.2f %7.2f %7.2f %7.2f %8.2f %8.2f %9.1f\n",
                 run.name.c_str(), r.fps, static_cast<long long>(r.stalls), static_cast<long long>(r.frames),
-                r.m.read / 1e6, r.m.needed / 1e6, decoded, rebuilt, r.m.upload / 1e6, r.m.plan_ms, r.m.read_ms,
+                r.m.read / 1e6, r.m.needed / 1e6, decoded, bricks, r.m.upload / 1e6, r.m.plan_ms, r.m.read_ms,
                 r.m.upload_ms, r.m.decode_ms, r.m.render_ms, r.m.frame_ms, run.frames[0].frame_ms);
   }
 }
@@ -825,9 +849,12 @@ int main(int argc, char** argv) {
     if (!runs[0].frames.empty())
       std::printf(
           "(a) images: %.1f %% of the pixels have opacity > 0.01 (last frame); %.2f M ray samples per frame; "
-          "/proc/self/io rchar %.3f MB per frame (the reader counted %.3f)\n",
+          "/proc/self/io rchar %.3f MB per frame (the reader counted %.3f); bricks shown per frame: own %lld, "
+          "residual %lld, same %lld, mean %lld\n",
           100 * runs[0].covered, runs[0].samples / static_cast<double>(runs[0].frames.size()) / 1e6,
-          summarize(runs[0]).m.rchar / 1e6, summarize(runs[0]).m.read / 1e6);
+          summarize(runs[0]).m.rchar / 1e6, summarize(runs[0]).m.read / 1e6,
+          static_cast<long long>(summarize(runs[0]).m.own), static_cast<long long>(summarize(runs[0]).m.residual),
+          static_cast<long long>(summarize(runs[0]).m.same), static_cast<long long>(summarize(runs[0]).m.mean));
     std::fflush(stdout);
   }
   std::printf(
@@ -835,13 +862,12 @@ int main(int argc, char** argv) {
       "included); (b) its preads.\n"
       "needed: (a) compressed bytes of the frame's bricks, TSP parents included (FrameReport::loaded_bytes); (b) = "
       "read.\n"
-      "decoded: 16-bit samples of the bricks the frame's cache misses made (GPU decode + CPU rebuild; the parent-chain "
-      "decodes a\n"
-      "rebuild does are not counted; level-1 bricks are block means, not decoded); rebuilt: of those, TSP "
-      "residual/same bricks\n"
-      "rebuilt on the CPU (their time is in the read column). upload: bytes sent to the GPU. ?: the renderer did not "
-      "make its\n"
-      "bricks as the bench models them (evictions, or residuals decoded on the GPU): see attribute().\n"
+      "decoded: 16-bit samples of the bricks the frame decodes on the GPU; bricks: how many (TSP parents a residual "
+      "needs included;\n"
+      "level-1 bricks are block means, not decoded). upload: bytes sent to the GPU (compressed prefixes, 2 per block "
+      "mean).\n"
+      "?: the renderer did not make its bricks as the bench models them (evictions, or another rule): see "
+      "attribute().\n"
       "stalls: (a), (b) frames in which the render thread waited for reading, decoding or uploading; (c) frames "
       "shown from the\n"
       "resident bricks because their step was not ready (FrameReport::stalls). (c): plan and the file reads run on "
