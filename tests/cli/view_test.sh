@@ -85,6 +85,10 @@ expect_rc 1 "bad --interp" -- "$tvz" view "$arch" --interp cubic
 expect_grep err "\-\-interp cubic" "the message names --interp"
 expect_rc 1 "bad --fps" -- "$tvz" view "$arch" --fps 0
 expect_grep err "\-\-fps 0" "the message names --fps"
+expect_rc 1 "bad --on-stall" -- "$tvz" view "$arch" --on-stall sometimes
+expect_grep err "\-\-on-stall sometimes: expected wait or show-resident" "the message names --on-stall and the choices"
+expect_rc 1 "bad --read-ahead" -- "$tvz" view "$arch" --read-ahead -1
+expect_grep err "\-\-read-ahead -1" "the message names --read-ahead"
 expect_rc 1 "bad --frames" -- "$tvz" view "$arch" --frames -2
 expect_grep err "\-\-frames -2" "the message names --frames"
 expect_rc 1 "bad --screenshot" -- "$tvz" view "$arch" --screenshot "$work/x.jpg"
@@ -102,6 +106,7 @@ expect_rc 0 "view --hidden --frames 2 --screenshot" -- xvfb "$tvz" view "$arch" 
   --tf lambda2=vortex --screenshot "$work/shot1.png" --stats "$work/view1.json"
 expect_grep out "screenshot .*shot1.png (160x120)" "the viewer prints the screenshot's path and size"
 expect_grep out "tvz view: 2 frames, mean" "the viewer prints its one-line summary"
+expect_grep out "0 stalls, " "the summary counts the stalls"
 expect_rc 0 "render --backend gpu of the same view" -- "$tvz" --quiet render "$arch" --backend gpu --size 160x120 --tf lambda2=vortex \
   --out "$work/ref1.png"
 check "screenshot = tvz render --backend gpu (lit, diagonal) within 1/255, framebuffer exactly 160x120" -- \
@@ -115,6 +120,13 @@ assert f[0]["bytes"]["upload"] > 0 and f[1]["bytes"]["upload"] == 0, [x["bytes"]
 assert [x["step"] for x in f] == [0, 0]
 assert f[0]["render_size"] == [160, 120] and f[0]["framebuffer_size"] == [160, 120]
 assert all(x["frame_ms"] > 0 for x in f)
+# The playback engine's counters: the first frame read its bytes from the file, the second (the
+# same step, resident) read nothing; a scripted run waits for its steps, so nothing stalled.
+assert f[0]["bytes"]["read"] > 0 and f[1]["bytes"]["read"] == 0, [x["bytes"]["read"] for x in f]
+assert all(x["stalls"] == 0 for x in f) and j["totals"]["stalls"] == 0
+assert j["totals"]["read_bytes"] == f[0]["bytes"]["read"]
+assert set(f[0]["gpu"]["bricks"]) == {"own", "residual", "same", "mean"}, f[0]["gpu"]
+assert sum(f[0]["gpu"]["bricks"].values()) == f[0]["gpu"]["bricks_needed"], f[0]["gpu"]
 PY
 
 # 2. Playing: --frames 3 --play shows steps 0, 1, 2; two fields, weight, front view, unlit, nearest,
