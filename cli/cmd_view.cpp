@@ -172,6 +172,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   bool orbiting = false, panning = false;
   double cursor_x = 0, cursor_y = 0;
   int64_t frames = 0, stalls = 0;
+  bool awaiting_step = false;  // the last frame stalled: draw again when its step is ready
   double sum_frame_ms = 0;
   uint64_t total_upload = 0;
   size_t first_step_shown = 0, last_step_shown = 0;
@@ -301,6 +302,13 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
       }
     }
     if (quit || window->should_close()) break;
+    if (awaiting_step) {
+      if (engine->is_ready(playback.step())) {
+        dirty = true;
+      } else {
+        playback.seek(playback.step(), now);  // hold the step until it shows
+      }
+    }
     dirty |= playback.tick(now);
     const auto fb = window->framebuffer_size();
     if (fb[0] < 1 || fb[1] < 1) {  // minimised: nothing to draw into
@@ -320,7 +328,8 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
         applied = scene_key();
       }
       engine->set_camera(s.camera);
-      engine->set_playhead(playback.step(), playback.playing() ? +1 : 0, playback.loop());
+      // Forward even when paused: the next step is the likeliest one asked for (right arrow, play).
+      engine->set_playhead(playback.step(), +1, playback.loop());
       FrameReport rep;
       auto img = unwrap(engine->render(playback.step(), &rep));
       const auto tp = std::chrono::steady_clock::now();
@@ -351,12 +360,9 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
       last_image = std::move(img);
       last_fb = fb;
       dirty = represent = false;
-      if (rep.stalls > 0) {
-        // The step is not shown yet: hold it (its display time starts when it really shows, so
-        // no step is skipped) and draw again soon, from the engine's read-ahead by then.
-        playback.seek(playback.step(), now_seconds());
-        dirty = true;
-      }
+      // A stalled step is not shown yet: playback holds it (its display time starts when it
+      // really shows, so no step is skipped) and the loop draws it once the loader has it.
+      awaiting_step = rep.stalls > 0;
       if (screenshot_key) screenshot(next_screenshot_path());
       screenshot_key = false;
       const bool done = scripted && frames >= a.frames;
@@ -373,6 +379,8 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
 
     if (scripted && !playback.playing()) {
       window->poll();
+    } else if (awaiting_step) {
+      window->wait(0.005);  // a stalled step: look again for it soon, input still handled
     } else {
       const double due = playback.seconds_until_due(now_seconds());
       window->wait(due < 0 ? 1.0 : due);  // paused: sleep until input (woken by any event)

@@ -178,7 +178,8 @@ Result<formats::ImageRGBA> Engine::render(size_t step, FrameReport* report) {
       lk.unlock();
       return renderer_.show_resident(camera, false, report);
     }
-    const bool must_wait = options_.wait_for_data || !renderer_.has_resident();
+    // Without a loader nothing else would ever prepare the step: this thread does.
+    const bool must_wait = options_.wait_for_data || !renderer_.has_resident() || options_.read_ahead_steps == 0;
     if (!must_wait) {
       ++counters_.stalls;
       const int64_t ready = static_cast<int64_t>(ready_.size());
@@ -231,6 +232,12 @@ Result<formats::ImageRGBA> Engine::render(size_t step, FrameReport* report) {
 EngineCounters Engine::counters() const {
   std::lock_guard<std::mutex> lk(mutex_);
   return counters_;
+}
+
+bool Engine::is_ready(size_t step) const {
+  std::lock_guard<std::mutex> lk(mutex_);
+  if (loader_error_step_ == step) return true;  // render(step) reports the error at once
+  return std::any_of(ready_.begin(), ready_.end(), [&](const PreparedFrame& f) { return f.step == step; });
 }
 
 int64_t Engine::steps_ready() const {

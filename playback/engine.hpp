@@ -78,6 +78,9 @@ class Engine {
   EngineCounters counters() const;
   // Steps prepared and waiting now.
   int64_t steps_ready() const;
+  // Whether render(step) would not stall: `step` is prepared with the current settings, or its
+  // preparation failed (render reports that error).
+  bool is_ready(size_t step) const;
 
  private:
   Engine(archive::ArchiveReader& reader, const archive::ArchiveInfo& info, Backend backend, GpuContextSource source,

@@ -315,6 +315,8 @@ TEST(Engine, AStepNotReadyIsShownFromTheResidentFrameAndCountedAsAStall) {
   EXPECT_EQ(stalled.read_bytes, 0u);
   // Once the loader has it, step 7 shows itself.
   ASSERT_TRUE(wait_ready(**engine, 1));
+  EXPECT_TRUE((*engine)->is_ready(7));
+  EXPECT_FALSE((*engine)->is_ready(3));
   playback::FrameReport rep;
   auto img = (*engine)->render(7, &rep);
   ASSERT_TRUE(img.ok());
@@ -325,6 +327,19 @@ TEST(Engine, AStepNotReadyIsShownFromTheResidentFrameAndCountedAsAStall) {
   ASSERT_TRUE(ref.ok());
   EXPECT_TRUE(same_pixels(*img, *ref));
   EXPECT_EQ((*engine)->counters().stalls, 1);
+  // Without a loader thread every step is prepared when it is asked for: never a stall.
+  o.read_ahead_steps = 0;
+  auto no_loader = playback::Engine::create(*r, *info, playback::Backend::cpu, playback::GpuContextSource::headless, o);
+  ASSERT_TRUE(no_loader.ok());
+  (*no_loader)->set_settings(settings);
+  ASSERT_TRUE((*no_loader)->render(0, nullptr).ok());
+  playback::FrameReport nl;
+  auto img_nl = (*no_loader)->render(7, &nl);
+  ASSERT_TRUE(img_nl.ok());
+  EXPECT_EQ(nl.stalls, 0);
+  EXPECT_EQ(nl.step, 7u);
+  EXPECT_TRUE(same_pixels(*img_nl, *ref));
+  o.read_ahead_steps = 1;
   // A wait_for_data engine never stalls.
   o.wait_for_data = true;
   auto waiting = playback::Engine::create(*r, *info, playback::Backend::cpu, playback::GpuContextSource::headless, o);
