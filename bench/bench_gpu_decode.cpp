@@ -5,7 +5,10 @@
 //   BM_GpuDecodeToAtlas   upload, dispatch into an R16 atlas texture, glFinish, read back status
 //   BM_CpuDecode          codec::decode_block for every block, one thread
 // MB/s counts the 16-bit output (level³ × 2 bytes per block); blocks/s is items_per_second.
-// The decode_ms counter is the dispatch-to-glFinish part alone, per call. Real time throughout
+// The decode_ms counter is the dispatch-to-glFinish part alone, per call; upload_ms packing and
+// uploading payload + descriptors until glFinish. Argument `persistent`: 0 uploads with
+// glNamedBufferSubData, 1 packs into the persistent mapped ring (BlockDecoderOptions::
+// persistent_upload; falls back to 0 where buffer storage is missing). Real time throughout
 // (GL work runs on llvmpipe's threads, not this one). Run:
 //   ninja -C build-glsl bench_gpu_decode && build-glsl/bench/bench_gpu_decode
 #include <benchmark/benchmark.h>
@@ -93,7 +96,7 @@ const Corpus& corpus(bool turbulent) {
 struct Gl {
   std::unique_ptr<tvz::gpu::Context> ctx;
   std::unique_ptr<tvz::gpu::ShaderCache> cache;
-  std::unique_ptr<tvz::gpu::GpuBlockDecoder> decoder;
+  std::unique_ptr<tvz::gpu::GpuBlockDecoder> decoders[2];  // [persistent_upload]
   std::string error;
 };
 
@@ -107,12 +110,16 @@ Gl& gl() {
     }
     r.ctx = std::move(c).value();
     r.cache = std::make_unique<tvz::gpu::ShaderCache>();
-    auto d = tvz::gpu::GpuBlockDecoder::create(*r.cache);
-    if (!d) {
-      r.error = d.error().message;
-      return r;
+    for (int p = 0; p < 2; ++p) {
+      tvz::gpu::BlockDecoderOptions o;
+      o.persistent_upload = p == 1;
+      auto d = tvz::gpu::GpuBlockDecoder::create(*r.cache, o);
+      if (!d) {
+        r.error = d.error().message;
+        return r;
+      }
+      r.decoders[p] = std::move(d).value();
     }
-    r.decoder = std::move(d).value();
     return r;
   }();
   return g;
@@ -125,7 +132,8 @@ std::vector<tvz::gpu::BlockRequest> requests(const Corpus& c, int level) {
   return r;
 }
 
-void set_counters(benchmark::State& state, const Corpus& c, int level, double decode_ms) {
+void set_counters(benchmark::State& state, const Corpus& c, int level, double decode_ms, double upload_ms = 0) {
+  if (upload_ms > 0) state.counters["upload_ms"] = upload_ms / static_cast<double>(state.iterations());
   const double out_bytes = static_cast<double>(c.blocks.size()) * level * level * level * 2;
   state.SetBytesProcessed(static_cast<int64_t>(out_bytes * static_cast<double>(state.iterations())));
   state.SetItemsProcessed(static_cast<int64_t>(c.blocks.size() * state.iterations()));
@@ -138,25 +146,28 @@ void set_counters(benchmark::State& state, const Corpus& c, int level, double de
 
 void BM_GpuDecodeToBuffer(benchmark::State& state) {
   Gl& g = gl();
-  if (!g.decoder) return state.SkipWithError(("no GL: " + g.error).c_str());
+  if (!g.decoders[0]) return state.SkipWithError(("no GL: " + g.error).c_str());
+  tvz::gpu::GpuBlockDecoder* decoder = g.decoders[state.range(2)].get();
   const Corpus& c = corpus(state.range(0) != 0);
   const int level = static_cast<int>(state.range(1));
   const auto req = requests(c, level);
-  if (!g.decoder->decode_to_buffer(req).ok()) return state.SkipWithError("decode failed");  // compiles the variant
-  double decode_ms = 0;
+  if (!decoder->decode_to_buffer(req).ok()) return state.SkipWithError("decode failed");  // compiles the variant
+  double decode_ms = 0, upload_ms = 0;
   for (auto _ : state) {
-    auto r = g.decoder->decode_to_buffer(req);
+    auto r = decoder->decode_to_buffer(req);
     if (!r || r->times.output_samples != req.size() * static_cast<size_t>(level * level * level))
       return state.SkipWithError("GPU decode reported errors");
     decode_ms += r->times.decode_ms;
+    upload_ms += r->times.upload_ms;
     benchmark::DoNotOptimize(r->samples.data());
   }
-  set_counters(state, c, level, decode_ms);
+  set_counters(state, c, level, decode_ms, upload_ms);
 }
 
 void BM_GpuDecodeToAtlas(benchmark::State& state) {
   Gl& g = gl();
-  if (!g.decoder) return state.SkipWithError(("no GL: " + g.error).c_str());
+  if (!g.decoders[0]) return state.SkipWithError(("no GL: " + g.error).c_str());
+  tvz::gpu::GpuBlockDecoder* decoder = g.decoders[state.range(2)].get();
   const Corpus& c = corpus(state.range(0) != 0);
   const int level = static_cast<int>(state.range(1));
   const auto req = requests(c, level);
@@ -168,16 +179,17 @@ void BM_GpuDecodeToAtlas(benchmark::State& state) {
   t.texture = tex;
   t.format = tvz::gpu::AtlasFormat::unorm16;
   t.slots[0] = t.slots[1] = t.slots[2] = kSlots;
-  if (!g.decoder->decode_to_atlas(req, t).ok()) return state.SkipWithError("decode failed");
-  double decode_ms = 0;
+  if (!decoder->decode_to_atlas(req, t).ok()) return state.SkipWithError("decode failed");
+  double decode_ms = 0, upload_ms = 0;
   for (auto _ : state) {
-    auto r = g.decoder->decode_to_atlas(req, t);
+    auto r = decoder->decode_to_atlas(req, t);
     if (!r || r->times.output_samples != req.size() * static_cast<size_t>(level * level * level))
       return state.SkipWithError("GPU decode reported errors");
     decode_ms += r->times.decode_ms;
+    upload_ms += r->times.upload_ms;
   }
   glDeleteTextures(1, &tex);
-  set_counters(state, c, level, decode_ms);
+  set_counters(state, c, level, decode_ms, upload_ms);
 }
 
 void BM_CpuDecode(benchmark::State& state) {
@@ -193,16 +205,23 @@ void BM_CpuDecode(benchmark::State& state) {
   set_counters(state, c, level, 0);
 }
 
-// Args: {turbulent (0 smooth, 1 turbulent), level}.
+// Args: {turbulent (0 smooth, 1 turbulent), level[, persistent]}.
 void args(benchmark::internal::Benchmark* b) {
   b->ArgNames({"turbulent", "level"});
   for (int t : {0, 1})
     for (int level : {16, 8}) b->Args({t, level});
   b->UseRealTime()->Unit(benchmark::kMillisecond);
 }
+void gpu_args(benchmark::internal::Benchmark* b) {
+  b->ArgNames({"turbulent", "level", "persistent"});
+  for (int t : {0, 1})
+    for (int level : {16, 8})
+      for (int p : {0, 1}) b->Args({t, level, p});
+  b->UseRealTime()->Unit(benchmark::kMillisecond);
+}
 
-BENCHMARK(BM_GpuDecodeToBuffer)->Apply(args);
-BENCHMARK(BM_GpuDecodeToAtlas)->Apply(args);
+BENCHMARK(BM_GpuDecodeToBuffer)->Apply(gpu_args);
+BENCHMARK(BM_GpuDecodeToAtlas)->Apply(gpu_args);
 BENCHMARK(BM_CpuDecode)->Apply(args);
 
 }  // namespace

@@ -39,6 +39,8 @@ struct ViewArgs {
   int read_ahead = 8;
   double read_ahead_mb = 256;
   std::string on_stall;  // "", "wait" or "show-resident"
+  double upload_budget_mb = 0, decode_budget_ms = 0;  // per frame; 0: unlimited
+  std::string hysteresis = "on";
   bool play = false, hidden = false, no_loop = false, no_vsync = false;
 };
 
@@ -100,6 +102,11 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
     throw InputError("--read-ahead " + std::to_string(a.read_ahead) + ": expected a step count in 0..1024 (0: no loader thread)");
   if (!(std::isfinite(a.read_ahead_mb) && a.read_ahead_mb >= 1 && a.read_ahead_mb <= 1e6))
     throw InputError("--read-ahead-mb " + format_double(a.read_ahead_mb) + ": expected megabytes in [1, 1e6]");
+  if (!(std::isfinite(a.upload_budget_mb) && a.upload_budget_mb >= 0 && a.upload_budget_mb <= 1e6))
+    throw InputError("--upload-budget-mb " + format_double(a.upload_budget_mb) + ": expected megabytes in [0, 1e6] (0: unlimited)");
+  if (!(std::isfinite(a.decode_budget_ms) && a.decode_budget_ms >= 0 && a.decode_budget_ms <= 1e6))
+    throw InputError("--decode-budget-ms " + format_double(a.decode_budget_ms) + ": expected milliseconds in [0, 1e6] (0: unlimited)");
+  if (a.hysteresis != "on" && a.hysteresis != "off") throw InputError("--hysteresis " + a.hysteresis + ": expected on or off");
   if (!a.on_stall.empty() && a.on_stall != "wait" && a.on_stall != "show-resident")
     throw InputError("--on-stall " + a.on_stall + ": expected wait or show-resident");
   if (!a.screenshot.empty()) {
@@ -120,6 +127,10 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   const size_t start_step = parse_start_step(a.time, info.times.size(), a.archive);
 
   FrameSettings s = make_frame_settings(a.scene, info, a.archive, *reader, size[0], size[1]);
+  s.upload_budget_bytes = static_cast<uint64_t>(a.upload_budget_mb * 1e6);
+  if (a.upload_budget_mb > 0 && s.upload_budget_bytes == 0) s.upload_budget_bytes = 1;
+  s.decode_budget_ms = a.decode_budget_ms;
+  s.hysteresis = a.hysteresis == "on";
   std::array<double, 3> lo, hi;
   archive_box(info, &lo, &hi);
   const ViewRequest view = view_request(a.scene);
@@ -351,9 +362,10 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
       last_image = std::move(img);
       last_fb = fb;
       dirty = represent = false;
-      if (rep.stalls > 0) {
-        // The step is not shown yet: hold it (its display time starts when it really shows, so
-        // no step is skipped) and draw again soon, from the engine's read-ahead by then.
+      if (rep.stalls > 0 || rep.bricks_deferred > 0) {
+        // The step is not shown yet, or not complete (per-frame budgets deferred bricks): hold
+        // it (its display time starts when it really shows, so no step is skipped) and draw
+        // again soon, from the engine's read-ahead, or with the next deferred bricks decoded.
         playback.seek(playback.step(), now_seconds());
         dirty = true;
       }
@@ -464,6 +476,18 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--on-stall", a->on_stall,
                   "When a step is not read yet: show-resident (draw the bricks on the GPU now, count a stall, show the step as soon "
                   "as it is ready; the default) or wait (block until it is read; the default of scripted --frames runs)");
+  cmd->add_option("--upload-budget-mb", a->upload_budget_mb,
+                  "Compressed megabytes (10^6 bytes) of missing bricks one frame may upload and decode; the least significant "
+                  "others show coarser resident data and are decoded by the following frames (0: unlimited)")
+      ->capture_default_str();
+  cmd->add_option("--decode-budget-ms", a->decode_budget_ms,
+                  "Milliseconds of upload + decode one frame may spend on missing bricks, measured per decode batch; the "
+                  "rest as for --upload-budget-mb (0: unlimited)")
+      ->capture_default_str();
+  cmd->add_option("--hysteresis", a->hysteresis,
+                  "on or off: a block whose level drops by one keeps its resident finer brick until its significance falls "
+                  "by more than 25%, so levels do not flicker between frames")
+      ->capture_default_str();
   cmd->add_flag("--no-loop", a->no_loop, "Stop at the last step instead of wrapping to the first (arrows clamp too)");
   cmd->add_flag("--no-vsync", a->no_vsync, "Swap without waiting for the display's refresh");
   cmd->add_option("--frames", a->frames,

@@ -448,6 +448,8 @@ nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
                                            {"cache_hits", r.cache_hits},
                                            {"cache_misses", r.cache_misses},
                                            {"evictions", r.evictions},
+                                           {"bricks_deferred", r.bricks_deferred},
+                                           {"bricks_kept", r.bricks_kept},
                                            {"bricks",
                                             {{"own", r.bricks_own}, {"residual", r.bricks_residual}, {"same", r.bricks_same}, {"mean", r.bricks_mean}}},
                                            {"read_ms", r.read_ms},

@@ -4,6 +4,10 @@
 // TSP residual blocks whose parent brick is decoded by the same call go in a later dispatch:
 // requests are ordered by their depth in the call's parent chains (own and parents outside the
 // call first), one dispatch per depth, a memory barrier between.
+// Uploads: with buffer storage, descriptors and payload are packed straight into a persistently
+// mapped coherent ring; each call's region is fenced after its dispatches and written again only
+// once that fence signals (glClientWaitSync), so the CPU never overwrites bytes a dispatch still
+// reads even when calls are not separated by glFinish.
 #include "gpu/block_decoder.hpp"
 
 #include <algorithm>
@@ -49,13 +53,90 @@ GpuBlockDecoder::GpuBlockDecoder(ShaderCache& cache, const BlockDecoderOptions& 
     : cache_(cache), options_(options) {
   glCreateBuffers(1, &params_);
   glNamedBufferData(params_, sizeof(DecodeParams), nullptr, GL_DYNAMIC_DRAW);
+  persistent_ = options_.persistent_upload && (epoxy_gl_version() >= 44 || epoxy_has_gl_extension("GL_ARB_buffer_storage"));
+  GLint align = 4;
+  glGetIntegerv(GL_SHADER_STORAGE_BUFFER_OFFSET_ALIGNMENT, &align);
+  ring_align_ = static_cast<size_t>(std::max(align, 4));
 }
 
 GpuBlockDecoder::~GpuBlockDecoder() {
   if (!context_is_current()) return;  // the buffers die with their context
+  ring_release_all();
+  if (ring_ != 0) {
+    glUnmapNamedBuffer(ring_);
+    glDeleteBuffers(1, &ring_);
+  }
   const GLuint buffers[] = {params_, blocks_, payload_, status_, output_, scratch_};
   for (GLuint b : buffers)
     if (b != 0) glDeleteBuffers(1, &b);
+}
+
+namespace {
+size_t align_up(size_t v, size_t a) { return (v + a - 1) / a * a; }
+// Waits until the GPU has passed `fence` (flushing it first so it can signal at all).
+void wait_fence(GLsync fence) {
+  for (;;) {
+    const GLenum r = glClientWaitSync(fence, GL_SYNC_FLUSH_COMMANDS_BIT, GLuint64{1000000000});
+    if (r == GL_ALREADY_SIGNALED || r == GL_CONDITION_SATISFIED) return;
+    if (r == GL_WAIT_FAILED) {  // a lost or broken fence: the whole pipeline drained is as safe
+      glFinish();
+      return;
+    }
+  }
+}
+}  // namespace
+
+void GpuBlockDecoder::ring_release_all() {
+  for (RingRegion& r : in_flight_) {
+    wait_fence(r.fence);
+    glDeleteSync(r.fence);
+  }
+  in_flight_.clear();
+}
+
+size_t GpuBlockDecoder::ring_reserve(size_t bytes, double* wait_ms) {
+  const auto t0 = Clock::now();
+  bytes = align_up(std::max<size_t>(bytes, 4), ring_align_);
+  if (ring_ == 0 || bytes > ring_cap_ / 2) {
+    // Too small for a batch and the next one behind it: drain, reallocate twice the need.
+    ring_release_all();
+    if (ring_ != 0) {
+      glUnmapNamedBuffer(ring_);
+      glDeleteBuffers(1, &ring_);
+      ring_ = 0;
+      ring_ptr_ = nullptr;
+    }
+    const size_t cap = align_up(std::max({options_.ring_bytes, 2 * bytes, ring_cap_ * 2}), ring_align_);
+    constexpr GLbitfield kFlags = GL_MAP_WRITE_BIT | GL_MAP_PERSISTENT_BIT | GL_MAP_COHERENT_BIT;
+    glCreateBuffers(1, &ring_);
+    glNamedBufferStorage(ring_, static_cast<GLsizeiptr>(cap), nullptr, kFlags);
+    ring_ptr_ = static_cast<uint8_t*>(glMapNamedBufferRange(ring_, 0, static_cast<GLsizeiptr>(cap), kFlags));
+    ring_cap_ = ring_ptr_ ? cap : 0;
+    ring_head_ = 0;
+    if (!ring_ptr_) {  // the driver refused the mapping: buffer updates from here on
+      glDeleteBuffers(1, &ring_);
+      ring_ = 0;
+      persistent_ = false;
+      return SIZE_MAX;
+    }
+  }
+  size_t start = align_up(ring_head_, ring_align_);
+  if (start + bytes > ring_cap_) start = 0;
+  const size_t end = start + bytes;
+  // Regions are handed out in ring order, so the ones in the way are the oldest; wait for each.
+  std::erase_if(in_flight_, [&](RingRegion& r) {
+    if (r.end <= start || r.begin >= end) return false;
+    wait_fence(r.fence);
+    glDeleteSync(r.fence);
+    return true;
+  });
+  ring_head_ = end;
+  if (wait_ms) *wait_ms += ms_since(t0);
+  return start;
+}
+
+void GpuBlockDecoder::ring_fence(size_t begin, size_t end) {
+  in_flight_.push_back({begin, end, glFenceSync(GL_SYNC_GPU_COMMANDS_COMPLETE, 0)});
 }
 
 void GpuBlockDecoder::ensure(GLuint& buffer, size_t& capacity, size_t bytes) {
@@ -165,10 +246,10 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
     desc[k].parent_index = parent_req[i] == kNone ? kNoParentSlot : static_cast<uint32_t>(pos[parent_req[i]]);
     total += size;
   }
+  const size_t unpadded = total;
   total = (total + 3) & ~size_t{3};
-  staging_.assign(std::max<size_t>(total, 4), 0);
-  for (size_t k = 0; k < n; ++k)
-    if (desc[k].payload_size > 0) std::memcpy(staging_.data() + desc[k].payload_offset, requests[order[k]].data, desc[k].payload_size);
+  const size_t payload_span = std::max<size_t>(total, 4);
+  const size_t desc_bytes = n * sizeof(BlockDescriptor);
 
   const size_t out_bytes = target == Target::buffer ? n * voxels(b) * 2 : 0;
   if (static_cast<int64_t>(out_bytes) > max_block)
@@ -231,18 +312,41 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
   params.value_range = {0.0f, 1.0f};
   params.channel_count = 1;
   params.payload_bytes = static_cast<uint32_t>(total);
-  ensure(blocks_, blocks_cap_, n * sizeof(BlockDescriptor));
-  ensure(payload_, payload_cap_, staging_.size());
   ensure(status_, status_cap_, (n + 1) * 4);
   glNamedBufferSubData(params_, 0, sizeof(params), &params);
-  glNamedBufferSubData(blocks_, 0, static_cast<GLsizeiptr>(n * sizeof(BlockDescriptor)), desc.data());
-  glNamedBufferSubData(payload_, 0, static_cast<GLsizeiptr>(staging_.size()), staging_.data());
+  // One region: descriptors, then the payload at the next binding-aligned offset.
+  const size_t payload_at = align_up(desc_bytes, ring_align_);
+  size_t region = SIZE_MAX;
+  if (persistent_) region = ring_reserve(payload_at + payload_span, &result.times.fence_wait_ms);
+  const bool mapped = region != SIZE_MAX;
+  if (mapped) {
+    uint8_t* base = ring_ptr_ + region;
+    std::memcpy(base, desc.data(), desc_bytes);
+    uint8_t* pay = base + payload_at;
+    for (size_t k = 0; k < n; ++k)
+      if (desc[k].payload_size > 0) std::memcpy(pay + desc[k].payload_offset, requests[order[k]].data, desc[k].payload_size);
+    std::memset(pay + unpadded, 0, payload_span - unpadded);
+  } else {
+    staging_.assign(payload_span, 0);
+    for (size_t k = 0; k < n; ++k)
+      if (desc[k].payload_size > 0) std::memcpy(staging_.data() + desc[k].payload_offset, requests[order[k]].data, desc[k].payload_size);
+    ensure(blocks_, blocks_cap_, desc_bytes);
+    ensure(payload_, payload_cap_, staging_.size());
+    glNamedBufferSubData(blocks_, 0, static_cast<GLsizeiptr>(desc_bytes), desc.data());
+    glNamedBufferSubData(payload_, 0, static_cast<GLsizeiptr>(staging_.size()), staging_.data());
+  }
   const uint32_t zero = 0;
   glClearNamedBufferSubData(status_, GL_R32UI, 0, static_cast<GLsizeiptr>((n + 1) * 4), GL_RED_INTEGER, GL_UNSIGNED_INT, &zero);
   // GLSL sizes the unsized arrays by the bound range, so bind exactly what this batch uses.
   glBindBufferBase(GL_SHADER_STORAGE_BUFFER, kParamsBinding, params_);
-  glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kBlocksBinding, blocks_, 0, static_cast<GLsizeiptr>(n * sizeof(BlockDescriptor)));
-  glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kPayloadBinding, payload_, 0, static_cast<GLsizeiptr>(staging_.size()));
+  if (mapped) {
+    glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kBlocksBinding, ring_, static_cast<GLintptr>(region), static_cast<GLsizeiptr>(desc_bytes));
+    glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kPayloadBinding, ring_, static_cast<GLintptr>(region + payload_at),
+                      static_cast<GLsizeiptr>(payload_span));
+  } else {
+    glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kBlocksBinding, blocks_, 0, static_cast<GLsizeiptr>(desc_bytes));
+    glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kPayloadBinding, payload_, 0, static_cast<GLsizeiptr>(payload_span));
+  }
   glBindBufferRange(GL_SHADER_STORAGE_BUFFER, kStatusBinding, status_, 0, static_cast<GLsizeiptr>((n + 1) * 4));
   if (out_bytes > 0) {
     ensure(output_, output_cap_, out_bytes);
@@ -259,8 +363,9 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
   glFinish();
   result.times.upload_ms = ms_since(t_start);
   result.times.payload_bytes = total;
-  result.times.descriptor_bytes = n * sizeof(BlockDescriptor);
+  result.times.descriptor_bytes = desc_bytes;
   result.times.dispatches = max_depth + 1;
+  result.times.persistent = mapped;
 
   const auto t_decode = Clock::now();
   glUseProgram(*program);
@@ -275,6 +380,7 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
     }
     glDispatchCompute(static_cast<GLuint>(std::min<size_t>(groups, count)), 1, 1);
   }
+  if (mapped) ring_fence(region, region + payload_at + payload_span);
   glMemoryBarrier(GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_IMAGE_ACCESS_BARRIER_BIT | GL_TEXTURE_FETCH_BARRIER_BIT |
                   GL_TEXTURE_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
   glFinish();

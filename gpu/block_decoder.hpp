@@ -55,6 +55,8 @@ struct DecodeTimes {
   size_t descriptor_bytes = 0;  // block descriptors uploaded
   size_t output_samples = 0;    // samples decoded by the blocks that succeeded
   uint32_t dispatches = 0;      // one per depth of the call's residual chains
+  bool persistent = false;      // payload and descriptors went through the persistent mapped ring
+  double fence_wait_ms = 0;     // of upload_ms: waiting for the GPU to release a ring region
 };
 
 struct DecodeResult {
@@ -83,12 +85,23 @@ struct BlockDecoderOptions {
   // B = 32 decodes in a global scratch buffer of 128 KiB per work group (32³ ints do not fit
   // in shared memory); this many work groups (and scratch slots) at most per dispatch.
   uint32_t max_scratch_groups = 64;
+  // Payload and descriptors go through one persistently mapped, coherent upload ring
+  // (glBufferStorage with GL_MAP_PERSISTENT_BIT | GL_MAP_COHERENT_BIT): the CPU packs the batch
+  // straight into GPU-visible memory, no driver copy, and a region is written again only after
+  // the fence of the dispatches that read it has signalled. Needs GL 4.4 or
+  // GL_ARB_buffer_storage; without it (or with false) the batch is packed into host memory and
+  // uploaded with glNamedBufferSubData. Both give the same samples bit for bit.
+  bool persistent_upload = true;
+  // Initial ring size; it grows (after draining the GPU) when one batch needs more than half.
+  size_t ring_bytes = size_t{8} << 20;
 };
 
 class GpuBlockDecoder {
  public:
   // Compiles nothing yet (variants are compiled on first use, through `cache`, which must
-  // outlive the decoder). Errors: unsupported when no GL context is current.
+  // outlive the decoder). Errors: unsupported when no GL context is current, bad_argument for
+  // max_scratch_groups 0. persistent_upload without buffer storage in the context falls back to
+  // buffer updates (persistent() says which path runs).
   static Result<std::unique_ptr<GpuBlockDecoder>> create(ShaderCache& cache, const BlockDecoderOptions& options = {});
   ~GpuBlockDecoder();
   GpuBlockDecoder(const GpuBlockDecoder&) = delete;
@@ -112,17 +125,39 @@ class GpuBlockDecoder {
   // request's level; bad_argument for a request naming its own slot as its parent's.
   Result<DecodeResult> decode_to_atlas(std::span<const BlockRequest> requests, const AtlasTarget& atlas);
 
+  // Whether uploads go through the persistent mapped ring (options and the context allow it).
+  bool persistent() const { return persistent_; }
+  // Current size of the upload ring in bytes (0 without it).
+  size_t ring_capacity() const { return ring_cap_; }
+
  private:
   GpuBlockDecoder(ShaderCache& cache, const BlockDecoderOptions& options);
   enum class Target { buffer, r16ui, unorm16 };
   Result<DecodeResult> run(std::span<const BlockRequest> requests, Target target, const AtlasTarget* atlas);
   void ensure(GLuint& buffer, size_t& capacity, size_t bytes);
+  // A ring region of `bytes` (offset aligned for SSBO binding) whose earlier readers have
+  // finished; grows the ring (draining the GPU) when it is too small. Returns the offset.
+  size_t ring_reserve(size_t bytes, double* wait_ms);
+  // Fences the region [begin, end) just handed to the GPU.
+  void ring_fence(size_t begin, size_t end);
+  void ring_release_all();
+
+  struct RingRegion {
+    size_t begin = 0, end = 0;
+    GLsync fence = nullptr;
+  };
 
   ShaderCache& cache_;
   BlockDecoderOptions options_;
   GLuint params_ = 0, blocks_ = 0, payload_ = 0, status_ = 0, output_ = 0, scratch_ = 0;
   size_t blocks_cap_ = 0, payload_cap_ = 0, status_cap_ = 0, output_cap_ = 0, scratch_cap_ = 0;
   std::vector<uint8_t> staging_;
+  // Persistent mapped upload ring (options_.persistent_upload and buffer storage available).
+  bool persistent_ = false;
+  GLuint ring_ = 0;
+  uint8_t* ring_ptr_ = nullptr;
+  size_t ring_cap_ = 0, ring_head_ = 0, ring_align_ = 4;
+  std::vector<RingRegion> in_flight_;  // oldest first
 };
 
 }  // namespace tvz::gpu

@@ -63,6 +63,7 @@ Result<std::unique_ptr<VolumeRenderer>> VolumeRenderer::create(ShaderCache& shad
 
 VolumeRenderer::VolumeRenderer(ShaderCache& shaders, const VolumeRendererOptions& options, std::unique_ptr<GpuBlockDecoder> decoder)
     : shaders_(shaders), options_(options), decoder_(std::move(decoder)) {
+  set_policy(options.policy);
   glCreateBuffers(1, &params_);
   glNamedBufferData(params_, sizeof(RaycastParams), nullptr, GL_DYNAMIC_DRAW);
   glCreateBuffers(1, &counters_);
@@ -77,6 +78,13 @@ VolumeRenderer::~VolumeRenderer() {
   const GLuint textures[] = {atlas_, image_, index_tex_, tf_tex_};
   for (GLuint t : textures)
     if (t != 0) glDeleteTextures(1, &t);
+}
+
+void VolumeRenderer::set_policy(const FramePolicy& policy) {
+  FramePolicy p = policy;
+  if (!(p.decode_budget_ms > 0)) p.decode_budget_ms = 0;
+  if (!(p.hysteresis_margin >= 0 && p.hysteresis_margin <= 1)) p.hysteresis_margin = 0;
+  options_.policy = p;
 }
 
 Status VolumeRenderer::ensure_atlas(const archive::ArchiveLayout& layout, uint64_t archive_bricks) {
@@ -255,17 +263,48 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
                                            " bricks the cache budget of " + std::to_string(options_.cache_bytes) + " bytes holds"};
   };
 
+  // Hysteresis (thesis §6.2.2): a block whose selected level is half the level it showed last
+  // update keeps showing that finer brick while it is still resident for this update's node and
+  // its significance has not fallen more than policy.hysteresis_margin (relative) below the
+  // significance it had when that level was last selected. Keeping costs no upload (the brick
+  // is resident) and the slot it holds is the one the coarser brick would have taken.
+  const auto sig_of = [&](int64_t b) {
+    return lod.significance.size() == static_cast<size_t>(nb) ? lod.significance[static_cast<size_t>(b)] : 0.0;
+  };
+  const FramePolicy& policy = options_.policy;
+  const bool same_fields = shown_fields_ == fields && shown_.size() == nf * static_cast<size_t>(nb) && &reader == shown_reader_;
+  std::vector<int> eff(nf * static_cast<size_t>(nb), 0);  // the level each (field, block) gets this update
+  for (int64_t b = 0; b < nb; ++b)
+    for (size_t i = 0; i < nf; ++i) {
+      const size_t entry = i * static_cast<size_t>(nb) + static_cast<size_t>(b);
+      const int level = lod.level[static_cast<size_t>(b)];
+      eff[entry] = need[i] ? level : 0;
+      if (!policy.hysteresis || !same_fields || !need[i] || level == 0) continue;
+      const Shown& prev = shown_[entry];
+      if (prev.level != 2 * level || !(sig_of(b) >= prev.ref_significance * (1.0 - policy.hysteresis_margin))) continue;
+      const size_t block_node = block_nodes ? (*block_nodes)[entry] : node;
+      auto walked = archive::coded_chain(reader, block_node, fields[i], b);
+      if (!walked.ok() || walked->empty()) continue;  // update below reports the chain's error
+      const render::BrickKey finer{static_cast<uint32_t>((*walked)[0]), static_cast<uint32_t>(fields[i]), b,
+                                   static_cast<uint32_t>(prev.level)};
+      if (cache_.find(finer)) {
+        eff[entry] = prev.level;
+        ++st.bricks_kept;
+      }
+    }
+
   // Read path (#11 item 3): the reads of every brick the cache misses, in one pass over the file
   // (all fields, TSP parents included), so brick_source below hits the reader's cache. Level 1
-  // reads nothing (statistics). Only this prefetch was added; the loop below is unchanged.
+  // reads nothing (statistics).
   {
     std::vector<archive::BlockRef> reads;
     for (int64_t b = 0; b < nb; ++b)
       for (size_t i = 0; i < nf; ++i) {
-        const int level = lod.level[static_cast<size_t>(b)];
-        const size_t n = block_nodes ? (*block_nodes)[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] : node;
+        const size_t entry = i * static_cast<size_t>(nb) + static_cast<size_t>(b);
+        const int level = eff[entry];
+        const size_t n = block_nodes ? (*block_nodes)[entry] : node;
         const render::BrickKey key{static_cast<uint32_t>(n), static_cast<uint32_t>(fields[i]), b, static_cast<uint32_t>(level)};
-        if (level > 1 && need[i] && !cache_.find(key)) reads.push_back({n, fields[i], b, level});
+        if (level > 1 && !cache_.find(key)) reads.push_back({n, fields[i], b, level});
       }
     TVZ_TRY(archive::prefetch_blocks(reader, reads));
   }
@@ -276,102 +315,188 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
     uint32_t parent_slot = kNoParentSlot;
   };
   std::vector<Fresh> fresh;  // this chain's misses, the shown link first
-  for (int64_t b = 0; b < nb; ++b) {
-    const int level = lod.level[static_cast<size_t>(b)];
-    if (level == 0) continue;
-    for (size_t i = 0; i < nf; ++i) {
-      if (!need[i]) continue;
-      ++st.bricks_needed;
-      const size_t block_node = block_nodes ? (*block_nodes)[i * static_cast<size_t>(nb) + static_cast<size_t>(b)] : node;
-      const int field = fields[i];
-      const size_t entry = i * static_cast<size_t>(nb) + static_cast<size_t>(b);
-      const auto where = [&]() { return "node " + std::to_string(block_node) + " field " + std::to_string(field) + " block " + std::to_string(b) + ": "; };
-      if (level == 1) {
-        // The level-1 rule of render/raycast.hpp: the block mean from the statistics, keyed by
-        // the block's own node, whatever its mode; one texel, no payload read.
-        ++st.bricks.mean;
-        const render::BrickKey key{static_cast<uint32_t>(block_node), static_cast<uint32_t>(field), b, 1u};
-        auto got = cache_.acquire(key);
-        if (!got.ok()) {
-          drop_pending();
-          return too_large();
-        }
-        index[entry] = index_entry(got->slot, 1);
-        ++(got->hit ? st.cache_hits : st.cache_misses);
-        if (got->hit) continue;
-        auto mean = render::level1_block_mean(reader, block_node, field, b);
-        if (!mean.ok()) {
-          cache_.erase(key);
-          drop_pending();
-          return Error{mean.error().code, where() + mean.error().message};
-        }
-        // No glFinish per brick (a selection can hold thousands of level-1 blocks); the texture
-        // upload is ordered before the next dispatch that reads the atlas.
-        const auto t_up = Clock::now();
-        const uint32_t s = got->slot, sx = s % atlas_slots_[0], sy = (s / atlas_slots_[0]) % atlas_slots_[1],
-                       sz = s / (atlas_slots_[0] * atlas_slots_[1]);
-        const uint16_t texel = *mean;
-        glPixelStorei(GL_UNPACK_ALIGNMENT, 2);
-        glTextureSubImage3D(atlas_, 0, static_cast<GLint>(sx) * B, static_cast<GLint>(sy) * B, static_cast<GLint>(sz) * B, 1, 1, 1, GL_RED,
-                            GL_UNSIGNED_SHORT, &texel);
-        st.upload_ms += ms_since(t_up);
-        st.bytes_uploaded += sizeof(uint16_t);
-        ++st.blocks_from_stats;
-        continue;
-      }
-      // Level >= 2: the brick of the chain's first coded link ("same" blocks show their
-      // ancestor's brick, no upload, no copy), with every link above it resident.
-      const auto mode = reader.mode(block_node, field, b);
-      if (mode == archive::BlockMode::same) ++st.bricks.same;
-      else if (mode == archive::BlockMode::residual) ++st.bricks.residual;
-      else if (mode == archive::BlockMode::own) ++st.bricks.own;
-      auto walked = archive::coded_chain(reader, block_node, field, b);
-      if (!walked.ok()) {
+  // Makes (fields[i], block b) show a brick of `level` (≥ 1): a cache hit, the block mean from
+  // the statistics, or the chain's missing links queued for decoding.
+  const auto place = [&](int64_t b, size_t i, int level) -> Status {
+    ++st.bricks_needed;
+    const size_t entry = i * static_cast<size_t>(nb) + static_cast<size_t>(b);
+    const size_t block_node = block_nodes ? (*block_nodes)[entry] : node;
+    const int field = fields[i];
+    const auto where = [&]() { return "node " + std::to_string(block_node) + " field " + std::to_string(field) + " block " + std::to_string(b) + ": "; };
+    if (level == 1) {
+      // The level-1 rule of render/raycast.hpp: the block mean from the statistics, keyed by
+      // the block's own node, whatever its mode; one texel, no payload read.
+      ++st.bricks.mean;
+      const render::BrickKey key{static_cast<uint32_t>(block_node), static_cast<uint32_t>(field), b, 1u};
+      auto got = cache_.acquire(key);
+      if (!got.ok()) {
         drop_pending();
-        return Error{walked.error().code, walked.error().message};
+        return too_large();
       }
-      chain = std::move(walked).value();
-      // Acquire from the shown link upwards until a resident link (its parents are not needed).
-      fresh.clear();
-      uint32_t shown_slot = 0;
-      for (size_t k = 0; k < chain.size(); ++k) {
-        const render::BrickKey key{static_cast<uint32_t>(chain[k]), static_cast<uint32_t>(field), b, static_cast<uint32_t>(level)};
-        auto got = cache_.acquire(key);
-        if (!got.ok()) {
-          for (const auto& f : fresh) cache_.erase(f.key);
-          drop_pending();
-          return too_large();
-        }
-        if (k == 0) {
-          shown_slot = got->slot;
-          ++(got->hit ? st.cache_hits : st.cache_misses);
-        }
-        if (got->hit) {
-          if (!fresh.empty()) fresh.back().parent_slot = got->slot;
-          break;
-        }
-        if (!fresh.empty()) fresh.back().parent_slot = got->slot;
-        fresh.push_back({key, got->slot, kNoParentSlot});
-        if (k > 0) ++st.parent_bricks;
+      index[entry] = index_entry(got->slot, 1);
+      ++(got->hit ? st.cache_hits : st.cache_misses);
+      if (got->hit) return {};
+      auto mean = render::level1_block_mean(reader, block_node, field, b);
+      if (!mean.ok()) {
+        cache_.erase(key);
+        drop_pending();
+        return Error{mean.error().code, where() + mean.error().message};
       }
-      index[entry] = index_entry(shown_slot, level);
-      // Read the misses parent first (the CPU reconstruction's order, for the error it meets first).
-      for (size_t k = fresh.size(); k-- > 0;) {
-        const auto t_read = Clock::now();
-        auto bytes = reader.read_block(fresh[k].key.node, field, b, level);
-        st.read_ms += ms_since(t_read);
-        if (!bytes.ok()) {
-          // What is queued comes first in the CPU's order: its decoding error, if any, wins.
-          for (size_t j = 0; j <= k; ++j) cache_.erase(fresh[j].key);
-          TVZ_TRY(flush());
-          return Error{bytes.error().code, "node " + std::to_string(fresh[k].key.node) + " field " + std::to_string(field) + " block " +
-                                               std::to_string(b) + ": " + bytes.error().message};
-        }
-        pending_bytes += bytes->size();
-        pending.push_back({fresh[k].key, std::move(bytes).value(), fresh[k].slot, fresh[k].parent_slot});
-      }
-      if (pending_bytes >= options_.max_batch_bytes) TVZ_TRY(flush());
+      // No glFinish per brick (a selection can hold thousands of level-1 blocks); the texture
+      // upload is ordered before the next dispatch that reads the atlas.
+      const auto t_up = Clock::now();
+      const uint32_t s = got->slot, sx = s % atlas_slots_[0], sy = (s / atlas_slots_[0]) % atlas_slots_[1],
+                     sz = s / (atlas_slots_[0] * atlas_slots_[1]);
+      const uint16_t texel = *mean;
+      glPixelStorei(GL_UNPACK_ALIGNMENT, 2);
+      glTextureSubImage3D(atlas_, 0, static_cast<GLint>(sx) * B, static_cast<GLint>(sy) * B, static_cast<GLint>(sz) * B, 1, 1, 1, GL_RED,
+                          GL_UNSIGNED_SHORT, &texel);
+      st.upload_ms += ms_since(t_up);
+      st.bytes_uploaded += sizeof(uint16_t);
+      ++st.blocks_from_stats;
+      return {};
     }
+    // Level >= 2: the brick of the chain's first coded link ("same" blocks show their
+    // ancestor's brick, no upload, no copy), with every link above it resident.
+    const auto mode = reader.mode(block_node, field, b);
+    if (mode == archive::BlockMode::same) ++st.bricks.same;
+    else if (mode == archive::BlockMode::residual) ++st.bricks.residual;
+    else if (mode == archive::BlockMode::own) ++st.bricks.own;
+    auto walked = archive::coded_chain(reader, block_node, field, b);
+    if (!walked.ok()) {
+      drop_pending();
+      return Error{walked.error().code, walked.error().message};
+    }
+    chain = std::move(walked).value();
+    // Acquire from the shown link upwards until a resident link (its parents are not needed).
+    fresh.clear();
+    uint32_t shown_slot = 0;
+    for (size_t k = 0; k < chain.size(); ++k) {
+      const render::BrickKey key{static_cast<uint32_t>(chain[k]), static_cast<uint32_t>(field), b, static_cast<uint32_t>(level)};
+      auto got = cache_.acquire(key);
+      if (!got.ok()) {
+        for (const auto& f : fresh) cache_.erase(f.key);
+        drop_pending();
+        return too_large();
+      }
+      if (k == 0) {
+        shown_slot = got->slot;
+        ++(got->hit ? st.cache_hits : st.cache_misses);
+      }
+      if (got->hit) {
+        if (!fresh.empty()) fresh.back().parent_slot = got->slot;
+        break;
+      }
+      if (!fresh.empty()) fresh.back().parent_slot = got->slot;
+      fresh.push_back({key, got->slot, kNoParentSlot});
+      if (k > 0) ++st.parent_bricks;
+    }
+    index[entry] = index_entry(shown_slot, level);
+    // Read the misses parent first (the CPU reconstruction's order, for the error it meets first).
+    for (size_t k = fresh.size(); k-- > 0;) {
+      const auto t_read = Clock::now();
+      auto bytes = reader.read_block(fresh[k].key.node, field, b, level);
+      st.read_ms += ms_since(t_read);
+      if (!bytes.ok()) {
+        // What is queued comes first in the CPU's order: its decoding error, if any, wins.
+        for (size_t j = 0; j <= k; ++j) cache_.erase(fresh[j].key);
+        TVZ_TRY(flush());
+        return Error{bytes.error().code, "node " + std::to_string(fresh[k].key.node) + " field " + std::to_string(field) + " block " +
+                                             std::to_string(b) + ": " + bytes.error().message};
+      }
+      pending_bytes += bytes->size();
+      pending.push_back({fresh[k].key, std::move(bytes).value(), fresh[k].slot, fresh[k].parent_slot});
+    }
+    if (pending_bytes >= options_.max_batch_bytes) TVZ_TRY(flush());
+    return {};
+  };
+
+  const bool budgeted = policy.upload_budget_bytes > 0 || policy.decode_budget_ms > 0;
+  if (!budgeted) {
+    // Block order, fields inner: the order the CPU reference meets errors in.
+    for (int64_t b = 0; b < nb; ++b)
+      for (size_t i = 0; i < nf; ++i)
+        if (const int level = eff[i * static_cast<size_t>(nb) + static_cast<size_t>(b)]; level > 0) TVZ_TRY(place(b, i, level));
+  } else {
+    // Time-critical LOD (Li & Shen 2002): resident bricks and block means (free) first, then the
+    // missing bricks in decreasing significance (ties: lower block, then field) while they fit
+    // the upload budget (compressed bytes of the missing chain links, from the index) and the
+    // decode time spent so far is under the time budget; the rest are deferred and show the
+    // finest coarser brick of theirs still resident, else the block mean, until a later update
+    // has room for them (progressive refinement).
+    struct Candidate {
+      int64_t b;
+      size_t i;
+      double significance;
+      uint64_t cost;
+    };
+    std::vector<Candidate> missing;
+    for (int64_t b = 0; b < nb; ++b)
+      for (size_t i = 0; i < nf; ++i) {
+        const size_t entry = i * static_cast<size_t>(nb) + static_cast<size_t>(b);
+        const int level = eff[entry];
+        if (level == 0) continue;
+        uint64_t cost = 0;
+        if (level > 1) {
+          const size_t block_node = block_nodes ? (*block_nodes)[entry] : node;
+          auto walked = archive::coded_chain(reader, block_node, fields[i], b);
+          if (!walked.ok()) {
+            drop_pending();
+            return Error{walked.error().code, walked.error().message};
+          }
+          for (size_t n : *walked) {
+            if (cache_.find({static_cast<uint32_t>(n), static_cast<uint32_t>(fields[i]), b, static_cast<uint32_t>(level)})) break;
+            auto size = reader.level_size(n, fields[i], b, level);
+            if (!size.ok()) {
+              drop_pending();
+              return Error{size.error().code, "node " + std::to_string(n) + " field " + std::to_string(fields[i]) + " block " +
+                                                  std::to_string(b) + ": " + size.error().message};
+            }
+            cost += std::max<uint64_t>(*size, 1);
+          }
+        }
+        if (cost == 0) TVZ_TRY(place(b, i, level));
+        else missing.push_back({b, i, sig_of(b), cost});
+      }
+    std::stable_sort(missing.begin(), missing.end(), [](const Candidate& a, const Candidate& c) { return a.significance > c.significance; });
+    // Upload budget: strict priority order; the first brick that does not fit stops admission
+    // (one brick always goes, so a brick larger than the budget still arrives).
+    size_t admit = 0;
+    for (uint64_t bytes = 0; admit < missing.size(); ++admit) {
+      if (policy.upload_budget_bytes > 0 && admit > 0 && bytes + missing[admit].cost > policy.upload_budget_bytes) break;
+      bytes += missing[admit].cost;
+    }
+    // A deferred brick shows what it has: the finest coarser brick of its block still resident
+    // for this update's node (pinned now, before the admitted misses could evict it), else the
+    // block mean.
+    const auto show_deferred = [&](const Candidate& c) -> Status {
+      ++st.bricks_deferred;
+      const size_t entry = c.i * static_cast<size_t>(nb) + static_cast<size_t>(c.b);
+      const size_t block_node = block_nodes ? (*block_nodes)[entry] : node;
+      auto walked = archive::coded_chain(reader, block_node, fields[c.i], c.b);
+      int fallback = 1;
+      if (walked.ok() && !walked->empty())
+        for (int l = eff[entry] / 2; l >= 2; l /= 2)
+          if (cache_.find({static_cast<uint32_t>((*walked)[0]), static_cast<uint32_t>(fields[c.i]), c.b, static_cast<uint32_t>(l)})) {
+            fallback = l;
+            break;
+          }
+      return place(c.b, c.i, fallback);
+    };
+    for (size_t k = admit; k < missing.size(); ++k) TVZ_TRY(show_deferred(missing[k]));
+    // Decode-time budget: measured, not predicted; the admitted bricks are decoded in batches
+    // of 1, 1, 2, 4, ... up to kTimeChunk bricks, each timed, and admission stops once upload +
+    // decode time reaches the budget (so an update overruns it by at most one batch).
+    constexpr size_t kTimeChunk = 32;
+    size_t k = 0;
+    for (; k < admit; ++k) {
+      if (policy.decode_budget_ms > 0) {
+        if (k > 0 && (k < kTimeChunk ? (k & (k - 1)) == 0 : k % kTimeChunk == 0)) TVZ_TRY(flush());
+        if (k > 0 && st.upload_ms + st.decode_ms >= policy.decode_budget_ms) break;
+      }
+      TVZ_TRY(place(missing[k].b, missing[k].i, eff[missing[k].i * static_cast<size_t>(nb) + static_cast<size_t>(missing[k].b)]));
+    }
+    for (; k < admit; ++k) TVZ_TRY(show_deferred(missing[k]));
   }
   TVZ_TRY(flush());
 
@@ -396,6 +521,18 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
   glTextureSubImage3D(index_tex_, 0, 0, 0, 0, static_cast<GLsizei>(grid[0]), static_cast<GLsizei>(grid[1]), static_cast<GLsizei>(depth),
                       GL_RED_INTEGER, GL_UNSIGNED_INT, index.data());
   st.bytes_tables += index.size() * sizeof(uint32_t);
+  // What each (field, block) showed, for the next update's hysteresis: a kept finer brick keeps
+  // the significance of the update that selected its level.
+  std::vector<Shown> shown(index.size());
+  for (size_t e = 0; e < index.size(); ++e) {
+    const int64_t b = static_cast<int64_t>(e % static_cast<size_t>(nb));
+    const bool kept = same_fields && eff[e] > 0 && eff[e] != lod.level[static_cast<size_t>(b)];
+    shown[e].level = static_cast<int>(index[e] & 0xFFu);
+    shown[e].ref_significance = kept ? shown_[e].ref_significance : sig_of(b);
+  }
+  shown_ = std::move(shown);
+  shown_fields_ = fields;
+  shown_reader_ = &reader;
   index_ = std::move(index);
   mappings_ = mappings;
   loaded_ = need;

@@ -54,6 +54,25 @@
 
 namespace tvz::gpu {
 
+// Per-update limits and hysteresis (the viewer's; tvz render keeps the defaults, so every
+// update shows exactly its selection). Time-critical LOD after Li & Shen 2002: when the bricks an
+// update misses exceed a budget, the most significant (render::LodSelection::significance) are
+// decoded first and the rest are deferred, shown from what is resident (the finest coarser brick
+// of the same block and node, else the level-1 block mean, which costs two bytes and no decode);
+// later updates with the same selection decode them, so the image converges to the unbudgeted
+// one bit for bit. Hysteresis after thesis §6.2.2: a block whose selected level is half the level
+// it showed in the previous update keeps its finer brick while that brick is resident (for this
+// update's node) and the block's significance is at least (1 − hysteresis_margin) times its
+// significance when the finer level was selected; keeping a resident brick uploads nothing.
+struct FramePolicy {
+  uint64_t upload_budget_bytes = 0;  // compressed bytes of missing bricks per update; 0: unlimited.
+                                     // Strict priority order; at least one brick per update.
+  double decode_budget_ms = 0;       // upload + decode time per update, measured per batch (1, 1,
+                                     // 2, 4, ... 32 bricks; overrun: at most one batch); 0: unlimited
+  bool hysteresis = false;
+  double hysteresis_margin = 0.25;   // relative drop of significance that releases a kept brick
+};
+
 struct VolumeRendererOptions {
   // GPU memory for decoded bricks, all fields together; also capped by what the archive can
   // need (blocks × fields) and by GL_MAX_3D_TEXTURE_SIZE.
@@ -61,6 +80,7 @@ struct VolumeRendererOptions {
   // Compressed bytes per decode dispatch (bounds the payload buffer).
   uint64_t max_batch_bytes = uint64_t{32} << 20;
   BlockDecoderOptions decoder;
+  FramePolicy policy;  // initial per-update policy (set_policy changes it)
 };
 
 // What one update() did.
@@ -85,6 +105,11 @@ struct UpdateStats {
   int64_t cache_hits = 0;        // of those, already resident (for "same": the ancestor's brick)
   int64_t cache_misses = 0;      // the others, filled by this update (parent_bricks come on top)
   int64_t evictions = 0;         // misses (parents included) that reused another brick's slot
+  // FramePolicy: bricks of the selection not decoded in this update for lack of budget (each
+  // shows a coarser resident brick or its block mean, and is counted under what shows it), and
+  // bricks kept at the finer level of the previous update by hysteresis (counted as hits).
+  int64_t bricks_deferred = 0;
+  int64_t bricks_kept = 0;
   double read_ms = 0;            // reading prefixes from the archive (CPU)
   double upload_ms = 0;          // payload and descriptor uploads, finished (CPU clock around glFinish)
   double decode_ms = 0;          // decode dispatches until glFinish returns
@@ -137,6 +162,13 @@ class VolumeRenderer {
   // blocks, or a block the update did not load (level 0 or field not needed).
   Result<std::vector<uint16_t>> brick_samples(size_t field, int64_t block) const;
 
+  // Budgets and hysteresis of the following updates (see FramePolicy). Negative or NaN budgets
+  // and margins outside [0, 1] are taken as 0 (unlimited / no margin).
+  void set_policy(const FramePolicy& policy);
+  const FramePolicy& policy() const { return options_.policy; }
+  // Whether the upload ring is persistently mapped (BlockDecoderOptions::persistent_upload).
+  bool persistent_uploads() const { return decoder_->persistent(); }
+
   const render::BrickCache& cache() const { return cache_; }
   // Slots of the atlas (0 before the first update).
   uint32_t atlas_slots() const { return cache_.slot_count(); }
@@ -169,6 +201,15 @@ class VolumeRenderer {
   std::vector<bool> loaded_;      // per volume field: bricks resident
   std::vector<uint32_t> index_;   // per (volume field, block): level | slot x, y, z << 8, 16, 24
   GLuint index_tex_ = 0;  // r32ui: block grid, fields stacked along z
+  // Hysteresis state: per (field, block) of the last successful update, the level shown and the
+  // significance of the update that selected it.
+  struct Shown {
+    int level = 0;
+    double ref_significance = 0;
+  };
+  std::vector<Shown> shown_;
+  std::vector<int> shown_fields_;
+  const archive::ArchiveReader* shown_reader_ = nullptr;
   std::array<int64_t, 3> index_dims_{0, 0, 0};
 
   // Ray casting.

@@ -221,6 +221,35 @@ Status FrameRenderer::ensure_gpu() {
   return {};
 }
 
+Status FrameRenderer::gpu_update(archive::ArchiveReader& reader, const PreparedFrame& frame, FrameReport& rep) {
+  const FramePlan& plan = frame.plan;
+  gpu::FramePolicy policy = gpu_->renderer->policy();
+  policy.upload_budget_bytes = frame.settings->upload_budget_bytes;
+  policy.decode_budget_ms = frame.settings->decode_budget_ms;
+  policy.hysteresis = frame.settings->hysteresis;
+  gpu_->renderer->set_policy(policy);
+  gpu::UpdateStats up;
+  TVZ_TRY(gpu_->renderer->update(reader, rep.node, plan.load_fields, plan.mappings, frame.origin, frame.spacing, plan.load_sel, &up,
+                                 plan.block_nodes.empty() ? nullptr : &plan.block_nodes));
+  rep.decode_ms = up.total_ms;
+  rep.upload_bytes = up.bytes_uploaded;
+  rep.bricks_needed = up.bricks_needed;
+  rep.cache_hits = up.cache_hits;
+  rep.cache_misses = up.cache_misses;
+  rep.evictions = up.evictions;
+  rep.read_ms += up.read_ms;
+  rep.upload_ms = up.upload_ms;
+  rep.gpu_decode_ms = up.decode_ms;
+  rep.bricks_own = up.bricks.own;
+  rep.bricks_residual = up.bricks.residual;
+  rep.bricks_same = up.bricks.same;
+  rep.bricks_mean = up.bricks.mean;
+  rep.bricks_deferred = up.bricks_deferred;
+  rep.bricks_kept = up.bricks_kept;
+  resident_deferred_ = up.bricks_deferred;
+  return {};
+}
+
 Result<formats::ImageRGBA> FrameRenderer::show(archive::ArchiveReader& reader, PreparedFrame&& frame, const render::Camera& camera,
                                                FrameReport* report) {
   FrameReport rep = frame.report;
@@ -236,29 +265,16 @@ Result<formats::ImageRGBA> FrameRenderer::show(archive::ArchiveReader& reader, P
     out = std::move(img).value();
   } else {
     TVZ_TRY(ensure_gpu());
-    gpu::UpdateStats up;
-    TVZ_TRY(gpu_->renderer->update(reader, rep.node, plan.load_fields, plan.mappings, frame.origin, frame.spacing,
-                                   plan.load_sel, &up, plan.block_nodes.empty() ? nullptr : &plan.block_nodes));
-    rep.decode_ms = up.total_ms;
-    rep.upload_bytes = up.bytes_uploaded;
-    rep.bricks_needed = up.bricks_needed;
-    rep.cache_hits = up.cache_hits;
-    rep.cache_misses = up.cache_misses;
-    rep.evictions = up.evictions;
-    rep.read_ms += up.read_ms;
-    rep.upload_ms = up.upload_ms;
-    rep.gpu_decode_ms = up.decode_ms;
-    rep.bricks_own = up.bricks.own;
-    rep.bricks_residual = up.bricks.residual;
-    rep.bricks_same = up.bricks.same;
-    rep.bricks_mean = up.bricks.mean;
+    TVZ_TRY(gpu_update(reader, frame, rep));
     auto img = gpu_->renderer->render(camera, plan.scene, plan.options, &rep.render);
     if (!img) return img.error();
     rep.render_ms = rep.render.wall_seconds * 1e3;
     out = std::move(img).value();
   }
   rep.read_bytes += archive::ArchiveReader::thread_bytes_read() - read_before;
+  if (backend_ == Backend::cpu) resident_deferred_ = 0;
   resident_ = std::make_unique<PreparedFrame>(std::move(frame));
+  resident_reader_ = &reader;
   if (report) *report = std::move(rep);
   return out;
 }
@@ -280,6 +296,15 @@ Result<formats::ImageRGBA> FrameRenderer::show_resident(const render::Camera& ca
   rep.base_bytes = resident_->report.base_bytes;
   rep.stalls = stalled ? 1 : 0;
   const FramePlan& plan = resident_->plan;
+  if (backend_ == Backend::gpu && resident_deferred_ > 0) {
+    // Progressive refinement: the same plan again decodes the next most significant of the
+    // bricks the budgets deferred (the rest are hits now).
+    const uint64_t read_before = archive::ArchiveReader::thread_bytes_read();
+    rep.bricks_shown = resident_->report.bricks_shown;
+    rep.bricks_from_inner = resident_->report.bricks_from_inner;
+    TVZ_TRY(gpu_update(*resident_reader_, *resident_, rep));
+    rep.read_bytes = archive::ArchiveReader::thread_bytes_read() - read_before;
+  }
   auto img = backend_ == Backend::cpu ? render::raycast(*resident_->volume, camera, plan.scene, plan.options, &rep.render)
                                       : gpu_->renderer->render(camera, plan.scene, plan.options, &rep.render);
   if (!img) return img.error();

@@ -48,6 +48,15 @@ struct FrameSettings {
   // every step of its span (archive::temporal_block_nodes), so its brick is reused across frames.
   // 0: every block shows the step's own leaf (exactly the step). Per-step archives: no effect.
   double tau_t = 0;
+  // GPU per-frame budgets (tvz view --upload-budget-mb, --decode-budget-ms; gpu::FramePolicy):
+  // compressed bytes and upload + decode milliseconds one frame may spend on missing bricks; the
+  // others are deferred (shown from coarser resident data) and completed by the following calls
+  // (FrameReport::bricks_deferred). 0: unlimited, every frame exactly its selection (tvz render).
+  uint64_t upload_budget_bytes = 0;
+  double decode_budget_ms = 0;
+  // GPU: a block whose level drops by one keeps its resident finer brick unless its
+  // significance fell by more than gpu::FramePolicy::hysteresis_margin (tvz view: on).
+  bool hysteresis = false;
   render::Camera camera;
 };
 
@@ -87,6 +96,11 @@ struct FrameReport {
   int64_t stalls = 0;
   // Steps read ahead and ready in memory when the frame was shown (playback::Engine).
   int64_t steps_ready = 0;
+  // GPU with FrameSettings budgets: bricks of the plan still shown from coarser data because the
+  // budgets ran out (> 0: the frame is not complete; show_resident, or the engine's next render
+  // of the same step, goes on decoding them), and bricks kept finer by hysteresis.
+  int64_t bricks_deferred = 0;
+  int64_t bricks_kept = 0;
   double reduction() const { return loaded_bytes > 0 ? static_cast<double>(full_bytes) / static_cast<double>(loaded_bytes) : 0.0; }
 };
 
@@ -166,17 +180,25 @@ class FrameRenderer {
                                   FrameReport* report);
   // Shows the resident set again with `camera`: the same step seen from elsewhere, or, with
   // `stalled`, a frame whose own step is not ready (report->stalls = 1; report->step says which
-  // step it shows). Nothing is read or uploaded. Errors: bad_argument before any frame was shown.
+  // step it shows). Nothing is read or uploaded, unless the last GPU frame left bricks deferred
+  // (FrameReport::bricks_deferred): then its plan is updated again under the same budgets, which
+  // decodes the next most significant of them (report->bricks_deferred says how many remain).
+  // Errors: bad_argument before any frame was shown; while refining, those of show.
   Result<formats::ImageRGBA> show_resident(const render::Camera& camera, bool stalled, FrameReport* report);
   bool has_resident() const { return resident_ != nullptr; }
 
  private:
   struct Gpu;
   Status ensure_gpu();
+  // GPU: applies the frame's budgets and hysteresis and makes the resident bricks match its
+  // plan; fills the GPU part of `rep` and resident_deferred_.
+  Status gpu_update(archive::ArchiveReader& reader, const PreparedFrame& frame, FrameReport& rep);
   Backend backend_;
   GpuContextSource source_;
   std::unique_ptr<Gpu> gpu_;
   std::unique_ptr<PreparedFrame> resident_;  // the last frame shown (its settings, plan, CPU volume)
+  archive::ArchiveReader* resident_reader_ = nullptr;  // what resident_ was shown from
+  int64_t resident_deferred_ = 0;                      // its bricks still deferred (GPU)
 };
 
 // One frame with the CPU reference ray caster (a FrameRenderer(Backend::cpu) of its own).

@@ -745,5 +745,57 @@ TEST_F(GlBlockDecoder, ParentsThatAreNoRequestOfTheCallOrFormACycleAreRejected) 
   EXPECT_EQ(decoder_->decode_to_buffer(cycle).code(), ErrorCode::bad_argument);
 }
 
+// Persistent mapped uploads (BlockDecoderOptions::persistent_upload): a ring far smaller than the
+// corpus, so calls wrap around it, wait on the fences of earlier regions and grow it; every call
+// must give the statuses and samples of the buffer-update path, damaged streams included.
+TEST_F(GlBlockDecoder, PersistentMappedRingGivesTheSamplesOfBufferUpdatesAcrossWrapsAndGrowth) {
+  BlockDecoderOptions mapped_options;
+  mapped_options.ring_bytes = 4096;
+  BlockDecoderOptions plain_options;
+  plain_options.persistent_upload = false;
+  auto mapped = GpuBlockDecoder::create(*cache_, mapped_options);
+  auto plain = GpuBlockDecoder::create(*cache_, plain_options);
+  ASSERT_TRUE(mapped.ok() && plain.ok());
+  EXPECT_TRUE((*mapped)->persistent()) << "an OpenGL 4.5 context has buffer storage";
+  EXPECT_FALSE((*plain)->persistent());
+  EXPECT_TRUE(decoder_->persistent()) << "persistent uploads are the default";
+  std::vector<Encoded> corpus = encode_corpus(16, 2, 7);
+  // A truncated and a bit-flipped stream travel through the ring too.
+  corpus[3].bytes.resize(corpus[3].bytes.size() / 2);
+  corpus[5].bytes[corpus[5].bytes.size() / 2] ^= 0x5A;
+  // Bytes handed to the ring since it last changed size: more than its size means it wrapped.
+  size_t since_growth = 0, cap = 0;
+  bool wrapped = false;
+  int calls = 0;
+  // Batches of 3 blocks, then the whole corpus at once (forces the ring to grow).
+  for (size_t begin = 0, len = 3;; begin += len) {
+    const bool whole = begin >= corpus.size();
+    const size_t first = whole ? 0 : begin, count = whole ? corpus.size() : std::min(len, corpus.size() - begin);
+    std::vector<BlockRequest> req;
+    for (size_t k = first; k < first + count; ++k)
+      req.push_back({corpus[k].bytes.data(), corpus[k].bytes.size(), 16, 16 >> (k % 3), 0});
+    auto a = (*mapped)->decode_to_buffer(req);
+    auto b = (*plain)->decode_to_buffer(req);
+    ASSERT_TRUE(a.ok() && b.ok());
+    ++calls;
+    EXPECT_TRUE(a->times.persistent);
+    EXPECT_FALSE(b->times.persistent);
+    EXPECT_EQ(a->status, b->status) << "call " << calls;
+    EXPECT_EQ(a->offsets, b->offsets) << "call " << calls;
+    EXPECT_TRUE(a->samples == b->samples) << "call " << calls << ": samples differ";
+    EXPECT_EQ(a->times.payload_bytes, b->times.payload_bytes);
+    if ((*mapped)->ring_capacity() != cap) {
+      cap = (*mapped)->ring_capacity();
+      since_growth = 0;
+    }
+    since_growth += a->times.payload_bytes + a->times.descriptor_bytes;
+    wrapped |= since_growth > cap;
+    if (whole) break;
+  }
+  EXPECT_GT(calls, 4);
+  EXPECT_GT((*mapped)->ring_capacity(), 4096u) << "batches larger than half the ring grow it";
+  EXPECT_TRUE(wrapped) << "the calls never went round the ring";
+}
+
 }  // namespace
 }  // namespace tvz::gpu

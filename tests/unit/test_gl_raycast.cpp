@@ -14,6 +14,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <functional>
 #include <memory>
@@ -848,6 +849,187 @@ TEST_F(GlRaycast, RejectsBadRequestsLikeTheCpuReference) {
   ASSERT_TRUE(img.ok());
   EXPECT_EQ(img->pixels.size(), 0u);
   EXPECT_EQ(st.rays, 0);
+}
+
+// Per-update budgets and hysteresis (gpu::FramePolicy).
+// The shown level of (field, block): the cube root of the samples the brick index shows.
+int shown_level(const VolumeRenderer& r, size_t field, int64_t block) {
+  auto s = r.brick_samples(field, block);
+  if (!s.ok()) return 0;
+  int l = 1;
+  while (static_cast<size_t>(l) * l * l < s->size()) l *= 2;
+  return l;
+}
+bool bit_equal(const formats::ImageRGBA& a, const formats::ImageRGBA& b) {
+  return a.width == b.width && a.height == b.height && a.pixels.size() == b.pixels.size() &&
+         std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
+}
+
+TEST_F(GlRaycast, UploadBudgetDecodesTheMostSignificantBricksFirstAndConvergesToTheUnbudgetedFrameBitForBit) {
+  archive::ArchiveReader* reader = scene_archive();
+  ASSERT_TRUE(reader);
+  const int64_t nb = reader->layout().block_count();
+  const TransferFunction warm = tf_warm(), cool = tf_cool();
+  const LodInputs in0 = lod_inputs(*reader, 0, 0), in1 = lod_inputs(*reader, 0, 1);
+  render::LodField f0{&warm, 0.0, 1.0, 16, in0.stats.data(), in0.level_bytes.data()};
+  render::LodField f1{&cool, 0.0, 1.0, 16, in1.stats.data(), in1.level_bytes.data()};
+  const LodSelection lod = render::select_lod({f0, f1}, nb, 8, {});
+  const std::vector<int> fields{0, 1};
+  const std::vector<FieldMapping> maps(2, FieldMapping{0.0, 1.0, 16});
+  RenderScene scene;
+  scene.tf[0] = &warm;
+  scene.tf[1] = &cool;
+  const Camera cam = perspective({kCentre[0] + 2.2, kCentre[1] + 1.4, kCentre[2] + 3.0}, kCentre, 64, 64);
+
+  renderer_ = make_renderer();
+  ASSERT_TRUE(renderer_);
+  UpdateStats full;
+  ASSERT_TRUE(renderer_->update(*reader, 0, fields, maps, kOrigin, kSpacing, lod, &full).ok());
+  EXPECT_EQ(full.bricks_deferred, 0) << "no budget, nothing deferred";
+  auto want = renderer_->render(cam, scene, {});
+  ASSERT_TRUE(want.ok());
+  std::vector<std::vector<uint16_t>> want_bricks;
+  uint64_t largest = 0;
+  for (size_t f = 0; f < 2; ++f)
+    for (int64_t b = 0; b < nb; ++b) {
+      const int l = lod.level[static_cast<size_t>(b)];
+      want_bricks.push_back(l > 0 ? renderer_->brick_samples(f, b).value() : std::vector<uint16_t>{});
+      if (l > 1) largest = std::max(largest, reader->level_size(0, fields[f], b, l).value());
+    }
+  ASSERT_GT(full.bytes_payload, 0u);
+
+  VolumeRendererOptions o;
+  o.policy.upload_budget_bytes = full.bytes_payload / 4;
+  auto budgeted = VolumeRenderer::create(*shaders_, o);
+  ASSERT_TRUE(budgeted.ok());
+  VolumeRenderer& r = **budgeted;
+  UpdateStats first;
+  ASSERT_TRUE(r.update(*reader, 0, fields, maps, kOrigin, kSpacing, lod, &first).ok());
+  EXPECT_GT(first.bricks_deferred, 0);
+  EXPECT_LE(first.bytes_payload, o.policy.upload_budget_bytes + largest + 4) << "at most the budget plus one brick";
+  EXPECT_EQ(first.cache_hits + first.cache_misses, first.bricks_needed);
+  // Deferred bricks show the block mean (nothing coarser is resident yet), and every decoded
+  // brick is at least as significant as every deferred one.
+  double min_decoded = 1e300, max_deferred = -1;
+  int64_t deferred = 0;
+  for (size_t f = 0; f < 2; ++f)
+    for (int64_t b = 0; b < nb; ++b) {
+      const int l = lod.level[static_cast<size_t>(b)];
+      if (l < 2) continue;
+      const int got = shown_level(r, f, b);
+      if (got == l) {
+        min_decoded = std::min(min_decoded, lod.significance[static_cast<size_t>(b)]);
+        continue;
+      }
+      ++deferred;
+      EXPECT_EQ(got, 1) << "field " << f << " block " << b;
+      max_deferred = std::max(max_deferred, lod.significance[static_cast<size_t>(b)]);
+      EXPECT_EQ(r.brick_samples(f, b).value(), std::vector<uint16_t>{render::level1_block_mean(*reader, 0, fields[f], b).value()});
+    }
+  EXPECT_EQ(deferred, first.bricks_deferred);
+  EXPECT_GE(min_decoded, max_deferred);
+  auto partial = r.render(cam, scene, {});
+  ASSERT_TRUE(partial.ok());
+  EXPECT_FALSE(bit_equal(*partial, *want)) << "a frame with deferred bricks differs from the complete one";
+  // Progressive refinement: the same selection again until nothing is deferred.
+  int frames = 1;
+  for (UpdateStats st = first; st.bricks_deferred > 0 && frames < 20; ++frames) {
+    ASSERT_TRUE(r.update(*reader, 0, fields, maps, kOrigin, kSpacing, lod, &st).ok());
+    EXPECT_LE(st.bytes_payload, o.policy.upload_budget_bytes + largest + 4);
+    EXPECT_LE(st.bricks_deferred, first.bricks_deferred);
+  }
+  EXPECT_GT(frames, 2);
+  EXPECT_LT(frames, 20) << "the deferred bricks never all arrived";
+  size_t k = 0;
+  for (size_t f = 0; f < 2; ++f)
+    for (int64_t b = 0; b < nb; ++b, ++k)
+      if (lod.level[static_cast<size_t>(b)] > 0) {
+        EXPECT_EQ(r.brick_samples(f, b).value(), want_bricks[k]) << "field " << f << " block " << b;
+      }
+  auto done = r.render(cam, scene, {});
+  ASSERT_TRUE(done.ok());
+  EXPECT_TRUE(bit_equal(*done, *want)) << "the completed frame must equal the unbudgeted one bit for bit";
+}
+
+TEST_F(GlRaycast, DeferredBricksShowTheirCoarserResidentBrickAndADecodeTimeBudgetConverges) {
+  archive::ArchiveReader* reader = scene_archive();
+  ASSERT_TRUE(reader);
+  const int64_t nb = reader->layout().block_count();
+  const std::vector<FieldMapping> maps{{0.0, 1.0, 16}};
+  VolumeRendererOptions o;
+  o.policy.decode_budget_ms = 1e-6;  // spent by the first brick: one brick per update
+  auto created = VolumeRenderer::create(*shaders_, o);
+  ASSERT_TRUE(created.ok());
+  VolumeRenderer& r = **created;
+  LodSelection coarse = full_levels(nb, 8);
+  coarse.level.assign(static_cast<size_t>(nb), 2);
+  coarse.significance.assign(static_cast<size_t>(nb), 1.0);
+  // Level 2 everywhere, one brick per update.
+  UpdateStats st;
+  int frames = 0;
+  do {
+    ASSERT_TRUE(r.update(*reader, 0, {0}, maps, kOrigin, kSpacing, coarse, &st).ok());
+    ++frames;
+    if (frames == 1) {
+      EXPECT_EQ(st.bricks_deferred, nb - 1);
+    }
+  } while (st.bricks_deferred > 0 && frames <= nb);
+  EXPECT_EQ(frames, nb) << "one brick per update under a tiny decode-time budget";
+  // Level 8 now: the level-2 bricks stand in for the deferred level-8 ones.
+  const LodSelection fine = full_levels(nb, 8);
+  ASSERT_TRUE(r.update(*reader, 0, {0}, maps, kOrigin, kSpacing, fine, &st).ok());
+  EXPECT_EQ(st.bricks_deferred, nb - 1);
+  int at8 = 0, at2 = 0;
+  for (int64_t b = 0; b < nb; ++b) {
+    const int l = shown_level(r, 0, b);
+    at8 += l == 8;
+    at2 += l == 2;
+  }
+  EXPECT_EQ(at8, 1);
+  EXPECT_EQ(at2, nb - 1) << "a deferred brick shows the finest coarser brick of its block still resident";
+}
+
+TEST_F(GlRaycast, HysteresisKeepsTheFinerBrickOfABlockWhoseLevelDropsByOne) {
+  archive::ArchiveReader* reader = scene_archive();
+  ASSERT_TRUE(reader);
+  const int64_t nb = reader->layout().block_count();
+  const std::vector<FieldMapping> maps{{0.0, 1.0, 16}};
+  LodSelection a = full_levels(nb, 8);
+  a.significance.assign(static_cast<size_t>(nb), 1.0);
+  LodSelection b = a;  // block 7 one level coarser, block 9 two levels coarser
+  b.level[7] = 4;
+  b.level[9] = 2;
+  LodSelection c = b;  // block 7's significance fell by half
+  c.significance[7] = 0.5;
+  for (const bool hysteresis : {false, true}) {
+    SCOPED_TRACE(hysteresis ? "hysteresis on" : "hysteresis off");
+    VolumeRendererOptions o;
+    o.policy.hysteresis = hysteresis;
+    auto created = VolumeRenderer::create(*shaders_, o);
+    ASSERT_TRUE(created.ok());
+    VolumeRenderer& r = **created;
+    UpdateStats st;
+    ASSERT_TRUE(r.update(*reader, 0, {0}, maps, kOrigin, kSpacing, a, &st).ok());
+    const std::vector<uint16_t> finer = r.brick_samples(0, 7).value();
+    ASSERT_TRUE(r.update(*reader, 0, {0}, maps, kOrigin, kSpacing, b, &st).ok());
+    EXPECT_EQ(shown_level(r, 0, 7), hysteresis ? 8 : 4);
+    EXPECT_EQ(shown_level(r, 0, 9), 2) << "a drop by two levels is not held";
+    EXPECT_EQ(st.bricks_kept, hysteresis ? 1 : 0);
+    if (hysteresis) {
+      EXPECT_EQ(r.brick_samples(0, 7).value(), finer);
+      EXPECT_EQ(st.bytes_payload, ((reader->level_size(0, 0, 9, 2).value() + 3) & ~uint64_t{3})) << "only block 9 is decoded";
+    }
+    // Held again while the significance stays (frame after frame: no flicker back and forth).
+    ASSERT_TRUE(r.update(*reader, 0, {0}, maps, kOrigin, kSpacing, b, &st).ok());
+    EXPECT_EQ(shown_level(r, 0, 7), hysteresis ? 8 : 4);
+    ASSERT_TRUE(r.update(*reader, 0, {0}, maps, kOrigin, kSpacing, a, &st).ok());
+    ASSERT_TRUE(r.update(*reader, 0, {0}, maps, kOrigin, kSpacing, b, &st).ok());
+    EXPECT_EQ(shown_level(r, 0, 7), hysteresis ? 8 : 4);
+    // A significance drop beyond the margin releases the finer brick.
+    ASSERT_TRUE(r.update(*reader, 0, {0}, maps, kOrigin, kSpacing, c, &st).ok());
+    EXPECT_EQ(shown_level(r, 0, 7), 4);
+    EXPECT_EQ(st.bricks_kept, 0);
+  }
 }
 
 }  // namespace
