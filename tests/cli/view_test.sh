@@ -117,6 +117,24 @@ assert f[0]["render_size"] == [160, 120] and f[0]["framebuffer_size"] == [160, 1
 assert all(x["frame_ms"] > 0 for x in f)
 PY
 
+# 1b. Per-frame upload budget: the first frame defers bricks and shows coarser data, the viewer
+#     redraws until none is deferred, and the last frame is the unbudgeted one (within 1/255).
+expect_rc 1 "bad --upload-budget-mb" -- "$tvz" view "$arch" --upload-budget-mb -1
+expect_grep err "\-\-upload-budget-mb" "the message names --upload-budget-mb"
+expect_rc 1 "bad --hysteresis" -- "$tvz" view "$arch" --hysteresis maybe
+expect_rc 0 "view --upload-budget-mb 0.00001 --frames 6" -- xvfb "$tvz" view "$arch" --hidden --frames 6 --size 160x120 \
+  --tf lambda2=vortex --upload-budget-mb 0.00001 --screenshot "$work/shot1b.png" --stats "$work/view1b.json"
+check "budgeted frames defer bricks (one brick per frame at 10 bytes), then complete" -- /usr/bin/python3 - "$work/view1b.json" <<'PY'
+import json, sys
+f = json.load(open(sys.argv[1]))["frames"]
+d = [x["gpu"]["bricks_deferred"] for x in f]
+assert d[0] > 0, d
+assert d[-1] == 0, d
+assert all(a >= b for a, b in zip(d, d[1:])), d
+PY
+check "the completed budgeted frame = tvz render --backend gpu within 1/255" -- \
+  pngcmp "$work/shot1b.png" "$work/ref1.png" 1 0.005 160 120
+
 # 2. Playing: --frames 3 --play shows steps 0, 1, 2; two fields, weight, front view, unlit, nearest,
 #    white background; the screenshot of step 2 equals tvz render --time 2.
 scene=(--tf lambda2=vortex --tf speed=grey --weight 0.3 --view front --light off --interp nearest --background white --size 200x150)
