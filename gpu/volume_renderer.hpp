@@ -136,7 +136,11 @@ class VolumeRenderer {
   // chain that reaches one, and whatever reading or decoding a block reports (truncated,
   // corrupt, ...; the message names node, field and block): along a chain, the error the CPU
   // reconstruction (archive::reconstruct_block) meets first. After an
-  // error render() refuses until an update succeeds.
+  // error render() refuses until an update succeeds. Under a FramePolicy budget (set_policy) the
+  // misses beyond it are deferred and shown coarser (UpdateStats::bricks_deferred; the same
+  // selection again goes on decoding them), bricks are visited in significance order, and of
+  // several damaged blocks the one reported is the first in that order; with hysteresis a
+  // block may show the finer brick of the previous update (UpdateStats::bricks_kept).
   // `block_nodes`, when not null, overrides `node` per (field, block) as for
   // render::load_multires_volume (entry i · block_count + b for fields[i]; e.g. from
   // archive::temporal_block_nodes): each brick is keyed by its own block's node, so a block that
