@@ -292,4 +292,91 @@ Result<TemporalBlockNodes> temporal_block_nodes(const archive::ArchiveReader& re
   return out;
 }
 
+Result<TspBlockSelection> select_blocks(const archive::ArchiveReader& reader, const TspTree& tree, uint32_t t,
+                                        const std::vector<int>& fields, const std::vector<double>& tau_s_abs,
+                                        const std::vector<double>& tau_t_abs) {
+  if (t >= tree.steps()) return Error{ErrorCode::bad_argument, "select_blocks: step " + std::to_string(t) + " outside the series"};
+  if (tau_s_abs.size() != fields.size() || tau_t_abs.size() != fields.size())
+    return Error{ErrorCode::bad_argument, "select_blocks: one spatial and one temporal tolerance per field"};
+  const auto& layout = reader.layout();
+  for (size_t i = 0; i < fields.size(); ++i) {
+    if (fields[i] < 0 || fields[i] >= layout.fields)
+      return Error{ErrorCode::bad_argument, "select_blocks: no field " + std::to_string(fields[i])};
+    for (double tau : {tau_s_abs[i], tau_t_abs[i]})
+      if (!(std::isfinite(tau) && tau >= 0))
+        return Error{ErrorCode::bad_argument,
+                     "select_blocks: tolerances of field " + std::to_string(fields[i]) + " must be finite and >= 0"};
+  }
+  const auto& nodes = reader.nodes();
+  // The descent in time towards t is the same for every octree node: the path root → leaf,
+  // collected upwards through the parents (bounded by the node count, as temporal_block_nodes).
+  const size_t leaf = tree.leaf_for_step(t);
+  std::vector<size_t> path{leaf};
+  while (nodes[path.back()].parent != archive::TimeNode::kNoParent && path.size() <= nodes.size())
+    path.push_back(nodes[path.back()].parent);
+  std::reverse(path.begin(), path.end());
+  const int B = layout.block_size;
+  const int top = layout.octree_heights() - 1;
+  const int64_t nb = layout.block_count();
+  TspBlockSelection out;
+  out.block_count = nb;
+  out.node.assign(fields.size() * static_cast<size_t>(nb), leaf);
+  out.level.assign(fields.size() * static_cast<size_t>(nb), B);
+  out.octree.assign(fields.size() * static_cast<size_t>(nb), 0);
+  struct Item {
+    int height;
+    std::array<int64_t, 3> c;
+    size_t k;  // index into path
+  };
+  std::vector<Item> stack;
+  for (size_t i = 0; i < fields.size(); ++i) {
+    const int f = fields[i];
+    const auto tg = layout.octree_grid(top);
+    for (int64_t z = tg[2]; z-- > 0;)
+      for (int64_t y = tg[1]; y-- > 0;)
+        for (int64_t x = tg[0]; x-- > 0;) stack.push_back({top, {x, y, z}, 0});
+    while (!stack.empty()) {
+      const Item it = stack.back();
+      stack.pop_back();
+      const auto g = layout.octree_grid(it.height);
+      const int64_t o = layout.octree_offset(it.height) + (it.c[2] * g[1] + it.c[1]) * g[0] + it.c[0];
+      const size_t n = path[it.k];
+      const auto& e = reader.errors(n, f, o);
+      const std::vector<int64_t> blocks = tree.blocks_of(o);
+      bool in_time = n == leaf;
+      if (!in_time && tau_t_abs[i] > 0 && static_cast<double>(e.temporal_max_abs) <= tau_t_abs[i]) {  // NaN fails
+        in_time = true;
+        for (int64_t b : blocks)
+          if (reader.mode(n, f, b) == archive::BlockMode::absent) in_time = false;
+      }
+      if (!in_time) {
+        stack.push_back({it.height, it.c, it.k + 1});  // the leaf at the path's end always passes
+        continue;
+      }
+      if (it.height == 0 || (tau_s_abs[i] > 0 && static_cast<double>(e.spatial_max_abs) <= tau_s_abs[i])) {
+        for (int64_t b : blocks) {
+          const size_t at = i * static_cast<size_t>(nb) + static_cast<size_t>(b);
+          out.node[at] = n;
+          out.level[at] = B >> it.height;
+          out.octree[at] = o;
+          out.inner += n != leaf;
+        }
+        continue;
+      }
+      // Too coarse in space: the children restart at the time root (TspTree::select's rule), so a
+      // child may show a coarser time node than its parent could.
+      const int h = it.height - 1;
+      const auto cg = layout.octree_grid(h);
+      for (int dz = 1; dz >= 0; --dz)
+        for (int dy = 1; dy >= 0; --dy)
+          for (int dx = 1; dx >= 0; --dx) {
+            const std::array<int64_t, 3> c{2 * it.c[0] + dx, 2 * it.c[1] + dy, 2 * it.c[2] + dz};
+            if (c[0] >= cg[0] || c[1] >= cg[1] || c[2] >= cg[2]) continue;
+            stack.push_back({h, c, 0});
+          }
+    }
+  }
+  return out;
+}
+
 }  // namespace tvz::archive

@@ -127,4 +127,42 @@ struct TemporalBlockNodes {
 Result<TemporalBlockNodes> temporal_block_nodes(const archive::ArchiveReader& reader, const TspTree& tree, uint32_t t,
                                                 const std::vector<int>& fields, const std::vector<double>& tau_abs);
 
+// Both tolerances (issue #11 item 5): the Shen–Chiang–Ma traversal of the octree × time tree,
+// per (field, block) the time node to show and the level at which it is within the spatial
+// tolerance, so frame planning (playback::plan_frame) caps its TF-based LOD at that level.
+struct TspBlockSelection {
+  int64_t block_count = 0;
+  // Per (listed field i, block b) at i · block_count + b: the time node to show, the level
+  // B >> h of the octree node picked for it (coarser than B only where that node's stored
+  // spatial_max_abs is within the tolerance), and that octree node.
+  std::vector<size_t> node;
+  std::vector<int> level;
+  std::vector<int64_t> octree;
+  // Entries that are not step t's leaf (shown from an inner, time-averaged node).
+  int64_t inner = 0;
+};
+
+// For step t, one traversal per field in `fields` (archive field indices; each field by its own
+// errors, as temporal_block_nodes): every top octree node starts at the root of t's time tree
+// and descends in time towards t's leaf while its temporal error exceeds tau_t_abs[i], and in
+// space while its spatial error exceeds tau_s_abs[i]; a node that passes in time but not in
+// space sends its octree children back to the time root (as TspTree::select). Tolerances are
+// absolute (physical units: a relative tolerance times the field's hi − lo). In time, t's leaf
+// always passes (it is the step itself; its stored temporal error is the coding error the
+// field's bound already covers) and an inner node passes when every block of the octree node is
+// stored there (mode not absent) and its temporal_max_abs is ≤ tau_t_abs[i]; tau_t_abs = 0 gives
+// the leaf everywhere. In space, height 0 always passes and a coarser node passes when its
+// spatial_max_abs at the chosen time node is ≤ tau_s_abs[i]; tau_s_abs = 0 gives level B
+// everywhere, and then the nodes are exactly temporal_block_nodes' (tested). NaN (not measured)
+// and +inf (absent) never pass, so per-step and version-1 archives get the step's blocks at
+// level B. Showing block b of field i from node[..] at level[..] is within tau_s_abs[i] +
+// tau_t_abs[i] of the quantized step at every voxel (FORMAT.md "Error table"; plus the coding
+// error where the leaf is shown). Errors: bad_argument for t ≥ tree.steps(), a field outside the
+// archive, tolerance lists not one per field, a tolerance negative or not finite. Untrusted
+// tables: every walk is bounded by the time path's length and the octree's height; a chosen
+// node whose parent chain is broken fails later, when it is reconstructed (corrupt).
+Result<TspBlockSelection> select_blocks(const archive::ArchiveReader& reader, const TspTree& tree, uint32_t t,
+                                        const std::vector<int>& fields, const std::vector<double>& tau_s_abs,
+                                        const std::vector<double>& tau_t_abs);
+
 }  // namespace tvz::archive

@@ -1,6 +1,7 @@
 // tvz render IN.tvz --time T|A:B|all --out frame.{png,exr}: headless images of a compressed
 // series. Per frame: the node of the step (with --tau-t, per block the time-averaged TSP node
-// that stays within the tolerance: archive::temporal_block_nodes), LOD selection from the block statistics, the transfer
+// that stays within the tolerance: archive::temporal_block_nodes; with --tau-s, time node and level
+// cap per block from one traversal with both tolerances: archive::select_blocks), LOD selection from the block statistics, the transfer
 // functions and the byte budget (render/lod), decode of the chosen level prefixes
 // and ray casting on the CPU reference or on the GPU (cli/render_setup.hpp, FrameRenderer), image
 // out.
@@ -125,6 +126,9 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
       std::printf("  tau_t %g: %lld of %lld bricks from time-averaged nodes%s\n", s.tau_t, static_cast<long long>(rep.bricks_from_inner),
                   static_cast<long long>(rep.bricks_shown),
                   rep.backend == "gpu" ? (", " + format_bytes(static_cast<double>(rep.upload_bytes)) + " uploaded").c_str() : "");
+    if (s.tau_s > 0)
+      std::printf("  tau_s %g: %lld of %lld visible blocks capped below full resolution\n", s.tau_s,
+                  static_cast<long long>(rep.blocks_capped), static_cast<long long>(rep.blocks - rep.blocks_per_level[0]));
     std::fflush(stdout);
     progress.update(static_cast<double>(i + 1));
   }
@@ -155,6 +159,7 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
         {"step", a.scene.step},
         {"adaptive_step", a.scene.adaptive},
         {"tau_t", a.scene.tau_t},
+        {"tau_s", a.scene.tau_s},
         {"frames", frames},
         {"totals_ms", {{"all", total_ms}, {"lod", sum_lod}, {"decode", sum_decode}, {"render", sum_render}}},
     };
@@ -206,6 +211,7 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--tau-t", a->scene.tau_t,
                   kTauTHelp)
       ->capture_default_str();
+  cmd->add_option("--tau-s", a->scene.tau_s, kTauSHelp)->capture_default_str();
   cmd->add_option("--light", a->scene.light, "on or off: ambient + diffuse headlight from central-difference gradients")->capture_default_str();
   cmd->add_option("--background", a->background, "PNG background: black, white, grey, transparent, #rrggbb or r,g,b (sRGB)")
       ->capture_default_str();

@@ -395,6 +395,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
         {"archive", a.archive},
         {"size", {size[0], size[1]}},
         {"tau_t", a.scene.tau_t},
+        {"tau_s", a.scene.tau_s},
         {"frames", frame_stats},
         {"totals",
          {{"frames", frames},
@@ -448,6 +449,7 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--tau-t", a->scene.tau_t,
                   kTauTHelp)
       ->capture_default_str();
+  cmd->add_option("--tau-s", a->scene.tau_s, kTauSHelp)->capture_default_str();
   cmd->add_option("--light", a->scene.light, "on or off (l toggles)")->capture_default_str();
   cmd->add_option("--background", a->background,
                   "black, white, grey, transparent, #rrggbb or r,g,b (sRGB); the window shows transparent as black")

@@ -305,6 +305,8 @@ void check_scene_options(const SceneOptions& o) {
   if (!(std::isfinite(o.step) && o.step >= 0)) throw InputError("--step " + format_double(o.step) + ": expected world units > 0 (0: automatic)");
   if (!(std::isfinite(o.tau_t) && o.tau_t >= 0 && o.tau_t <= 1))
     throw InputError("--tau-t " + format_double(o.tau_t) + ": expected a temporal tolerance in [0, 1] (relative to each field's range)");
+  if (!(std::isfinite(o.tau_s) && o.tau_s >= 0 && o.tau_s <= 1))
+    throw InputError("--tau-s " + format_double(o.tau_s) + ": expected a spatial tolerance in [0, 1] (relative to each field's range)");
   if (o.budget_given && !(std::isfinite(o.budget_mb) && o.budget_mb >= 0 && o.budget_mb <= 1e9))
     throw InputError("--budget " + format_double(o.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
 }
@@ -335,6 +337,7 @@ FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info
   s.light = o.light == "on";
   s.adaptive_step = o.adaptive;
   s.tau_t = o.tau_t;
+  s.tau_s = o.tau_s;
   std::array<double, 3> lo, hi;
   archive_box(info, &lo, &hi);
   s.camera = make_camera(view_request(o), lo, hi, width, height);
@@ -425,6 +428,8 @@ nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
       {"time", r.time},
       {"node", r.node},
       {"tau_t", r.tau_t},
+      {"tau_s", r.tau_s},
+      {"spatial", {{"blocks_capped", r.blocks_capped}}},
       {"temporal", {{"bricks_shown", r.bricks_shown}, {"bricks_from_inner_nodes", r.bricks_from_inner}}},
       {"backend", r.backend},
       {"fields_loaded", r.fields_loaded},

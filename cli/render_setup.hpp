@@ -96,7 +96,7 @@ Background parse_background(const std::string& text);
 struct SceneOptions {
   std::vector<std::string> tf;  // FIELD=PRESET|FILE, at most kMaxRenderFields
   std::string view = "diagonal", projection = "perspective", interp = "interblock", light = "on";
-  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0;
+  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0, tau_s = 0;
   bool adaptive = false;
   bool projection_given = false, fov_given = false, budget_given = false;
 };
@@ -106,6 +106,13 @@ inline constexpr const char* kTauTHelp =
     "of the archive's TSP tree while that node is within X (hi - lo) of every step of its span, so its brick is reused "
     "across frames instead of decoded and uploaded again. 0 = every block shows its exact step; above 0 the error grows "
     "to at most X (hi - lo) (plus the archive's error bound). Only TSP archives gain; per-step archives are unaffected";
+// Help text of --tau-s (both commands).
+inline constexpr const char* kTauSHelp =
+    "Spatial tolerance relative to each field's range (hi - lo), in [0, 1]: one traversal of the archive's TSP tree with "
+    "both tolerances caps each block's level at the coarsest octree level whose stored spatial error is within X (hi - lo), "
+    "and the LOD never loads a block finer than its cap, so smooth regions load fewer bytes. 0 = no cap (the levels the "
+    "transfer function and --budget choose); above 0 the coarse data differs from full resolution by at most X (hi - lo) "
+    "where the cap applies. Archives without measured spatial errors (version 1) are unaffected";
 // Help text of --tf (both commands).
 std::string tf_help();
 // Checks what can be checked without the archive; throws InputError naming the option.

@@ -56,8 +56,29 @@ Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive
   // block's cost is what loading it fetches, its TSP parents included. With tau_t > 0 each block
   // is planned with the time node it will show, so the budget counts what is really loaded.
   const auto t0 = std::chrono::steady_clock::now();
+  rep.tau_s = s.tau_s;
+  if (!(std::isfinite(s.tau_s) && s.tau_s >= 0 && s.tau_s <= 1))
+    return Error{ErrorCode::bad_argument, "--tau-s " + std::to_string(s.tau_s) +
+                                              ": expected a spatial tolerance in [0, 1] (relative to each field's range)"};
   std::vector<size_t> chosen;  // per (s.fields i, block); empty: rep.node everywhere
-  if (s.tau_t > 0) {
+  std::vector<int> caps;       // per (s.fields i, block) level cap when tau_s > 0; empty: none
+  if (s.tau_s > 0) {
+    // Both tolerances in one traversal: each block's time node and level cap together.
+    auto tree = archive::TspTree::make(reader, info.times.size());
+    if (!tree) return tree.error();
+    std::vector<int> fs;
+    std::vector<double> tau_s_abs, tau_t_abs;
+    for (const auto& c : s.fields) {
+      const auto& af = info.fields[static_cast<size_t>(c.field)];
+      fs.push_back(c.field);
+      tau_s_abs.push_back(s.tau_s * std::max(0.0, af.hi - af.lo));
+      tau_t_abs.push_back(s.tau_t * std::max(0.0, af.hi - af.lo));
+    }
+    auto picked = archive::select_blocks(reader, *tree, static_cast<uint32_t>(step), fs, tau_s_abs, tau_t_abs);
+    if (!picked) return picked.error();
+    chosen = std::move(picked->node);
+    caps = std::move(picked->level);
+  } else if (s.tau_t > 0) {
     auto tree = archive::TspTree::make(reader, info.times.size());
     if (!tree) return tree.error();
     std::vector<int> fs;
@@ -89,7 +110,8 @@ Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive
         level_bytes[i][static_cast<size_t>(b * levels + l)] = *bytes;
       }
     }
-    lod_fields.push_back({&s.fields[i].tf, af.lo, af.hi, af.bits, stats[i].data(), level_bytes[i].data()});
+    lod_fields.push_back({&s.fields[i].tf, af.lo, af.hi, af.bits, stats[i].data(), level_bytes[i].data(),
+                          caps.empty() ? nullptr : caps.data() + i * static_cast<size_t>(nb)});
   }
   render::LodOptions lod_options;
   lod_options.budget_bytes = s.budget_bytes;
@@ -112,6 +134,13 @@ Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive
     rep.fields_loaded.push_back(s.fields[i].name);
     for (int64_t b = 0; b < nb; ++b) rep.full_bytes += level_bytes[i][static_cast<size_t>(b * levels + levels - 1)];
   }
+  if (!caps.empty())
+    for (int64_t b = 0; b < nb; ++b) {
+      if (sel.level[static_cast<size_t>(b)] == 0 || choice_of.empty()) continue;
+      int cap = 0;
+      for (size_t i : choice_of) cap = std::max(cap, caps[i * static_cast<size_t>(nb) + static_cast<size_t>(b)]);
+      rep.blocks_capped += cap < B;
+    }
   for (size_t v = 0; v < choice_of.size(); ++v)
     for (int64_t b = 0; b < nb; ++b) {
       const int level = sel.level[static_cast<size_t>(b)];
@@ -271,6 +300,8 @@ Result<formats::ImageRGBA> FrameRenderer::show_resident(const render::Camera& ca
   rep.node = resident_->report.node;
   rep.time = resident_->report.time;
   rep.tau_t = resident_->report.tau_t;
+  rep.tau_s = resident_->report.tau_s;
+  rep.blocks_capped = resident_->report.blocks_capped;
   rep.blocks = resident_->report.blocks;
   rep.fields_loaded = resident_->report.fields_loaded;
   rep.blocks_per_level = resident_->report.blocks_per_level;

@@ -48,6 +48,15 @@ struct FrameSettings {
   // every step of its span (archive::temporal_block_nodes), so its brick is reused across frames.
   // 0: every block shows the step's own leaf (exactly the step). Per-step archives: no effect.
   double tau_t = 0;
+  // Spatial tolerance relative to each field's hi − lo, in [0, 1] (tvz render/view --tau-s): with
+  // tau_s > 0 one Shen–Chiang–Ma traversal per field (archive::select_blocks, with tau_s and
+  // tau_t) picks each block's time node and a level cap, the level of the octree node whose
+  // stored spatial error is within tau_s · (hi − lo); the TF-based LOD then picks levels not
+  // above the cap (render::LodField::max_level), so coarser data is loaded where coarser is
+  // within the tolerance. With tau_t = 0 the time nodes are the step's leaves. 0: no cap, and
+  // the plan is exactly the tau_t-only plan (archive::temporal_block_nodes, whose nodes the
+  // traversal gives at tau_s = 0). Per-step archives with measured errors: caps only.
+  double tau_s = 0;
   render::Camera camera;
 };
 
@@ -56,6 +65,8 @@ struct FrameReport {
   size_t step = 0, node = 0;  // node: the step's leaf (with tau_t > 0 blocks may show an ancestor)
   double time = 0;
   double tau_t = 0;                  // FrameSettings::tau_t of the frame
+  double tau_s = 0;                  // FrameSettings::tau_s of the frame
+  int64_t blocks_capped = 0;         // visible blocks whose level cap (tau_s > 0) is below B
   int64_t bricks_shown = 0;          // (field, block) pairs loaded: level > 0, field in the scene
   int64_t bricks_from_inner = 0;     // of those, shown from an inner (time-averaged) node, not the leaf
   std::string backend = "cpu";
@@ -93,7 +104,8 @@ struct FrameReport {
 // What both backends need for a frame: the LOD selection and the fields it loads.
 struct FramePlan {
   render::LodSelection load_sel;
-  // Per (load field, block) time node when tau_t > 0 (empty: every block shows the step's leaf).
+  // Per (load field, block) time node when tau_t > 0 or tau_s > 0 (empty: every block shows the
+  // step's leaf).
   std::vector<size_t> block_nodes;
   std::vector<int> load_fields;
   std::vector<render::FieldMapping> mappings;
@@ -102,12 +114,14 @@ struct FramePlan {
 };
 
 // Plans step `step`: the step's leaf node, with tau_t > 0 each block's time node
-// (archive::temporal_block_nodes), the LOD selection from block statistics, per-level byte
+// (archive::temporal_block_nodes), with tau_s > 0 each block's time node and level cap from
+// one traversal with both tolerances (archive::select_blocks), the LOD selection from block
+// statistics, per-level byte
 // counts along the TSP chains and the settings' transfer functions and budget
 // (render::select_lod), and which fields are loaded (those whose TF shows something on their
 // range). Fills the planning part of `rep` (step, time, node, lod_ms, bytes, blocks per level,
 // bricks shown). Reads only the archive's tables, never a payload. Errors: bad_argument (a step
-// outside the series, tau_t outside [0, 1], no or too many fields, a field outside the archive),
+// outside the series, tau_t or tau_s outside [0, 1], no or too many fields, a field outside the archive),
 // corrupt (a TSP chain that reaches an absent block, a broken time tree).
 Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive::ArchiveInfo& info, size_t step,
                              const FrameSettings& s, FrameReport& rep);

@@ -98,8 +98,27 @@ LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count
   };
   std::priority_queue<Entry> queue;
   const double steps = std::max(1, levels - 1);
+  // Per block the highest level index refinement may reach: levels − 1 unless a needed field caps
+  // it (the largest cap over those fields wins, since every loaded field shares the level).
+  std::vector<int> top(static_cast<size_t>(block_count), levels - 1);
+  bool capped = false;
+  for (const auto& f : fields) capped = capped || f.max_level;
+  if (capped)
+    for (int64_t b = 0; b < block_count; ++b) {
+      int cap = 0;
+      for (size_t f = 0; f < fields.size(); ++f) {
+        if (!sel.field_needed[f]) continue;
+        int li_cap = levels - 1;
+        if (fields[f].max_level) {
+          li_cap = 0;
+          while (li_cap + 1 < levels && (1 << (li_cap + 1)) <= fields[f].max_level[b]) ++li_cap;
+        }
+        cap = std::max(cap, li_cap);
+      }
+      top[static_cast<size_t>(b)] = cap;
+    }
   for (int64_t b = 0; b < block_count; ++b)
-    if (sel.category[static_cast<size_t>(b)] == BlockCategory::varying && levels > 1)
+    if (sel.category[static_cast<size_t>(b)] == BlockCategory::varying && top[static_cast<size_t>(b)] > 0)
       queue.push({sel.significance[static_cast<size_t>(b)] / steps, b});
   while (!queue.empty()) {
     const Entry e = queue.top();
@@ -114,7 +133,7 @@ LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count
     if (opt.budget_bytes < sel.bytes || extra > opt.budget_bytes - sel.bytes) continue;
     sel.bytes += extra;
     ++l;
-    if (l + 1 < levels) queue.push(e);
+    if (l < top[static_cast<size_t>(e.block)]) queue.push(e);
   }
   for (int64_t b = 0; b < block_count; ++b) {
     const int l = li[static_cast<size_t>(b)];

@@ -25,6 +25,11 @@ struct LodField {
   const archive::BlockStats* stats = nullptr;  // one per block
   // Bytes a reader fetches for block b at level index l (level 2^l): level_bytes[b * levels + l].
   const uint64_t* level_bytes = nullptr;
+  // Optional, one per block: the finest level (1, 2, ..., B) this field asks for in block b,
+  // e.g. the level at which a TSP traversal found it within a spatial tolerance
+  // (archive::select_blocks). Null: B. A block's cap is the largest over the needed fields
+  // (the block's level is shared by every loaded field), and no refinement goes above it.
+  const int* max_level = nullptr;
 };
 
 enum class BlockCategory : uint8_t { invisible = 0, homogeneous = 1, varying = 2 };
@@ -56,7 +61,9 @@ BlockSignificance block_significance(const archive::BlockStats& s, const Transfe
 // Level 1 of every visible block is always loaded (bytes may then exceed a budget below
 // base_bytes); refinements are taken in priority order, and one that does not fit freezes its
 // block at its level while the others go on, so on return no further refinement of any block
-// fits in what is left of the budget.
+// fits in what is left of the budget. With LodField::max_level no block goes above its cap, and
+// bytes counts exactly the levels chosen. Caps are untrusted-safe: values below 1 act as 1,
+// above B as B.
 LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count, int block_size, const LodOptions& options);
 
 // Blocks whose level differs between two selections (what a TF change must upload or drop).

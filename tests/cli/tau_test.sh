@@ -4,7 +4,8 @@
 # frames than --tau-t 0 (CPU: bytes.loaded; GPU, where a context exists: bytes.upload), the stats
 # JSON reports tau_t and the bricks shown from time-averaged nodes, --tau-t 0 renders bit for bit
 # what no --tau-t renders, a per-step archive is unaffected, and bad values exit 1 naming the
-# option. Usage: tau_test.sh PATH/TO/tvz
+# option; --tau-s (both tolerances, one traversal) loads fewer bytes as it grows, 0 changes
+# nothing. Usage: tau_test.sh PATH/TO/tvz
 source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
 cd "$work"
@@ -83,5 +84,45 @@ for bad in -1 -1e-9 1.5 nan inf abc; do
   expect_grep err "tau-t" "view's message names --tau-t ($bad)"
 done
 
-if [[ $fails -ne 0 ]]; then echo "$fails --tau-t check(s) failed"; exit 1; fi
-echo "all --tau-t checks passed"
+# --tau-s: one traversal with both tolerances caps each block's level where coarser data is
+# within X (hi - lo) of full resolution; bytes loaded fall as X grows, and X = 0 is no cap.
+for sub in render view; do
+  expect_rc 0 "$sub --help" -- "$tvz" "$sub" --help
+  expect_grep out "--tau-s" "$sub --help lists --tau-s"
+done
+rs() {  # rs TAU_S OUT_STEM [extra...]
+  local tau=$1 stem=$2; shift 2
+  "$tvz" --quiet render tsp.tvz --time all --tau-s "$tau" --size 40x30 --out "$stem/f.png" --stats "$stem.json" "$@"
+}
+expect_rc 0 "render --tau-s 0" -- rs 0 z0
+expect_rc 0 "render --tau-s 0.2" -- rs 0.2 z2
+expect_grep out "visible blocks capped" "render reports the capped blocks"
+expect_rc 0 "render --tau-s 0.5" -- rs 0.5 z5
+expect_rc 0 "render --tau-s 0.5 --tau-t 5e-3" -- rs 0.5 z5t --tau-t 5e-3
+check "--tau-s loads fewer bytes as it grows, reports itself and its capped blocks" -- /usr/bin/python3 - "$work" <<'PY'
+import json, sys
+w = sys.argv[1]
+runs = {n: json.load(open(f"{w}/{n}.json")) for n in ("z0", "z2", "z5", "z5t", "c0")}
+for n, tau in (("z0", 0), ("z2", 0.2), ("z5", 0.5), ("z5t", 0.5)):
+    assert runs[n]["tau_s"] == tau, (n, runs[n]["tau_s"])
+    assert all(f["tau_s"] == tau for f in runs[n]["frames"])
+total = {n: sum(f["bytes"]["loaded"] for f in r["frames"]) for n, r in runs.items()}
+print("bytes loaded over the series:", total)
+assert total["z0"] == total["c0"], "--tau-s 0 is the plan without --tau-s"
+assert all(f["spatial"]["blocks_capped"] == 0 for f in runs["z0"]["frames"])
+assert sum(f["spatial"]["blocks_capped"] for f in runs["z5"]["frames"]) > 0
+assert total["z5"] <= total["z2"] < total["z0"], total
+assert total["z5t"] < total["z0"], total
+assert sum(f["temporal"]["bricks_from_inner_nodes"] for f in runs["z5t"]["frames"]) > 0
+PY
+expect_rc 0 "render one step with --tau-s 0" -- "$tvz" --quiet render tsp.tvz --time 3 --size 40x30 --out zero_s.exr --tau-s 0
+check "--tau-s 0 renders bit for bit what no --tau-s renders" -- cmp -s plain.exr zero_s.exr
+for bad in -1 1.5 nan abc; do
+  expect_rc 1 "render --tau-s $bad" -- "$tvz" --quiet render tsp.tvz --tau-s "$bad" --out x.png
+  expect_grep err "tau-s" "the message names --tau-s ($bad)"
+  expect_rc 1 "view --tau-s $bad" -- "$tvz" --quiet view tsp.tvz --tau-s "$bad"
+  expect_grep err "tau-s" "view's message names --tau-s ($bad)"
+done
+
+if [[ $fails -ne 0 ]]; then echo "$fails --tau-t/--tau-s check(s) failed"; exit 1; fi
+echo "all --tau-t and --tau-s checks passed"

@@ -4,6 +4,7 @@
 // a plan takes, images of the engine against the synchronous pipeline, stalls and read-ahead.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -365,4 +366,183 @@ TEST(Engine, NewSettingsDropTheStepsReadAheadWithTheOldOnes) {
   EXPECT_TRUE(same_pixels(*img, *ref)) << "step 1 shows the new settings' selection";
   EXPECT_EQ(rep.selected_bytes, ref_rep.selected_bytes);
   EXPECT_GE((*engine)->counters().discarded, 1);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Both tolerances (issue #11 item 5): archive::select_blocks and plan_frame with tau_s.
+
+namespace {
+
+// wave_series slowed down (a TSP tree with inner nodes that pass small temporal tolerances):
+// the travelling wave moves 0.02 rad a step, the rest is constant.
+test::CodeSeries slow_series(size_t steps) {
+  test::CodeSeries s = wave_series(steps);
+  for (size_t t = 0; t < steps; ++t)
+    for (int64_t z = 0; z < 16; ++z)
+      for (int64_t y = 0; y < 16; ++y)
+        for (int64_t x = 0; x < 16; ++x)
+          s.at(t, x, y, z) = static_cast<uint16_t>(30000 + 20000 * std::sin(0.4 * x + 0.3 * y + 0.2 * z + 0.02 * static_cast<double>(t)));
+  return s;
+}
+
+// Height of octree node `o` in the archive's layout.
+int octree_height(const archive::ArchiveLayout& l, int64_t o) {
+  int h = 0;
+  while (h + 1 < l.octree_heights() && o >= l.octree_offset(h + 1)) ++h;
+  return h;
+}
+
+}  // namespace
+
+TEST(SelectBlocks, AtTauSZeroGivesTemporalBlockNodesNodesAtFullResolution) {
+  const auto s = slow_series(6);
+  const auto path = write_archive("sel_zero.tvz", s, true, tvz_metadata(s));
+  auto r = open_ok(path);
+  ASSERT_TRUE(r);
+  ASSERT_GT(r->nodes().size(), 6u) << "the TSP layout is written";
+  auto tree = archive::TspTree::make(*r, 6);
+  ASSERT_TRUE(tree.ok());
+  int64_t inner = 0;
+  for (uint32_t t = 0; t < 6; ++t)
+    for (double tau : {0.0, 50.0, 500.0, 3000.0, 1e9}) {
+      auto want = archive::temporal_block_nodes(*r, *tree, t, {0}, {tau});
+      auto got = archive::select_blocks(*r, *tree, t, {0}, {0.0}, {tau});
+      ASSERT_TRUE(want.ok() && got.ok());
+      EXPECT_EQ(got->node, want->node) << "t " << t << " tau_t " << tau;
+      EXPECT_EQ(got->inner, want->inner);
+      for (int level : got->level) EXPECT_EQ(level, kB);
+      inner += got->inner;
+    }
+  EXPECT_GT(inner, 0) << "some blocks show inner nodes, so the comparison covers the time descent";
+}
+
+TEST(SelectBlocks, BadArgumentsAreRejected) {
+  const auto s = wave_series(2);
+  const auto path = write_archive("sel_bad.tvz", s, true, tvz_metadata(s));
+  auto r = open_ok(path);
+  ASSERT_TRUE(r);
+  auto tree = archive::TspTree::make(*r, 2);
+  ASSERT_TRUE(tree.ok());
+  EXPECT_EQ(archive::select_blocks(*r, *tree, 2, {0}, {1.0}, {0.0}).error().code, ErrorCode::bad_argument);
+  EXPECT_EQ(archive::select_blocks(*r, *tree, 0, {1}, {1.0}, {0.0}).error().code, ErrorCode::bad_argument);
+  EXPECT_EQ(archive::select_blocks(*r, *tree, 0, {0}, {1.0, 2.0}, {0.0}).error().code, ErrorCode::bad_argument);
+  EXPECT_EQ(archive::select_blocks(*r, *tree, 0, {0}, {-1.0}, {0.0}).error().code, ErrorCode::bad_argument);
+  EXPECT_EQ(archive::select_blocks(*r, *tree, 0, {0}, {NAN}, {0.0}).error().code, ErrorCode::bad_argument);
+  EXPECT_EQ(archive::select_blocks(*r, *tree, 0, {0}, {1.0}, {INFINITY}).error().code, ErrorCode::bad_argument);
+}
+
+TEST(PlanFrame, TauSZeroIsTheTauTOnlyPlan) {
+  const auto s = slow_series(6);
+  const auto path = write_archive("taus_zero.tvz", s, true, tvz_metadata(s));
+  auto r = open_ok(path);
+  ASSERT_TRUE(r);
+  auto info = archive::read_info(*r, path.string());
+  ASSERT_TRUE(info.ok());
+  auto tree = archive::TspTree::make(*r, 6);
+  ASSERT_TRUE(tree.ok());
+  auto settings = settings_for(*info);
+  for (double tau_t : {0.0, 0.005, 0.05})
+    for (size_t step = 0; step < 6; ++step) {
+      settings.tau_t = tau_t;
+      settings.tau_s = 0;
+      playback::FrameReport rep;
+      auto plan = playback::plan_frame(*r, *info, step, settings, rep);
+      ASSERT_TRUE(plan.ok());
+      EXPECT_EQ(rep.blocks_capped, 0);
+      if (tau_t == 0) {
+        EXPECT_TRUE(plan->block_nodes.empty());
+      } else {
+        EXPECT_EQ(plan->block_nodes, archive::temporal_block_nodes(*r, *tree, static_cast<uint32_t>(step), {0}, {tau_t * 65535.0})->node);
+      }
+      for (int level : plan->load_sel.level) EXPECT_EQ(level, kB) << "no cap at tau_s = 0";
+    }
+}
+
+TEST(PlanFrame, TauSCapsEachBlockAtAnOctreeNodeWithinTheSpatialToleranceAndLoadsFewerBytes) {
+  const auto s = slow_series(6);
+  const auto path = write_archive("taus.tvz", s, true, tvz_metadata(s));
+  auto r = open_ok(path);
+  ASSERT_TRUE(r);
+  auto info = archive::read_info(*r, path.string());
+  ASSERT_TRUE(info.ok());
+  auto tree = archive::TspTree::make(*r, 6);
+  ASSERT_TRUE(tree.ok());
+  const auto& l = r->layout();
+  const int64_t nb = l.block_count();
+  const double range = info->fields[0].hi - info->fields[0].lo;
+  auto settings = settings_for(*info);
+  int64_t coarse = 0, inner = 0;
+  for (double tau_t : {0.0, 0.02})
+    for (uint64_t budget : {UINT64_MAX, uint64_t{0}}) {
+      for (size_t step = 0; step < 6; ++step) {
+        settings.tau_t = tau_t;
+        settings.tau_s = 0;
+        settings.budget_bytes = UINT64_MAX;
+        playback::FrameReport full;
+        ASSERT_TRUE(playback::plan_frame(*r, *info, step, settings, full).ok());
+        settings.budget_bytes = budget == 0 ? full.selected_bytes / 3 : budget;
+        uint64_t previous = UINT64_MAX;
+        for (double tau_s : {0.0, 1e-4, 1e-3, 1e-2, 5e-2, 0.2, 1.0}) {
+          settings.tau_s = tau_s;
+          playback::FrameReport rep;
+          auto plan = playback::plan_frame(*r, *info, step, settings, rep);
+          ASSERT_TRUE(plan.ok()) << plan.error().message;
+          EXPECT_EQ(rep.tau_s, tau_s);
+          // Exact accounting: what the selection charges is what loading reads along the chains.
+          EXPECT_EQ(rep.loaded_bytes, chain_bytes_of(*r, *plan, rep.node, true)) << "tau_s " << tau_s;
+          EXPECT_EQ(rep.selected_bytes, rep.loaded_bytes);
+          if (budget == 0) { EXPECT_LE(rep.selected_bytes, std::max(settings.budget_bytes, rep.base_bytes)) << "the budget holds"; }
+          if (tau_s == 0) {
+            previous = rep.loaded_bytes;
+            continue;
+          }
+          auto sel = archive::select_blocks(*r, *tree, static_cast<uint32_t>(step), {0}, {tau_s * range}, {tau_t * range});
+          ASSERT_TRUE(sel.ok());
+          ASSERT_EQ(plan->block_nodes.size(), static_cast<size_t>(nb));
+          EXPECT_EQ(plan->block_nodes, sel->node) << "the node table comes from the same traversal";
+          for (int64_t b = 0; b < nb; ++b) {
+            const size_t at = static_cast<size_t>(b);
+            const int cap = sel->level[at];
+            const int64_t o = sel->octree[at];
+            const int h = octree_height(l, o);
+            EXPECT_EQ(cap, kB >> h);
+            const auto blocks = tree->blocks_of(o);
+            EXPECT_NE(std::find(blocks.begin(), blocks.end(), b), blocks.end()) << "the cap's octree node holds the block";
+            if (h > 0) {
+              EXPECT_LE(static_cast<double>(r->errors(sel->node[at], 0, o).spatial_max_abs), tau_s * range)
+                  << "step " << step << " tau_s " << tau_s << " block " << b;
+              ++coarse;
+            }
+            EXPECT_LE(plan->load_sel.level[at], cap) << "never above the cap: step " << step << " tau_s " << tau_s << " block " << b;
+            if (tau_t == 0) { EXPECT_EQ(sel->node[at], rep.node) << "tau_t = 0 shows the step's leaf"; }
+            inner += sel->node[at] != rep.node;
+          }
+          // Monotone in tau_s where the time nodes are fixed (the leaves) and the budget does not
+          // interfere: coarser caps, fewer bytes.
+          if (tau_t == 0 && budget == UINT64_MAX) { EXPECT_LE(rep.loaded_bytes, previous) << "step " << step << " tau_s " << tau_s; }
+          if (tau_s == 1.0 && budget == UINT64_MAX) { EXPECT_LT(rep.loaded_bytes, full.loaded_bytes) << "step " << step; }
+          previous = rep.loaded_bytes;
+        }
+      }
+    }
+  EXPECT_GT(coarse, 0) << "some caps are below full resolution";
+  EXPECT_GT(inner, 0) << "with tau_t > 0 some blocks show inner nodes";
+}
+
+TEST(PlanFrame, RejectsTauSOutsideZeroToOne) {
+  const auto s = wave_series(2);
+  const auto path = write_archive("taus_bad.tvz", s, true, tvz_metadata(s));
+  auto r = open_ok(path);
+  ASSERT_TRUE(r);
+  auto info = archive::read_info(*r, path.string());
+  ASSERT_TRUE(info.ok());
+  auto settings = settings_for(*info);
+  playback::FrameReport rep;
+  for (double bad : {-1e-9, 1.5, static_cast<double>(NAN), static_cast<double>(INFINITY)}) {
+    settings.tau_s = bad;
+    auto plan = playback::plan_frame(*r, *info, 0, settings, rep);
+    ASSERT_FALSE(plan.ok());
+    EXPECT_EQ(plan.error().code, ErrorCode::bad_argument);
+    EXPECT_NE(plan.error().message.find("--tau-s"), std::string::npos) << plan.error().message;
+  }
 }

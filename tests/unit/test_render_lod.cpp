@@ -230,3 +230,42 @@ TEST(Lod, ChangingTheTransferFunctionReselectsOnlyTheDifference) {
   }
   EXPECT_TRUE(changed_blocks(a, a).empty());
 }
+
+TEST(Lod, MaxLevelCapsEachBlockTheLargestCapOverTheNeededFieldsWinsAndBytesAreWhatIsLoaded) {
+  Scene s;
+  auto tf = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.5, {0, 0, 0, 0}}, {1, {1, 0.5f, 0.2f, 1}}});
+  auto hidden = preset("transparent", 0, 1);
+  ASSERT_TRUE(tf.ok() && hidden.ok());
+  std::vector<LodField> plain{{&*tf, 0, 1, 16, s.stats.data(), s.level_bytes.data()}};
+  ASSERT_EQ(select_lod(plain, 4, s.B, {}).level, (std::vector<int>{0, 1, 8, 8}));
+  const std::vector<int> caps{8, 8, 2, 4};
+  std::vector<LodField> capped = plain;
+  capped[0].max_level = caps.data();
+  auto c = select_lod(capped, 4, s.B, {});
+  EXPECT_EQ(c.level, (std::vector<int>{0, 1, 2, 4}));
+  uint64_t expect = 0;
+  for (int64_t b = 1; b < 4; ++b) {
+    const int level = c.level[static_cast<size_t>(b)];
+    const int li = level == 1 ? 0 : level == 2 ? 1 : level == 4 ? 2 : 3;
+    expect += s.level_bytes[static_cast<size_t>(b * 4 + li)];
+  }
+  EXPECT_EQ(c.bytes, expect) << "the selection charges the capped levels";
+  // Under a budget the cap still holds and the budget too.
+  for (uint64_t budget = 0; budget < 1000; budget += 37) {
+    LodOptions a;
+    a.budget_bytes = budget;
+    auto la = select_lod(capped, 4, s.B, a);
+    EXPECT_LE(la.bytes, std::max(budget, la.base_bytes));
+    for (size_t b = 0; b < 4; ++b) EXPECT_LE(la.level[b], caps[b]) << "budget " << budget << " block " << b;
+  }
+  // Two needed fields: the block takes the larger cap (their level is shared); a transparent
+  // field's cap does not count.
+  const std::vector<int> low{1, 1, 1, 1};
+  std::vector<LodField> two = capped;
+  two.push_back({&*tf, 0, 1, 16, s.stats.data(), s.level_bytes.data(), low.data()});
+  EXPECT_EQ(select_lod(two, 4, s.B, {}).level, (std::vector<int>{0, 1, 2, 4}));
+  std::vector<LodField> hid = plain;
+  hid[0].max_level = low.data();
+  hid.push_back({&*hidden, 0, 1, 16, s.stats.data(), s.level_bytes.data()});
+  EXPECT_EQ(select_lod(hid, 4, s.B, {}).level, (std::vector<int>{0, 1, 1, 1})) << "the hidden field (no cap) is not loaded";
+}
