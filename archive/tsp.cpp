@@ -342,10 +342,11 @@ Result<TspBlockSelection> select_blocks(const archive::ArchiveReader& reader, co
       const int64_t o = layout.octree_offset(it.height) + (it.c[2] * g[1] + it.c[1]) * g[0] + it.c[0];
       const size_t n = path[it.k];
       const auto& e = reader.errors(n, f, o);
-      const std::vector<int64_t> blocks = tree.blocks_of(o);
+      std::vector<int64_t> blocks;  // o's blocks, listed only where needed
       bool in_time = n == leaf;
       if (!in_time && tau_t_abs[i] > 0 && static_cast<double>(e.temporal_max_abs) <= tau_t_abs[i]) {  // NaN fails
         in_time = true;
+        blocks = tree.blocks_of(o);
         for (int64_t b : blocks)
           if (reader.mode(n, f, b) == archive::BlockMode::absent) in_time = false;
       }
@@ -354,6 +355,7 @@ Result<TspBlockSelection> select_blocks(const archive::ArchiveReader& reader, co
         continue;
       }
       if (it.height == 0 || (tau_s_abs[i] > 0 && static_cast<double>(e.spatial_max_abs) <= tau_s_abs[i])) {
+        if (blocks.empty()) blocks = tree.blocks_of(o);
         for (int64_t b : blocks) {
           const size_t at = i * static_cast<size_t>(nb) + static_cast<size_t>(b);
           out.node[at] = n;

@@ -154,8 +154,9 @@ struct TspBlockSelection {
 // the leaf everywhere. In space, height 0 always passes and a coarser node passes when its
 // spatial_max_abs at the chosen time node is ≤ tau_s_abs[i]; tau_s_abs = 0 gives level B
 // everywhere, and then the nodes are exactly temporal_block_nodes' (tested). NaN (not measured)
-// and +inf (absent) never pass, so per-step and version-1 archives get the step's blocks at
-// level B. Showing block b of field i from node[..] at level[..] is within tau_s_abs[i] +
+// and +inf (absent) never pass, so version-1 archives (nothing measured) get the step's blocks
+// at level B; per-step archives (every node one step) get the step's node, capped where their
+// measured spatial errors allow. Showing block b of field i from node[..] at level[..] is within tau_s_abs[i] +
 // tau_t_abs[i] of the quantized step at every voxel (FORMAT.md "Error table"; plus the coding
 // error where the leaf is shown). Errors: bad_argument for t ≥ tree.steps(), a field outside the
 // archive, tolerance lists not one per field, a tolerance negative or not finite. Untrusted

@@ -1,7 +1,8 @@
 // Fuzz target: hostile bytes as a .tvz archive with its metadata, through what opening an
 // archive for viewing does before any pixel: the metadata schema (archive::read_info), the
 // statistics that place presets (playback::archive_field_statistics, render::place_preset) and
-// frame planning (playback::plan_frame: leaf lookup, TSP time nodes with τt, TF-based LOD under
+// frame planning (playback::plan_frame: leaf lookup, TSP time nodes with τt, the traversal with
+// τs and τt (archive::select_blocks) and its level caps, TF-based LOD under
 // a budget, per-level bytes along the parent chains; playback::frame_reads). Checksums are
 // recomputed first (reseal_archive.hpp) so mutations of the tables and the metadata get through.
 // Must never crash, hang or allocate without bound; a plan must name only levels 0 or powers of
@@ -43,23 +44,25 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const size_t steps = info->times.size();
   for (size_t step : {size_t{0}, steps - 1})
     for (double tau_t : {0.0, 0.05})
-      for (uint64_t budget : {UINT64_MAX, uint64_t{4096}}) {
-        s.tau_t = tau_t;
-        s.budget_bytes = budget;
-        playback::FrameReport rep;
-        auto plan = playback::plan_frame(reader, *info, step, s, rep);
-        if (!plan.ok()) continue;
-        if (plan->load_sel.level.size() != static_cast<size_t>(l.block_count())) __builtin_trap();
-        for (int level : plan->load_sel.level)
-          if (level != 0 && (level > l.block_size || (level & (level - 1)) != 0)) __builtin_trap();
-        for (int f : plan->load_fields)
-          if (f < 0 || f >= l.fields) __builtin_trap();
-        for (size_t n : plan->block_nodes)
-          if (n >= reader.nodes().size()) __builtin_trap();
-        auto reads = playback::frame_reads(reader, *plan, rep.node);
-        if (reads.ok())
-          for (const auto& ref : *reads)
-            if (ref.node >= reader.nodes().size() || ref.field < 0 || ref.field >= l.fields) __builtin_trap();
-      }
+      for (double tau_s : {0.0, 0.05})
+        for (uint64_t budget : {UINT64_MAX, uint64_t{4096}}) {
+          s.tau_t = tau_t;
+          s.tau_s = tau_s;
+          s.budget_bytes = budget;
+          playback::FrameReport rep;
+          auto plan = playback::plan_frame(reader, *info, step, s, rep);
+          if (!plan.ok()) continue;
+          if (plan->load_sel.level.size() != static_cast<size_t>(l.block_count())) __builtin_trap();
+          for (int level : plan->load_sel.level)
+            if (level != 0 && (level > l.block_size || (level & (level - 1)) != 0)) __builtin_trap();
+          for (int f : plan->load_fields)
+            if (f < 0 || f >= l.fields) __builtin_trap();
+          for (size_t n : plan->block_nodes)
+            if (n >= reader.nodes().size()) __builtin_trap();
+          auto reads = playback::frame_reads(reader, *plan, rep.node);
+          if (reads.ok())
+            for (const auto& ref : *reads)
+              if (ref.node >= reader.nodes().size() || ref.field < 0 || ref.field >= l.fields) __builtin_trap();
+        }
   return 0;
 }

@@ -546,3 +546,27 @@ TEST(PlanFrame, RejectsTauSOutsideZeroToOne) {
     EXPECT_NE(plan.error().message.find("--tau-s"), std::string::npos) << plan.error().message;
   }
 }
+
+TEST(SelectBlocks, PerStepArchiveShowsTheStepsOwnNodeAndCapsOnlyWhereItsSpatialErrorsAllow) {
+  const auto s = slow_series(4);
+  const auto path = write_archive("sel_step.tvz", s, false, tvz_metadata(s));
+  auto r = open_ok(path);
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->nodes().size(), 4u);
+  auto tree = archive::TspTree::make(*r, 4);
+  ASSERT_TRUE(tree.ok());
+  const auto& l = r->layout();
+  for (uint32_t t = 0; t < 4; ++t)
+    for (double tau : {0.0, 100.0, 1e9}) {
+      auto sel = archive::select_blocks(*r, *tree, t, {0}, {tau}, {tau});
+      ASSERT_TRUE(sel.ok());
+      EXPECT_EQ(sel->inner, 0);
+      for (size_t b = 0; b < sel->node.size(); ++b) {
+        EXPECT_EQ(sel->node[b], archive::node_for_step(*r, t).value());
+        const int h = octree_height(l, sel->octree[b]);
+        EXPECT_EQ(sel->level[b], kB >> h);
+        if (h > 0) { EXPECT_LE(static_cast<double>(r->errors(sel->node[b], 0, sel->octree[b]).spatial_max_abs), tau); }
+        if (tau == 1e9) { EXPECT_EQ(h, l.octree_heights() - 1) << "every measured error passes a huge tolerance"; }
+      }
+    }
+}
