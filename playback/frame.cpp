@@ -54,7 +54,8 @@ Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive
 
   // LOD: statistics and per-level sizes from the archive's tables (no payload is touched); a
   // block's cost is what loading it fetches, its TSP parents included. With tau_t > 0 each block
-  // is planned with the time node it will show, so the budget counts what is really loaded.
+  // is planned with the time node it will show (with tau_s > 0 also capped at its level), so the
+  // budget counts what is really loaded.
   const auto t0 = std::chrono::steady_clock::now();
   rep.tau_s = s.tau_s;
   if (!(std::isfinite(s.tau_s) && s.tau_s >= 0 && s.tau_s <= 1))
