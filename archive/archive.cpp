@@ -14,6 +14,7 @@
 #include <filesystem>
 
 #include "formats/io.hpp"
+#include "codec/block_codec.hpp"
 
 namespace tvz::archive {
 
@@ -186,11 +187,7 @@ int64_t ArchiveLayout::octree_offset(int height) const {
 }
 int64_t ArchiveLayout::octree_count() const { return octree_offset(octree_heights()); }
 
-int ArchiveLayout::levels() const {
-  int n = 1;
-  for (int b = block_size; b > 1; b >>= 1) ++n;
-  return n;
-}
+int ArchiveLayout::levels() const { return codec::level_count(block_size); }
 std::array<int64_t, 3> ArchiveLayout::block_grid() const {
   return {ceil_div(dims[0], block_size), ceil_div(dims[1], block_size), ceil_div(dims[2], block_size)};
 }

@@ -33,11 +33,6 @@ constexpr int kCounterCount = 6;
 constexpr uint64_t kMaxSlotsPerAxis = 256;
 
 bool is_pow2(int64_t v) { return v > 0 && (v & (v - 1)) == 0; }
-int log2_int(int v) {
-  int l = 0;
-  while ((1 << l) < v) ++l;
-  return l;
-}
 // a / |a|, each component divided by the length; zero for a zero vector. (glm::normalize, as
 // render::camera_ray uses it, multiplies by 1 / |a| instead: equal up to the last bit of the
 // double, which the rounding to float almost always removes.)
@@ -247,7 +242,7 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
                                          std::to_string(k.block) + " level " + std::to_string(k.level) + ": the GPU decoder reports " +
                                          error_code_name(res->status[i])};
       }
-      ++st.blocks_decoded[static_cast<size_t>(log2_int(static_cast<int>(pending[i].key.level)))];
+      ++st.blocks_decoded[static_cast<size_t>(codec::level_index(B, static_cast<int>(pending[i].key.level)))];
     }
     pending.clear();
     pending_bytes = 0;
@@ -683,7 +678,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
               0u};
   p.sizes = {static_cast<uint32_t>(kTfEntries), 0u, static_cast<uint32_t>(camera.width), static_cast<uint32_t>(camera.height)};
   p.codes = {static_cast<float>(table_per_code[0]), static_cast<float>(table_per_code[1]), 0.0f, 0.0f};
-  p.flags = {options.adaptive_step ? 1u : 0u, L.specular > 0 ? 1u : 0u, static_cast<uint32_t>(log2_int(block_size_)), 0u};
+  p.flags = {options.adaptive_step ? 1u : 0u, L.specular > 0 ? 1u : 0u, static_cast<uint32_t>(codec::level_count(block_size_) - 1), 0u};
 
   VariantKey key;
   if (active_count == 2) (void)key.define("TWO_FIELDS");

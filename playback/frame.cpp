@@ -9,6 +9,7 @@
 #include "gpu/context.hpp"
 #include "gpu/shader.hpp"
 #include "gpu/volume_renderer.hpp"
+#include "codec/block_codec.hpp"
 
 namespace tvz::playback {
 
@@ -146,8 +147,7 @@ Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive
     for (int64_t b = 0; b < nb; ++b) {
       const int level = sel.level[static_cast<size_t>(b)];
       if (level == 0) continue;
-      int l = 0;
-      while ((1 << l) < level) ++l;
+      const int l = codec::level_index(B, level);
       rep.loaded_bytes += level_bytes[choice_of[v]][static_cast<size_t>(b * levels + l)];
       ++rep.bricks_shown;
       rep.bricks_from_inner += node_of(choice_of[v], b) != rep.node;

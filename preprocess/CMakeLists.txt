@@ -12,4 +12,4 @@ add_library(tvz_preprocess STATIC
   tsp.cpp
   convert_state.cpp
 )
-target_link_libraries(tvz_preprocess PUBLIC tvz_archive tvz_formats tvz_core)
+target_link_libraries(tvz_preprocess PUBLIC tvz_archive tvz_formats tvz_core PRIVATE tvz_codec_decoder)

@@ -17,6 +17,7 @@
 
 #include "core/parallel.hpp"
 #include "preprocess/blocks.hpp"
+#include "codec/block_codec.hpp"
 
 namespace tvz::preprocess {
 
@@ -129,8 +130,7 @@ BlockErrorSums block_error_sums(const uint16_t* node, const std::vector<const ui
   BlockErrorSums e;
   const size_t n3 = static_cast<size_t>(B) * B * B;
   std::vector<double> coarse(n3);
-  int levels = 1;
-  for (int b = B; b > 1; b >>= 1) ++levels;
+  const int levels = codec::level_count(B);
   for (int drop = 1; drop < levels; ++drop) {
     coarse_reconstruction(node, B, drop, coarse.data());
     double m = 0;

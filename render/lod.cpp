@@ -5,17 +5,13 @@
 #include <queue>
 
 #include "render/color.hpp"
+#include "codec/block_codec.hpp"
 
 namespace tvz::render {
 
 namespace {
 Luv premultiplied_luv(const std::array<float, 4>& c) {
   return linear_srgb_to_luv(c[0] * c[3], c[1] * c[3], c[2] * c[3]);
-}
-int levels_of(int block_size) {
-  int n = 1;
-  for (int b = block_size; b > 1; b >>= 1) ++n;
-  return n;
 }
 }  // namespace
 
@@ -55,7 +51,7 @@ BlockSignificance block_significance(const archive::BlockStats& s, const Transfe
 }
 
 LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count, int block_size, const LodOptions& opt) {
-  const int levels = levels_of(block_size);
+  const int levels = codec::level_count(block_size);
   LodSelection sel;
   sel.level.assign(static_cast<size_t>(block_count), 0);
   sel.category.assign(static_cast<size_t>(block_count), BlockCategory::invisible);
