@@ -3,10 +3,11 @@
 // driver (it carries the `gl` label only because of its file name prefix).
 #include <gtest/gtest.h>
 
+#include <cctype>
+
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <regex>
 #include <sstream>
 #include <string>
 
@@ -162,13 +163,23 @@ TEST(BitstreamConstants, GlslGetsTheCppValuesFromOneSourceAndNoShaderMirrorsThem
   ASSERT_NE(gen, nullptr);
   EXPECT_EQ(*gen, bitstream_constants_glsl());
   std::map<std::string, long long> value;
-  const std::regex line(R"(^const (uint|int) (k\w+) = (-?\d+)u?;$)");
+  // Every line is `const uint|int kName = VALUE[u];` (parsed by hand: GCC 12's <regex> trips
+  // -Wmaybe-uninitialized in the sanitizer build).
   std::istringstream in(*gen);
   for (std::string l; std::getline(in, l);) {
     if (l.empty() || l.rfind("//", 0) == 0) continue;
-    std::smatch m;
-    ASSERT_TRUE(std::regex_match(l, m, line)) << "unexpected line in the generated file: " << l;
-    value[m[2]] = std::stoll(m[3]);
+    std::istringstream ls(l);
+    std::string c, type, name, eq, val, rest;
+    ls >> c >> type >> name >> eq >> val;
+    const bool shaped = c == "const" && (type == "uint" || type == "int") && name.size() > 1 && name[0] == 'k' && eq == "=" &&
+                        !(ls >> rest) && val.size() >= 2 && val.back() == ';';
+    ASSERT_TRUE(shaped) << "unexpected line in the generated file: " << l;
+    val.pop_back();
+    if (val.back() == 'u') val.pop_back();
+    size_t used = 0;
+    const long long v = std::stoll(val, &used);
+    ASSERT_EQ(used, val.size()) << "unexpected value in the generated file: " << l;
+    value[name] = v;
   }
   namespace cd = codec::detail;
   const std::map<std::string, long long> want = {
@@ -189,10 +200,24 @@ TEST(BitstreamConstants, GlslGetsTheCppValuesFromOneSourceAndNoShaderMirrorsThem
   for (const std::string& file : ShaderSources::embedded().names()) {
     if (file == kBitstreamConstantsFile) continue;
     const std::string& text = *ShaderSources::embedded().find(file);
-    for (const auto& [name, v] : value) {
-      const std::regex def("(const\\s+\\w+\\s+" + name + "\\b|#define\\s+" + name + "\\b)");
-      EXPECT_FALSE(std::regex_search(text, def)) << file << " defines " << name << " by hand; include " << kBitstreamConstantsFile;
+    // Identifier tokens ('#' kept, so "#define" is one); a definition is `const TYPE NAME` or
+    // `#define NAME`.
+    std::vector<std::string> tok;
+    std::string cur;
+    for (char ch : text + " ") {
+      if (std::isalnum(static_cast<unsigned char>(ch)) || ch == '_' || ch == '#') {
+        cur += ch;
+      } else if (!cur.empty()) {
+        tok.push_back(cur);
+        cur.clear();
+      }
     }
+    for (const auto& [name, v] : value)
+      for (size_t i = 0; i < tok.size(); ++i) {
+        const bool defines = (tok[i] == "const" && i + 2 < tok.size() && tok[i + 2] == name) ||
+                             (tok[i] == "#define" && i + 1 < tok.size() && tok[i + 1] == name);
+        EXPECT_FALSE(defines) << file << " defines " << name << " by hand; include " << kBitstreamConstantsFile;
+      }
   }
   // The decoder really compiles with them.
   auto dec = assemble_shader(ShaderSources::embedded(), "decode_block.comp", VariantKey::parse("BLOCK_SIZE=8 OUTPUT_BUFFER").value());
