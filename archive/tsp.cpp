@@ -249,6 +249,19 @@ Result<std::vector<TspPick>> TspTree::select(uint32_t t, const std::vector<int>&
   return out;
 }
 
+namespace {
+// The time nodes from the root of `leaf`'s tree down to `leaf`, collected upwards through the
+// parents (TspTree::make checked that children tile their parents, so this is the descent
+// towards the leaf's step); bounded by the node count, so a malformed table cannot loop.
+std::vector<size_t> time_path(const ArchiveReader& reader, size_t leaf) {
+  const auto& nodes = reader.nodes();
+  std::vector<size_t> path{leaf};
+  while (nodes[path.back()].parent != TimeNode::kNoParent && path.size() <= nodes.size()) path.push_back(nodes[path.back()].parent);
+  std::reverse(path.begin(), path.end());
+  return path;
+}
+}  // namespace
+
 Result<TemporalBlockNodes> temporal_block_nodes(const archive::ArchiveReader& reader, const TspTree& tree, uint32_t t,
                                                 const std::vector<int>& fields, const std::vector<double>& tau_abs) {
   if (t >= tree.steps()) return Error{ErrorCode::bad_argument, "temporal_block_nodes: step " + std::to_string(t) + " outside the series"};
@@ -262,14 +275,8 @@ Result<TemporalBlockNodes> temporal_block_nodes(const archive::ArchiveReader& re
       return Error{ErrorCode::bad_argument, "temporal_block_nodes: tolerance of field " + std::to_string(fields[i]) +
                                                 " must be finite and >= 0"};
   }
-  const auto& nodes = reader.nodes();
-  // The path root → leaf, collected upwards through the parents (TspTree::make checked that the
-  // children tile their parents, so this is the descent towards t); bounded by the node count.
   const size_t leaf = tree.leaf_for_step(t);
-  std::vector<size_t> path{leaf};
-  while (nodes[path.back()].parent != archive::TimeNode::kNoParent && path.size() <= nodes.size())
-    path.push_back(nodes[path.back()].parent);
-  std::reverse(path.begin(), path.end());
+  const std::vector<size_t> path = time_path(reader, leaf);
   TemporalBlockNodes out;
   const int64_t nb = layout.block_count();
   out.block_count = nb;
@@ -307,14 +314,9 @@ Result<TspBlockSelection> select_blocks(const archive::ArchiveReader& reader, co
         return Error{ErrorCode::bad_argument,
                      "select_blocks: tolerances of field " + std::to_string(fields[i]) + " must be finite and >= 0"};
   }
-  const auto& nodes = reader.nodes();
-  // The descent in time towards t is the same for every octree node: the path root → leaf,
-  // collected upwards through the parents (bounded by the node count, as temporal_block_nodes).
+  // The descent in time towards t is the same for every octree node.
   const size_t leaf = tree.leaf_for_step(t);
-  std::vector<size_t> path{leaf};
-  while (nodes[path.back()].parent != archive::TimeNode::kNoParent && path.size() <= nodes.size())
-    path.push_back(nodes[path.back()].parent);
-  std::reverse(path.begin(), path.end());
+  const std::vector<size_t> path = time_path(reader, leaf);
   const int B = layout.block_size;
   const int top = layout.octree_heights() - 1;
   const int64_t nb = layout.block_count();
