@@ -62,10 +62,12 @@ add_subdirectory(synth)
 add_subdirectory(preprocess)
 add_subdirectory(codec)
 add_subdirectory(render)
+include(cmake/peers.cmake)
+add_subdirectory(eval)
 
 # Everything tests, benchmarks and the cli may link.
 add_library(tvz_all INTERFACE)
-target_link_libraries(tvz_all INTERFACE tvz_core tvz_formats tvz_archive tvz_synth tvz_preprocess tvz_codec tvz_render)
+target_link_libraries(tvz_all INTERFACE tvz_core tvz_formats tvz_archive tvz_synth tvz_preprocess tvz_codec tvz_render tvz_eval)
 if(EXISTS ${PROJECT_SOURCE_DIR}/gpu/CMakeLists.txt)
   add_subdirectory(gpu)
   target_link_libraries(tvz_all INTERFACE tvz_gpu)

@@ -377,6 +377,12 @@ preprocess::SeriesInput series_input(formats::Dataset& ds) {
   return in;
 }
 
+preprocess::SeriesInput slice_steps(preprocess::SeriesInput in, size_t first, size_t count) {
+  in.read = [read = in.read, first](size_t s, size_t f) { return read(first + s, f); };
+  in.steps = count;
+  return in;
+}
+
 namespace {
 
 // --temporal tsp: every step's quantized features are spilled block-major to
@@ -632,6 +638,8 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   check_output(o);
   auto ds = open_input(o.input);
   auto in = series_input(*ds);
+  const auto kept_steps = parse_step_list(o.steps, in.steps, o.input, "--steps");
+  in = slice_steps(std::move(in), kept_steps.front(), kept_steps.size());
   const auto out_grid = unwrap(preprocess::plan(in, popt));
   const size_t nfeat = popt.features.size();
   for (const auto& e : errors)
@@ -742,10 +750,15 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
                               {"range_kind", preprocess::range_kind_name(ranges[f].kind)}});
   for (size_t f = 0; f < nfeat; ++f)
     if (!ranges[f].spec.empty()) meta["fields"][f]["range_spec"] = ranges[f].spec;
-  meta["times"] = ds->info().times;
+  {
+    const auto& times = ds->info().times;
+    const size_t first = std::min(kept_steps.front(), times.size()), last = std::min(kept_steps.back() + 1, times.size());
+    meta["times"] = std::vector<double>(times.begin() + static_cast<std::ptrdiff_t>(first), times.begin() + static_cast<std::ptrdiff_t>(last));
+  }
   meta["codec"] = {{"name", "tvz-block"}, {"version", 1}};
   // What `tvz verify --against` needs to recompute the same features from the input.
   meta["preprocess"] = {{"fields", o.fields}, {"velocity", o.velocity}, {"nan", o.nan}};
+  if (o.steps != "all") meta["preprocess"]["steps"] = o.steps;
   nlohmann::json inputs = nlohmann::json::array();
   std::vector<std::string> files = ds->info().step_files;
   if (files.empty()) files.push_back(o.input);
@@ -964,6 +977,10 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("-o,--out", o->output, "Archive to write (.tvz)")->required();
   cmd->add_option("--fields", o->fields, "Comma-separated: " + preprocess::feature_help())->capture_default_str();
   cmd->add_option("--velocity", o->velocity, "Input vector field used for vector features (default: the first 3-vector)");
+  cmd->add_option("--steps", o->steps,
+                  "Steps of the input to convert: all, one index T (0-based, as tvz info numbers them) or an inclusive range A:B; "
+                  "the archive numbers them from 0")
+      ->capture_default_str();
   cmd->add_option("--grid", o->grid, "Uniform target grid X,Y,Z (default: the input's counts)");
   cmd->add_option("--range", o->ranges,
                   "Range of interest per field: values, e.g. lambda2=-0.5:0, or percentiles over the series, e.g. "

@@ -28,26 +28,7 @@ struct RenderArgs {
 
 // Steps a --time value stands for: "all", one index "T", or an inclusive range "A:B".
 std::vector<size_t> parse_steps(const std::string& text, size_t count, const std::string& archive) {
-  auto index = [&](const std::string& s) {
-    if (s.empty() || s.size() > 9 || s.find_first_not_of("0123456789") != std::string::npos)
-      throw InputError("--time \"" + text + "\": expected a step index (0.." + std::to_string(count - 1) + "), A:B or all");
-    const size_t v = std::stoul(s);
-    if (v >= count)
-      throw InputError("--time " + text + ": step " + s + " is out of range, " + archive + " has " + std::to_string(count) +
-                       " steps (0.." + std::to_string(count - 1) + ")");
-    return v;
-  };
-  std::vector<size_t> steps;
-  if (text == "all") {
-    for (size_t s = 0; s < count; ++s) steps.push_back(s);
-  } else if (const size_t colon = text.find(':'); colon != std::string::npos) {
-    const size_t a = index(text.substr(0, colon)), b = index(text.substr(colon + 1));
-    if (b < a) throw InputError("--time " + text + ": the range's end comes before its start");
-    for (size_t s = a; s <= b; ++s) steps.push_back(s);
-  } else {
-    steps.push_back(index(text));
-  }
-  return steps;
+  return parse_step_list(text, count, archive, "--time");
 }
 
 // frame.png -> frame_0007.png for step 7 when several frames are written.

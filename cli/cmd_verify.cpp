@@ -60,6 +60,9 @@ void run_verify(const std::string& path, const std::string& against, bool as_jso
   auto in = series_input(*ds);
   preprocess::PipelineOptions popt;
   const auto& pre = info.meta.value("preprocess", nlohmann::json::object());
+  // An archive of some of the input's steps (tvz convert --steps) is compared with those steps.
+  const auto kept = parse_step_list(pre.value("steps", std::string("all")), in.steps, against, path + ": metadata preprocess.steps");
+  in = slice_steps(std::move(in), kept.front(), kept.size());
   popt.features = unwrap(preprocess::parse_feature_list(pre.value("fields", std::string())));
   popt.velocity = pre.value("velocity", std::string());
   popt.nan = unwrap(preprocess::parse_nan_policy(pre.value("nan", std::string("reject"))));

@@ -7,6 +7,7 @@
 #include <CLI/CLI.hpp>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "core/status.hpp"
 #include "formats/dataset.hpp"
@@ -52,6 +53,11 @@ T unwrap(Result<T> r) {
 // without --quiet: they say how the data was read, not how far the work is.
 formats::DatasetPtr open_input(const std::string& path);
 
+// The steps a step selection stands for, out of `count` steps of `source`: "all", one index
+// "T" (0-based, as `tvz info` numbers them), or an inclusive range "A:B". Throws InputError
+// naming `option`, the text and the valid range.
+std::vector<size_t> parse_step_list(const std::string& text, size_t count, const std::string& source, const std::string& option);
+
 // Human-readable byte count ("12.3 MB") and number with SI suffix.
 std::string format_bytes(double bytes);
 std::string format_double(double v, int significant = 6);
@@ -66,5 +72,6 @@ void add_convert_command(CLI::App& app, GlobalOptions& g);
 void add_decode_command(CLI::App& app, GlobalOptions& g);
 void add_verify_command(CLI::App& app, GlobalOptions& g);
 void add_features_command(CLI::App& app, GlobalOptions& g);
+void add_eval_command(CLI::App& app, GlobalOptions& g);
 
 }  // namespace tvz::cli

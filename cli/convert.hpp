@@ -21,6 +21,9 @@ struct ConvertOptions {
   // "tsp": TSP tree (time tree per block, coded against decoded parents where that pays);
   // "none": every step on its own, streamed; "auto": tsp when the series has more than one step.
   std::string temporal = "auto";
+  // Steps of the input to convert (parse_step_list: "all", "T" or an inclusive "A:B"); the
+  // archive numbers them from 0 and records the selection (metadata preprocess.steps).
+  std::string steps = "all";
   std::string command_line;  // provenance (without --resume/--force, so a resumed run matches)
 };
 
@@ -58,6 +61,9 @@ struct ConvertSummary {
 
 // Adapts a dataset to the preprocess pipeline's input (reads go through `ds`).
 preprocess::SeriesInput series_input(formats::Dataset& ds);
+
+// Steps [first, first + count) of `in`, numbered from 0 (what --steps A:B converts).
+preprocess::SeriesInput slice_steps(preprocess::SeriesInput in, size_t first, size_t count);
 
 // Runs the whole conversion; throws InputError on bad input or settings, every option and the
 // output checked before the first pass over the input (a bound that needs the measured range

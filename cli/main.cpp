@@ -78,6 +78,7 @@ int main(int argc, char** argv) {
   add_demo_command(app, global);
   add_render_command(app, global);
   add_view_command(app, global);
+  add_eval_command(app, global);
 
   // The first word that is not an option names the command; CLI11 alone would only say that "a
   // subcommand is required" for a misspelt one.
