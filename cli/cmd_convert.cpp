@@ -1019,7 +1019,10 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
     o->command_line = "tvz convert";
     for (const auto& a : cmd->get_options())
       if (a->count() > 0 && a->get_name() != "--resume" && a->get_name() != "--force") {
-        for (const auto& r : a->results()) o->command_line += " " + (a->get_name().rfind("-", 0) == 0 ? a->get_name() + " " : std::string()) + r;
+        // A flag is written as itself ("--lossless"), so the recorded command runs again as it is.
+        if (a->get_expected_max() == 0) o->command_line += " " + a->get_name();
+        else
+          for (const auto& r : a->results()) o->command_line += " " + (a->get_name().rfind("-", 0) == 0 ? a->get_name() + " " : std::string()) + r;
       }
     const auto s = run_convert(*o, g);
     print_convert_summary(s, o->output);

@@ -118,6 +118,7 @@ class FieldEval {
     double encode_ms = 0;
     double bound = 0;  // the archive's absolute error bound (0: lossless)
     std::string layout;  // "tsp" or "per-step"
+    std::string command;  // the tvz convert command line that writes the same archive
   };
 
   std::string input_steps() const {
@@ -139,13 +140,17 @@ class FieldEval {
     c.force = true;
     c.lossless = error == "lossless";
     if (!c.lossless) c.errors = {error};
-    c.command_line = "tvz convert " + a_.input + " -o " + c.output + " --fields " + field_ + " --steps " + c.steps + " --bits " +
-                     std::to_string(bits) + " --block " + std::to_string(block) + " --temporal " + temporal +
-                     (c.lossless ? " --lossless" : " --error " + error);
+    // As tvz convert's own callback writes its command line (options in their registration
+    // order, only those given), so the archive's provenance, and with it every byte, is what
+    // the user gets from this command.
+    c.command_line = "tvz convert " + a_.input + " --out " + c.output + " --fields " + field_ + (c.steps == "all" ? "" : " --steps " + c.steps) +
+                     (bits == 16 ? "" : " --bits " + std::to_string(bits)) + (block == 16 ? "" : " --block " + std::to_string(block)) +
+                     (c.lossless ? " --lossless" : " --error " + error) + (temporal == "auto" ? "" : " --temporal " + temporal);
     GlobalOptions quiet = g_;
     quiet.quiet = true;
     Converted r;
     r.path = c.output;
+    r.command = c.command_line;
     r.encode_ms = INFINITY;
     for (int i = 0; i < repeat(); ++i) {
       const auto t0 = std::chrono::steady_clock::now();
@@ -370,6 +375,7 @@ class FieldEval {
       });
       put_frames(f, Backend::cpu, r);
       r.note = c.layout + (knob == "error" && st.error != "lossless" ? ", bound " + format_double(c.bound, 4) : "");
+      r.command = c.command;
       out.push_back(r);
       if (knob == "error") peers(st.error, c.bound, out);
       p.update(static_cast<double>(i + 1));
@@ -535,13 +541,16 @@ std::vector<PlotFile> write_plots(const std::vector<Record>& rs, const std::vect
     for (const char* m : {"tvz", "zfp", "sz3"}) {
       eval::PlotSeries s{m, {}, {}, true};
       for (const Record* r : select(rs, "error", field, m))
-        if (r->bits_per_voxel && r->max_error) s.points.push_back({*r->bits_per_voxel, *r->max_error}), s.labels.push_back(r->setting);
+        if (r->bits_per_voxel && r->max_error) {
+          s.points.push_back({*r->bits_per_voxel, *r->max_error});
+          s.labels.push_back(std::string(m) == "tvz" ? r->setting : "");  // the peers' points sit at the same settings
+        }
       if (!s.points.empty()) rate.series.push_back(s);
     }
     if (!rate.series.empty()) write("rate_error_" + field + ".svg", rate, "bits per voxel against the max error, tvz beside zfp and SZ3 at the same absolute bound");
 
     // Image error against frame time, every rendered point, Pareto front marked.
-    eval::Plot cost{"Image error vs frame time: " + field, "frame ms (fastest of the runs)", "mean image dE*uv", false, false, {}, {}};
+    eval::Plot cost{"Image error vs frame time: " + field, "frame ms (fastest of the runs)", "mean image dE*uv", true, false, {}, {}};
     std::vector<std::array<double, 2>> all;
     std::map<std::string, eval::PlotSeries> by_knob;
     for (const auto& r : rs)
@@ -550,11 +559,17 @@ std::vector<PlotFile> write_plots(const std::vector<Record>& rs, const std::vect
         s.name = r.knob;
         s.line = false;
         s.points.push_back({*r.frame_ms, *r.delta_e_mean});
-        s.labels.push_back(r.setting);
+        s.labels.push_back(r.knob + " " + r.setting);
         all.push_back({*r.frame_ms, *r.delta_e_mean});
       }
-    for (auto& [k, s] : by_knob) cost.series.push_back(s);
-    for (size_t i : eval::pareto_front(all)) cost.pareto.push_back(all[i]);
+    const auto front = eval::pareto_front(all);
+    for (size_t i : front) cost.pareto.push_back(all[i]);
+    // Only the front's points are labelled: the others crowd near the default setting.
+    for (auto& [k, s] : by_knob) {
+      for (size_t i = 0; i < s.points.size(); ++i)
+        if (std::find(cost.pareto.begin(), cost.pareto.end(), s.points[i]) == cost.pareto.end()) s.labels[i].clear();
+      cost.series.push_back(s);
+    }
     if (!all.empty()) write("error_ms_" + field + ".svg", cost, "mean image dE against frame time for every rendered setting; rings: the Pareto front");
 
     // ΔE against the LOD budget.

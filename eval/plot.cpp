@@ -9,8 +9,9 @@ namespace tvz::eval {
 
 namespace {
 
-// Colour-blind-safe qualitative palette (Okabe–Ito).
-constexpr const char* kColours[] = {"#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#F0E442"};
+// Colour-blind-safe qualitative palette (Okabe–Ito, then Tol's muted colours for series 9–12).
+constexpr const char* kColours[] = {"#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9",
+                                    "#000000", "#F0E442", "#882255", "#44AA99", "#999933", "#332288"};
 
 std::string fmt(double v) {
   char buf[32];

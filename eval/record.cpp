@@ -33,6 +33,7 @@ nlohmann::json record_json(const Record& r) {
   std::string note = r.note;
   if (r.psnr && std::isinf(*r.psnr)) note += std::string(note.empty() ? "" : "; ") + "psnr infinite (exact)";
   j["note"] = note;
+  j["command"] = r.command.empty() ? nlohmann::json(nullptr) : nlohmann::json(r.command);
   return j;
 }
 
@@ -48,7 +49,7 @@ std::string csv_text(const std::string& s) {
 std::string records_csv(const std::vector<Record>& records) {
   std::string s = "knob,setting,method,field";
   for (const auto& n : figure_names()) s += "," + n;
-  s += ",note\n";
+  s += ",note,command\n";
   for (const auto& r : records) {
     s += csv_text(r.knob) + "," + csv_text(r.setting) + "," + csv_text(r.method) + "," + csv_text(r.field);
     for (const auto& f : figures(r)) {
@@ -59,7 +60,7 @@ std::string records_csv(const std::vector<Record>& records) {
         s += buf;
       }
     }
-    s += "," + csv_text(r.note) + "\n";
+    s += "," + csv_text(r.note) + "," + csv_text(r.command) + "\n";
   }
   return s;
 }

@@ -24,6 +24,9 @@ struct Record {
   Figure bytes_read, bytes_loaded, bytes_uploaded;  // per frame, mean over the frames
   Figure reduction;                             // full-resolution bytes / loaded bytes
   std::string note;                             // what a reader must know about this point
+  // The tvz convert command that writes this point's archive, byte for byte (empty where the
+  // point converts nothing: peers, rendering knobs).
+  std::string command;
 };
 
 // Names of the figures, in output order (the JSON keys and CSV columns after knob, setting,
@@ -33,7 +36,7 @@ const std::vector<std::string>& figure_names();
 std::vector<Figure> figures(const Record& r);
 
 nlohmann::json record_json(const Record& r);
-// "knob,setting,method,field,<figures>,note" with a header line; text fields quoted per RFC 4180.
+// "knob,setting,method,field,<figures>,note,command" with a header line; text fields quoted per RFC 4180.
 std::string records_csv(const std::vector<Record>& records);
 // Two fixed-width tables, size and accuracy, then frames: each over the records that have its
 // figures, with the columns some record fills, rows grouped by knob, notes at the line ends.

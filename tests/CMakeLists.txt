@@ -87,6 +87,10 @@ set_tests_properties(cli_view PROPERTIES LABELS "gl" SKIP_RETURN_CODE 77 TIMEOUT
 # the input, creating output folders.
 add_test(NAME cli_features COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/features_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_features PROPERTIES LABELS "unit")
+# tvz eval end to end: records against tvz convert and tvz verify, determinism, outputs, archives,
+# every input format, bad options; tvz convert --steps.
+add_test(NAME cli_eval COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/eval_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_eval PROPERTIES LABELS "unit" TIMEOUT 600)
 # Transfer functions end to end: presets placed with the field's statistics and their warnings,
 # ParaView maps stretched over the field's range (or :own-range), TF JSON shape errors.
 add_test(NAME cli_tf COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tf_test.sh $<TARGET_FILE:tvz>)
