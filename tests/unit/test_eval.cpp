@@ -149,7 +149,7 @@ TEST(EvalRecord, JsonHasEveryKeyWithNullsAndCsvQuotes) {
   EXPECT_NE(j["note"].get<std::string>().find("psnr infinite"), std::string::npos);
   const std::string csv = records_csv({r});
   const std::string header = csv.substr(0, csv.find('\n'));
-  EXPECT_EQ(count(header, ","), 4 + figure_names().size());
+  EXPECT_EQ(count(header, ","), 5 + figure_names().size());  // knob, setting, method, field, figures, note, command
   EXPECT_NE(csv.find("\"a \"\"quoted\"\", note\""), std::string::npos);
   EXPECT_NE(csv.find(",1234,"), std::string::npos);
   const std::string table = records_table({r});
