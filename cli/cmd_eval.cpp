@@ -675,8 +675,7 @@ void run_eval(EvalArgs a, const GlobalOptions& g, const std::string& command) {
   }
   fs::create_directories(a.out);
 
-  const bool wants_gpu = std::find(knobs.begin(), knobs.end(), "backend") != knobs.end();
-  const nlohmann::json machine = machine_json(wants_gpu);
+  const nlohmann::json machine = machine_json(true);
   std::vector<Record> records;
   std::vector<std::string> notes;
   const auto t0 = std::chrono::steady_clock::now();
@@ -709,6 +708,10 @@ void run_eval(EvalArgs a, const GlobalOptions& g, const std::string& command) {
                   ? (", GL " + machine["gl_renderer"].get<std::string>()).c_str()
                   : "");
   std::printf("%s\n", eval::records_table(records).c_str());
+  std::printf("tvz encode_ms is the whole tvz convert (features, resampling, quantization, coding, writing; all cores) and decode_ms\n"
+              "the CPU decode of every evaluated step (all cores); zfp and SZ3 compress the float features alone, single thread.\n"
+              "Errors are over every voxel against the float features; dE against the reference render (%s).\n\n",
+              archive_mode ? "this archive at full resolution" : "the lossless archive at full resolution");
   std::printf("wrote %s, %s, %s and %zu plots\n", (dir / "eval.json").c_str(), (dir / "eval.csv").c_str(), (dir / "index.html").c_str(),
               plots.size());
 }
