@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 
 #include "cli/archive_tools.hpp"
 #include "cli/common.hpp"
@@ -23,6 +24,7 @@ namespace {
 
 struct RenderArgs {
   std::string archive, time = "0", out, size = "640x360", backend = "cpu", stats, background = "black";
+  bool legend = false, label = false, axes = false;  // the image overlay (render/overlay.hpp)
   SceneOptions scene;
 };
 
@@ -107,7 +109,11 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
   double sum_render = 0, sum_decode = 0, sum_lod = 0;
   for (size_t i = 0; i < steps.size(); ++i) {
     FrameReport rep;
-    const auto img = unwrap(engine->render(steps[i], &rep));
+    auto img = unwrap(engine->render(steps[i], &rep));
+    std::optional<render::OverlayRegions> regions;
+    if (a.legend || a.label || a.axes)
+      regions = unwrap(render::draw_overlay(img, overlay_request(s, info, steps[i], a.legend, a.label, a.axes),
+                                            render::overlay_style(size[0], size[1], bg.linear, bg.opaque)));
     const std::string path = frame_path(a.out, steps[i], numbered);
     const auto tw = std::chrono::steady_clock::now();
     write_frame(path, img, bg);
@@ -118,6 +124,7 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
     auto j = frame_report_json(rep, reader->layout().block_size);
     j["output"] = path;
     j["timings_ms"]["write"] = write_ms;
+    if (regions) j["overlay"] = overlay_regions_json(*regions);
     frames.push_back(std::move(j));
     std::printf("%s  step %zu (t = %g)  %s of %s loaded (%.2f:1)  lod %.1f ms  decode %.1f ms  render %.1f ms\n", path.c_str(), steps[i],
                 rep.time, format_bytes(static_cast<double>(rep.loaded_bytes)).c_str(), format_bytes(static_cast<double>(rep.full_bytes)).c_str(),
@@ -215,6 +222,16 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--light", a->scene.light, "on or off: ambient + diffuse headlight from central-difference gradients")->capture_default_str();
   cmd->add_option("--background", a->background, "PNG background: black, white, grey, transparent, #rrggbb or r,g,b (sRGB)")
       ->capture_default_str();
+  cmd->add_flag("--legend", a->legend,
+                "Draw a colour legend per shown field in the bottom-right corner: the transfer function's colour (lower strip) "
+                "and opacity (the filled height above it, 0 to 1) over the span of its control points, tick values, the field's "
+                "name and the archive's units");
+  cmd->add_flag("--label", a->label, "Draw the step and its time in the top-left corner: \"step S/LAST  t = T\" (the archive's time values)");
+  cmd->add_flag("--axes", a->axes,
+                "Draw the box outline (edges behind the volume fainter) and the axes from its lower corner: x streamwise (red), "
+                "y wall-normal (green), z spanwise (blue), with their names. --legend, --label and --axes draw into PNG and EXR "
+                "frames alike (EXR: opaque where the overlay covers a pixel); ink is light on dark or transparent backgrounds and "
+                "dark on light ones, with a halo, and scales with the image");
   cmd->add_option("--backend", a->backend, "cpu (reference ray caster, multithreaded) or gpu (OpenGL 4.5 compute: GLSL decode into a brick atlas, GLSL ray caster; "
                                              "headless EGL, Mesa llvmpipe where there is no GPU)")->capture_default_str();
   cmd->add_option("--stats", a->stats,

@@ -418,6 +418,27 @@ void write_frame(const std::string& path, const formats::ImageRGBA& img, const B
   }
 }
 
+render::OverlayRequest overlay_request(const FrameSettings& s, const ArchiveInfo& info, size_t step, bool legend, bool label, bool axes) {
+  render::OverlayRequest rq;
+  if (legend)
+    for (const auto& f : s.fields) {
+      const auto& af = info.fields[static_cast<size_t>(f.field)];
+      rq.legend.push_back({f.name, af.units, f.tf, af.lo, af.hi});
+    }
+  if (label) rq.label = render::step_label(step, info.times);
+  rq.axes = axes;
+  rq.camera = s.camera;
+  archive_box(info, &rq.box_lo, &rq.box_hi);
+  return rq;
+}
+
+nlohmann::json overlay_regions_json(const render::OverlayRegions& r) {
+  auto rect = [](const render::PixelRect& p) { return p.empty() ? nlohmann::json(nullptr) : nlohmann::json({p.x0, p.y0, p.x1, p.y1}); };
+  nlohmann::json legend = nlohmann::json::array();
+  for (const auto& l : r.legend) legend.push_back(rect(l));
+  return {{"label", rect(r.label)}, {"legend", legend}, {"axes", rect(r.axes)}};
+}
+
 nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
   nlohmann::json per_level = nlohmann::json::object();
   per_level["0"] = r.blocks_per_level[0];

@@ -18,6 +18,7 @@
 #include "archive/archive.hpp"
 #include "formats/image.hpp"
 #include "render/lod.hpp"
+#include "render/overlay.hpp"
 #include "render/raycast.hpp"
 #include "render/transfer_function.hpp"
 #include "playback/frame.hpp"
@@ -127,6 +128,14 @@ ViewRequest view_request(const SceneOptions& o);
 void archive_box(const ArchiveInfo& info, std::array<double, 3>* lo, std::array<double, 3>* hi);
 
 nlohmann::json frame_report_json(const FrameReport& r, int block_size);
+
+// What `tvz render --legend --label --axes` draws on the frame of `step` (render/overlay.hpp): a
+// legend per shown field (its transfer function, the archive's name and units), the label
+// "step S/LAST  t = T" from the archive's time values, the box and axes seen by s.camera.
+render::OverlayRequest overlay_request(const FrameSettings& s, const ArchiveInfo& info, size_t step, bool legend, bool label, bool axes);
+// The regions an overlay changed, for --stats: {"label": [x0, y0, x1, y1] or null, "legend": [...],
+// "axes": [...] or null}, half-open pixel rectangles.
+nlohmann::json overlay_regions_json(const render::OverlayRegions& r);
 
 // Writes `img` by the path's extension: .exr linear premultiplied RGBA floats as rendered;
 // .png composited over `bg` (unless transparent) and sRGB-encoded. Throws InputError.
