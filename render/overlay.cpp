@@ -526,7 +526,12 @@ NiceTicks nice_ticks(double lo, double hi, int count) {
 std::vector<std::string> format_ticks(const std::vector<double>& values, double step) {
   std::vector<std::string> out;
   if (!(step > 0) || !std::isfinite(step)) step = 1;
-  const int e = static_cast<int>(std::floor(std::log10(step) + 1e-9));
+  // The decimal place of the step's last significant digit (2.5e7: 6), up to 6 digits deep.
+  int e = static_cast<int>(std::floor(std::log10(step) + 1e-9));
+  for (int k = 0; k < 6; ++k, --e) {
+    const double m = step / std::pow(10.0, e);
+    if (std::abs(m - std::round(m)) <= 1e-6 * m) break;
+  }
   double maxabs = 0;
   for (double v : values) maxabs = std::max(maxabs, std::abs(v));
   const bool fixed = e >= -3 && maxabs < 1e5;

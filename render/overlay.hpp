@@ -81,9 +81,10 @@ struct NiceTicks {
   std::vector<double> values;
 };
 NiceTicks nice_ticks(double lo, double hi, int count);
-// Labels for ticks `step` apart: fixed point with as many decimals as the step needs (0.25, 3,
-// -120) while the step is ≥ 0.001 and every |value| < 10^5, otherwise compact scientific
-// notation (1.5e-4, -2e6); zero (and anything within step · 10^-6 of it) is "0", never "-0".
+// Labels for ticks `step` apart: fixed point with as many decimals as the step's last
+// significant digit needs (step 0.05: 0.15; step 0.25: 0.75; step 10: -120) while that digit's
+// place is ≥ 0.001 and every |value| < 10^5, otherwise compact scientific notation with the same
+// digits (1.5e-4, -2.5e7); zero (and anything within step · 10^-6 of it) is "0", never "-0".
 std::vector<std::string> format_ticks(const std::vector<double>& values, double step);
 // The label of step `step` (0-based) of a series with `times` (the archive's time values):
 // "step 12/23  t = 0.35", the last index after the slash. Decimals: the fewest (0..6) that
