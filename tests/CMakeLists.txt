@@ -87,6 +87,10 @@ set_tests_properties(cli_view PROPERTIES LABELS "gl" SKIP_RETURN_CODE 77 TIMEOUT
 # the input, creating output folders.
 add_test(NAME cli_features COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/features_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_features PROPERTIES LABELS "unit")
+# The image overlay of tvz render (--legend, --label, --axes): only the reported regions change,
+# each in its place; nothing changes without the flags; ink follows the background; EXR too.
+add_test(NAME cli_overlay COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/overlay_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_overlay PROPERTIES LABELS "unit")
 # Transfer functions end to end: presets placed with the field's statistics and their warnings,
 # ParaView maps stretched over the field's range (or :own-range), TF JSON shape errors.
 add_test(NAME cli_tf COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tf_test.sh $<TARGET_FILE:tvz>)
