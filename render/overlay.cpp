@@ -81,6 +81,8 @@ PixelRect intersect(const PixelRect& a, const PixelRect& b) {
 }
 
 // Coverage in [0, 1] per pixel of a rectangle clipped to the image; strokes combine by max.
+// The pixels written are listed, so compositing and clearing visit the strokes' pixels, not the
+// whole rectangle (thin lines across a large image), and one mask serves several layers.
 class Mask {
  public:
   Mask(const PixelRect& want, int width, int height) : r_(intersect(want, {0, 0, width, height})) {
@@ -88,22 +90,27 @@ class Mask {
   }
   const PixelRect& rect() const { return r_; }
   void put(int x, int y, float c) {
-    if (!r_.contains(x, y)) return;
-    float& v = v_[index(x, y)];
-    v = std::max(v, c);
+    if (!r_.contains(x, y) || !(c > 0)) return;
+    const size_t i = index(x, y);
+    if (v_[i] == 0) written_.push_back(i);
+    v_[i] = std::max(v_[i], c);
   }
-  float at(int x, int y) const { return r_.contains(x, y) ? v_[index(x, y)] : 0.0f; }
   template <class P>
   void composite(const P& p, const Rgb& colour, float alpha) const {
-    for (int y = r_.y0; y < r_.y1; ++y)
-      for (int x = r_.x0; x < r_.x1; ++x)
-        if (const float v = v_[index(x, y)]; v > 0) p.over(x, y, colour, v * alpha);
+    const auto w = static_cast<size_t>(r_.x1 - r_.x0);
+    for (const size_t i : written_)
+      p.over(r_.x0 + static_cast<int>(i % w), r_.y0 + static_cast<int>(i / w), colour, v_[i] * alpha);
+  }
+  void clear() {
+    for (const size_t i : written_) v_[i] = 0;
+    written_.clear();
   }
 
  private:
   size_t index(int x, int y) const { return static_cast<size_t>(y - r_.y0) * static_cast<size_t>(r_.x1 - r_.x0) + static_cast<size_t>(x - r_.x0); }
   PixelRect r_;
   std::vector<float> v_;
+  std::vector<size_t> written_;
 };
 
 // Longer text is cut: no image is that wide, and it keeps pixel positions within int.
@@ -129,7 +136,7 @@ void stamp_block(Mask& ink, Mask* halo, int x0, int y0, int x1, int y1, int radi
     for (int x = x0 - radius; x < x1 + radius; ++x) {
       const double cx = x + 0.5, cy = y + 0.5;
       const double dx = std::max({0.0, x0 - cx, cx - x1}), dy = std::max({0.0, y0 - cy, cy - y1});
-      const double d = std::hypot(dx, dy);
+      const double d = std::sqrt(dx * dx + dy * dy);
       halo->put(x, y, static_cast<float>(std::clamp(radius + 0.5 - d, 0.0, 1.0)));
     }
 }
@@ -167,7 +174,8 @@ double distance_to_segment(const Vec2& p, const Vec2& a, const Vec2& b) {
   const double dx = b.x - a.x, dy = b.y - a.y, len2 = dx * dx + dy * dy;
   double t = len2 > 0 ? ((p.x - a.x) * dx + (p.y - a.y) * dy) / len2 : 0.0;
   t = std::clamp(t, 0.0, 1.0);
-  return std::hypot(p.x - (a.x + t * dx), p.y - (a.y + t * dy));
+  const double ex = p.x - (a.x + t * dx), ey = p.y - (a.y + t * dy);
+  return std::sqrt(ex * ex + ey * ey);
 }
 
 // Liang–Barsky clip of segment a–b to the rectangle [lo, hi]²; false when nothing is left.
@@ -365,8 +373,9 @@ void draw_axes(const P& p, const OverlayRequest& rq, const OverlayStyle& st) {
     any = true;
   }
   if (any) {
+    Mask m(reach, p.width(), p.height());
     for (int layer = -1; layer <= 3; ++layer) {
-      Mask m(reach, p.width(), p.height());
+      m.clear();
       for (const auto& k : strokes)
         if (layer < 0) stamp_segment(m, k.a, k.b, k.hw + halo_extra, k.alpha);
         else if (k.layer == layer) stamp_segment(m, k.a, k.b, k.hw, k.alpha);
