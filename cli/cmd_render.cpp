@@ -236,7 +236,8 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
                                              "headless EGL, Mesa llvmpipe where there is no GPU)")->capture_default_str();
   cmd->add_option("--stats", a->stats,
                   "Write per-frame counters and timings as JSON: LOD blocks per level and bytes, bytes loaded vs full resolution "
-                  "(reduction), lod/decode/render/write ms, upload bytes, rays, samples, gradient evaluations");
+                  "(reduction), lod/decode/render/write ms, upload bytes, rays, samples, gradient evaluations; with --legend, --label "
+                  "or --axes the pixel rectangles [x0, y0, x1, y1) each part changed (\"overlay\")");
   cmd->callback([a, &g, projection, fov, budget] {
     a->scene.projection_given = projection->count() > 0;
     a->scene.fov_given = fov->count() > 0;
