@@ -107,7 +107,9 @@ class Mask {
   }
 
  private:
-  size_t index(int x, int y) const { return static_cast<size_t>(y - r_.y0) * static_cast<size_t>(r_.x1 - r_.x0) + static_cast<size_t>(x - r_.x0); }
+  size_t index(int x, int y) const {
+    return static_cast<size_t>(y - r_.y0) * static_cast<size_t>(r_.x1 - r_.x0) + static_cast<size_t>(x - r_.x0);
+  }
   PixelRect r_;
   std::vector<float> v_;
   std::vector<size_t> written_;
@@ -117,14 +119,18 @@ class Mask {
 constexpr size_t kMaxOverlayChars = 4096;
 
 // Halo radius around ink, in image pixels.
-int halo_radius(const OverlayStyle& st) { return std::max(1, st.scale / 2); }
+int halo_radius(const OverlayStyle& st) {
+  return std::max(1, st.scale / 2);
+}
 
 PixelRect text_rect(int x, int y, std::string_view text, int scale) {
   const auto sz = text_size(text, scale);
   return {x, y, x + sz[0], y + sz[1]};
 }
 
-PixelRect grow(const PixelRect& r, int by) { return {r.x0 - by, r.y0 - by, r.x1 + by, r.y1 + by}; }
+PixelRect grow(const PixelRect& r, int by) {
+  return {r.x0 - by, r.y0 - by, r.x1 + by, r.y1 + by};
+}
 
 // Solid rectangle into the ink mask and its rounded halo (pixels whose centre lies within
 // `radius` of the rectangle, anti-aliased over the last half pixel) into the halo mask.
@@ -151,7 +157,8 @@ void stamp_text(Mask& ink, Mask* halo, int x, int y, const std::u32string& text,
     const auto rows = glyph_rows(text[k]);
     for (int r = 0; r < kGlyphRows; ++r)
       for (int c = 0; c < kGlyphColumns; ++c)
-        if (rows[static_cast<size_t>(r)] & (0x10u >> c)) stamp_block(ink, halo, gx + c * s, y + r * s, gx + (c + 1) * s, y + (r + 1) * s, radius);
+        if (rows[static_cast<size_t>(r)] & (0x10u >> c))
+          stamp_block(ink, halo, gx + c * s, y + r * s, gx + (c + 1) * s, y + (r + 1) * s, radius);
   }
 }
 
@@ -160,7 +167,9 @@ struct InkGroup {
   Mask ink, halo;
   int radius;
   InkGroup(const PixelRect& region, int width, int height, int halo_radius)
-      : ink(grow(region, halo_radius + 1), width, height), halo(grow(region, halo_radius + 1), width, height), radius(halo_radius) {}
+      : ink(grow(region, halo_radius + 1), width, height),
+        halo(grow(region, halo_radius + 1), width, height),
+        radius(halo_radius) {}
   void text(int x, int y, std::string_view t, int s) { stamp_text(ink, &halo, x, y, decode_utf8(t), s, radius); }
   void block(int x0, int y0, int x1, int y1) { stamp_block(ink, &halo, x0, y0, x1, y1, radius); }
   template <class P>
@@ -189,8 +198,10 @@ bool clip_segment(Vec2& a, Vec2& b, const Vec2& lo, const Vec2& hi) {
       continue;
     }
     const double t = q[i] / p[i];
-    if (p[i] < 0) t0 = std::max(t0, t);
-    else t1 = std::min(t1, t);
+    if (p[i] < 0)
+      t0 = std::max(t0, t);
+    else
+      t1 = std::min(t1, t);
     if (t0 > t1) return false;
   }
   const Vec2 a0 = a;
@@ -253,7 +264,9 @@ View make_view(const Camera& cam) {
   return v;
 }
 
-double view_depth(const View& v, const glm::dvec3& p) { return glm::dot(p - v.eye, v.f); }
+double view_depth(const View& v, const glm::dvec3& p) {
+  return glm::dot(p - v.eye, v.f);
+}
 
 std::optional<Vec2> project(const View& v, const glm::dvec3& p) {
   const glm::dvec3 d = p - v.eye;
@@ -333,7 +346,8 @@ void draw_axes(const P& p, const OverlayRequest& rq, const OverlayStyle& st) {
       const float alpha = !front(b, ub) && !front(c, uc) ? kHiddenAlpha : 1.0f;
       const bool is_axis = k == 0;
       strokes.push_back({q0, q1, is_axis ? axis_hw : line_hw, alpha, is_axis ? 1 + a : 0});
-      if (is_axis && view_depth(v, p1) > near && view_depth(v, p0) > near) tips[static_cast<size_t>(a)] = {true, q0, q1};
+      if (is_axis && view_depth(v, p1) > near && view_depth(v, p0) > near)
+        tips[static_cast<size_t>(a)] = {true, q0, q1};
     }
   }
   // Arrowheads, and where each axis's name goes: beyond the tip along the axis on screen (away
@@ -365,11 +379,15 @@ void draw_axes(const P& p, const OverlayRequest& rq, const OverlayStyle& st) {
   for (const auto& k : strokes) {
     if (!std::isfinite(k.a.x) || !std::isfinite(k.a.y) || !std::isfinite(k.b.x) || !std::isfinite(k.b.y)) continue;
     const double r = k.hw + halo_extra + 2;
-    const auto lo_x = std::clamp(std::min(k.a.x, k.b.x) - r, -1.0, p.width() + 1.0), hi_x = std::clamp(std::max(k.a.x, k.b.x) + r, -1.0, p.width() + 1.0);
-    const auto lo_y = std::clamp(std::min(k.a.y, k.b.y) - r, -1.0, p.height() + 1.0), hi_y = std::clamp(std::max(k.a.y, k.b.y) + r, -1.0, p.height() + 1.0);
-    const PixelRect kr{static_cast<int>(std::floor(lo_x)), static_cast<int>(std::floor(lo_y)), static_cast<int>(std::ceil(hi_x)),
-                       static_cast<int>(std::ceil(hi_y))};
-    reach = any ? PixelRect{std::min(reach.x0, kr.x0), std::min(reach.y0, kr.y0), std::max(reach.x1, kr.x1), std::max(reach.y1, kr.y1)} : kr;
+    const auto lo_x = std::clamp(std::min(k.a.x, k.b.x) - r, -1.0, p.width() + 1.0),
+               hi_x = std::clamp(std::max(k.a.x, k.b.x) + r, -1.0, p.width() + 1.0);
+    const auto lo_y = std::clamp(std::min(k.a.y, k.b.y) - r, -1.0, p.height() + 1.0),
+               hi_y = std::clamp(std::max(k.a.y, k.b.y) + r, -1.0, p.height() + 1.0);
+    const PixelRect kr{static_cast<int>(std::floor(lo_x)), static_cast<int>(std::floor(lo_y)),
+                       static_cast<int>(std::ceil(hi_x)), static_cast<int>(std::ceil(hi_y))};
+    reach = any ? PixelRect{std::min(reach.x0, kr.x0), std::min(reach.y0, kr.y0), std::max(reach.x1, kr.x1),
+                            std::max(reach.y1, kr.y1)}
+                : kr;
     any = true;
   }
   if (any) {
@@ -377,10 +395,14 @@ void draw_axes(const P& p, const OverlayRequest& rq, const OverlayStyle& st) {
     for (int layer = -1; layer <= 3; ++layer) {
       m.clear();
       for (const auto& k : strokes)
-        if (layer < 0) stamp_segment(m, k.a, k.b, k.hw + halo_extra, k.alpha);
-        else if (k.layer == layer) stamp_segment(m, k.a, k.b, k.hw, k.alpha);
-      if (layer < 0) m.composite(p, st.halo, st.halo_alpha);
-      else m.composite(p, layer == 0 ? st.ink : kAxisColour[layer - 1], 1.0f);
+        if (layer < 0)
+          stamp_segment(m, k.a, k.b, k.hw + halo_extra, k.alpha);
+        else if (k.layer == layer)
+          stamp_segment(m, k.a, k.b, k.hw, k.alpha);
+      if (layer < 0)
+        m.composite(p, st.halo, st.halo_alpha);
+      else
+        m.composite(p, layer == 0 ? st.ink : kAxisColour[layer - 1], 1.0f);
     }
   }
   const int margin = std::max(2, s);
@@ -467,8 +489,8 @@ Status check_request(int width, int height, const OverlayRequest& rq, const Over
   if (!rq.axes) return {};
   if (rq.camera.width != width || rq.camera.height != height)
     return Error{ErrorCode::bad_argument, "overlay axes: the camera is " + std::to_string(rq.camera.width) + "x" +
-                                              std::to_string(rq.camera.height) + " pixels, the image " + std::to_string(width) + "x" +
-                                              std::to_string(height)};
+                                              std::to_string(rq.camera.height) + " pixels, the image " +
+                                              std::to_string(width) + "x" + std::to_string(height)};
   if (auto s = validate_camera(rq.camera); !s.ok()) return s;
   for (int a = 0; a < 3; ++a)
     if (!std::isfinite(rq.box_lo[a]) || !std::isfinite(rq.box_hi[a]))
@@ -479,8 +501,10 @@ Status check_request(int width, int height, const OverlayRequest& rq, const Over
 double nice_number(double x, bool round) {
   const double e = std::floor(std::log10(x)), p = std::pow(10.0, e), f = x / p;
   double n;
-  if (round) n = f < 1.5 ? 1 : f < 3 ? 2 : f < 7 ? 5 : 10;
-  else n = f <= 1 ? 1 : f <= 2 ? 2 : f <= 5 ? 5 : 10;
+  if (round)
+    n = f < 1.5 ? 1 : f < 3 ? 2 : f < 7 ? 5 : 10;
+  else
+    n = f <= 1 ? 1 : f <= 2 ? 2 : f <= 5 ? 5 : 10;
   return n * p;
 }
 
@@ -589,8 +613,10 @@ std::string step_label(size_t step, const std::vector<double>& times) {
   }
   char buf[64];
   const double t = times[step] + 0.0;  // no "-0"
-  if (decimals >= 0) std::snprintf(buf, sizeof buf, "%.*f", decimals, t);
-  else std::snprintf(buf, sizeof buf, "%.6g", t);
+  if (decimals >= 0)
+    std::snprintf(buf, sizeof buf, "%.*f", decimals, t);
+  else
+    std::snprintf(buf, sizeof buf, "%.6g", t);
   return out + "  t = " + buf;
 }
 
@@ -606,7 +632,8 @@ double LegendLayout::value_at(int x) const {
   return w > 0 ? v0 + (x + 0.5 - strip.x0) / w * (v1 - v0) : v0;
 }
 
-std::vector<LegendLayout> legend_layout(int width, int height, const std::vector<LegendField>& fields, const OverlayStyle& st) {
+std::vector<LegendLayout> legend_layout(int width, int height, const std::vector<LegendField>& fields,
+                                        const OverlayStyle& st) {
   const int s = std::max(1, st.scale), adv = kGlyphAdvance * s, fw = std::max(1, s / 2), hr = halo_radius(st);
   const int margin = std::max(4, 4 * s);
   const int graph_h = 10 * s, strip_h = 5 * s, tick_h = 2 * s;
@@ -674,14 +701,16 @@ std::vector<LegendLayout> legend_layout(int width, int height, const std::vector
 }
 
 Result<OverlayRegions> draw_overlay(formats::ImageRGBA& img, const OverlayRequest& rq, const OverlayStyle& st) {
-  if (img.width < 0 || img.height < 0 || img.pixels.size() != static_cast<size_t>(img.width) * static_cast<size_t>(img.height) * 4)
+  if (img.width < 0 || img.height < 0 ||
+      img.pixels.size() != static_cast<size_t>(img.width) * static_cast<size_t>(img.height) * 4)
     return Error{ErrorCode::bad_argument, "overlay: the image's pixels are not width x height x 4 floats"};
   if (auto s = check_request(img.width, img.height, rq, st); !s.ok()) return s.error();
   Painter<FloatCanvas> p{{img.pixels.data(), img.width, img.height}};
   return draw_all(p, rq, st);
 }
 
-Result<OverlayRegions> draw_overlay_rgba8(std::span<uint8_t> rgba, int width, int height, const OverlayRequest& rq, const OverlayStyle& st) {
+Result<OverlayRegions> draw_overlay_rgba8(std::span<uint8_t> rgba, int width, int height, const OverlayRequest& rq,
+                                          const OverlayStyle& st) {
   if (width < 0 || height < 0 || rgba.size() != static_cast<size_t>(width) * static_cast<size_t>(height) * 4)
     return Error{ErrorCode::bad_argument, "overlay: the image's bytes are not width x height x 4"};
   if (auto s = check_request(width, height, rq, st); !s.ok()) return s.error();
@@ -693,8 +722,9 @@ Result<OverlayRegions> draw_overlay_rgba8(std::span<uint8_t> rgba, int width, in
 
 PixelRect draw_text(formats::ImageRGBA& img, int x, int y, std::string_view text, const OverlayStyle& st) {
   PixelRect touched;
-  if (img.width < 0 || img.height < 0 || img.pixels.size() != static_cast<size_t>(img.width) * static_cast<size_t>(img.height) * 4 ||
-      st.scale < 1 || st.scale > 1024)
+  if (img.width < 0 || img.height < 0 ||
+      img.pixels.size() != static_cast<size_t>(img.width) * static_cast<size_t>(img.height) * 4 || st.scale < 1 ||
+      st.scale > 1024)
     return touched;
   Painter<FloatCanvas> p{{img.pixels.data(), img.width, img.height}, &touched};
   InkGroup g(text_rect(x, y, text, st.scale), img.width, img.height, halo_radius(st));

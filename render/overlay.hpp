@@ -57,10 +57,10 @@ std::array<int, 2> text_size(std::string_view text, int scale);
 // Style
 
 struct OverlayStyle {
-  int scale = 1;                            // image pixels per font pixel, ≥ 1
+  int scale = 1;                                  // image pixels per font pixel, ≥ 1
   std::array<float, 3> ink{0.92f, 0.92f, 0.92f};  // linear RGB of text, frames and the box outline
   std::array<float, 3> halo{0.0f, 0.0f, 0.0f};    // linear RGB of the outline around ink and of the legend's backing
-  float halo_alpha = 0.6f;                  // its opacity
+  float halo_alpha = 0.6f;                        // its opacity
 };
 // The style for a width × height image over a background (linear RGB; `opaque` false for a
 // transparent PNG or an EXR, which are composited later over something unknown: drawn as on
@@ -126,14 +126,14 @@ struct LegendField {
 // height (opacity 0 at the bottom row's lower edge, 1 at the top). Tick marks under the strip,
 // their labels under them, the title ("name [units]") above the graph.
 struct LegendLayout {
-  PixelRect box;                  // everything the legend may draw, its halo included
-  PixelRect graph, strip;         // the opacity graph and the colour strip (same columns)
-  double v0 = 0, v1 = 1;          // values at strip.x0 and strip.x1 (the nice-tick window)
+  PixelRect box;           // everything the legend may draw, its halo included
+  PixelRect graph, strip;  // the opacity graph and the colour strip (same columns)
+  double v0 = 0, v1 = 1;   // values at strip.x0 and strip.x1 (the nice-tick window)
   std::vector<double> ticks;
   std::vector<std::string> tick_labels;
-  std::vector<int> tick_x;        // column of each tick mark
+  std::vector<int> tick_x;  // column of each tick mark
   std::string title;
-  int title_x = 0, title_y = 0;   // top-left of the title's first glyph cell
+  int title_x = 0, title_y = 0;  // top-left of the title's first glyph cell
   // Value shown by column x of the strip: v0 + (x + 0.5 − strip.x0) / strip width · (v1 − v0).
   double value_at(int x) const;
 };
@@ -141,7 +141,8 @@ struct LegendLayout {
 // first field on top, their strips in the same columns. Bars are a quarter of the width, within
 // 40..150 font pixels (less where the image is narrower); ticks as many as fit without their
 // labels touching (2..7; where not even two fit, only the end ticks are labelled).
-std::vector<LegendLayout> legend_layout(int width, int height, const std::vector<LegendField>& fields, const OverlayStyle& style);
+std::vector<LegendLayout> legend_layout(int width, int height, const std::vector<LegendField>& fields,
+                                        const OverlayStyle& style);
 
 // ---------------------------------------------------------------------------------------------
 // Drawing
@@ -172,7 +173,7 @@ Result<OverlayRegions> draw_overlay(formats::ImageRGBA& img, const OverlayReques
 // The same into 8-bit RGBA, sRGB-encoded colour with straight (not premultiplied) alpha, row 0
 // at the top, `rgba.size()` = width × height × 4 (else bad_argument).
 Result<OverlayRegions> draw_overlay_rgba8(std::span<uint8_t> rgba, int width, int height, const OverlayRequest& request,
-                                         const OverlayStyle& style);
+                                          const OverlayStyle& style);
 // Text with its halo; (x, y) is the top-left corner of the first glyph cell. Returns the pixels
 // changed (clipped to the image). The image must hold width × height × 4 floats (else nothing is
 // drawn and the rectangle is empty).

@@ -131,13 +131,16 @@ constexpr Glyph kGlyphs[] = {
 };
 
 const Glyph* find_glyph(char32_t cp) {
-  const auto it = std::lower_bound(std::begin(kGlyphs), std::end(kGlyphs), cp, [](const Glyph& g, char32_t c) { return g.code_point < c; });
+  const auto it = std::lower_bound(std::begin(kGlyphs), std::end(kGlyphs), cp,
+                                   [](const Glyph& g, char32_t c) { return g.code_point < c; });
   return it != std::end(kGlyphs) && it->code_point == cp ? &*it : nullptr;
 }
 
 }  // namespace
 
-bool has_glyph(char32_t code_point) { return find_glyph(code_point) != nullptr; }
+bool has_glyph(char32_t code_point) {
+  return find_glyph(code_point) != nullptr;
+}
 
 std::array<uint8_t, kGlyphRows> glyph_rows(char32_t code_point) {
   if (const Glyph* g = find_glyph(code_point)) return g->rows;

@@ -53,10 +53,13 @@ OverlayStyle test_style(int scale = 1) {
   return st;
 }
 
-bool glyph_bit(char32_t cp, int col, int row) { return (glyph_rows(cp)[static_cast<size_t>(row)] >> (4 - col)) & 1u; }
+bool glyph_bit(char32_t cp, int col, int row) {
+  return (glyph_rows(cp)[static_cast<size_t>(row)] >> (4 - col)) & 1u;
+}
 
 TransferFunction rgb_ramp(double lo, double hi) {
-  auto tf = TransferFunction::make({{lo, {1.0f, 0.0f, 0.0f, 0.0f}}, {0.5 * (lo + hi), {0.0f, 1.0f, 0.0f, 1.0f}}, {hi, {0.0f, 0.0f, 1.0f, 0.4f}}});
+  auto tf = TransferFunction::make(
+      {{lo, {1.0f, 0.0f, 0.0f, 0.0f}}, {0.5 * (lo + hi), {0.0f, 1.0f, 0.0f, 1.0f}}, {hi, {0.0f, 0.0f, 1.0f, 0.4f}}});
   EXPECT_TRUE(tf.ok());
   return std::move(tf).value();
 }
@@ -101,18 +104,23 @@ TEST(RenderOverlayFont, CoversPrintableAsciiAndTheUnitsCharacters) {
   const std::u32string confusable = U"0O8B1lI5S2Z-_.,e";
   for (size_t i = 0; i < confusable.size(); ++i)
     for (size_t j = i + 1; j < confusable.size(); ++j)
-      EXPECT_NE(glyph_rows(confusable[i]), glyph_rows(confusable[j])) << static_cast<char>(confusable[i]) << static_cast<char>(confusable[j]);
+      EXPECT_NE(glyph_rows(confusable[i]), glyph_rows(confusable[j]))
+          << static_cast<char>(confusable[i]) << static_cast<char>(confusable[j]);
 }
 
 TEST(RenderOverlayFont, DecodesUtf8AndReplacesEveryInvalidByte) {
   EXPECT_EQ(decode_utf8("m/s\xC2\xB2"), U"m/s²");
-  EXPECT_EQ(decode_utf8("\xCE\xBB" "2"), U"λ2");
+  EXPECT_EQ(decode_utf8("\xCE\xBB"
+                        "2"),
+            U"λ2");
   EXPECT_EQ(decode_utf8("\xF0\x9F\x98\x80"), std::u32string(1, U'\U0001F600'));
-  EXPECT_EQ(decode_utf8("a\xFF" "b"), U"a\uFFFDb");
-  EXPECT_EQ(decode_utf8("\xC0\xAF"), U"\uFFFD\uFFFD");          // overlong '/'
-  EXPECT_EQ(decode_utf8("\xE2\x82"), U"\uFFFD\uFFFD");          // truncated
+  EXPECT_EQ(decode_utf8("a\xFF"
+                        "b"),
+            U"a\uFFFDb");
+  EXPECT_EQ(decode_utf8("\xC0\xAF"), U"\uFFFD\uFFFD");            // overlong '/'
+  EXPECT_EQ(decode_utf8("\xE2\x82"), U"\uFFFD\uFFFD");            // truncated
   EXPECT_EQ(decode_utf8("\xED\xA0\x80"), U"\uFFFD\uFFFD\uFFFD");  // a surrogate
-  EXPECT_EQ(decode_utf8("\xF4\x90\x80\x80").size(), 4u);         // beyond U+10FFFF
+  EXPECT_EQ(decode_utf8("\xF4\x90\x80\x80").size(), 4u);          // beyond U+10FFFF
   EXPECT_EQ(decode_utf8(std::string_view("a\0b", 3)), std::u32string(U"a\0b", 3));
   const auto sz = text_size("ab\xC2\xB2", 2);
   EXPECT_EQ(sz[0], (3 * kGlyphAdvance - 1) * 2);
@@ -140,14 +148,16 @@ TEST(RenderOverlayText, GlyphBitsLandExactlyWithAHaloAroundAndNothingBeyond) {
               if (!glyph_bit(c, col, row)) continue;
               const int bx0 = x0 + (k * kGlyphAdvance + col) * scale, by0 = y0 + row * scale;
               const double cx = x + 0.5, cy = y + 0.5;
-              const double dx = std::max({0.0, bx0 - cx, cx - (bx0 + scale)}), dy = std::max({0.0, by0 - cy, cy - (by0 + scale)});
+              const double dx = std::max({0.0, bx0 - cx, cx - (bx0 + scale)}),
+                           dy = std::max({0.0, by0 - cy, cy - (by0 + scale)});
               nearest = std::min(nearest, std::hypot(dx, dy));
               on = on || (x >= bx0 && x < bx0 + scale && y >= by0 && y < by0 + scale);
             }
         }
         const float* p = px(img, x, y);
         if (on) {
-          ink_box = {std::min(ink_box.x0, x), std::min(ink_box.y0, y), std::max(ink_box.x1, x + 1), std::max(ink_box.y1, y + 1)};
+          ink_box = {std::min(ink_box.x0, x), std::min(ink_box.y0, y), std::max(ink_box.x1, x + 1),
+                     std::max(ink_box.y1, y + 1)};
           ASSERT_EQ(p[0], st.ink[0]) << scale << " " << x << "," << y;
           ASSERT_EQ(p[1], st.ink[1]);
           ASSERT_EQ(p[2], st.ink[2]);
@@ -248,11 +258,14 @@ TEST(RenderOverlay, LegendStripShowsTheTfColourAtEachColumnsValueAndTheGraphItsO
       int full = 0;
       for (int y = l.graph.y1 - 1; y >= l.graph.y0; --y) {
         const float* p = px(img, x, y);
-        if (p[0] == c[0] && p[1] == c[1] && p[2] == c[2] && p[3] == 1.0f) ++full;
-        else break;
+        if (p[0] == c[0] && p[1] == c[1] && p[2] == c[2] && p[3] == 1.0f)
+          ++full;
+        else
+          break;
       }
       const double level = static_cast<double>(c[3]) * gh;
-      ASSERT_EQ(full, static_cast<int>(std::floor(level))) << "scale " << scale << " column " << x << " opacity " << c[3];
+      ASSERT_EQ(full, static_cast<int>(std::floor(level)))
+          << "scale " << scale << " column " << x << " opacity " << c[3];
     }
     // The value at the columns: the ramp's green peak (opacity 1) at the middle value.
     const double mid = -0.55;
@@ -278,7 +291,8 @@ TEST(RenderOverlay, LegendStripShowsTheTfColourAtEachColumnsValueAndTheGraphItsO
 }
 
 TEST(RenderOverlay, LegendsStackInTheBottomRightCornerAndScaleWithTheImage) {
-  std::vector<LegendField> fields{{"lambda2", "", rgb_ramp(-30, 0), -30, 10}, {"udist", "m/s", rgb_ramp(-0.2, 0.2), -1, 1}};
+  std::vector<LegendField> fields{{"lambda2", "", rgb_ramp(-30, 0), -30, 10},
+                                  {"udist", "m/s", rgb_ramp(-0.2, 0.2), -1, 1}};
   int previous_height = 0;
   for (int side : {256, 512, 1024, 2048}) {
     const auto st = overlay_style(side, side, {0, 0, 0}, true);
@@ -400,7 +414,8 @@ TEST(RenderOverlayProjection, ProjectPointInvertsCameraRay) {
       for (int x : {0, 80, 159}) {
         const Ray ray = camera_ray(cam, x, y);
         for (double t : {0.5, 4.0, 30.0}) {
-          const std::array<double, 3> p{ray.origin[0] + t * ray.dir[0], ray.origin[1] + t * ray.dir[1], ray.origin[2] + t * ray.dir[2]};
+          const std::array<double, 3> p{ray.origin[0] + t * ray.dir[0], ray.origin[1] + t * ray.dir[1],
+                                        ray.origin[2] + t * ray.dir[2]};
           const auto q = project_point(cam, p);
           ASSERT_TRUE(q.has_value());
           EXPECT_NEAR((*q)[0], x + 0.5, 1e-9);
