@@ -203,7 +203,9 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   auto* budget = cmd->add_option("--budget", a->scene.budget_mb,
                   "Byte budget of the LOD selection in MB (10^6 bytes) of compressed block prefixes; default: no limit (every "
-                  "visible block at full resolution). Level 1 of every visible block is always loaded");
+                  "visible block at full resolution). Level 1 of every visible block is always loaded and costs no bytes (it is drawn "
+                  "from the block statistics)");
+  auto* gpu_memory = cmd->add_option("--gpu-memory-mb", a->scene.gpu_memory_mb, kGpuMemoryHelp);
   cmd->add_option("--interp", a->scene.interp, "interblock (continuous across blocks of different levels) or nearest (nearest block, the seed's)")
       ->capture_default_str();
   cmd->add_option("--step", a->scene.step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
@@ -220,10 +222,11 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--stats", a->stats,
                   "Write per-frame counters and timings as JSON: LOD blocks per level and bytes, bytes loaded vs full resolution "
                   "(reduction), lod/decode/render/write ms, upload bytes, rays, samples, gradient evaluations");
-  cmd->callback([a, &g, projection, fov, budget] {
+  cmd->callback([a, &g, projection, fov, budget, gpu_memory] {
     a->scene.projection_given = projection->count() > 0;
     a->scene.fov_given = fov->count() > 0;
     a->scene.budget_given = budget->count() > 0;
+    a->scene.gpu_memory_given = gpu_memory->count() > 0;
     run_render(*a, g);
   });
 }

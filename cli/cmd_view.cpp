@@ -466,6 +466,7 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
   cmd->add_option("--weight", a->scene.weight, "Convex weight of the first --tf field when two fields are shown ([ and ] change it)")
       ->capture_default_str();
+  auto* gpu_memory = cmd->add_option("--gpu-memory-mb", a->scene.gpu_memory_mb, kGpuMemoryHelp);
   auto* budget = cmd->add_option("--budget", a->scene.budget_mb,
                                  "Byte budget of the LOD selection in MB (10^6 bytes); default no limit (+, - and b change it)");
   cmd->add_option("--interp", a->scene.interp, "interblock or nearest (i toggles)")->capture_default_str();
@@ -513,10 +514,11 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_flag("--hidden", a->hidden, "Hidden window (scripted runs, e.g. under xvfb-run)");
   cmd->add_option("--stats", a->stats,
                   "Write per-frame counters and timings as JSON (tvz render's frame fields plus frame_ms, present ms, render size)");
-  cmd->callback([a, &g, projection, fov, budget] {
+  cmd->callback([a, &g, projection, fov, budget, gpu_memory] {
     a->scene.projection_given = projection->count() > 0;
     a->scene.fov_given = fov->count() > 0;
     a->scene.budget_given = budget->count() > 0;
+    a->scene.gpu_memory_given = gpu_memory->count() > 0;
     run_view(*a, g);
   });
 }

@@ -309,6 +309,8 @@ void check_scene_options(const SceneOptions& o) {
     throw InputError("--tau-s " + format_double(o.tau_s) + ": expected a spatial tolerance in [0, 1] (relative to each field's range)");
   if (o.budget_given && !(std::isfinite(o.budget_mb) && o.budget_mb >= 0 && o.budget_mb <= 1e9))
     throw InputError("--budget " + format_double(o.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
+  if (o.gpu_memory_given && !(std::isfinite(o.gpu_memory_mb) && o.gpu_memory_mb > 0 && o.gpu_memory_mb <= 1e9))
+    throw InputError("--gpu-memory-mb " + format_double(o.gpu_memory_mb) + ": expected megabytes (10^6 bytes) in (0, 1e9]");
 }
 
 ViewRequest view_request(const SceneOptions& o) {
@@ -332,6 +334,7 @@ FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info
   s.fields = parse_field_choices(o.tf, info, archive, reader);
   s.weight = o.weight;
   s.budget_bytes = o.budget_given ? static_cast<uint64_t>(std::llround(o.budget_mb * 1e6)) : UINT64_MAX;
+  s.gpu_memory_bytes = o.gpu_memory_given ? static_cast<uint64_t>(std::llround(o.gpu_memory_mb * 1e6)) : UINT64_MAX;
   s.mode = o.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;
   s.step = o.step;
   s.light = o.light == "on";
@@ -438,7 +441,8 @@ nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
         {"blocks", r.blocks},
         {"blocks_per_level", per_level},
         {"selected_bytes", r.selected_bytes},
-        {"base_bytes", r.base_bytes}}},
+        {"base_bytes", r.base_bytes},
+        {"selected_gpu_bytes", r.selected_gpu_bytes}}},
       {"bytes",
        {{"loaded", r.loaded_bytes},
         {"full", r.full_bytes},
@@ -459,7 +463,9 @@ nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
                                             {{"own", r.bricks_own}, {"residual", r.bricks_residual}, {"same", r.bricks_same}, {"mean", r.bricks_mean}}},
                                            {"read_ms", r.read_ms},
                                            {"upload_ms", r.upload_ms},
-                                           {"decode_ms", r.gpu_decode_ms}}
+                                           {"decode_ms", r.gpu_decode_ms},
+                                           {"memory",
+                                            {{"bricks", r.gpu_brick_bytes}, {"atlas", r.gpu_atlas_bytes}, {"budget", r.gpu_memory_budget}}}}
                           : nlohmann::json(nullptr)},
       {"render",
        {{"rays", r.render.rays},

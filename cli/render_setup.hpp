@@ -96,10 +96,16 @@ Background parse_background(const std::string& text);
 struct SceneOptions {
   std::vector<std::string> tf;  // FIELD=PRESET|FILE, at most kMaxRenderFields
   std::string view = "diagonal", projection = "perspective", interp = "interblock", light = "on";
-  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0, tau_s = 0;
+  double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0, tau_s = 0, gpu_memory_mb = 0;
   bool adaptive = false;
-  bool projection_given = false, fov_given = false, budget_given = false;
+  bool projection_given = false, fov_given = false, budget_given = false, gpu_memory_given = false;
 };
+// Help text of --gpu-memory-mb (both commands).
+inline constexpr const char* kGpuMemoryHelp =
+    "GPU-memory budget in MB (10^6 bytes) of the decoded bricks at their levels (a level-L brick takes L^3 x 2 bytes per "
+    "field; the thesis's texture budget): the LOD selection refines, by quality gained per byte, while the bricks fit, "
+    "and the GPU backend's atlas is laid out within it. Combines with --budget (compressed bytes, the streaming budget); "
+    "default: no limit on the selection, a 512 MiB atlas";
 // Help text of --tau-t (both commands).
 inline constexpr const char* kTauTHelp =
     "Temporal tolerance relative to each field's range (hi - lo), in [0, 1]: a block keeps showing a time-averaged node "

@@ -268,7 +268,12 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
     return Error{ErrorCode::too_large, "GpuBlockDecoder: scratch of " + std::to_string(groups) + " work groups exceeds the buffer limit"};
 
   uint32_t slots[3] = {1, 1, 1};
+  uint32_t slot_edge = static_cast<uint32_t>(b);
   if (atlas) {
+    slot_edge = atlas->slot_texels == 0 ? static_cast<uint32_t>(b) : atlas->slot_texels;
+    if (slot_edge > static_cast<uint32_t>(b) || (slot_edge & (slot_edge - 1)) != 0)
+      return Error{ErrorCode::bad_argument, "GpuBlockDecoder: atlas slot edge " + std::to_string(atlas->slot_texels) +
+                                                ", expected a power of two up to the block size " + std::to_string(b)};
     const GLenum want = atlas->format == AtlasFormat::r16ui ? GL_R16UI : GL_R16;
     GLint target_kind = 0, w = 0, h = 0, d = 0, fmt = 0;
     if (atlas->texture == 0 || !glIsTexture(atlas->texture))
@@ -284,10 +289,10 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
     const GLint dims[3] = {w, h, d};
     for (int a = 0; a < 3; ++a) {
       slots[a] = atlas->slots[a];
-      if (slots[a] == 0 || static_cast<uint64_t>(slots[a]) * static_cast<uint64_t>(b) > static_cast<uint64_t>(dims[a]))
+      if (slots[a] == 0 || static_cast<uint64_t>(slots[a]) * slot_edge > static_cast<uint64_t>(dims[a]))
         return Error{ErrorCode::bad_argument, "GpuBlockDecoder: atlas of " + std::to_string(w) + "×" + std::to_string(h) +
                                                   "×" + std::to_string(d) + " texels has no room for " +
-                                                  std::to_string(atlas->slots[a]) + " slots of " + std::to_string(b) +
+                                                  std::to_string(atlas->slots[a]) + " slots of " + std::to_string(slot_edge) +
                                                   " along axis " + std::to_string(a)};
     }
     std::vector<uint32_t> used(n);
@@ -305,7 +310,7 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
   TVZ_TRY(program);
 
   DecodeParams params{};
-  params.atlas_slots = {slots[0], slots[1], slots[2], static_cast<uint32_t>(b)};
+  params.atlas_slots = {slots[0], slots[1], slots[2], slot_edge};
   params.block_count = static_cast<uint32_t>(depth_begin[1]);
   params.first_block = 0;
   params.channel = 0;

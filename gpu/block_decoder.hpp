@@ -78,7 +78,10 @@ enum class AtlasFormat {
 struct AtlasTarget {
   GLuint texture = 0;          // GL_TEXTURE_3D of internal format GL_R16UI or GL_R16
   AtlasFormat format = AtlasFormat::r16ui;
-  uint32_t slots[3] = {1, 1, 1};  // slots per axis; the texture is at least slots × block_size texels
+  uint32_t slots[3] = {1, 1, 1};  // slots per axis; the texture is at least slots × slot_texels texels
+  // Edge of a slot in texels: a power of two from every request's level up to the block size
+  // (a level-sized atlas holds a level-λ brick in a λ³ slot); 0: the block size.
+  uint32_t slot_texels = 0;
 };
 
 struct BlockDecoderOptions {
@@ -116,10 +119,12 @@ class GpuBlockDecoder {
   Result<DecodeResult> decode_to_buffer(std::span<const BlockRequest> requests);
 
   // Decodes every request into its slot of `atlas`: the level³ samples at the slot's corner
-  // texels (slot s at ((s mod sx), (s / sx) mod sy, s / (sx·sy)) × block_size), leaving the rest
+  // texels (slot s at ((s mod sx), (s / sx) mod sy, s / (sx·sy)) × slot edge), leaving the rest
   // of the slot as it was. DecodeResult.samples stays empty. Errors: those of
   // decode_to_buffer, and bad_argument when the texture is not a 3D texture of the named format
-  // at least slots × block_size texels large, or two requests name the same slot.
+  // at least slots × slot edge texels large, for a slot edge that is no power of two up to the
+  // block size, or two requests name the same slot. A request whose level exceeds the slot edge
+  // gets out_of_range (nothing written).
   // A request whose slot (or parent_slot) lies outside the atlas gets out_of_range. A parent
   // slot that no request of the call decodes must already hold the parent brick at the
   // request's level; bad_argument for a request naming its own slot as its parent's.

@@ -28,8 +28,8 @@ constexpr GLuint kParamsBinding = 0, kCounterBinding = 3, kImageUnit = 0, kAtlas
 // strictly between two entries).
 constexpr int kTfEntries = 4096;
 constexpr int kCounterCount = 6;
-// The brick index packs level | slot x << 8 | slot y << 16 | slot z << 24: at most 256 slots per
-// axis (with B = 8 already the 2048 texels of llvmpipe's largest 3D texture).
+// The brick index packs level | slot x << 8 | slot y << 16 | slot z << 24, slot coordinates in
+// units of the brick's level: at most 256 slots per axis in each level's slot grid.
 constexpr uint64_t kMaxSlotsPerAxis = 256;
 
 bool is_pow2(int64_t v) { return v > 0 && (v & (v - 1)) == 0; }
@@ -83,27 +83,109 @@ void VolumeRenderer::set_policy(const FramePolicy& policy) {
 }
 
 Status VolumeRenderer::ensure_atlas(const archive::ArchiveLayout& layout, uint64_t archive_bricks) {
-  if (atlas_ != 0 && layout.block_size == block_size_ && layout.dims == dims_ && layout.fields == archive_fields_ &&
-      archive_bricks == archive_bricks_)
+  if (layout.block_size == block_size_ && layout.dims == dims_ && layout.fields == archive_fields_ && archive_bricks == archive_bricks_)
     return {};
   const int B = layout.block_size;
   if (!codec::is_valid_block_size(B))
     return Error{ErrorCode::bad_argument, "VolumeRenderer: block size " + std::to_string(B) + ", the GPU decoder takes 8, 16 or 32"};
+  if (atlas_ != 0) glDeleteTextures(1, &atlas_);
+  atlas_ = 0;
+  regions_ = {};
+  atlas_texels_ = {0, 0, 0};
+  block_size_ = B;
+  dims_ = layout.dims;
+  archive_fields_ = layout.fields;
+  archive_bricks_ = archive_bricks;
+  cache_ = render::LevelBrickCache();
+  valid_ = false;
+  return {};
+}
+
+uint64_t VolumeRenderer::atlas_bytes() const {
+  return uint64_t{2} * atlas_texels_[0] * atlas_texels_[1] * atlas_texels_[2];
+}
+
+Status VolumeRenderer::ensure_capacity(const std::vector<uint64_t>& demand, bool* laid_out) {
+  *laid_out = false;
+  const int levels = codec::level_count(block_size_);
+  bool fits = atlas_ != 0 && atlas_bytes() <= options_.cache_bytes;
+  for (int l = 0; l < levels && fits; ++l) fits = demand[static_cast<size_t>(l)] <= cache_.slot_count(l);
+  if (fits) return {};
+  uint64_t need = 0, keep = 0;
+  for (int l = 0; l < levels; ++l) {
+    need += demand[static_cast<size_t>(l)] * render::brick_gpu_bytes(1 << l);
+    keep += std::max<uint64_t>(demand[static_cast<size_t>(l)], cache_.resident(l)) * render::brick_gpu_bytes(1 << l);
+  }
+  if (need > options_.cache_bytes)
+    return Error{ErrorCode::too_large, "VolumeRenderer::update: the selection's bricks need " + std::to_string(need) +
+                                           " bytes of GPU memory, the budget is " + std::to_string(options_.cache_bytes)};
+  // Room for what is resident too where the budget allows (a deferred brick shows a coarser
+  // resident one; hysteresis keeps a finer one): the bricks move to the new layout below.
+  std::vector<uint64_t> want(demand);
+  if (keep <= options_.cache_bytes) {
+    for (int l = 0; l < levels; ++l) want[static_cast<size_t>(l)] = std::max<uint64_t>(demand[static_cast<size_t>(l)], cache_.resident(l));
+    need = keep;
+  }
   GLint max3d = 0;
   glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max3d);
-  const uint64_t per_axis = std::min<uint64_t>(static_cast<uint64_t>(std::max(max3d, 0)) / static_cast<uint64_t>(B), kMaxSlotsPerAxis);
-  const uint64_t slot_bytes = static_cast<uint64_t>(B) * B * B * 2;
-  const uint64_t limit = std::min<uint64_t>({archive_bricks, per_axis * per_axis * per_axis, UINT32_MAX});
-  const uint32_t cap = render::BrickCache::slots_for_budget(options_.cache_bytes, slot_bytes, static_cast<uint32_t>(limit));
-  if (cap == 0)
-    return Error{ErrorCode::too_large, "VolumeRenderer: a cache of " + std::to_string(options_.cache_bytes) +
-                                           " bytes holds no brick of " + std::to_string(slot_bytes) + " bytes"};
-  const uint64_t sx = std::min<uint64_t>(cap, per_axis);
-  const uint64_t sy = std::min<uint64_t>((cap + sx - 1) / sx, per_axis);
-  const uint64_t sz = (cap + sx * sy - 1) / (sx * sy);  // ≤ per_axis since cap ≤ per_axis³
-  if (atlas_ != 0) glDeleteTextures(1, &atlas_);
+  const uint64_t max_texels = static_cast<uint64_t>(std::max(max3d, 0));
+  // Regions from level 1 up, each starting on a multiple of its level along z, so a slot's
+  // coordinates in units of its level stay below kMaxSlotsPerAxis (the index's 8 bits) for the
+  // fine levels too. The narrowest square texture that fits wastes least in the last, partly
+  // used slab of each region.
+  const auto lay_out = [&](const std::vector<uint64_t>& cap, uint64_t width, std::array<Region, render::LevelBrickCache::kMaxPools>& out,
+                           uint64_t& depth) {
+    out = {};
+    depth = 0;
+    for (int l = 0; l < levels; ++l) {
+      const uint64_t lambda = uint64_t{1} << l;
+      const uint64_t c = cap[static_cast<size_t>(l)];
+      if (c == 0) continue;
+      const uint64_t sx = std::min(width / lambda, kMaxSlotsPerAxis), sy = sx;
+      const uint64_t sz = (c + sx * sy - 1) / (sx * sy);
+      const uint64_t z0 = (depth + lambda - 1) / lambda;
+      if (z0 + sz > kMaxSlotsPerAxis || (z0 + sz) * lambda > max_texels) return false;
+      out[static_cast<size_t>(l)] = {static_cast<uint32_t>(sx), static_cast<uint32_t>(sy), static_cast<uint32_t>(sz), static_cast<uint32_t>(z0)};
+      depth = (z0 + sz) * lambda;
+    }
+    return true;
+  };
+  const auto bytes_of = [&](uint64_t width, uint64_t depth) { return 2 * width * width * std::max<uint64_t>(depth, 1); };
+  // The demand scaled up to fill the budget (room for later frames' bricks), each level at most
+  // what the archive has; the scale shrinks while the laid-out texture exceeds the budget.
+  const uint64_t B = static_cast<uint64_t>(block_size_);
+  std::array<Region, render::LevelBrickCache::kMaxPools> regions{};
+  uint64_t width = 0, depth = 0;
+  double scale = need > 0 ? static_cast<double>(options_.cache_bytes) / static_cast<double>(need) : 1.0;
+  std::vector<uint64_t> cap(static_cast<size_t>(levels));
+  bool found = false;
+  for (int attempt = 0; attempt < 24 && !found; ++attempt) {
+    if (attempt == 23) scale = 1;
+    for (int l = 0; l < levels; ++l) {
+      const uint64_t d = want[static_cast<size_t>(l)];
+      const double scaled = std::floor(static_cast<double>(d) * std::max(scale, 1.0));
+      cap[static_cast<size_t>(l)] = std::max(d, std::min<uint64_t>(archive_bricks_, static_cast<uint64_t>(std::min(scaled, 1e15))));
+    }
+    for (uint64_t w = B; w <= std::min(max_texels, kMaxSlotsPerAxis * B); w *= 2) {
+      if (!lay_out(cap, w, regions, depth)) continue;
+      width = w;
+      found = scale <= 1 || bytes_of(width, depth) <= options_.cache_bytes;
+      break;
+    }
+    scale *= 0.8;
+  }
+  if (!found)
+    return Error{ErrorCode::too_large, "VolumeRenderer::update: the selection's bricks (" + std::to_string(need) +
+                                           " bytes) do not fit a 3D texture of " + std::to_string(max_texels) + " texels per axis"};
+  // Every slot of a region is usable, the last slab's too.
+  std::vector<uint32_t> slots(static_cast<size_t>(levels), 0);
+  for (int l = 0; l < levels; ++l) {
+    const Region& r = regions[static_cast<size_t>(l)];
+    slots[static_cast<size_t>(l)] = r.sx * r.sy * r.sz;
+  }
+  const GLuint old_atlas = atlas_;
   glCreateTextures(GL_TEXTURE_3D, 1, &atlas_);
-  glTextureStorage3D(atlas_, 1, GL_R16, static_cast<GLsizei>(sx * B), static_cast<GLsizei>(sy * B), static_cast<GLsizei>(sz * B));
+  glTextureStorage3D(atlas_, 1, GL_R16, static_cast<GLsizei>(width), static_cast<GLsizei>(width), static_cast<GLsizei>(std::max<uint64_t>(depth, 1)));
   // Linear filtering inside a brick only: the shader clamps every lookup to the brick's own
   // sample extent, so the filter never reaches a neighbouring slot.
   glTextureParameteri(atlas_, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
@@ -113,18 +195,40 @@ Status VolumeRenderer::ensure_atlas(const archive::ArchiveLayout& layout, uint64
   glTextureParameteri(atlas_, GL_TEXTURE_WRAP_R, GL_CLAMP_TO_EDGE);
   if (glGetError() == GL_OUT_OF_MEMORY) {
     glDeleteTextures(1, &atlas_);
+    if (old_atlas != 0) glDeleteTextures(1, &old_atlas);
     atlas_ = 0;
-    return Error{ErrorCode::too_large, "VolumeRenderer: the GPU has no room for an atlas of " + std::to_string(cap) + " bricks"};
+    regions_ = {};
+    atlas_texels_ = {0, 0, 0};
+    cache_ = render::LevelBrickCache();
+    return Error{ErrorCode::too_large, "VolumeRenderer: the GPU has no room for an atlas of " + std::to_string(bytes_of(width, depth)) + " bytes"};
   }
-  atlas_slots_[0] = static_cast<uint32_t>(sx);
-  atlas_slots_[1] = static_cast<uint32_t>(sy);
-  atlas_slots_[2] = static_cast<uint32_t>(sz);
-  block_size_ = B;
-  dims_ = layout.dims;
-  archive_fields_ = layout.fields;
-  archive_bricks_ = archive_bricks;
-  cache_ = render::BrickCache(cap);
-  valid_ = false;
+  // Resident bricks move to the new layout, least recently used first, so that where a level's
+  // region shrank the most recently used survive; the copies stay on the GPU.
+  render::LevelBrickCache moved(slots);
+  if (old_atlas != 0) {
+    const auto coords = [](const Region& r, uint32_t s, int level) {
+      return std::array<GLint, 3>{static_cast<GLint>((s % r.sx) * level), static_cast<GLint>(((s / r.sx) % r.sy) * level),
+                                  static_cast<GLint>((r.z0 + s / (r.sx * r.sy)) * level)};
+    };
+    for (int l = 0; l < levels; ++l) {
+      const int level = 1 << l;
+      const auto keys = cache_.lru_order(l);
+      for (size_t k = keys.size(); k-- > 0;) {
+        const auto from = cache_.find(keys[k]);
+        moved.begin_frame();
+        auto to = moved.acquire(keys[k]);
+        if (!from || !to.ok()) continue;
+        const auto a = coords(regions_[static_cast<size_t>(l)], *from, level), b = coords(regions[static_cast<size_t>(l)], to->slot, level);
+        glCopyImageSubData(old_atlas, GL_TEXTURE_3D, 0, a[0], a[1], a[2], atlas_, GL_TEXTURE_3D, 0, b[0], b[1], b[2], level, level, level);
+      }
+    }
+    glDeleteTextures(1, &old_atlas);
+  }
+  regions_ = regions;
+  atlas_texels_ = {static_cast<uint32_t>(width), static_cast<uint32_t>(width), static_cast<uint32_t>(std::max<uint64_t>(depth, 1))};
+  cache_ = std::move(moved);
+  cache_.begin_frame();
+  *laid_out = true;
   return {};
 }
 
@@ -193,8 +297,6 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
   std::vector<bool> need(nf);
   for (size_t i = 0; i < nf; ++i) need[i] = lod.field_needed.empty() || lod.field_needed[i];
   std::vector<uint32_t> index(nf * static_cast<size_t>(nb), 0);
-  const auto counters_before = cache_.counters();
-  cache_.begin_frame();
 
   // Misses collect into batches: the bytes must live until their batch is decoded. A chain's
   // links are queued parent first and flushed together or after their parents, so a residual's
@@ -212,35 +314,57 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
     for (const Pending& p : pending) cache_.erase(p.key);
     pending.clear();
   };
+  // A level-λ brick lives in a λ³ slot of its level's region: the region's slots are numbered
+  // from its first slab in the level's slot grid (what decode_to_atlas and the index address).
+  const auto region_of = [&](int level) -> const Region& { return regions_[static_cast<size_t>(codec::level_index(B, level))]; };
+  const auto global_slot = [&](int level, uint32_t s) {
+    const Region& r = region_of(level);
+    return r.z0 * r.sx * r.sy + s;
+  };
   const auto flush = [&]() -> Status {
     if (pending.empty()) return {};
-    std::vector<BlockRequest> req(pending.size());
-    for (size_t i = 0; i < pending.size(); ++i)
-      req[i] = {pending[i].bytes.data(), pending[i].bytes.size(), B, static_cast<int>(pending[i].key.level), pending[i].slot,
-                pending[i].parent_slot};
-    AtlasTarget target;
-    target.texture = atlas_;
-    target.format = AtlasFormat::unorm16;
-    for (int a = 0; a < 3; ++a) target.slots[a] = atlas_slots_[a];
-    auto res = decoder_->decode_to_atlas(req, target);
-    if (!res.ok()) {
-      drop_pending();
-      return res.error();
+    // One decode call per level (one slot size per atlas target); a residual's parent has the
+    // residual's level, so each chain stays within one call.
+    std::vector<ErrorCode> status(pending.size(), ErrorCode::ok);
+    for (int level = 2; level <= B; level *= 2) {
+      std::vector<BlockRequest> req;
+      std::vector<size_t> which;
+      for (size_t i = 0; i < pending.size(); ++i) {
+        if (static_cast<int>(pending[i].key.level) != level) continue;
+        req.push_back({pending[i].bytes.data(), pending[i].bytes.size(), B, level, global_slot(level, pending[i].slot),
+                       pending[i].parent_slot == kNoParentSlot ? kNoParentSlot : global_slot(level, pending[i].parent_slot)});
+        which.push_back(i);
+      }
+      if (req.empty()) continue;
+      const Region& r = region_of(level);
+      AtlasTarget target;
+      target.texture = atlas_;
+      target.format = AtlasFormat::unorm16;
+      target.slots[0] = r.sx;
+      target.slots[1] = r.sy;
+      target.slots[2] = r.z0 + r.sz;
+      target.slot_texels = static_cast<uint32_t>(level);
+      auto res = decoder_->decode_to_atlas(req, target);
+      if (!res.ok()) {
+        drop_pending();
+        return res.error();
+      }
+      st.upload_ms += res->times.upload_ms;
+      st.decode_ms += res->times.decode_ms + res->times.readback_ms;
+      st.bytes_payload += res->times.payload_bytes;
+      st.bytes_uploaded += res->times.payload_bytes;
+      st.bytes_tables += res->times.descriptor_bytes + sizeof(DecodeParams) * res->times.dispatches;
+      for (size_t k = 0; k < which.size(); ++k) status[which[k]] = res->status[k];
     }
-    st.upload_ms += res->times.upload_ms;
-    st.decode_ms += res->times.decode_ms + res->times.readback_ms;
-    st.bytes_payload += res->times.payload_bytes;
-    st.bytes_uploaded += res->times.payload_bytes;
-    st.bytes_tables += res->times.descriptor_bytes + sizeof(DecodeParams) * res->times.dispatches;
     // The first failure in queue order: parents are queued before their children, so this is
     // the error the CPU reconstruction meets first along the chain.
     for (size_t i = 0; i < pending.size(); ++i) {
-      if (res->status[i] != ErrorCode::ok) {
+      if (status[i] != ErrorCode::ok) {
         const render::BrickKey k = pending[i].key;
         drop_pending();
-        return Error{res->status[i], "node " + std::to_string(k.node) + " field " + std::to_string(k.field) + " block " +
-                                         std::to_string(k.block) + " level " + std::to_string(k.level) + ": the GPU decoder reports " +
-                                         error_code_name(res->status[i])};
+        return Error{status[i], "node " + std::to_string(k.node) + " field " + std::to_string(k.field) + " block " +
+                                    std::to_string(k.block) + " level " + std::to_string(k.level) + ": the GPU decoder reports " +
+                                    error_code_name(status[i])};
       }
       ++st.blocks_decoded[static_cast<size_t>(codec::level_index(B, static_cast<int>(pending[i].key.level)))];
     }
@@ -248,14 +372,19 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
     pending_bytes = 0;
     return {};
   };
-  // Slot coordinates as decode_to_atlas places slot s, packed as the index stores them.
+  // Slot coordinates in units of the brick's level, as decode_to_atlas places the slot, packed
+  // as the index stores them.
+  const auto slot_coords = [&](uint32_t s, int level) {
+    const Region& r = region_of(level);
+    return std::array<uint32_t, 3>{s % r.sx, (s / r.sx) % r.sy, r.z0 + s / (r.sx * r.sy)};
+  };
   const auto index_entry = [&](uint32_t s, int level) {
-    const uint32_t sx = s % atlas_slots_[0], sy = (s / atlas_slots_[0]) % atlas_slots_[1], sz = s / (atlas_slots_[0] * atlas_slots_[1]);
-    return static_cast<uint32_t>(level) | sx << 8 | sy << 16 | sz << 24;
+    const auto c = slot_coords(s, level);
+    return static_cast<uint32_t>(level) | c[0] << 8 | c[1] << 16 | c[2] << 24;
   };
   const auto too_large = [&]() {
     return Error{ErrorCode::too_large, "VolumeRenderer::update: the selection needs more than the " + std::to_string(cache_.slot_count()) +
-                                           " bricks the cache budget of " + std::to_string(options_.cache_bytes) + " bytes holds"};
+                                           " bricks the GPU-memory budget of " + std::to_string(options_.cache_bytes) + " bytes holds"};
   };
 
   // Hysteresis (thesis §6.2.2): a block whose selected level is half the level it showed last
@@ -287,6 +416,31 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
         ++st.bricks_kept;
       }
     }
+
+  // GPU memory per level: every brick this update pins (the shown bricks and, for TSP blocks,
+  // the chain links above them) must fit its level's region. Under a FramePolicy budget a
+  // deferred brick may show its block mean instead.
+  const int levels = codec::level_count(B);
+  std::vector<uint64_t> demand(static_cast<size_t>(levels), 0);
+  {
+    const bool budgeted_update = policy.upload_budget_bytes > 0 || policy.decode_budget_ms > 0;
+    for (size_t i = 0; i < nf; ++i)
+      for (int64_t b = 0; b < nb; ++b) {
+        const size_t entry = i * static_cast<size_t>(nb) + static_cast<size_t>(b);
+        const int level = eff[entry];
+        if (level == 0) continue;
+        uint64_t links = 1;
+        if (level > 1 && nodes > 1) {
+          auto walked = archive::coded_chain(reader, block_nodes ? (*block_nodes)[entry] : node, fields[i], b);
+          if (walked.ok()) links = std::max<uint64_t>(walked->size(), 1);
+        }
+        demand[static_cast<size_t>(codec::level_index(B, level))] += links;
+        if (level > 1 && budgeted_update) ++demand[0];
+      }
+  }
+  TVZ_TRY(ensure_capacity(demand, &st.atlas_laid_out));
+  const auto counters_before = cache_.counters();
+  cache_.begin_frame();
 
   // Read path (#11 item 3): the reads of every brick the cache misses, in one pass over the file
   // (all fields, TSP parents included), so brick_source below hits the reader's cache. Level 1
@@ -340,11 +494,10 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
       // No glFinish per brick (a selection can hold thousands of level-1 blocks); the texture
       // upload is ordered before the next dispatch that reads the atlas.
       const auto t_up = Clock::now();
-      const uint32_t s = got->slot, sx = s % atlas_slots_[0], sy = (s / atlas_slots_[0]) % atlas_slots_[1],
-                     sz = s / (atlas_slots_[0] * atlas_slots_[1]);
+      const auto c = slot_coords(got->slot, 1);
       const uint16_t texel = *mean;
       glPixelStorei(GL_UNPACK_ALIGNMENT, 2);
-      glTextureSubImage3D(atlas_, 0, static_cast<GLint>(sx) * B, static_cast<GLint>(sy) * B, static_cast<GLint>(sz) * B, 1, 1, 1, GL_RED,
+      glTextureSubImage3D(atlas_, 0, static_cast<GLint>(c[0]), static_cast<GLint>(c[1]), static_cast<GLint>(c[2]), 1, 1, 1, GL_RED,
                           GL_UNSIGNED_SHORT, &texel);
       st.upload_ms += ms_since(t_up);
       st.bytes_uploaded += sizeof(uint16_t);
@@ -534,8 +687,10 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
   origin_ = origin;
   spacing_ = spacing;
   valid_ = true;
-  const auto& c = cache_.counters();
+  const auto c = cache_.counters();
   st.evictions = c.evictions - counters_before.evictions;
+  for (int l = 0; l < levels; ++l) st.gpu_brick_bytes += cache_.pinned(l) * render::brick_gpu_bytes(1 << l);
+  st.gpu_atlas_bytes = atlas_bytes();
   st.total_ms = ms_since(t_start);
   if (stats) *stats = st;
   return {};
@@ -554,8 +709,9 @@ Result<std::vector<uint16_t>> VolumeRenderer::brick_samples(size_t field, int64_
                                               std::to_string(block) + " was not loaded"};
   std::vector<uint16_t> out(static_cast<size_t>(level) * level * level);
   glPixelStorei(GL_PACK_ALIGNMENT, 2);
-  glGetTextureSubImage(atlas_, 0, static_cast<GLint>((e >> 8) & 0xFFu) * block_size_, static_cast<GLint>((e >> 16) & 0xFFu) * block_size_,
-                       static_cast<GLint>(e >> 24) * block_size_, level, level, level, GL_RED, GL_UNSIGNED_SHORT,
+  // Slot coordinates are in units of the brick's own level (level-sized atlas).
+  glGetTextureSubImage(atlas_, 0, static_cast<GLint>((e >> 8) & 0xFFu) * level, static_cast<GLint>((e >> 16) & 0xFFu) * level,
+                       static_cast<GLint>(e >> 24) * level, level, level, level, GL_RED, GL_UNSIGNED_SHORT,
                        static_cast<GLsizei>(out.size() * sizeof(uint16_t)), out.data());
   return out;
 }
@@ -668,7 +824,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   p.spacing = v4(render::to_glm(spacing_), unit);
   p.dims = {static_cast<int32_t>(dims_[0]), static_cast<int32_t>(dims_[1]), static_cast<int32_t>(dims_[2]), block_size_};
   p.block_grid = {static_cast<int32_t>(grid[0]), static_cast<int32_t>(grid[1]), static_cast<int32_t>(grid[2]), static_cast<int32_t>(nb)};
-  p.atlas = {atlas_slots_[0], atlas_slots_[1], atlas_slots_[2], static_cast<uint32_t>(active_count)};
+  p.atlas = {atlas_texels_[0], atlas_texels_[1], atlas_texels_[2], static_cast<uint32_t>(active_count)};
   p.atlas_texels = {1.0f / static_cast<float>(tex_dims[0]), 1.0f / static_cast<float>(tex_dims[1]), 1.0f / static_cast<float>(tex_dims[2]),
                     static_cast<float>(std::min(options.termination, 1e30))};
   p.light = v4(light, headlight ? 1 : 0);

@@ -19,9 +19,15 @@
 // another node, TF (hence LOD) or budget uploads only the bricks not already cached; bricks are
 // cached per reader (update with another ArchiveReader object empties the cache).
 //
-// Atlas: one GL_R16 3D texture whose slots each hold B³ texels; a brick of level λ fills the
-// λ³ corner of its slot. A level-1 brick is the block mean (render/raycast.hpp), uploaded as one
-// texel from the block statistics, never decoded.
+// Atlas: one GL_R16 3D texture sized by level: a brick of level λ takes a λ³ slot, so the GPU
+// memory of the bricks is Σ λ³ × 2 bytes over the bricks at their levels (the thesis's texture
+// budget; render::LodOptions::gpu_budget_bytes selects for it). The texture holds one region
+// per level, stacked along z from level 1 up, each a grid of λ³ slots with its own LRU pool
+// (render::LevelBrickCache). Region sizes follow the update's demand per level (bricks shown
+// and TSP chain links), scaled up to fill the memory budget (cache_bytes) so that later frames
+// find bricks cached; an update whose demand at some level exceeds its region lays the atlas
+// out again (the cache starts empty then). A level-1 brick is the block mean
+// (render/raycast.hpp), uploaded as one texel from the block statistics, never decoded.
 // TSP archives: every brick is keyed by the node whose block holds its bytes. A block coded on
 // its own is decoded from its prefix; a residual block is decoded on the GPU against its
 // parent's brick at the same level, which is made resident first (keyed by its own node, so a
@@ -29,8 +35,8 @@
 // entry points at the brick of its nearest coded ancestor (no upload, no copy). The samples are
 // bit for bit archive::reconstruct_block's. Per frame only compressed prefixes, level-1 texels,
 // descriptors and the index go to the GPU. All fields share the atlas and its slots
-// (gpu/README.md says why one channel and not two interleaved). The cache budget counts whole
-// slots (B³ × 2 bytes each).
+// (gpu/README.md says why one channel and not two interleaved). The cache budget counts the
+// bricks at their levels (λ³ × 2 bytes each).
 //
 // Untrusted input: archive bytes go through the GLSL decoder, which checks every range and
 // reports per block the CPU decoder's error code; a failing block fails update() with that code
@@ -74,8 +80,10 @@ struct FramePolicy {
 };
 
 struct VolumeRendererOptions {
-  // GPU memory for decoded bricks, all fields together; also capped by what the archive can
-  // need (blocks × fields) and by GL_MAX_3D_TEXTURE_SIZE.
+  // GPU memory for decoded bricks at their levels (λ³ × 2 bytes each), all fields together:
+  // the atlas texture is laid out within it (plus at most one partly used slab per level where
+  // the frame's own bricks fill the budget); also capped by what the archive can need (nodes ×
+  // blocks × fields per level) and by GL_MAX_3D_TEXTURE_SIZE.
   uint64_t cache_bytes = uint64_t{512} << 20;
   // Compressed bytes per decode dispatch (bounds the payload buffer).
   uint64_t max_batch_bytes = uint64_t{32} << 20;
@@ -105,6 +113,11 @@ struct UpdateStats {
   int64_t cache_hits = 0;        // of those, already resident (for "same": the ancestor's brick)
   int64_t cache_misses = 0;      // the others, filled by this update (parent_bricks come on top)
   int64_t evictions = 0;         // misses (parents included) that reused another brick's slot
+  // GPU memory: of the bricks this update shows or uses as TSP parents (λ³ × 2 bytes each, at
+  // most VolumeRendererOptions::cache_bytes), and of the atlas texture as laid out.
+  uint64_t gpu_brick_bytes = 0;
+  uint64_t gpu_atlas_bytes = 0;
+  bool atlas_laid_out = false;   // this update (re)laid the atlas out for its demand per level
   // FramePolicy: bricks of the selection not decoded in this update for lack of budget (each
   // shows a coarser resident brick or its block mean, and is counted under what shows it), and
   // bricks kept at the finer level of the previous update by hysteresis (counted as hits).
@@ -173,25 +186,38 @@ class VolumeRenderer {
   // Whether the upload ring is persistently mapped (BlockDecoderOptions::persistent_upload).
   bool persistent_uploads() const { return decoder_->persistent(); }
 
-  const render::BrickCache& cache() const { return cache_; }
-  // Slots of the atlas (0 before the first update).
+  const render::LevelBrickCache& cache() const { return cache_; }
+  // Slots of the atlas, all levels (0 before the first update).
   uint32_t atlas_slots() const { return cache_.slot_count(); }
+  // Bytes of the atlas texture (0 before the first update).
+  uint64_t atlas_bytes() const;
+  // The GPU-memory budget of the following updates (VolumeRendererOptions::cache_bytes); an
+  // atlas larger than a new budget is laid out again at the next update.
+  void set_memory_budget(uint64_t bytes) { options_.cache_bytes = bytes; }
+  uint64_t memory_budget() const { return options_.cache_bytes; }
 
  private:
   VolumeRenderer(ShaderCache& shaders, const VolumeRendererOptions& options, std::unique_ptr<GpuBlockDecoder> decoder);
-  // (Re)creates the atlas and empties the cache when the archive's layout differs from the last
-  // one. Slots: the budget's, at most `archive_bricks` (all the archive has) and what
-  // GL_MAX_3D_TEXTURE_SIZE allows.
+  // Forgets the atlas and empties the cache when the archive's layout differs from the last one.
   Status ensure_atlas(const archive::ArchiveLayout& layout, uint64_t archive_bricks);
+  // Makes every level's region hold at least demand[l] bricks of level 2^l, laying the atlas
+  // out again (empty) when one does not or the atlas exceeds the budget. too_large when the
+  // demand exceeds the budget or GL_MAX_3D_TEXTURE_SIZE.
+  Status ensure_capacity(const std::vector<uint64_t>& demand, bool* laid_out);
 
   ShaderCache& shaders_;
   VolumeRendererOptions options_;
   std::unique_ptr<GpuBlockDecoder> decoder_;
-  render::BrickCache cache_;
+  render::LevelBrickCache cache_;
 
-  // Atlas.
+  // Atlas: per level l (level 2^l) a region of sx × sy × sz slots of 2^l texels, starting at
+  // slot layer z0 of the level's slot grid (texel z = z0 · 2^l).
+  struct Region {
+    uint32_t sx = 0, sy = 0, sz = 0, z0 = 0;
+  };
   GLuint atlas_ = 0;
-  uint32_t atlas_slots_[3] = {0, 0, 0};
+  std::array<Region, render::LevelBrickCache::kMaxPools> regions_{};
+  std::array<uint32_t, 3> atlas_texels_{0, 0, 0};
   int block_size_ = 0;
   std::array<int64_t, 3> dims_{0, 0, 0};
   int archive_fields_ = 0;
@@ -203,7 +229,7 @@ class VolumeRenderer {
   std::array<double, 3> origin_{0, 0, 0}, spacing_{1, 1, 1};
   std::vector<render::FieldMapping> mappings_;
   std::vector<bool> loaded_;      // per volume field: bricks resident
-  std::vector<uint32_t> index_;   // per (volume field, block): level | slot x, y, z << 8, 16, 24
+  std::vector<uint32_t> index_;   // per (volume field, block): level | slot x, y, z << 8, 16, 24 in units of the level
   GLuint index_tex_ = 0;  // r32ui: block grid, fields stacked along z
   // Hysteresis state: per (field, block) of the last successful update, the level shown and the
   // significance of the update that selected it.

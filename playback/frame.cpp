@@ -117,12 +117,16 @@ Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive
   }
   render::LodOptions lod_options;
   lod_options.budget_bytes = s.budget_bytes;
+  lod_options.gpu_budget_bytes = s.gpu_memory_bytes;
+  lod_options.priority = s.lod_priority;
+  lod_options.level1_free = s.lod_level1_free;
   FramePlan plan;
   plan.load_sel = render::select_lod(lod_fields, nb, B, lod_options);
   const render::LodSelection& sel = plan.load_sel;
   rep.lod_ms = ms_since(t0);
   rep.selected_bytes = sel.bytes;
   rep.base_bytes = sel.base_bytes;
+  rep.selected_gpu_bytes = sel.gpu_bytes;
   rep.blocks_per_level = sel.blocks_per_level;
 
   // Only fields whose TF shows something on their range are decoded and sampled.
@@ -258,6 +262,8 @@ Status FrameRenderer::gpu_update(archive::ArchiveReader& reader, const PreparedF
   policy.decode_budget_ms = frame.settings->decode_budget_ms;
   policy.hysteresis = frame.settings->hysteresis;
   gpu_->renderer->set_policy(policy);
+  const uint64_t memory = frame.settings->gpu_memory_bytes == UINT64_MAX ? kDefaultGpuMemoryBytes : frame.settings->gpu_memory_bytes;
+  gpu_->renderer->set_memory_budget(memory);
   gpu::UpdateStats up;
   TVZ_TRY(gpu_->renderer->update(reader, rep.node, plan.load_fields, plan.mappings, frame.origin, frame.spacing, plan.load_sel, &up,
                                  plan.block_nodes.empty() ? nullptr : &plan.block_nodes));
@@ -276,6 +282,9 @@ Status FrameRenderer::gpu_update(archive::ArchiveReader& reader, const PreparedF
   rep.bricks_mean = up.bricks.mean;
   rep.bricks_deferred = up.bricks_deferred;
   rep.bricks_kept = up.bricks_kept;
+  rep.gpu_brick_bytes = up.gpu_brick_bytes;
+  rep.gpu_atlas_bytes = up.gpu_atlas_bytes;
+  rep.gpu_memory_budget = memory;
   resident_deferred_ = up.bricks_deferred;
   return {};
 }
@@ -326,6 +335,7 @@ Result<formats::ImageRGBA> FrameRenderer::show_resident(const render::Camera& ca
   rep.full_bytes = resident_->report.full_bytes;
   rep.selected_bytes = resident_->report.selected_bytes;
   rep.base_bytes = resident_->report.base_bytes;
+  rep.selected_gpu_bytes = resident_->report.selected_gpu_bytes;
   rep.stalls = stalled ? 1 : 0;
   const FramePlan& plan = resident_->plan;
   if (backend_ == Backend::gpu && resident_deferred_ > 0) {

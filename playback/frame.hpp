@@ -34,11 +34,23 @@ struct FieldChoice {
 // of a per-step archive, the leaves of a TSP tree), from the block statistics alone.
 render::FieldStatistics archive_field_statistics(const archive::ArchiveReader& reader, const archive::ArchiveInfo& info, int field);
 
+// GPU memory for bricks when FrameSettings::gpu_memory_bytes sets no limit.
+inline constexpr uint64_t kDefaultGpuMemoryBytes = uint64_t{512} << 20;
+
 // Everything about a frame except which step it shows.
 struct FrameSettings {
   std::vector<FieldChoice> fields;   // 1..kMaxRenderFields
   double weight = 0.5;               // convex weight of fields[0] when two fields are visible
-  uint64_t budget_bytes = UINT64_MAX;
+  uint64_t budget_bytes = UINT64_MAX;  // compressed bytes of the selection (the streaming budget)
+  // GPU memory of the selection's bricks at their levels (λ³ × 2 bytes per brick and field; tvz
+  // render/view --gpu-memory-mb): the LOD selection stays within it and the GPU backend's atlas
+  // is laid out within it. UINT64_MAX: no limit on the selection, the atlas gets
+  // kDefaultGpuMemoryBytes.
+  uint64_t gpu_memory_bytes = UINT64_MAX;
+  // LOD order and level-1 cost (render::LodOptions): by default quality gained per byte, level 1
+  // free (it is drawn from the statistics); significance + level1_free = false is the seed's.
+  render::LodPriority lod_priority = render::LodPriority::gain_per_byte;
+  bool lod_level1_free = true;
   render::SampleMode mode = render::SampleMode::interblock;
   double step = 0;                   // world units; 0: half the smallest spacing
   bool light = true;                 // ambient + diffuse headlight
@@ -86,7 +98,11 @@ struct FrameReport {
   uint64_t selected_bytes = 0;    // what the LOD selection accounts for (its budget currency)
   uint64_t loaded_bytes = 0;      // block prefixes read, every loaded field (TSP: parents included)
   uint64_t full_bytes = 0;        // every block at full resolution, every field in the scene (same)
-  uint64_t base_bytes = 0;        // level 1 of every visible block
+  uint64_t base_bytes = 0;        // level 1 of every visible block (0 when level 1 is free)
+  uint64_t selected_gpu_bytes = 0;  // GPU memory of the selection's bricks (render::LodSelection::gpu_bytes)
+  // GPU only: memory of the bricks the frame uses (TSP parents included) and of the atlas
+  // texture, and the budget both are laid out within.
+  uint64_t gpu_brick_bytes = 0, gpu_atlas_bytes = 0, gpu_memory_budget = 0;
   int64_t blocks = 0;
   std::array<int64_t, archive::kArchiveMaxLevels + 1> blocks_per_level{};  // [0] not loaded, [1 + l] level 2^l
   std::vector<std::string> fields_loaded;  // fields whose TF is not transparent on their range

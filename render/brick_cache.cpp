@@ -101,4 +101,89 @@ std::vector<BrickKey> BrickCache::lru_order() const {
   return out;
 }
 
+LevelBrickCache::LevelBrickCache(const std::vector<uint32_t>& capacity) {
+  const size_t n = std::min<size_t>(capacity.size(), kMaxPools);
+  for (size_t l = 0; l < n; ++l) pools_.emplace_back(capacity[l]);
+}
+
+int LevelBrickCache::pool_of(uint32_t level) const {
+  if (level == 0 || (level & (level - 1)) != 0) return -1;
+  int l = 0;
+  while ((1u << l) < level) ++l;
+  return l < static_cast<int>(pools_.size()) ? l : -1;
+}
+
+void LevelBrickCache::begin_frame() {
+  for (auto& p : pools_) p.begin_frame();
+}
+
+Result<BrickAcquire> LevelBrickCache::acquire(const BrickKey& key) {
+  const int l = pool_of(key.level);
+  if (l < 0) return Error{ErrorCode::too_large, "brick cache: no slots for level " + std::to_string(key.level)};
+  return pools_[static_cast<size_t>(l)].acquire(key);
+}
+
+std::optional<uint32_t> LevelBrickCache::find(const BrickKey& key) const {
+  const int l = pool_of(key.level);
+  if (l < 0) return std::nullopt;
+  return pools_[static_cast<size_t>(l)].find(key);
+}
+
+void LevelBrickCache::erase(const BrickKey& key) {
+  const int l = pool_of(key.level);
+  if (l >= 0) pools_[static_cast<size_t>(l)].erase(key);
+}
+
+void LevelBrickCache::clear() {
+  for (auto& p : pools_) p.clear();
+}
+
+uint32_t LevelBrickCache::slot_count() const {
+  uint32_t n = 0;
+  for (const auto& p : pools_) n += p.slot_count();
+  return n;
+}
+
+uint32_t LevelBrickCache::slot_count(int pool) const {
+  return pool >= 0 && pool < static_cast<int>(pools_.size()) ? pools_[static_cast<size_t>(pool)].slot_count() : 0;
+}
+
+size_t LevelBrickCache::resident() const {
+  size_t n = 0;
+  for (const auto& p : pools_) n += p.resident();
+  return n;
+}
+
+size_t LevelBrickCache::resident(int pool) const {
+  return pool >= 0 && pool < static_cast<int>(pools_.size()) ? pools_[static_cast<size_t>(pool)].resident() : 0;
+}
+
+std::vector<BrickKey> LevelBrickCache::lru_order(int pool) const {
+  return pool >= 0 && pool < static_cast<int>(pools_.size()) ? pools_[static_cast<size_t>(pool)].lru_order() : std::vector<BrickKey>{};
+}
+
+size_t LevelBrickCache::pinned() const {
+  size_t n = 0;
+  for (const auto& p : pools_) n += p.pinned();
+  return n;
+}
+
+size_t LevelBrickCache::pinned(int pool) const {
+  return pool >= 0 && pool < static_cast<int>(pools_.size()) ? pools_[static_cast<size_t>(pool)].pinned() : 0;
+}
+
+BrickCacheCounters LevelBrickCache::counters() const {
+  BrickCacheCounters c;
+  for (const auto& p : pools_) {
+    c.hits += p.counters().hits;
+    c.misses += p.counters().misses;
+    c.evictions += p.counters().evictions;
+  }
+  return c;
+}
+
+void LevelBrickCache::reset_counters() {
+  for (auto& p : pools_) p.reset_counters();
+}
+
 }  // namespace tvz::render

@@ -92,4 +92,40 @@ class BrickCache {
   BrickCacheCounters counters_;
 };
 
+// One BrickCache per level, for an atlas whose slots are sized by level (gpu::VolumeRenderer:
+// a level-λ brick takes a λ³ slot, so GPU memory is the sum of the bricks at their levels). A
+// key goes to the pool of its level (pool l holds level 2^l); slots are numbered within a pool.
+// Frames, pins and LRU order are per pool, with begin_frame() starting a frame in all of them.
+class LevelBrickCache {
+ public:
+  LevelBrickCache() = default;
+  // capacity[l]: slots of the pool for level 2^l (at most kMaxPools pools).
+  explicit LevelBrickCache(const std::vector<uint32_t>& capacity);
+  static constexpr int kMaxPools = 8;
+
+  void begin_frame();
+  // BrickCache::acquire in the key's pool. too_large when the pool is full of this frame's
+  // bricks or the key's level has no pool (not a power of two, or beyond the pools).
+  Result<BrickAcquire> acquire(const BrickKey& key);
+  std::optional<uint32_t> find(const BrickKey& key) const;
+  void erase(const BrickKey& key);
+  void clear();  // every pool (slots and counters stay)
+
+  int pools() const { return static_cast<int>(pools_.size()); }
+  uint32_t slot_count() const;            // all pools
+  uint32_t slot_count(int pool) const;    // 0 for a pool that does not exist
+  size_t resident() const;
+  size_t resident(int pool) const;        // 0 for a pool that does not exist
+  // Resident keys of a pool from most to least recently used (empty for no pool).
+  std::vector<BrickKey> lru_order(int pool) const;
+  size_t pinned() const;
+  size_t pinned(int pool) const;
+  BrickCacheCounters counters() const;    // summed over the pools
+  void reset_counters();
+
+ private:
+  int pool_of(uint32_t level) const;      // -1: no pool
+  std::vector<BrickCache> pools_;
+};
+
 }  // namespace tvz::render

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <queue>
 
 #include "render/color.hpp"
@@ -74,18 +75,24 @@ LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count
   // the sum over the needed fields: counting only the fields visible in it made the bytes
   // actually loaded exceed the budget.
   auto cost = [&](int64_t b, int li) {
+    if (li == 0 && opt.level1_free) return uint64_t{0};  // the block mean comes from the statistics
     uint64_t c = 0;
     for (size_t f = 0; f < fields.size(); ++f)
       if (sel.field_needed[f]) c += fields[f].level_bytes[static_cast<size_t>(b) * static_cast<size_t>(levels) + static_cast<size_t>(li)];
     return c;
   };
+  uint64_t needed_fields = 0;
+  for (size_t f = 0; f < fields.size(); ++f) needed_fields += sel.field_needed[f] ? 1 : 0;
+  const auto gpu_cost = [&](int li) { return needed_fields * brick_gpu_bytes(1 << li); };
   std::vector<int> li(static_cast<size_t>(block_count), -1);
   for (int64_t b = 0; b < block_count; ++b) {
     if (sel.category[static_cast<size_t>(b)] == BlockCategory::invisible) continue;
     li[static_cast<size_t>(b)] = 0;
     sel.base_bytes += cost(b, 0);
+    sel.base_gpu_bytes += gpu_cost(0);
   }
   sel.bytes = sel.base_bytes;
+  sel.gpu_bytes = sel.base_gpu_bytes;
   // Greedy refinement; the significance is spread evenly over the level steps (thesis §3.4).
   struct Entry {
     double priority;
@@ -94,6 +101,22 @@ LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count
   };
   std::priority_queue<Entry> queue;
   const double steps = std::max(1, levels - 1);
+  const bool byte_limited = opt.budget_bytes != UINT64_MAX, gpu_limited = opt.gpu_budget_bytes != UINT64_MAX;
+  // Priority of block b's next refinement (from level index l). gain_per_byte divides the gain by
+  // what the step costs: the fraction of each finite budget it takes (compressed bytes alone when
+  // no budget is finite, where the order does not change what is chosen). A step that costs
+  // nothing comes first.
+  const auto priority = [&](int64_t b, int l) {
+    const double gain = sel.significance[static_cast<size_t>(b)] / steps;
+    if (opt.priority == LodPriority::significance) return gain;
+    const double extra = static_cast<double>(cost(b, l + 1) - cost(b, l));
+    const double extra_gpu = static_cast<double>(gpu_cost(l + 1) - gpu_cost(l));
+    double c = 0;
+    if (byte_limited) c += extra / std::max(1.0, static_cast<double>(opt.budget_bytes));
+    if (gpu_limited) c += extra_gpu / std::max(1.0, static_cast<double>(opt.gpu_budget_bytes));
+    if (!byte_limited && !gpu_limited) c = extra;
+    return c > 0 ? gain / c : std::numeric_limits<double>::infinity();
+  };
   // Per block the highest level index refinement may reach: levels − 1 unless a needed field caps
   // it (the largest cap over those fields wins, since every loaded field shares the level).
   std::vector<int> top(static_cast<size_t>(block_count), levels - 1);
@@ -115,21 +138,24 @@ LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count
     }
   for (int64_t b = 0; b < block_count; ++b)
     if (sel.category[static_cast<size_t>(b)] == BlockCategory::varying && top[static_cast<size_t>(b)] > 0)
-      queue.push({sel.significance[static_cast<size_t>(b)] / steps, b});
+      queue.push({priority(b, 0), b});
   while (!queue.empty()) {
     const Entry e = queue.top();
     queue.pop();
     int& l = li[static_cast<size_t>(e.block)];
     const uint64_t extra = cost(e.block, l + 1) - cost(e.block, l);
+    const uint64_t extra_gpu = gpu_cost(l + 1) - gpu_cost(l);
     // Refinements are taken in priority order; one that does not fit leaves its block at its
     // level for good and the others go on, so the budget is used until no remaining refinement
     // fits (the seed's "until the memory budget is used"). Stopping at the first misfit instead
     // (an earlier version) kept levels monotonic in the budget but wasted most of it: one costly
     // full-level refinement ended the selection at 7:1 when 4.4:1 was asked for.
     if (opt.budget_bytes < sel.bytes || extra > opt.budget_bytes - sel.bytes) continue;
+    if (opt.gpu_budget_bytes < sel.gpu_bytes || extra_gpu > opt.gpu_budget_bytes - sel.gpu_bytes) continue;
     sel.bytes += extra;
+    sel.gpu_bytes += extra_gpu;
     ++l;
-    if (l < top[static_cast<size_t>(e.block)]) queue.push(e);
+    if (l < top[static_cast<size_t>(e.block)]) queue.push({priority(e.block, l), e.block});
   }
   for (int64_t b = 0; b < block_count; ++b) {
     const int l = li[static_cast<size_t>(b)];

@@ -6,7 +6,18 @@
 //   homogeneous  (every value within `homogeneous_delta_e` of the mean's colour) -> level 1,
 //   varying      -> level 1, then refined by a priority queue on its significance
 //                   S = ( 1/B · Σ_i ΔE(T*(x_i), T*(x_avg))² · H(i) )^½   (eq. 3.3)
-// until the byte budget is spent. The significances of the fields combine with max (fig. 4.3).
+// until the budgets are spent. The significances of the fields combine with max (fig. 4.3).
+// Each refinement λ → 2λ of a block gains S / (levels − 1) (the significance spread evenly
+// over the level steps, thesis §3.4). Two orders (LodOptions::priority):
+//   significance   the seed's: the block with the largest gain first, whatever it costs;
+//   gain_per_byte  Ljung et al.'s high-quality-first with cost: the refinement with the largest
+//                  gain per byte of its budgets first, so many cheap coarse refinements come
+//                  before one costly fine one.
+// Two budgets, both honoured: compressed bytes of the level prefixes a reader fetches
+// (budget_bytes, the streaming budget) and GPU texture memory (gpu_budget_bytes: λ³ × 2 bytes per
+// brick and needed field, what gpu::VolumeRenderer's level-sized atlas holds, the thesis's texture
+// budget). Level 1 is the block mean from the statistics (render/raycast.hpp): with
+// level1_free it costs no compressed bytes; it always costs its one texel of GPU memory.
 // Colours are compared premultiplied by opacity (over black), so nearly transparent
 // differences count little. Only statistics are read: no payload is touched.
 #include <array>
@@ -34,9 +45,26 @@ struct LodField {
 
 enum class BlockCategory : uint8_t { invisible = 0, homogeneous = 1, varying = 2 };
 
+enum class LodPriority : uint8_t {
+  significance = 0,   // largest gain first (the seed's order)
+  gain_per_byte = 1,  // largest gain per byte first; with two finite budgets the cost is the
+                      // sum of the fractions of each budget the refinement takes
+};
+
 struct LodOptions {
-  uint64_t budget_bytes = UINT64_MAX;  // bytes of all loaded block prefixes, all fields
-  double homogeneous_delta_e = 1.0;    // ΔE*uv below which a block counts as one colour (≈ one JND)
+  uint64_t budget_bytes = UINT64_MAX;      // compressed bytes of all loaded block prefixes, all fields
+  uint64_t gpu_budget_bytes = UINT64_MAX;  // GPU memory of all loaded bricks: λ³ × 2 bytes per brick and field
+  double homogeneous_delta_e = 1.0;        // ΔE*uv below which a block counts as one colour (≈ one JND)
+  // The defaults are the seed's semantics (significance order, level 1 charged its prefix);
+  // LodOptions::quality_per_byte() gives the rendering default of tvz render / tvz view.
+  LodPriority priority = LodPriority::significance;
+  bool level1_free = false;  // level 1 costs no compressed bytes (it is drawn from the statistics)
+  static LodOptions quality_per_byte() {
+    LodOptions o;
+    o.priority = LodPriority::gain_per_byte;
+    o.level1_free = true;
+    return o;
+  }
 };
 
 struct LodSelection {
@@ -44,8 +72,10 @@ struct LodSelection {
   std::vector<BlockCategory> category;
   std::vector<double> significance;     // combined over fields (max)
   std::vector<bool> field_needed;       // false: the field's TF is transparent on its whole range
-  uint64_t bytes = 0;                   // what the selection loads
-  uint64_t base_bytes = 0;              // level 1 of every visible block (always loaded)
+  uint64_t bytes = 0;                   // compressed bytes the selection loads
+  uint64_t base_bytes = 0;              // level 1 of every visible block (always loaded); 0 with level1_free
+  uint64_t gpu_bytes = 0;               // GPU memory of the selection's bricks (λ³ × 2 per brick and needed field)
+  uint64_t base_gpu_bytes = 0;          // of those, level 1 of every visible block (2 bytes per needed field)
   std::array<int64_t, archive::kArchiveMaxLevels + 1> blocks_per_level{};  // [0]: not loaded, [1 + l]: level 2^l
 };
 
@@ -57,11 +87,14 @@ struct BlockSignificance {
 BlockSignificance block_significance(const archive::BlockStats& s, const TransferFunction& tf, double lo, double hi,
                                      int bits, int block_size, double homogeneous_delta_e);
 
-// Chooses a level per block. Deterministic: ties in significance go to the lower block number.
+// Bytes one brick of `level` takes in GPU memory (one 16-bit texel per sample).
+constexpr uint64_t brick_gpu_bytes(int level) { return uint64_t{2} * static_cast<uint64_t>(level) * level * level; }
+
+// Chooses a level per block. Deterministic: ties in priority go to the lower block number.
 // Level 1 of every visible block is always loaded (bytes may then exceed a budget below
-// base_bytes); refinements are taken in priority order, and one that does not fit freezes its
-// block at its level while the others go on, so on return no further refinement of any block
-// fits in what is left of the budget. With LodField::max_level no block goes above its cap, and
+// base_bytes, gpu_bytes one below base_gpu_bytes); refinements are taken in priority order, and
+// one that does not fit either budget freezes its block at its level while the others go on, so
+// on return no further refinement of any block fits in what is left of the budgets. With LodField::max_level no block goes above its cap, and
 // bytes counts exactly the levels chosen. Caps are untrusted-safe: values below 1 act as 1,
 // above B as B.
 LodSelection select_lod(const std::vector<LodField>& fields, int64_t block_count, int block_size, const LodOptions& options);

@@ -36,7 +36,8 @@
 TVZ_LAYOUT_STRUCT(BlockDescriptor, TVZ_BLOCK_DESCRIPTOR_MEMBERS)
 
 // Parameters of one decode dispatch.
-//   atlas_slots    xyz: atlas extent in slots per axis; w: slot edge in texels (the block size)
+//   atlas_slots    xyz: atlas extent in slots per axis; w: slot edge in texels (the block size, or the level in a
+//                  level-sized atlas)
 //   block_count    descriptors in this dispatch
 //   first_block    index of its first descriptor (a batch may be split over dispatches)
 //   channel        texel channel the decoded field goes to (fields are interleaved per texel)
@@ -64,7 +65,7 @@ TVZ_LAYOUT_STRUCT(DecodeParams, TVZ_DECODE_PARAMS_MEMBERS)
 //   spacing        voxel spacing (world); w: opacity unit (world length a TF opacity refers to)
 //   dims           voxels per axis; w: block size B
 //   block_grid     blocks per axis; w: block count
-//   atlas          slots per axis; w: active fields (0, 1, 2)
+//   atlas          texel extent of the atlas per axis; w: active fields (0, 1, 2)
 //   atlas_texels   reciprocal texel extent of the atlas per axis; w: early termination opacity
 //   light          unit direction towards the light; w: 1 for a headlight (towards the eye)
 //   shading        ambient, diffuse, specular, shininess

@@ -498,7 +498,7 @@ void decode_one(uint block_index) {
     const uvec3 slots = params.atlas_slots.xyz;
     const ivec3 size = imageSize(atlas);
     if (st == kErrOk &&
-        (params.atlas_slots.w != kB || any(greaterThan(slots * kB, uvec3(size))) ||
+        (params.atlas_slots.w > kB || params.atlas_slots.w < d.level || any(greaterThan(slots * params.atlas_slots.w, uvec3(size))) ||
          d.atlas_slot >= slots.x * slots.y * slots.z || (residual && d.parent_slot >= slots.x * slots.y * slots.z)))
       st = kErrOutOfRange;
 #endif
@@ -582,9 +582,10 @@ void decode_one(uint block_index) {
 #ifdef HAS_ATLAS
     const uvec3 slots = params.atlas_slots.xyz;
     const uint slot = d.atlas_slot;
-    const ivec3 origin = ivec3(uvec3(slot % slots.x, (slot / slots.x) % slots.y, slot / (slots.x * slots.y)) * kB);
+    const uint edge = params.atlas_slots.w;  // slot edge in texels (level-sized atlas: the level)
+    const ivec3 origin = ivec3(uvec3(slot % slots.x, (slot / slots.x) % slots.y, slot / (slots.x * slots.y)) * edge);
     const uint ps = residual ? d.parent_slot : 0u;
-    const ivec3 parent_origin = ivec3(uvec3(ps % slots.x, (ps / slots.x) % slots.y, ps / (slots.x * slots.y)) * kB);
+    const ivec3 parent_origin = ivec3(uvec3(ps % slots.x, (ps / slots.x) % slots.y, ps / (slots.x * slots.y)) * edge);
     for (uint i = t; i < nvox; i += uint(WG_SIZE)) {
       const ivec3 q = ivec3(i % n, (i / n) % n, i / (n * n));
       int v = GRID(i);

@@ -20,8 +20,9 @@
 //
 // Index texture (thesis fig. 3.6): an r32ui 3D texture over the block grid, the fields stacked
 // along z (active field j at z offset tables[j]); a texel is level | sx << 8 | sy << 16 |
-// sz << 24, (sx, sy, sz) the brick's atlas slot (B^3 texels each, the level^3 samples at the slot
-// corner, decoded there by decode_block.comp); level 0: not loaded.
+// sz << 24, (sx, sy, sz) the brick's atlas slot in units of its level (the atlas is sized by
+// level: a level-λ brick fills a λ^3 slot at texel (sx, sy, sz) * λ, decoded there by
+// decode_block.comp); level 0: not loaded.
 // No integer division or modulo anywhere per sample: llvmpipe executes them one lane at a time
 // (removing them took a 512^2 nearest_block frame from 920 to 678 ms, bench_render, gpu/README.md),
 // so B is applied by shifts, B / level (powers of two) by exact float division, and slots are
@@ -85,7 +86,7 @@ float block_value(uint entry, vec3 v, ivec3 bc) {
     const float sp = float(B) / float(level);  // powers of two: exact
     u = clamp((v - vec3(bc * B)) / sp, vec3(0.0), vec3(float(level - 1)));
   }
-  const vec3 texel = vec3(s * uint(B)) + u + 0.5;
+  const vec3 texel = vec3(s * uint(level)) + u + 0.5;
   return textureLod(atlas, texel * P.atlas_texels.xyz, 0.0).r * 65535.0;
 }
 

@@ -117,5 +117,42 @@ TEST(BrickCache, RepeatedFramesOfTheSameSetAreAllHits) {
   EXPECT_EQ(c.counters().evictions, 0);
 }
 
+
+TEST(LevelBrickCache, EachLevelHasItsOwnPoolAndAFullPoolFailsOnlyItsLevel) {
+  // Pools: level 1 holds 2 bricks, level 2 none, level 4 one.
+  LevelBrickCache c({2, 0, 1});
+  EXPECT_EQ(c.slot_count(), 3u);
+  EXPECT_EQ(c.slot_count(2), 1u);
+  c.begin_frame();
+  auto a = c.acquire(key(0, 4));
+  ASSERT_TRUE(a.ok());
+  EXPECT_EQ(a->slot, 0u) << "slots are numbered within the level's pool";
+  EXPECT_EQ(c.acquire(key(1, 4)).code(), ErrorCode::too_large) << "the level-4 pool is full of this frame's bricks";
+  EXPECT_EQ(c.acquire(key(1, 2)).code(), ErrorCode::too_large) << "level 2 has no slots";
+  EXPECT_EQ(c.acquire(key(1, 3)).code(), ErrorCode::too_large) << "not a level";
+  EXPECT_EQ(c.acquire(key(1, 64)).code(), ErrorCode::too_large) << "beyond the pools";
+  auto m0 = c.acquire(key(5, 1)), m1 = c.acquire(key(6, 1));
+  ASSERT_TRUE(m0.ok() && m1.ok());
+  EXPECT_NE(m0->slot, m1->slot);
+  EXPECT_EQ(c.pinned(), 3u);
+  EXPECT_EQ(c.pinned(0), 2u);
+  EXPECT_EQ(c.resident(), 3u);
+  EXPECT_TRUE(c.find(key(0, 4)).has_value());
+  EXPECT_FALSE(c.find(key(0, 1)).has_value()) << "the same block at another level is another brick";
+  // The next frame evicts within the level's pool only.
+  c.begin_frame();
+  auto e = c.acquire(key(7, 4));
+  ASSERT_TRUE(e.ok());
+  EXPECT_FALSE(e->hit);
+  EXPECT_FALSE(c.find(key(0, 4)).has_value());
+  EXPECT_TRUE(c.find(key(5, 1)).has_value());
+  EXPECT_EQ(c.counters().evictions, 1);
+  EXPECT_EQ(c.counters().misses, 4);
+  c.erase(key(5, 1));
+  EXPECT_EQ(c.resident(), 2u);
+  c.clear();
+  EXPECT_EQ(c.resident(), 0u);
+}
+
 }  // namespace
 }  // namespace tvz::render

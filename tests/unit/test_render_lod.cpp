@@ -182,6 +182,95 @@ TEST(Lod, BudgetIsRespectedRefinesTheMostSignificantFirstAndIsDeterministic) {
   }
 }
 
+TEST(Lod, GainPerByteRefinesTheCheaperOfTwoEquallySignificantBlocksFirst) {
+  // Blocks 0 and 1 hold the same values (equal significance, so equal gain per step); block 0's
+  // prefixes cost more. Under a budget for about one refinement the seed's order takes block 0
+  // (ties go to the lower block), gain per byte takes block 1, twice, for less than block 0's one.
+  Scene s;
+  std::vector<archive::BlockStats> stats{s.stats[3], s.stats[3]};
+  std::vector<uint64_t> bytes{10, 200, 500, 2000, 10, 30, 100, 400};
+  auto tf = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.5, {0, 0, 0, 0}}, {1, {1, 0.5f, 0.2f, 1}}});
+  ASSERT_TRUE(tf.ok());
+  std::vector<LodField> fields{{&*tf, 0, 1, 16, stats.data(), bytes.data()}};
+  LodOptions seed;
+  seed.level1_free = true;
+  seed.budget_bytes = 200;
+  auto old_order = select_lod(fields, 2, s.B, seed);
+  EXPECT_EQ(old_order.level, (std::vector<int>{2, 1}));
+  LodOptions o = LodOptions::quality_per_byte();
+  o.budget_bytes = 200;
+  auto sel = select_lod(fields, 2, s.B, o);
+  EXPECT_EQ(sel.level, (std::vector<int>{1, 4})) << "two cheap refinements (30 + 70 bytes) before the costly one (200)";
+  EXPECT_EQ(sel.bytes, 100u);
+  EXPECT_LE(sel.bytes, o.budget_bytes);
+  // The same under a GPU-memory budget, where the cost is the brick's λ³ × 2 bytes: both blocks to
+  // level 2 (14 bytes more each) before either goes to level 4 (112 more).
+  LodOptions g = LodOptions::quality_per_byte();
+  g.gpu_budget_bytes = 2 * 2 + 14 + 112;  // level 1 of both, then room for 126 bytes
+  auto gs = select_lod(fields, 2, s.B, g);
+  EXPECT_EQ(gs.level, (std::vector<int>{2, 2}));
+  EXPECT_EQ(gs.gpu_bytes, 2u * 16u);
+  LodOptions gseed = g;
+  gseed.priority = LodPriority::significance;
+  EXPECT_EQ(select_lod(fields, 2, s.B, gseed).level, (std::vector<int>{4, 1})) << "the seed's order spends it on one block";
+}
+
+TEST(Lod, LevelOneCostsNoCompressedBytesWithLevel1FreeAndItsTexelOfGpuMemory) {
+  Scene s;
+  auto tf = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.5, {0, 0, 0, 0}}, {1, {1, 0.5f, 0.2f, 1}}});
+  ASSERT_TRUE(tf.ok());
+  std::vector<LodField> fields{{&*tf, 0, 1, 16, s.stats.data(), s.level_bytes.data()}};
+  LodOptions o = LodOptions::quality_per_byte();
+  auto full = select_lod(fields, 4, s.B, o);
+  EXPECT_EQ(full.level, (std::vector<int>{0, 1, 8, 8}));
+  EXPECT_EQ(full.base_bytes, 0u) << "level 1 is drawn from the block statistics";
+  EXPECT_EQ(full.bytes, 400u + 400u) << "the homogeneous block at level 1 costs nothing";
+  EXPECT_EQ(full.base_gpu_bytes, 3u * 2u) << "one texel per visible block";
+  EXPECT_EQ(full.gpu_bytes, 2u + 2u * 8u * 8u * 8u * 2u);
+  // A zero budget still shows every visible block, at level 1, within the budget.
+  o.budget_bytes = 0;
+  auto none = select_lod(fields, 4, s.B, o);
+  EXPECT_EQ(none.level, (std::vector<int>{0, 1, 1, 1}));
+  EXPECT_EQ(none.bytes, 0u);
+  // The first refinement is charged its whole level-2 prefix (30 bytes), not 30 − 10.
+  o.budget_bytes = 29;
+  EXPECT_EQ(select_lod(fields, 4, s.B, o).level, (std::vector<int>{0, 1, 1, 1}));
+  o.budget_bytes = 30;
+  auto one = select_lod(fields, 4, s.B, o);
+  EXPECT_EQ(one.bytes, 30u);
+  EXPECT_EQ(one.level[3], 2) << "the more significant block first";
+}
+
+TEST(Lod, NeitherBudgetIsEverExceededAndNothingMoreFitsEither) {
+  Scene s;
+  auto tf = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.5, {0, 0, 0, 0}}, {1, {1, 0.5f, 0.2f, 1}}});
+  ASSERT_TRUE(tf.ok());
+  std::vector<LodField> fields{{&*tf, 0, 1, 16, s.stats.data(), s.level_bytes.data()}};
+  for (const LodPriority pr : {LodPriority::significance, LodPriority::gain_per_byte})
+    for (uint64_t gpu = 0; gpu < 2400; gpu += 53)
+      for (uint64_t bytes : {uint64_t{0}, uint64_t{150}, uint64_t{500}, UINT64_MAX}) {
+        LodOptions o = LodOptions::quality_per_byte();
+        o.priority = pr;
+        o.gpu_budget_bytes = gpu;
+        o.budget_bytes = bytes;
+        auto la = select_lod(fields, 4, s.B, o);
+        EXPECT_LE(la.gpu_bytes, std::max(gpu, la.base_gpu_bytes));
+        EXPECT_LE(la.bytes, bytes);
+        uint64_t expect_gpu = 0;
+        for (int k = 0; k < 4; ++k) {
+          const int level = la.level[static_cast<size_t>(k)];
+          expect_gpu += level > 0 ? brick_gpu_bytes(level) : 0;
+          if (k < 2 || level == s.B) continue;
+          const int li = level == 1 ? 0 : level == 2 ? 1 : 2;
+          const uint64_t extra = s.level_bytes[static_cast<size_t>(k * 4 + li + 1)] - (li == 0 ? 0 : s.level_bytes[static_cast<size_t>(k * 4 + li)]);
+          const uint64_t extra_gpu = brick_gpu_bytes(2 * level) - brick_gpu_bytes(level);
+          EXPECT_TRUE(la.bytes + extra > bytes || la.gpu_bytes + extra_gpu > gpu)
+              << "gpu " << gpu << " bytes " << bytes << ": block " << k << " could still be refined";
+        }
+        EXPECT_EQ(la.gpu_bytes, expect_gpu);
+      }
+}
+
 TEST(Lod, TransparentFieldCostsNothingAndFieldsCombineWithMax) {
   Scene s;
   auto visible = TransferFunction::make({{0, {0, 0, 0, 0}}, {0.5, {0, 0, 0, 0}}, {1, {1, 1, 1, 1}}});
