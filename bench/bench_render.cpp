@@ -29,6 +29,7 @@
 #include <string>
 #include <vector>
 
+#include "codec/block_codec.hpp"
 #include "codec/decoder.hpp"
 #include "archive/archive.hpp"
 #include "gpu/context.hpp"
@@ -337,6 +338,256 @@ BENCHMARK(BM_Frame)->Apply(frame_args);
 BENCHMARK(BM_DecodeGpu)->UseRealTime()->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK(BM_DecodeCpu)->UseRealTime()->Unit(benchmark::kMillisecond)->Iterations(3);
 
+// ---- LOD goals (issue #13, items 1 and 4) -------------------------------------------------
+// Quality and speed of a 4.4:1 selection against full resolution, old selection vs new, on the
+// built-in boundary layer at the seed's size (512×128×128, B = 16: 2048 blocks; `tvz synth
+// boundary-layer --dims 512,128,128 --steps 1`, fields lambda2 + udist as above) and on isoturb
+// (../shared/data/isoturb/isoturb_0000.vti, or $TVZ_BENCH_ISOTURB; `tvz convert --fields
+// lambda2,speed --block 8`: 48³ at B = 16 would be 27 blocks, too few for a selection to choose
+// among; presets vortex + speed). Same scene settings as BM_Frame, 512².
+// Selections: full (every visible block at its finest level), and at 4.4:1
+//   old       the seed's: significance order, level 1 charged its prefix, byte budget
+//   new       quality gained per byte, level 1 free, byte budget
+//   new-gpu   quality gained per byte under a GPU-memory budget of the full selection's / 4.4
+//   old-gpu   significance order under the same GPU-memory budget
+// The byte budget is the full selection's compressed bytes actually read (level ≥ 2 prefixes)
+// / 4.4 for both old and new. Goals (issue #13): mean ΔE ≤ 1, p99 ≤ 10, frame ≥ 1.4× faster.
+constexpr double kGoalRatio = 4.4;
+constexpr const char* kGoalSelections[] = {"full", "old", "new", "new-gpu", "old-gpu"};
+
+struct LodSet {
+  std::string name, error;
+  std::unique_ptr<archive::ArchiveReader> reader;
+  std::array<double, 3> origin{0, 0, 0}, spacing{1, 1, 1};
+  std::vector<render::FieldMapping> maps;
+  render::TransferFunction tf[2];
+  std::vector<archive::BlockStats> stats[2];
+  std::vector<uint64_t> level_bytes[2];
+  std::vector<render::LodSelection> sel;          // per kGoalSelections
+  std::vector<uint64_t> read_bytes;               // compressed bytes a reader fetches (level >= 2)
+  std::vector<render::MultiresVolume> volumes;    // CPU
+  std::vector<std::unique_ptr<gpu::VolumeRenderer>> renderers;  // GPU (series()'s context)
+  std::vector<gpu::UpdateStats> updates;
+  std::vector<uint64_t> gpu_budget;               // per selection: the renderer's memory budget
+};
+
+std::string isoturb_path() {
+  if (const char* e = std::getenv("TVZ_BENCH_ISOTURB")) return e;
+  std::error_code ec;
+  const fs::path self = fs::canonical("/proc/self/exe", ec);
+  // build/bench/bench_render -> the checkout -> ../shared
+  return (self.parent_path().parent_path().parent_path().parent_path() / "shared/data/isoturb/isoturb_0000.vti").string();
+}
+
+LodSet make_lod_set(int which) {
+  LodSet s;
+  s.name = which == 0 ? "boundary-layer 512x128x128" : "isoturb 48^3 (B=8)";
+  const fs::path dir = fs::temp_directory_path() / ("tvz_bench_lod_" + std::to_string(::getpid()) + "_" + std::to_string(which));
+  fs::create_directories(dir);
+  const std::string tvz = tvz_binary();
+  std::string input, fields, extra;
+  if (which == 0) {
+    input = (dir / "bl.json").string();
+    const std::string synth = "'" + tvz + "' synth boundary-layer --dims 512,128,128 --steps 1 -o '" + input + "' > /dev/null 2>&1";
+    if (std::system(synth.c_str()) != 0) {
+      s.error = "could not synthesize the boundary layer with " + tvz;
+      return s;
+    }
+    fields = "lambda2,udist";
+  } else {
+    input = isoturb_path();
+    if (!fs::exists(input)) {
+      s.error = "isoturb not found at " + input + " (set TVZ_BENCH_ISOTURB)";
+      return s;
+    }
+    fields = "lambda2,speed";
+    extra = " --block 8";
+  }
+  const std::string convert = "'" + tvz + "' convert '" + input + "' -o '" + (dir / "a.tvz").string() + "' --fields " + fields +
+                              " --error 1e-3r --temporal none" + extra + " > /dev/null 2>&1";
+  if (std::system(convert.c_str()) != 0) {
+    s.error = "could not convert " + input;
+    return s;
+  }
+  auto r = archive::ArchiveReader::open((dir / "a.tvz").string());
+  std::error_code ec;
+  if (!r.ok()) {
+    s.error = r.error().message;
+    fs::remove_all(dir, ec);
+    return s;
+  }
+  s.reader = std::move(r).value();
+  fs::remove_all(dir, ec);
+  const auto meta = nlohmann::json::parse(s.reader->metadata_json());
+  for (size_t a = 0; a < 3; ++a) {
+    s.origin[a] = meta["grid"]["origin"][a].get<double>();
+    s.spacing[a] = meta["grid"]["spacing"][a].get<double>();
+  }
+  for (const auto& f : meta["fields"]) s.maps.push_back({f["lo"].get<double>(), f["hi"].get<double>(), f["bits"].get<int>()});
+  const auto& layout = s.reader->layout();
+  const int64_t nb = layout.block_count();
+  const char* presets[2] = {"vortex", which == 0 ? "disturbance" : "speed"};
+  for (int f = 0; f < 2; ++f) {
+    std::vector<const archive::BlockStats*> leaves{&s.reader->stats(0, f, 0)};
+    const auto& m = s.maps[static_cast<size_t>(f)];
+    const auto st = render::field_statistics(leaves, layout.dims, layout.block_size, m.lo, m.hi, m.bits);
+    const auto& field = meta["fields"][static_cast<size_t>(f)];
+    const auto kind = render::field_kind(field.value("source", ""), field.value("name", ""));
+    s.tf[f] = render::place_preset(presets[f], kind, st, field.value("name", "")).value().tf;
+    for (int64_t b = 0; b < nb; ++b) {
+      s.stats[f].push_back(s.reader->stats(0, f, b));
+      for (int l = 0; l < layout.levels(); ++l) s.level_bytes[f].push_back(s.reader->level_size(0, f, b, 1 << l).value());
+    }
+  }
+  std::vector<render::LodField> lf;
+  for (int f = 0; f < 2; ++f)
+    lf.push_back({&s.tf[f], s.maps[static_cast<size_t>(f)].lo, s.maps[static_cast<size_t>(f)].hi, s.maps[static_cast<size_t>(f)].bits,
+                  s.stats[f].data(), s.level_bytes[f].data()});
+  const int B = layout.block_size;
+  const render::LodSelection full = render::select_lod(lf, nb, B, render::LodOptions::quality_per_byte());
+  for (const char* name : kGoalSelections) {
+    const std::string n = name;
+    render::LodOptions o = n.rfind("new", 0) == 0 ? render::LodOptions::quality_per_byte() : render::LodOptions{};
+    if (n == "old" || n == "new") o.budget_bytes = static_cast<uint64_t>(static_cast<double>(full.bytes) / kGoalRatio);
+    if (n == "new-gpu" || n == "old-gpu") o.gpu_budget_bytes = static_cast<uint64_t>(static_cast<double>(full.gpu_bytes) / kGoalRatio);
+    s.sel.push_back(n == "full" ? full : render::select_lod(lf, nb, B, o));
+    s.gpu_budget.push_back(o.gpu_budget_bytes == UINT64_MAX ? uint64_t{512} << 20 : o.gpu_budget_bytes);
+    uint64_t read = 0;
+    for (int f = 0; f < 2; ++f)
+      for (int64_t b = 0; b < nb; ++b) {
+        const int level = s.sel.back().level[static_cast<size_t>(b)];
+        if (level >= 2 && s.sel.back().field_needed[static_cast<size_t>(f)])
+          read += s.level_bytes[f][static_cast<size_t>(b * layout.levels() + codec::level_index(B, level))];
+      }
+    s.read_bytes.push_back(read);
+    auto v = render::load_multires_volume(*s.reader, 0, {0, 1}, s.maps, s.origin, s.spacing, s.sel.back());
+    if (!v.ok()) {
+      s.error = v.error().message;
+      return s;
+    }
+    s.volumes.push_back(std::move(v).value());
+  }
+  Series& base = series();  // its GL context is current on this thread
+  if (base.ctx)
+    for (size_t i = 0; i < s.sel.size(); ++i) {
+      gpu::VolumeRendererOptions o;
+      o.cache_bytes = s.gpu_budget[i];
+      auto made = gpu::VolumeRenderer::create(*base.shaders, o);
+      if (!made.ok()) {
+        s.error = made.error().message;
+        return s;
+      }
+      gpu::UpdateStats st;
+      const Status u = (*made)->update(*s.reader, 0, {0, 1}, s.maps, s.origin, s.spacing, s.sel[i], &st);
+      if (!u.ok()) {
+        s.error = "GPU update (" + std::string(kGoalSelections[i]) + "): " + u.message();
+        return s;
+      }
+      s.updates.push_back(st);
+      s.renderers.push_back(std::move(made).value());
+    }
+  return s;
+}
+
+LodSet& lod_set(int which) {
+  static LodSet sets[2] = {make_lod_set(0), make_lod_set(1)};
+  return sets[which];
+}
+
+std::map<std::string, Row> g_goal_rows;                       // "0/gpu/new"
+std::map<std::string, formats::ImageRGBA> g_goal_full;        // "0/gpu"
+
+// Args: {data set (0 boundary layer, 1 isoturb), gpu (1) or cpu (0), selection index}.
+void BM_LodGoal(benchmark::State& state) {
+  const int which = static_cast<int>(state.range(0));
+  const bool gpu = state.range(1) != 0;
+  const size_t si = static_cast<size_t>(state.range(2));
+  LodSet& s = lod_set(which);
+  if (!s.error.empty()) return state.SkipWithError(s.error.c_str());
+  if (gpu && s.renderers.size() != s.sel.size()) return state.SkipWithError("no GL context");
+  const auto& d = s.reader->layout().dims;
+  std::array<double, 3> lo = s.origin, hi, c;
+  for (size_t a = 0; a < 3; ++a) {
+    hi[a] = lo[a] + static_cast<double>(d[a] - 1) * s.spacing[a];
+    c[a] = 0.5 * (lo[a] + hi[a]);
+  }
+  const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
+  render::Camera cam;
+  cam.eye = {c[0] + 0.55 * ext, c[1] + 0.45 * ext, c[2] + 1.2 * ext};
+  cam.target = c;
+  cam.fov_y_degrees = 40;
+  cam.width = cam.height = 512;
+  render::RenderScene sc;
+  sc.tf = {&s.tf[0], &s.tf[1]};
+  sc.weight = 0.5;
+  render::RenderOptions opt;
+  opt.mode = render::SampleMode::interblock;
+  opt.adaptive_step = std::getenv("TVZ_BENCH_FIXED_STEP") == nullptr;
+  formats::ImageRGBA img;
+  render::RenderStats rs;
+  double total_ms = 0;
+  int64_t frames = 0;
+  for (auto _ : state) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto r = gpu ? s.renderers[si]->render(cam, sc, opt, &rs) : render::raycast(s.volumes[si], cam, sc, opt, &rs);
+    total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    ++frames;
+    if (!r.ok()) return state.SkipWithError(r.error().message.c_str());
+    img = std::move(r).value();
+  }
+  const std::string full_key = std::to_string(which) + (gpu ? "/gpu" : "/cpu");
+  if (si == 0) g_goal_full[full_key] = img;
+  Row row;
+  row.ms = total_ms / static_cast<double>(std::max<int64_t>(frames, 1));
+  if (auto it = g_goal_full.find(full_key); it != g_goal_full.end()) row.de = delta_e(img, it->second);
+  row.samples = static_cast<double>(rs.samples);
+  g_goal_rows[full_key + "/" + kGoalSelections[si]] = row;
+  state.counters["dE_mean"] = row.de.mean;
+  state.counters["dE_p99"] = row.de.p99;
+}
+
+void goal_args(benchmark::internal::Benchmark* b) {
+  b->ArgNames({"set", "gpu", "sel"});
+  for (int set : {0, 1})
+    for (int gpu : {1, 0})
+      for (int sel = 0; sel < static_cast<int>(std::size(kGoalSelections)); ++sel) b->Args({set, gpu, sel});
+  b->UseRealTime()->Unit(benchmark::kMillisecond)->Iterations(2);
+}
+BENCHMARK(BM_LodGoal)->Apply(goal_args);
+
+void print_goal_table() {
+  if (g_goal_rows.empty()) return;
+  std::printf("\nLOD goals at %.1f:1 (issue #13: mean dE <= 1, p99 <= 10, >= 1.4x faster), 512^2, interblock, unlit, %s step\n", kGoalRatio,
+              std::getenv("TVZ_BENCH_FIXED_STEP") ? "fixed" : "adaptive");
+  std::printf("%-28s %4s %-8s %8s %9s %9s %9s %8s %8s %8s  %s\n", "data", "bk", "select", "read:1", "gpu MB", "atlas MB", "frame ms",
+              "speedup", "dE mean", "dE p99", "goals");
+  for (int which : {0, 1}) {
+    LodSet& s = lod_set(which);
+    if (!s.error.empty()) {
+      std::printf("%-28s skipped: %s\n", s.name.c_str(), s.error.c_str());
+      continue;
+    }
+    for (bool gpu : {true, false}) {
+      const std::string base = std::to_string(which) + (gpu ? "/gpu" : "/cpu");
+      const auto full = g_goal_rows.find(base + "/full");
+      for (size_t i = 0; i < s.sel.size(); ++i) {
+        const auto it = g_goal_rows.find(base + "/" + kGoalSelections[i]);
+        if (it == g_goal_rows.end()) continue;
+        const double speedup = full != g_goal_rows.end() && it->second.ms > 0 ? full->second.ms / it->second.ms : 0;
+        const double reduction = s.read_bytes[i] > 0 ? static_cast<double>(s.read_bytes[0]) / static_cast<double>(s.read_bytes[i]) : 0;
+        const double atlas = gpu && i < s.updates.size() ? static_cast<double>(s.updates[i].gpu_atlas_bytes) / 1e6 : 0;
+        std::string goals;
+        if (i > 0)
+          goals = std::string(it->second.de.mean <= 1 ? "mean ok" : "mean NO") + (it->second.de.p99 <= 10 ? ", p99 ok" : ", p99 NO") +
+                  (speedup >= 1.4 ? ", speed ok" : ", speed NO");
+        std::printf("%-28s %4s %-8s %8.2f %9.3f %9.3f %9.1f %7.2fx %8.3f %8.3f  %s\n", s.name.c_str(), gpu ? "gpu" : "cpu",
+                    kGoalSelections[i], reduction, static_cast<double>(s.sel[i].gpu_bytes) / 1e6, atlas, it->second.ms, speedup,
+                    it->second.de.mean, it->second.de.p99, goals.c_str());
+      }
+    }
+  }
+}
+
 void print_table() {
   Series& s = series();
   if (!s.error.empty()) return;
@@ -370,6 +621,7 @@ int main(int argc, char** argv) {
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();
   print_table();
+  print_goal_table();
   benchmark::Shutdown();
   return 0;
 }

@@ -154,6 +154,8 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
         {"fields", fields},
         {"weight", a.scene.weight},
         {"budget_bytes", a.scene.budget_given ? nlohmann::json(s.budget_bytes) : nlohmann::json(nullptr)},
+        {"gpu_memory_bytes", a.scene.gpu_memory_given ? nlohmann::json(s.gpu_memory_bytes) : nlohmann::json(nullptr)},
+        {"lod_select", a.scene.lod_select},
         {"interp", a.scene.interp},
         {"light", s.light},
         {"step", a.scene.step},
@@ -206,6 +208,7 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
                   "visible block at full resolution). Level 1 of every visible block is always loaded and costs no bytes (it is drawn "
                   "from the block statistics)");
   auto* gpu_memory = cmd->add_option("--gpu-memory-mb", a->scene.gpu_memory_mb, kGpuMemoryHelp);
+  cmd->add_option("--lod-select", a->scene.lod_select, kLodSelectHelp)->capture_default_str();
   cmd->add_option("--interp", a->scene.interp, "interblock (continuous across blocks of different levels) or nearest (nearest block, the seed's)")
       ->capture_default_str();
   cmd->add_option("--step", a->scene.step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();

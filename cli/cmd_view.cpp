@@ -467,6 +467,7 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--weight", a->scene.weight, "Convex weight of the first --tf field when two fields are shown ([ and ] change it)")
       ->capture_default_str();
   auto* gpu_memory = cmd->add_option("--gpu-memory-mb", a->scene.gpu_memory_mb, kGpuMemoryHelp);
+  cmd->add_option("--lod-select", a->scene.lod_select, kLodSelectHelp)->capture_default_str();
   auto* budget = cmd->add_option("--budget", a->scene.budget_mb,
                                  "Byte budget of the LOD selection in MB (10^6 bytes); default no limit (+, - and b change it)");
   cmd->add_option("--interp", a->scene.interp, "interblock or nearest (i toggles)")->capture_default_str();

@@ -309,6 +309,8 @@ void check_scene_options(const SceneOptions& o) {
     throw InputError("--tau-s " + format_double(o.tau_s) + ": expected a spatial tolerance in [0, 1] (relative to each field's range)");
   if (o.budget_given && !(std::isfinite(o.budget_mb) && o.budget_mb >= 0 && o.budget_mb <= 1e9))
     throw InputError("--budget " + format_double(o.budget_mb) + ": expected megabytes (10^6 bytes) in [0, 1e9]");
+  if (o.lod_select != "gain-per-byte" && o.lod_select != "seed")
+    throw InputError("--lod-select " + o.lod_select + ": expected gain-per-byte or seed");
   if (o.gpu_memory_given && !(std::isfinite(o.gpu_memory_mb) && o.gpu_memory_mb > 0 && o.gpu_memory_mb <= 1e9))
     throw InputError("--gpu-memory-mb " + format_double(o.gpu_memory_mb) + ": expected megabytes (10^6 bytes) in (0, 1e9]");
 }
@@ -334,6 +336,8 @@ FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info
   s.fields = parse_field_choices(o.tf, info, archive, reader);
   s.weight = o.weight;
   s.budget_bytes = o.budget_given ? static_cast<uint64_t>(std::llround(o.budget_mb * 1e6)) : UINT64_MAX;
+  s.lod_priority = o.lod_select == "seed" ? render::LodPriority::significance : render::LodPriority::gain_per_byte;
+  s.lod_level1_free = o.lod_select != "seed";
   s.gpu_memory_bytes = o.gpu_memory_given ? static_cast<uint64_t>(std::llround(o.gpu_memory_mb * 1e6)) : UINT64_MAX;
   s.mode = o.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;
   s.step = o.step;

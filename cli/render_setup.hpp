@@ -95,11 +95,16 @@ Background parse_background(const std::string& text);
 // strings are checked by check_scene_options; the *_given flags say whether an option was set).
 struct SceneOptions {
   std::vector<std::string> tf;  // FIELD=PRESET|FILE, at most kMaxRenderFields
-  std::string view = "diagonal", projection = "perspective", interp = "interblock", light = "on";
+  std::string view = "diagonal", projection = "perspective", interp = "interblock", light = "on", lod_select = "gain-per-byte";
   double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0, tau_s = 0, gpu_memory_mb = 0;
   bool adaptive = false;
   bool projection_given = false, fov_given = false, budget_given = false, gpu_memory_given = false;
 };
+// Help text of --lod-select (both commands).
+inline constexpr const char* kLodSelectHelp =
+    "LOD order: gain-per-byte (refine the block whose significance gain per byte of its next level is largest, level 1 "
+    "free since it is drawn from the block statistics; Ljung et al.'s high-quality-first with cost) or seed (the "
+    "seed's: most significant block first, level 1 charged its compressed prefix)";
 // Help text of --gpu-memory-mb (both commands).
 inline constexpr const char* kGpuMemoryHelp =
     "GPU-memory budget in MB (10^6 bytes) of the decoded bricks at their levels (a level-L brick takes L^3 x 2 bytes per "

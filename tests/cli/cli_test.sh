@@ -152,7 +152,7 @@ expect_rc 0 "render an EXR with two fields, nearest, unlit, top view" -- "$tvz" 
 /usr/bin/python3 -c "import sys; d=open(sys.argv[1],'rb').read(4); sys.exit(0 if d==b'\x76\x2f\x31\x01' else 1)" "$work/r/one.exr" \
   && echo "ok: the EXR has OpenEXR's magic" || { echo "FAIL: EXR magic"; fails=$((fails + 1)); }
 expect_rc 0 "render --time all with stats" -- "$tvz" render "$work/lo.tvz" --time all --out "$work/r/seq/frame.png" --size 32x24 \
-  --tf lambda2=vortex --tf speed=disturbance --budget 0.001 --stats "$work/r/stats.json"
+  --tf lambda2=vortex --tf speed=disturbance --budget 0.001 --lod-select seed --stats "$work/r/stats.json"
 [[ -s "$work/r/seq/frame_0000.png" && -s "$work/r/seq/frame_0001.png" ]] && echo "ok: numbered frames frame_0000.png, frame_0001.png" \
   || { echo "FAIL: numbered frames"; ls "$work/r/seq"; fails=$((fails + 1)); }
 if /usr/bin/python3 - "$work/r/stats.json" <<'PY'
