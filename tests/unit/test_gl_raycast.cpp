@@ -1050,5 +1050,123 @@ TEST_F(GlRaycast, HysteresisKeepsTheFinerBrickOfABlockWhoseLevelDropsByOne) {
   }
 }
 
+
+// The level-sized atlas (issue #13): every brick of a mixed-level selection reads back bit for
+// bit what the CPU decoder makes of the same prefix (archive::reconstruct_block; level 1: the
+// block mean from the statistics), the bricks take λ³ × 2 bytes each, and a layout change (here
+// a smaller budget) moves the resident bricks without decoding them again.
+TEST_F(GlRaycast, LevelSizedAtlasRoundTripsMixedLevelsBitIdenticallyAndKeepsThemOnRelayout) {
+  archive::ArchiveReader* reader = scene_archive();
+  ASSERT_TRUE(reader);
+  const int64_t nb = reader->layout().block_count();
+  const std::vector<FieldMapping> maps(2, FieldMapping{0.0, 1.0, 16});
+  const LodSelection lod = mixed_levels(nb);
+  renderer_ = make_renderer();
+  ASSERT_TRUE(renderer_);
+  UpdateStats up;
+  ASSERT_TRUE(renderer_->update(*reader, 0, {0, 1}, maps, kOrigin, kSpacing, lod, &up).ok());
+  uint64_t bricks = 0;
+  for (int64_t b = 0; b < nb; ++b) bricks += lod.level[static_cast<size_t>(b)] > 0 ? 2 * render::brick_gpu_bytes(lod.level[static_cast<size_t>(b)]) : 0;
+  EXPECT_EQ(up.gpu_brick_bytes, bricks) << "GPU memory is the sum of the bricks at their levels";
+  EXPECT_LE(up.gpu_atlas_bytes, uint64_t{64} << 20);
+  const auto check_bricks = [&](const char* when) {
+    for (size_t f = 0; f < 2; ++f)
+      for (int64_t b = 0; b < nb; ++b) {
+        const int level = lod.level[static_cast<size_t>(b)];
+        if (level == 0) continue;
+        auto got = renderer_->brick_samples(f, b);
+        ASSERT_TRUE(got.ok()) << got.error().message;
+        std::vector<uint16_t> want;
+        if (level == 1) {
+          auto mean = render::level1_block_mean(*reader, 0, static_cast<int>(f), b);
+          ASSERT_TRUE(mean.ok());
+          want = {*mean};
+        } else {
+          auto r = archive::reconstruct_block(*reader, 0, static_cast<int>(f), b, level);
+          ASSERT_TRUE(r.ok()) << r.error().message;
+          want = std::move(r).value();
+        }
+        ASSERT_EQ(*got, want) << when << ": field " << f << " block " << b << " level " << level;
+      }
+  };
+  check_bricks("first layout");
+  // A budget just above the bricks: the atlas is laid out again, tighter, and the bricks move.
+  const uint64_t atlas_before = renderer_->atlas_bytes();
+  renderer_->set_memory_budget(bricks + bricks / 8);
+  ASSERT_TRUE(renderer_->update(*reader, 0, {0, 1}, maps, kOrigin, kSpacing, lod, &up).ok());
+  EXPECT_TRUE(up.atlas_laid_out);
+  EXPECT_LT(up.gpu_atlas_bytes, atlas_before);
+  EXPECT_LE(up.gpu_atlas_bytes, bricks + bricks / 8);
+  EXPECT_EQ(up.cache_misses, 0) << "the resident bricks moved to the new layout";
+  EXPECT_EQ(up.bytes_uploaded, 0u);
+  check_bricks("after the relayout");
+  // And it still renders what the CPU renders.
+  const auto tf = tf_warm();
+  RenderScene scene;
+  scene.tf[0] = &tf;
+  auto vol = render::load_multires_volume(*reader, 0, {0, 1}, maps, kOrigin, kSpacing, lod);
+  ASSERT_TRUE(vol.ok());
+  const Camera cam = perspective({kCentre[0] + 2.2, kCentre[1] + 1.4, kCentre[2] + 3.0}, kCentre, 64, 64);
+  auto e = render::raycast(*vol, cam, scene, {});
+  auto g = renderer_->render(cam, scene, {});
+  ASSERT_TRUE(e.ok() && g.ok());
+  expect_images_agree(*g, *e, "level_sized_atlas_relayout", 0.02);
+}
+
+// A GPU-memory budget given to the selection (render::LodOptions::gpu_budget_bytes) and to the
+// renderer is never exceeded by the bricks the update pins, whatever the budget; the GPU's
+// count equals the selection's.
+TEST_F(GlRaycast, GpuMemoryBudgetIsNeverExceededByTheBricksOfAnUpdate) {
+  archive::ArchiveReader* reader = scene_archive();
+  ASSERT_TRUE(reader);
+  const auto& layout = reader->layout();
+  const int64_t nb = layout.block_count();
+  const int levels = layout.levels();
+  const std::vector<FieldMapping> maps(2, FieldMapping{0.0, 1.0, 16});
+  const auto warm = tf_warm(), cool = tf_cool();
+  std::vector<archive::BlockStats> stats[2];
+  std::vector<uint64_t> bytes[2];
+  for (int f = 0; f < 2; ++f)
+    for (int64_t b = 0; b < nb; ++b) {
+      stats[f].push_back(reader->stats(0, f, b));
+      for (int l = 0; l < levels; ++l) bytes[f].push_back(reader->level_size(0, f, b, 1 << l).value());
+    }
+  const std::vector<render::LodField> fields{{&warm, 0.0, 1.0, 16, stats[0].data(), bytes[0].data()},
+                                             {&cool, 0.0, 1.0, 16, stats[1].data(), bytes[1].data()}};
+  const LodSelection full = render::select_lod(fields, nb, layout.block_size, render::LodOptions::quality_per_byte());
+  ASSERT_GT(full.gpu_bytes, full.base_gpu_bytes) << "the scene must have blocks to refine";
+  int64_t tried = 0, mixed = 0;
+  for (double fraction : {0.05, 0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0}) {
+    const uint64_t budget = std::max<uint64_t>(full.base_gpu_bytes, static_cast<uint64_t>(fraction * static_cast<double>(full.gpu_bytes)));
+    render::LodOptions o = render::LodOptions::quality_per_byte();
+    o.gpu_budget_bytes = budget;
+    const LodSelection sel = render::select_lod(fields, nb, layout.block_size, o);
+    ASSERT_LE(sel.gpu_bytes, budget);
+    VolumeRendererOptions ro;
+    ro.cache_bytes = budget;
+    auto made = VolumeRenderer::create(*shaders_, ro);
+    ASSERT_TRUE(made.ok());
+    UpdateStats up;
+    const Status st = (*made)->update(*reader, 0, {0, 1}, maps, kOrigin, kSpacing, sel, &up);
+    ASSERT_TRUE(st.ok()) << "budget " << budget << ": " << st.message();
+    EXPECT_LE(up.gpu_brick_bytes, budget) << "fraction " << fraction;
+    EXPECT_EQ(up.gpu_brick_bytes, sel.gpu_bytes) << "fraction " << fraction;
+    // The atlas adds at most one partly used slab per level to the bricks (here less than one
+    // full-level brick per level).
+    EXPECT_LE(up.gpu_atlas_bytes, std::max(budget, sel.gpu_bytes + static_cast<uint64_t>(levels) * render::brick_gpu_bytes(layout.block_size)))
+        << "fraction " << fraction;
+    ++tried;
+    int finest = 0, coarsest = layout.block_size;
+    for (int64_t b = 0; b < nb; ++b)
+      if (const int l = sel.level[static_cast<size_t>(b)]; l > 0) {
+        finest = std::max(finest, l);
+        coarsest = std::min(coarsest, l);
+      }
+    mixed += finest > coarsest;
+  }
+  EXPECT_EQ(tried, 8);
+  EXPECT_GT(mixed, 2) << "budgets between the extremes must give mixed levels";
+}
+
 }  // namespace
 }  // namespace tvz::gpu
