@@ -214,8 +214,25 @@ g, c = (json.load(open(p))["frames"][0] for p in sys.argv[1:3])
 assert g["backend"] == "gpu" and c["backend"] == "cpu"
 for k in ("rays", "rays_hit", "samples", "blocks_skipped"): assert g["render"][k] == c["render"][k], (k, g["render"][k], c["render"][k])
 assert g["bytes"]["loaded"] == c["bytes"]["loaded"] and g["bytes"]["upload"] > 0 and g["gpu"]["cache_misses"] > 0
+assert g["gpu"]["memory"]["bricks"] == g["lod"]["selected_gpu_bytes"] > 0, g["gpu"]["memory"]
+PY
+  # A GPU-memory budget of half the unlimited frame's bricks bounds the selection and what the GPU holds.
+  half=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frames'][0]['lod']['selected_gpu_bytes'] / 2e6)" "$work/r/gpu.json")
+  expect_rc 0 "render --backend gpu --gpu-memory-mb $half" -- "$tvz" --quiet render "$work/lo.tvz" --out "$work/r/gpu_mem.png" --size 32x24 \
+    --tf lambda2=vortex --light off --backend gpu --gpu-memory-mb "$half" --stats "$work/r/gpu_mem.json"
+  /usr/bin/python3 - "$work/r/gpu_mem.json" "$work/r/gpu.json" <<'PY' && echo "ok: --gpu-memory-mb bounds the selection's and the GPU's brick memory" || { echo "FAIL: --gpu-memory-mb"; fails=$((fails + 1)); }
+import json, sys
+m, u = (json.load(open(p))["frames"][0] for p in sys.argv[1:3])
+budget = m["gpu"]["memory"]["budget"]
+assert abs(budget - u["lod"]["selected_gpu_bytes"] / 2) <= 1, (budget, u["lod"])
+assert m["gpu"]["memory"]["bricks"] == m["lod"]["selected_gpu_bytes"] <= budget, m["gpu"]["memory"]
+assert m["lod"]["selected_gpu_bytes"] < u["lod"]["selected_gpu_bytes"]
 PY
 fi
+expect_rc 1 "a zero --gpu-memory-mb" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --gpu-memory-mb 0
+expect_grep err "gpu-memory-mb" "the message names --gpu-memory-mb"
+expect_rc 1 "an unknown --lod-select" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --lod-select best
+expect_grep err "gain-per-byte or seed" "the message lists the LOD orders"
 expect_rc 1 "unknown image type" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.jpg"
 
 expect_rc 0 "demo" -- "$tvz" --quiet demo -o "$work/demo"
