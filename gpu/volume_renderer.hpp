@@ -25,8 +25,9 @@
 // per level, stacked along z from level 1 up, each a grid of λ³ slots with its own LRU pool
 // (render::LevelBrickCache). Region sizes follow the update's demand per level (bricks shown
 // and TSP chain links), scaled up to fill the memory budget (cache_bytes) so that later frames
-// find bricks cached; an update whose demand at some level exceeds its region lays the atlas
-// out again (the cache starts empty then). A level-1 brick is the block mean
+// find bricks cached; an update whose demand at some level exceeds its region (or a smaller
+// budget, set_memory_budget) lays the atlas out again and moves the resident bricks into it on
+// the GPU, least recently used first, so no brick is decoded again. A level-1 brick is the block mean
 // (render/raycast.hpp), uploaded as one texel from the block statistics, never decoded.
 // TSP archives: every brick is keyed by the node whose block holds its bytes. A block coded on
 // its own is decoded from its prefix; a residual block is decoded on the GPU against its
@@ -145,7 +146,8 @@ class VolumeRenderer {
   // bricks of earlier updates are evicted when the budget requires (the chain links a frame
   // uses count against the budget). Errors: bad_argument (node, fields, mappings, geometry or
   // selection that do not fit the archive; block size other than 8/16/32), too_large (the
-  // selection needs more bricks than the budget holds), corrupt for an absent block or a TSP
+  // selection's bricks at their levels, chain links included, need more GPU memory than the
+  // budget, or more than GL_MAX_3D_TEXTURE_SIZE allows), corrupt for an absent block or a TSP
   // chain that reaches one, and whatever reading or decoding a block reports (truncated,
   // corrupt, ...; the message names node, field and block): along a chain, the error the CPU
   // reconstruction (archive::reconstruct_block) meets first. After an
@@ -201,8 +203,8 @@ class VolumeRenderer {
   // Forgets the atlas and empties the cache when the archive's layout differs from the last one.
   Status ensure_atlas(const archive::ArchiveLayout& layout, uint64_t archive_bricks);
   // Makes every level's region hold at least demand[l] bricks of level 2^l, laying the atlas
-  // out again (empty) when one does not or the atlas exceeds the budget. too_large when the
-  // demand exceeds the budget or GL_MAX_3D_TEXTURE_SIZE.
+  // out again (resident bricks copied over) when one does not or the atlas exceeds the budget.
+  // too_large when the demand exceeds the budget or GL_MAX_3D_TEXTURE_SIZE.
   Status ensure_capacity(const std::vector<uint64_t>& demand, bool* laid_out);
 
   ShaderCache& shaders_;
