@@ -514,6 +514,64 @@ TEST_F(GlBlockDecoder, BatchesTheGpuCannotTakeAreRejectedAsAWhole) {
   EXPECT_TRUE(e->status.empty());
 }
 
+// A level-sized atlas (AtlasTarget::slot_texels = 4): level-4 bricks of B = 16 blocks in 4³
+// slots, placed at slot × 4, bit for bit the CPU's; a level-8 request does not fit a 4³ slot
+// (out_of_range, nothing written); a slot edge above B or not a power of two is refused.
+TEST_F(GlBlockDecoder, SlotsSizedByLevelHoldTheCpuSamplesAndRefuseBricksLargerThanTheSlot) {
+  constexpr int b = 16, edge = 4;
+  constexpr uint32_t sx = 3, sy = 2, sz = 2;
+  constexpr int w = sx * edge, h = sy * edge, d = sz * edge;
+  constexpr uint16_t kSentinel = 0x5A5A;
+  GLuint tex = 0;
+  glCreateTextures(GL_TEXTURE_3D, 1, &tex);
+  glTextureStorage3D(tex, 1, GL_R16UI, w, h, d);
+  const std::vector<uint16_t> fill(static_cast<size_t>(w) * h * d, kSentinel);
+  glTextureSubImage3D(tex, 0, 0, 0, 0, w, h, d, GL_RED_INTEGER, GL_UNSIGNED_SHORT, fill.data());
+  std::mt19937 rng(5);
+  std::vector<std::vector<uint8_t>> blocks(6);
+  for (int i = 0; i < 6; ++i) {
+    const auto v = make_block(static_cast<Kind>(i % static_cast<int>(Kind::count)), b, i % 2 == 0, rng);
+    ASSERT_TRUE(codec::encode_block(v.data(), b, i % 3, blocks[static_cast<size_t>(i)]).ok());
+  }
+  const int levels[] = {4, 4, 2, 4, 8, 1};
+  const uint32_t slots[] = {11, 0, 5, 7, 3, 9};
+  std::vector<BlockRequest> req;
+  for (int i = 0; i < 6; ++i) req.push_back({blocks[static_cast<size_t>(i)].data(), blocks[static_cast<size_t>(i)].size(), b, levels[i], slots[i]});
+  AtlasTarget target;
+  target.texture = tex;
+  target.format = AtlasFormat::r16ui;
+  target.slots[0] = sx;
+  target.slots[1] = sy;
+  target.slots[2] = sz;
+  target.slot_texels = edge;
+  auto r = decoder_->decode_to_atlas(req, target);
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  EXPECT_EQ(r->status[4], ErrorCode::out_of_range) << "a level-8 brick does not fit a 4^3 slot";
+  const std::vector<uint16_t> got = read_texture(tex, GL_RED_INTEGER, w, h, d);
+  std::vector<uint16_t> want = fill;
+  for (int i = 0; i < 6; ++i) {
+    if (i == 4) continue;
+    const int lv = levels[i];
+    std::vector<uint16_t> cpu(static_cast<size_t>(lv) * lv * lv);
+    ASSERT_TRUE(codec::decode_block(blocks[static_cast<size_t>(i)].data(), blocks[static_cast<size_t>(i)].size(), b, lv, cpu.data()).ok());
+    EXPECT_EQ(r->status[i], ErrorCode::ok) << "request " << i;
+    const int ox = static_cast<int>(slots[i] % sx) * edge, oy = static_cast<int>((slots[i] / sx) % sy) * edge,
+              oz = static_cast<int>(slots[i] / (sx * sy)) * edge;
+    for (int z = 0; z < lv; ++z)
+      for (int y = 0; y < lv; ++y)
+        for (int x = 0; x < lv; ++x)
+          want[(static_cast<size_t>(oz + z) * h + oy + y) * w + ox + x] = cpu[(static_cast<size_t>(z) * lv + y) * lv + x];
+  }
+  EXPECT_EQ(got, want) << "each brick at its slot x 4, the rest (the level-8 request's slot too) untouched";
+  target.slot_texels = 32;  // above B
+  EXPECT_EQ(decoder_->decode_to_atlas(req, target).code(), ErrorCode::bad_argument);
+  target.slot_texels = 6;  // not a power of two
+  EXPECT_EQ(decoder_->decode_to_atlas(req, target).code(), ErrorCode::bad_argument);
+  target.slot_texels = 8;  // 3 x 8 texels do not fit the 12-texel width
+  EXPECT_EQ(decoder_->decode_to_atlas(req, target).code(), ErrorCode::bad_argument);
+  glDeleteTextures(1, &tex);
+}
+
 // B = 32 work groups loop over the batch through a bounded scratch: with 2 scratch slots, 9
 // blocks still each decode to their own samples.
 TEST_F(GlBlockDecoder, B32BatchLargerThanTheScratchDecodesEveryBlock) {
