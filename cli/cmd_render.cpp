@@ -142,6 +142,8 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
         {"fields", fields},
         {"weight", a.scene.weight},
         {"budget_bytes", a.scene.budget_given ? nlohmann::json(s.budget_bytes) : nlohmann::json(nullptr)},
+        {"gpu_memory_bytes", a.scene.gpu_memory_given ? nlohmann::json(s.gpu_memory_bytes) : nlohmann::json(nullptr)},
+        {"lod_select", a.scene.lod_select},
         {"interp", a.scene.interp},
         {"light", s.light},
         {"step", a.scene.step},
@@ -191,7 +193,10 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   auto* budget = cmd->add_option("--budget", a->scene.budget_mb,
                   "Byte budget of the LOD selection in MB (10^6 bytes) of compressed block prefixes; default: no limit (every "
-                  "visible block at full resolution). Level 1 of every visible block is always loaded");
+                  "visible block at full resolution). Level 1 of every visible block is always loaded and costs no bytes (it is drawn "
+                  "from the block statistics)");
+  auto* gpu_memory = cmd->add_option("--gpu-memory-mb", a->scene.gpu_memory_mb, kGpuMemoryHelp);
+  cmd->add_option("--lod-select", a->scene.lod_select, kLodSelectHelp)->capture_default_str();
   cmd->add_option("--interp", a->scene.interp, "interblock (continuous across blocks of different levels) or nearest (nearest block, the seed's)")
       ->capture_default_str();
   cmd->add_option("--step", a->scene.step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
@@ -219,10 +224,11 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
                   "Write per-frame counters and timings as JSON: LOD blocks per level and bytes, bytes loaded vs full resolution "
                   "(reduction), lod/decode/render/write ms, upload bytes, rays, samples, gradient evaluations; with --legend, --label "
                   "or --axes the pixel rectangles [x0, y0, x1, y1) each part changed (\"overlay\")");
-  cmd->callback([a, &g, projection, fov, budget] {
+  cmd->callback([a, &g, projection, fov, budget, gpu_memory] {
     a->scene.projection_given = projection->count() > 0;
     a->scene.fov_given = fov->count() > 0;
     a->scene.budget_given = budget->count() > 0;
+    a->scene.gpu_memory_given = gpu_memory->count() > 0;
     run_render(*a, g);
   });
 }
