@@ -9,6 +9,12 @@
 //   --raw PATH --dims NXxNYxNZ [--name NAME]   float32 little-endian raw volume, x fastest
 //   --dataset PATH --field NAME [--component C|mag] [--step S]   any format open_dataset reads
 // Environment TVZ_BENCH_RAW / TVZ_BENCH_DIMS do the same as --raw / --dims.
+// Bitstream version 2 (averaged coarse levels) is measured beside version 1 on every row: its
+// bytes against version 1's, the RMS distance of each decoded coarse level to the true cell
+// means of the float field (version 1's point samples against version 2's means, in units of E),
+// and its decode times. --coarse-sweep also prints the sweep over the coarse tolerance that
+// chose codec::coarse_tolerance_for. Default fields also include λ2 and |ω| of isoturb step 0 and
+// λ2 of the built-in boundary-layer flow (step 0, default dims).
 // Tolerance E = rel × (99.5th − 0.5th percentile) for rel = 1e-2, 1e-3, 1e-4. tvz quantizes to
 // 16 bits over the field's full [min, max] (no clipping, so the bound holds on every voxel) and
 // encodes 16³ blocks with q = integer_tolerance(E, min, max); zfp gets E as its tolerance.
@@ -32,6 +38,8 @@
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
 #include "formats/dataset.hpp"
+#include "preprocess/preprocess.hpp"
+#include "synth/synth.hpp"
 
 namespace {
 
@@ -159,6 +167,50 @@ bool load_dataset(const std::string& path, const std::string& field, int compone
   return true;
 }
 
+// A derived feature (λ2, |ω|) of the velocity of `path` step `step`, computed on the dataset's grid.
+bool load_feature(const std::string& path, const char* feature, size_t step, std::vector<Field>& out) {
+  auto ds = tvz::formats::open_dataset(path);
+  if (!ds.ok()) {
+    std::fprintf(stderr, "bench_codec: %s\n", ds.error().message.c_str());
+    return false;
+  }
+  auto idx = (*ds)->find_field("velocity");
+  auto spec = tvz::preprocess::parse_feature(feature);
+  if (!idx || !spec.ok()) return false;
+  auto data = (*ds)->read(step, *idx);
+  if (!data.ok()) return false;
+  auto feat = tvz::preprocess::compute_feature((*ds)->info().grid, *data, *spec);
+  if (!feat.ok()) {
+    std::fprintf(stderr, "bench_codec: %s\n", feat.error().message.c_str());
+    return false;
+  }
+  const auto& g = (*ds)->info().grid;
+  Field f;
+  f.nx = int(g.dims[0]), f.ny = int(g.dims[1]), f.nz = int(g.dims[2]);
+  f.v = std::move(feat->values);
+  f.name = path.substr(path.find_last_of('/') + 1) + ":" + feature;
+  out.push_back(std::move(f));
+  return true;
+}
+
+// λ2 of the built-in boundary-layer flow (tvz synth boundary-layer, default dims, step 0).
+bool load_boundary_layer_lambda2(std::vector<Field>& out) {
+  const tvz::synth::Options o = tvz::synth::with_defaults(tvz::synth::Options{});
+  auto info = tvz::synth::describe(o);
+  if (!info.ok()) return false;
+  auto vel = tvz::synth::velocity_step(o, *info, 0);
+  if (!vel.ok()) return false;
+  auto spec = tvz::preprocess::parse_feature("lambda2");
+  auto feat = tvz::preprocess::compute_feature(info->grid, *vel, *spec);
+  if (!feat.ok()) return false;
+  Field f;
+  f.nx = int(info->grid.dims[0]), f.ny = int(info->grid.dims[1]), f.nz = int(info->grid.dims[2]);
+  f.v = std::move(feat->values);
+  f.name = "boundary-layer:lambda2";
+  out.push_back(std::move(f));
+  return true;
+}
+
 double percentile(std::vector<float> v, double p) {
   const size_t k = std::min(v.size() - 1, size_t(p / 100.0 * double(v.size() - 1) + 0.5));
   std::nth_element(v.begin(), v.begin() + ptrdiff_t(k), v.end());
@@ -196,15 +248,34 @@ struct Encoded {
   size_t total_with_index() const { return bytes.size() + 4 * offsets.size() + 16; }  // + lo, hi
 };
 
-Encoded encode_all(const Blocked& b, uint32_t q) {
+Encoded encode_all(const Blocked& b, uint32_t q, const codec::EncodeOptions& opt = {}) {
   Encoded e;
   for (const auto& blk : b.blocks) {
     e.offsets.push_back(e.bytes.size());
     codec::LevelOffsets lo;
-    if (!codec::encode_block(blk.data(), kBlock, q, e.bytes, &lo).ok()) std::abort();
+    if (!codec::encode_block(blk.data(), kBlock, q, opt, e.bytes, &lo).ok()) std::abort();
     e.ends.push_back(lo);
   }
   return e;
+}
+
+codec::EncodeOptions v2_options(uint32_t coarse = codec::EncodeOptions::kAutoCoarseTolerance,
+                                int fraction = codec::EncodeOptions::kDefaultCoarseAliasFraction) {
+  codec::EncodeOptions o;
+  o.version = 2;
+  o.coarse_tolerance = coarse;
+  o.coarse_alias_fraction = fraction;
+  return o;
+}
+
+// Mean coarse tolerance over the blocks of a version-2 encoding (read back from the headers).
+double mean_coarse_tolerance(const Encoded& e) {
+  double sum = 0;
+  for (size_t i = 0; i < e.offsets.size(); ++i) {
+    auto h = codec::read_block_header(e.bytes.data() + e.offsets[i], e.bytes.size() - e.offsets[i], kBlock);
+    if (h.ok()) sum += h->coarse_tolerance;
+  }
+  return e.offsets.empty() ? 0 : sum / double(e.offsets.size());
 }
 
 // Decodes every block at `level` into `out` (blocks × level³ samples).
@@ -220,6 +291,53 @@ void decode_all(const Encoded& e, int level, std::vector<uint16_t>& out) {
       std::abort();
     }
   }
+}
+
+// True cell means of the float field per block and coarse level: means[li][block * λ³ + cell]
+// for level λ = 2^li < B, each cell averaged over its voxels inside the volume.
+struct CellMeans {
+  std::vector<std::vector<double>> means;
+};
+
+CellMeans cell_means(const Field& f, const Blocked& b) {
+  CellMeans m;
+  for (int level = 1; level < kBlock; level *= 2) {
+    const int s = kBlock / level;
+    std::vector<double> v;
+    for (int k = 0; k < b.bz; ++k)
+      for (int j = 0; j < b.by; ++j)
+        for (int i = 0; i < b.bx; ++i)
+          for (int cz = 0; cz < level; ++cz)
+            for (int cy = 0; cy < level; ++cy)
+              for (int cx = 0; cx < level; ++cx) {
+                double sum = 0;
+                int count = 0;
+                for (int z = 0; z < s; ++z)
+                  for (int y = 0; y < s; ++y)
+                    for (int x = 0; x < s; ++x) {
+                      const int gx = i * kBlock + cx * s + x, gy = j * kBlock + cy * s + y, gz = k * kBlock + cz * s + z;
+                      if (gx >= f.nx || gy >= f.ny || gz >= f.nz) continue;
+                      sum += f.v[(size_t(gz) * f.ny + gy) * f.nx + gx];
+                      ++count;
+                    }
+                v.push_back(count > 0 ? sum / count : NAN);
+              }
+    m.means.push_back(std::move(v));
+  }
+  return m;
+}
+
+// RMS over cells (inside the volume) of the decoded level (dequantized) minus the true means.
+double rms_to_means(const std::vector<uint16_t>& dec, const std::vector<double>& truth, double lo, double scale) {
+  double se = 0;
+  size_t n = 0;
+  for (size_t i = 0; i < truth.size(); ++i) {
+    if (std::isnan(truth[i])) continue;
+    const double d = lo + dec[i] / scale - truth[i];
+    se += d * d;
+    ++n;
+  }
+  return n > 0 ? std::sqrt(se / double(n)) : 0;
 }
 
 struct ZfpResult {
@@ -274,6 +392,74 @@ Stats compare(const std::vector<float>& a, const std::vector<double>& b, double 
   return s;
 }
 
+bool g_coarse_sweep = false;
+bool g_only_new = false;  // default fields: only λ2 / |ω| / boundary layer (quicker sweeps)
+
+// Version 2 beside version 1 (`e1`, its full decode `dec1` and decode time `t1_dec`; `z_dec` zfp's):
+//   v2 row: bits/voxel, size against v1, full-level decode Mvox/s, decode speed against zfp
+//   (Mvox/s), whether the full level is bit-identical to v1's;
+//   coarse: per level, RMS distance to the true cell means in units of E, v1 point samples (p)
+//   and v2 means (m), and the decode time of v2 at that level;
+//   with --coarse-sweep, the same for coarse tolerances qc = f·q (f = 0 .. 64, and none).
+void v2_rows(const Field& f, const Blocked& b, const CellMeans& means, double lo, double scale, double E, uint32_t q,
+             const Encoded& e1, const std::vector<uint16_t>& dec1, double t1_dec, double z_dec) {
+  const double nvox = double(f.count());
+  auto coarse_line = [&](const Encoded& e2, const char* label, bool timed) {
+    std::printf("%-8s %s", "", label);
+    for (int li = 0; li + 1 < codec::level_count(kBlock); ++li) {
+      const int level = 1 << li;
+      std::vector<uint16_t> d1, d2;
+      decode_all(e1, level, d1);
+      decode_all(e2, level, d2);
+      const double p = rms_to_means(d1, means.means[size_t(li)], lo, scale) / E;
+      const double m = rms_to_means(d2, means.means[size_t(li)], lo, scale) / E;
+      if (timed) {
+        std::vector<uint16_t> tmp;
+        const double t = time_it([&] { decode_all(e2, level, tmp); }, 0.05);
+        std::printf("  L%d p %.3g m %.3g (%.2f ms)", level, p, m, t * 1e3);
+      } else {
+        std::printf("  L%d p %.3g m %.3g", level, p, m);
+      }
+    }
+    std::printf("\n");
+  };
+  const codec::EncodeOptions opt = v2_options();
+  Encoded e2 = encode_all(b, q, opt);
+  std::vector<uint16_t> dec2;
+  const double t2_dec = time_it([&] { decode_all(e2, kBlock, dec2); });
+  const double bits2 = 8.0 * double(e2.total_with_index()) / nvox;
+  const double grow = 100.0 * (double(e2.total_with_index()) / double(e1.total_with_index()) - 1);
+  std::printf("%-8s %-5s %6.0f %10.3f  v2/v1 %+.2f%%  dec Mv/s %.1f (v1 %.1f)  v2/zfp dec %.2fx  full level %s\n", "",
+              "v2", mean_coarse_tolerance(e2), bits2, grow, nvox / t2_dec / 1e6, nvox / t1_dec / 1e6,
+              z_dec / t2_dec, dec2 == dec1 ? "= v1" : "DIFFERS FROM v1");
+  std::printf("%-8s levels:", "");
+  for (int li = 0; li < codec::level_count(kBlock); ++li) {
+    size_t add = 0;
+    for (const auto& le : e2.ends) add += le.end[li] - (li > 0 ? le.end[li - 1] : 0);
+    std::printf("  L%d +%zuB", 1 << li, add);
+  }
+  std::printf("\n");
+  coarse_line(e2, "RMS/E to cell means (p: v1 points, m: v2):", true);
+  if (!g_coarse_sweep) return;
+  // Fixed qc = f·q + 1 (f = 0: exact means, 65535: prediction only), then the automatic rule at
+  // alias fractions 2/16 .. 32/16.
+  for (uint32_t factor : {0u, 4u, 16u, 0xffffu}) {
+    const uint32_t qc = factor == 0xffffu ? 65535u : std::min<uint32_t>(65535u, factor * q + (factor > 0 ? 1 : 0));
+    const Encoded es = encode_all(b, q, v2_options(qc));
+    char label[96];
+    std::snprintf(label, sizeof label, "sweep qc=%-6u %+6.2f%%", qc,
+                  100.0 * (double(es.total_with_index()) / double(e1.total_with_index()) - 1));
+    coarse_line(es, label, false);
+  }
+  for (int fraction : {2, 4, 8, 12, 16, 24, 32}) {
+    const Encoded es = encode_all(b, q, v2_options(codec::EncodeOptions::kAutoCoarseTolerance, fraction));
+    char label[96];
+    std::snprintf(label, sizeof label, "sweep auto %2d/16 qc~%-6.0f %+6.2f%%", fraction, mean_coarse_tolerance(es),
+                  100.0 * (double(es.total_with_index()) / double(e1.total_with_index()) - 1));
+    coarse_line(es, label, false);
+  }
+}
+
 std::vector<Field> g_fields;
 struct Prepared {
   Blocked blocked;
@@ -297,6 +483,7 @@ void run_table() {
     for (size_t i = 0; i < f.count(); ++i) q16[i] = uint16_t(std::lround((f.v[i] - lo) * scale));
     Prepared prep{block_field(q16, f.nx, f.ny, f.nz), lo, hi};
     const Blocked& b = prep.blocked;
+    const CellMeans means = cell_means(f, b);
     const double nvox = double(f.count());
     std::printf("field %s  %dx%dx%d  min %.4g max %.4g  range(0.5..99.5%%) %.4g  blocks %zu\n", f.name.c_str(), f.nx,
                 f.ny, f.nz, lo, hi, range, b.blocks.size());
@@ -361,6 +548,7 @@ void run_table() {
         std::printf("  L%d +%zuB (%.2f ms)", level, add, t * 1e3);
       }
       std::printf("\n");
+      v2_rows(f, b, means, lo, scale, E, q, e, dec, t_dec, z_dec);
     }
     // Lossless: tvz q = 0 against zstd -19 of the same 16-bit samples (volume order).
     const Encoded e0 = encode_all(b, 0);
@@ -417,6 +605,8 @@ int main(int argc, char** argv) {
     else if (a == "--field") field = next();
     else if (a == "--component") comp = next();
     else if (a == "--step") step = std::strtoul(next().c_str(), nullptr, 10);
+    else if (a == "--coarse-sweep") g_coarse_sweep = true;
+    else if (a == "--v2-only-new-fields") g_only_new = true;
     else rest.push_back(argv[i]);
   }
   if (!raw.empty()) {
@@ -430,12 +620,17 @@ int main(int argc, char** argv) {
   if (g_fields.empty()) {
     const std::string iso = std::string(TVZ_SHARED_DATA_DIR) + "/isoturb/isoturb_0000.vti";
     if (std::ifstream(iso).good()) {
-      load_dataset(iso, "velocity", -1, 0, g_fields);
-      load_dataset(iso, "velocity", 0, 0, g_fields);
+      if (!g_only_new) {
+        load_dataset(iso, "velocity", -1, 0, g_fields);
+        load_dataset(iso, "velocity", 0, 0, g_fields);
+      }
+      load_feature(iso, "lambda2", 0, g_fields);
+      load_feature(iso, "vorticity", 0, g_fields);
     } else {
-      std::printf("(%s absent: synthetic field only)\n", iso.c_str());
+      std::printf("(%s absent: synthetic and built-in fields only)\n", iso.c_str());
     }
-    g_fields.push_back(synthetic_turbulence(64));
+    if (!g_only_new) g_fields.push_back(synthetic_turbulence(64));
+    load_boundary_layer_lambda2(g_fields);
   }
   run_table();
   int n = int(rest.size());

@@ -9,8 +9,11 @@
 namespace tvz::codec::detail {
 
 // Block header byte 0: bits 0-1 = log2(B) − 3, bit 2 = an extent field follows (edge block),
-// bits 3-7 = stream version.
-inline constexpr int kStreamVersion = 1;
+// bits 3-7 = stream version. Version 1: coarse levels are point samples. Version 2 (newest, what
+// kStreamVersion names): the same point levels plus, per coarse level, a correction that turns
+// them into cell means (codec/README.md, "Averaged coarse levels"). Decoders read both.
+inline constexpr int kMinStreamVersion = 1;
+inline constexpr int kStreamVersion = 2;
 inline constexpr uint8_t kTagExtentFlag = 4;
 // Residual codes are Rice-coded in groups of this many consecutive codes of one level.
 inline constexpr int kGroupSize = 64;
@@ -280,6 +283,87 @@ inline void reconstruct_level(uint16_t* v, int n, int level, const LevelLast& l,
       codes += row_count;
     }
   }
+}
+
+// ---- Version 2: averaged coarse levels.
+//
+// Level λ < B of a v2 block decodes to cell means: value (i, j, k) ≈ the mean of the s³ input
+// voxels [i·s, i·s + s)³, s = B/λ. The decoder predicts each mean from the decoded level-λ point
+// samples and adds a correction code dequantized with step 2·qc + 1 (qc: the block's coarse
+// tolerance), so every coded mean is within qc of the encoder's cell mean (rounded to nearest).
+// Corrections are never used as predictions, so finer levels are exactly those of version 1.
+
+// Cell mean of the encoder's input rounded to nearest: (sum + s³/2) >> 3·log2(s).
+inline uint16_t cell_mean(const uint16_t* v, int block_size, int s, int x0, int y0, int z0) {
+  uint32_t sum = 0;
+  for (int z = z0; z < z0 + s; ++z)
+    for (int y = y0; y < y0 + s; ++y) {
+      const uint16_t* row = v + (static_cast<ptrdiff_t>(z) * block_size + y) * block_size + x0;
+      for (int x = 0; x < s; ++x) sum += row[x];
+    }
+  const int shift = 3 * log2_exact(s);
+  return static_cast<uint16_t>(shift == 0 ? sum : (sum + (1u << (shift - 1))) >> shift);
+}
+
+// One axis of the mean predictor: the value at the cell centre i·s + (s − 1)/2 (t = (s − 1)/2s
+// of the way to the next sample) from b = sample i and o = sample i + 1 (kind 1: linear
+// interpolation, weights (s + 1, s − 1)/2s) or sample i − 1 (kind 2: linear extrapolation,
+// (3s − 1, −(s − 1))/2s, the cell at the block's far edge); kind 0: b alone (one sample per
+// axis). Not clamped: only the final mean is (each step at most doubles a magnitude, so the
+// intermediates stay below 2^19 and their products with the weights below 2^25).
+inline int32_t mean_axis(int32_t b, int32_t o, int kind, int s, int l) {
+  if (kind == 1) return (b * (s + 1) + o * (s - 1) + s) >> (l + 1);
+  if (kind == 2) return (b * (3 * s - 1) - o * (s - 1) + s) >> (l + 1);
+  return b;
+}
+
+// Predicted cell mean of cell (x, y, z) of level n (s = B/n voxels per cell, n ≤ B/2) from the
+// decoded point grid g (edge n, padding filled): per axis the neighbour i + 1 when it exists,
+// else i − 1, else none (n = 1); reduced along x, then y, then z, each step rounded to nearest
+// with floor shifts. Integer only (the GLSL decoder has the same function).
+inline uint16_t predict_mean(const uint16_t* g, int n, int s, int x, int y, int z) {
+  const int l = log2_exact(s);
+  int kind[3], off[3];
+  const int c[3] = {x, y, z};
+  for (int a = 0; a < 3; ++a) {
+    kind[a] = c[a] + 1 < n ? 1 : (c[a] > 0 ? 2 : 0);
+    off[a] = kind[a] == 1 ? 1 : (kind[a] == 2 ? -1 : 0);
+  }
+  auto at = [&](int dx, int dy, int dz) -> int32_t {
+    return g[(static_cast<ptrdiff_t>(z + dz) * n + (y + dy)) * n + (x + dx)];
+  };
+  int32_t yz[2][2];
+  for (int j = 0; j < 2; ++j)
+    for (int k = 0; k < 2; ++k) {
+      const int dy = j * off[1], dz = k * off[2];
+      yz[j][k] = mean_axis(at(0, dy, dz), at(off[0], dy, dz), kind[0], s, l);
+    }
+  const int32_t z0 = mean_axis(yz[0][0], yz[1][0], kind[1], s, l);
+  const int32_t z1 = mean_axis(yz[0][1], yz[1][1], kind[1], s, l);
+  return static_cast<uint16_t>(clamp16(mean_axis(z0, z1, kind[2], s, l)));
+}
+
+// Cells of level n whose mean is coded: the box of cells up to `last` per axis (level_last of
+// level n on a grid of edge n, the same box as the coded point samples), in raster order.
+// Cells beyond it (padding of an edge block) copy the cell at their position clamped to it.
+inline int mean_code_count(const LevelLast& l) { return (l.last[0] + 1) * (l.last[1] + 1) * (l.last[2] + 1); }
+
+// Turns the decoded point grid `points` of level n (n ≤ B/2, s = B/n) into cell means in `out`
+// (n³ samples): prediction + codes[i]·step for the coded box, then the clamped copy beyond it.
+inline void reconstruct_means(const uint16_t* points, int n, int s, const LevelLast& l, const int32_t* codes,
+                              int32_t step, uint16_t* out) {
+  for (int z = 0; z <= l.last[2]; ++z)
+    for (int y = 0; y <= l.last[1]; ++y)
+      for (int x = 0; x <= l.last[0]; ++x)
+        out[(static_cast<ptrdiff_t>(z) * n + y) * n + x] = reconstruct(predict_mean(points, n, s, x, y, z), *codes++, step);
+  if (l.last[0] == n - 1 && l.last[1] == n - 1 && l.last[2] == n - 1) return;
+  for (int z = 0; z < n; ++z)
+    for (int y = 0; y < n; ++y)
+      for (int x = 0; x < n; ++x) {
+        if (x <= l.last[0] && y <= l.last[1] && z <= l.last[2]) continue;
+        const int cx = std::min(x, l.last[0]), cy = std::min(y, l.last[1]), cz = std::min(z, l.last[2]);
+        out[(static_cast<ptrdiff_t>(z) * n + y) * n + x] = out[(static_cast<ptrdiff_t>(cz) * n + cy) * n + cx];
+      }
 }
 
 }  // namespace tvz::codec::detail

@@ -66,9 +66,9 @@ class SegmentBits {
 
 // Decodes the `n` residual codes of one level segment into codes[0..n).
 Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t max_code,
-                      std::vector<uint8_t>& scratch, int32_t* codes) {
+                      std::vector<uint8_t>& scratch, int32_t* codes, const char* kind = "segment") {
   // Built only on the error paths: a string per segment and block is measurable on sparse fields.
-  const auto where = [level] { return " in the segment of level " + std::to_string(level); };
+  const auto where = [level, kind] { return std::string(" in the ") + kind + " of level " + std::to_string(level); };
   if (len == 0) {
     std::memset(codes, 0, sizeof(int32_t) * static_cast<size_t>(n));
     return {};
@@ -194,10 +194,12 @@ Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int bloc
   BlockHeader h;
   h.block_size = block_size;
   const int version = data[0] >> 3;
-  if (version != detail::kStreamVersion)
+  if (version < detail::kMinStreamVersion || version > detail::kStreamVersion)
     return Error{ErrorCode::bad_version, "block stream: version " + std::to_string(version) +
-                                             ", this build reads version " +
+                                             ", this build reads versions " +
+                                             std::to_string(detail::kMinStreamVersion) + " to " +
                                              std::to_string(detail::kStreamVersion)};
+  h.version = version;
   const int stored = 8 << (data[0] & 3);
   if ((data[0] & 3) == 3 || stored != block_size)
     return Error{ErrorCode::bad_argument,
@@ -226,6 +228,12 @@ Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int bloc
   TVZ_TRY(read_varint(data, size, pos, h.tolerance, "tolerance"));
   if (h.tolerance > kMaxTolerance)
     return corrupt("tolerance " + std::to_string(h.tolerance) + " above " + std::to_string(kMaxTolerance));
+  if (version >= 2) {
+    TVZ_TRY(read_varint(data, size, pos, h.coarse_tolerance, "coarse tolerance"));
+    if (h.coarse_tolerance > kMaxTolerance)
+      return corrupt("coarse tolerance " + std::to_string(h.coarse_tolerance) + " above " +
+                     std::to_string(kMaxTolerance));
+  }
   if (size - pos < 2)
     return Error{ErrorCode::truncated, "block stream: header ends inside the level-1 sample at byte " +
                                            std::to_string(pos)};
@@ -240,11 +248,26 @@ Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int bloc
                      std::to_string(lengths[i]) + " bytes, at most " +
                      std::to_string(detail::segment_bound(1 << i)) + " possible");
   }
+  uint32_t mean_lengths[kMaxLevels] = {};
+  if (version >= 2)
+    for (int i = 0; i + 1 < levels; ++i) {
+      TVZ_TRY(read_varint(data, size, pos, mean_lengths[i], "mean segment length"));
+      if (mean_lengths[i] > detail::mean_segment_bound(1 << i))
+        return corrupt("mean segment of level " + std::to_string(1 << i) + " declared " +
+                       std::to_string(mean_lengths[i]) + " bytes, at most " +
+                       std::to_string(detail::mean_segment_bound(1 << i)) + " possible");
+    }
   h.header_bytes = pos;
   h.ends.count = levels;
+  // Segment order: mean[1], points[2], mean[2], points[4], ..., mean[B/2], points[B].
   uint32_t end = static_cast<uint32_t>(pos);
   for (int i = 0; i < levels; ++i) {
+    h.point_begin[i] = end;
+    h.point_length[i] = lengths[i];
     end += lengths[i];
+    h.mean_begin[i] = end;
+    h.mean_length[i] = mean_lengths[i];
+    end += mean_lengths[i];
     h.ends.end[i] = end;
   }
   return h;
@@ -276,20 +299,34 @@ Status decode_block(const uint8_t* data, size_t size, int block_size, int level,
   const int32_t step = static_cast<int32_t>(2 * h.tolerance + 1);
   // A valid encoder's residual is within ±65535, so its code within ±(65535 + q) / step.
   const int32_t max_code = static_cast<int32_t>((65535 + h.tolerance) / static_cast<uint32_t>(step));
-  out[0] = h.first;
   // Per thread, reused across blocks: two allocations per block were measurable on sparse fields.
   thread_local std::vector<int32_t> codes;
   thread_local std::vector<uint8_t> scratch;
+  // A coarse level of version 2: the point samples go to a scratch grid, the means to `out`.
+  const bool means = h.version >= 2 && level < block_size;
+  thread_local std::vector<uint16_t> points_scratch;
+  if (means) points_scratch.resize(static_cast<size_t>(level) * level * level);
+  uint16_t* points = means ? points_scratch.data() : out;
+  points[0] = h.first;
   for (int i = 1; i <= idx; ++i) {
     const int lv = 1 << i;
     const int count = detail::level_code_count(block_size, lv, detail::level_last(h.extent, block_size, lv, block_size));
     codes.resize(static_cast<size_t>(count));
-    const uint32_t begin = h.ends.end[i - 1];
-    TVZ_TRY(decode_segment(data + begin, h.ends.end[i] - begin, lv, count, max_code, scratch, codes.data()));
+    TVZ_TRY(decode_segment(data + h.point_begin[i], h.point_length[i], lv, count, max_code, scratch, codes.data()));
     const int32_t* c = codes.data();
     const detail::LevelLast last = detail::level_last(h.extent, block_size, lv, level);
-    detail::reconstruct_level(out, level, lv, last, c, step);
-    detail::fill_padding(out, level, lv, last);
+    detail::reconstruct_level(points, level, lv, last, c, step);
+    detail::fill_padding(points, level, lv, last);
+  }
+  if (means) {
+    const detail::LevelLast last = detail::level_last(h.extent, block_size, level, level);
+    const int count = detail::mean_code_count(last);
+    const int32_t cstep = static_cast<int32_t>(2 * h.coarse_tolerance + 1);
+    const int32_t max_mean_code = static_cast<int32_t>((65535 + h.coarse_tolerance) / static_cast<uint32_t>(cstep));
+    codes.resize(static_cast<size_t>(count));
+    TVZ_TRY(decode_segment(data + h.mean_begin[idx], h.mean_length[idx], level, count, max_mean_code, scratch,
+                           codes.data(), "mean segment"));
+    detail::reconstruct_means(points, level, block_size / level, last, codes.data(), cstep, out);
   }
   return {};
 }

@@ -10,6 +10,7 @@
 //   corrupt       a header field or a level segment that no encoder writes
 // Extra bytes after the prefix a level needs are ignored (a reader may pass a whole block, or
 // more, to decode a coarse level).
+#include <array>
 #include <cstddef>
 #include <cstdint>
 
@@ -20,10 +21,16 @@ namespace tvz::codec {
 
 struct BlockHeader {
   int block_size = 0;
+  int version = 0;         // stream version: 1 (point-sample coarse levels) or 2 (cell means)
   uint32_t tolerance = 0;  // q: every decoded voxel is within q of the encoder's input
+  uint32_t coarse_tolerance = 0;  // version 2: coded cell means are within it of the input's
   uint16_t first = 0;      // the level-1 sample, voxel (0, 0, 0)
   int extent[3] = {0, 0, 0};  // samples at or beyond it along an axis are clamped copies (edge block)
   LevelOffsets ends;       // prefix length of each level, from the start of the block
+  // Where each segment lies, from the start of the block: the point segment of level 2^i
+  // (i ≥ 1) and, in version 2, the mean segment of level 2^i (i < count − 1; length 0 in v1).
+  std::array<uint32_t, kMaxLevels> point_begin{}, point_length{};
+  std::array<uint32_t, kMaxLevels> mean_begin{}, mean_length{};
   size_t header_bytes = 0;
 };
 
@@ -36,7 +43,8 @@ Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int bloc
 Result<size_t> block_level_size(const uint8_t* data, size_t size, int block_size, int level);
 
 // Decodes level `level` (1, 2, 4, ..., block_size) of the block at `data` into `out`, which must
-// hold level³ samples, x fastest. Needs block_level_size(...) bytes; on error `out` may have been
+// hold level³ samples, x fastest. Version 1 and the full level of version 2: the point samples;
+// a coarse level of version 2: the cell means. Needs block_level_size(...) bytes; on error `out` may have been
 // partly written.
 Status decode_block(const uint8_t* data, size_t size, int block_size, int level, uint16_t* out);
 

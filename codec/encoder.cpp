@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <bit>
+#include <cmath>
 #include <string>
 
 #include "codec/block_layout.hpp"
@@ -162,17 +163,51 @@ Extent detect_extent(const uint16_t* v, int n) {
   return ext;
 }
 
+
+// The automatic coarse tolerance of a block (EncodeOptions): a fraction of the RMS distance of
+// its level-B/2 point samples to their cell means, never below q. Integer sums, one correctly
+// rounded square root: the same bytes on every platform.
+uint32_t auto_coarse_tolerance(const uint16_t* samples, int n, uint32_t q, int fraction) {
+  const int s = 2, level = n / 2;
+  uint64_t se = 0;
+  for (int z = 0; z < level; ++z)
+    for (int y = 0; y < level; ++y)
+      for (int x = 0; x < level; ++x) {
+        const int64_t d = int64_t{samples[(static_cast<size_t>(z * s) * n + y * s) * n + x * s]} -
+                          detail::cell_mean(samples, n, s, x * s, y * s, z * s);
+        se += static_cast<uint64_t>(d * d);
+      }
+  const uint64_t cells = static_cast<uint64_t>(level) * level * level;
+  const double rms = std::sqrt(static_cast<double>(se / cells));
+  const uint64_t qc = static_cast<uint64_t>(rms * fraction) / 16;
+  return static_cast<uint32_t>(std::clamp<uint64_t>(qc, q, kMaxTolerance));
+}
+
 }  // namespace
 
 Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
+                    std::vector<uint8_t>& out, LevelOffsets* level_ends) {
+  return encode_block(samples, block_size, tolerance, EncodeOptions{}, out, level_ends);
+}
+
+Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance, const EncodeOptions& options,
                     std::vector<uint8_t>& out, LevelOffsets* level_ends) {
   if (!is_valid_block_size(block_size))
     return Error{ErrorCode::bad_argument,
                  "encode_block: block size must be 8, 16 or 32, got " + std::to_string(block_size)};
   if (samples == nullptr) return Error{ErrorCode::bad_argument, "encode_block: null samples"};
+  if (options.version < detail::kMinStreamVersion || options.version > detail::kStreamVersion)
+    return Error{ErrorCode::bad_argument, "encode_block: stream version must be 1 or 2, got " +
+                                              std::to_string(options.version)};
+  const bool means = options.version >= 2;
   const uint32_t q = std::min(tolerance, kMaxTolerance);
   const int32_t step = static_cast<int32_t>(2 * q + 1);
   const int32_t half = static_cast<int32_t>(q);
+  const uint32_t qc = options.coarse_tolerance == EncodeOptions::kAutoCoarseTolerance
+                          ? auto_coarse_tolerance(samples, block_size, q, std::max(0, options.coarse_alias_fraction))
+                          : std::min(options.coarse_tolerance, kMaxTolerance);
+  const int32_t cstep = static_cast<int32_t>(2 * qc + 1);
+  const int32_t chalf = static_cast<int32_t>(qc);
   const int n = block_size;
   const int levels = level_count(n);
 
@@ -186,7 +221,34 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
   decoded[0] = samples[0];
   std::vector<uint8_t> segments;
   uint32_t lengths[kMaxLevels] = {};
+  uint32_t mean_lengths[kMaxLevels] = {};  // [i]: mean segment of level 2^i (version 2, i < levels − 1)
   std::vector<uint32_t> u;
+  std::vector<uint16_t> grid;
+  // Mean segment of level 2^i: the corrections from the prediction (decoded point samples of the
+  // level) to the input's cell means, never fed back into the point hierarchy.
+  auto code_means = [&](int i) {
+    const int level = 1 << i, s = n / level;
+    grid.resize(static_cast<size_t>(level) * level * level);
+    for (int z = 0; z < level; ++z)
+      for (int y = 0; y < level; ++y)
+        for (int x = 0; x < level; ++x)
+          grid[(static_cast<size_t>(z) * level + y) * level + x] =
+              decoded[(static_cast<size_t>(z * s) * n + y * s) * n + x * s];
+    const detail::LevelLast last = detail::level_last(ext.e, n, level, level);
+    u.clear();
+    for (int z = 0; z <= last.last[2]; ++z)
+      for (int y = 0; y <= last.last[1]; ++y)
+        for (int x = 0; x <= last.last[0]; ++x) {
+          const int32_t r = static_cast<int32_t>(detail::cell_mean(samples, n, s, x * s, y * s, z * s)) -
+                            detail::predict_mean(grid.data(), level, s, x, y, z);
+          const int32_t code = r >= 0 ? (r + chalf) / cstep : -((chalf - r) / cstep);
+          u.push_back(detail::zigzag(code));
+        }
+    const size_t before = segments.size();
+    encode_segment(u, segments);
+    mean_lengths[i] = static_cast<uint32_t>(segments.size() - before);
+  };
+  if (means) code_means(0);
   for (int i = 1; i < levels; ++i) {
     const int level = 1 << i;
     u.clear();
@@ -201,10 +263,11 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
     const size_t before = segments.size();
     encode_segment(u, segments);
     lengths[i] = static_cast<uint32_t>(segments.size() - before);
+    if (means && i < levels - 1) code_means(i);
   }
 
   const size_t start = out.size();
-  out.push_back(static_cast<uint8_t>((detail::kStreamVersion << 3) | (edge ? detail::kTagExtentFlag : 0) |
+  out.push_back(static_cast<uint8_t>((options.version << 3) | (edge ? detail::kTagExtentFlag : 0) |
                                      (detail::log2_exact(n) - 3)));
   if (edge) {
     const uint32_t packed = static_cast<uint32_t>(ext.e[0] - 1) | static_cast<uint32_t>(ext.e[1] - 1) << 5 |
@@ -213,9 +276,12 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
     out.push_back(static_cast<uint8_t>(packed >> 8));
   }
   put_varint(out, q);
+  if (means) put_varint(out, qc);
   out.push_back(static_cast<uint8_t>(samples[0] & 0xff));
   out.push_back(static_cast<uint8_t>(samples[0] >> 8));
   for (int i = 1; i < levels; ++i) put_varint(out, lengths[i]);
+  if (means)
+    for (int i = 0; i < levels - 1; ++i) put_varint(out, mean_lengths[i]);
   const uint32_t header = static_cast<uint32_t>(out.size() - start);
   out.insert(out.end(), segments.begin(), segments.end());
   if (level_ends != nullptr) {
@@ -223,7 +289,7 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
     level_ends->end.fill(0);
     uint32_t end = header;
     for (int i = 0; i < levels; ++i) {
-      end += lengths[i];
+      end += lengths[i] + mean_lengths[i];
       level_ends->end[i] = end;
     }
   }

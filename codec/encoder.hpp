@@ -9,6 +9,23 @@
 
 namespace tvz::codec {
 
+// How encode_block writes a block. Version 1: coarse levels are point samples (the stream of
+// every earlier build). Version 2: coarse level λ decodes to the means of its (B/λ)³ cells, within
+// the coarse tolerance of the input's cell means; the full level is the same as in version 1.
+struct EncodeOptions {
+  int version = 1;  // 1 or 2 (codec::detail::kStreamVersion is the newest)
+  // Version 2: tolerance qc of the coded cell means in sample units, or kAutoCoarseTolerance:
+  // per block, qc = max(q, alias · coarse_alias_fraction / 16), alias = the RMS distance of the
+  // block's level-B/2 point samples to their cell means (what a point-sample level would be off
+  // by), so that a coarse level costs little where point samples are already close to the means
+  // and is corrected where they alias. The default fraction was chosen by measurement
+  // (codec/README.md, "Averaged coarse levels").
+  uint32_t coarse_tolerance = kAutoCoarseTolerance;
+  int coarse_alias_fraction = kDefaultCoarseAliasFraction;  // sixteenths
+  static constexpr uint32_t kAutoCoarseTolerance = 0xffffffffu;
+  static constexpr int kDefaultCoarseAliasFraction = 8;
+};
+
 // Encodes one block of block_size³ 16-bit samples (x fastest) so that every decoded voxel, at
 // every level, is within `tolerance` sample units of the input (0 = lossless; values above
 // kMaxTolerance act as kMaxTolerance). Appends the stream to `out` (at most
@@ -17,6 +34,11 @@ namespace tvz::codec {
 // little: a level whose residual codes are all zero takes no bytes.
 // Errors: bad_argument for a block size other than 8, 16, 32 or null samples.
 Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
+                    std::vector<uint8_t>& out, LevelOffsets* level_ends = nullptr);
+
+// Same, in the stream version and with the coarse tolerance of `options` (the call above writes
+// version 1). Errors also: bad_argument for a version other than 1 or 2.
+Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance, const EncodeOptions& options,
                     std::vector<uint8_t>& out, LevelOffsets* level_ends = nullptr);
 
 }  // namespace tvz::codec
