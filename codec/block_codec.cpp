@@ -22,12 +22,13 @@ int level_index(int block_size, int level) {
   return detail::log2_exact(level);
 }
 
-size_t encode_bound(int block_size) {
-  if (!is_valid_block_size(block_size)) return 0;
-  size_t total = detail::kMaxHeaderBytes;
+size_t encode_bound(int block_size, int version) {
+  if (!is_valid_block_size(block_size) || version < detail::kMinStreamVersion || version > detail::kStreamVersion) return 0;
+  size_t total = version >= 2 ? detail::kMaxHeaderBytes : detail::kMaxHeaderBytesV1;
   for (int level = 2; level <= block_size; level *= 2) total += detail::segment_bound(level);
-  // Version 2's mean segments of levels 1 .. B/2 (a version-1 block is smaller).
-  for (int level = 1; level < block_size; level *= 2) total += detail::mean_segment_bound(level);
+  // Version 2's mean segments of levels 1 .. B/2.
+  if (version >= 2)
+    for (int level = 1; level < block_size; level *= 2) total += detail::mean_segment_bound(level);
   return total;
 }
 

@@ -3,9 +3,11 @@
 // independently and progressively (level 1 → 2 → 4 → ... → B). The bitstream is specified in
 // codec/README.md; this header holds what both the encoder and the decoder need.
 //
-// "Level λ" of a block is the λ³ point samples at voxel positions (i·s, j·s, k·s), s = B/λ,
-// 0 ≤ i, j, k < λ (no averaging). Decoding level λ gives those samples within the tolerance
-// q the block was encoded with, and they are bit-identical to the same voxels of a full decode.
+// "Level λ" of a version-1 block is the λ³ point samples at voxel positions (i·s, j·s, k·s),
+// s = B/λ, 0 ≤ i, j, k < λ (no averaging). Decoding level λ gives those samples within the
+// tolerance q the block was encoded with, bit-identical to the same voxels of a full decode.
+// In version 2, a coarse level λ < B decodes to the means of the cells [i·s, i·s + s)³ instead,
+// within the block's coarse tolerance; the full level is the same as in version 1.
 #include <array>
 #include <cstddef>
 #include <cstdint>
@@ -40,9 +42,10 @@ struct LevelOffsets {
   std::array<uint32_t, kMaxLevels> end{};
 };
 
-// Largest number of bytes encode_block can produce for one block of edge B, whatever the samples
-// and tolerance (meshoptimizer's ...Bound habit); 0 for an invalid B.
-size_t encode_bound(int block_size);
+// Largest number of bytes encode_block can produce for one block of edge B in stream `version`
+// (1 or 2), whatever the samples and tolerance (meshoptimizer's ...Bound habit); 0 for an
+// invalid B or version.
+size_t encode_bound(int block_size, int version = 1);
 
 // Integer tolerance q (in 16-bit sample units) that guarantees |decoded − original| ≤ error in
 // physical units, for samples quantized to `bits`-bit unorm over [lo, hi] by rounding to the

@@ -218,6 +218,7 @@ std::string bitstream_constants_glsl() {
       "// or mirror these by hand.\n";
   const auto u = [&t](const char* name, long long v) { t += "const uint " + std::string(name) + " = " + std::to_string(v) + "u;\n"; };
   u("kStreamVersion", cd::kStreamVersion);
+  u("kMinStreamVersion", cd::kMinStreamVersion);
   u("kTagExtentFlag", cd::kTagExtentFlag);
   u("kGroupSize", cd::kGroupSize);
   u("kGroupHeaderBits", cd::kGroupHeaderBits);

@@ -13,7 +13,11 @@
 //      the position that code will decode (in place: that position is not read before).
 //   3. x pass, y pass, z pass, padding fill: one invocation per sample, the integer predictor of
 //      codec/block_layout.hpp, barriers between.
-//   4. output; a TSP residual block (descriptor parent_slot set) writes clamp(parent + decoded −
+//   4. version 2, a coarse level: the mean segment's codes (steps 1-2 again, codes stored past
+//      the point grid), then one invocation per cell: the mean predicted from the point samples
+//      plus the dequantized correction (codec/block_layout.hpp, predict_mean), then the clamped
+//      copy for cells beyond the coded box; the output is read from there.
+//   5. output; a TSP residual block (descriptor parent_slot set) writes clamp(parent + decoded −
 //      kResidualOffset), the parent's sample read from its slot (archive::reconstruct_block's
 //      rule, archive::apply_residual). The parent brick is in its slot before this dispatch:
 //      decoded by an earlier call, or by an earlier dispatch of this call (parent_index), whose
@@ -110,12 +114,18 @@ shared uint s_q;
 shared uint s_first_sample;
 shared uint s_extent[3];
 shared uint s_ends[kLevels];
+shared uint s_version;
+shared uint s_qc;                 // version 2: coarse tolerance
+shared uint s_pbeg[kLevels];      // point segment of level 2^i: start (from the block start), length
+shared uint s_plen[kLevels];
+shared uint s_mbeg, s_mlen;       // version 2: the mean segment of the requested level
 // Per level.
 shared uint s_err;
 shared uint s_walk;
 shared uint s_unary;
 
 uint t;  // gl_LocalInvocationID.x
+uint g_out;  // grid index of the output's first sample (version 2 coarse levels: past the points)
 
 // Exclusive scan over the work group: .x summed, .y max. Returns this invocation's exclusive
 // prefix; `total` the reduction over all. Called in uniform control flow. One invocation scans
@@ -182,7 +192,9 @@ uint read_varint(uint base, uint size, inout uint pos, out uint value) {
 uint parse_header(uint base, uint size, uint level_index) {
   if (size < 1u) return kErrTruncated;
   const uint tag = header_byte(base, 0u);
-  if ((tag >> 3u) != kStreamVersion) return kErrBadVersion;
+  const uint version = tag >> 3u;
+  if (version < kMinStreamVersion || version > kStreamVersion) return kErrBadVersion;
+  s_version = version;
   if ((tag & 3u) == 3u || (8u << (tag & 3u)) != kB) return kErrBadArgument;
   uint pos = 1u;
   for (uint a = 0u; a < 3u; ++a) s_extent[a] = kB;
@@ -204,6 +216,14 @@ uint parse_header(uint base, uint size, uint level_index) {
   uint err = read_varint(base, size, pos, q);
   if (err != kErrOk) return err;
   if (q > kMaxTolerance) return kErrCorrupt;
+  s_qc = 0u;
+  if (version >= 2u) {
+    uint qc;
+    err = read_varint(base, size, pos, qc);
+    if (err != kErrOk) return err;
+    if (qc > kMaxTolerance) return kErrCorrupt;
+    s_qc = qc;
+  }
   if (size - pos < 2u) return kErrTruncated;
   s_q = q;
   s_first_sample = header_byte(base, pos) | (header_byte(base, pos + 1u) << 8u);
@@ -213,12 +233,28 @@ uint parse_header(uint base, uint size, uint level_index) {
     err = read_varint(base, size, pos, len);
     if (err != kErrOk) return err;
     if (len > segment_bound(1u << i)) return kErrCorrupt;
-    s_ends[i] = len;  // lengths for now; prefix ends below, once pos (the header size) is known
+    s_plen[i] = len;
   }
+  s_plen[0] = 0u;
+  uint mlen[kLevels];
+  for (uint i = 0u; i < kLevels; ++i) mlen[i] = 0u;
+  if (version >= 2u) {
+    for (uint i = 0u; i + 1u < kLevels; ++i) {
+      err = read_varint(base, size, pos, mlen[i]);
+      if (err != kErrOk) return err;
+      if (mlen[i] > mean_segment_bound(1u << i)) return kErrCorrupt;
+    }
+  }
+  // Segment order: mean[1], points[2], mean[2], ..., mean[B/2], points[B] (v1: no mean segments).
   uint end = pos;
-  s_ends[0] = end;
-  for (uint i = 1u; i < kLevels; ++i) {
-    end += s_ends[i];
+  for (uint i = 0u; i < kLevels; ++i) {
+    s_pbeg[i] = end;
+    end += s_plen[i];
+    if (i == level_index) {
+      s_mbeg = end;
+      s_mlen = mlen[i];
+    }
+    end += mlen[i];
     s_ends[i] = end;
   }
   if (size < s_ends[level_index]) return kErrTruncated;
@@ -230,6 +266,9 @@ uint g_n, g_u;
 uint g_last[3];
 uint g_all[3], g_even[3], g_odd[3];
 uint g_count[3];  // codes of the x, y and z pass
+// Version 2 mean step: code i of the mean segment is kept at grid index g_mean_codes + i.
+bool g_mean_mode = false;
+uint g_mean_codes;
 
 // Grid index of the i-th sample of pass a (raster order, z outer).
 uint pass_position(uint a, uint i, out uvec3 p) {
@@ -249,6 +288,7 @@ uint pass_position(uint a, uint i, out uvec3 p) {
 
 // Grid index of the i-th code of the level (the passes one after another).
 uint code_position(uint i) {
+  if (g_mean_mode) return g_mean_codes + i;
   uvec3 p;
   if (i < g_count[0]) return pass_position(0u, i, p);
   i -= g_count[0];
@@ -271,6 +311,33 @@ int predict(uint at, uint d, uint pos, uint u, uint e) {
   }
   if (has_a) return clamp16((3 * b - GRID(at - 3u * d) + 1) >> 1);
   return b;
+}
+
+// codec/block_layout.hpp, mean_axis() and predict_mean(): the mean of cell (x, y, z) of the
+// level-n point grid (s = B/n voxels per cell, l = log2 s) predicted from its point samples.
+int mean_axis(int b, int o, uint kind, int s, uint l) {
+  if (kind == 1u) return (b * (s + 1) + o * (s - 1) + s) >> (l + 1u);
+  if (kind == 2u) return (b * (3 * s - 1) - o * (s - 1) + s) >> (l + 1u);
+  return b;
+}
+
+int predict_mean(uvec3 c, uint n, int s, uint l) {
+  uint kind[3];
+  int off[3];
+  for (uint a = 0u; a < 3u; ++a) {
+    kind[a] = c[a] + 1u < n ? 1u : (c[a] > 0u ? 2u : 0u);
+    off[a] = kind[a] == 1u ? 1 : (kind[a] == 2u ? -1 : 0);
+  }
+  int yz[4];
+  for (int j = 0; j < 2; ++j)
+    for (int k = 0; k < 2; ++k) {
+      const uint y = uint(int(c.y) + j * off[1]), z = uint(int(c.z) + k * off[2]);
+      const uint row = (z * n + y) * n;
+      yz[j * 2 + k] = mean_axis(GRID(row + c.x), GRID(row + uint(int(c.x) + off[0])), kind[0], s, l);
+    }
+  const int z0 = mean_axis(yz[0], yz[2], kind[1], s, l);
+  const int z1 = mean_axis(yz[1], yz[3], kind[1], s, l);
+  return clamp16(mean_axis(z0, z1, kind[2], s, l));
 }
 
 uint group_count_of(uint g, uint ncodes) { return min(kGroupSize, ncodes - g * kGroupSize); }
@@ -478,6 +545,7 @@ int parent_sample(ivec3 p) {
 
 void decode_one(uint block_index) {
   const BlockDescriptor d = blocks[block_index];
+  g_out = 0u;
   const bool residual = d.parent_slot != TVZ_NO_PARENT;
   if (t == 0u) {
     uint st = kErrOk;
@@ -534,7 +602,7 @@ void decode_one(uint block_index) {
       g_count[1] = g_all[0] * g_odd[1] * g_even[2];
       g_count[2] = g_all[0] * g_all[1] * g_odd[2];
       const uint ncodes = g_count[0] + g_count[1] + g_count[2];
-      const uint seg_begin = s_ends[li - 1u], seg_len = s_ends[li] - seg_begin;
+      const uint seg_begin = s_pbeg[li], seg_len = s_plen[li];
       if (seg_len != 0u) decode_codes(d.payload_offset + seg_begin, seg_len, ncodes, max_code);
       SYNC();
       if (s_err != 0u) break;
@@ -563,6 +631,42 @@ void decode_one(uint block_index) {
         SYNC();
       }
     }
+    // Version 2, coarse level: cell means from the point grid [0, n³) into [n³, 2n³), the
+    // mean segment's codes at [2n³, 3n³) (n ≤ B/2, so all within the B³ grid).
+    if (s_err == 0u && s_version >= 2u && level < kB) {
+      const uint n = level, n3 = n * n * n;
+      const uint s = kB / n;
+      uint last[3];
+      for (uint a = 0u; a < 3u; ++a) last[a] = min((s_extent[a] - 1u + s - 1u) / s * s, kB - s) / s;
+      const uvec3 box = uvec3(last[0] + 1u, last[1] + 1u, last[2] + 1u);
+      const uint count = box.x * box.y * box.z;
+      const int cstep = int(2u * s_qc + 1u);
+      const int max_mean_code = int((65535u + s_qc) / (2u * s_qc + 1u));
+      g_mean_mode = true;
+      g_mean_codes = 2u * n3;
+      if (s_mlen != 0u) decode_codes(d.payload_offset + s_mbeg, s_mlen, count, max_mean_code);
+      g_mean_mode = false;
+      SYNC();
+      if (s_err == 0u) {
+        const uint l = uint(findLSB(s));
+        for (uint i = t; i < count; i += uint(WG_SIZE)) {
+          const uvec3 c = uvec3(i % box.x, (i / box.x) % box.y, i / (box.x * box.y));
+          const int code = s_mlen == 0u ? 0 : GRID(g_mean_codes + i);
+          GRID(n3 + (c.z * n + c.y) * n + c.x) = clamp16(predict_mean(c, n, int(s), l) + code * cstep);
+        }
+        SYNC();
+        if (count != n3) {
+          for (uint i = t; i < n3; i += uint(WG_SIZE)) {
+            const uvec3 p = uvec3(i % n, (i / n) % n, i / (n * n));
+            if (p.x <= last[0] && p.y <= last[1] && p.z <= last[2]) continue;
+            const uvec3 c = min(p, uvec3(last[0], last[1], last[2]));
+            GRID(n3 + i) = GRID(n3 + (c.z * n + c.y) * n + c.x);
+          }
+          SYNC();
+        }
+        g_out = n3;
+      }
+    }
   }
   const uint status = s_status != kErrOk ? s_status : (s_err != 0u ? kErrCorrupt : kErrOk);
   if (status == kErrOk) {
@@ -570,8 +674,8 @@ void decode_one(uint block_index) {
 #ifdef OUTPUT_BUFFER
     const uint base = d.atlas_slot * (kVoxels / 2u);
     for (uint w = t; w < (nvox + 1u) / 2u; w += uint(WG_SIZE)) {
-      int lo = GRID(2u * w);
-      int hi = 2u * w + 1u < nvox ? GRID(2u * w + 1u) : 0;
+      int lo = GRID(g_out + 2u * w);
+      int hi = 2u * w + 1u < nvox ? GRID(g_out + 2u * w + 1u) : 0;
       if (residual) {
         lo = clamp16(parent_sample(d.parent_slot, 2u * w) + lo - kResidualOffset);
         if (2u * w + 1u < nvox) hi = clamp16(parent_sample(d.parent_slot, 2u * w + 1u) + hi - kResidualOffset);
@@ -587,7 +691,7 @@ void decode_one(uint block_index) {
     const ivec3 parent_origin = ivec3(uvec3(ps % slots.x, (ps / slots.x) % slots.y, ps / (slots.x * slots.y)) * kB);
     for (uint i = t; i < nvox; i += uint(WG_SIZE)) {
       const ivec3 q = ivec3(i % n, (i / n) % n, i / (n * n));
-      int v = GRID(i);
+      int v = GRID(g_out + i);
       if (residual) v = clamp16(parent_sample(parent_origin + q) + v - kResidualOffset);
 #ifdef ATLAS_R16UI
       imageStore(atlas, origin + q, uvec4(uint(v)));

@@ -118,4 +118,68 @@ TEST(CodecGolden, CommittedStreamsDecodeToCommittedSamplesAndReencodeBitIdentica
   }
 }
 
+// Version 2 goldens (golden_v2_*): the committed stream, its full decode, and every coarse level
+// (the cell means) concatenated, level 1 first, in <name>.coarse.u16. Same inputs as version 1,
+// encoded with the automatic coarse tolerance and with qc = 0 (exact means).
+struct GoldenV2 {
+  Golden g;
+  uint32_t coarse;  // EncodeOptions::coarse_tolerance
+};
+
+const GoldenV2 kGoldenV2[] = {
+    {{"b8_q3", 8, 3, 8, 8, 8}, codec::EncodeOptions::kAutoCoarseTolerance},
+    {{"b8_q0_qc0", 8, 0, 8, 8, 8}, 0},
+    {{"b16_q10_edge", 16, 10, 11, 16, 6}, codec::EncodeOptions::kAutoCoarseTolerance},
+};
+
+TEST(CodecGolden, Version2StreamsDecodeToCommittedMeansAndSamplesAndReencodeBitIdentically) {
+  const bool write = std::getenv("TVZ_CODEC_WRITE_GOLDEN") != nullptr;
+  for (const GoldenV2& gv : kGoldenV2) {
+    const Golden& g = gv.g;
+    const std::vector<uint16_t> input = golden_input(g);
+    codec::EncodeOptions opt;
+    opt.version = 2;
+    opt.coarse_tolerance = gv.coarse;
+    std::vector<uint8_t> encoded;
+    ASSERT_TRUE(codec::encode_block(input.data(), g.n, g.q, opt, encoded).ok());
+    const std::string base = std::string("golden_v2_") + g.name;
+    auto decode_all_levels = [&](const std::vector<uint8_t>& stream, std::vector<uint16_t>& full, std::vector<uint16_t>& coarse) {
+      full.assign(input.size(), 0);
+      ASSERT_TRUE(codec::decode_block(stream.data(), stream.size(), g.n, g.n, full.data()).ok()) << base;
+      coarse.clear();
+      for (int level = 1; level < g.n; level *= 2) {
+        std::vector<uint16_t> c(static_cast<size_t>(level) * level * level);
+        ASSERT_TRUE(codec::decode_block(stream.data(), stream.size(), g.n, level, c.data()).ok()) << base << " level " << level;
+        coarse.insert(coarse.end(), c.begin(), c.end());
+      }
+    };
+    if (write) {
+      std::vector<uint16_t> full, coarse;
+      decode_all_levels(encoded, full, coarse);
+      const std::vector<uint8_t> full_le = to_le(full), coarse_le = to_le(coarse);
+      write_bytes(path_of(base + ".tvzb"), encoded.data(), encoded.size());
+      write_bytes(path_of(base + ".expected.u16"), full_le.data(), full_le.size());
+      write_bytes(path_of(base + ".coarse.u16"), coarse_le.data(), coarse_le.size());
+    }
+    const std::vector<uint8_t> stream = read_bytes(path_of(base + ".tvzb"));
+    ASSERT_FALSE(stream.empty()) << "missing " << path_of(base + ".tvzb");
+    ASSERT_EQ(stream[0] >> 3, 2) << base << ": not a version-2 stream";
+    EXPECT_EQ(encoded, stream) << base << ": the encoder no longer writes the committed bytes";
+    std::vector<uint16_t> full, coarse;
+    decode_all_levels(stream, full, coarse);
+    EXPECT_EQ(full, read_u16(path_of(base + ".expected.u16"))) << base;
+    EXPECT_EQ(coarse, read_u16(path_of(base + ".coarse.u16"))) << base;
+    int worst = 0;
+    for (size_t i = 0; i < full.size(); ++i) worst = std::max(worst, std::abs(int(full[i]) - int(input[i])));
+    EXPECT_LE(worst, int(g.q)) << base;
+    // The full level of version 2 is version 1's: the committed version-1 expectation, where
+    // there is one for the same input and q.
+    for (const Golden& g1 : kGolden) {
+      if (std::string(g1.name) == g.name) {
+        EXPECT_EQ(full, read_u16(path_of(std::string("golden_") + g1.name + ".expected.u16"))) << base;
+      }
+    }
+  }
+}
+
 }  // namespace

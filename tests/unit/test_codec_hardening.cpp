@@ -131,7 +131,7 @@ class CorruptHeader : public ::testing::Test {
 TEST_F(CorruptHeader, TheUntouchedStreamDecodes) { EXPECT_EQ(decode(s), ErrorCode::ok); }
 
 TEST_F(CorruptHeader, UnknownVersionIsBadVersion) {
-  s[0] = static_cast<uint8_t>((s[0] & 7) | (2 << 3));
+  s[0] = static_cast<uint8_t>((s[0] & 7) | (3 << 3));
   EXPECT_EQ(decode(s), ErrorCode::bad_version);
   s[0] = s[0] & 7;
   EXPECT_EQ(decode(s), ErrorCode::bad_version);

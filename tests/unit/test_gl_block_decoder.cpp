@@ -82,7 +82,9 @@ struct Encoded {
   std::string what;
 };
 
-// Encodes `reps` blocks of every kind, edge or not, at every tolerance.
+// Encodes `reps` blocks of every kind, edge or not, at every tolerance; every other block in
+// stream version 2 (averaged coarse levels, automatic coarse tolerance, or qc = 0 / 65535 on
+// some), the rest in version 1, so both versions meet every kind and tolerance.
 std::vector<Encoded> encode_corpus(int b, int reps, uint32_t seed) {
   std::mt19937 rng(seed);
   std::vector<Encoded> out;
@@ -92,9 +94,12 @@ std::vector<Encoded> encode_corpus(int b, int reps, uint32_t seed) {
         for (int r = 0; r < reps; ++r) {
           const std::vector<uint16_t> v = make_block(static_cast<Kind>(k), b, edge != 0, rng);
           Encoded e;
+          codec::EncodeOptions opt;
+          opt.version = 1 + ((k + edge + r) & 1);
+          if (opt.version == 2 && r % 3 == 1) opt.coarse_tolerance = (k & 1) ? 0u : 65535u;
           e.what = std::string(kind_name(static_cast<Kind>(k))) + (edge ? " edge" : "") + " q=" + std::to_string(q) +
-                   " B=" + std::to_string(b) + " #" + std::to_string(r);
-          const Status s = codec::encode_block(v.data(), b, q, e.bytes);
+                   " B=" + std::to_string(b) + " v" + std::to_string(opt.version) + " #" + std::to_string(r);
+          const Status s = codec::encode_block(v.data(), b, q, opt, e.bytes);
           EXPECT_TRUE(s.ok()) << s.message();
           out.push_back(std::move(e));
         }
@@ -235,8 +240,11 @@ TEST_F(GlBlockDecoder, DamagedStreamsGetTheCpuErrorCodeAndNeverWriteSamples) {
       // Header fields no encoder writes.
       {
         std::vector<uint8_t> v = src;
-        v[0] = static_cast<uint8_t>((v[0] & 7) | (2 << 3));
-        add(v, "version 2");
+        v[0] = static_cast<uint8_t>((v[0] & 7) | (3 << 3));  // version 2 is valid since bitstream v2
+        add(v, "version 3");
+        v = src;
+        v[0] = static_cast<uint8_t>(v[0] ^ (3 << 3));  // v1 <-> v2: the other version's layout
+        add(v, "version 1/2 swapped");
         v = src;
         v[0] = static_cast<uint8_t>((v[0] & ~3) | 3);
         add(v, "block size code 3");
@@ -290,6 +298,11 @@ TEST_F(GlBlockDecoder, EveryPrefixOfABlockAgreesWithTheCpuAtEveryLevel) {
     const auto v = make_block(k, 8, k == Kind::sparse, rng);
     blocks.emplace_back();
     ASSERT_TRUE(codec::encode_block(v.data(), 8, k == Kind::smooth ? 1 : 63, blocks.back()).ok());
+    // The same block in version 2: mean segments move every level boundary but the last.
+    codec::EncodeOptions v2;
+    v2.version = 2;
+    blocks.emplace_back();
+    ASSERT_TRUE(codec::encode_block(v.data(), 8, k == Kind::smooth ? 1 : 63, v2, blocks.back()).ok());
   }
   std::vector<BlockRequest> req;
   std::vector<std::string> what;
@@ -610,8 +623,8 @@ TEST_F(GlBlockDecoder, ResidualChainsDecodeBitIdenticalAndDamagedLinksGetTheCpuR
           d.push_back({v, link + " bit flip at " + std::to_string(at)});
         }
         std::vector<uint8_t> v = src;
-        v[0] = static_cast<uint8_t>((v[0] & 7) | (2 << 3));
-        d.push_back({v, link + " version 2"});
+        v[0] = static_cast<uint8_t>((v[0] & 7) | (3 << 3));
+        d.push_back({v, link + " version 3"});
         v = src;
         for (size_t i = std::min<size_t>(v.size(), 8); i < v.size(); ++i) v[i] = static_cast<uint8_t>(rng());
         d.push_back({v, link + " random segments"});

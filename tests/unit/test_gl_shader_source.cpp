@@ -183,7 +183,7 @@ TEST(BitstreamConstants, GlslGetsTheCppValuesFromOneSourceAndNoShaderMirrorsThem
   }
   namespace cd = codec::detail;
   const std::map<std::string, long long> want = {
-      {"kStreamVersion", cd::kStreamVersion}, {"kTagExtentFlag", cd::kTagExtentFlag}, {"kGroupSize", cd::kGroupSize},
+      {"kStreamVersion", cd::kStreamVersion}, {"kMinStreamVersion", cd::kMinStreamVersion}, {"kTagExtentFlag", cd::kTagExtentFlag}, {"kGroupSize", cd::kGroupSize},
       {"kGroupHeaderBits", cd::kGroupHeaderBits}, {"kMaxRiceK", cd::kMaxRiceK}, {"kQuadBase", cd::kQuadBase},
       {"kMaxQuadK", cd::kMaxQuadK}, {"kQuad", cd::kQuad}, {"kMaxZigzag", cd::kMaxZigzag},
       {"kMaxTolerance", codec::kMaxTolerance}, {"kMaxVarintBytes", cd::kMaxVarintBytes},

@@ -387,7 +387,7 @@ TEST_F(GlTemporal, EveryBrickOfEveryNodeFieldBlockAndLevelIsTheCpuReconstruction
 
 // A two-node archive (node 1 coded against node 0) whose streams pass the container's checks
 // but are damaged as codec streams: block b of node 1 is residual with damage b (0 intact, 1
-// truncated, 2 last byte flipped, 3 version 2, 4 random segments, 5 intact over a damaged
+// truncated, 2 last byte flipped, 3 version 3 (unknown), 4 random segments, 5 intact over a damaged
 // parent, 6 "same", 7 intact).
 std::unique_ptr<archive::ArchiveReader> damaged_residual_archive() {
   archive::ArchiveLayout layout;
@@ -429,7 +429,7 @@ std::unique_ptr<archive::ArchiveReader> damaged_residual_archive() {
         for (auto& e : p1.level_ends) e = std::min<uint32_t>(e, static_cast<uint32_t>(v.size()));
       }
       if (b == 2) v.back() ^= 0x81;
-      if (b == 3) v[0] = static_cast<uint8_t>((v[0] & 7) | (2 << 3));
+      if (b == 3) v[0] = static_cast<uint8_t>((v[0] & 7) | (3 << 3));
       if (b == 4)
         for (size_t i = 8; i < v.size(); ++i) v[i] = static_cast<uint8_t>(rng());
     }
