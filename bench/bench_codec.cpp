@@ -13,8 +13,10 @@
 // bytes against version 1's, the RMS distance of each decoded coarse level to the true cell
 // means of the float field (version 1's point samples against version 2's means, in units of E),
 // and its decode times. --coarse-sweep also prints the sweep over the coarse tolerance that
-// chose codec::coarse_tolerance_for. Default fields also include λ2 and |ω| of isoturb step 0 and
-// λ2 of the built-in boundary-layer flow (step 0, default dims).
+// chose the automatic coarse tolerance (codec::EncodeOptions: fixed qc = f·q + 1, then the
+// automatic rule at alias fractions 2/16 .. 32/16). Default fields also include λ2 and |ω| of
+// isoturb step 0 and λ2 of the built-in boundary-layer flow (step 0, default dims);
+// --v2-only-new-fields runs only those three.
 // Tolerance E = rel × (99.5th − 0.5th percentile) for rel = 1e-2, 1e-3, 1e-4. tvz quantizes to
 // 16 bits over the field's full [min, max] (no clipping, so the bound holds on every voxel) and
 // encodes 16³ blocks with q = integer_tolerance(E, min, max); zfp gets E as its tolerance.

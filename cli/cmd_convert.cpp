@@ -512,7 +512,9 @@ ConvertSummary run_convert_tsp(const ConvertOptions& o, const GlobalOptions& g, 
     c.tolerance = tolerance[f];
     c.step = quantizers[f].step();
     c.range = quantizers[f].hi - quantizers[f].lo;
-    c.codec = preprocess::tvz_block_codec(B);
+    codec::EncodeOptions copt;
+    copt.version = o.bitstream;
+    c.codec = preprocess::tvz_block_codec(B, copt);
     topt.fields.push_back(std::move(c));
   }
   topt.read = [&](int field, int64_t b, uint16_t* out, std::array<int, 3>* extent) -> Status {
@@ -743,7 +745,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   for (size_t f = 0; f < nfeat; ++f)
     if (!ranges[f].spec.empty()) meta["fields"][f]["range_spec"] = ranges[f].spec;
   meta["times"] = ds->info().times;
-  meta["codec"] = {{"name", "tvz-block"}, {"version", 1}};
+  meta["codec"] = {{"name", "tvz-block"}, {"version", o.bitstream}};
   // What `tvz verify --against` needs to recompute the same features from the input.
   meta["preprocess"] = {{"fields", o.fields}, {"velocity", o.velocity}, {"nan", o.nan}};
   nlohmann::json inputs = nlohmann::json::array();
@@ -813,7 +815,9 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
         auto& p = blocks[static_cast<size_t>(b)];
         p.stats = preprocess::block_stats(block.data(), B, extent);
         codec::LevelOffsets ends;
-        Status s = codec::encode_block(block.data(), B, tolerance[sf.feature], p.bytes, &ends);
+        codec::EncodeOptions copt;
+        copt.version = o.bitstream;
+        Status s = codec::encode_block(block.data(), B, tolerance[sf.feature], copt, p.bytes, &ends);
         if (s.ok()) s = codec::decode_block(p.bytes.data(), p.bytes.size(), B, B, back.data());
         if (!s.ok()) {
           std::lock_guard<std::mutex> lock(mutex);
@@ -988,6 +992,12 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
                   "tsp spills the quantized features to OUT.steps.tmp (2 bytes x voxels x fields x steps, padded to blocks) "
                   "and holds per thread one block's time series (about 14 x steps x B^3 bytes) plus the archive tables")
       ->check(CLI::IsMember({"auto", "tsp", "none"}))
+      ->capture_default_str();
+  cmd->add_option("--bitstream", o->bitstream,
+                  "Block bitstream version: 1 (coarse levels are point samples) or 2 (coarse levels are cell means, "
+                  "within about half the point samples' aliasing; the full level is the same; about 2-4 % more bytes "
+                  "at 1e-3, 7-9 % at 1e-2, see codec/README.md)")
+      ->check(CLI::IsMember({1, 2}))
       ->capture_default_str();
   cmd->add_flag("--resume", o->resume,
                 "Continue an interrupted conversion (same command line and input) from its last durable point: tsp keeps "

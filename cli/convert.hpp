@@ -21,6 +21,8 @@ struct ConvertOptions {
   // "tsp": TSP tree (time tree per block, coded against decoded parents where that pays);
   // "none": every step on its own, streamed; "auto": tsp when the series has more than one step.
   std::string temporal = "auto";
+  // Block bitstream version (codec/README.md): 1 point-sample coarse levels, 2 averaged ones.
+  int bitstream = 1;
   std::string command_line;  // provenance (without --resume/--force, so a resumed run matches)
 };
 

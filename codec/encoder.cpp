@@ -164,22 +164,27 @@ Extent detect_extent(const uint16_t* v, int n) {
 }
 
 
-// The automatic coarse tolerance of a block (EncodeOptions): a fraction of the RMS distance of
-// its level-B/2 point samples to their cell means, never below q. Integer sums, one correctly
-// rounded square root: the same bytes on every platform.
+// The automatic coarse tolerance of a block (EncodeOptions): a fraction of the smallest, over
+// the coarse levels with at least 8 cells (2 .. B/2), RMS distance of the level's point samples
+// to their cell means, never below q. Integer sums, one correctly rounded square root per level:
+// the same bytes on every platform.
 uint32_t auto_coarse_tolerance(const uint16_t* samples, int n, uint32_t q, int fraction) {
-  const int s = 2, level = n / 2;
-  uint64_t se = 0;
-  for (int z = 0; z < level; ++z)
-    for (int y = 0; y < level; ++y)
-      for (int x = 0; x < level; ++x) {
-        const int64_t d = int64_t{samples[(static_cast<size_t>(z * s) * n + y * s) * n + x * s]} -
-                          detail::cell_mean(samples, n, s, x * s, y * s, z * s);
-        se += static_cast<uint64_t>(d * d);
-      }
-  const uint64_t cells = static_cast<uint64_t>(level) * level * level;
-  const double rms = std::sqrt(static_cast<double>(se / cells));
-  const uint64_t qc = static_cast<uint64_t>(rms * fraction) / 16;
+  double alias = -1;
+  for (int level = 2; level < n; level *= 2) {
+    const int s = n / level;
+    uint64_t se = 0;
+    for (int z = 0; z < level; ++z)
+      for (int y = 0; y < level; ++y)
+        for (int x = 0; x < level; ++x) {
+          const int64_t d = int64_t{samples[(static_cast<size_t>(z * s) * n + y * s) * n + x * s]} -
+                            detail::cell_mean(samples, n, s, x * s, y * s, z * s);
+          se += static_cast<uint64_t>(d * d);
+        }
+    const uint64_t cells = static_cast<uint64_t>(level) * level * level;
+    const double rms = std::sqrt(static_cast<double>(se / cells));
+    if (alias < 0 || rms < alias) alias = rms;
+  }
+  const uint64_t qc = static_cast<uint64_t>(alias * fraction) / 16;
   return static_cast<uint32_t>(std::clamp<uint64_t>(qc, q, kMaxTolerance));
 }
 

@@ -15,15 +15,15 @@ namespace tvz::codec {
 struct EncodeOptions {
   int version = 1;  // 1 or 2 (codec::detail::kStreamVersion is the newest)
   // Version 2: tolerance qc of the coded cell means in sample units, or kAutoCoarseTolerance:
-  // per block, qc = max(q, alias · coarse_alias_fraction / 16), alias = the RMS distance of the
-  // block's level-B/2 point samples to their cell means (what a point-sample level would be off
-  // by), so that a coarse level costs little where point samples are already close to the means
+  // per block, qc = max(q, alias · coarse_alias_fraction / 16), alias = the smallest over levels
+  // 2 .. B/2 of the RMS distance of the block's point samples to their cell means (what a
+  // point-sample level would be off by), so that a coarse level costs little where point samples are already close to the means
   // and is corrected where they alias. The default fraction was chosen by measurement
   // (codec/README.md, "Averaged coarse levels").
   uint32_t coarse_tolerance = kAutoCoarseTolerance;
   int coarse_alias_fraction = kDefaultCoarseAliasFraction;  // sixteenths
   static constexpr uint32_t kAutoCoarseTolerance = 0xffffffffu;
-  static constexpr int kDefaultCoarseAliasFraction = 8;
+  static constexpr int kDefaultCoarseAliasFraction = 12;
 };
 
 // Encodes one block of block_size³ 16-bit samples (x fastest) so that every decoded voxel, at

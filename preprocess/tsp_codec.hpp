@@ -15,13 +15,13 @@ namespace tvz::preprocess {
 
 // Encode: codec::encode_block at the tolerance the driver asks for, level ends from the codec's
 // LevelOffsets; decode: the full-resolution block. `block_size` must be one the codec supports
-// (the encoder reports bad_argument otherwise).
-inline BlockCodec tvz_block_codec(int block_size) {
+// (the encoder reports bad_argument otherwise); `options` picks the stream version (1 default).
+inline BlockCodec tvz_block_codec(int block_size, const codec::EncodeOptions& options = {}) {
   BlockCodec c;
-  c.encode = [block_size](const uint16_t* samples, uint32_t tolerance, std::vector<uint8_t>& out,
-                          std::array<uint32_t, archive::kArchiveMaxLevels>& ends) -> Status {
+  c.encode = [block_size, options](const uint16_t* samples, uint32_t tolerance, std::vector<uint8_t>& out,
+                                   std::array<uint32_t, archive::kArchiveMaxLevels>& ends) -> Status {
     codec::LevelOffsets lo;
-    TVZ_TRY(codec::encode_block(samples, block_size, tolerance, out, &lo));
+    TVZ_TRY(codec::encode_block(samples, block_size, tolerance, options, out, &lo));
     for (int l = 0; l < lo.count; ++l) ends[static_cast<size_t>(l)] = lo.end[static_cast<size_t>(l)];
     return Status{};
   };

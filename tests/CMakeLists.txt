@@ -76,6 +76,9 @@ set_tests_properties(cli_range PROPERTIES LABELS "unit")
 # Interrupted conversions: SIGKILL in every phase, resume, byte-identical archives; SIGINT; leftovers.
 add_test(NAME cli_resume COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_resume PROPERTIES LABELS "unit")
+# Block bitstream versions (--bitstream 1/2): metadata, verify, v2 full level = v1, coarse means, render.
+add_test(NAME cli_bitstream COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/bitstream_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_bitstream PROPERTIES LABELS "unit")
 # Temporal reuse in rendering (--tau-t): fewer bytes over a played series, stats, bad values.
 add_test(NAME cli_tau COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tau_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_tau PROPERTIES LABELS "unit")

@@ -195,10 +195,17 @@ TEST(CodecV2, CoarseLevelsAreCloserToTheCellMeansThanPointSamples) {
   std::vector<uint8_t> s1, s2;
   ASSERT_TRUE(codec::encode_block(v.data(), n, 10, s1).ok());
   ASSERT_TRUE(codec::encode_block(v.data(), n, 10, v2(), s2).ok());
-  for (int level = 1; level < n; level *= 2) {
+  // RMS over the cells. The automatic coarse tolerance is 3/4 of the smallest level's RMS alias
+  // a; here every cell of levels 2 and 4 is off by the same a, which one step of 2·qc + 1 ≈ 1.5a
+  // corrects to a/2: the worst case of the rule, so the test allows 0.55.
+  auto rms = [](const std::vector<uint16_t>& a, const std::vector<uint16_t>& b) {
+    double se = 0;
+    for (size_t i = 0; i < a.size(); ++i) se += (double(a[i]) - b[i]) * (double(a[i]) - b[i]);
+    return std::sqrt(se / double(a.size()));
+  };
+  for (int level = 2; level < n; level *= 2) {
     const auto truth = cell_means(v, n, level);
-    EXPECT_LT(2 * max_abs_diff(decode(s2, s2.size(), n, level), truth), max_abs_diff(decode(s1, s1.size(), n, level), truth))
-        << "level " << level;
+    EXPECT_LT(rms(decode(s2, s2.size(), n, level), truth), 0.55 * rms(decode(s1, s1.size(), n, level), truth)) << "level " << level;
   }
 }
 
