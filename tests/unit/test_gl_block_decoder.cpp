@@ -439,7 +439,10 @@ void atlas_round_trip(GpuBlockDecoder& decoder, AtlasFormat format) {
   for (int i = 0; i < 10; ++i) {
     const auto v = make_block(static_cast<Kind>(i % static_cast<int>(Kind::count)), b, i % 3 == 0, rng);
     blocks.emplace_back();
-    ASSERT_TRUE(codec::encode_block(v.data(), b, i % 2 ? 7 : 0, blocks.back()).ok());
+    // Blocks 1, 2, 5, 6, 9 in bitstream version 2: the coarse ones (levels 8, 1, 2) are cell means.
+    codec::EncodeOptions opt;
+    opt.version = 1 + ((i + 1) / 2 % 2);
+    ASSERT_TRUE(codec::encode_block(v.data(), b, i % 2 ? 7 : 0, opt, blocks.back()).ok());
   }
   blocks[7].resize(blocks[7].size() / 2);  // truncated: slot must stay untouched
   blocks[8][blocks[8].size() - 1] ^= 0x80;  // padding bit set or code damaged
@@ -561,7 +564,8 @@ struct Chain {
   std::vector<uint8_t> own, r1, r2;
 };
 
-Chain make_chain(int b, std::mt19937& rng) {
+// `version` 2 codes all three links in bitstream version 2 (a coarse level then adds cell means).
+Chain make_chain(int b, std::mt19937& rng, int version = 1) {
   const auto p = make_block(Kind::smooth, b, false, rng);
   const auto d1 = make_block(Kind::small_noise, b, false, rng);
   const auto d2 = make_block(Kind::ramp, b, false, rng);
@@ -573,9 +577,11 @@ Chain make_chain(int b, std::mt19937& rng) {
     r2[i] = static_cast<uint16_t>(std::clamp(archive::kResidualOffset + (int{d2[i]} - 32768) / 2, 0, 65535));
   }
   Chain c;
-  EXPECT_TRUE(codec::encode_block(p.data(), b, 3, c.own).ok());
-  EXPECT_TRUE(codec::encode_block(r1.data(), b, 1, c.r1).ok());
-  EXPECT_TRUE(codec::encode_block(r2.data(), b, 0, c.r2).ok());
+  codec::EncodeOptions opt;
+  opt.version = version;
+  EXPECT_TRUE(codec::encode_block(p.data(), b, 3, opt, c.own).ok());
+  EXPECT_TRUE(codec::encode_block(r1.data(), b, 1, opt, c.r1).ok());
+  EXPECT_TRUE(codec::encode_block(r2.data(), b, 0, opt, c.r2).ok());
   return c;
 }
 
@@ -601,7 +607,8 @@ TEST_F(GlBlockDecoder, ResidualChainsDecodeBitIdenticalAndDamagedLinksGetTheCpuR
   std::mt19937 rng(404);
   for (int b : {8, 16, 32}) {
     std::vector<Chain> chains;
-    for (int i = 0; i < (b == 32 ? 2 : 4); ++i) chains.push_back(make_chain(b, rng));
+    // Even chains in bitstream version 1, odd ones in version 2.
+    for (int i = 0; i < (b == 32 ? 2 : 4); ++i) chains.push_back(make_chain(b, rng, 1 + (i & 1)));
     // Variants of (own, r1) per chain: intact, then damaged r1, then damaged own.
     struct Variant {
       std::vector<uint8_t> own, r1, r2;
@@ -702,7 +709,8 @@ void residual_atlas_round_trip(GpuBlockDecoder& decoder, AtlasFormat format) {
   target.slots[1] = sy;
   target.slots[2] = sz;
   std::mt19937 rng(17);
-  const Chain c = make_chain(b, rng);
+  // Bitstream version 2: level 8 of the chain is cell means, added up through the atlas.
+  const Chain c = make_chain(b, rng, 2);
   const int lv = 8;
   // Call 1: the own block into slot 6.
   const std::vector<BlockRequest> first = {{c.own.data(), c.own.size(), b, lv, 6}};
