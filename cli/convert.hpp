@@ -24,6 +24,8 @@ struct ConvertOptions {
   // Steps of the input to convert (parse_step_list: "all", "T" or an inclusive "A:B"); the
   // archive numbers them from 0 and records the selection (metadata preprocess.steps).
   std::string steps = "all";
+  // Block bitstream version (codec/README.md): 1 point-sample coarse levels, 2 averaged ones.
+  int bitstream = 1;
   std::string command_line;  // provenance (without --resume/--force, so a resumed run matches)
 };
 

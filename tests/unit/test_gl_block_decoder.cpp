@@ -82,7 +82,9 @@ struct Encoded {
   std::string what;
 };
 
-// Encodes `reps` blocks of every kind, edge or not, at every tolerance.
+// Encodes `reps` blocks of every kind, edge or not, at every tolerance; every other block in
+// stream version 2 (averaged coarse levels, automatic coarse tolerance, or qc = 0 / 65535 on
+// some), the rest in version 1, so both versions meet every kind and tolerance.
 std::vector<Encoded> encode_corpus(int b, int reps, uint32_t seed) {
   std::mt19937 rng(seed);
   std::vector<Encoded> out;
@@ -92,9 +94,12 @@ std::vector<Encoded> encode_corpus(int b, int reps, uint32_t seed) {
         for (int r = 0; r < reps; ++r) {
           const std::vector<uint16_t> v = make_block(static_cast<Kind>(k), b, edge != 0, rng);
           Encoded e;
+          codec::EncodeOptions opt;
+          opt.version = 1 + ((k + edge + r) & 1);
+          if (opt.version == 2 && r % 3 == 1) opt.coarse_tolerance = (k & 1) ? 0u : 65535u;
           e.what = std::string(kind_name(static_cast<Kind>(k))) + (edge ? " edge" : "") + " q=" + std::to_string(q) +
-                   " B=" + std::to_string(b) + " #" + std::to_string(r);
-          const Status s = codec::encode_block(v.data(), b, q, e.bytes);
+                   " B=" + std::to_string(b) + " v" + std::to_string(opt.version) + " #" + std::to_string(r);
+          const Status s = codec::encode_block(v.data(), b, q, opt, e.bytes);
           EXPECT_TRUE(s.ok()) << s.message();
           out.push_back(std::move(e));
         }
@@ -235,8 +240,11 @@ TEST_F(GlBlockDecoder, DamagedStreamsGetTheCpuErrorCodeAndNeverWriteSamples) {
       // Header fields no encoder writes.
       {
         std::vector<uint8_t> v = src;
-        v[0] = static_cast<uint8_t>((v[0] & 7) | (2 << 3));
-        add(v, "version 2");
+        v[0] = static_cast<uint8_t>((v[0] & 7) | (3 << 3));  // version 2 is valid since bitstream v2
+        add(v, "version 3");
+        v = src;
+        v[0] = static_cast<uint8_t>(v[0] ^ (3 << 3));  // v1 <-> v2: the other version's layout
+        add(v, "version 1/2 swapped");
         v = src;
         v[0] = static_cast<uint8_t>((v[0] & ~3) | 3);
         add(v, "block size code 3");
@@ -290,6 +298,11 @@ TEST_F(GlBlockDecoder, EveryPrefixOfABlockAgreesWithTheCpuAtEveryLevel) {
     const auto v = make_block(k, 8, k == Kind::sparse, rng);
     blocks.emplace_back();
     ASSERT_TRUE(codec::encode_block(v.data(), 8, k == Kind::smooth ? 1 : 63, blocks.back()).ok());
+    // The same block in version 2: mean segments move every level boundary but the last.
+    codec::EncodeOptions v2;
+    v2.version = 2;
+    blocks.emplace_back();
+    ASSERT_TRUE(codec::encode_block(v.data(), 8, k == Kind::smooth ? 1 : 63, v2, blocks.back()).ok());
   }
   std::vector<BlockRequest> req;
   std::vector<std::string> what;
@@ -426,7 +439,10 @@ void atlas_round_trip(GpuBlockDecoder& decoder, AtlasFormat format) {
   for (int i = 0; i < 10; ++i) {
     const auto v = make_block(static_cast<Kind>(i % static_cast<int>(Kind::count)), b, i % 3 == 0, rng);
     blocks.emplace_back();
-    ASSERT_TRUE(codec::encode_block(v.data(), b, i % 2 ? 7 : 0, blocks.back()).ok());
+    // Blocks 1, 2, 5, 6, 9 in bitstream version 2: the coarse ones (levels 8, 1, 2) are cell means.
+    codec::EncodeOptions opt;
+    opt.version = 1 + ((i + 1) / 2 % 2);
+    ASSERT_TRUE(codec::encode_block(v.data(), b, i % 2 ? 7 : 0, opt, blocks.back()).ok());
   }
   blocks[7].resize(blocks[7].size() / 2);  // truncated: slot must stay untouched
   blocks[8][blocks[8].size() - 1] ^= 0x80;  // padding bit set or code damaged
@@ -606,7 +622,8 @@ struct Chain {
   std::vector<uint8_t> own, r1, r2;
 };
 
-Chain make_chain(int b, std::mt19937& rng) {
+// `version` 2 codes all three links in bitstream version 2 (a coarse level then adds cell means).
+Chain make_chain(int b, std::mt19937& rng, int version = 1) {
   const auto p = make_block(Kind::smooth, b, false, rng);
   const auto d1 = make_block(Kind::small_noise, b, false, rng);
   const auto d2 = make_block(Kind::ramp, b, false, rng);
@@ -618,9 +635,11 @@ Chain make_chain(int b, std::mt19937& rng) {
     r2[i] = static_cast<uint16_t>(std::clamp(archive::kResidualOffset + (int{d2[i]} - 32768) / 2, 0, 65535));
   }
   Chain c;
-  EXPECT_TRUE(codec::encode_block(p.data(), b, 3, c.own).ok());
-  EXPECT_TRUE(codec::encode_block(r1.data(), b, 1, c.r1).ok());
-  EXPECT_TRUE(codec::encode_block(r2.data(), b, 0, c.r2).ok());
+  codec::EncodeOptions opt;
+  opt.version = version;
+  EXPECT_TRUE(codec::encode_block(p.data(), b, 3, opt, c.own).ok());
+  EXPECT_TRUE(codec::encode_block(r1.data(), b, 1, opt, c.r1).ok());
+  EXPECT_TRUE(codec::encode_block(r2.data(), b, 0, opt, c.r2).ok());
   return c;
 }
 
@@ -646,7 +665,8 @@ TEST_F(GlBlockDecoder, ResidualChainsDecodeBitIdenticalAndDamagedLinksGetTheCpuR
   std::mt19937 rng(404);
   for (int b : {8, 16, 32}) {
     std::vector<Chain> chains;
-    for (int i = 0; i < (b == 32 ? 2 : 4); ++i) chains.push_back(make_chain(b, rng));
+    // Even chains in bitstream version 1, odd ones in version 2.
+    for (int i = 0; i < (b == 32 ? 2 : 4); ++i) chains.push_back(make_chain(b, rng, 1 + (i & 1)));
     // Variants of (own, r1) per chain: intact, then damaged r1, then damaged own.
     struct Variant {
       std::vector<uint8_t> own, r1, r2;
@@ -668,8 +688,8 @@ TEST_F(GlBlockDecoder, ResidualChainsDecodeBitIdenticalAndDamagedLinksGetTheCpuR
           d.push_back({v, link + " bit flip at " + std::to_string(at)});
         }
         std::vector<uint8_t> v = src;
-        v[0] = static_cast<uint8_t>((v[0] & 7) | (2 << 3));
-        d.push_back({v, link + " version 2"});
+        v[0] = static_cast<uint8_t>((v[0] & 7) | (3 << 3));
+        d.push_back({v, link + " version 3"});
         v = src;
         for (size_t i = std::min<size_t>(v.size(), 8); i < v.size(); ++i) v[i] = static_cast<uint8_t>(rng());
         d.push_back({v, link + " random segments"});
@@ -747,7 +767,8 @@ void residual_atlas_round_trip(GpuBlockDecoder& decoder, AtlasFormat format) {
   target.slots[1] = sy;
   target.slots[2] = sz;
   std::mt19937 rng(17);
-  const Chain c = make_chain(b, rng);
+  // Bitstream version 2: level 8 of the chain is cell means, added up through the atlas.
+  const Chain c = make_chain(b, rng, 2);
   const int lv = 8;
   // Call 1: the own block into slot 6.
   const std::vector<BlockRequest> first = {{c.own.data(), c.own.size(), b, lv, 6}};
