@@ -37,7 +37,7 @@ namespace {
 namespace fs = std::filesystem;
 using eval::Record;
 
-const std::vector<std::string> kCodecKnobs = {"error", "bits", "block", "temporal"};
+const std::vector<std::string> kCodecKnobs = {"error", "bits", "block", "temporal", "bitstream"};
 const std::vector<std::string> kRenderKnobs = {"tau-t", "tau-s", "budget", "step", "interp", "light", "backend"};
 
 struct EvalArgs {
@@ -126,8 +126,9 @@ class FieldEval {
   }
 
   // Converts the input with one codec setting (cached by setting), the fastest of --repeat runs.
-  const Converted& convert(const std::string& error, int bits, int block, const std::string& temporal) {
-    const std::string key = error + "_b" + std::to_string(bits) + "_B" + std::to_string(block) + "_" + temporal;
+  const Converted& convert(const std::string& error, int bits, int block, const std::string& temporal, int bitstream = 1) {
+    const std::string key = error + "_b" + std::to_string(bits) + "_B" + std::to_string(block) + "_" + temporal +
+                            (bitstream == 1 ? "" : "_v" + std::to_string(bitstream));
     if (auto it = converted_.find(key); it != converted_.end()) return it->second;
     ConvertOptions c;
     c.input = a_.input;
@@ -136,6 +137,7 @@ class FieldEval {
     c.bits = bits;
     c.block_size = block;
     c.temporal = temporal;
+    c.bitstream = bitstream;
     c.steps = input_steps();
     c.force = true;
     c.lossless = error == "lossless";
@@ -145,7 +147,8 @@ class FieldEval {
     // the user gets from this command.
     c.command_line = "tvz convert " + a_.input + " --out " + c.output + " --fields " + field_ + (c.steps == "all" ? "" : " --steps " + c.steps) +
                      (bits == 16 ? "" : " --bits " + std::to_string(bits)) + (block == 16 ? "" : " --block " + std::to_string(block)) +
-                     (c.lossless ? " --lossless" : " --error " + error) + (temporal == "auto" ? "" : " --temporal " + temporal);
+                     (c.lossless ? " --lossless" : " --error " + error) + (temporal == "auto" ? "" : " --temporal " + temporal) +
+                     (bitstream == 1 ? "" : " --bitstream " + std::to_string(bitstream));
     GlobalOptions quiet = g_;
     quiet.quiet = true;
     Converted r;
@@ -342,6 +345,7 @@ class FieldEval {
       std::string label, error;
       int bits = 16, block = 16;
       std::string temporal = "auto";
+      int bitstream = 1;
     };
     std::vector<Setting> settings;
     if (knob == "error") {
@@ -358,11 +362,13 @@ class FieldEval {
         return;
       }
       for (const char* t : {"tsp", "none"}) settings.push_back({t, "1e-3r", 16, 16, t});
+    } else if (knob == "bitstream") {
+      for (int v : {1, 2}) settings.push_back({std::to_string(v), "1e-3r", 16, 16, "auto", v});
     }
     Progress p(field_ + ": " + knob, static_cast<double>(settings.size()), "settings", g_.quiet);
     for (size_t i = 0; i < settings.size(); ++i) {
       const auto& st = settings[i];
-      const Converted& c = convert(st.error, st.bits, st.block, st.temporal);
+      const Converted& c = convert(st.error, st.bits, st.block, st.temporal, st.bitstream);
       Record r;
       r.knob = knob;
       r.setting = st.label;
@@ -370,12 +376,17 @@ class FieldEval {
       put_size(c.bytes, r);
       r.encode_ms = c.encode_ms;
       put_voxel_errors(c.path, r);
-      const Frames f = render_frames(c.path, Backend::cpu, [&](archive::ArchiveReader& rd, const ArchiveInfo& info, size_t) {
-        return default_settings(rd, info, c.path);
+      // The bitstream's coarse levels show only under a budget: its frames are at 4.4:1.
+      const bool budgeted = knob == "bitstream";
+      const Frames f = render_frames(c.path, Backend::cpu, [&](archive::ArchiveReader& rd, const ArchiveInfo& info, size_t step) {
+        FrameSettings s = default_settings(rd, info, c.path);
+        if (budgeted) apply_budget(rd, info, step, 4.4, s);
+        return s;
       });
       put_frames(f, Backend::cpu, r);
       r.note = c.layout + (knob == "error" && st.error != "lossless" ? ", bound " + format_double(c.bound, 4) : "");
       r.command = c.command;
+      if (budgeted) r.note += ", frames at budget full / 4.4";
       out.push_back(r);
       if (knob == "error") peers(st.error, c.bound, out);
       p.update(static_cast<double>(i + 1));
@@ -445,7 +456,7 @@ class FieldEval {
       const std::vector<double> ratios = a_.quick ? std::vector<double>{1, 2.2, 4.4} : std::vector<double>{1, 2.2, 4.4, 8, 16};
       for (double q : ratios)
         settings.push_back({q == 1 ? "none" : num(q), q == 1 ? "" : "budget = full / " + num(q), Backend::cpu, [q](FrameSettings& s, uint64_t full) {
-                              if (q > 1) s.budget_bytes = std::max<uint64_t>(1, static_cast<uint64_t>(static_cast<double>(full) / q));
+                              if (q > 1) s.budget_bytes = budget_for(full, q);
                             }});
     } else if (knob == "step") {
       for (double m : a_.quick ? std::vector<double>{1, 2} : std::vector<double>{0.5, 1, 2, 4})
@@ -490,6 +501,16 @@ class FieldEval {
       p.update(static_cast<double>(i + 1));
     }
     p.finish();
+  }
+
+  // The compressed-byte budget of a reduction q: every visible block at full resolution / q.
+  static uint64_t budget_for(uint64_t full_bytes, double q) {
+    return std::max<uint64_t>(1, static_cast<uint64_t>(static_cast<double>(full_bytes) / q));
+  }
+  static void apply_budget(archive::ArchiveReader& rd, const ArchiveInfo& info, size_t step, double q, FrameSettings& s) {
+    FrameReport plan_rep;
+    (void)unwrap(playback::plan_frame(rd, info, step, s, plan_rep));
+    s.budget_bytes = budget_for(plan_rep.full_bytes, q);
   }
 
   // Half the smallest spacing: what FrameSettings::step = 0 means, made explicit so the step
@@ -654,7 +675,7 @@ void run_eval(EvalArgs a, const GlobalOptions& g, const std::string& command) {
     for (const auto& k : split_list(a.knobs)) {
       if (std::find(kCodecKnobs.begin(), kCodecKnobs.end(), k) == kCodecKnobs.end() &&
           std::find(kRenderKnobs.begin(), kRenderKnobs.end(), k) == kRenderKnobs.end())
-        throw InputError("--knobs: unknown knob \"" + k + "\"; knobs: error, bits, block, temporal, tau-t, tau-s, budget, step, interp, light, backend");
+        throw InputError("--knobs: unknown knob \"" + k + "\"; knobs: error, bits, block, temporal, bitstream, tau-t, tau-s, budget, step, interp, light, backend");
       if (std::find(knobs.begin(), knobs.end(), k) == knobs.end()) knobs.push_back(k);
     }
   }
@@ -721,7 +742,7 @@ void run_eval(EvalArgs a, const GlobalOptions& g, const std::string& command) {
 void add_eval_command(CLI::App& app, GlobalOptions& g) {
   auto* cmd = app.add_subcommand(
       "eval",
-      "What accuracy costs: sweep each knob (codec error, sample bits, block size, temporal layout, tau-t, tau-s, LOD budget, step, "
+      "What accuracy costs: sweep each knob (codec error, sample bits, block size, temporal layout, bitstream version, tau-t, tau-s, LOD budget, step, "
       "interpolation, lighting, backend) with the others at their defaults, and measure bytes, voxel errors, image dE against a "
       "lossless full-resolution reference and milliseconds per stage, beside zfp and SZ3; writes eval.json, eval.csv, SVG plots and "
       "index.html");
@@ -733,7 +754,7 @@ void add_eval_command(CLI::App& app, GlobalOptions& g) {
                   "lambda2; archive: its field names, default the first)");
   cmd->add_option("--steps", a->steps, "Steps to evaluate: all, T or an inclusive range A:B")->capture_default_str();
   cmd->add_option("--knobs", a->knobs,
-                  "Comma-separated knobs to sweep (default: all that apply): error, bits, block, temporal (input only), tau-t, tau-s, budget, "
+                  "Comma-separated knobs to sweep (default: all that apply): error, bits, block, temporal, bitstream (input only), tau-t, tau-s, budget, "
                   "step, interp, light, backend");
   cmd->add_option("--size", a->size, "Image size WxH of the rendered frames")->capture_default_str();
   cmd->add_option("--view", a->view, "View preset (" + view_preset_names() + ") or camera file, as tvz render takes it")->capture_default_str();

@@ -15,7 +15,7 @@ expect_grep out "--knobs" "eval --help lists --knobs"
 expect_grep out "tau-t, tau-s, budget" "eval --help names the rendering knobs"
 
 expect_rc 0 "synth a small boundary layer" -- "$tvz" --quiet synth boundary-layer -o bl/dataset.json --dims 40 24 16 --steps 4
-knobs=error,bits,budget,tau-t,interp
+knobs=error,bits,bitstream,budget,tau-t,interp
 expect_rc 0 "eval the built-in series" -- "$tvz" --quiet eval bl/dataset.json -o A --quick --knobs $knobs --size 64x48
 expect_grep out "size and accuracy" "eval prints the size table"
 expect_grep out "frames (image dE" "eval prints the frame table"
