@@ -28,6 +28,7 @@
 #include "eval/plot.hpp"
 #include "eval/record.hpp"
 #include "gpu/context.hpp"
+#include "formats/writers.hpp"
 #include "tvz/version.hpp"
 
 namespace tvz::cli {
@@ -501,6 +502,42 @@ class FieldEval {
       p.update(static_cast<double>(i + 1));
     }
     p.finish();
+    if (knob == "backend") vtk_peers(path, out);
+  }
+
+  // VTK's CPU and GPU volume mappers on the same volume (the first frame step decoded at full
+  // resolution, written as .vti), with as many pixels as tvz's frames: frame time only.
+  void vtk_peers(const std::string& path, std::vector<Record>& out) {
+    std::string why;
+    if (!eval::vtk_available(&why)) {
+      notes_->push_back(why + "; VTK frame times skipped");
+      return;
+    }
+    auto reader = unwrap(archive::ArchiveReader::open(path));
+    const auto info = read_archive_info(*reader, path);
+    const size_t step = frame_steps().front();
+    int field = 0;
+    for (size_t f = 0; f < info.fields.size(); ++f)
+      if (info.fields[f].name == field_) field = static_cast<int>(f);
+    const auto vol = decode_volume(*reader, info, unwrap(archive::node_for_step(*reader, step)), field, reader->layout().block_size);
+    formats::FieldData data;
+    data.values = vol.values;
+    const std::string vti = (dir_ / (field_ + "_step" + std::to_string(step) + ".vti")).string();
+    check(formats::write_vtk_xml(vti, vol.grid, {{field_, &data}}));
+    const int size = static_cast<int>(std::lround(std::sqrt(static_cast<double>(width_) * height_)));
+    for (eval::VtkMapper m : {eval::VtkMapper::cpu, eval::VtkMapper::gpu}) {
+      Record r;
+      r.knob = "backend";
+      r.setting = eval::vtk_mapper_name(m);
+      r.method = "vtk";
+      r.field = field_;
+      double best = INFINITY;
+      for (int rep = 0; rep < repeat(); ++rep) best = std::min(best, unwrap(eval::run_vtk_frames(vti, field_, size, m, true, a_.quick ? 3 : 10)));
+      r.frame_ms = best;
+      r.note = std::string(m == eval::VtkMapper::cpu ? "vtkFixedPointVolumeRayCastMapper" : "vtkOpenGLGPUVolumeRayCastMapper") + " (VTK 9, python3-vtk9), " + std::to_string(size) + "x" + std::to_string(size) +
+               " px, its own camera, the vortex TF over the 0.5-99.5 percentiles, tvz's sample distance, lit";
+      out.push_back(r);
+    }
   }
 
   // The compressed-byte budget of a reduction q: every visible block at full resolution / q.

@@ -14,3 +14,7 @@ if(TVZ_HAVE_SZ3)
   # (SZ3's own code would fail -Werror and is not what the sanitizer runs are for).
   set_source_files_properties(peer_sz3.cpp PROPERTIES COMPILE_OPTIONS "-w;-fno-sanitize=all")
 endif()
+if(EXISTS "${TVZ_PEERS_DIR}/vtk_render.py")
+  get_filename_component(_peers_dir "${TVZ_PEERS_DIR}" ABSOLUTE)
+  target_compile_definitions(tvz_eval PRIVATE TVZ_PEERS_DIR="${_peers_dir}")
+endif()

@@ -3,6 +3,10 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <mutex>
 
 #ifdef TVZ_HAVE_ZFP
 #include <zfp.h>
@@ -137,6 +141,79 @@ Result<PeerRun> run_peer(Peer p, const std::vector<float>& values, const std::ar
 #else
   return Error{ErrorCode::unsupported, why};
 #endif
+}
+
+namespace {
+std::string shell_quote(const std::string& s) {
+  std::string out = "'";
+  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
+}
+
+// Runs `command` through the shell; its stdout and stderr, and whether it exited 0.
+bool run_command(const std::string& command, std::string& output) {
+  output.clear();
+  FILE* p = ::popen((command + " 2>&1").c_str(), "r");
+  if (p == nullptr) return false;
+  char buf[4096];
+  for (size_t n; (n = std::fread(buf, 1, sizeof buf, p)) > 0;) output.append(buf, n);
+  return ::pclose(p) == 0;
+}
+
+std::string vtk_script() {
+#ifdef TVZ_PEERS_DIR
+  const std::string path = std::string(TVZ_PEERS_DIR) + "/vtk_render.py";
+  if (std::filesystem::exists(path)) return path;
+#endif
+  return "";
+}
+
+// Debian's python3 (where python3-vtk9 installs vtk), not whichever python3 is first on PATH.
+std::string python() { return std::filesystem::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3"; }
+
+// "xvfb-run -a -s ... " when there is no display (the script's off-screen window still needs an
+// X server on Debian's VTK 9.1), "" with one.
+std::string display_prefix() {
+  const char* d = std::getenv("DISPLAY");
+  return d != nullptr && *d != 0 ? "" : "xvfb-run -a -s '-screen 0 1280x1024x24' ";
+}
+}  // namespace
+
+const char* vtk_mapper_name(VtkMapper m) { return m == VtkMapper::cpu ? "vtk-cpu" : "vtk-gpu"; }
+
+bool vtk_available(std::string* why_not) {
+  static std::once_flag once;
+  static std::string why;
+  std::call_once(once, [] {
+    if (vtk_script().empty()) {
+      why = "vtk: no vtk_render.py in the peers folder this build was configured with";
+      return;
+    }
+    std::string out;
+    if (!run_command(python() + " -c 'import vtk'", out)) {
+      why = "vtk: python3 cannot import vtk (install python3-vtk9)";
+      return;
+    }
+    if (!display_prefix().empty() && !run_command("command -v xvfb-run", out)) why = "vtk: no $DISPLAY and no xvfb-run (install xvfb)";
+  });
+  if (why_not) *why_not = why;
+  return why.empty();
+}
+
+Result<double> run_vtk_frames(const std::string& vti, const std::string& array, int size, VtkMapper mapper, bool light, int frames) {
+  std::string why;
+  if (!vtk_available(&why)) return Error{ErrorCode::unsupported, why};
+  const std::string cmd = display_prefix() + python() + " " + shell_quote(vtk_script()) + " " + shell_quote(vti) + " " + shell_quote(array) + " " +
+                          std::to_string(size) + " " + (mapper == VtkMapper::cpu ? "cpu" : "gpu") + " " + std::to_string(std::max(1, frames)) +
+                          " - " + (light ? "on" : "off");
+  std::string out;
+  const bool ok = run_command(cmd, out);
+  // The script's last line: "vtk cpu 512x512 light on: 123.4 ms/frame".
+  const size_t at = out.rfind(" ms/frame");
+  const size_t colon = at == std::string::npos ? std::string::npos : out.rfind(": ", at);
+  if (!ok || colon == std::string::npos)
+    return Error{ErrorCode::internal, std::string(vtk_mapper_name(mapper)) + ": " + cmd + " failed: " + out.substr(0, 400)};
+  return std::strtod(out.c_str() + colon + 2, nullptr);
 }
 
 }  // namespace tvz::eval

@@ -33,4 +33,18 @@ struct PeerRun {
 // bad_argument (dims not matching values, bound 0 or not finite), internal (the peer failed).
 Result<PeerRun> run_peer(Peer p, const std::vector<float>& values, const std::array<int64_t, 3>& dims, double bound, int repeat);
 
+// VTK's volume mappers as a frame-time peer: the developers' script vtk_render.py (in the peers
+// folder at configure time) run with python3-vtk9, under xvfb-run when there is no display.
+// It renders the .vti's scalar array `array` at size × size with the `vortex` transfer function
+// over the array's 0.5–99.5 percentiles and tvz's default sample distance (half the smallest
+// spacing), lit or not, from its own camera: its frame time is comparable, its image is not.
+enum class VtkMapper { cpu, gpu };  // vtkFixedPointVolumeRayCastMapper, vtkOpenGLGPUVolumeRayCastMapper
+const char* vtk_mapper_name(VtkMapper m);
+// Whether the script, python3 with vtk and (without $DISPLAY) xvfb-run are there; `why_not`
+// says what is missing. Runs python3 once (cached).
+bool vtk_available(std::string* why_not = nullptr);
+// Mean ms per frame over `frames` frames after a warm-up frame, as the script measures it.
+// Errors: unsupported (not available), internal (the script failed; its output in the message).
+Result<double> run_vtk_frames(const std::string& vti, const std::string& array, int size, VtkMapper mapper, bool light, int frames);
+
 }  // namespace tvz::eval

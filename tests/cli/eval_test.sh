@@ -126,6 +126,23 @@ for f in nrrd/vector_f32.nrrd opendx/regular_vector_ascii.dx vtk/image_binary.vt
   expect_grep out "lossless" "eval $f measured the error knob"
 done
 
+# The backend knob: tvz's CPU and GPU casters, and VTK's mappers beside them where python3-vtk9
+# and the peers' script are there (skipped, saying so, where not).
+expect_rc 0 "eval the backends" -- "$tvz" --quiet eval bl/dataset.json -o E --quick --knobs backend --size 48x32
+check "backend records: tvz cpu, and gpu and vtk or a note saying why not" -- /usr/bin/python3 - "$work" <<'PY'
+import json, sys
+E = json.load(open(f"{sys.argv[1]}/E/eval.json"))
+by = {(r["method"], r["setting"]): r for r in E["records"]}
+assert by[("tvz", "cpu")]["frame_ms"] > 0
+gpu = by[("tvz", "gpu")]
+assert gpu["frame_ms"] is not None or "unavailable" in gpu["note"], gpu
+if any(n.startswith("vtk:") for n in E["notes"]):
+    print("  (VTK skipped: " + [n for n in E["notes"] if n.startswith("vtk:")][0] + ")")
+else:
+    for m in ("vtk-cpu", "vtk-gpu"):
+        assert by[("vtk", m)]["frame_ms"] > 0, by[("vtk", m)]
+PY
+
 # Bad options.
 expect_rc 1 "unknown knob" -- "$tvz" --quiet eval bl/dataset.json -o D --knobs error,nope
 expect_grep err "unknown knob \"nope\"" "names the unknown knob"
