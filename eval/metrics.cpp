@@ -61,7 +61,8 @@ double ImageDeltaE::mean() const { return de_.empty() ? 0.0 : sum_ / static_cast
 double ImageDeltaE::quantile(double q) const {
   if (de_.empty()) return 0;
   std::vector<float> v = de_;
-  const size_t k = std::min(v.size() - 1, static_cast<size_t>(std::clamp(q, 0.0, 1.0) * static_cast<double>(v.size() - 1) + 0.5));
+  const double rank = std::ceil(std::clamp(q, 0.0, 1.0) * static_cast<double>(v.size()));
+  const size_t k = std::min(v.size() - 1, static_cast<size_t>(std::max(1.0, rank)) - 1);
   std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(k), v.end());
   return v[k];
 }

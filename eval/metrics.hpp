@@ -39,10 +39,13 @@ class ImageDeltaE {
   // Returns false (and adds nothing) when the sizes differ.
   bool add(const formats::ImageRGBA& a, const formats::ImageRGBA& b);
   double mean() const;
-  // The q-th quantile (q in [0, 1]) of the pooled pixel differences: the value at rank
-  // ⌊q·(n − 1) + ½⌋ of the sorted differences; 0 when empty.
+  // The q-th quantile (q in [0, 1]) of the pooled pixel differences by nearest rank: the
+  // ⌈q·n⌉-th smallest (the smallest for q = 0); 0 when empty.
   double quantile(double q) const;
+  double max() const { return quantile(1.0); }
   size_t pixels() const { return de_.size(); }
+  // Every pixel's difference, in the order added (row-major per image).
+  const std::vector<float>& values() const { return de_; }
 
  private:
   std::array<float, 3> background_;

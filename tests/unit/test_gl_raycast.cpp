@@ -29,6 +29,7 @@
 #include "gpu/shader.hpp"
 #include "gpu/volume_renderer.hpp"
 #include "preprocess/blocks.hpp"
+#include "eval/metrics.hpp"
 #include "render/color.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
@@ -167,39 +168,28 @@ struct Comparison {
   double covered = 0;  // fraction of pixels with expected opacity > 0.02
 };
 
-render::Luv over_background(const formats::ImageRGBA& img, size_t i) {
-  const float a = img.pixels[4 * i + 3];
-  double c[3];
-  for (int k = 0; k < 3; ++k) c[k] = std::clamp(static_cast<double>(img.pixels[4 * i + static_cast<size_t>(k)] + (1 - a) * kBackground[k]), 0.0, 1.0);
-  return render::linear_srgb_to_luv(c[0], c[1], c[2]);
-}
-
+// ΔE over kBackground (eval::ImageDeltaE, what tvz eval reports), the coverage of the expected
+// image, and with `diff` a grey image of the differences (white at ΔE 4).
 Comparison compare(const formats::ImageRGBA& actual, const formats::ImageRGBA& expected, formats::ImageRGBA* diff) {
   Comparison out;
-  const size_t n = static_cast<size_t>(expected.width) * static_cast<size_t>(expected.height);
-  std::vector<double> de(n);
+  eval::ImageDeltaE de({kBackground[0], kBackground[1], kBackground[2]});
+  if (!de.add(actual, expected)) {
+    out.mean = out.p99 = out.max = 1e9;
+    return out;
+  }
+  const size_t n = de.pixels();
+  size_t covered = 0;
+  for (size_t i = 0; i < n; ++i) covered += expected.pixels[4 * i + 3] > 0.02f;
   if (diff) {
     diff->width = expected.width;
     diff->height = expected.height;
-    diff->pixels.assign(n * 4, 0.0f);
+    diff->pixels.assign(n * 4, 1.0f);
+    for (size_t i = 0; i < n; ++i)
+      diff->pixels[4 * i] = diff->pixels[4 * i + 1] = diff->pixels[4 * i + 2] = static_cast<float>(std::min(1.0, de.values()[i] / 4.0));
   }
-  size_t covered = 0;
-  for (size_t i = 0; i < n; ++i) {
-    de[i] = render::delta_e76(over_background(actual, i), over_background(expected, i));
-    covered += expected.pixels[4 * i + 3] > 0.02f;
-    if (diff) {
-      const float g = static_cast<float>(std::min(1.0, de[i] / 4.0));  // white at ΔE 4
-      diff->pixels[4 * i] = diff->pixels[4 * i + 1] = diff->pixels[4 * i + 2] = g;
-      diff->pixels[4 * i + 3] = 1;
-    }
-  }
-  double sum = 0;
-  for (double d : de) sum += d;
-  out.mean = n ? sum / static_cast<double>(n) : 0;
-  std::vector<double> sorted = de;
-  std::sort(sorted.begin(), sorted.end());
-  out.p99 = n ? sorted[std::min(n - 1, static_cast<size_t>(std::ceil(0.99 * static_cast<double>(n))) - 1)] : 0;
-  out.max = n ? sorted.back() : 0;
+  out.mean = de.mean();
+  out.p99 = de.quantile(0.99);
+  out.max = de.max();
   out.covered = n ? static_cast<double>(covered) / static_cast<double>(n) : 0;
   return out;
 }

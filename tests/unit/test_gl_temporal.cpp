@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "eval/metrics.hpp"
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
 #include "archive/archive.hpp"
@@ -112,33 +113,19 @@ std::unique_ptr<archive::ArchiveReader> tsp_archive(uint32_t q, int fields = 1) 
   return r.ok() ? std::move(r).value() : nullptr;
 }
 
-render::Luv over_background(const formats::ImageRGBA& img, size_t i) {
-  const float a = img.pixels[4 * i + 3];
-  double c[3];
-  for (int k = 0; k < 3; ++k) c[k] = std::clamp(static_cast<double>(img.pixels[4 * i + static_cast<size_t>(k)] + (1 - a) * kBackground[k]), 0.0, 1.0);
-  return render::linear_srgb_to_luv(c[0], c[1], c[2]);
-}
-
-// test_gl_raycast's comparison: CIE76 ΔE over the background, mean ≤ 0.5 and p99 ≤ 2.
+// test_gl_raycast's comparison: CIE76 ΔE over the background (eval::ImageDeltaE), mean ≤ 0.5 and p99 ≤ 2.
 void expect_images_agree(const formats::ImageRGBA& actual, const formats::ImageRGBA& expected, const std::string& name) {
   ASSERT_EQ(actual.width, expected.width);
   ASSERT_EQ(actual.height, expected.height);
-  const size_t n = static_cast<size_t>(expected.width) * static_cast<size_t>(expected.height);
-  std::vector<double> de(n);
+  eval::ImageDeltaE de({kBackground[0], kBackground[1], kBackground[2]});
+  ASSERT_TRUE(de.add(actual, expected));
+  const size_t n = de.pixels();
   size_t covered = 0;
-  for (size_t i = 0; i < n; ++i) {
-    de[i] = render::delta_e76(over_background(actual, i), over_background(expected, i));
-    covered += expected.pixels[4 * i + 3] > 0.02f;
-  }
-  double sum = 0;
-  for (double d : de) sum += d;
-  std::sort(de.begin(), de.end());
-  const double mean = sum / static_cast<double>(n);
-  const double p99 = de[std::min(n - 1, static_cast<size_t>(std::ceil(0.99 * static_cast<double>(n))) - 1)];
+  for (size_t i = 0; i < n; ++i) covered += expected.pixels[4 * i + 3] > 0.02f;
   EXPECT_GE(static_cast<double>(covered) / static_cast<double>(n), 0.1) << name << ": the scene must show something";
-  EXPECT_LE(mean, 0.5) << name;
-  EXPECT_LE(p99, 2.0) << name;
-  std::printf("[ image    ] %-22s mean ΔE %.4f  p99 %.4f  max %.3f\n", name.c_str(), mean, p99, de.back());
+  EXPECT_LE(de.mean(), 0.5) << name;
+  EXPECT_LE(de.quantile(0.99), 2.0) << name;
+  std::printf("[ image    ] %-22s mean ΔE %.4f  p99 %.4f  max %.3f\n", name.c_str(), de.mean(), de.quantile(0.99), de.max());
 }
 
 render::TransferFunction ramp() {
