@@ -10,6 +10,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <optional>
+#include <set>
 
 #include "cli/archive_tools.hpp"
 #include "cli/common.hpp"
@@ -22,8 +24,9 @@ namespace tvz::cli {
 namespace {
 
 struct RenderArgs {
-  std::string archive, time = "0", out, size = "640x360", backend = "cpu", stats, background = "black";
+  std::string archive, time = "0", out, size = "640x360", backend = "cpu", stats, background = "black", state;
   SceneOptions scene;
+  std::set<std::string> given;  // options given on the command line (they override --state)
 };
 
 // Steps a --time value stands for: "all", one index "T", or an inclusive range "A:B".
@@ -59,7 +62,14 @@ std::string frame_path(const std::string& out, size_t step, bool numbered) {
   return (p.parent_path() / (p.stem().string() + num + p.extension().string())).string();
 }
 
-void run_render(const RenderArgs& a, const GlobalOptions& g) {
+void run_render(RenderArgs a, const GlobalOptions& g) {
+  std::optional<StateFile> state;
+  if (!a.state.empty()) {
+    state = load_state_file(a.state);
+    apply_state(*state, a.scene, a.given);
+    if (state->size && !a.given.count("--size")) a.size = std::to_string((*state->size)[0]) + "x" + std::to_string((*state->size)[1]);
+    if (state->background && !a.given.count("--background")) a.background = *state->background;
+  }
   if (!is_frame_extension(a.out)) throw InputError("--out " + a.out + ": expected a .png or .exr file name");
   const auto size = parse_image_size(a.size);
   if (a.backend != "cpu" && a.backend != "gpu") throw InputError("--backend " + a.backend + ": expected cpu or gpu");
@@ -68,6 +78,12 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
 
   auto reader = unwrap(archive::ArchiveReader::open(a.archive));
   const auto info = read_archive_info(*reader, a.archive);
+  if (state && state->time && !a.given.count("--time")) {
+    if (*state->time >= info.times.size())
+      throw InputError(a.state + ": key \"time\": step " + std::to_string(*state->time) + " is out of range, " + a.archive + " has " +
+                       std::to_string(info.times.size()) + " steps (0.." + std::to_string(info.times.size() - 1) + ")");
+    a.time = std::to_string(*state->time);
+  }
   const auto steps = parse_steps(a.time, info.times.size(), a.archive);
 
   FrameSettings s = make_frame_settings(a.scene, info, a.archive, *reader, size[0], size[1]);
@@ -220,10 +236,15 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--stats", a->stats,
                   "Write per-frame counters and timings as JSON: LOD blocks per level and bytes, bytes loaded vs full resolution "
                   "(reduction), lod/decode/render/write ms, upload bytes, rays, samples, gradient evaluations");
-  cmd->callback([a, &g, projection, fov, budget] {
+  cmd->add_option("--state", a->state,
+                  "A state file written by tvz view (--save-state or its w key): camera, fields and their transfer functions, weight, "
+                  "budget, step size, interpolation, light, tau_t, tau_s, size, step index and background as saved; options given "
+                  "beside it override the file's values (e.g. --time all renders the saved view over the whole series)");
+  cmd->callback([a, &g, cmd, projection, fov, budget] {
     a->scene.projection_given = projection->count() > 0;
     a->scene.fov_given = fov->count() > 0;
     a->scene.budget_given = budget->count() > 0;
+    a->given = given_options(*cmd);
     run_render(*a, g);
   });
 }

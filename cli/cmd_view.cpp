@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <fstream>
 #include <optional>
+#include <set>
 
 #include "cli/archive_tools.hpp"
 #include "cli/common.hpp"
@@ -42,6 +43,8 @@ struct ViewArgs {
   double upload_budget_mb = 0, decode_budget_ms = 0;  // per frame; 0: unlimited
   std::string hysteresis = "on";
   bool play = false, hidden = false, no_loop = false, no_vsync = false;
+  std::string state, save_state;  // --state F.json read at start, --save-state F.json written at quit (and by w)
+  std::set<std::string> given;    // options given on the command line (they override --state)
 };
 
 constexpr const char* kKeyHelp =
@@ -53,7 +56,8 @@ constexpr const char* kKeyHelp =
     "  + / -              budget x1.5 / /1.5           b                          budget unlimited <-> last budget\n"
     "  i                  interblock <-> nearest       l                          light on / off\n"
     "  [ / ]              weight of the first field -/+ 0.05 (two fields)\n"
-    "  s                  screenshot to tvz_view_NNNN.png   h  this help           q / Esc  quit\n";
+    "  s                  screenshot to tvz_view_NNNN.png   h  this help           q / Esc  quit\n"
+    "  w                  write the state (camera, fields, TFs, settings) to --save-state, else tvz_view_state_NNNN.json\n";
 
 double now_seconds() {
   using clock = std::chrono::steady_clock;
@@ -69,6 +73,15 @@ size_t parse_start_step(const std::string& text, size_t count, const std::string
     throw InputError("--time " + text + ": step " + text + " is out of range, " + archive + " has " + std::to_string(count) + " steps (0.." +
                      std::to_string(count - 1) + ")");
   return v;
+}
+
+std::string next_free_path(const char* pattern) {
+  for (int i = 1; i < 10000; ++i) {
+    char name[64];
+    std::snprintf(name, sizeof name, pattern, i);
+    if (!std::filesystem::exists(name)) return name;
+  }
+  throw InputError(std::string("no free file name of the form ") + pattern + " in the current folder (0001..9999 all exist)");
 }
 
 std::string next_screenshot_path() {
@@ -90,7 +103,26 @@ void ensure_parent(const std::string& option, const std::string& path) {
 
 std::string budget_text(uint64_t b) { return b == UINT64_MAX ? "unlimited" : format_bytes(static_cast<double>(b)); }
 
-void run_view(const ViewArgs& a, const GlobalOptions& g) {
+void run_view(ViewArgs a, const GlobalOptions& g) {
+  std::optional<StateFile> state;
+  if (!a.state.empty()) {
+    state = load_state_file(a.state);
+    apply_state(*state, a.scene, a.given);
+    auto use = [&](const char* option) { return !a.given.count(option); };
+    if (state->size && use("--size")) a.size = std::to_string((*state->size)[0]) + "x" + std::to_string((*state->size)[1]);
+    if (state->background && use("--background")) a.background = *state->background;
+    if (state->fps && use("--fps")) a.fps = *state->fps;
+    if (state->loop && use("--no-loop")) a.no_loop = !*state->loop;
+    if (state->upload_budget_mb && use("--upload-budget-mb")) a.upload_budget_mb = *state->upload_budget_mb;
+    if (state->decode_budget_ms && use("--decode-budget-ms")) a.decode_budget_ms = *state->decode_budget_ms;
+    if (state->hysteresis && use("--hysteresis")) a.hysteresis = *state->hysteresis ? "on" : "off";
+  }
+  if (!a.save_state.empty()) {
+    std::string ext = std::filesystem::path(a.save_state).extension().string();
+    for (auto& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+    if (ext != ".json") throw InputError("--save-state " + a.save_state + ": expected a .json file name");
+    ensure_parent("--save-state", a.save_state);
+  }
   // The same checks and messages as tvz render, before any window opens.
   const auto size = parse_image_size(a.size);
   const auto max_size = parse_image_size(a.max_size, "--max-size");
@@ -124,6 +156,12 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
 
   auto reader = unwrap(archive::ArchiveReader::open(a.archive));
   const auto info = read_archive_info(*reader, a.archive);
+  if (state && state->time && !a.given.count("--time")) {
+    if (*state->time >= info.times.size())
+      throw InputError(a.state + ": key \"time\": step " + std::to_string(*state->time) + " is out of range, " + a.archive + " has " +
+                       std::to_string(info.times.size()) + " steps (0.." + std::to_string(info.times.size() - 1) + ")");
+    a.time = std::to_string(*state->time);
+  }
   const size_t start_step = parse_start_step(a.time, info.times.size(), a.archive);
 
   FrameSettings s = make_frame_settings(a.scene, info, a.archive, *reader, size[0], size[1]);
@@ -133,10 +171,9 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   s.hysteresis = a.hysteresis == "on";
   std::array<double, 3> lo, hi;
   archive_box(info, &lo, &hi);
-  const ViewRequest view = view_request(a.scene);
   // Fitted to the requested size, which is the framebuffer's until the window is resized.
   const auto render0 = viewer::fit_render_size(size[0], size[1], max_size[0], max_size[1]);
-  viewer::OrbitController orbit(make_camera(view, lo, hi, render0[0], render0[1]));
+  viewer::OrbitController orbit(scene_camera(a.scene, lo, hi, render0[0], render0[1]));
   uint64_t saved_budget = s.budget_bytes;  // what 'b' goes back to
 
   const std::string archive_name = std::filesystem::path(a.archive).filename().string();
@@ -217,6 +254,22 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
     std::printf("%s\n", text.c_str());
     std::fflush(stdout);
   };
+  // What the window shows now, as a state file: the camera at the framebuffer's size (what a
+  // screenshot has), the step under the playhead, the settings as last changed.
+  auto save_state = [&](const std::string& path) {
+    const auto fb = window->framebuffer_size();
+    FrameSettings now = s;
+    now.camera = orbit.camera(fb[0], fb[1]);
+    const nlohmann::json extras = {{"fps", playback.fps()},
+                                   {"loop", playback.loop()},
+                                   {"upload_budget_mb", static_cast<double>(s.upload_budget_bytes) / 1e6},
+                                   {"decode_budget_ms", s.decode_budget_ms},
+                                   {"hysteresis", s.hysteresis}};
+    write_state_file(a.save_state.empty() ? "state" : "--save-state", path,
+                     state_json(now, fb, playback.step(), a.background, archive_name, extras));
+    std::printf("state %s\n", path.c_str());
+    std::fflush(stdout);
+  };
 
   bool quit = false;
   while (!quit) {
@@ -280,6 +333,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
               dirty = s.fields.size() >= 2;
               break;
             case K::s: screenshot_key = true; break;
+            case K::w: save_state(a.save_state.empty() ? next_free_path("tvz_view_state_%04d.json") : a.save_state); break;
             case K::h: std::printf("%s", kKeyHelp); std::fflush(stdout); break;
             case K::r: orbit.reset(); dirty = true; break;
             case K::q:
@@ -406,6 +460,7 @@ void run_view(const ViewArgs& a, const GlobalOptions& g) {
   // Quit before the --frames count (q, Esc, closing the window): the screenshot still gets the
   // last frame shown.
   if (!a.screenshot.empty() && (!scripted || frames < a.frames) && last_image) screenshot(a.screenshot);
+  if (!a.save_state.empty()) save_state(a.save_state);
 
   const auto distinct = std::count(step_shown.begin(), step_shown.end(), true);
   const auto ec = engine->counters();
@@ -513,10 +568,17 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_flag("--hidden", a->hidden, "Hidden window (scripted runs, e.g. under xvfb-run)");
   cmd->add_option("--stats", a->stats,
                   "Write per-frame counters and timings as JSON (tvz render's frame fields plus frame_ms, present ms, render size)");
-  cmd->callback([a, &g, projection, fov, budget] {
+  cmd->add_option("--state", a->state,
+                  "Start from a state file (written by --save-state or the w key): camera, fields and transfer functions, weight, "
+                  "budgets, step size, interpolation, light, tau_t, tau_s, step index, size; options given beside it override it");
+  cmd->add_option("--save-state", a->save_state,
+                  "On quit, write the state shown (as --state reads it, and tvz render --state renders it) to this .json file; "
+                  "the w key writes it at any time");
+  cmd->callback([a, &g, cmd, projection, fov, budget] {
     a->scene.projection_given = projection->count() > 0;
     a->scene.fov_given = fov->count() > 0;
     a->scene.budget_given = budget->count() > 0;
+    a->given = given_options(*cmd);
     run_view(*a, g);
   });
 }

@@ -138,22 +138,27 @@ render::Camera load_camera_file(const std::string& path, int width, int height) 
   } catch (const nlohmann::json::exception& e) {
     throw InputError(path + ": camera file is not valid JSON: " + e.what());
   }
-  if (!j.is_object()) throw InputError(path + ": camera file must hold a JSON object");
+  return camera_from_json(j, path, "", width, height);
+}
+
+render::Camera camera_from_json(const nlohmann::json& j, const std::string& path, const std::string& prefix, int width, int height) {
+  const std::string what = prefix.empty() ? "camera file" : "key \"" + prefix.substr(0, prefix.size() - 1) + "\"";
+  if (!j.is_object()) throw InputError(path + ": " + what + " must hold a JSON object");
   static const char* kKeys[] = {"eye", "target", "up", "projection", "fov", "ortho_height"};
   for (const auto& item : j.items()) {
     const std::string key = item.key();
     if (std::find_if(std::begin(kKeys), std::end(kKeys), [&](const char* k) { return key == k; }) == std::end(kKeys))
-      throw InputError(path + ": unknown key \"" + key + "\" in the camera file (keys: eye, target, up, projection, fov, ortho_height)");
+      throw InputError(path + ": unknown key \"" + prefix + key + "\" in the " + what + " (keys: eye, target, up, projection, fov, ortho_height)");
   }
   auto number = [&](const nlohmann::json& v, const std::string& key) {
-    if (!v.is_number()) throw InputError(path + ": key \"" + key + "\" must be a number");
+    if (!v.is_number()) throw InputError(path + ": key \"" + prefix + key + "\" must be a number");
     const double d = v.get<double>();
-    if (!std::isfinite(d)) throw InputError(path + ": key \"" + key + "\" is not a finite number");
+    if (!std::isfinite(d)) throw InputError(path + ": key \"" + prefix + key + "\" is not a finite number");
     return d;
   };
   auto vec3 = [&](const std::string& key) {
     const auto& v = j.at(key);
-    if (!v.is_array() || v.size() != 3) throw InputError(path + ": key \"" + key + "\" must be an array of 3 numbers");
+    if (!v.is_array() || v.size() != 3) throw InputError(path + ": key \"" + prefix + key + "\" must be an array of 3 numbers");
     Vec3 out;
     for (size_t i = 0; i < 3; ++i) out[i] = number(v[i], key + "[" + std::to_string(i) + "]");
     return out;
@@ -162,30 +167,30 @@ render::Camera load_camera_file(const std::string& path, int width, int height) 
   cam.width = width;
   cam.height = height;
   for (const char* key : {"eye", "target"})
-    if (!j.contains(key)) throw InputError(path + ": camera file lacks the required key \"" + std::string(key) + "\"");
+    if (!j.contains(key)) throw InputError(path + ": " + what + " lacks the required key \"" + prefix + std::string(key) + "\"");
   cam.eye = vec3("eye");
   cam.target = vec3("target");
   if (j.contains("up")) cam.up = vec3("up");
   if (j.contains("projection")) {
     const auto& p = j.at("projection");
     if (!p.is_string() || (p != "perspective" && p != "orthographic"))
-      throw InputError(path + ": key \"projection\" must be \"perspective\" or \"orthographic\"");
+      throw InputError(path + ": key \"" + prefix + "projection\" must be \"perspective\" or \"orthographic\"");
     cam.projection = p == "perspective" ? render::Projection::perspective : render::Projection::orthographic;
   }
   if (cam.projection == render::Projection::perspective) {
-    if (j.contains("ortho_height")) throw InputError(path + ": key \"ortho_height\" applies to orthographic cameras only");
+    if (j.contains("ortho_height")) throw InputError(path + ": key \"" + prefix + "ortho_height\" applies to orthographic cameras only");
     if (j.contains("fov")) cam.fov_y_degrees = number(j.at("fov"), "fov");
-    if (!(cam.fov_y_degrees > 0 && cam.fov_y_degrees < 180)) throw InputError(path + ": key \"fov\" must lie in (0, 180) degrees");
+    if (!(cam.fov_y_degrees > 0 && cam.fov_y_degrees < 180)) throw InputError(path + ": key \"" + prefix + "fov\" must lie in (0, 180) degrees");
   } else {
-    if (j.contains("fov")) throw InputError(path + ": key \"fov\" applies to perspective cameras only");
-    if (!j.contains("ortho_height")) throw InputError(path + ": an orthographic camera needs the key \"ortho_height\"");
+    if (j.contains("fov")) throw InputError(path + ": key \"" + prefix + "fov\" applies to perspective cameras only");
+    if (!j.contains("ortho_height")) throw InputError(path + ": an orthographic camera needs the key \"" + prefix + "ortho_height\"");
     cam.ortho_height = number(j.at("ortho_height"), "ortho_height");
-    if (!(cam.ortho_height > 0)) throw InputError(path + ": key \"ortho_height\" must be > 0");
+    if (!(cam.ortho_height > 0)) throw InputError(path + ": key \"" + prefix + "ortho_height\" must be > 0");
   }
   const glm::dvec3 f = to_glm(cam.target) - to_glm(cam.eye), up = to_glm(cam.up);
-  if (!(glm::dot(f, f) > 0)) throw InputError(path + ": keys \"eye\" and \"target\" coincide");
+  if (!(glm::dot(f, f) > 0)) throw InputError(path + ": keys \"" + prefix + "eye\" and \"" + prefix + "target\" coincide");
   if (!(glm::dot(up, up) > 0) || glm::length(glm::cross(unit(f), unit(up))) < 1e-9)
-    throw InputError(path + ": key \"up\" is zero or parallel to the view direction (target - eye)");
+    throw InputError(path + ": key \"" + prefix + "up\" is zero or parallel to the view direction (target - eye)");
   if (auto s = render::validate_camera(cam); !s.ok()) throw InputError(path + ": " + s.message());
   return cam;
 }
@@ -329,7 +334,32 @@ void archive_box(const ArchiveInfo& info, std::array<double, 3>* lo, std::array<
 FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info, const std::string& archive,
                                   const archive::ArchiveReader& reader, int width, int height) {
   FrameSettings s;
-  s.fields = parse_field_choices(o.tf, info, archive, reader);
+  if (o.tf.empty() && !o.state_fields.empty()) {
+    if (o.state_fields.size() > static_cast<size_t>(render::kMaxRenderFields))
+      throw InputError(o.state_path + ": key \"fields\" lists " + std::to_string(o.state_fields.size()) + " fields: at most " +
+                       std::to_string(render::kMaxRenderFields) + " can be rendered together");
+    for (size_t i = 0; i < o.state_fields.size(); ++i) {
+      const auto& sf = o.state_fields[i];
+      FieldChoice c;
+      c.name = sf.name;
+      c.tf_source = o.state_path;
+      c.tf = sf.tf;
+      c.field = -1;
+      for (size_t f = 0; f < info.fields.size(); ++f)
+        if (info.fields[f].name == sf.name) c.field = static_cast<int>(f);
+      const std::string key = o.state_path + ": key \"fields[" + std::to_string(i) + "].name\"";
+      if (c.field < 0) {
+        std::string names;
+        for (const auto& f : info.fields) names += (names.empty() ? "" : ", ") + f.name;
+        throw InputError(key + ": " + archive + " has no field \"" + sf.name + "\" (fields: " + names + ")");
+      }
+      for (const auto& other : s.fields)
+        if (other.field == c.field) throw InputError(key + ": field \"" + sf.name + "\" is given twice");
+      s.fields.push_back(std::move(c));
+    }
+  } else {
+    s.fields = parse_field_choices(o.tf, info, archive, reader);
+  }
   s.weight = o.weight;
   s.budget_bytes = o.budget_given ? static_cast<uint64_t>(std::llround(o.budget_mb * 1e6)) : UINT64_MAX;
   s.mode = o.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;
@@ -340,8 +370,232 @@ FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info
   s.tau_s = o.tau_s;
   std::array<double, 3> lo, hi;
   archive_box(info, &lo, &hi);
-  s.camera = make_camera(view_request(o), lo, hi, width, height);
+  s.camera = scene_camera(o, lo, hi, width, height);
   return s;
+}
+
+render::Camera scene_camera(const SceneOptions& o, const std::array<double, 3>& lo, const std::array<double, 3>& hi, int width, int height) {
+  if (!o.state_camera) return make_camera(view_request(o), lo, hi, width, height);
+  render::Camera cam = *o.state_camera;
+  cam.width = width;
+  cam.height = height;
+  return cam;
+}
+
+nlohmann::json camera_json(const render::Camera& cam) {
+  const bool persp = cam.projection == render::Projection::perspective;
+  nlohmann::json j = {{"eye", cam.eye}, {"target", cam.target}, {"up", cam.up}, {"projection", persp ? "perspective" : "orthographic"}};
+  if (persp)
+    j["fov"] = cam.fov_y_degrees;
+  else
+    j["ortho_height"] = cam.ortho_height;
+  return j;
+}
+
+// ---------------------------------------------------------------------------------------------
+// State files
+
+StateFile load_state_file(const std::string& path) {
+  const std::string where = "--state " + path;
+  std::error_code ec;
+  const auto bytes = std::filesystem::file_size(path, ec);
+  if (ec) throw InputError(where + ": " + (std::filesystem::exists(path) ? "cannot read the state file: " + ec.message() : "no such file"));
+  if (bytes > (16u << 20)) throw InputError(where + ": state file is larger than 16 MB");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(where + ": cannot open the state file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(ss.str());
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(path + ": state file is not valid JSON: " + e.what());
+  }
+  if (!j.is_object()) throw InputError(path + ": a state file holds a JSON object with \"tvz_state\": " + std::to_string(kStateVersion));
+  StateFile st;
+  st.path = path;
+  auto fail = [&](const std::string& key, const std::string& expected) -> InputError {
+    return InputError(path + ": key \"" + key + "\" must be " + expected);
+  };
+  auto known = [&](const nlohmann::json& obj, std::initializer_list<const char*> keys, const std::string& prefix) {
+    for (const auto& item : obj.items()) {
+      bool ok = false;
+      for (const char* k : keys) ok = ok || item.key() == k;
+      if (ok) continue;
+      std::string list;
+      for (const char* k : keys) list += (list.empty() ? "" : ", ") + std::string(k);
+      throw InputError(path + ": unknown key \"" + prefix + item.key() + "\" in the state file (keys" +
+                       (prefix.empty() ? "" : " of \"" + prefix.substr(0, prefix.size() - 1) + "\"") + ": " + list + ")");
+    }
+  };
+  auto number = [&](const nlohmann::json& obj, const std::string& key, const std::string& prefix, double lo, double hi,
+                    const std::string& expected) -> std::optional<double> {
+    if (!obj.contains(key)) return std::nullopt;
+    const auto& v = obj.at(key);
+    if (!v.is_number() || !std::isfinite(v.get<double>()) || !(v.get<double>() >= lo && v.get<double>() <= hi))
+      throw fail(prefix + key, expected);
+    return v.get<double>();
+  };
+  auto boolean = [&](const nlohmann::json& obj, const std::string& key, const std::string& prefix) -> std::optional<bool> {
+    if (!obj.contains(key)) return std::nullopt;
+    if (!obj.at(key).is_boolean()) throw fail(prefix + key, "true or false");
+    return obj.at(key).get<bool>();
+  };
+  auto choice = [&](const std::string& key, std::initializer_list<const char*> values) -> std::optional<std::string> {
+    if (!j.contains(key)) return std::nullopt;
+    const auto& v = j.at(key);
+    std::string list;
+    for (const char* c : values) list += (list.empty() ? "\"" : " or \"") + std::string(c) + "\"";
+    if (!v.is_string()) throw fail(key, list);
+    for (const char* c : values)
+      if (v.get<std::string>() == c) return v.get<std::string>();
+    throw fail(key, list);
+  };
+  known(j, {"tvz_state", "archive", "size", "time", "background", "camera", "fields", "weight", "budget_mb", "step", "adaptive_step",
+            "interp", "light", "tau_t", "tau_s", "viewer"},
+        "");
+  if (!j.contains("tvz_state")) throw InputError(path + ": not a tvz state file: the key \"tvz_state\" (the format version) is missing");
+  if (!j.at("tvz_state").is_number_integer() || j.at("tvz_state").get<int64_t>() < 1) throw fail("tvz_state", "the format version 1");
+  if (j.at("tvz_state").get<int64_t>() > kStateVersion)
+    throw InputError(path + ": state file version " + std::to_string(j.at("tvz_state").get<int64_t>()) + " is newer than this tvz reads (" +
+                     std::to_string(kStateVersion) + ")");
+  if (j.contains("archive") && !j.at("archive").is_string()) throw fail("archive", "a string (the archive's file name)");
+  if (j.contains("size")) {
+    const auto& v = j.at("size");
+    if (!v.is_array() || v.size() != 2 || !v[0].is_number_integer() || !v[1].is_number_integer())
+      throw fail("size", "[width, height] in pixels");
+    const std::string text = std::to_string(v[0].get<int64_t>()) + "x" + std::to_string(v[1].get<int64_t>());
+    try {
+      st.size = parse_image_size(text, path + ": key \"size\"");
+    } catch (const InputError&) {
+      throw fail("size", "[width, height], each in 1..16384 with at most " + std::to_string(render::kMaxImagePixels) + " pixels");
+    }
+  }
+  if (j.contains("time")) {
+    if (!j.at("time").is_number_unsigned()) throw fail("time", "a step index >= 0");
+    st.time = j.at("time").get<size_t>();
+  }
+  if (j.contains("background")) {
+    if (!j.at("background").is_string()) throw fail("background", "a --background value (black, white, grey, transparent, #rrggbb, r,g,b)");
+    try {
+      parse_background(j.at("background").get<std::string>());
+    } catch (const InputError&) {
+      throw fail("background", "a --background value (black, white, grey, transparent, #rrggbb, r,g,b)");
+    }
+    st.background = j.at("background").get<std::string>();
+  }
+  if (j.contains("camera")) {
+    camera_from_json(j.at("camera"), path, "camera.", 1, 1);  // checked now, applied at the frame's size
+    st.camera = j.at("camera");
+  }
+  if (j.contains("fields")) {
+    const auto& v = j.at("fields");
+    if (!v.is_array() || v.empty() || v.size() > static_cast<size_t>(render::kMaxRenderFields))
+      throw fail("fields", "an array of 1.." + std::to_string(render::kMaxRenderFields) + " {\"name\": FIELD, \"tf\": {\"points\": [...]}}");
+    for (size_t i = 0; i < v.size(); ++i) {
+      const std::string key = "fields[" + std::to_string(i) + "]";
+      if (!v[i].is_object()) throw fail(key, "an object {\"name\": FIELD, \"tf\": {\"points\": [...]}}");
+      known(v[i], {"name", "tf"}, key + ".");
+      if (!v[i].contains("name") || !v[i].at("name").is_string() || v[i].at("name").get<std::string>().empty())
+        throw fail(key + ".name", "the field's name (a string)");
+      if (!v[i].contains("tf")) throw InputError(path + ": key \"" + key + "\" lacks \"tf\" (a tvz transfer function {\"points\": [...]})");
+      auto tf = render::parse_transfer_function_json(v[i].at("tf"), path + ": key \"" + key + ".tf\"");
+      if (!tf) throw InputError(tf.error().message);
+      st.fields.push_back({v[i].at("name").get<std::string>(), std::move(tf->tf)});
+    }
+  }
+  st.weight = number(j, "weight", "", 0, 1, "a number in [0, 1] (as --weight)");
+  st.step = number(j, "step", "", 0, 1e300, "world units >= 0 (as --step; 0: automatic)");
+  st.tau_t = number(j, "tau_t", "", 0, 1, "a temporal tolerance in [0, 1] (as --tau-t)");
+  st.tau_s = number(j, "tau_s", "", 0, 1, "a spatial tolerance in [0, 1] (as --tau-s)");
+  if (j.contains("budget_mb")) {
+    if (j.at("budget_mb").is_null())
+      st.budget_mb = std::optional<double>();
+    else
+      st.budget_mb = number(j, "budget_mb", "", 0, 1e9, "megabytes in [0, 1e9] or null (no limit), as --budget");
+  }
+  st.adaptive_step = boolean(j, "adaptive_step", "");
+  st.interp = choice("interp", {"interblock", "nearest"});
+  st.light = choice("light", {"on", "off"});
+  if (j.contains("viewer")) {
+    const auto& v = j.at("viewer");
+    if (!v.is_object()) throw fail("viewer", "an object {\"fps\", \"loop\", \"upload_budget_mb\", \"decode_budget_ms\", \"hysteresis\"}");
+    known(v, {"fps", "loop", "upload_budget_mb", "decode_budget_ms", "hysteresis"}, "viewer.");
+    st.fps = number(v, "fps", "viewer.", 1e-300, 1e300, "steps per second > 0 (as --fps)");
+    st.upload_budget_mb = number(v, "upload_budget_mb", "viewer.", 0, 1e6, "megabytes in [0, 1e6] (as --upload-budget-mb)");
+    st.decode_budget_ms = number(v, "decode_budget_ms", "viewer.", 0, 1e6, "milliseconds in [0, 1e6] (as --decode-budget-ms)");
+    st.loop = boolean(v, "loop", "viewer.");
+    st.hysteresis = boolean(v, "hysteresis", "viewer.");
+  }
+  return st;
+}
+
+void apply_state(const StateFile& st, SceneOptions& o, const std::set<std::string>& given) {
+  auto use = [&](const char* option) { return !given.count(option); };
+  o.state_path = st.path;
+  if (st.weight && use("--weight")) o.weight = *st.weight;
+  if (st.step && use("--step")) o.step = *st.step;
+  if (st.tau_t && use("--tau-t")) o.tau_t = *st.tau_t;
+  if (st.tau_s && use("--tau-s")) o.tau_s = *st.tau_s;
+  if (st.adaptive_step && use("--adaptive-step")) o.adaptive = *st.adaptive_step;
+  if (st.interp && use("--interp")) o.interp = *st.interp;
+  if (st.light && use("--light")) o.light = *st.light;
+  if (st.budget_mb && use("--budget")) {
+    o.budget_given = st.budget_mb->has_value();
+    o.budget_mb = st.budget_mb->value_or(0);
+  }
+  if (!st.fields.empty() && use("--tf")) o.state_fields = st.fields;
+  if (st.camera && use("--view")) {
+    if (o.projection_given || o.fov_given)
+      throw InputError(std::string(o.projection_given ? "--projection" : "--fov") + ": the camera comes from --state " + st.path +
+                       ", which sets it itself; give --view too to replace that camera");
+    o.state_camera = camera_from_json(*st.camera, st.path, "camera.", 1, 1);
+  }
+}
+
+std::set<std::string> given_options(const CLI::App& cmd) {
+  std::set<std::string> out;
+  for (const CLI::Option* opt : cmd.get_options())
+    if (opt->count() > 0 && !opt->get_lnames().empty()) out.insert("--" + opt->get_lnames().front());
+  return out;
+}
+
+nlohmann::json state_json(const FrameSettings& s, const std::array<int, 2>& size, size_t time, const std::string& background,
+                          const std::string& archive_name, const nlohmann::json& viewer) {
+  nlohmann::json fields = nlohmann::json::array();
+  for (const auto& f : s.fields) fields.push_back({{"name", f.name}, {"tf", render::transfer_function_json(f.tf)}});
+  nlohmann::json j = {
+      {"tvz_state", kStateVersion},
+      {"archive", archive_name},
+      {"size", size},
+      {"time", time},
+      {"background", background},
+      {"camera", camera_json(s.camera)},
+      {"fields", fields},
+      {"weight", s.weight},
+      // llround(budget_mb · 1e6) gives the bytes back: a double holds every byte count below 2^53.
+      {"budget_mb", s.budget_bytes == UINT64_MAX ? nlohmann::json(nullptr) : nlohmann::json(static_cast<double>(s.budget_bytes) / 1e6)},
+      {"step", s.step},
+      {"adaptive_step", s.adaptive_step},
+      {"interp", s.mode == render::SampleMode::nearest_block ? "nearest" : "interblock"},
+      {"light", s.light ? "on" : "off"},
+      {"tau_t", s.tau_t},
+      {"tau_s", s.tau_s},
+  };
+  if (!viewer.is_null()) j["viewer"] = viewer;
+  return j;
+}
+
+void write_state_file(const std::string& option, const std::string& path, const nlohmann::json& state) {
+  const auto parent = std::filesystem::path(path).parent_path();
+  if (!parent.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(parent, ec);
+    if (ec) throw InputError(option + " " + path + ": cannot create the folder " + parent.string() + ": " + ec.message());
+  }
+  std::ofstream out(path, std::ios::trunc);
+  out << state.dump(2) << "\n";
+  if (!out) throw InputError(option + " " + path + ": cannot write the state file");
 }
 
 Background parse_background(const std::string& text) {

@@ -10,11 +10,14 @@
 #include <array>
 #include <cstdint>
 #include <memory>
+#include <optional>
+#include <set>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "cli/archive_tools.hpp"
+#include "cli/common.hpp"
 #include "archive/archive.hpp"
 #include "formats/image.hpp"
 #include "render/lod.hpp"
@@ -68,6 +71,11 @@ render::Camera fit_camera(const std::array<double, 3>& dir, const std::array<dou
                           int height);
 // Reads a camera file as described above (width and height come from --size).
 render::Camera load_camera_file(const std::string& path, int width, int height);
+// The camera of a JSON object with the camera file's keys and checks; messages name `path` and
+// each key as prefix + key (a state file's "camera." keys). Throws InputError.
+render::Camera camera_from_json(const nlohmann::json& j, const std::string& path, const std::string& prefix, int width, int height);
+// The camera file's JSON object of `cam` (camera_from_json reads it back bit for bit).
+nlohmann::json camera_json(const render::Camera& cam);
 
 // One visible field: "FIELD=PRESET" (render::place_preset with the field's statistics over the
 // archive's steps, archive_field_statistics; a preset made for another kind of field warns on
@@ -99,6 +107,15 @@ struct SceneOptions {
   double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0, tau_s = 0;
   bool adaptive = false;
   bool projection_given = false, fov_given = false, budget_given = false;
+  // Set by apply_state from a --state file: the camera (used unless --view was given) and the
+  // fields with their transfer functions (used unless --tf was given), named as in the file.
+  std::optional<render::Camera> state_camera;
+  struct StateField {
+    std::string name;
+    render::TransferFunction tf;
+  };
+  std::vector<StateField> state_fields;
+  std::string state_path;  // the file they came from, for messages
 };
 // Help text of --tau-t (both commands).
 inline constexpr const char* kTauTHelp =
@@ -123,8 +140,59 @@ FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info
                                   const archive::ArchiveReader& reader, int width, int height);
 // The view request of `o` (preset or camera file, projection, field of view).
 ViewRequest view_request(const SceneOptions& o);
+// The camera `o` asks for at width × height: its state camera (o.state_camera, at that size)
+// or make_camera of its view request, fitted to the box lo..hi.
+render::Camera scene_camera(const SceneOptions& o, const std::array<double, 3>& lo, const std::array<double, 3>& hi, int width, int height);
 // World box of the archive's grid: origin to the last sample along each axis.
 void archive_box(const ArchiveInfo& info, std::array<double, 3>* lo, std::array<double, 3>* hi);
+
+// ---------------------------------------------------------------------------------------------
+// State files: what a view shows, written by `tvz view --save-state F.json` (and its w key) and
+// read by `tvz view --state F.json` and `tvz render --state F.json`. A JSON object:
+//   "tvz_state": 1 (required: the format version; newer versions are refused),
+//   "archive": "name.tvz" (informational: the archive the state was saved from),
+//   "size": [W, H], "time": step index, "background": as --background,
+//   "camera": {camera file keys}, "fields": [{"name": FIELD, "tf": tvz TF JSON or a ParaView map}, ...],
+//   "weight", "budget_mb" (number or null: no limit), "step", "adaptive_step", "interp", "light",
+//   "tau_t", "tau_s" (as the options of the same names),
+//   "viewer": {"fps", "loop", "upload_budget_mb", "decode_budget_ms", "hysteresis"} (tvz view only;
+//   tvz render checks and ignores it: its frames are always complete).
+// Every key but "tvz_state" is optional (missing ones keep the command line's values). Options
+// given on the command line beside --state override the file's keys. Unknown keys, wrong types
+// and values the options would reject are InputErrors naming the file and the key; files larger
+// than 16 MB are refused before reading. Transfer functions keep their points exactly (no
+// preset is placed again), so a state renders the same on any machine.
+struct StateFile {
+  std::string path;
+  std::optional<std::array<int, 2>> size;
+  std::optional<size_t> time;
+  std::optional<std::string> background, interp, light;
+  std::optional<nlohmann::json> camera;  // checked by camera_from_json when applied
+  std::vector<SceneOptions::StateField> fields;
+  std::optional<double> weight, step, tau_t, tau_s;
+  std::optional<std::optional<double>> budget_mb;  // set: the key was there; inner nullopt: null (no limit)
+  std::optional<bool> adaptive_step;
+  // "viewer"
+  std::optional<double> fps, upload_budget_mb, decode_budget_ms;
+  std::optional<bool> loop, hysteresis;
+};
+inline constexpr int kStateVersion = 1;
+// Reads and checks a state file (no archive needed: field names are checked when applied).
+StateFile load_state_file(const std::string& path);
+// Copies the scene keys of `st` into `o` except those whose options are in `given` (long names
+// as "--weight"), and the state's camera and fields into o.state_camera / o.state_fields (unless
+// --view / --tf were given). With a state camera and no --view, --projection or --fov are an
+// InputError (the camera sets them).
+void apply_state(const StateFile& st, SceneOptions& o, const std::set<std::string>& given);
+// Long names of the options of `cmd` that were given on its command line.
+std::set<std::string> given_options(const CLI::App& cmd);
+// The state file's JSON of a frame: settings `s` (camera, fields with their TFs, weight, budget,
+// step, interpolation, light, τt, τs), framebuffer `size`, step index `time`, `background` as
+// given, the archive's file name and the viewer's extras (may be null).
+nlohmann::json state_json(const FrameSettings& s, const std::array<int, 2>& size, size_t time, const std::string& background,
+                          const std::string& archive_name, const nlohmann::json& viewer);
+// Writes state_json's object to `path` (creating its folder). Throws InputError naming `option`.
+void write_state_file(const std::string& option, const std::string& path, const nlohmann::json& state);
 
 nlohmann::json frame_report_json(const FrameReport& r, int block_size);
 

@@ -2,7 +2,8 @@
 # reference ray caster. Reads archive statistics (archive value types); the ray caster's archive
 # loader decodes block payloads with the codec's decoder (never the encoder).
 add_library(tvz_render STATIC color.cpp transfer_function.cpp field_stats.cpp lod.cpp raycast.cpp brick_cache.cpp)
-target_link_libraries(tvz_render PUBLIC tvz_archive tvz_formats tvz_core glm::glm PRIVATE tvz_codec_decoder nlohmann_json::nlohmann_json)
+target_link_libraries(tvz_render PUBLIC tvz_archive tvz_formats tvz_core glm::glm nlohmann_json::nlohmann_json PRIVATE tvz_codec_decoder)
+# nlohmann_json is public: transfer functions convert to and from JSON objects (state files).
 # GLM (render/vec3.hpp) is public: gpu, viewer and cli do their camera math with it. Conversions
 # between float and double vectors are explicit for everyone who links render, so no double
 # quietly becomes a float.

@@ -1,6 +1,8 @@
 #include "render/transfer_function.hpp"
 
 #include <algorithm>
+#include <charconv>
+#include <cstdlib>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -336,6 +338,17 @@ Result<TfFile> read_paraview(const std::string& path, const nlohmann::json& j) {
 }
 }  // namespace
 
+Result<TfFile> parse_transfer_function_json(const nlohmann::json& j, const std::string& path) {
+  try {
+    if (j.is_object() && j.contains("points")) return read_tvz(path, j);
+    if (j.is_object() || j.is_array()) return read_paraview(path, j);
+    return Error{ErrorCode::syntax, path + ": expected tvz " + std::string(kTvzShape) + " or ParaView " + kParaViewShape};
+  } catch (const nlohmann::json::exception& e) {
+    // Every access above is checked first; this is a last line against a missed case.
+    return Error{ErrorCode::syntax, path + ": " + e.what()};
+  }
+}
+
 Result<TfFile> read_transfer_function_file(const std::string& path) {
   std::ifstream in(path);
   if (!in) return Error{ErrorCode::io, path + ": cannot open transfer function"};
@@ -350,14 +363,7 @@ Result<TfFile> read_transfer_function_file(const std::string& path) {
     // A number too large for a double throws out_of_range, not parse_error.
     return Error{ErrorCode::syntax, path + ": invalid JSON: " + e.what()};
   }
-  try {
-    if (j.is_object() && j.contains("points")) return read_tvz(path, j);
-    if (j.is_object() || j.is_array()) return read_paraview(path, j);
-    return Error{ErrorCode::syntax, path + ": expected tvz " + std::string(kTvzShape) + " or ParaView " + kParaViewShape};
-  } catch (const nlohmann::json::exception& e) {
-    // Every access above is checked first; this is a last line against a missed case.
-    return Error{ErrorCode::syntax, path + ": " + e.what()};
-  }
+  return parse_transfer_function_json(j, path);
 }
 
 Result<TransferFunction> load_transfer_function(const std::string& path) {
@@ -366,12 +372,43 @@ Result<TransferFunction> load_transfer_function(const std::string& path) {
   return std::move(f->tf);
 }
 
-Status save_transfer_function(const std::string& path, const TransferFunction& tf) {
+nlohmann::json transfer_function_json(const TransferFunction& tf) {
   nlohmann::json j;
   j["points"] = nlohmann::json::array();
-  for (const auto& p : tf.points()) j["points"].push_back({{"value", p.value}, {"rgba", p.rgba}});
+  // Each colour as the double of its shortest float decimal ("0.05", not 0.05000000074505806):
+  // it reads back as the same float and stays legible.
+  auto legible = [](float v) {
+    char buf[32];
+    const auto r = std::to_chars(buf, buf + sizeof buf, v);
+    return std::strtod(std::string(buf, r.ptr).c_str(), nullptr);
+  };
+  for (const auto& p : tf.points()) {
+    nlohmann::json rgba = nlohmann::json::array();
+    for (float c : p.rgba) rgba.push_back(legible(c));
+    j["points"].push_back({{"value", p.value}, {"rgba", rgba}});
+  }
+  return j;
+}
+
+Status save_transfer_function(const std::string& path, const TransferFunction& tf) {
   std::ofstream out(path);
-  out << j.dump(1) << "\n";
+  out << transfer_function_json(tf).dump(1) << "\n";
+  if (!out) return {ErrorCode::io, path + ": cannot write"};
+  return {};
+}
+
+Status save_paraview_colormap(const std::string& path, const TransferFunction& tf, const std::string& name) {
+  // ParaView's colours are sRGB-encoded; tvz's are linear (read_paraview decodes them again).
+  auto encode = [](double v) { return v <= 0.0031308 ? 12.92 * v : 1.055 * std::pow(v, 1.0 / 2.4) - 0.055; };
+  nlohmann::json rgb = nlohmann::json::array(), opacity = nlohmann::json::array();
+  for (const auto& p : tf.points()) {
+    rgb.push_back(p.value);
+    for (int c = 0; c < 3; ++c) rgb.push_back(std::clamp(encode(p.rgba[static_cast<size_t>(c)]), 0.0, 1.0));
+    for (double v : {p.value, static_cast<double>(p.rgba[3]), 0.5, 0.0}) opacity.push_back(v);
+  }
+  nlohmann::json map = {{"Name", name}, {"ColorSpace", "RGB"}, {"RGBPoints", rgb}, {"Points", opacity}};
+  std::ofstream out(path);
+  out << nlohmann::json::array({map}).dump(1) << "\n";
   if (!out) return {ErrorCode::io, path + ": cannot write"};
   return {};
 }

@@ -3,6 +3,7 @@
 // field's statistics (or, for the seed thesis's figures, its range), tvz's JSON format, and
 // ParaView's exported colour maps (RGBPoints, opacity Points).
 #include <array>
+#include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -113,6 +114,19 @@ Result<TfFile> read_transfer_function_file(const std::string& path);
 // read_transfer_function_file(path).tf: the file's own values, never rescaled.
 Result<TransferFunction> load_transfer_function(const std::string& path);
 Status save_transfer_function(const std::string& path, const TransferFunction& tf);
+// The tvz TF JSON object of `tf` ({"points": [...]}, what save_transfer_function writes); every
+// value and colour reads back bit for bit (doubles as the shortest exact decimal, floats widened).
+nlohmann::json transfer_function_json(const TransferFunction& tf);
+// Parses a tvz TF JSON object or a ParaView colour map already held as JSON (a state file's
+// "tf" key, a file's contents), with read_transfer_function_file's rules; `where` prefixes every
+// message (a file name, "F.json: key \"fields[0].tf\""). Untrusted input: every access checked.
+// Errors: syntax (wrong shape), bad_argument (colours outside [0, 1]).
+Result<TfFile> parse_transfer_function_json(const nlohmann::json& j, const std::string& where);
+// Writes `tf` as a ParaView colour map (one map in a list: "Name", "ColorSpace": "RGB",
+// "RGBPoints" with sRGB-encoded colours, "Points" with opacity, midpoint 0.5, sharpness 0), which
+// ParaView's "Import" and read_transfer_function_file read back (colours up to the 8-bit-free
+// sRGB round trip). Errors: io.
+Status save_paraview_colormap(const std::string& path, const TransferFunction& tf, const std::string& name);
 
 // `tf` with its control points mapped linearly from [from_lo, from_hi] onto [to_lo, to_hi] (how
 // ParaView applies a preset to a field's range). A degenerate source range maps every point to

@@ -79,6 +79,9 @@ render::Camera OrbitController::camera(int width, int height) const {
   render::Camera cam = initial_;
   cam.width = width;
   cam.height = height;
+  // Unmoved (or reset): the initial camera bit for bit, not its rounded reconstruction, so a
+  // state file saved without touching the view reads back and saves again unchanged.
+  if (yaw_ == 0 && pitch_ == pitch0_ && distance_ == distance0_ && target_ == target0_ && ortho_height_ == ortho_height0_) return cam;
   const double cp = std::cos(pitch_), sp = std::sin(pitch_), cy = std::cos(yaw_), sy = std::sin(yaw_);
   const glm::dvec3 dir = cp * (cy * h_ + sy * s_) + sp * pole_;
   cam.target = to_array(target_);

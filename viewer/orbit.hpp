@@ -44,7 +44,7 @@ class OrbitController {
   void reset();
 
   // The camera for a viewport of width × height pixels (same field of view; a wider viewport
-  // shows more at the sides).
+  // shows more at the sides). Before any motion (or after reset) exactly the initial camera.
   render::Camera camera(int width, int height) const;
 
   double distance() const { return distance_; }

@@ -47,6 +47,7 @@ Key map_key(int key) {
     case GLFW_KEY_Q: return Key::q;
     case GLFW_KEY_R: return Key::r;
     case GLFW_KEY_S: return Key::s;
+    case GLFW_KEY_W: return Key::w;
     case GLFW_KEY_ESCAPE: return Key::escape;
     default: return Key::other;
   }

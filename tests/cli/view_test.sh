@@ -172,5 +172,83 @@ expect_grep out "shot3.png (200x100)" "the screenshot has the window's size"
 check "the frame was rendered at the fitted size 100x50" -- /usr/bin/python3 -c \
   "import json,sys; f=json.load(open(sys.argv[1]))['frames'][0]; assert f['render_size']==[100,50] and f['framebuffer_size']==[200,100], f['render_size']" "$work/view3.json"
 
+# 4. State files: the viewer saves what it shows (--save-state at quit), reads it back (--state)
+#    and saves it again unchanged; tvz render --state renders it exactly as the same options on
+#    the command line do, and within 2/255 of the viewer's screenshot; options beside --state
+#    override it; bad files fail naming the file and the key.
+state_opts=(--tf lambda2=vortex --tf speed=speed --weight 0.3 --light off --interp nearest --tau-t 0.01 --tau-s 0.02 --budget 0.0004
+            --step 0.05 --time 2 --size 160x120 --background grey)
+expect_rc 0 "view --save-state" -- xvfb "$tvz" view "$arch" --hidden --frames 1 "${state_opts[@]}" --save-state "$work/st/s1.json" \
+  --screenshot "$work/st_shot1.png"
+expect_grep out "state .*s1.json" "the viewer prints the state file's path"
+check "the state holds camera, fields with their TFs, weight, budget, step, interpolation, light, tau_t, tau_s, time, size" -- \
+  /usr/bin/python3 - "$work/st/s1.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["tvz_state"] == 1 and j["archive"] == "lo.tvz", j
+assert [f["name"] for f in j["fields"]] == ["lambda2", "speed"], j["fields"]
+assert all(len(f["tf"]["points"]) >= 2 for f in j["fields"])
+assert j["weight"] == 0.3 and j["interp"] == "nearest" and j["light"] == "off", j
+assert j["tau_t"] == 0.01 and j["tau_s"] == 0.02 and j["step"] == 0.05 and j["budget_mb"] == 0.0004, j
+assert j["time"] == 2 and j["size"] == [160, 120] and j["background"] == "grey", j
+assert set(j["camera"]) == {"eye", "target", "up", "projection", "fov"}, j["camera"]
+assert j["viewer"]["fps"] == 10 and j["viewer"]["loop"] is True, j["viewer"]
+PY
+expect_rc 0 "view --state --save-state (round trip)" -- xvfb "$tvz" view "$arch" --hidden --frames 1 --state "$work/st/s1.json" \
+  --save-state "$work/st/s2.json" --screenshot "$work/st_shot2.png"
+check "a state read and saved again is byte-identical" -- cmp "$work/st/s1.json" "$work/st/s2.json"
+check "the viewer started from the state shows the same image" -- cmp "$work/st_shot1.png" "$work/st_shot2.png"
+for backend in cpu gpu; do
+  expect_rc 0 "render --state ($backend)" -- "$tvz" --quiet render "$arch" --backend $backend --state "$work/st/s1.json" \
+    --out "$work/st_state_$backend.png" --stats "$work/st_state_$backend.json"
+  expect_rc 0 "render with the same options on the command line ($backend)" -- "$tvz" --quiet render "$arch" --backend $backend \
+    "${state_opts[@]}" --out "$work/st_cli_$backend.png" --stats "$work/st_cli_$backend.json"
+  check "render --state = render with the options ($backend), byte for byte" -- cmp "$work/st_state_$backend.png" "$work/st_cli_$backend.png"
+done
+check "render --state rendered the saved step with the saved budget and tolerances" -- /usr/bin/python3 - "$work/st_state_gpu.json" \
+  "$work/st_cli_gpu.json" <<'PY'
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:])
+for k in ("size", "camera", "weight", "budget_bytes", "interp", "light", "step", "tau_t", "tau_s"):
+    assert a[k] == b[k], (k, a[k], b[k])
+assert a["frames"][0]["step"] == 2 and a["frames"][0]["bytes"]["loaded"] == b["frames"][0]["bytes"]["loaded"]
+PY
+check "render --state --backend gpu = the viewer's screenshot (every 8-bit channel within 2)" -- \
+  pngcmp "$work/st_shot1.png" "$work/st_state_gpu.png" 2 1.0 160 120
+expect_rc 0 "render --state with --light on beside it" -- "$tvz" --quiet render "$arch" --state "$work/st/s1.json" --light on \
+  --out "$work/st_over.png"
+expect_rc 0 "render with the options and --light on" -- "$tvz" --quiet render "$arch" "${state_opts[@]/off/on}" --out "$work/st_over_ref.png"
+check "an option beside --state overrides the file" -- cmp "$work/st_over.png" "$work/st_over_ref.png"
+check "and the override changed the image" -- bash -c "! cmp -s '$work/st_over.png' '$work/st_state_cpu.png'"
+expect_rc 0 "render --state --time all" -- "$tvz" --quiet render "$arch" --state "$work/st/s1.json" --time all --out "$work/st_all/f.png"
+check "--time beside --state renders every step" -- test -f "$work/st_all/f_0000.png" -a -f "$work/st_all/f_0003.png"
+
+# Bad state files: exit 1, the message names the file and the key.
+bad_state() {  # bad_state NAME JSON-PATCH(python expression on j) EXPECTED-MESSAGE
+  /usr/bin/python3 -c "import json,sys; j=json.load(open(sys.argv[1])); $2; json.dump(j, open(sys.argv[2], 'w'))" \
+    "$work/st/s1.json" "$work/st/$1.json"
+  expect_rc 1 "render --state $1" -- "$tvz" render "$arch" --state "$work/st/$1.json" --out "$work/st_bad.png"
+  expect_grep err "$work/st/$1.json: $3" "the message names $1.json and says: $3"
+}
+bad_state unknown_key 'j["colour"] = 1' "unknown key \"colour\""
+bad_state weight 'j["weight"] = 2' "key \"weight\" must be a number in \[0, 1\]"
+bad_state interp 'j["interp"] = "cubic"' "key \"interp\" must be \"interblock\" or \"nearest\""
+bad_state rgba 'j["fields"][1]["tf"]["points"][0]["rgba"] = [1, 2]' "key \"fields\[1\].tf\": key \"points\[0\].rgba\" must be"
+bad_state field 'j["fields"][0]["name"] = "pressure"' "key \"fields\[0\].name\": .* has no field \"pressure\""
+bad_state eye 'j["camera"]["eye"] = [0, 0]' "key \"camera.eye\" must be an array of 3 numbers"
+bad_state time 'j["time"] = 9' "key \"time\": step 9 is out of range"
+bad_state version 'j["tvz_state"] = 7' "state file version 7 is newer"
+bad_state noversion 'del j["tvz_state"]' "not a tvz state file"
+bad_state viewer 'j["viewer"]["fps"] = "fast"' "key \"viewer.fps\" must be"
+printf '{"tvz_state": 1,' > "$work/st/broken.json"
+expect_rc 1 "render --state of broken JSON" -- "$tvz" render "$arch" --state "$work/st/broken.json" --out "$work/st_bad.png"
+expect_grep err "st/broken.json: state file is not valid JSON" "the message names the file and says it is not JSON"
+expect_rc 1 "render --state of a missing file" -- "$tvz" render "$arch" --state "$work/st/none.json" --out "$work/st_bad.png"
+expect_grep err "\-\-state .*none.json: no such file" "the message names --state and the file"
+expect_rc 1 "view --state with --fov and no --view" -- "$tvz" view "$arch" --state "$work/st/s1.json" --fov 40
+expect_grep err "\-\-fov: the camera comes from --state" "the message says the state sets the camera"
+expect_rc 1 "view --save-state of a non-JSON name" -- "$tvz" view "$arch" --save-state "$work/st/s.txt"
+expect_grep err "\-\-save-state .*s.txt: expected a .json file name" "the message names --save-state"
+
 echo "view_test: $fails failure(s)"
 [[ $fails -eq 0 ]]

@@ -4,8 +4,10 @@
 // step of isoturb (../shared/data, skipped when absent), measured through the `tvz convert` and
 // `tvz render` path (features, percentile quantization over the series, 16³ block statistics,
 // thresholds from the statistics of every step); tvz TF JSON shape errors; ParaView maps
-// rescaled to a field's range with their opacity points.
+// rescaled to a field's range with their opacity points; exact JSON round trips and ParaView export.
 #include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -473,6 +475,38 @@ TEST(TransferFunctionFile, ParaViewMapsRescaleToTheFieldRangeWithTheirOpacity) {
   EXPECT_EQ((*reversed)(0.0), f->tf(1.0));
   EXPECT_EQ(rescale(f->tf, 0, 1, 1, 0).code(), ErrorCode::bad_argument);
   EXPECT_EQ(rescale(f->tf, 0, NAN, 0, 1).code(), ErrorCode::bad_argument);
+}
+
+TEST(TransferFunctionFile, JsonRoundTripIsExactAndParaViewExportReadsBack) {
+  // Values and colours no decimal writes exactly (state files keep TFs bit for bit).
+  auto tf = TransferFunction::make({{-1.0 / 3.0, {0.05f, 0.1f / 3.0f, 1.0f, 0.0f}},
+                                    {std::nextafter(0.1, 1.0), {0.7f, 0.3f, 0.2f, 0.9f}},
+                                    {7.25, {1.0f / 7.0f, 0.0f, 0.5f, 1.0f}}});
+  ASSERT_TRUE(tf.ok());
+  const nlohmann::json j = nlohmann::json::parse(transfer_function_json(*tf).dump());
+  auto back = parse_transfer_function_json(j, "state.json: key \"fields[0].tf\"");
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  ASSERT_EQ(back->tf.points().size(), tf->points().size());
+  for (size_t i = 0; i < tf->points().size(); ++i) {
+    EXPECT_EQ(back->tf.points()[i].value, tf->points()[i].value) << i;
+    EXPECT_EQ(back->tf.points()[i].rgba, tf->points()[i].rgba) << i;
+  }
+  EXPECT_EQ(j.dump().find("0.05000000"), std::string::npos) << "colours are written as their shortest float: " << j.dump();
+  auto bad = parse_transfer_function_json(nlohmann::json::parse(R"({"points": [{"value": 0, "rgba": [0, 0, 2, 0]}]})"), "s.json: key \"tf\"");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().message.rfind("s.json: key \"tf\"", 0), 0u) << bad.error().message;
+  // ParaView export: the same map read back (sRGB there and back: within float rounding).
+  const auto path = tmp("export_paraview.json");
+  ASSERT_TRUE(save_paraview_colormap(path, *tf, "mine").ok());
+  auto pv = read_transfer_function_file(path);
+  ASSERT_TRUE(pv.ok()) << pv.error().message;
+  EXPECT_EQ(pv->format, TfFileFormat::paraview);
+  EXPECT_EQ(pv->name, "mine");
+  ASSERT_EQ(pv->tf.points().size(), tf->points().size());
+  for (size_t i = 0; i < tf->points().size(); ++i) {
+    EXPECT_EQ(pv->tf.points()[i].value, tf->points()[i].value);
+    for (size_t c = 0; c < 4; ++c) EXPECT_NEAR(pv->tf.points()[i].rgba[c], tf->points()[i].rgba[c], 1e-6) << i << " " << c;
+  }
 }
 
 TEST(TransferFunction, VisibleFractionCountsVoxelsWithOpacity) {
