@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <fstream>
 #include <optional>
+#include <sstream>
 #include <set>
 
 #include "cli/archive_tools.hpp"
@@ -25,7 +26,9 @@
 #include "viewer/orbit.hpp"
 #include "viewer/playback.hpp"
 #include "playback/engine.hpp"
+#include "viewer/panel.hpp"
 #include "viewer/presenter.hpp"
+#include "viewer/ui.hpp"
 #include "viewer/window.hpp"
 
 namespace tvz::cli {
@@ -44,6 +47,8 @@ struct ViewArgs {
   std::string hysteresis = "on";
   bool play = false, hidden = false, no_loop = false, no_vsync = false;
   std::string state, save_state;  // --state F.json read at start, --save-state F.json written at quit (and by w)
+  std::string ui_script;          // --ui-script FILE: synthetic panel input, one action a frame (tests, captures)
+  bool no_panel = false;
   std::set<std::string> given;    // options given on the command line (they override --state)
 };
 
@@ -57,6 +62,7 @@ constexpr const char* kKeyHelp =
     "  i                  interblock <-> nearest       l                          light on / off\n"
     "  [ / ]              weight of the first field -/+ 0.05 (two fields)\n"
     "  s                  screenshot to tvz_view_NNNN.png   h  this help           q / Esc  quit\n"
+    "  tab                show / hide the panel (fields, transfer functions, time, settings)\n"
     "  w                  write the state (camera, fields, TFs, settings) to --save-state, else tvz_view_state_NNNN.json\n";
 
 double now_seconds() {
@@ -102,6 +108,108 @@ void ensure_parent(const std::string& option, const std::string& path) {
 }
 
 std::string budget_text(uint64_t b) { return b == UINT64_MAX ? "unlimited" : format_bytes(static_cast<double>(b)); }
+
+// One action of a --ui-script: the panel driven as a user would, through ImGui's input.
+//   move WIDGET [FX FY]      pointer to the point at fractions FX, FY (default 0.5 0.5) of a widget
+//   down | up                left button
+//   click WIDGET [FX FY]     move, down, up
+//   drag WIDGET FX0 FY0 FX1 FY1   move, down, move in 4 steps, up
+//   key NAME                 a key press as from the keyboard (w, s, h, tab, space, left, right, l, i)
+//   screenshot PATH          the volume as shown, without the panel (as --screenshot)
+//   capture PATH             the whole window, panel included
+//   state PATH               write the state file
+//   wait N                   N frames with no input
+// Blank lines and lines starting with # are skipped. Widget names: those the panel marks
+// (field.NAME, weight, tf0.canvas, tf0.preset, tf0.preset.NAME, tf0.invert, tf0.reset,
+// time.step, time.play, tau_t, light, save_state, help).
+struct UiAction {
+  enum class Kind { move, down, up, key, screenshot, capture, state, wait } kind = Kind::wait;
+  std::string widget, text;
+  double fx = 0.5, fy = 0.5;
+  int line = 0;
+};
+std::vector<UiAction> parse_ui_script(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw InputError("--ui-script " + path + ": cannot open the file");
+  std::vector<UiAction> out;
+  std::string text;
+  int line = 0;
+  while (std::getline(in, text)) {
+    ++line;
+    std::istringstream ss(text);
+    std::string verb;
+    if (!(ss >> verb) || verb[0] == '#') continue;
+    const std::string where = path + ":" + std::to_string(line);
+    auto fractions = [&](UiAction& a, bool required) {
+      double fx, fy;
+      if (ss >> fx >> fy) {
+        if (!(fx >= 0 && fx <= 1 && fy >= 0 && fy <= 1)) throw InputError(where + ": fractions of a widget must lie in [0, 1]");
+        a.fx = fx;
+        a.fy = fy;
+      } else if (required) {
+        throw InputError(where + ": \"" + verb + "\" needs a widget and fractions FX FY");
+      }
+    };
+    UiAction a;
+    a.line = line;
+    if (verb == "move" || verb == "click" || verb == "drag") {
+      if (!(ss >> a.widget)) throw InputError(where + ": \"" + verb + "\" needs a widget name");
+      a.kind = UiAction::Kind::move;
+      if (verb == "drag") {
+        fractions(a, true);
+        UiAction to = a;
+        fractions(to, true);
+        out.push_back(a);
+        UiAction d = a;
+        d.kind = UiAction::Kind::down;
+        out.push_back(d);
+        for (int k = 1; k <= 4; ++k) {
+          UiAction m = a;
+          m.fx = a.fx + (to.fx - a.fx) * k / 4;
+          m.fy = a.fy + (to.fy - a.fy) * k / 4;
+          out.push_back(m);
+        }
+        d.kind = UiAction::Kind::up;
+        out.push_back(d);
+        continue;
+      }
+      fractions(a, false);
+      out.push_back(a);
+      if (verb == "click") {
+        UiAction d = a;
+        d.kind = UiAction::Kind::down;
+        out.push_back(d);
+        d.kind = UiAction::Kind::up;
+        out.push_back(d);
+      }
+      continue;
+    }
+    if (verb == "down" || verb == "up") {
+      a.kind = verb == "down" ? UiAction::Kind::down : UiAction::Kind::up;
+    } else if (verb == "key" || verb == "screenshot" || verb == "capture" || verb == "state") {
+      if (!(ss >> a.text)) throw InputError(where + ": \"" + verb + "\" needs " + (verb == "key" ? "a key name" : "a file name"));
+      a.kind = verb == "key" ? UiAction::Kind::key : verb == "screenshot" ? UiAction::Kind::screenshot : verb == "capture" ? UiAction::Kind::capture : UiAction::Kind::state;
+    } else if (verb == "wait") {
+      int n = 0;
+      if (!(ss >> n) || n < 1 || n > 100000) throw InputError(where + ": \"wait\" needs a frame count in 1..100000");
+      for (int k = 1; k < n; ++k) out.push_back(a);
+    } else {
+      throw InputError(where + ": unknown action \"" + verb + "\" (move, down, up, click, drag, key, screenshot, capture, state, wait)");
+    }
+    out.push_back(a);
+  }
+  return out;
+}
+
+viewer::Key key_by_name(const std::string& name, const std::string& where) {
+  using K = viewer::Key;
+  static const std::pair<const char*, K> keys[] = {{"w", K::w}, {"s", K::s}, {"h", K::h}, {"tab", K::tab}, {"space", K::space},
+                                                   {"left", K::left}, {"right", K::right}, {"l", K::l}, {"i", K::i}, {"r", K::r},
+                                                   {"home", K::home}, {"end", K::end}, {"b", K::b}, {"q", K::q}};
+  for (const auto& [n, k] : keys)
+    if (name == n) return k;
+  throw InputError(where + ": unknown key \"" + name + "\" (w, s, h, tab, space, left, right, l, i, r, home, end, b, q)");
+}
 
 void run_view(ViewArgs a, const GlobalOptions& g) {
   std::optional<StateFile> state;
@@ -189,17 +297,30 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
   // before the window's context.
   auto window = std::move(window_r).value();
   auto presenter = unwrap(viewer::Presenter::create());
+  auto ui = unwrap(viewer::Ui::create(*window));
+  std::vector<viewer::PanelField> panel_fields;
+  for (size_t f = 0; f < info.fields.size(); ++f)
+    panel_fields.push_back({info.fields[f].name, render::field_kind(info.fields[f].source, info.fields[f].name),
+                            archive_field_statistics(*reader, info, static_cast<int>(f))});
+  viewer::Panel panel(s, std::move(panel_fields));
+  panel.visible = !a.no_panel;
+  viewer::PanelContext pctx;
+  pctx.times = info.times;
+  pctx.help_text = kKeyHelp;
+  const std::vector<UiAction> script = a.ui_script.empty() ? std::vector<UiAction>{} : parse_ui_script(a.ui_script);
+  size_t script_pos = 0;
+  uint64_t settings_version = 0;  // bumped by every panel edit
   // The playback engine reads ahead of the playhead on a loader thread; a step not ready yet is
   // shown from the resident bricks (a stall, counted) unless --on-stall wait, the default of
   // scripted runs (--frames), whose screenshots must show their own step.
   playback::EngineOptions eo;
   eo.read_ahead_steps = a.read_ahead;
   eo.read_ahead_bytes = static_cast<uint64_t>(a.read_ahead_mb * 1e6);
-  eo.wait_for_data = a.on_stall.empty() ? a.frames > 0 : a.on_stall == "wait";
+  eo.wait_for_data = a.on_stall.empty() ? a.frames > 0 || !script.empty() : a.on_stall == "wait";
   auto engine = unwrap(playback::Engine::create(*reader, info, Backend::gpu, GpuContextSource::adopt_current, eo));
   engine->set_settings(s);
   // What set_settings last received, but for the camera (which changes every orbit).
-  auto scene_key = [&] { return std::make_tuple(s.budget_bytes, s.mode, s.light, s.weight); };
+  auto scene_key = [&] { return std::make_tuple(s.budget_bytes, s.mode, s.light, s.weight, settings_version); };
   auto applied = scene_key();
 
   viewer::PlaybackOptions po;
@@ -208,7 +329,7 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
   viewer::Playback playback(info.times.size(), po);
   playback.seek(start_step, now_seconds());
   if (a.play) playback.play(now_seconds());
-  if (!g.quiet && a.frames == 0) std::fprintf(stderr, "tvz view: press h for the keys\n");
+  if (!g.quiet && a.frames == 0 && script.empty()) std::fprintf(stderr, "tvz view: press h for the keys (in the window)\n");
 
   const bool scripted = a.frames > 0;
   const std::array<float, 3> bg_display = bg.opaque ? bg.linear : std::array<float, 3>{0, 0, 0};  // a window has no alpha
@@ -218,6 +339,8 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
   std::array<int, 2> last_fb{0, 0};
   bool dirty = true, represent = false;
   bool orbiting = false, panning = false;
+  bool script_mouse_down = false;
+  double script_x = 0, script_y = 0;
   double cursor_x = 0, cursor_y = 0;
   int64_t frames = 0, stalls = 0;
   bool awaiting_step = false;  // the last frame stalled: draw again when its step is ready
@@ -271,11 +394,94 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
     std::fflush(stdout);
   };
 
+  // The panel and the HUD over the frame just presented (or presented again), then swap; what
+  // the user did in the panel applies to the next frame.
+  bool ui_dirty = true;
+  std::string capture_path;
+  auto draw_ui = [&] {
+    pctx.step = playback.step();
+    pctx.playing = playback.playing();
+    pctx.loop = playback.loop();
+    pctx.fps = playback.fps();
+    pctx.have_report = have_report;
+    if (have_report) pctx.report = last_report;
+    pctx.frame_ms = last_frame_ms;
+    pctx.stalls = stalls;
+    ui->begin_frame();
+    const auto act = panel.draw(*ui, s, pctx);
+    ui->render();
+    if (!capture_path.empty()) {
+      const auto fb = window->framebuffer_size();
+      check(formats::write_png(capture_path, unwrap(presenter->read_back(fb[0], fb[1]))));
+      std::printf("capture %s (%dx%d)\n", capture_path.c_str(), fb[0], fb[1]);
+      std::fflush(stdout);
+      capture_path.clear();
+    }
+    const double t = now_seconds();
+    if (act.settings_changed) {
+      ++settings_version;
+      dirty = true;
+    }
+    if (act.seek) dirty |= playback.seek(act.seek_step, t);
+    if (act.toggle_play) playback.toggle(t);
+    if (act.loop_changed) playback.set_loop(pctx.loop);
+    if (act.fps_changed) playback.set_fps(pctx.fps);
+    if (act.save_state) save_state(a.save_state.empty() ? next_free_path("tvz_view_state_%04d.json") : a.save_state);
+    if (act.screenshot) screenshot(next_screenshot_path());
+    if (!act.message.empty()) say(act.message);
+    // ImGui settles hover and active states over a frame or two after input.
+    ui_dirty = act.settings_changed || act.seek || act.toggle_play;
+  };
+
   bool quit = false;
   while (!quit) {
     const double now = now_seconds();
     bool screenshot_key = false;
-    for (const auto& e : window->take_events()) {
+    std::vector<viewer::Event> events = window->take_events();
+    // The script's next action, as if the user did it.
+    bool script_running = script_pos < script.size() && frames > 0;  // widgets are known once a panel was drawn
+    if (script_running) {
+      const UiAction& act = script[script_pos++];
+      const std::string where = a.ui_script + ":" + std::to_string(act.line);
+      using UK = UiAction::Kind;
+      std::array<float, 4> r{};
+      switch (act.kind) {
+        case UK::move:
+          if (!ui->rect(act.widget, &r)) throw InputError(where + ": no widget \"" + act.widget + "\" is on screen now");
+          break;
+        case UK::down:
+        case UK::up: {
+          script_mouse_down = act.kind == UK::down;
+          ui->set_scripted_pointer(script_x, script_y, script_mouse_down);
+          break;
+        }
+        case UK::key: {
+          viewer::Event e;
+          e.type = viewer::Event::Type::key;
+          e.key = key_by_name(act.text, where);
+          events.push_back(e);
+          break;
+        }
+        case UK::screenshot: screenshot(act.text); break;
+        case UK::capture: capture_path = act.text; break;
+        case UK::state: save_state(act.text); break;
+        case UK::wait: break;
+      }
+      if (act.kind == UK::move) {
+        script_x = r[0] + act.fx * (r[2] - r[0]);
+        script_y = r[1] + act.fy * (r[3] - r[1]);
+        ui->set_scripted_pointer(script_x, script_y, script_mouse_down);
+      }
+      ui_dirty = true;
+    } else if (!script.empty() && !dirty && !awaiting_step) {
+      quit = true;  // the script is done and its last frame shown
+    }
+    if (!events.empty()) ui_dirty = true;
+    for (const auto& e : events) {
+      // What the panel takes is not the volume's.
+      if (e.type == viewer::Event::Type::key && ui->wants_keyboard()) continue;
+      if ((e.type == viewer::Event::Type::button_down || e.type == viewer::Event::Type::scroll) && ui->wants_mouse()) continue;
+      if (e.type == viewer::Event::Type::cursor && ui->wants_mouse() && !orbiting && !panning) continue;
       using T = viewer::Event::Type;
       using K = viewer::Key;
       switch (e.type) {
@@ -334,7 +540,8 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
               break;
             case K::s: screenshot_key = true; break;
             case K::w: save_state(a.save_state.empty() ? next_free_path("tvz_view_state_%04d.json") : a.save_state); break;
-            case K::h: std::printf("%s", kKeyHelp); std::fflush(stdout); break;
+            case K::h: pctx.show_help = !pctx.show_help; break;
+            case K::tab: panel.visible = !panel.visible; break;
             case K::r: orbit.reset(); dirty = true; break;
             case K::q:
             case K::escape: quit = true; break;
@@ -438,17 +645,19 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
       screenshot_key = false;
       const bool done = scripted && frames >= a.frames;
       if (done && !a.screenshot.empty()) screenshot(a.screenshot);
+      draw_ui();
       window->swap_buffers();
       title();
       if (done) break;
-    } else if ((represent || screenshot_key) && last_image) {
+    } else if ((represent || screenshot_key || ui_dirty || !capture_path.empty()) && last_image) {
       check(presenter->present(*last_image, fb[0], fb[1], bg_display));
       if (screenshot_key) screenshot(next_screenshot_path());
+      draw_ui();
       window->swap_buffers();
       represent = false;
     }
 
-    if (scripted && !playback.playing()) {
+    if ((scripted && !playback.playing()) || script_running || ui_dirty) {
       window->poll();
     } else if (awaiting_step) {
       window->wait(0.005);  // a stalled step: look again for it soon, input still handled
@@ -571,6 +780,10 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--state", a->state,
                   "Start from a state file (written by --save-state or the w key): camera, fields and transfer functions, weight, "
                   "budgets, step size, interpolation, light, tau_t, tau_s, step index, size; options given beside it override it");
+  cmd->add_option("--ui-script", a->ui_script,
+                  "Drive the panel from a file of synthetic input, one action a frame (move/click/drag WIDGET FX FY, down, up, key "
+                  "NAME, screenshot PATH, capture PATH with the panel, state PATH, wait N), then quit: tests and captures");
+  cmd->add_flag("--no-panel", a->no_panel, "Start with the panel hidden (Tab shows it)");
   cmd->add_option("--save-state", a->save_state,
                   "On quit, write the state shown (as --state reads it, and tvz render --state renders it) to this .json file; "
                   "the w key writes it at any time");

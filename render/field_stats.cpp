@@ -151,6 +151,30 @@ FieldStatistics field_statistics(const std::vector<const archive::BlockStats*>& 
   out.p_low = lo + scale * std::clamp(ql - 0.5, 0.0, max_code);
   out.p_high = lo + scale * std::clamp(qh - 0.5, 0.0, max_code);
   if (scale < 0) std::swap(out.p_low, out.p_high);
+  // The display histogram: the code axis [cmin, cmax + 1) cut into kHistogramBins, each fine
+  // bin's mass shared by overlap (uniform inside it, as everywhere above).
+  out.histogram.assign(kHistogramBins, 0.0);
+  const double c0 = cmin, c1 = cmax + 1, width = (c1 - c0) / kHistogramBins;
+  for (int j = 0; j < kBins; ++j) {
+    const double mass = hist[static_cast<size_t>(j)];
+    if (!(mass > 0)) continue;
+    // A fine bin straddling an end of [cmin, cmax + 1) puts all its mass on the part inside.
+    const double u = std::max(c0, static_cast<double>(j * kBinCodes)), v = std::min(c1, static_cast<double>((j + 1) * kBinCodes));
+    if (!(v > u)) {
+      out.histogram[u >= c1 ? static_cast<size_t>(kHistogramBins - 1) : 0] += mass;
+      continue;
+    }
+    const int first = std::clamp(static_cast<int>((u - c0) / width), 0, kHistogramBins - 1);
+    const int last = std::clamp(static_cast<int>((v - c0) / width), 0, kHistogramBins - 1);
+    for (int d = first; d <= last; ++d) {
+      const double overlap = std::min(v, c0 + (d + 1) * width) - std::max(u, c0 + d * width);
+      if (overlap > 0) out.histogram[static_cast<size_t>(d)] += mass * overlap / (v - u);
+    }
+  }
+  double hsum = 0;
+  for (double h : out.histogram) hsum += h;
+  for (double& h : out.histogram) h = hsum > 0 ? h / hsum : 0;
+  if (scale < 0) std::reverse(out.histogram.begin(), out.histogram.end());
   return out;
 }
 

@@ -25,7 +25,13 @@ struct FieldStatistics {
   // but the strongest cores hidden.
   double robust_stddev = 0;
   double p_low = 0, p_high = 0;  // the estimated kRobustLowPercentile / kRobustHighPercentile
+  // Distribution of the voxels over [min, max] in kHistogramBins equal bins of value (bin 0 at
+  // min), each the fraction of the voxels in it (summing to 1; empty without voxels), from the
+  // same aggregated block histograms: what the viewer's transfer-function editor draws.
+  std::vector<double> histogram;
 };
+
+inline constexpr int kHistogramBins = 128;
 
 inline constexpr double kRobustLowPercentile = 0.5, kRobustHighPercentile = 99.5;
 

@@ -8,7 +8,7 @@ pkgs=(build-essential cmake pkg-config ninja-build
       libglm-dev libglfw3-dev libopenexr-dev libzstd-dev libepoxy-dev
       libegl-dev libgl-dev libgles-dev libopengl-dev libegl-mesa0 libgl1-mesa-dri libgbm1 libglx-mesa0
       glslang-tools libgtest-dev libgmock-dev libbenchmark-dev libzfp-dev zfp libpng-dev zlib1g-dev
-      libxxhash-dev libcli11-dev nlohmann-json3-dev
+      libxxhash-dev libcli11-dev nlohmann-json3-dev libimgui-dev
       clang-14 libclang-rt-14-dev xvfb xauth zstd time)
 if [[ "${1:-}" == "--with-fixture-tools" ]]; then pkgs+=(python3-vtk9 python3-numpy teem-apps); fi
 missing=()

@@ -44,6 +44,8 @@ class Playback {
   bool last(double now);
   // Sets the rate (clamped as above); keeps the current step's start time.
   void set_fps(double fps);
+  // Wrap at the ends (the panel's loop box; --no-loop starts without).
+  void set_loop(bool loop) { loop_ = loop; }
 
   // Advances one step if playing and 1/fps has passed since the current step began. Returns
   // whether the step changed. Reaching the last step without loop pauses there.

@@ -48,6 +48,7 @@ Key map_key(int key) {
     case GLFW_KEY_R: return Key::r;
     case GLFW_KEY_S: return Key::s;
     case GLFW_KEY_W: return Key::w;
+    case GLFW_KEY_TAB: return Key::tab;
     case GLFW_KEY_ESCAPE: return Key::escape;
     default: return Key::other;
   }
@@ -220,5 +221,7 @@ void Window::swap_buffers() { glfwSwapBuffers(native_->window); }
 bool Window::shift_down() const {
   return glfwGetKey(native_->window, GLFW_KEY_LEFT_SHIFT) == GLFW_PRESS || glfwGetKey(native_->window, GLFW_KEY_RIGHT_SHIFT) == GLFW_PRESS;
 }
+
+void* Window::native_handle() const { return native_->window; }
 
 }  // namespace tvz::viewer

@@ -25,7 +25,7 @@ enum class Key {
   space, left, right, home, end,
   plus, minus,                     // '+' / '=' and keypad +; '-' and keypad -
   bracket_left, bracket_right,     // '[' and ']'
-  b, h, i, l, q, r, s, w, escape,
+  b, h, i, l, q, r, s, w, escape, tab,
 };
 
 enum class MouseButton { left, right, middle };
@@ -70,6 +70,9 @@ class Window {
   void request_close();
   void set_title(const std::string& title);
   void swap_buffers();
+
+  // The GLFWwindow* (as void*, so this header needs no GLFW): for Dear ImGui's GLFW backend.
+  void* native_handle() const;
 
   // Internal: called by the GLFW callbacks (public only for them).
   void push_event(const Event& e);

@@ -250,5 +250,76 @@ expect_grep err "\-\-fov: the camera comes from --state" "the message says the s
 expect_rc 1 "view --save-state of a non-JSON name" -- "$tvz" view "$arch" --save-state "$work/st/s.txt"
 expect_grep err "\-\-save-state .*s.txt: expected a .json file name" "the message names --save-state"
 
+# 5. The panel, driven through ImGui's input by a script (--ui-script): a click on the TF canvas
+#    adds a point and the frame changes at once; the state saved after it renders with tvz render
+#    --state --backend gpu as the viewer shows it (every 8-bit channel within 2); a field is
+#    switched on, the light switched off, the TF inverted; h shows the help in the window.
+ui_opts=(--hidden --size 400x300 --tf lambda2=vortex)
+cat > "$work/ui1.txt" <<UI
+# before, then a new opacity point high on the right of lambda2's canvas
+screenshot $work/ui_before.png
+click tf0.canvas 0.9 0.2
+wait 2
+screenshot $work/ui_after.png
+state $work/ui_state1.json
+capture $work/ui_window.png
+key h
+wait 1
+move help
+UI
+expect_rc 0 "view --ui-script (TF edit)" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui1.txt" --stats "$work/ui1_stats.json"
+expect_grep out "state .*ui_state1.json" "the script's state was written"
+check "h shows the help in the window, not on the terminal" -- bash -c "! grep -q 'left drag' '$work/out'"
+check "the TF edit changed the frame" -- bash -c "! cmp -s '$work/ui_before.png' '$work/ui_after.png'"
+check "the panel is drawn in the window (capture differs from the volume alone)" -- bash -c "! cmp -s '$work/ui_window.png' '$work/ui_after.png'"
+check "the saved TF has the added point (opacity about 0.8 at 90 % of lambda2's range)" -- /usr/bin/python3 - "$work/ui_state1.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+pts = j["fields"][0]["tf"]["points"]
+assert len(pts) == 4, pts
+new = max(pts, key=lambda p: p["value"])
+assert abs(new["rgba"][3] - 0.8) < 0.05, new
+PY
+check "the TF edit re-rendered the frame from the brick cache" -- /usr/bin/python3 - "$work/ui1_stats.json" <<'PY'
+import json, sys
+f = json.load(open(sys.argv[1]))["frames"]
+assert len(f) >= 2, len(f)
+assert f[-1]["fields_loaded"] == ["lambda2"], f[-1]["fields_loaded"]
+assert f[-1]["gpu"]["cache_hits"] > 0, f[-1]["gpu"]
+PY
+expect_rc 0 "render --state of the edited TF (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --state "$work/ui_state1.json" \
+  --out "$work/ui_render1.png"
+check "the viewer's screenshot after the TF edit = tvz render --state --backend gpu (every channel within 2)" -- \
+  pngcmp "$work/ui_after.png" "$work/ui_render1.png" 2 1.0 400 300
+cat > "$work/ui2.txt" <<UI
+click field.speed
+wait 1
+click tf0.invert
+wait 1
+click tab.settings
+wait 1
+click light
+wait 2
+screenshot $work/ui2_shot.png
+state $work/ui_state2.json
+UI
+expect_rc 0 "view --ui-script (fields, light, invert)" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui2.txt"
+check "speed was switched on, the light off, lambda2's TF mirrored" -- /usr/bin/python3 - "$work/ui_state2.json" "$work/ui_state1.json" <<'PY'
+import json, sys
+j, before = (json.load(open(p)) for p in sys.argv[1:])
+assert [f["name"] for f in j["fields"]] == ["lambda2", "speed"], j["fields"]
+assert j["light"] == "off", j["light"]
+a = [p["rgba"][3] for p in j["fields"][0]["tf"]["points"]]
+b = [p["rgba"][3] for p in before["fields"][0]["tf"]["points"][:3]]
+assert a == b[::-1], (a, b)
+PY
+expect_rc 0 "render --state of two fields, unlit, inverted (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --state "$work/ui_state2.json" \
+  --out "$work/ui_render2.png"
+check "the viewer's screenshot = tvz render --state --backend gpu (two fields; every channel within 2)" -- \
+  pngcmp "$work/ui2_shot.png" "$work/ui_render2.png" 2 1.0 400 300
+printf 'click no.such.widget\n' > "$work/ui_bad.txt"
+expect_rc 1 "a script naming a missing widget" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui_bad.txt"
+expect_grep err "ui_bad.txt:1: no widget \"no.such.widget\"" "the message names the script, the line and the widget"
+
 echo "view_test: $fails failure(s)"
 [[ $fails -eq 0 ]]

@@ -270,6 +270,39 @@ TEST(FieldStatistics, RobustDeviationFollowsTheBulkNotAHeavyTail) {
               stats_of(v).robust_stddev, robust.stddev, stats_of(v).stddev, plain.stddev, stats_of(v).p_low, stats_of(v).p_high);
 }
 
+// The display histogram (the viewer's TF editor draws it) follows the voxels' distribution:
+// bins of the exact histogram of the decoded values, compared as cumulative fractions (the block
+// histograms smear each block's mass over its range, so single bins may move by a few).
+TEST(FieldStatistics, HistogramFollowsTheVoxelDistribution) {
+  const std::array<int64_t, 3> dims{40, 32, 24};
+  std::mt19937 rng(5);
+  std::normal_distribution<float> a(-1.0f, 0.3f), b(2.0f, 0.5f);
+  std::vector<float> values;
+  for (int64_t n = 0; n < dims[0] * dims[1] * dims[2]; ++n) values.push_back(n % 4 == 0 ? b(rng) : a(rng));
+  // Blocks of a spatially mixed field: every block holds both modes, the hardest case here.
+  const Quantized v = quantize(dims, values);
+  const FieldStatistics s = stats_of(v, 8);
+  ASSERT_EQ(s.histogram.size(), static_cast<size_t>(kHistogramBins));
+  double sum = 0;
+  for (double h : s.histogram) sum += h;
+  EXPECT_NEAR(sum, 1.0, 1e-9);
+  std::vector<double> exact_h(kHistogramBins, 0.0);
+  for (float x : v.decoded)
+    exact_h[static_cast<size_t>(std::clamp(static_cast<int>((x - s.min) / (s.max - s.min) * kHistogramBins), 0, kHistogramBins - 1))] +=
+        1.0 / static_cast<double>(v.decoded.size());
+  double ca = 0, cb = 0, worst = 0;
+  for (int i = 0; i < kHistogramBins; ++i) {
+    ca += s.histogram[static_cast<size_t>(i)];
+    cb += exact_h[static_cast<size_t>(i)];
+    worst = std::max(worst, std::abs(ca - cb));
+  }
+  EXPECT_LT(worst, 0.1) << "cumulative fractions differ by " << worst;
+  // Two modes: the bin at -1 holds far more than the trough between the modes at 0.8.
+  auto bin = [&](double x) { return s.histogram[static_cast<size_t>((x - s.min) / (s.max - s.min) * kHistogramBins)]; };
+  EXPECT_GT(bin(-1.0), 5 * bin(0.8));
+  EXPECT_TRUE(field_statistics({}, dims, 8, 0, 1, 16).histogram.empty());
+}
+
 TEST(FieldStatistics, ConstantEmptyAndHostileStatistics) {
   const std::array<int64_t, 3> dims{16, 16, 16};
   Quantized v = quantize(dims, std::vector<float>(4096, 2.5f));
