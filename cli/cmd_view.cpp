@@ -113,6 +113,7 @@ std::string budget_text(uint64_t b) { return b == UINT64_MAX ? "unlimited" : for
 //   move WIDGET [FX FY]      pointer to the point at fractions FX, FY (default 0.5 0.5) of a widget
 //   down | up                left button
 //   click WIDGET [FX FY]     move, down, up
+//   rclick WIDGET [FX FY]    the same with the right button
 //   drag WIDGET FX0 FY0 FX1 FY1   move, down, move in 4 steps, up
 //   key NAME                 a key press as from the keyboard (w, s, h, tab, space, left, right, l, i)
 //   screenshot PATH          the volume as shown, without the panel (as --screenshot)
@@ -123,7 +124,7 @@ std::string budget_text(uint64_t b) { return b == UINT64_MAX ? "unlimited" : for
 // (field.NAME, weight, tf0.canvas, tf0.preset, tf0.preset.NAME, tf0.invert, tf0.reset,
 // time.step, time.play, tau_t, light, save_state, help).
 struct UiAction {
-  enum class Kind { move, down, up, key, screenshot, capture, state, wait } kind = Kind::wait;
+  enum class Kind { move, down, up, rdown, rup, key, screenshot, capture, state, wait } kind = Kind::wait;
   std::string widget, text;
   double fx = 0.5, fy = 0.5;
   int line = 0;
@@ -152,7 +153,7 @@ std::vector<UiAction> parse_ui_script(const std::string& path) {
     };
     UiAction a;
     a.line = line;
-    if (verb == "move" || verb == "click" || verb == "drag") {
+    if (verb == "move" || verb == "click" || verb == "rclick" || verb == "drag") {
       if (!(ss >> a.widget)) throw InputError(where + ": \"" + verb + "\" needs a widget name");
       a.kind = UiAction::Kind::move;
       if (verb == "drag") {
@@ -175,11 +176,11 @@ std::vector<UiAction> parse_ui_script(const std::string& path) {
       }
       fractions(a, false);
       out.push_back(a);
-      if (verb == "click") {
+      if (verb == "click" || verb == "rclick") {
         UiAction d = a;
-        d.kind = UiAction::Kind::down;
+        d.kind = verb == "click" ? UiAction::Kind::down : UiAction::Kind::rdown;
         out.push_back(d);
-        d.kind = UiAction::Kind::up;
+        d.kind = verb == "click" ? UiAction::Kind::up : UiAction::Kind::rup;
         out.push_back(d);
       }
       continue;
@@ -455,6 +456,8 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
           ui->set_scripted_pointer(script_x, script_y, script_mouse_down);
           break;
         }
+        case UK::rdown:
+        case UK::rup: ui->set_scripted_pointer(script_x, script_y, false, act.kind == UK::rdown); break;
         case UK::key: {
           viewer::Event e;
           e.type = viewer::Event::Type::key;
@@ -650,7 +653,8 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
       title();
       if (done) break;
     } else if ((represent || screenshot_key || ui_dirty || !capture_path.empty()) && last_image) {
-      check(presenter->present(*last_image, fb[0], fb[1], bg_display));
+      // The frame is unchanged (the panel, a window refresh): drawn again from its texture.
+      check(presenter->redraw(fb[0], fb[1], bg_display));
       if (screenshot_key) screenshot(next_screenshot_path());
       draw_ui();
       window->swap_buffers();

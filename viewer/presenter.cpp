@@ -160,7 +160,12 @@ Status Presenter::present(const formats::ImageRGBA& image, int fw, int fh, const
   glPixelStorei(GL_UNPACK_ROW_LENGTH, 0);
   glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
   glTextureSubImage2D(texture_, 0, 0, 0, image.width, image.height, GL_RGBA, GL_FLOAT, image.pixels.data());
+  return redraw(fw, fh, bg);
+}
 
+Status Presenter::redraw(int fw, int fh, const std::array<float, 3>& bg) {
+  if (!texture_) return Error{ErrorCode::bad_argument, "viewer presenter: no image has been presented"};
+  if (fw < 1 || fh < 1) return Error{ErrorCode::bad_argument, "viewer presenter: empty framebuffer"};
   glBindFramebuffer(GL_FRAMEBUFFER, 0);
   glDisable(GL_FRAMEBUFFER_SRGB);
   glDisable(GL_BLEND);
@@ -171,7 +176,7 @@ Status Presenter::present(const formats::ImageRGBA& image, int fw, int fh, const
   glViewport(0, 0, fw, fh);
   glClearColor(srgb_encode_float(bg[0]), srgb_encode_float(bg[1]), srgb_encode_float(bg[2]), 1.0f);
   glClear(GL_COLOR_BUFFER_BIT);
-  const auto vp = letterbox(image.width, image.height, fw, fh);
+  const auto vp = letterbox(texture_w_, texture_h_, fw, fh);
   glViewport(vp[0], vp[1], vp[2], vp[3]);
   glUseProgram(program_);
   glUniform3f(background_loc_, bg[0], bg[1], bg[2]);

@@ -55,6 +55,11 @@ class Presenter {
   // match its size, or sizes outside 1..GL_MAX_TEXTURE_SIZE.
   Status present(const formats::ImageRGBA& image, int framebuffer_w, int framebuffer_h, const std::array<float, 3>& background_linear);
 
+  // Draws the image of the last present() again, as present() drew it, without uploading it:
+  // what the viewer does when only the panel changed (a mouse move over it), so input costs no
+  // upload of the frame. Errors: bad_argument before any present() or for sizes < 1.
+  Status redraw(int framebuffer_w, int framebuffer_h, const std::array<float, 3>& background_linear);
+
   // Waits until the GL commands issued so far have run (glFinish), for honest frame times.
   void finish() const;
 

@@ -40,6 +40,7 @@ void Ui::begin_frame() {
     io.MousePos = ImVec2(static_cast<float>(scripted_x_) / sx, static_cast<float>(scripted_y_) / sy);
     for (bool& b : io.MouseDown) b = false;
     io.MouseDown[0] = scripted_down_;
+    io.MouseDown[1] = scripted_right_;
   }
   rects_next_.clear();
   ImGui::NewFrame();
@@ -54,8 +55,9 @@ void Ui::render() {
 bool Ui::wants_mouse() const { return ImGui::GetIO().WantCaptureMouse; }
 bool Ui::wants_keyboard() const { return ImGui::GetIO().WantCaptureKeyboard; }
 
-void Ui::set_scripted_pointer(double x, double y, bool down) {
+void Ui::set_scripted_pointer(double x, double y, bool down, bool right_down) {
   scripted_ = true;
+  scripted_right_ = right_down;
   scripted_x_ = x;
   scripted_y_ = y;
   scripted_down_ = down;

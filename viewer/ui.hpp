@@ -38,9 +38,9 @@ class Ui {
   bool wants_mouse() const;
   bool wants_keyboard() const;
 
-  // Scripted pointer (framebuffer pixels, origin top left; `down`: left button held). Cleared
-  // by clear_scripted_pointer; while set, the real mouse is ignored.
-  void set_scripted_pointer(double x, double y, bool down);
+  // Scripted pointer (framebuffer pixels, origin top left; `down` / `right_down`: left / right
+  // button held). Cleared by clear_scripted_pointer; while set, the real mouse is ignored.
+  void set_scripted_pointer(double x, double y, bool down, bool right_down = false);
   void clear_scripted_pointer();
 
   // Widgets the panel names for scripts: after an ImGui item, mark("name") keeps its screen
@@ -51,7 +51,7 @@ class Ui {
 
  private:
   Ui() = default;
-  bool scripted_ = false, scripted_down_ = false;
+  bool scripted_ = false, scripted_down_ = false, scripted_right_ = false;
   double scripted_x_ = 0, scripted_y_ = 0;
   std::map<std::string, std::array<float, 4>> rects_, rects_next_;
 };

@@ -253,7 +253,8 @@ expect_grep err "\-\-save-state .*s.txt: expected a .json file name" "the messag
 # 5. The panel, driven through ImGui's input by a script (--ui-script): a click on the TF canvas
 #    adds a point and the frame changes at once; the state saved after it renders with tvz render
 #    --state --backend gpu as the viewer shows it (every 8-bit channel within 2); a field is
-#    switched on, the light switched off, the TF inverted; h shows the help in the window.
+#    switched on, the light switched off, the TF inverted; a point dragged and deleted; h shows
+#    the help in the window.
 ui_opts=(--hidden --size 400x300 --tf lambda2=vortex)
 cat > "$work/ui1.txt" <<UI
 # before, then a new opacity point high on the right of lambda2's canvas
@@ -317,6 +318,26 @@ expect_rc 0 "render --state of two fields, unlit, inverted (gpu)" -- "$tvz" --qu
   --out "$work/ui_render2.png"
 check "the viewer's screenshot = tvz render --state --backend gpu (two fields; every channel within 2)" -- \
   pngcmp "$work/ui2_shot.png" "$work/ui_render2.png" 2 1.0 400 300
+cat > "$work/ui3.txt" <<UI
+drag tf0.canvas 0.9 0.2 0.95 0.6
+wait 1
+state $work/ui_state3.json
+rclick tf0.canvas 0.95 0.6
+wait 1
+state $work/ui_state4.json
+UI
+expect_rc 0 "view --state --ui-script (drag a point, delete it)" -- xvfb "$tvz" view "$arch" --hidden --state "$work/ui_state1.json" \
+  --ui-script "$work/ui3.txt"
+check "a drag moved the added point (value to 95 % of the range, opacity 0.4), a right click deleted it" -- /usr/bin/python3 - \
+  "$work/ui_state1.json" "$work/ui_state3.json" "$work/ui_state4.json" <<'PY'
+import json, sys
+s1, s3, s4 = (json.load(open(p))["fields"][0]["tf"]["points"] for p in sys.argv[1:])
+assert len(s3) == 4, s3
+moved, added = max(s3, key=lambda p: p["value"]), max(s1, key=lambda p: p["value"])
+assert moved["value"] > added["value"] and abs(moved["rgba"][3] - 0.4) < 0.05, (moved, added)
+assert s3[:3] == s1[:3], "the other points stay"
+assert s4 == s1[:3], s4
+PY
 printf 'click no.such.widget\n' > "$work/ui_bad.txt"
 expect_rc 1 "a script naming a missing widget" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui_bad.txt"
 expect_grep err "ui_bad.txt:1: no widget \"no.such.widget\"" "the message names the script, the line and the widget"
