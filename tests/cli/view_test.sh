@@ -3,8 +3,10 @@
 # of the window equals `tvz render --backend gpu` of the same view, size and transfer functions
 # (tolerance: every 8-bit channel within 1, at most 0.5 % of the channels differing at all — the
 # same GLSL on the same llvmpipe, only the presenter's float sRGB curve against the CPU's may
-# round the other way), the framebuffer has exactly the --size, playback advances steps, and
-# errors (no display, bad options) exit 1 naming their cause.
+# round the other way), the framebuffer has exactly the --size, playback advances steps, state
+# files round-trip and render as the viewer shows them, the panel (driven by --ui-script) edits
+# TFs, fields and settings, an idle viewer uses no CPU, and errors (no display, bad options, bad
+# state files) exit 1 naming their cause.
 # Usage: view_test.sh PATH/TO/tvz. Exits 77 (ctest: skipped) when xvfb-run is missing.
 source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
@@ -341,6 +343,31 @@ PY
 printf 'click no.such.widget\n' > "$work/ui_bad.txt"
 expect_rc 1 "a script naming a missing widget" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui_bad.txt"
 expect_grep err "ui_bad.txt:1: no widget \"no.such.widget\"" "the message names the script, the line and the widget"
+printf 'key w\nwait 1\n' > "$work/ui_w.txt"
+expect_rc 0 "the w key writes a numbered state file" -- bash -c "cd '$work' && xvfb-run -a -s '-screen 0 640x480x24' '$tvz' view lo.tvz \
+  --hidden --size 160x120 --ui-script ui_w.txt"
+check "w wrote tvz_view_state_0001.json, which tvz render reads" -- "$tvz" --quiet render "$arch" --state "$work/tvz_view_state_0001.json" \
+  --out "$work/ui_w.png"
+
+# 6. An idle viewer uses no CPU: once its first frame is shown (its CPU time stops growing), 5
+#    seconds left alone cost less than 0.05 s of CPU time (user + system over all its threads, from
+#    /proc; a viewer that polled or redrew would spend seconds).
+cat > "$work/idle.sh" <<'SH'
+"$1" view "$2" --hidden --size 64x48 >/dev/null 2>&1 &
+pid=$!
+ticks() { awk '{print $14 + $15}' "/proc/$pid/stat"; }
+prev=-1; now=$(ticks); waited=0
+while [[ $now != "$prev" && $waited -lt 60 ]]; do prev=$now; sleep 1; now=$(ticks); waited=$((waited + 1)); done
+a=$(ticks); sleep 5; b=$(ticks)
+kill -TERM $pid; wait $pid
+echo "idle $a $b $(getconf CLK_TCK) settled after ${waited}s"
+SH
+expect_rc 0 "an idle viewer, measured" -- xvfb bash "$work/idle.sh" "$tvz" "$arch"
+sed 's/^/  /' "$work/out"
+check "5 s of an idle viewer cost < 0.05 s of CPU" -- /usr/bin/python3 -c "
+import sys
+_, a, b, hz, *_ = open('$work/out').read().split()
+sys.exit(0 if (int(b) - int(a)) / int(hz) < 0.05 else 1)"
 
 echo "view_test: $fails failure(s)"
 [[ $fails -eq 0 ]]
