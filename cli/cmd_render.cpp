@@ -159,7 +159,7 @@ void run_render(RenderArgs a, const GlobalOptions& g) {
         {"archive", a.archive},
         {"backend", a.backend},
         {"size", {size[0], size[1]}},
-        {"view", a.scene.view},
+        {"view", a.scene.state_camera ? "state " + a.state : a.scene.view},
         {"camera",
          {{"projection", cam.projection == render::Projection::perspective ? "perspective" : "orthographic"},
           {"eye", cam.eye},

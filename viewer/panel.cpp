@@ -23,7 +23,8 @@ float srgb_decode(float v) {
   return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f);
 }
 ImU32 display_colour(const std::array<float, 4>& rgba, float alpha = 1.0f) {
-  return ImGui::ColorConvertFloat4ToU32(ImVec4(srgb_encode(rgba[0]), srgb_encode(rgba[1]), srgb_encode(rgba[2]), alpha));
+  return ImGui::ColorConvertFloat4ToU32(
+      ImVec4(srgb_encode(rgba[0]), srgb_encode(rgba[1]), srgb_encode(rgba[2]), alpha));
 }
 
 std::vector<std::string> preset_list() {
@@ -118,7 +119,9 @@ bool Panel::draw_tf_editor(Ui& ui, playback::FieldChoice& f, size_t slot, PanelA
   ImDrawList* dl = ImGui::GetWindowDrawList();
   const ImVec2 p1(p0.x + width, p0.y + kCanvasHeight);
   dl->AddRectFilled(p0, p1, IM_COL32(25, 25, 28, 255));
-  auto to_x = [&, lo = lo, hi = hi](double v) { return p0.x + static_cast<float>((std::clamp(v, lo, hi) - lo) / (hi - lo)) * width; };
+  auto to_x = [&, lo = lo, hi = hi](double v) {
+    return p0.x + static_cast<float>((std::clamp(v, lo, hi) - lo) / (hi - lo)) * width;
+  };
   auto to_v = [&, lo = lo, hi = hi](float x) { return lo + (hi - lo) * std::clamp((x - p0.x) / width, 0.0f, 1.0f); };
   auto to_y = [&](float a) { return p0.y + (1.0f - std::clamp(a, 0.0f, 1.0f)) * kCanvasHeight; };
   auto to_a = [&](float y) { return std::clamp(1.0f - (y - p0.y) / kCanvasHeight, 0.0f, 1.0f); };
@@ -133,12 +136,13 @@ bool Panel::draw_tf_editor(Ui& ui, playback::FieldChoice& f, size_t slot, PanelA
     const float bw = width / static_cast<float>(h.size());
     for (size_t i = 0; i < h.size(); ++i) {
       const float x = p0.x + bw * static_cast<float>(i);
-      dl->AddRectFilled(ImVec2(x, p1.y - static_cast<float>(scaled(h[i])) * kCanvasHeight), ImVec2(x + bw, p1.y), IM_COL32(90, 90, 96, 255));
+      dl->AddRectFilled(ImVec2(x, p1.y - static_cast<float>(scaled(h[i])) * kCanvasHeight), ImVec2(x + bw, p1.y),
+                        IM_COL32(90, 90, 96, 255));
     }
   }
   for (size_t i = 0; i + 1 < pts.size(); ++i)
-    dl->AddLine(ImVec2(to_x(pts[i].value), to_y(pts[i].rgba[3])), ImVec2(to_x(pts[i + 1].value), to_y(pts[i + 1].rgba[3])),
-                IM_COL32(230, 230, 230, 255), 1.5f);
+    dl->AddLine(ImVec2(to_x(pts[i].value), to_y(pts[i].rgba[3])),
+                ImVec2(to_x(pts[i + 1].value), to_y(pts[i + 1].rgba[3])), IM_COL32(230, 230, 230, 255), 1.5f);
   int near = -1;
   const ImVec2 mouse = ImGui::GetIO().MousePos;
   float best = kPickRadius * kPickRadius;
@@ -160,7 +164,8 @@ bool Panel::draw_tf_editor(Ui& ui, playback::FieldChoice& f, size_t slot, PanelA
       const double v = to_v(mouse.x);
       auto rgba = f.tf(v);
       rgba[3] = to_a(mouse.y);
-      auto at = std::upper_bound(pts.begin(), pts.end(), v, [](double x, const render::TfPoint& p) { return x < p.value; });
+      auto at =
+          std::upper_bound(pts.begin(), pts.end(), v, [](double x, const render::TfPoint& p) { return x < p.value; });
       drag = sel = static_cast<int>(at - pts.begin());
       pts.insert(at, {v, rgba});
       changed = true;
@@ -192,7 +197,8 @@ bool Panel::draw_tf_editor(Ui& ui, playback::FieldChoice& f, size_t slot, PanelA
   const ImVec2 s0(p0.x, p1.y + 2);
   for (int x = 0; x < static_cast<int>(width); x += 2) {
     auto c = f.tf(to_v(p0.x + static_cast<float>(x) + 1));
-    dl->AddRectFilled(ImVec2(s0.x + static_cast<float>(x), s0.y), ImVec2(s0.x + static_cast<float>(x + 2), s0.y + kStripHeight),
+    dl->AddRectFilled(ImVec2(s0.x + static_cast<float>(x), s0.y),
+                      ImVec2(s0.x + static_cast<float>(x + 2), s0.y + kStripHeight),
                       display_colour(c, 0.25f + 0.75f * c[3]));
   }
   ImGui::Dummy(ImVec2(width, kStripHeight + 4));
@@ -267,27 +273,31 @@ PanelActions Panel::draw(Ui& ui, playback::FrameSettings& s, PanelContext& ctx) 
   ImGui::SetNextWindowPos(ImVec2(6, 6), ImGuiCond_Always);
   ImGui::SetNextWindowBgAlpha(0.55f);
   if (ImGui::Begin("##hud", nullptr,
-                   ImGuiWindowFlags_NoDecoration | ImGuiWindowFlags_AlwaysAutoResize | ImGuiWindowFlags_NoInputs | ImGuiWindowFlags_NoFocusOnAppearing |
-                       ImGuiWindowFlags_NoNav)) {
+                   ImGuiWindowFlags_NoDecoration | ImGuiWindowFlags_AlwaysAutoResize | ImGuiWindowFlags_NoInputs |
+                       ImGuiWindowFlags_NoFocusOnAppearing | ImGuiWindowFlags_NoNav)) {
     const auto& r = ctx.report;
-    ImGui::Text("step %zu / %zu   t = %g%s", ctx.step, ctx.times.size(), ctx.times.empty() ? 0.0 : ctx.times[std::min(ctx.step, ctx.times.size() - 1)],
+    ImGui::Text("step %zu / %zu   t = %g%s", ctx.step, ctx.times.size(),
+                ctx.times.empty() ? 0.0 : ctx.times[std::min(ctx.step, ctx.times.size() - 1)],
                 ctx.playing ? "  (playing)" : "");
     if (ctx.have_report) {
-      ImGui::Text("frame %.1f ms: lod %.1f  decode %.1f  render %.1f", ctx.frame_ms, r.lod_ms, r.decode_ms, r.render_ms);
+      ImGui::Text("frame %.1f ms: lod %.1f  decode %.1f  render %.1f", ctx.frame_ms, r.lod_ms, r.decode_ms,
+                  r.render_ms);
       ImGui::Text("read %.3f MB  uploaded %.3f MB  reduction %.2f:1", static_cast<double>(r.read_bytes) / 1e6,
                   static_cast<double>(r.upload_bytes) / 1e6, r.reduction());
-      ImGui::Text("cache hits %lld  misses %lld  deferred %lld", static_cast<long long>(r.cache_hits), static_cast<long long>(r.cache_misses),
-                  static_cast<long long>(r.bricks_deferred));
-      ImGui::Text("stalls %lld  steps ready %lld  tau_t %g  tau_s %g", static_cast<long long>(ctx.stalls), static_cast<long long>(r.steps_ready),
-                  r.tau_t, r.tau_s);
+      ImGui::Text("cache hits %lld  misses %lld  deferred %lld", static_cast<long long>(r.cache_hits),
+                  static_cast<long long>(r.cache_misses), static_cast<long long>(r.bricks_deferred));
+      ImGui::Text("stalls %lld  steps ready %lld  tau_t %g  tau_s %g", static_cast<long long>(ctx.stalls),
+                  static_cast<long long>(r.steps_ready), r.tau_t, r.tau_s);
     }
   }
   ImGui::End();
 
   if (ctx.show_help) {
-    ImGui::SetNextWindowPos(ImVec2(io.DisplaySize.x * 0.5f, io.DisplaySize.y * 0.5f), ImGuiCond_Always, ImVec2(0.5f, 0.5f));
+    ImGui::SetNextWindowPos(ImVec2(io.DisplaySize.x * 0.5f, io.DisplaySize.y * 0.5f), ImGuiCond_Always,
+                            ImVec2(0.5f, 0.5f));
     ImGui::SetNextWindowBgAlpha(0.85f);
-    if (ImGui::Begin("keys (h closes)", &ctx.show_help, ImGuiWindowFlags_AlwaysAutoResize | ImGuiWindowFlags_NoCollapse))
+    if (ImGui::Begin("keys (h closes)", &ctx.show_help,
+                     ImGuiWindowFlags_AlwaysAutoResize | ImGuiWindowFlags_NoCollapse))
       ImGui::TextUnformatted(ctx.help_text);
     ui.mark("help");
     ImGui::End();
@@ -297,7 +307,8 @@ PanelActions Panel::draw(Ui& ui, playback::FrameSettings& s, PanelContext& ctx) 
   ImGui::SetNextWindowPos(ImVec2(io.DisplaySize.x - kPanelWidth, 0), ImGuiCond_Always);
   ImGui::SetNextWindowSize(ImVec2(kPanelWidth, io.DisplaySize.y), ImGuiCond_Always);
   ImGui::SetNextWindowBgAlpha(0.9f);
-  if (!ImGui::Begin("tvz view (Tab hides)", nullptr, ImGuiWindowFlags_NoMove | ImGuiWindowFlags_NoResize | ImGuiWindowFlags_NoCollapse)) {
+  if (!ImGui::Begin("tvz view (Tab hides)", nullptr,
+                    ImGuiWindowFlags_NoMove | ImGuiWindowFlags_NoResize | ImGuiWindowFlags_NoCollapse)) {
     ImGui::End();
     return act;
   }
@@ -308,121 +319,127 @@ PanelActions Panel::draw(Ui& ui, playback::FrameSettings& s, PanelContext& ctx) 
   const bool tf_tab = ImGui::BeginTabItem("Fields & TFs");
   ui.mark("tab.tf");
   if (tf_tab) {
-  // Fields: any one or two of the archive's.
-  {
-    for (size_t i = 0; i < fields_.size(); ++i) {
-      auto it = std::find_if(s.fields.begin(), s.fields.end(), [&](const playback::FieldChoice& c) { return c.field == static_cast<int>(i); });
-      bool on = it != s.fields.end();
-      const bool can_toggle = on ? s.fields.size() > 1 : s.fields.size() < static_cast<size_t>(render::kMaxRenderFields);
-      if (!can_toggle) ImGui::BeginDisabled();
-      if (ImGui::Checkbox(fields_[i].name.c_str(), &on)) {
-        if (!on) {
-          kept_tf_[i] = it->tf;
-          have_kept_[i] = true;
-          s.fields.erase(it);
-        } else {
-          playback::FieldChoice c;
-          c.field = static_cast<int>(i);
-          c.name = fields_[i].name;
-          if (have_kept_[i]) {
-            c.tf = kept_tf_[i];
-            c.tf_source = "panel";
+    // Fields: any one or two of the archive's.
+    {
+      for (size_t i = 0; i < fields_.size(); ++i) {
+        auto it = std::find_if(s.fields.begin(), s.fields.end(),
+                               [&](const playback::FieldChoice& c) { return c.field == static_cast<int>(i); });
+        bool on = it != s.fields.end();
+        const bool can_toggle =
+            on ? s.fields.size() > 1 : s.fields.size() < static_cast<size_t>(render::kMaxRenderFields);
+        if (!can_toggle) ImGui::BeginDisabled();
+        if (ImGui::Checkbox(fields_[i].name.c_str(), &on)) {
+          if (!on) {
+            kept_tf_[i] = it->tf;
+            have_kept_[i] = true;
+            s.fields.erase(it);
           } else {
-            c.tf_source = render::default_preset(fields_[i].kind);
-            auto placed = render::place_preset(c.tf_source, fields_[i].kind, fields_[i].stats, c.name);
-            if (placed) c.tf = std::move(placed->tf);
-            if (!have_initial_[i] && placed) {
-              initial_tf_[i] = c.tf;
-              have_initial_[i] = true;
+            playback::FieldChoice c;
+            c.field = static_cast<int>(i);
+            c.name = fields_[i].name;
+            if (have_kept_[i]) {
+              c.tf = kept_tf_[i];
+              c.tf_source = "panel";
+            } else {
+              c.tf_source = render::default_preset(fields_[i].kind);
+              auto placed = render::place_preset(c.tf_source, fields_[i].kind, fields_[i].stats, c.name);
+              if (placed) c.tf = std::move(placed->tf);
+              if (!have_initial_[i] && placed) {
+                initial_tf_[i] = c.tf;
+                have_initial_[i] = true;
+              }
             }
+            s.fields.push_back(std::move(c));
           }
-          s.fields.push_back(std::move(c));
+          act.settings_changed = true;
         }
-        act.settings_changed = true;
+        ui.mark("field." + fields_[i].name);
+        if (!can_toggle) ImGui::EndDisabled();
+        if (i + 1 < fields_.size()) ImGui::SameLine();
       }
-      ui.mark("field." + fields_[i].name);
-      if (!can_toggle) ImGui::EndDisabled();
-      if (i + 1 < fields_.size()) ImGui::SameLine();
-    }
-    if (s.fields.size() >= 2) {
-      float w = static_cast<float>(s.weight);
-      if (ImGui::SliderFloat(("weight of " + s.fields[0].name).c_str(), &w, 0.0f, 1.0f, "%.2f")) {
-        s.weight = std::round(static_cast<double>(w) * 100) / 100;
-        act.settings_changed = true;
+      if (s.fields.size() >= 2) {
+        float w = static_cast<float>(s.weight);
+        if (ImGui::SliderFloat(("weight of " + s.fields[0].name).c_str(), &w, 0.0f, 1.0f, "%.2f")) {
+          s.weight = std::round(static_cast<double>(w) * 100) / 100;
+          act.settings_changed = true;
+        }
+        ui.mark("weight");
       }
-      ui.mark("weight");
     }
-  }
-  // A transfer-function editor per visible field.
-  for (size_t slot = 0; slot < s.fields.size() && slot < 2; ++slot) {
-    if (ImGui::CollapsingHeader(("Transfer function: " + s.fields[slot].name).c_str(), ImGuiTreeNodeFlags_DefaultOpen))
-      act.settings_changed |= draw_tf_editor(ui, s.fields[slot], slot, act);
-  }
+    // A transfer-function editor per visible field.
+    for (size_t slot = 0; slot < s.fields.size() && slot < 2; ++slot) {
+      if (ImGui::CollapsingHeader(("Transfer function: " + s.fields[slot].name).c_str(),
+                                  ImGuiTreeNodeFlags_DefaultOpen))
+        act.settings_changed |= draw_tf_editor(ui, s.fields[slot], slot, act);
+    }
     ImGui::EndTabItem();
   }
   const bool settings_tab = ImGui::BeginTabItem("Time & rendering");
   ui.mark("tab.settings");
   if (settings_tab) {
-  // Time.
-  if (!ctx.times.empty()) {
-    int step = static_cast<int>(ctx.step);
-    if (ImGui::SliderInt("step", &step, 0, static_cast<int>(ctx.times.size()) - 1)) {
-      act.seek = true;
-      act.seek_step = static_cast<size_t>(std::max(0, step));
+    // Time.
+    if (!ctx.times.empty()) {
+      int step = static_cast<int>(ctx.step);
+      if (ImGui::SliderInt("step", &step, 0, static_cast<int>(ctx.times.size()) - 1)) {
+        act.seek = true;
+        act.seek_step = static_cast<size_t>(std::max(0, step));
+      }
+      ui.mark("time.step");
+      ImGui::Text("t = %g", ctx.times[std::min(ctx.step, ctx.times.size() - 1)]);
+      ImGui::SameLine();
+      if (ImGui::Button(ctx.playing ? "pause" : "play")) act.toggle_play = true;
+      ui.mark("time.play");
+      ImGui::SameLine();
+      if (ImGui::Checkbox("loop", &ctx.loop)) act.loop_changed = true;
+      float fps = static_cast<float>(ctx.fps);
+      if (ImGui::SliderFloat("steps/s", &fps, 0.5f, 60.0f, "%.1f", ImGuiSliderFlags_Logarithmic)) {
+        ctx.fps = fps;
+        act.fps_changed = true;
+      }
     }
-    ui.mark("time.step");
-    ImGui::Text("t = %g", ctx.times[std::min(ctx.step, ctx.times.size() - 1)]);
+    // The frame's settings.
+    ImGui::Separator();
+    {
+      double mb = s.budget_bytes == UINT64_MAX ? 0.0 : static_cast<double>(s.budget_bytes) / 1e6;
+      if (ImGui::InputDouble("budget MB (0: none)", &mb, 0, 0, "%.4g", ImGuiInputTextFlags_EnterReturnsTrue)) {
+        s.budget_bytes =
+            mb > 0 && std::isfinite(mb) ? static_cast<uint64_t>(std::llround(std::min(mb, 1e9) * 1e6)) : UINT64_MAX;
+        act.settings_changed = true;
+      }
+      double up = static_cast<double>(s.upload_budget_bytes) / 1e6;
+      if (ImGui::InputDouble("upload MB/frame (0: none)", &up, 0, 0, "%.4g", ImGuiInputTextFlags_EnterReturnsTrue)) {
+        s.upload_budget_bytes =
+            up > 0 && std::isfinite(up) ? std::max<uint64_t>(1, static_cast<uint64_t>(std::min(up, 1e6) * 1e6)) : 0;
+        act.settings_changed = true;
+      }
+      float tt = static_cast<float>(s.tau_t), ts = static_cast<float>(s.tau_s);
+      if (ImGui::SliderFloat("tau_t", &tt, 0.0f, 1.0f, "%.4f", ImGuiSliderFlags_Logarithmic)) {
+        s.tau_t = tt;
+        act.settings_changed = true;
+      }
+      ui.mark("tau_t");
+      if (ImGui::SliderFloat("tau_s", &ts, 0.0f, 1.0f, "%.4f", ImGuiSliderFlags_Logarithmic)) {
+        s.tau_s = ts;
+        act.settings_changed = true;
+      }
+      double step = s.step;
+      if (ImGui::InputDouble("step (0: auto)", &step, 0, 0, "%.4g", ImGuiInputTextFlags_EnterReturnsTrue) &&
+          std::isfinite(step) && step >= 0) {
+        s.step = step;
+        act.settings_changed = true;
+      }
+      int mode = s.mode == render::SampleMode::interblock ? 0 : 1;
+      if (ImGui::Combo("interpolation", &mode, "interblock\0nearest\0")) {
+        s.mode = mode == 0 ? render::SampleMode::interblock : render::SampleMode::nearest_block;
+        act.settings_changed = true;
+      }
+      if (ImGui::Checkbox("light", &s.light)) act.settings_changed = true;
+      ui.mark("light");
+    }
+    if (ImGui::Button("save state (w)")) act.save_state = true;
+    ui.mark("save_state");
     ImGui::SameLine();
-    if (ImGui::Button(ctx.playing ? "pause" : "play")) act.toggle_play = true;
-    ui.mark("time.play");
-    ImGui::SameLine();
-    if (ImGui::Checkbox("loop", &ctx.loop)) act.loop_changed = true;
-    float fps = static_cast<float>(ctx.fps);
-    if (ImGui::SliderFloat("steps/s", &fps, 0.5f, 60.0f, "%.1f", ImGuiSliderFlags_Logarithmic)) {
-      ctx.fps = fps;
-      act.fps_changed = true;
-    }
-  }
-  // The frame's settings.
-  ImGui::Separator();
-  {
-    double mb = s.budget_bytes == UINT64_MAX ? 0.0 : static_cast<double>(s.budget_bytes) / 1e6;
-    if (ImGui::InputDouble("budget MB (0: none)", &mb, 0, 0, "%.4g", ImGuiInputTextFlags_EnterReturnsTrue)) {
-      s.budget_bytes = mb > 0 && std::isfinite(mb) ? static_cast<uint64_t>(std::llround(std::min(mb, 1e9) * 1e6)) : UINT64_MAX;
-      act.settings_changed = true;
-    }
-    double up = static_cast<double>(s.upload_budget_bytes) / 1e6;
-    if (ImGui::InputDouble("upload MB/frame (0: none)", &up, 0, 0, "%.4g", ImGuiInputTextFlags_EnterReturnsTrue)) {
-      s.upload_budget_bytes = up > 0 && std::isfinite(up) ? std::max<uint64_t>(1, static_cast<uint64_t>(std::min(up, 1e6) * 1e6)) : 0;
-      act.settings_changed = true;
-    }
-    float tt = static_cast<float>(s.tau_t), ts = static_cast<float>(s.tau_s);
-    if (ImGui::SliderFloat("tau_t", &tt, 0.0f, 1.0f, "%.4f", ImGuiSliderFlags_Logarithmic)) {
-      s.tau_t = tt;
-      act.settings_changed = true;
-    }
-    ui.mark("tau_t");
-    if (ImGui::SliderFloat("tau_s", &ts, 0.0f, 1.0f, "%.4f", ImGuiSliderFlags_Logarithmic)) {
-      s.tau_s = ts;
-      act.settings_changed = true;
-    }
-    double step = s.step;
-    if (ImGui::InputDouble("step (0: auto)", &step, 0, 0, "%.4g", ImGuiInputTextFlags_EnterReturnsTrue) && std::isfinite(step) && step >= 0) {
-      s.step = step;
-      act.settings_changed = true;
-    }
-    int mode = s.mode == render::SampleMode::interblock ? 0 : 1;
-    if (ImGui::Combo("interpolation", &mode, "interblock\0nearest\0")) {
-      s.mode = mode == 0 ? render::SampleMode::interblock : render::SampleMode::nearest_block;
-      act.settings_changed = true;
-    }
-    if (ImGui::Checkbox("light", &s.light)) act.settings_changed = true;
-    ui.mark("light");
-  }
-  if (ImGui::Button("save state (w)")) act.save_state = true;
-  ui.mark("save_state");
-  ImGui::SameLine();
-  if (ImGui::Button("screenshot (s)")) act.screenshot = true;
+    if (ImGui::Button("screenshot (s)")) act.screenshot = true;
     ImGui::EndTabItem();
   }
   ImGui::EndTabBar();

@@ -44,10 +44,10 @@ struct PanelContext {
   bool playing = false, loop = true;
   double fps = 10;
   bool have_report = false;
-  playback::FrameReport report;    // the last frame's
+  playback::FrameReport report;  // the last frame's
   double frame_ms = 0;
-  int64_t stalls = 0;              // over the run
-  bool show_help = false;          // the key help overlay (h)
+  int64_t stalls = 0;      // over the run
+  bool show_help = false;  // the key help overlay (h)
   const char* help_text = "";
 };
 
@@ -57,7 +57,7 @@ struct PanelActions {
   size_t seek_step = 0;
   bool toggle_play = false, loop_changed = false, fps_changed = false;
   bool save_state = false, screenshot = false;
-  std::string message;            // a line to show the user (import errors, files written)
+  std::string message;  // a line to show the user (import errors, files written)
 };
 
 class Panel {
@@ -76,7 +76,7 @@ class Panel {
   std::vector<PanelField> fields_;
   std::vector<render::TransferFunction> initial_tf_;  // per archive field: the TF at start or first shown
   std::vector<bool> have_initial_;
-  std::vector<render::TransferFunction> kept_tf_;     // per archive field: the last TF it had when hidden
+  std::vector<render::TransferFunction> kept_tf_;  // per archive field: the last TF it had when hidden
   std::vector<bool> have_kept_;
   bool log_scale_ = true;
   int selected_[2] = {-1, -1};  // selected control point per visible slot

@@ -2,9 +2,9 @@
 
 #define GLFW_INCLUDE_NONE
 #include <GLFW/glfw3.h>
-#include <imgui.h>
 #include <backends/imgui_impl_glfw.h>
 #include <backends/imgui_impl_opengl3.h>
+#include <imgui.h>
 
 namespace tvz::viewer {
 
@@ -52,8 +52,12 @@ void Ui::render() {
   rects_.swap(rects_next_);
 }
 
-bool Ui::wants_mouse() const { return ImGui::GetIO().WantCaptureMouse; }
-bool Ui::wants_keyboard() const { return ImGui::GetIO().WantCaptureKeyboard; }
+bool Ui::wants_mouse() const {
+  return ImGui::GetIO().WantCaptureMouse;
+}
+bool Ui::wants_keyboard() const {
+  return ImGui::GetIO().WantCaptureKeyboard;
+}
 
 void Ui::set_scripted_pointer(double x, double y, bool down, bool right_down) {
   scripted_ = true;
@@ -62,7 +66,9 @@ void Ui::set_scripted_pointer(double x, double y, bool down, bool right_down) {
   scripted_y_ = y;
   scripted_down_ = down;
 }
-void Ui::clear_scripted_pointer() { scripted_ = false; }
+void Ui::clear_scripted_pointer() {
+  scripted_ = false;
+}
 
 void Ui::mark(const std::string& name) {
   const ImGuiIO& io = ImGui::GetIO();
