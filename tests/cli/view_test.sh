@@ -255,7 +255,8 @@ expect_grep err "\-\-save-state .*s.txt: expected a .json file name" "the messag
 # 5. The panel, driven through ImGui's input by a script (--ui-script): a click on the TF canvas
 #    adds a point and the frame changes at once; the state saved after it renders with tvz render
 #    --state --backend gpu as the viewer shows it (every 8-bit channel within 2); a field is
-#    switched on, the light switched off, the TF inverted; a point dragged and deleted; h shows
+#    switched on, the light switched off, the TF inverted, the step slider dragged to the last
+#    step; a TF point dragged and deleted; h shows
 #    the help in the window.
 ui_opts=(--hidden --size 400x300 --tf lambda2=vortex)
 cat > "$work/ui1.txt" <<UI
@@ -302,7 +303,9 @@ wait 1
 click tab.settings
 wait 1
 click light
-wait 2
+wait 1
+drag time.step 0.1 0.5 0.99 0.5
+wait 3
 screenshot $work/ui2_shot.png
 state $work/ui_state2.json
 UI
@@ -312,6 +315,7 @@ import json, sys
 j, before = (json.load(open(p)) for p in sys.argv[1:])
 assert [f["name"] for f in j["fields"]] == ["lambda2", "speed"], j["fields"]
 assert j["light"] == "off", j["light"]
+assert j["time"] == 3, ("the step slider dragged to its end", j["time"])
 a = [p["rgba"][3] for p in j["fields"][0]["tf"]["points"]]
 b = [p["rgba"][3] for p in before["fields"][0]["tf"]["points"][:3]]
 assert a == b[::-1], (a, b)
