@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <optional>
+#include <set>
 
 #include "cli/archive_tools.hpp"
 #include "cli/common.hpp"
@@ -23,9 +24,10 @@ namespace tvz::cli {
 namespace {
 
 struct RenderArgs {
-  std::string archive, time = "0", out, size = "640x360", backend = "cpu", stats, background = "black";
+  std::string archive, time = "0", out, size = "640x360", backend = "cpu", stats, background = "black", state;
   bool legend = false, label = false, axes = false;  // the image overlay (render/overlay.hpp)
   SceneOptions scene;
+  std::set<std::string> given;  // options given on the command line (they override --state)
 };
 
 // Steps a --time value stands for: "all", one index "T", or an inclusive range "A:B".
@@ -42,7 +44,14 @@ std::string frame_path(const std::string& out, size_t step, bool numbered) {
   return (p.parent_path() / (p.stem().string() + num + p.extension().string())).string();
 }
 
-void run_render(const RenderArgs& a, const GlobalOptions& g) {
+void run_render(RenderArgs a, const GlobalOptions& g) {
+  std::optional<StateFile> state;
+  if (!a.state.empty()) {
+    state = load_state_file(a.state);
+    apply_state(*state, a.scene, a.given);
+    if (state->size && !a.given.count("--size")) a.size = std::to_string((*state->size)[0]) + "x" + std::to_string((*state->size)[1]);
+    if (state->background && !a.given.count("--background")) a.background = *state->background;
+  }
   if (!is_frame_extension(a.out)) throw InputError("--out " + a.out + ": expected a .png or .exr file name");
   const auto size = parse_image_size(a.size);
   if (a.backend != "cpu" && a.backend != "gpu") throw InputError("--backend " + a.backend + ": expected cpu or gpu");
@@ -51,6 +60,12 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
 
   auto reader = unwrap(archive::ArchiveReader::open(a.archive));
   const auto info = read_archive_info(*reader, a.archive);
+  if (state && state->time && !a.given.count("--time")) {
+    if (*state->time >= info.times.size())
+      throw InputError(a.state + ": key \"time\": step " + std::to_string(*state->time) + " is out of range, " + a.archive + " has " +
+                       std::to_string(info.times.size()) + " steps (0.." + std::to_string(info.times.size() - 1) + ")");
+    a.time = std::to_string(*state->time);
+  }
   const auto steps = parse_steps(a.time, info.times.size(), a.archive);
 
   FrameSettings s = make_frame_settings(a.scene, info, a.archive, *reader, size[0], size[1]);
@@ -131,7 +146,7 @@ void run_render(const RenderArgs& a, const GlobalOptions& g) {
         {"archive", a.archive},
         {"backend", a.backend},
         {"size", {size[0], size[1]}},
-        {"view", a.scene.view},
+        {"view", a.scene.state_camera ? "state " + a.state : a.scene.view},
         {"camera",
          {{"projection", cam.projection == render::Projection::perspective ? "perspective" : "orthographic"},
           {"eye", cam.eye},
@@ -224,11 +239,16 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
                   "Write per-frame counters and timings as JSON: LOD blocks per level and bytes, bytes loaded vs full resolution "
                   "(reduction), lod/decode/render/write ms, upload bytes, rays, samples, gradient evaluations; with --legend, --label "
                   "or --axes the pixel rectangles [x0, y0, x1, y1) each part changed (\"overlay\")");
-  cmd->callback([a, &g, projection, fov, budget, gpu_memory] {
+  cmd->add_option("--state", a->state,
+                  "A state file written by tvz view (--save-state or its w key): camera, fields and their transfer functions, weight, "
+                  "budget, step size, interpolation, light, tau_t, tau_s, size, step index and background as saved; options given "
+                  "beside it override the file's values (e.g. --time all renders the saved view over the whole series)");
+  cmd->callback([a, &g, cmd, projection, fov, budget, gpu_memory] {
     a->scene.projection_given = projection->count() > 0;
     a->scene.fov_given = fov->count() > 0;
     a->scene.budget_given = budget->count() > 0;
     a->scene.gpu_memory_given = gpu_memory->count() > 0;
+    a->given = given_options(*cmd);
     run_render(*a, g);
   });
 }

@@ -3,8 +3,10 @@
 # of the window equals `tvz render --backend gpu` of the same view, size and transfer functions
 # (tolerance: every 8-bit channel within 1, at most 0.5 % of the channels differing at all — the
 # same GLSL on the same llvmpipe, only the presenter's float sRGB curve against the CPU's may
-# round the other way), the framebuffer has exactly the --size, playback advances steps, and
-# errors (no display, bad options) exit 1 naming their cause.
+# round the other way), the framebuffer has exactly the --size, playback advances steps, state
+# files round-trip and render as the viewer shows them, the panel (driven by --ui-script) edits
+# TFs, fields and settings, an idle viewer uses no CPU, and errors (no display, bad options, bad
+# state files) exit 1 naming their cause.
 # Usage: view_test.sh PATH/TO/tvz. Exits 77 (ctest: skipped) when xvfb-run is missing.
 source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
@@ -171,6 +173,205 @@ expect_rc 0 "view with --max-size below the window" -- xvfb "$tvz" view "$arch" 
 expect_grep out "shot3.png (200x100)" "the screenshot has the window's size"
 check "the frame was rendered at the fitted size 100x50" -- /usr/bin/python3 -c \
   "import json,sys; f=json.load(open(sys.argv[1]))['frames'][0]; assert f['render_size']==[100,50] and f['framebuffer_size']==[200,100], f['render_size']" "$work/view3.json"
+
+# 4. State files: the viewer saves what it shows (--save-state at quit), reads it back (--state)
+#    and saves it again unchanged; tvz render --state renders it exactly as the same options on
+#    the command line do, and within 2/255 of the viewer's screenshot; options beside --state
+#    override it; bad files fail naming the file and the key.
+state_opts=(--tf lambda2=vortex --tf speed=speed --weight 0.3 --light off --interp nearest --tau-t 0.01 --tau-s 0.02 --budget 0.0004
+            --step 0.05 --time 2 --size 160x120 --background grey)
+expect_rc 0 "view --save-state" -- xvfb "$tvz" view "$arch" --hidden --frames 1 "${state_opts[@]}" --save-state "$work/st/s1.json" \
+  --screenshot "$work/st_shot1.png"
+expect_grep out "state .*s1.json" "the viewer prints the state file's path"
+check "the state holds camera, fields with their TFs, weight, budget, step, interpolation, light, tau_t, tau_s, time, size" -- \
+  /usr/bin/python3 - "$work/st/s1.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["tvz_state"] == 1 and j["archive"] == "lo.tvz", j
+assert [f["name"] for f in j["fields"]] == ["lambda2", "speed"], j["fields"]
+assert all(len(f["tf"]["points"]) >= 2 for f in j["fields"])
+assert j["weight"] == 0.3 and j["interp"] == "nearest" and j["light"] == "off", j
+assert j["tau_t"] == 0.01 and j["tau_s"] == 0.02 and j["step"] == 0.05 and j["budget_mb"] == 0.0004, j
+assert j["time"] == 2 and j["size"] == [160, 120] and j["background"] == "grey", j
+assert set(j["camera"]) == {"eye", "target", "up", "projection", "fov"}, j["camera"]
+assert j["viewer"]["fps"] == 10 and j["viewer"]["loop"] is True, j["viewer"]
+PY
+expect_rc 0 "view --state --save-state (round trip)" -- xvfb "$tvz" view "$arch" --hidden --frames 1 --state "$work/st/s1.json" \
+  --save-state "$work/st/s2.json" --screenshot "$work/st_shot2.png"
+check "a state read and saved again is byte-identical" -- cmp "$work/st/s1.json" "$work/st/s2.json"
+check "the viewer started from the state shows the same image" -- cmp "$work/st_shot1.png" "$work/st_shot2.png"
+for backend in cpu gpu; do
+  expect_rc 0 "render --state ($backend)" -- "$tvz" --quiet render "$arch" --backend $backend --state "$work/st/s1.json" \
+    --out "$work/st_state_$backend.png" --stats "$work/st_state_$backend.json"
+  expect_rc 0 "render with the same options on the command line ($backend)" -- "$tvz" --quiet render "$arch" --backend $backend \
+    "${state_opts[@]}" --out "$work/st_cli_$backend.png" --stats "$work/st_cli_$backend.json"
+  check "render --state = render with the options ($backend), byte for byte" -- cmp "$work/st_state_$backend.png" "$work/st_cli_$backend.png"
+done
+check "render --state rendered the saved step with the saved budget and tolerances" -- /usr/bin/python3 - "$work/st_state_gpu.json" \
+  "$work/st_cli_gpu.json" <<'PY'
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:])
+for k in ("size", "camera", "weight", "budget_bytes", "interp", "light", "step", "tau_t", "tau_s"):
+    assert a[k] == b[k], (k, a[k], b[k])
+assert a["frames"][0]["step"] == 2 and a["frames"][0]["bytes"]["loaded"] == b["frames"][0]["bytes"]["loaded"]
+PY
+check "render --state --backend gpu = the viewer's screenshot (every 8-bit channel within 2)" -- \
+  pngcmp "$work/st_shot1.png" "$work/st_state_gpu.png" 2 1.0 160 120
+expect_rc 0 "render --state with --light on beside it" -- "$tvz" --quiet render "$arch" --state "$work/st/s1.json" --light on \
+  --out "$work/st_over.png"
+expect_rc 0 "render with the options and --light on" -- "$tvz" --quiet render "$arch" "${state_opts[@]/off/on}" --out "$work/st_over_ref.png"
+check "an option beside --state overrides the file" -- cmp "$work/st_over.png" "$work/st_over_ref.png"
+check "and the override changed the image" -- bash -c "! cmp -s '$work/st_over.png' '$work/st_state_cpu.png'"
+expect_rc 0 "render --state --time all" -- "$tvz" --quiet render "$arch" --state "$work/st/s1.json" --time all --out "$work/st_all/f.png"
+check "--time beside --state renders every step" -- test -f "$work/st_all/f_0000.png" -a -f "$work/st_all/f_0003.png"
+
+# Bad state files: exit 1, the message names the file and the key.
+bad_state() {  # bad_state NAME JSON-PATCH(python expression on j) EXPECTED-MESSAGE
+  /usr/bin/python3 -c "import json,sys; j=json.load(open(sys.argv[1])); $2; json.dump(j, open(sys.argv[2], 'w'))" \
+    "$work/st/s1.json" "$work/st/$1.json"
+  expect_rc 1 "render --state $1" -- "$tvz" render "$arch" --state "$work/st/$1.json" --out "$work/st_bad.png"
+  expect_grep err "$work/st/$1.json: $3" "the message names $1.json and says: $3"
+}
+bad_state unknown_key 'j["colour"] = 1' "unknown key \"colour\""
+bad_state weight 'j["weight"] = 2' "key \"weight\" must be a number in \[0, 1\]"
+bad_state interp 'j["interp"] = "cubic"' "key \"interp\" must be \"interblock\" or \"nearest\""
+bad_state rgba 'j["fields"][1]["tf"]["points"][0]["rgba"] = [1, 2]' "key \"fields\[1\].tf\": key \"points\[0\].rgba\" must be"
+bad_state field 'j["fields"][0]["name"] = "pressure"' "key \"fields\[0\].name\": .* has no field \"pressure\""
+bad_state eye 'j["camera"]["eye"] = [0, 0]' "key \"camera.eye\" must be an array of 3 numbers"
+bad_state time 'j["time"] = 9' "key \"time\": step 9 is out of range"
+bad_state version 'j["tvz_state"] = 7' "state file version 7 is newer"
+bad_state noversion 'del j["tvz_state"]' "not a tvz state file"
+bad_state viewer 'j["viewer"]["fps"] = "fast"' "key \"viewer.fps\" must be"
+printf '{"tvz_state": 1,' > "$work/st/broken.json"
+expect_rc 1 "render --state of broken JSON" -- "$tvz" render "$arch" --state "$work/st/broken.json" --out "$work/st_bad.png"
+expect_grep err "st/broken.json: state file is not valid JSON" "the message names the file and says it is not JSON"
+expect_rc 1 "render --state of a missing file" -- "$tvz" render "$arch" --state "$work/st/none.json" --out "$work/st_bad.png"
+expect_grep err "\-\-state .*none.json: no such file" "the message names --state and the file"
+expect_rc 1 "view --state with --fov and no --view" -- "$tvz" view "$arch" --state "$work/st/s1.json" --fov 40
+expect_grep err "\-\-fov: the camera comes from --state" "the message says the state sets the camera"
+expect_rc 1 "view --save-state of a non-JSON name" -- "$tvz" view "$arch" --save-state "$work/st/s.txt"
+expect_grep err "\-\-save-state .*s.txt: expected a .json file name" "the message names --save-state"
+
+# 5. The panel, driven through ImGui's input by a script (--ui-script): a click on the TF canvas
+#    adds a point and the frame changes at once; the state saved after it renders with tvz render
+#    --state --backend gpu as the viewer shows it (every 8-bit channel within 2); a field is
+#    switched on, the light switched off, the TF inverted, the step slider dragged to the last
+#    step; a TF point dragged and deleted; h shows
+#    the help in the window.
+ui_opts=(--hidden --size 400x300 --tf lambda2=vortex)
+cat > "$work/ui1.txt" <<UI
+# before, then a new opacity point high on the right of lambda2's canvas
+screenshot $work/ui_before.png
+click tf0.canvas 0.9 0.2
+wait 2
+screenshot $work/ui_after.png
+state $work/ui_state1.json
+capture $work/ui_window.png
+key h
+wait 1
+move help
+UI
+expect_rc 0 "view --ui-script (TF edit)" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui1.txt" --stats "$work/ui1_stats.json"
+expect_grep out "state .*ui_state1.json" "the script's state was written"
+check "h shows the help in the window, not on the terminal" -- bash -c "! grep -q 'left drag' '$work/out'"
+check "the TF edit changed the frame" -- bash -c "! cmp -s '$work/ui_before.png' '$work/ui_after.png'"
+check "the panel is drawn in the window (capture differs from the volume alone)" -- bash -c "! cmp -s '$work/ui_window.png' '$work/ui_after.png'"
+check "the saved TF has the added point (opacity about 0.8 at 90 % of lambda2's range)" -- /usr/bin/python3 - "$work/ui_state1.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+pts = j["fields"][0]["tf"]["points"]
+assert len(pts) == 4, pts
+new = max(pts, key=lambda p: p["value"])
+assert abs(new["rgba"][3] - 0.8) < 0.05, new
+PY
+check "the TF edit re-rendered the frame from the brick cache" -- /usr/bin/python3 - "$work/ui1_stats.json" <<'PY'
+import json, sys
+f = json.load(open(sys.argv[1]))["frames"]
+assert len(f) >= 2, len(f)
+assert f[-1]["fields_loaded"] == ["lambda2"], f[-1]["fields_loaded"]
+assert f[-1]["gpu"]["cache_hits"] > 0, f[-1]["gpu"]
+PY
+expect_rc 0 "render --state of the edited TF (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --state "$work/ui_state1.json" \
+  --out "$work/ui_render1.png"
+check "the viewer's screenshot after the TF edit = tvz render --state --backend gpu (every channel within 2)" -- \
+  pngcmp "$work/ui_after.png" "$work/ui_render1.png" 2 1.0 400 300
+cat > "$work/ui2.txt" <<UI
+click field.speed
+wait 1
+click tf0.invert
+wait 1
+click tab.settings
+wait 1
+click light
+wait 1
+drag time.step 0.1 0.5 0.99 0.5
+wait 3
+screenshot $work/ui2_shot.png
+state $work/ui_state2.json
+UI
+expect_rc 0 "view --ui-script (fields, light, invert)" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui2.txt"
+check "speed was switched on, the light off, lambda2's TF mirrored" -- /usr/bin/python3 - "$work/ui_state2.json" "$work/ui_state1.json" <<'PY'
+import json, sys
+j, before = (json.load(open(p)) for p in sys.argv[1:])
+assert [f["name"] for f in j["fields"]] == ["lambda2", "speed"], j["fields"]
+assert j["light"] == "off", j["light"]
+assert j["time"] == 3, ("the step slider dragged to its end", j["time"])
+a = [p["rgba"][3] for p in j["fields"][0]["tf"]["points"]]
+b = [p["rgba"][3] for p in before["fields"][0]["tf"]["points"][:3]]
+assert a == b[::-1], (a, b)
+PY
+expect_rc 0 "render --state of two fields, unlit, inverted (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --state "$work/ui_state2.json" \
+  --out "$work/ui_render2.png"
+check "the viewer's screenshot = tvz render --state --backend gpu (two fields; every channel within 2)" -- \
+  pngcmp "$work/ui2_shot.png" "$work/ui_render2.png" 2 1.0 400 300
+cat > "$work/ui3.txt" <<UI
+drag tf0.canvas 0.9 0.2 0.95 0.6
+wait 1
+state $work/ui_state3.json
+rclick tf0.canvas 0.95 0.6
+wait 1
+state $work/ui_state4.json
+UI
+expect_rc 0 "view --state --ui-script (drag a point, delete it)" -- xvfb "$tvz" view "$arch" --hidden --state "$work/ui_state1.json" \
+  --ui-script "$work/ui3.txt"
+check "a drag moved the added point (value to 95 % of the range, opacity 0.4), a right click deleted it" -- /usr/bin/python3 - \
+  "$work/ui_state1.json" "$work/ui_state3.json" "$work/ui_state4.json" <<'PY'
+import json, sys
+s1, s3, s4 = (json.load(open(p))["fields"][0]["tf"]["points"] for p in sys.argv[1:])
+assert len(s3) == 4, s3
+moved, added = max(s3, key=lambda p: p["value"]), max(s1, key=lambda p: p["value"])
+assert moved["value"] > added["value"] and abs(moved["rgba"][3] - 0.4) < 0.05, (moved, added)
+assert s3[:3] == s1[:3], "the other points stay"
+assert s4 == s1[:3], s4
+PY
+printf 'click no.such.widget\n' > "$work/ui_bad.txt"
+expect_rc 1 "a script naming a missing widget" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui_bad.txt"
+expect_grep err "ui_bad.txt:1: no widget \"no.such.widget\"" "the message names the script, the line and the widget"
+printf 'key w\nwait 1\n' > "$work/ui_w.txt"
+expect_rc 0 "the w key writes a numbered state file" -- bash -c "cd '$work' && xvfb-run -a -s '-screen 0 640x480x24' '$tvz' view lo.tvz \
+  --hidden --size 160x120 --ui-script ui_w.txt"
+check "w wrote tvz_view_state_0001.json, which tvz render reads" -- "$tvz" --quiet render "$arch" --state "$work/tvz_view_state_0001.json" \
+  --out "$work/ui_w.png"
+
+# 6. An idle viewer uses no CPU: once its first frame is shown (its CPU time stops growing), 5
+#    seconds left alone cost less than 0.05 s of CPU time (user + system over all its threads, from
+#    /proc; a viewer that polled or redrew would spend seconds).
+cat > "$work/idle.sh" <<'SH'
+"$1" view "$2" --hidden --size 64x48 >/dev/null 2>&1 &
+pid=$!
+ticks() { awk '{print $14 + $15}' "/proc/$pid/stat"; }
+prev=-1; now=$(ticks); waited=0
+while [[ $now != "$prev" && $waited -lt 60 ]]; do prev=$now; sleep 1; now=$(ticks); waited=$((waited + 1)); done
+a=$(ticks); sleep 5; b=$(ticks)
+kill -TERM $pid; wait $pid
+echo "idle $a $b $(getconf CLK_TCK) settled after ${waited}s"
+SH
+expect_rc 0 "an idle viewer, measured" -- xvfb bash "$work/idle.sh" "$tvz" "$arch"
+sed 's/^/  /' "$work/out"
+check "5 s of an idle viewer cost < 0.05 s of CPU" -- /usr/bin/python3 -c "
+import sys
+_, a, b, hz, *_ = open('$work/out').read().split()
+sys.exit(0 if (int(b) - int(a)) / int(hz) < 0.05 else 1)"
 
 echo "view_test: $fails failure(s)"
 [[ $fails -eq 0 ]]

@@ -4,8 +4,10 @@
 // step of isoturb (../shared/data, skipped when absent), measured through the `tvz convert` and
 // `tvz render` path (features, percentile quantization over the series, 16³ block statistics,
 // thresholds from the statistics of every step); tvz TF JSON shape errors; ParaView maps
-// rescaled to a field's range with their opacity points.
+// rescaled to a field's range with their opacity points; exact JSON round trips and ParaView export.
 #include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -268,6 +270,39 @@ TEST(FieldStatistics, RobustDeviationFollowsTheBulkNotAHeavyTail) {
               stats_of(v).robust_stddev, robust.stddev, stats_of(v).stddev, plain.stddev, stats_of(v).p_low, stats_of(v).p_high);
 }
 
+// The display histogram (the viewer's TF editor draws it) follows the voxels' distribution:
+// bins of the exact histogram of the decoded values, compared as cumulative fractions (the block
+// histograms smear each block's mass over its range, so single bins may move by a few).
+TEST(FieldStatistics, HistogramFollowsTheVoxelDistribution) {
+  const std::array<int64_t, 3> dims{40, 32, 24};
+  std::mt19937 rng(5);
+  std::normal_distribution<float> a(-1.0f, 0.3f), b(2.0f, 0.5f);
+  std::vector<float> values;
+  for (int64_t n = 0; n < dims[0] * dims[1] * dims[2]; ++n) values.push_back(n % 4 == 0 ? b(rng) : a(rng));
+  // Blocks of a spatially mixed field: every block holds both modes, the hardest case here.
+  const Quantized v = quantize(dims, values);
+  const FieldStatistics s = stats_of(v, 8);
+  ASSERT_EQ(s.histogram.size(), static_cast<size_t>(kHistogramBins));
+  double sum = 0;
+  for (double h : s.histogram) sum += h;
+  EXPECT_NEAR(sum, 1.0, 1e-9);
+  std::vector<double> exact_h(kHistogramBins, 0.0);
+  for (float x : v.decoded)
+    exact_h[static_cast<size_t>(std::clamp(static_cast<int>((x - s.min) / (s.max - s.min) * kHistogramBins), 0, kHistogramBins - 1))] +=
+        1.0 / static_cast<double>(v.decoded.size());
+  double ca = 0, cb = 0, worst = 0;
+  for (int i = 0; i < kHistogramBins; ++i) {
+    ca += s.histogram[static_cast<size_t>(i)];
+    cb += exact_h[static_cast<size_t>(i)];
+    worst = std::max(worst, std::abs(ca - cb));
+  }
+  EXPECT_LT(worst, 0.1) << "cumulative fractions differ by " << worst;
+  // Two modes: the bin at -1 holds far more than the trough between the modes at 0.8.
+  auto bin = [&](double x) { return s.histogram[static_cast<size_t>((x - s.min) / (s.max - s.min) * kHistogramBins)]; };
+  EXPECT_GT(bin(-1.0), 5 * bin(0.8));
+  EXPECT_TRUE(field_statistics({}, dims, 8, 0, 1, 16).histogram.empty());
+}
+
 TEST(FieldStatistics, ConstantEmptyAndHostileStatistics) {
   const std::array<int64_t, 3> dims{16, 16, 16};
   Quantized v = quantize(dims, std::vector<float>(4096, 2.5f));
@@ -473,6 +508,38 @@ TEST(TransferFunctionFile, ParaViewMapsRescaleToTheFieldRangeWithTheirOpacity) {
   EXPECT_EQ((*reversed)(0.0), f->tf(1.0));
   EXPECT_EQ(rescale(f->tf, 0, 1, 1, 0).code(), ErrorCode::bad_argument);
   EXPECT_EQ(rescale(f->tf, 0, NAN, 0, 1).code(), ErrorCode::bad_argument);
+}
+
+TEST(TransferFunctionFile, JsonRoundTripIsExactAndParaViewExportReadsBack) {
+  // Values and colours no decimal writes exactly (state files keep TFs bit for bit).
+  auto tf = TransferFunction::make({{-1.0 / 3.0, {0.05f, 0.1f / 3.0f, 1.0f, 0.0f}},
+                                    {std::nextafter(0.1, 1.0), {0.7f, 0.3f, 0.2f, 0.9f}},
+                                    {7.25, {1.0f / 7.0f, 0.0f, 0.5f, 1.0f}}});
+  ASSERT_TRUE(tf.ok());
+  const nlohmann::json j = nlohmann::json::parse(transfer_function_json(*tf).dump());
+  auto back = parse_transfer_function_json(j, "state.json: key \"fields[0].tf\"");
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  ASSERT_EQ(back->tf.points().size(), tf->points().size());
+  for (size_t i = 0; i < tf->points().size(); ++i) {
+    EXPECT_EQ(back->tf.points()[i].value, tf->points()[i].value) << i;
+    EXPECT_EQ(back->tf.points()[i].rgba, tf->points()[i].rgba) << i;
+  }
+  EXPECT_EQ(j.dump().find("0.05000000"), std::string::npos) << "colours are written as their shortest float: " << j.dump();
+  auto bad = parse_transfer_function_json(nlohmann::json::parse(R"({"points": [{"value": 0, "rgba": [0, 0, 2, 0]}]})"), "s.json: key \"tf\"");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().message.rfind("s.json: key \"tf\"", 0), 0u) << bad.error().message;
+  // ParaView export: the same map read back (sRGB there and back: within float rounding).
+  const auto path = tmp("export_paraview.json");
+  ASSERT_TRUE(save_paraview_colormap(path, *tf, "mine").ok());
+  auto pv = read_transfer_function_file(path);
+  ASSERT_TRUE(pv.ok()) << pv.error().message;
+  EXPECT_EQ(pv->format, TfFileFormat::paraview);
+  EXPECT_EQ(pv->name, "mine");
+  ASSERT_EQ(pv->tf.points().size(), tf->points().size());
+  for (size_t i = 0; i < tf->points().size(); ++i) {
+    EXPECT_EQ(pv->tf.points()[i].value, tf->points()[i].value);
+    for (size_t c = 0; c < 4; ++c) EXPECT_NEAR(pv->tf.points()[i].rgba[c], tf->points()[i].rgba[c], 1e-6) << i << " " << c;
+  }
 }
 
 TEST(TransferFunction, VisibleFractionCountsVoxelsWithOpacity) {
