@@ -468,7 +468,8 @@ nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
         {"field_samples", r.render.field_samples},
         {"gradient_evaluations", r.render.gradient_evaluations},
         {"blocks_skipped", r.render.blocks_skipped},
-        {"rays_terminated", r.render.rays_terminated}}},
+        {"rays_terminated", r.render.rays_terminated},
+        {"samples_skipped", r.render.samples_skipped}}},
   };
 }
 

@@ -186,16 +186,24 @@ double MultiresVolume::block_value(int64_t block, int field, const std::array<do
 }
 
 FieldSample MultiresVolume::sample(const std::array<double, 3>& p, SampleMode mode, unsigned fields) const {
-  FieldSample out;
-  if (!finite3(p) || levels_.empty()) return out;
+  if (!finite3(p) || levels_.empty()) return {};
   Vec3 v;
-  std::array<int64_t, 3> c;
-  const int64_t B = block_size_;
   for (int a = 0; a < 3; ++a) {
     const double hi = static_cast<double>(dims_[a] - 1);
     v[a] = (p[a] - origin_[a]) / spacing_[a];
-    if (!(v[a] >= -kBoxSlack && v[a] <= hi + kBoxSlack)) return out;
+    if (!(v[a] >= -kBoxSlack && v[a] <= hi + kBoxSlack)) return {};
     v[a] = std::clamp(v[a], 0.0, hi);
+  }
+  return sample_voxel(v, mode, fields);
+}
+
+FieldSample MultiresVolume::sample_voxel(const std::array<double, 3>& v, SampleMode mode, unsigned fields) const {
+  FieldSample out;
+  if (levels_.empty()) return out;
+  std::array<int64_t, 3> c;
+  const int64_t B = block_size_;
+  for (int a = 0; a < 3; ++a) {
+    if (!(v[a] >= 0 && v[a] <= static_cast<double>(dims_[a] - 1))) return out;
     c[a] = std::min(static_cast<int64_t>(v[a]) / B, block_grid_[a] - 1);
   }
   const auto index = [&](int64_t x, int64_t y, int64_t z) { return x + block_grid_[0] * (y + block_grid_[1] * z); };
@@ -274,6 +282,83 @@ FieldSample MultiresVolume::sample(const std::array<double, 3>& p, SampleMode mo
     out.value[static_cast<size_t>(f)] = code_to_value(f, acc);
   }
   return out;
+}
+
+MultiresVolume::CodeRange MultiresVolume::code_range(int field, const std::array<int64_t, 3>& lo, const std::array<int64_t, 3>& hi,
+                                                     SampleMode mode) const {
+  CodeRange r;
+  if (field < 0 || field >= field_count() || levels_.empty()) return r;
+  const int64_t B = block_size_;
+  std::array<int64_t, 3> c;
+  for (int a = 0; a < 3; ++a) {
+    if (lo[a] < 0 || lo[a] >= dims_[a] || hi[a] < lo[a]) return r;
+    c[a] = std::min(lo[a] / B, block_grid_[a] - 1);
+  }
+  const auto index = [&](int64_t x, int64_t y, int64_t z) { return x + block_grid_[0] * (y + block_grid_[1] * z); };
+  const int l0 = levels_[static_cast<size_t>(index(c[0], c[1], c[2]))];
+  if (l0 == 0) return r;
+  r.any = true;
+  r.min = UINT16_MAX;
+  const size_t nb = static_cast<size_t>(block_count());
+  // Block k's clamped trilinear value over the box reads, per axis, the samples from
+  // floor(u(lo)) (at most λ − 2) to floor(u(hi)) + 1 (at most λ − 1), u = (v − bc·B)/s clamped
+  // to [0, λ − 1]: what block_value reads at any v in the box.
+  const auto add = [&](int64_t blk, const std::array<int64_t, 3>& bc) {
+    const int l = levels_[static_cast<size_t>(blk)];
+    const uint16_t* d = samples_[static_cast<size_t>(field) * nb + static_cast<size_t>(blk)].data();
+    if (l == 1) {
+      r.min = std::min(r.min, d[0]);
+      r.max = std::max(r.max, d[0]);
+      return;
+    }
+    const double s = static_cast<double>(B / l);
+    int i0[3], i1[3];
+    for (int a = 0; a < 3; ++a) {
+      const double top = static_cast<double>(l - 1), base = static_cast<double>(bc[a] * B);
+      const double u0 = std::clamp((static_cast<double>(lo[a]) - base) / s, 0.0, top);
+      const double u1 = std::clamp((static_cast<double>(hi[a]) - base) / s, 0.0, top);
+      i0[a] = std::min(static_cast<int>(u0), l - 2);
+      i1[a] = std::min(static_cast<int>(u1) + 1, l - 1);
+    }
+    for (int k = i0[2]; k <= i1[2]; ++k)
+      for (int j = i0[1]; j <= i1[1]; ++j) {
+        const uint16_t* row = d + static_cast<size_t>(l) * (static_cast<size_t>(j) + static_cast<size_t>(l) * static_cast<size_t>(k));
+        for (int i = i0[0]; i <= i1[0]; ++i) {
+          r.min = std::min(r.min, row[i]);
+          r.max = std::max(r.max, row[i]);
+        }
+      }
+  };
+  add(index(c[0], c[1], c[2]), c);
+  if (mode != SampleMode::interblock) return r;
+  // Neighbour c + k (bit a of k: one block up along a) gets weight only where, along each axis a
+  // of k, the point lies in the gap of a lower block j (bit a of j clear): v_a > F_a − s_j
+  // (sample()'s edge weights; an unloaded block's edge uses the containing block's spacing).
+  std::array<double, 8> sp{};
+  std::array<int64_t, 8> blk{};
+  for (int k = 0; k < 8; ++k) {
+    const std::array<int64_t, 3> bc{c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)};
+    const bool inside = bc[0] < block_grid_[0] && bc[1] < block_grid_[1] && bc[2] < block_grid_[2];
+    blk[static_cast<size_t>(k)] = inside ? index(bc[0], bc[1], bc[2]) : -1;
+    const int l = inside ? levels_[static_cast<size_t>(blk[static_cast<size_t>(k)])] : 0;
+    sp[static_cast<size_t>(k)] = static_cast<double>(B / (l > 0 ? l : l0));
+  }
+  bool reach[3];
+  for (int a = 0; a < 3; ++a) {
+    double smax = 0;
+    for (int j = 0; j < 8; ++j)
+      if (!((j >> a) & 1)) smax = std::max(smax, sp[static_cast<size_t>(j)]);
+    reach[a] = static_cast<double>(hi[a]) > static_cast<double>((c[a] + 1) * B) - smax;
+  }
+  for (int k = 1; k < 8; ++k) {
+    const int64_t b = blk[static_cast<size_t>(k)];
+    if (b < 0 || levels_[static_cast<size_t>(b)] == 0) continue;
+    bool can = true;
+    for (int a = 0; a < 3; ++a)
+      if (((k >> a) & 1) && !reach[a]) can = false;
+    if (can) add(b, {c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)});
+  }
+  return r;
 }
 
 Result<uint16_t> level1_block_mean(const archive::ArchiveReader& reader, size_t node, int field, int64_t block) {
@@ -417,6 +502,38 @@ double opacity_correction(double alpha, double ratio) {
   return -std::expm1(ratio * std::log1p(-alpha));
 }
 
+double opacity_correction_fast(double alpha, double ratio) {
+  if (!(alpha > 0) || !(ratio > 0)) return 0;
+  if (alpha >= 1) return 1;
+  if (ratio == 1) return alpha;
+  // ln(1 − α): 1 − α = 2^e · m with m in [√½, √2), ln m = 2 atanh(z), z = (m − 1)/(m + 1),
+  // |z| ≤ 0.172, by its odd series to z¹⁵ (next term below 10⁻¹³).
+  const double x = 1.0 - alpha;  // in (0, 1): exact in binary for α ≥ ½, else within 2⁻⁵³
+  int e = 0;
+  double m = std::frexp(x, &e);  // m in [½, 1)
+  if (m < std::numbers::sqrt2 / 2) {
+    m *= 2;
+    --e;
+  }
+  const double z = (m - 1) / (m + 1), z2 = z * z;
+  const double series =
+      1 + z2 * (1.0 / 3 + z2 * (1.0 / 5 + z2 * (1.0 / 7 + z2 * (1.0 / 9 + z2 * (1.0 / 11 + z2 * (1.0 / 13 + z2 * (1.0 / 15)))))));
+  const double y = ratio * (static_cast<double>(e) * std::numbers::ln2 + 2 * z * series);  // ratio · ln(1 − α) ≤ 0
+  // 1 − e^y: y = k ln 2 + f, |f| ≤ ln2 / 2, e^f by Taylor to f¹³ (next term below 10⁻¹⁶).
+  // Below y = −40 the result is 1 within 10⁻¹⁷.
+  if (y < -40) return 1;
+  const double kf = std::nearbyint(y * (1 / std::numbers::ln2));
+  const double f = y - kf * std::numbers::ln2;
+  constexpr double kInvFact[13] = {1.0 / 6227020800, 1.0 / 479001600, 1.0 / 39916800, 1.0 / 3628800, 1.0 / 362880,
+                                   1.0 / 40320,      1.0 / 5040,      1.0 / 720,      1.0 / 120,     1.0 / 24,
+                                   1.0 / 6,          1.0 / 2,         1.0};  // 1/13! ... 1/1!
+  double p = kInvFact[0];
+  for (int i = 1; i < 13; ++i) p = p * f + kInvFact[i];
+  const double ef = p * f;  // e^f − 1, accurate for small f
+  if (kf == 0) return -ef;
+  return 1.0 - std::ldexp(1.0 + ef, static_cast<int>(kf));
+}
+
 void composite_front_to_back(std::array<double, 4>& dst, const std::array<double, 4>& src) {
   const double t = 1.0 - dst[3];
   for (int c = 0; c < 4; ++c) dst[static_cast<size_t>(c)] += t * src[static_cast<size_t>(c)];
@@ -428,8 +545,301 @@ void composite_front_to_back(std::array<double, 4>& dst, const std::array<double
 namespace {
 
 struct Counters {
-  int64_t rays_hit = 0, samples = 0, field_samples = 0, gradients = 0, skipped = 0, terminated = 0;
+  int64_t rays_hit = 0, samples = 0, field_samples = 0, gradients = 0, skipped = 0, terminated = 0, samples_skipped = 0;
 };
+
+// The ray caster's sampling: MultiresVolume::sample_voxel's reconstruction (the same clamped
+// trilinear per block, the same interblock weights and order of sums) returning codes rather
+// than physical values, without the per-call overheads of the public function: a flat
+// per-block table (level, sample pointers, 1/s, exact as s is a power of two) instead of the
+// nested vectors, the block's own trilinear inline, the eight-block blend only where a
+// coordinate lies in a gap between the block's last sample plane and its upper face. The
+// physical value's mapping is folded into the transfer function (FastTf), which saves a
+// division per sample; values differ from sample()'s by rounding only (tests compare images).
+class FastSampler {
+ public:
+  // One block: its level, its samples per field, s = B/λ and 1/s.
+  struct Blk {
+    const uint16_t* d[kMaxRenderFields] = {nullptr, nullptr};
+    int level = 0;
+    double s = 0, inv_s = 0;
+  };
+
+  FastSampler(const MultiresVolume& vol, SampleMode mode) : mode_(mode) {
+    B_ = vol.block_size();
+    while ((int64_t{1} << shift_) < B_) ++shift_;
+    nb_ = vol.block_grid();
+    nf_ = vol.field_count();
+    for (int a = 0; a < 3; ++a) top_[a] = static_cast<double>(vol.dims()[a] - 1);
+    blocks_.resize(static_cast<size_t>(vol.block_count()));
+    for (int64_t b = 0; b < vol.block_count(); ++b) {
+      Blk& k = blocks_[static_cast<size_t>(b)];
+      k.level = vol.level(b);
+      if (k.level == 0) continue;
+      k.s = static_cast<double>(B_ / k.level);
+      k.inv_s = 1.0 / k.s;
+      for (int f = 0; f < nf_; ++f) k.d[f] = vol.block_samples(f, b).data();
+    }
+  }
+
+  // Codes of the fields in `fields` at voxel coordinates v (clamped into the box) into out[f];
+  // false where the containing block is not loaded.
+  bool codes(const Vec3& v, unsigned fields, double* out) const {
+    int64_t c[3];
+    // v ≥ 0 and B a power of two: the shift is MultiresVolume's division (an integer division
+    // per axis would cost more than the trilinear).
+    for (int a = 0; a < 3; ++a) c[a] = std::min(static_cast<int64_t>(v[a]) >> shift_, nb_[a] - 1);
+    const int64_t b0 = c[0] + nb_[0] * (c[1] + nb_[1] * c[2]);
+    const Blk& k0 = blocks_[static_cast<size_t>(b0)];
+    if (k0.level == 0) return false;
+    bool gap = false;
+    if (mode_ == SampleMode::interblock)
+      for (int a = 0; a < 3; ++a) gap |= v[a] > static_cast<double>((c[a] + 1) * B_) - k0.s;
+    if (!gap) {
+      for (int f = 0; f < nf_; ++f)
+        if (fields & (1u << f)) out[f] = block_value(k0, f, v, c);
+      return true;
+    }
+    return blend(v, c, b0, fields, out);
+  }
+
+  // The block the last sample of a ray fell in and the part of it where its own trilinear value
+  // is the reconstruction (no gap along any axis): consecutive samples mostly stay there, and
+  // then cost a containment test and the trilinear.
+  struct Cursor {
+    const Blk* k = nullptr;
+    int64_t bc[3] = {0, 0, 0};
+    double lo[3] = {0, 0, 0}, hi[3] = {-1, -1, -1};  // v in [lo, hi] (closed): inside, no gap
+  };
+
+  // codes(v, fields, out) through the cursor: the same value (the same block and formula).
+  bool codes(const Vec3& v, unsigned fields, double* out, Cursor& cur) const {
+    if (v[0] >= cur.lo[0] && v[0] <= cur.hi[0] && v[1] >= cur.lo[1] && v[1] <= cur.hi[1] && v[2] >= cur.lo[2] && v[2] <= cur.hi[2]) {
+      for (int f = 0; f < nf_; ++f)
+        if (fields & (1u << f)) out[f] = block_value(*cur.k, f, v, cur.bc);
+      return true;
+    }
+    int64_t c[3];
+    for (int a = 0; a < 3; ++a) c[a] = std::min(static_cast<int64_t>(v[a]) >> shift_, nb_[a] - 1);
+    const Blk& k0 = blocks_[static_cast<size_t>(c[0] + nb_[0] * (c[1] + nb_[1] * c[2]))];
+    if (k0.level > 0) {
+      cur.k = &k0;
+      for (int a = 0; a < 3; ++a) {
+        cur.bc[a] = c[a];
+        cur.lo[a] = static_cast<double>(c[a] * B_);
+        // codes() takes the gap path where v > (c + 1)·B − s (interblock); in nearest mode
+        // the block holds v below (c + 1)·B.
+        const double face = static_cast<double>((c[a] + 1) * B_);
+        cur.hi[a] = mode_ == SampleMode::interblock ? face - k0.s : std::nextafter(face, 0.0);
+      }
+    }
+    return codes(v, fields, out);
+  }
+
+  // codes() at voxel coordinates not yet clamped: false outside the box (beyond the slack) too.
+  bool codes_unclamped(Vec3 v, unsigned fields, double* out) const {
+    for (int a = 0; a < 3; ++a) {
+      if (!(v[a] >= -kBoxSlack && v[a] <= top_[a] + kBoxSlack)) return false;
+      v[a] = std::clamp(v[a], 0.0, top_[a]);
+    }
+    return codes(v, fields, out);
+  }
+
+ private:
+
+  // MultiresVolume::block_value.
+  double block_value(const Blk& k, int f, const Vec3& v, const int64_t* bc) const {
+    const uint16_t* d = k.d[f];
+    const int level = k.level;
+    if (level == 1) return d[0];
+    int i0[3];
+    double fr[3];
+    for (int a = 0; a < 3; ++a) {
+      const double u = std::clamp((v[a] - static_cast<double>(bc[a] * B_)) * k.inv_s, 0.0, static_cast<double>(level - 1));
+      i0[a] = std::min(static_cast<int>(u), level - 2);
+      fr[a] = u - i0[a];
+    }
+    const size_t sy = static_cast<size_t>(level), sz = sy * sy;
+    const uint16_t* q = d + static_cast<size_t>(i0[0]) + sy * static_cast<size_t>(i0[1]) + sz * static_cast<size_t>(i0[2]);
+    const double a000 = q[0], a100 = q[1], a010 = q[sy], a110 = q[sy + 1];
+    const double a001 = q[sz], a101 = q[sz + 1], a011 = q[sz + sy], a111 = q[sz + sy + 1];
+    const double c00 = a000 + fr[0] * (a100 - a000);
+    const double c10 = a010 + fr[0] * (a110 - a010);
+    const double c01 = a001 + fr[0] * (a101 - a001);
+    const double c11 = a011 + fr[0] * (a111 - a011);
+    const double c0 = c00 + fr[1] * (c10 - c00), c1 = c01 + fr[1] * (c11 - c01);
+    return c0 + fr[2] * (c1 - c0);
+  }
+
+  // The interblock blend of MultiresVolume::sample_voxel: same weights, same order of sums.
+  bool blend(const Vec3& v, const int64_t* c, int64_t b0, unsigned fields, double* out) const {
+    const double s0 = blocks_[static_cast<size_t>(b0)].s;
+    const Blk* blk[8];
+    int64_t bcs[8][3];
+    bool present[8];
+    double sp[8];
+    static const Blk kNone{};
+    for (int k = 0; k < 8; ++k) {
+      const int64_t bc[3] = {c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)};
+      for (int a = 0; a < 3; ++a) bcs[k][a] = bc[a];
+      const bool inside = bc[0] < nb_[0] && bc[1] < nb_[1] && bc[2] < nb_[2];
+      blk[k] = inside ? &blocks_[static_cast<size_t>(bc[0] + nb_[0] * (bc[1] + nb_[1] * bc[2]))] : &kNone;
+      present[k] = blk[k]->level > 0;
+      sp[k] = present[k] ? blk[k]->s : s0;
+    }
+    const auto edge = [&](int k, int a) {
+      const double s = sp[k];
+      return std::clamp((v[a] - (static_cast<double>((c[a] + 1) * B_) - s)) / s, 0.0, 1.0);
+    };
+    double w[8];
+    const double ex[4] = {edge(0, 0), edge(2, 0), edge(4, 0), edge(6, 0)};
+    const double ey_lo = (1 - ex[0]) * edge(0, 1) + ex[0] * edge(1, 1);
+    const double ey_hi = (1 - ex[2]) * edge(4, 1) + ex[2] * edge(5, 1);
+    w[0] = (1 - ex[0]) * (1 - ey_lo);
+    w[1] = ex[0] * (1 - ey_lo);
+    w[2] = (1 - ex[1]) * ey_lo;
+    w[3] = ex[1] * ey_lo;
+    const double ez = w[0] * edge(0, 2) + w[1] * edge(1, 2) + w[2] * edge(2, 2) + w[3] * edge(3, 2);
+    for (int k = 0; k < 4; ++k) w[k] *= 1 - ez;
+    w[4] = (1 - ex[2]) * (1 - ey_hi) * ez;
+    w[5] = ex[2] * (1 - ey_hi) * ez;
+    w[6] = (1 - ex[3]) * ey_hi * ez;
+    w[7] = ex[3] * ey_hi * ez;
+    double sum = 0;
+    for (int k = 0; k < 8; ++k) {
+      if (!present[k]) w[k] = 0;
+      sum += w[k];
+    }
+    for (int f = 0; f < nf_; ++f) {
+      if (!(fields & (1u << f))) continue;
+      double acc = 0;
+      if (sum > 1e-12) {
+        for (int k = 0; k < 8; ++k)
+          if (w[k] > 0) acc += w[k] * block_value(*blk[k], f, v, bcs[k]);
+        acc /= sum;
+      } else {
+        acc = block_value(*blk[0], f, v, c);
+      }
+      out[f] = acc;
+    }
+    return true;
+  }
+
+  SampleMode mode_;
+  int64_t B_ = 1;
+  int shift_ = 0;  // log2 B
+  std::array<int64_t, 3> nb_{0, 0, 0};
+  int nf_ = 0;
+  double top_[3] = {0, 0, 0};
+  std::vector<Blk> blocks_;
+};
+
+// TransferFunction::operator() over a field's codes rather than its physical values: the
+// control points placed at their codes, (value − lo)/(hi − lo)·(2^bits − 1), a linear search
+// (presets have 2 to 4 points) and a multiplication by each segment's reciprocal width instead
+// of a division. Equal to the value-space function up to rounding; a field with lo = hi maps
+// every code to lo (as code_to_value does), so its function is the constant tf(lo).
+class FastTf {
+ public:
+  FastTf(const TransferFunction& tf, const FieldMapping& m) {
+    const double range = m.hi - m.lo, denom = static_cast<double>((1u << m.bits) - 1u);
+    if (!(range > 0)) {
+      code_.push_back(0);
+      rgba_.push_back(tf(m.lo));
+      inv_.push_back(0);
+      return;
+    }
+    for (const auto& p : tf.points()) {
+      code_.push_back((p.value - m.lo) / range * denom);
+      rgba_.push_back(p.rgba);
+    }
+    for (size_t i = 0; i + 1 < code_.size(); ++i) inv_.push_back(code_[i + 1] > code_[i] ? 1.0 / (code_[i + 1] - code_[i]) : 0.0);
+  }
+  std::array<float, 4> operator()(double c) const {
+    const size_t n = code_.size();
+    if (!(c > code_[0])) return rgba_[0];
+    if (!(c < code_[n - 1])) return rgba_[n - 1];
+    size_t i = 1;  // first point above c (upper_bound); exists as c < the last
+    while (!(c < code_[i])) ++i;
+    const auto& a = rgba_[i - 1];
+    const auto& b = rgba_[i];
+    const double w = inv_[i - 1];
+    const double t = w > 0 ? (c - code_[i - 1]) * w : 1.0;
+    std::array<float, 4> out;
+    for (int k = 0; k < 4; ++k) out[k] = static_cast<float>(a[k] + t * (b[k] - a[k]));
+    return out;
+  }
+
+ private:
+  std::vector<double> code_;
+  std::vector<std::array<float, 4>> rgba_;
+  std::vector<double> inv_;
+};
+
+// Empty-space skipping (after Levoy 1990's occupancy grid and Ljung et al. 2006's per-block
+// TF tests): per cell of kCell³ voxels (B³ when B < kCell) a flag "every field in the scene is
+// transparent over every value this cell can reconstruct".
+// The range is MultiresVolume::code_range, so it covers the interpolation reach (the samples
+// trilinear reads one sample spacing beyond the cell, and the neighbours interblock blends in
+// the gaps); a transparent range means every sample there would have composited nothing.
+constexpr int64_t kCell = 4;
+// Distance (voxels) a skipped run keeps from its cell's faces: far above the rounding of a
+// sample's voxel coordinates, far below a step.
+constexpr double kSkipMargin = 1e-6;
+
+struct SkipGrid {
+  int64_t cs = kCell;
+  std::array<int64_t, 3> n{0, 0, 0};
+  std::vector<uint8_t> empty;  // per cell, x fastest
+  bool enabled = false;
+
+  int shift = 2;  // log2 cs
+
+  // Cell of voxel coordinates v ≥ 0 (cs is a power of two: a shift, not a division).
+  int64_t cell_of(const Vec3& v) const {
+    const int64_t x = std::min(static_cast<int64_t>(v[0]) >> shift, n[0] - 1), y = std::min(static_cast<int64_t>(v[1]) >> shift, n[1] - 1),
+                  z = std::min(static_cast<int64_t>(v[2]) >> shift, n[2] - 1);
+    return x + n[0] * (y + n[1] * z);
+  }
+};
+
+// The cells' flags for the active fields' transfer functions. The value range is widened by
+// 10⁻⁶ of the field's [lo, hi] (10⁻³ of a 16-bit code) against the rounding of the blend, and
+// tested with TransferFunction::transparent_on, exact for piecewise-linear functions.
+SkipGrid build_skip_grid(const MultiresVolume& vol, const RenderScene& scene, const int* active, int active_count, SampleMode mode) {
+  SkipGrid g;
+  const int64_t B = vol.block_size();
+  g.cs = std::min<int64_t>(kCell, B);
+  g.shift = 0;
+  while ((int64_t{1} << g.shift) < g.cs) ++g.shift;
+  const auto& d = vol.dims();
+  for (int a = 0; a < 3; ++a) g.n[a] = (d[a] + g.cs - 1) / g.cs;
+  g.empty.assign(static_cast<size_t>(g.n[0] * g.n[1] * g.n[2]), 0);
+  parallel_for(g.n[2], 1, [&](int64_t z0, int64_t z1) {
+    for (int64_t z = z0; z < z1; ++z)
+      for (int64_t y = 0; y < g.n[1]; ++y)
+        for (int64_t x = 0; x < g.n[0]; ++x) {
+          const std::array<int64_t, 3> cell{x, y, z};
+          std::array<int64_t, 3> lo, hi;
+          for (int a = 0; a < 3; ++a) {
+            lo[a] = cell[a] * g.cs;
+            hi[a] = std::min(lo[a] + g.cs, d[a] - 1);
+          }
+          bool empty = true;
+          for (int j = 0; j < active_count && empty; ++j) {
+            const int f = active[j];
+            const auto r = vol.code_range(f, lo, hi, mode);
+            if (!r.any) continue;  // unloaded: nothing is drawn there
+            const auto& m = vol.mapping(f);
+            const double pad = 1e-6 * (m.hi - m.lo);
+            empty = scene.tf[static_cast<size_t>(f)]->transparent_on(vol.value_of_code(f, r.min) - pad, vol.value_of_code(f, r.max) + pad);
+          }
+          g.empty[static_cast<size_t>(x + g.n[0] * (y + g.n[1] * z))] = empty ? 1 : 0;
+        }
+  });
+  g.enabled = true;
+  return g;
+}
 
 struct Renderer {
   const MultiresVolume& vol;
@@ -442,33 +852,38 @@ struct Renderer {
   unsigned mask = 0;
   glm::dvec3 light{0, 0, 0};
   bool headlight = true;
+  SkipGrid skip{};
+  const FastSampler* fast = nullptr;
+  std::array<const FastTf*, kMaxRenderFields> ftf{nullptr, nullptr};
+  double code_scale[kMaxRenderFields] = {0, 0};  // (hi − lo) / (2^bits − 1): physical units per code
 
-  // Gradient of field f at p by central differences of the sampling function, one voxel apart;
-  // one-sided where a neighbour has no value (box faces, unloaded blocks).
-  glm::dvec3 gradient(const Vec3& p, int f, double centre) const {
+  // Gradient of field f at voxel position v by central differences of the sampling function,
+  // one voxel apart; one-sided where a neighbour has no value (box faces, unloaded blocks). In
+  // physical units per world unit: the code differences scaled by (hi − lo)/(2^bits − 1) and
+  // divided by the spacing.
+  glm::dvec3 gradient(const Vec3& v, int f, double centre) const {
     glm::dvec3 g{0, 0, 0};
     for (int a = 0; a < 3; ++a) {
-      const double h = vol.spacing()[a];
-      Vec3 pp = p, pm = p;
-      pp[a] += h;
-      pm[a] -= h;
-      const FieldSample sp = vol.sample(pp, opt.mode, 1u << f), sm = vol.sample(pm, opt.mode, 1u << f);
-      const double vp = sp.valid ? sp.value[static_cast<size_t>(f)] : centre;
-      const double vm = sm.valid ? sm.value[static_cast<size_t>(f)] : centre;
-      const double span = (sp.valid ? h : 0) + (sm.valid ? h : 0);
-      g[a] = span > 0 ? (vp - vm) / span : 0;
+      Vec3 vp = v, vm = v;
+      vp[a] += 1;
+      vm[a] -= 1;
+      double op[kMaxRenderFields], om[kMaxRenderFields];
+      const bool valid_p = fast->codes_unclamped(vp, 1u << f, op);
+      const bool valid_m = fast->codes_unclamped(vm, 1u << f, om);
+      const double cp = valid_p ? op[f] : centre;
+      const double cm = valid_m ? om[f] : centre;
+      const double span = (valid_p ? 1.0 : 0.0) + (valid_m ? 1.0 : 0.0);
+      g[a] = span > 0 ? (cp - cm) / span * code_scale[f] / vol.spacing()[a] : 0;
     }
     return g;
   }
 
   // Shaded colour of one field's classified sample.
-  std::array<double, 3> shade(const std::array<float, 4>& rgba, const Vec3& p, int f, double value, const glm::dvec3& view,
-                              Counters& cnt) const {
+  std::array<double, 3> shade(const std::array<float, 4>& rgba, const Vec3& v, int f, double code, const glm::dvec3& view) const {
     std::array<double, 3> c{rgba[0], rgba[1], rgba[2]};
     const Lighting& L = scene.lighting;
     if (!L.enabled) return c;
-    ++cnt.gradients;
-    const glm::dvec3 g = gradient(p, f, value);
+    const glm::dvec3 g = gradient(v, f, code);
     const double gn = glm::length(g);
     const glm::dvec3 l = headlight ? view : light;
     double diffuse = 1, spec = 0;  // no gradient (homogeneous region): lit as if facing the light
@@ -495,6 +910,10 @@ struct Renderer {
     // The ray in voxel units.
     const glm::dvec3 ov = (origin - to_glm(org)) / to_glm(spc), dv = dir / to_glm(spc);
     const glm::dvec3 view = -dir;
+    const bool lit = scene.lighting.enabled;
+    FastSampler::Cursor cursor;
+    const double top[3] = {static_cast<double>(vol.dims()[0] - 1), static_cast<double>(vol.dims()[1] - 1),
+                           static_cast<double>(vol.dims()[2] - 1)};
     std::array<int64_t, 3> c;
     for (int a = 0; a < 3; ++a) {
       const double v = std::clamp(ov[a] + hit.t_near * dv[a], 0.0, static_cast<double>(vol.dims()[a] - 1));
@@ -522,32 +941,113 @@ struct Renderer {
           const double h = opt.adaptive_step ? step * static_cast<double>(B / level) : step;
           const int64_t n = std::max<int64_t>(1, static_cast<int64_t>(std::ceil(len / h * (1 - 1e-12))));
           const double ds = len / static_cast<double>(n), ratio = ds / unit;
-          for (int64_t i = 0; i < n; ++i) {
-            const double tm = t + (static_cast<double>(i) + 0.5) * ds;
-            const Vec3 p = to_array(origin + dir * tm);
-            ++cnt.samples;
-            const FieldSample s = vol.sample(p, opt.mode, mask);
-            if (!s.valid) continue;
-            cnt.field_samples += active_count;
-            double premult[3] = {0, 0, 0}, alpha = 0;
-            for (int j = 0; j < active_count; ++j) {
-              const int f = active[j];
-              const double value = s.value[static_cast<size_t>(f)];
-              const auto rgba = (*scene.tf[static_cast<size_t>(f)])(value);
-              if (!(rgba[3] > 0)) continue;
-              const auto col = shade(rgba, p, f, value, view, cnt);
-              const double wa = weight[j] * rgba[3];
-              for (int k = 0; k < 3; ++k) premult[k] += wa * col[static_cast<size_t>(k)];
-              alpha += wa;
+          // Samples in batches of up to kBatch: first each one's position, reconstruction,
+          // classification, shading and opacity correction (independent of each other, so the
+          // core overlaps them), then the compositing in order, which alone depends on the
+          // samples before. A batch ends before an empty cell, where the run is skipped.
+          constexpr int kBatch = 8;
+          struct Classified {
+            double rgb[3], a1;
+            int state;  // 0 outside the box or unloaded, 1 transparent, 2 composited
+            int lit;    // gradients evaluated (fields with opacity > 0, lit scenes)
+          };
+          Classified buf[kBatch];
+          for (int64_t i = 0; i < n;) {
+            int m = 0;
+            bool empty_next = false;
+            Vec3 v_empty{0, 0, 0};
+            int64_t cell_empty = 0;
+            for (; m < kBatch && i + m < n; ++m) {
+              const double tm = t + (static_cast<double>(i + m) + 0.5) * ds;
+              // Voxel coordinates along the ray in voxel units (MultiresVolume::sample divides
+              // the world position by the spacing: the same point up to rounding).
+              Vec3 v;
+              bool inside = true;
+              for (int a = 0; a < 3; ++a) {
+                v[a] = ov[a] + tm * dv[a];
+                if (!(v[a] >= -kBoxSlack && v[a] <= top[a] + kBoxSlack)) inside = false;
+                v[a] = std::clamp(v[a], 0.0, top[a]);
+              }
+              Classified& out = buf[m];
+              out.state = 0;
+              out.lit = 0;
+              if (!inside) continue;
+              if (skip.enabled) {
+                const int64_t cell = skip.cell_of(v);
+                if (skip.empty[static_cast<size_t>(cell)]) {
+                  empty_next = true;
+                  v_empty = v;
+                  cell_empty = cell;
+                  break;
+                }
+              }
+              double codes[kMaxRenderFields];
+              if (!fast->codes(v, mask, codes, cursor)) continue;
+              out.state = 1;
+              double premult[3] = {0, 0, 0}, alpha = 0;
+              for (int j = 0; j < active_count; ++j) {
+                const int f = active[j];
+                const double code = codes[f];
+                const auto rgba = (*ftf[static_cast<size_t>(f)])(code);
+                if (!(rgba[3] > 0)) continue;
+                if (lit) ++out.lit;
+                const auto col = shade(rgba, v, f, code, view);
+                const double wa = weight[j] * rgba[3];
+                for (int k = 0; k < 3; ++k) premult[k] += wa * col[static_cast<size_t>(k)];
+                alpha += wa;
+              }
+              if (!(alpha > 0)) continue;
+              const double a1 = opacity_correction_fast(alpha, ratio);
+              const double k = a1 / alpha;
+              out.state = 2;
+              out.rgb[0] = premult[0] * k;
+              out.rgb[1] = premult[1] * k;
+              out.rgb[2] = premult[2] * k;
+              out.a1 = a1;
             }
-            if (!(alpha > 0)) continue;
-            const double a1 = opacity_correction(alpha, ratio);
-            const double k = a1 / alpha;
-            composite_front_to_back(acc, {premult[0] * k, premult[1] * k, premult[2] * k, a1});
-            if (acc[3] >= opt.termination) {
-              ++cnt.terminated;
-              return acc;
+            for (int q = 0; q < m; ++q) {
+              const Classified& c = buf[q];
+              ++cnt.samples;
+              if (c.state == 0) continue;
+              cnt.field_samples += active_count;
+              cnt.gradients += c.lit;
+              if (c.state == 1) continue;
+              composite_front_to_back(acc, {c.rgb[0], c.rgb[1], c.rgb[2], c.a1});
+              if (acc[3] >= opt.termination) {
+                ++cnt.terminated;
+                return acc;
+              }
             }
+            i += m;
+            if (!empty_next) continue;
+            // Sample i lies in an empty cell: pass over the following samples up to where the
+            // ray leaves this cell shrunk by kSkipMargin voxels (and clipped to the box). The
+            // ray is straight and the shrunk cell convex, so every position passed over lies
+            // in this cell whatever the rounding of its own coordinates (about 10⁻¹² voxels). A
+            // sample closer than the margin to a cell face only skips itself (rays running in
+            // a face stay exact).
+            const Vec3& v = v_empty;
+            const int64_t cell = cell_empty;
+            int64_t next = i + 1;
+            const int64_t cx[3] = {cell % skip.n[0], (cell / skip.n[0]) % skip.n[1], cell / (skip.n[0] * skip.n[1])};
+            double t_exit = std::numeric_limits<double>::infinity();
+            bool clear = true;
+            for (int a = 0; a < 3; ++a) {
+              const double lo = static_cast<double>(cx[a] * skip.cs) + kSkipMargin;
+              const double hi = static_cast<double>(std::min((cx[a] + 1) * skip.cs, vol.dims()[a] - 1)) - kSkipMargin;
+              if (!(v[a] > lo && v[a] < hi)) clear = false;
+              if (dv[a] > 0) t_exit = std::min(t_exit, (hi - ov[a]) / dv[a]);
+              else if (dv[a] < 0) t_exit = std::min(t_exit, (lo - ov[a]) / dv[a]);
+            }
+            if (clear) {
+              // Samples k with t + (k + 0.5)·ds < t_exit are inside.
+              const double x = (t_exit - t) / ds - 0.5;
+              if (x > static_cast<double>(i + 1)) next = std::min<int64_t>(n, static_cast<int64_t>(std::ceil(x)));
+            }
+            cnt.samples += next - i;
+            cnt.field_samples += (next - i) * active_count;
+            cnt.samples_skipped += next - i;
+            i = next;
           }
         }
       }
@@ -609,22 +1109,45 @@ Result<formats::ImageRGBA> raycast(const MultiresVolume& volume, const Camera& c
   img.width = camera.width;
   img.height = camera.height;
   img.pixels.assign(static_cast<size_t>(camera.width) * static_cast<size_t>(camera.height) * 4, 0.0f);
-  std::atomic<int64_t> rays_hit{0}, samples{0}, field_samples{0}, gradients{0}, skipped{0}, terminated{0};
+  std::atomic<int64_t> rays_hit{0}, samples{0}, field_samples{0}, gradients{0}, skipped{0}, terminated{0}, samples_skipped{0};
   if (camera.width > 0 && camera.height > 0) {
-    parallel_for(camera.height, 1, [&](int64_t y0, int64_t y1) {
+    if (options.skip_empty && r.active_count > 0) r.skip = build_skip_grid(volume, scene, r.active, r.active_count, options.mode);
+    const FastSampler fast(volume, options.mode);
+    std::vector<FastTf> ftfs;
+    ftfs.reserve(kMaxRenderFields);
+    for (int f = 0; f < kMaxRenderFields; ++f)
+      if (r.mask & (1u << f)) {
+        const auto& m = volume.mapping(f);
+        ftfs.emplace_back(*scene.tf[static_cast<size_t>(f)], m);
+        r.ftf[static_cast<size_t>(f)] = &ftfs.back();
+        r.code_scale[f] = (m.hi - m.lo) / static_cast<double>((1u << m.bits) - 1u);
+      }
+    r.fast = &fast;
+    // Tiles handed out one at a time: the cost of a pixel varies by orders of magnitude (rays
+    // that miss, cross empty space, or stop early), so fixed ranges of rows leave cores idle.
+    // Each pixel is computed on its own, so the image does not depend on who draws which tile.
+    constexpr int kTile = 16;
+    const int64_t tiles_x = (camera.width + kTile - 1) / kTile, tiles = tiles_x * ((camera.height + kTile - 1) / kTile);
+    std::atomic<int64_t> next_tile{0};
+    parallel_for(std::min<int64_t>(tiles, thread_count()), 1, [&](int64_t, int64_t) {
       Counters cnt;
-      for (int64_t y = y0; y < y1; ++y)
-        for (int x = 0; x < camera.width; ++x) {
-          const auto px = r.cast(camera_ray(camera, x, static_cast<int>(y)), cnt);
-          float* out = &img.pixels[(static_cast<size_t>(y) * static_cast<size_t>(camera.width) + static_cast<size_t>(x)) * 4];
-          for (int c = 0; c < 4; ++c) out[c] = static_cast<float>(px[static_cast<size_t>(c)]);
-        }
+      for (int64_t tile = next_tile++; tile < tiles; tile = next_tile++) {
+        const int x0 = static_cast<int>(tile % tiles_x) * kTile, y0 = static_cast<int>(tile / tiles_x) * kTile;
+        const int x1 = std::min(camera.width, x0 + kTile), y1 = std::min(camera.height, y0 + kTile);
+        for (int y = y0; y < y1; ++y)
+          for (int x = x0; x < x1; ++x) {
+            const auto px = r.cast(camera_ray(camera, x, y), cnt);
+            float* out = &img.pixels[(static_cast<size_t>(y) * static_cast<size_t>(camera.width) + static_cast<size_t>(x)) * 4];
+            for (int c = 0; c < 4; ++c) out[c] = static_cast<float>(px[static_cast<size_t>(c)]);
+          }
+      }
       rays_hit += cnt.rays_hit;
       samples += cnt.samples;
       field_samples += cnt.field_samples;
       gradients += cnt.gradients;
       skipped += cnt.skipped;
       terminated += cnt.terminated;
+      samples_skipped += cnt.samples_skipped;
     });
   }
   if (stats) {
@@ -635,6 +1158,7 @@ Result<formats::ImageRGBA> raycast(const MultiresVolume& volume, const Camera& c
     stats->gradient_evaluations = gradients;
     stats->blocks_skipped = skipped;
     stats->rays_terminated = terminated;
+    stats->samples_skipped = samples_skipped;
     stats->wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   }
   return img;

@@ -133,6 +133,32 @@ class MultiresVolume {
   // sampled (bit f set: field f); the others are left 0. Any finite or non-finite p is accepted:
   // outside the box or non-finite gives valid = false.
   FieldSample sample(const std::array<double, 3>& p, SampleMode mode, unsigned fields = 3) const;
+  // sample() at voxel coordinates v = (p − origin) / spacing, each already clamped to
+  // [0, dims − 1] (what sample() computes from p before it reconstructs): the ray caster's entry,
+  // which locates a position once for the empty-space test and the reconstruction. v outside
+  // that box or non-finite gives valid = false.
+  FieldSample sample_voxel(const std::array<double, 3>& v, SampleMode mode, unsigned fields = 3) const;
+
+  // The codes of `field` that sample() can blend at any position whose voxel coordinates lie in
+  // the closed box [lo, hi] (integers; lo inside the grid and hi no further than lo's block's
+  // upper faces): the samples the containing block's trilinear reconstruction reads there and,
+  // in interblock mode, those of every loaded neighbour whose gap weight can be non-zero in the
+  // box. sample()'s value anywhere in the box lies in the mapped [min, max] up to rounding (a
+  // convex blend of trilinear values). any = false when the containing block is not loaded (no
+  // value there). Empty-space skipping tests this range against the transfer function.
+  // Arguments outside the grid give any = false.
+  struct CodeRange {
+    bool any = false;
+    uint16_t min = 0, max = 0;
+  };
+  CodeRange code_range(int field, const std::array<int64_t, 3>& lo, const std::array<int64_t, 3>& hi, SampleMode mode) const;
+  // The level³ codes of `field` in `block` (x fastest) as set_block stored them; empty at
+  // level 0. Both indices must be in range (not checked).
+  std::span<const uint16_t> block_samples(int field, int64_t block) const {
+    return samples_[static_cast<size_t>(field) * static_cast<size_t>(block_count()) + static_cast<size_t>(block)];
+  }
+  // Physical value of a code of `field` (FieldMapping: code 0 → lo, 2^bits − 1 → hi).
+  double value_of_code(int field, double code) const { return code_to_value(field, code); }
 
  private:
   double code_to_value(int field, double code) const;
@@ -206,6 +232,11 @@ BoxHit intersect_box(const Ray& ray, const std::array<double, 3>& lo, const std:
 // for small α or small ratio; exact for α = 0 (0), α = 1 (1 when ratio > 0), ratio = 1 (α) and
 // ratio = 0 (0). α is clamped to [0, 1].
 double opacity_correction(double alpha, double ratio);
+// opacity_correction within 10⁻¹³ absolute for ratio ≤ 1000 (tests/unit/test_render_raycast.cpp
+// checks it over α and ratio), with polynomials instead of libm's log1p and expm1: the ray caster's per-sample
+// form, several times cheaper. Exact at α ≤ 0 (0), α ≥ 1 (1 for ratio > 0), ratio = 1 (α),
+// ratio ≤ 0 (0); NaN gives 0.
+double opacity_correction_fast(double alpha, double ratio);
 
 // Front-to-back over: dst (accumulated, in front) over src, both premultiplied RGBA:
 // dst += (1 − dst.a) · src.
@@ -234,6 +265,11 @@ struct RenderOptions {
   double opacity_unit = 0;  // Δs₀, the length a TF opacity refers to; 0: the smallest spacing
   double termination = 0.99;  // stop a ray once its opacity reaches this (> 1: never early)
   bool adaptive_step = false; // step · B/λ inside a level-λ block (thesis §3.4)
+  // Empty-space skipping: samples in a 4³-voxel cell where every field's transfer function is
+  // transparent over the values the cell can reconstruct (MultiresVolume::code_range) are passed
+  // over without being reconstructed. They would composite nothing, so the image is the same
+  // bit for bit; false samples every position (tests compare the two).
+  bool skip_empty = true;
 };
 
 struct RenderStats {
@@ -244,11 +280,14 @@ struct RenderStats {
   int64_t gradient_evaluations = 0;  // one per field and lit sample (each is 6 field fetches)
   int64_t blocks_skipped = 0;        // level-0 block crossings skipped by rays
   int64_t rays_terminated = 0;       // stopped early at `termination`
+  // Of `samples`, those passed over by empty-space skipping (not reconstructed; counted in
+  // samples and field_samples as positions, so the counters stay those of the unskipped path).
+  int64_t samples_skipped = 0;
   double wall_seconds = 0;
 };
 
-// Renders the volume: one ray per pixel, rows in parallel (tvz::parallel_for), output independent
-// of the thread count. Linear premultiplied RGBA over transparent black, row 0 at the top.
+// Renders the volume: one ray per pixel, 16×16-pixel tiles handed out to all cores
+// (tvz::parallel_for workers taking the next tile), output independent of the thread count. Linear premultiplied RGBA over transparent black, row 0 at the top.
 // Errors: bad_argument (camera, weight outside [0, 1], step/unit/termination not finite and
 // positive, a TF for a field the volume lacks), too_large (image). W or H = 0: empty image.
 Result<formats::ImageRGBA> raycast(const MultiresVolume& volume, const Camera& camera, const RenderScene& scene,

@@ -787,3 +787,171 @@ TEST(RaycastVolume, ArchiveLoaderDecodesLevelsAboveOneLikePointSamplingAndLevelO
   EXPECT_EQ(load_multires_volume(**reader, 1, {0}, {{0, 65535, 16}}, {0, 0, 0}, {1, 1, 1}, lod).code(), ErrorCode::bad_argument);
   std::filesystem::remove(path);
 }
+
+// ---------------------------------------------------------------------------------------------
+// Empty-space skipping, tiles, the fast opacity correction
+
+TEST(RaycastOpacity, FastCorrectionMatchesTheLibmFormWithin1e13) {
+  double worst = 0;
+  for (int i = 0; i <= 4000; ++i)
+    for (double ratio : {1e-9, 1e-3, 0.25, 0.4999999, 0.5, 0.73, 1.0 + 1e-12, 1.7, 8.0, 31.0, 1000.0}) {
+      // Uniform α and α spread over decades towards 0 and towards 1.
+      for (double a : {i / 4000.0, std::pow(10.0, -i / 250.0), 1 - std::pow(10.0, -i / 250.0)}) {
+        const double e = opacity_correction(a, ratio), f = opacity_correction_fast(a, ratio);
+        ASSERT_TRUE(std::isfinite(f)) << a << " " << ratio;
+        worst = std::max(worst, std::abs(e - f));
+      }
+    }
+  EXPECT_LE(worst, 1e-13);
+  EXPECT_EQ(opacity_correction_fast(0, 0.5), 0);
+  EXPECT_EQ(opacity_correction_fast(1, 0.5), 1);
+  EXPECT_EQ(opacity_correction_fast(0.3, 1), 0.3);
+  EXPECT_EQ(opacity_correction_fast(0.3, 0), 0);
+  EXPECT_EQ(opacity_correction_fast(std::nan(""), 0.5), 0);
+  EXPECT_EQ(opacity_correction_fast(0.3, std::nan("")), 0);
+  EXPECT_EQ(opacity_correction_fast(1.5, 0.5), 1);
+}
+
+namespace {
+
+// Mixed levels 1..8 with some blocks unloaded; deterministic.
+int mixed_level(int64_t b) {
+  static const int kLevels[] = {8, 4, 8, 2, 1, 8, 0, 4, 8, 8, 2, 4, 1, 8, 4, 0, 8, 2};
+  return kLevels[b % 18];
+}
+
+}  // namespace
+
+TEST(RaycastSkipping, CodeRangeCoversEveryValueSampledInItsBoxIncludingTheInterblockReach) {
+  // Random codes at mixed levels: the range a cell reports must hold sample()'s value at any
+  // position in the cell, in both modes (interblock blends neighbours in the gaps).
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> code(0, 65535);
+  std::vector<double> noise(40 * 36 * 28);
+  for (auto& n : noise) n = code(rng);
+  auto vol = make_volume({40, 36, 28}, 8, [&](int, int64_t x, int64_t y, int64_t z) { return noise[static_cast<size_t>(x + 40 * (y + 36 * z))]; },
+                         mixed_level);
+  std::uniform_real_distribution<double> unit(0, 1);
+  int checked = 0, unloaded = 0;
+  for (SampleMode mode : {SampleMode::interblock, SampleMode::nearest_block})
+    for (int64_t cz = 0; cz < 7; ++cz)
+      for (int64_t cy = 0; cy < 9; ++cy)
+        for (int64_t cx = 0; cx < 10; ++cx) {
+          const std::array<int64_t, 3> lo{cx * 4, cy * 4, cz * 4};
+          const std::array<int64_t, 3> hi{std::min<int64_t>(lo[0] + 4, 39), std::min<int64_t>(lo[1] + 4, 35), std::min<int64_t>(lo[2] + 4, 27)};
+          const auto r = vol.code_range(0, lo, hi, mode);
+          for (int k = 0; k < 40; ++k) {
+            Vec3 p;
+            for (int a = 0; a < 3; ++a)
+              p[static_cast<size_t>(a)] = static_cast<double>(lo[static_cast<size_t>(a)]) +
+                                          unit(rng) * static_cast<double>(hi[static_cast<size_t>(a)] - lo[static_cast<size_t>(a)]);
+            if (k == 0) p = {static_cast<double>(hi[0]) - 1e-9, static_cast<double>(hi[1]) - 1e-9, static_cast<double>(hi[2]) - 1e-9};
+            const FieldSample s = vol.sample(p, mode);
+            if (!r.any) {
+              EXPECT_FALSE(s.valid) << "an unloaded cell has no value";
+              ++unloaded;
+              continue;
+            }
+            if (!s.valid) continue;
+            EXPECT_GE(s.value[0], vol.value_of_code(0, r.min) - 1e-6) << cx << " " << cy << " " << cz;
+            EXPECT_LE(s.value[0], vol.value_of_code(0, r.max) + 1e-6) << cx << " " << cy << " " << cz;
+            ++checked;
+          }
+        }
+  EXPECT_GT(checked, 20000);
+  EXPECT_GT(unloaded, 0);
+  // The reach across a face: a block of zeros below a block of 60000, the lower one coarse (its
+  // gap is wide). The lower block's last cell reads only zeros itself, but interblock blends the
+  // upper block in: its range must include 60000, nearest_block's must not.
+  auto step = make_volume({32, 8, 8}, 16, [](int, int64_t x, int64_t, int64_t) { return x < 16 ? 0.0 : 60000.0; },
+                          [](int64_t b) { return b == 0 ? 2 : 16; });
+  const auto ib = step.code_range(0, {12, 0, 0}, {16, 4, 4}, SampleMode::interblock);
+  const auto nb = step.code_range(0, {12, 0, 0}, {16, 4, 4}, SampleMode::nearest_block);
+  ASSERT_TRUE(ib.any && nb.any);
+  EXPECT_EQ(ib.min, 0);
+  EXPECT_EQ(ib.max, 60000);
+  EXPECT_EQ(nb.max, 0);
+  EXPECT_EQ(step.code_range(0, {0, 0, 0}, {4, 4, 4}, SampleMode::interblock).max, 0) << "far from the face: own samples only";
+  EXPECT_FALSE(step.code_range(0, {40, 0, 0}, {41, 1, 1}, SampleMode::interblock).any) << "outside the grid";
+}
+
+TEST(RaycastSkipping, SkippingEmptyCellsLeavesImageAndCountersBitIdenticalOnSparseScenes) {
+  // Two blobs in a large box, mixed levels (some blocks unloaded), and a step whose transition
+  // band is visible only through interpolation across block faces; the image size is not a
+  // multiple of the 16-pixel tile. Every combination of mode, lighting, adaptive step and one or
+  // two fields must give the same pixels and counters with and without skipping, and skipping
+  // must pass over most positions.
+  const auto blob = [](int f, int64_t x, int64_t y, int64_t z) {
+    const double d1 = std::hypot(static_cast<double>(x) - 12, static_cast<double>(y) - 10, static_cast<double>(z) - 9);
+    const double d2 = std::hypot(static_cast<double>(x) - 30, static_cast<double>(y) - 24, static_cast<double>(z) - 18);
+    const double b = 60000 * std::exp(-0.08 * std::min(d1, d2) * std::min(d1, d2));
+    return f == 0 ? b : (x >= 24 ? 50000.0 : 0.0);
+  };
+  auto vol = make_volume({40, 36, 28}, 8, blob, mixed_level, 2);
+  // Visible only well inside the blobs (and, for field 1, in the 20000..30000 band of the step).
+  const auto tf0 = TransferFunction::make({{0, {0, 0, 0, 0}}, {30000, {0.2f, 0.7f, 0.3f, 0}}, {50000, {0.9f, 0.6f, 0.1f, 0.8f}}}).value();
+  const auto tf1 = TransferFunction::make({{19000, {0.1f, 0.2f, 0.9f, 0}}, {25000, {0.1f, 0.3f, 0.9f, 0.6f}}, {31000, {0.1f, 0.2f, 0.9f, 0}}}).value();
+  Camera cam;
+  cam.eye = {-14, 40, 52};
+  cam.target = {20, 17, 13};
+  cam.fov_y_degrees = 45;
+  cam.width = 37;
+  cam.height = 23;
+  int cases = 0;
+  for (SampleMode mode : {SampleMode::interblock, SampleMode::nearest_block})
+    for (bool lit : {false, true})
+      for (bool adaptive : {false, true})
+        for (int fields : {1, 2}) {
+          SCOPED_TRACE(::testing::Message() << "mode " << static_cast<int>(mode) << " lit " << lit << " adaptive " << adaptive << " fields " << fields);
+          RenderScene scene;
+          scene.tf[0] = &tf0;
+          if (fields == 2) scene.tf[1] = &tf1;
+          scene.weight = 0.6;
+          scene.lighting.enabled = lit;
+          scene.lighting.specular = lit ? 0.3 : 0;
+          RenderOptions on, off;
+          on.mode = off.mode = mode;
+          on.adaptive_step = off.adaptive_step = adaptive;
+          off.skip_empty = false;
+          RenderStats s_on, s_off;
+          auto a = raycast(vol, cam, scene, on, &s_on);
+          auto b = raycast(vol, cam, scene, off, &s_off);
+          ASSERT_TRUE(a.ok() && b.ok());
+          EXPECT_EQ(a->pixels, b->pixels);
+          EXPECT_EQ(s_on.samples, s_off.samples);
+          EXPECT_EQ(s_on.field_samples, s_off.field_samples);
+          EXPECT_EQ(s_on.gradient_evaluations, s_off.gradient_evaluations);
+          EXPECT_EQ(s_on.rays_terminated, s_off.rays_terminated);
+          EXPECT_EQ(s_on.rays_hit, s_off.rays_hit);
+          EXPECT_EQ(s_off.samples_skipped, 0);
+          EXPECT_GT(s_on.samples_skipped, s_on.samples / 3) << "most of the box is transparent";
+          float amax = 0;
+          for (size_t i = 3; i < a->pixels.size(); i += 4) amax = std::max(amax, a->pixels[i]);
+          EXPECT_GT(amax, 0.2f) << "the blobs are drawn";
+          ++cases;
+        }
+  EXPECT_EQ(cases, 16);
+}
+
+TEST(RaycastSkipping, TheInterblockBandAcrossAFaceIsDrawnWithSkipping) {
+  // A field that is 0 in the lower (coarse) block and 60000 in the upper one, a TF opaque only
+  // around 30000: the only visible values are blends in the lower block's gap, in cells whose own
+  // samples are all 0. Skipping must keep them: the image is not empty and equals the unskipped.
+  auto vol = make_volume({32, 16, 16}, 16, [](int, int64_t x, int64_t, int64_t) { return x < 16 ? 0.0 : 60000.0; },
+                         [](int64_t b) { return b == 0 ? 2 : 16; });
+  const auto tf = TransferFunction::make({{25000, {1, 0.5f, 0, 0}}, {30000, {1, 0.5f, 0, 0.9f}}, {35000, {1, 0.5f, 0, 0}}}).value();
+  RenderScene scene;
+  scene.tf[0] = &tf;
+  const Camera cam = ortho_along(2, vol, 40, 20, 18);
+  RenderOptions on, off;
+  off.skip_empty = false;
+  RenderStats s_on;
+  auto a = raycast(vol, cam, scene, on, &s_on);
+  auto b = raycast(vol, cam, scene, off);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(a->pixels, b->pixels);
+  float amax = 0;
+  for (size_t i = 3; i < a->pixels.size(); i += 4) amax = std::max(amax, a->pixels[i]);
+  EXPECT_GT(amax, 0.5f) << "the blend band in the gap is visible";
+  EXPECT_GT(s_on.samples_skipped, 0);
+}
