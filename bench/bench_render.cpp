@@ -38,6 +38,7 @@
 #include "render/field_stats.hpp"
 #include "render/lod.hpp"
 #include "render/raycast.hpp"
+#include "core/parallel.hpp"
 #include "render/transfer_function.hpp"
 
 namespace {
@@ -363,6 +364,202 @@ void print_table() {
                 static_cast<double>(s.cold[i].bytes_uploaded) / 1e6, s.cold[i].upload_ms, s.cold[i].decode_ms, s.cpu_load_ms[i]);
 }
 
+// ---------------------------------------------------------------------------------------------
+// Side by side with VTK 9.1 (issue #13 item 3): the same volume, transfer function, sample
+// distance, camera and image size through ../shared/peers/vtk_render.py (python3-vtk9, under
+// xvfb-run) and through tvz's CPU and GPU ray casters, in one run, alternating so that both see
+// the same machine load. Volume: λ2 of isoturb64 step 0 (64³, ../shared/data) converted with
+// `tvz convert --fields lambda2 --range lambda2=p0.5:p99.5` and decoded with `tvz decode` to
+// the .vti the script reads, so both render the same decoded values. TF: tvz's range-placed
+// "vortex" preset (render::preset) over the 0.5/99.5 percentiles of the decoded values computed
+// as numpy.percentile does (linear between order statistics): the script's points, point for
+// point. Sample distance half the spacing, opacity unit the spacing, linear interpolation,
+// ambient 0.3 + diffuse 0.7 headlight when lit. Camera: VTK's ResetCamera (the bounding sphere
+// in a 30° view) turned by Azimuth(30), Elevation(20). Every block at full resolution. Skipped,
+// saying why, when the data, the script, xvfb-run or python3-vtk9 is absent, or TVZ_BENCH_NO_VTK
+// is set. Figures are wall milliseconds per frame (tvz: min over the rounds of the mean of
+// kVtkFrames frames; VTK: the script's mean over kVtkFrames frames after a warm-up).
+
+constexpr int kVtkFrames = 5, kVtkRounds = 2, kVtkSize = 512;
+
+std::string shell_quote(const std::string& s) { return "'" + s + "'"; }
+
+// Runs a command, returns its stdout (empty on failure).
+std::string run_capture(const std::string& cmd) {
+  std::string out;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (!p) return out;
+  char buf[512];
+  while (std::fgets(buf, sizeof buf, p)) out += buf;
+  if (::pclose(p) != 0) return {};
+  return out;
+}
+
+double load_average() {
+  double l = -1;
+  if (FILE* f = std::fopen("/proc/loadavg", "r")) {
+    if (std::fscanf(f, "%lf", &l) != 1) l = -1;
+    std::fclose(f);
+  }
+  return l;
+}
+
+// numpy.percentile's default ("linear"): index q/100·(n − 1), linear between its neighbours.
+double percentile(std::vector<float> v, double q) {
+  std::sort(v.begin(), v.end());
+  const double idx = q / 100.0 * static_cast<double>(v.size() - 1);
+  const size_t i = static_cast<size_t>(std::floor(idx));
+  const size_t j = std::min(v.size() - 1, i + 1);
+  return static_cast<double>(v[i]) + (idx - static_cast<double>(i)) * (static_cast<double>(v[j]) - static_cast<double>(v[i]));
+}
+
+void vtk_side_by_side() {
+  std::printf("\nside by side with VTK 9.1: ");
+  if (std::getenv("TVZ_BENCH_NO_VTK")) {
+    std::printf("skipped (TVZ_BENCH_NO_VTK is set)\n");
+    return;
+  }
+  const fs::path shared = fs::path(TVZ_SHARED_DATA_DIR).parent_path();
+  const fs::path vti = fs::path(TVZ_SHARED_DATA_DIR) / "isoturb64" / "isoturb_0000.vti", script = shared / "peers" / "vtk_render.py";
+  if (!fs::exists(vti)) return (void)std::printf("skipped (%s not found)\n", vti.string().c_str());
+  if (!fs::exists(script)) return (void)std::printf("skipped (%s not found)\n", script.string().c_str());
+  if (std::system("command -v xvfb-run > /dev/null 2>&1") != 0) return (void)std::printf("skipped (xvfb-run not found)\n");
+  if (std::system("/usr/bin/python3 -c 'import vtk' > /dev/null 2>&1") != 0)
+    return (void)std::printf("skipped (python3-vtk9 not installed: /usr/bin/python3 cannot import vtk)\n");
+  const fs::path dir = fs::temp_directory_path() / ("tvz_bench_vtk_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const std::string tvz = tvz_binary(), arc = (dir / "iso.tvz").string(), dec = (dir / "lambda2.vti").string();
+  if (std::system((shell_quote(tvz) + " convert " + shell_quote(vti.string()) + " -o " + shell_quote(arc) +
+                   " --fields lambda2 --range lambda2=p0.5:p99.5 > /dev/null 2>&1")
+                      .c_str()) != 0 ||
+      std::system((shell_quote(tvz) + " decode " + shell_quote(arc) + " -o " + shell_quote(dec) + " > /dev/null 2>&1").c_str()) != 0)
+    return (void)std::printf("skipped (tvz convert / decode of %s failed)\n", vti.string().c_str());
+  auto rd = archive::ArchiveReader::open(arc);
+  if (!rd.ok()) return (void)std::printf("skipped (%s)\n", rd.error().message.c_str());
+  auto& reader = **rd;
+  const auto meta = nlohmann::json::parse(reader.metadata_json());
+  std::array<double, 3> origin, spacing;
+  for (size_t a = 0; a < 3; ++a) {
+    origin[a] = meta["grid"]["origin"][a].get<double>();
+    spacing[a] = meta["grid"]["spacing"][a].get<double>();
+  }
+  const auto& f0 = meta["fields"][0];
+  const std::vector<render::FieldMapping> maps{{f0["lo"].get<double>(), f0["hi"].get<double>(), f0["bits"].get<int>()}};
+  const auto& layout = reader.layout();
+  render::LodSelection lod;
+  lod.level.assign(static_cast<size_t>(layout.block_count()), layout.block_size);
+  auto vol = render::load_multires_volume(reader, 0, {0}, maps, origin, spacing, lod);
+  if (!vol.ok()) return (void)std::printf("skipped (%s)\n", vol.error().message.c_str());
+  // The decoded values as tvz decode writes them (float32), for the script's percentiles.
+  std::vector<float> values;
+  const auto& d = layout.dims;
+  values.reserve(static_cast<size_t>(d[0] * d[1] * d[2]));
+  for (int64_t z = 0; z < d[2]; ++z)
+    for (int64_t y = 0; y < d[1]; ++y)
+      for (int64_t x = 0; x < d[0]; ++x) {
+        const std::array<double, 3> p{origin[0] + static_cast<double>(x) * spacing[0], origin[1] + static_cast<double>(y) * spacing[1],
+                                      origin[2] + static_cast<double>(z) * spacing[2]};
+        values.push_back(static_cast<float>(vol->sample(p, render::SampleMode::nearest_block).value[0]));
+      }
+  const double lo = percentile(values, 0.5), hi = percentile(values, 99.5);
+  const render::TransferFunction tf = render::preset("vortex", lo, hi).value();
+  // VTK's camera: ResetCamera (focal point the box centre, distance r / sin(15°), r half the
+  // box diagonal, from +z, view up +y), then Azimuth(30) about the up axis, Elevation(20).
+  render::Camera cam;
+  const auto blo = vol->box_lower(), bhi = vol->box_upper();
+  double r2 = 0;
+  for (size_t a = 0; a < 3; ++a) {
+    cam.target[a] = 0.5 * (blo[a] + bhi[a]);
+    r2 += (bhi[a] - blo[a]) * (bhi[a] - blo[a]);
+  }
+  const double dist = 0.5 * std::sqrt(r2) / std::sin(15 * M_PI / 180), az = 30 * M_PI / 180, el = 20 * M_PI / 180;
+  cam.eye = {cam.target[0] + dist * std::cos(el) * std::sin(az), cam.target[1] + dist * std::sin(el),
+             cam.target[2] + dist * std::cos(el) * std::cos(az)};
+  cam.up = {0, 1, 0};
+  cam.fov_y_degrees = 30;
+  cam.width = cam.height = kVtkSize;
+
+  std::unique_ptr<gpu::Context> ctx;
+  std::unique_ptr<gpu::ShaderCache> shaders;
+  std::unique_ptr<gpu::VolumeRenderer> gpu_r;
+  std::string gpu_note;
+  if (auto c = gpu::Context::create_headless(); c.ok()) {
+    ctx = std::move(c).value();
+    shaders = std::make_unique<gpu::ShaderCache>();
+    if (auto g = gpu::VolumeRenderer::create(*shaders); g.ok()) {
+      gpu_r = std::move(g).value();
+      const Status u = gpu_r->update(reader, 0, {0}, maps, origin, spacing, lod);
+      if (!u.ok()) gpu_note = u.message(), gpu_r.reset();
+    } else {
+      gpu_note = g.error().message;
+    }
+  } else {
+    gpu_note = "no GL: " + c.error().message;
+  }
+  const auto tvz_ms = [&](bool gpu, bool lit, render::RenderStats* st) {
+    render::RenderScene sc;
+    sc.tf[0] = &tf;
+    sc.lighting.enabled = lit;
+    render::RenderOptions opt;  // interblock, step half the spacing, unit the spacing
+    auto frame = [&] { return gpu ? gpu_r->render(cam, sc, opt, st) : render::raycast(*vol, cam, sc, opt, st); };
+    if (!frame().ok()) return -1.0;  // warm-up (shader variant, caches), as the script's
+    const auto t0 = std::chrono::steady_clock::now();
+    for (int i = 0; i < kVtkFrames; ++i)
+      if (!frame().ok()) return -1.0;
+    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count() / kVtkFrames;
+  };
+  const auto vtk_ms = [&](const char* mapper, bool lit) {
+    const std::string out = run_capture("xvfb-run -a -s '-screen 0 1280x1024x24' /usr/bin/python3 " + shell_quote(script.string()) + " " +
+                                        shell_quote(dec) + " lambda2 " + std::to_string(kVtkSize) + " " + mapper + " " +
+                                        std::to_string(kVtkFrames) + " - " + (lit ? "on" : "off") + " 2> /dev/null");
+    const size_t colon = out.rfind(": ");
+    return colon == std::string::npos ? -1.0 : std::atof(out.c_str() + colon + 2);
+  };
+  struct Cell {
+    double tvz = 1e300, vtk = 1e300;
+    int64_t samples = 0, skipped = 0;
+  };
+  Cell cells[2][2];  // [lit][gpu]
+  double load_lo = 1e300, load_hi = 0;
+  for (int round = 0; round < kVtkRounds; ++round)
+    for (int lit = 0; lit < 2; ++lit)
+      for (int g = 0; g < 2; ++g) {
+        if (g && !gpu_r) continue;
+        const double l = load_average();
+        load_lo = std::min(load_lo, l);
+        load_hi = std::max(load_hi, l);
+        Cell& c = cells[lit][g];
+        render::RenderStats st;
+        const double t = tvz_ms(g != 0, lit != 0, &st), v = vtk_ms(g ? "gpu" : "cpu", lit != 0);
+        if (t >= 0) c.tvz = std::min(c.tvz, t);
+        if (v >= 0) c.vtk = std::min(c.vtk, v);
+        c.samples = st.samples;
+        c.skipped = st.samples_skipped;
+      }
+  std::printf("isoturb64 step 0, lambda2 %lldx%lldx%lld, vortex preset over p0.5..p99.5 [%.4g, %.4g], step 0.5 voxel, %dx%d, full resolution,\n",
+              static_cast<long long>(d[0]), static_cast<long long>(d[1]), static_cast<long long>(d[2]), lo, hi, kVtkSize, kVtkSize);
+  std::printf("  wall ms/frame (min of %d rounds of %d frames), %u threads, load average %.2f..%.2f during the runs\n", kVtkRounds,
+              kVtkFrames, thread_count(), load_lo, load_hi);
+  std::printf("%-6s %-5s %10s %10s %8s  %-36s %12s\n", "light", "tvz", "tvz ms", "VTK ms", "tvz/VTK", "VTK mapper", "tvz samples");
+  for (int lit = 0; lit < 2; ++lit)
+    for (int g = 0; g < 2; ++g) {
+      const Cell& c = cells[lit][g];
+      const char* mapper = g ? "vtkOpenGLGPUVolumeRayCastMapper" : "vtkFixedPointVolumeRayCastMapper";
+      if (g && !gpu_r) {
+        std::printf("%-6s %-5s skipped (tvz GPU: %s)\n", lit ? "on" : "off", "gpu", gpu_note.c_str());
+        continue;
+      }
+      const auto fmt = [](double x) { return x < 1e300 ? x : -1.0; };
+      std::printf("%-6s %-5s %10.1f %10.1f %7.2fx  %-36s %12lld\n", lit ? "on" : "off", g ? "gpu" : "cpu", fmt(c.tvz), fmt(c.vtk),
+                  c.tvz < 1e300 && c.vtk < 1e300 ? c.tvz / c.vtk : 0.0, mapper, static_cast<long long>(c.samples));
+    }
+  gpu_r.reset();
+  shaders.reset();
+  ctx.reset();
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -370,6 +567,7 @@ int main(int argc, char** argv) {
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();
   print_table();
+  vtk_side_by_side();
   benchmark::Shutdown();
   return 0;
 }

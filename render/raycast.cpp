@@ -637,12 +637,12 @@ class FastSampler {
   }
 
   // codes() at voxel coordinates not yet clamped: false outside the box (beyond the slack) too.
-  bool codes_unclamped(Vec3 v, unsigned fields, double* out) const {
+  bool codes_unclamped(Vec3 v, unsigned fields, double* out, Cursor& cur) const {
     for (int a = 0; a < 3; ++a) {
       if (!(v[a] >= -kBoxSlack && v[a] <= top_[a] + kBoxSlack)) return false;
       v[a] = std::clamp(v[a], 0.0, top_[a]);
     }
-    return codes(v, fields, out);
+    return codes(v, fields, out, cur);
   }
 
  private:
@@ -671,8 +671,65 @@ class FastSampler {
     return c0 + fr[2] * (c1 - c0);
   }
 
+  // The interblock blend where every block it can weigh has the containing block's level
+  // (λ ≥ 2): then the nested edge weights are the trilinear weights and each block contributes
+  // its face plane, so the blend is one trilinear interpolation whose corners, along an axis in
+  // the gap, are the containing block's last sample plane and the upper neighbour's first
+  // (Ljung et al.'s interblock at equal levels is plain trilinear across the face). The same
+  // value as the general blend up to rounding, at the cost of one trilinear instead of up to
+  // eight. False (nothing written) where the levels differ or a neighbour is missing.
+  bool blend_equal_levels(const Vec3& v, const int64_t* c, const Blk& k0, unsigned fields, double* out) const {
+    const int level = k0.level;
+    if (level < 2) return false;
+    int gap_axes = 0;
+    for (int a = 0; a < 3; ++a)
+      if (v[a] > static_cast<double>((c[a] + 1) * B_) - k0.s) gap_axes |= 1 << a;
+    const Blk* blk[8];
+    for (int m = 0; m < 8; ++m) {
+      if ((m & gap_axes) != m) continue;  // only neighbours along gap axes carry weight
+      const int64_t bc[3] = {c[0] + (m & 1), c[1] + ((m >> 1) & 1), c[2] + ((m >> 2) & 1)};
+      if (bc[0] >= nb_[0] || bc[1] >= nb_[1] || bc[2] >= nb_[2]) return false;
+      blk[m] = &blocks_[static_cast<size_t>(bc[0] + nb_[0] * (bc[1] + nb_[1] * bc[2]))];
+      if (blk[m]->level != level) return false;
+    }
+    // Per axis the two corner indices (into the lower and, in a gap, the upper block) and the
+    // fraction: in a gap the edge weight ramps from the last plane to the face.
+    int idx[3][2];
+    double fr[3];
+    for (int a = 0; a < 3; ++a) {
+      const double base = static_cast<double>(c[a] * B_);
+      if (gap_axes & (1 << a)) {
+        idx[a][0] = level - 1;
+        idx[a][1] = 0;
+        fr[a] = std::clamp((v[a] - (base + static_cast<double>(B_) - k0.s)) * k0.inv_s, 0.0, 1.0);
+      } else {
+        const double u = std::clamp((v[a] - base) * k0.inv_s, 0.0, static_cast<double>(level - 1));
+        const int i0 = std::min(static_cast<int>(u), level - 2);
+        idx[a][0] = i0;
+        idx[a][1] = i0 + 1;
+        fr[a] = u - i0;
+      }
+    }
+    const size_t sy = static_cast<size_t>(level), sz = sy * sy;
+    for (int f = 0; f < nf_; ++f) {
+      if (!(fields & (1u << f))) continue;
+      double q[8];
+      for (int k = 0; k < 8; ++k) {
+        const int bx = k & 1, by = (k >> 1) & 1, bz = (k >> 2) & 1;
+        const int m = ((gap_axes & 1) ? bx : 0) | ((gap_axes & 2) ? by << 1 : 0) | ((gap_axes & 4) ? bz << 2 : 0);
+        q[k] = blk[m]->d[f][static_cast<size_t>(idx[0][bx]) + sy * static_cast<size_t>(idx[1][by]) + sz * static_cast<size_t>(idx[2][bz])];
+      }
+      const double c00 = q[0] + fr[0] * (q[1] - q[0]), c10 = q[2] + fr[0] * (q[3] - q[2]);
+      const double c01 = q[4] + fr[0] * (q[5] - q[4]), c11 = q[6] + fr[0] * (q[7] - q[6]);
+      const double c0 = c00 + fr[1] * (c10 - c00), c1 = c01 + fr[1] * (c11 - c01);
+      out[f] = c0 + fr[2] * (c1 - c0);
+    }
+    return true;
+  }
+
   // The interblock blend of MultiresVolume::sample_voxel: same weights, same order of sums.
   bool blend(const Vec3& v, const int64_t* c, int64_t b0, unsigned fields, double* out) const {
+    if (blend_equal_levels(v, c, blocks_[static_cast<size_t>(b0)], fields, out)) return true;
     const double s0 = blocks_[static_cast<size_t>(b0)].s;
     const Blk* blk[8];
     int64_t bcs[8][3];
@@ -861,15 +918,15 @@ struct Renderer {
   // one voxel apart; one-sided where a neighbour has no value (box faces, unloaded blocks). In
   // physical units per world unit: the code differences scaled by (hi − lo)/(2^bits − 1) and
   // divided by the spacing.
-  glm::dvec3 gradient(const Vec3& v, int f, double centre) const {
+  glm::dvec3 gradient(const Vec3& v, int f, double centre, FastSampler::Cursor& cur) const {
     glm::dvec3 g{0, 0, 0};
     for (int a = 0; a < 3; ++a) {
       Vec3 vp = v, vm = v;
       vp[a] += 1;
       vm[a] -= 1;
       double op[kMaxRenderFields], om[kMaxRenderFields];
-      const bool valid_p = fast->codes_unclamped(vp, 1u << f, op);
-      const bool valid_m = fast->codes_unclamped(vm, 1u << f, om);
+      const bool valid_p = fast->codes_unclamped(vp, 1u << f, op, cur);
+      const bool valid_m = fast->codes_unclamped(vm, 1u << f, om, cur);
       const double cp = valid_p ? op[f] : centre;
       const double cm = valid_m ? om[f] : centre;
       const double span = (valid_p ? 1.0 : 0.0) + (valid_m ? 1.0 : 0.0);
@@ -879,11 +936,12 @@ struct Renderer {
   }
 
   // Shaded colour of one field's classified sample.
-  std::array<double, 3> shade(const std::array<float, 4>& rgba, const Vec3& v, int f, double code, const glm::dvec3& view) const {
+  std::array<double, 3> shade(const std::array<float, 4>& rgba, const Vec3& v, int f, double code, const glm::dvec3& view,
+                              FastSampler::Cursor& cur) const {
     std::array<double, 3> c{rgba[0], rgba[1], rgba[2]};
     const Lighting& L = scene.lighting;
     if (!L.enabled) return c;
-    const glm::dvec3 g = gradient(v, f, code);
+    const glm::dvec3 g = gradient(v, f, code, cur);
     const double gn = glm::length(g);
     const glm::dvec3 l = headlight ? view : light;
     double diffuse = 1, spec = 0;  // no gradient (homogeneous region): lit as if facing the light
@@ -911,7 +969,7 @@ struct Renderer {
     const glm::dvec3 ov = (origin - to_glm(org)) / to_glm(spc), dv = dir / to_glm(spc);
     const glm::dvec3 view = -dir;
     const bool lit = scene.lighting.enabled;
-    FastSampler::Cursor cursor;
+    FastSampler::Cursor cursor, gradient_cursor;  // the gradient's ±1 voxel neighbours have their own
     const double top[3] = {static_cast<double>(vol.dims()[0] - 1), static_cast<double>(vol.dims()[1] - 1),
                            static_cast<double>(vol.dims()[2] - 1)};
     std::array<int64_t, 3> c;
@@ -991,7 +1049,7 @@ struct Renderer {
                 const auto rgba = (*ftf[static_cast<size_t>(f)])(code);
                 if (!(rgba[3] > 0)) continue;
                 if (lit) ++out.lit;
-                const auto col = shade(rgba, v, f, code, view);
+                const auto col = shade(rgba, v, f, code, view, gradient_cursor);
                 const double wa = weight[j] * rgba[3];
                 for (int k = 0; k < 3; ++k) premult[k] += wa * col[static_cast<size_t>(k)];
                 alpha += wa;
