@@ -2,7 +2,9 @@
 // CPU reference ray caster of a multiresolution volume (seed thesis §3.1-3.4, §4.5.3): the
 // definition the GPU ray caster is compared against. Front-to-back emission-absorption with the
 // over operator on premultiplied colour, opacity correction for the step length, early ray
-// termination, empty-space skipping of unloaded blocks, optional longer steps in coarse blocks,
+// termination, empty-space skipping of unloaded blocks and of 4³-voxel cells where the transfer
+// functions are transparent over every value the cell can reconstruct (the image is unchanged:
+// RenderOptions::skip_empty), optional longer steps in coarse blocks,
 // two fields classified by two transfer functions and blended with a convex weight, optional
 // ambient + diffuse (+ Blinn-Phong) lighting from central-difference gradients.
 //
