@@ -886,7 +886,12 @@ SkipGrid build_skip_grid(const MultiresVolume& vol, const RenderScene& scene, co
           for (int j = 0; j < active_count && empty; ++j) {
             const int f = active[j];
             const auto r = vol.code_range(f, lo, hi, mode);
-            if (!r.any) continue;  // unloaded: nothing is drawn there
+            // Unloaded: no value there. Left to the sampler (which reports the position invalid,
+            // as the counters expect); the block traversal does not enter such blocks anyway.
+            if (!r.any) {
+              empty = false;
+              break;
+            }
             const auto& m = vol.mapping(f);
             const double pad = 1e-6 * (m.hi - m.lo);
             empty = scene.tf[static_cast<size_t>(f)]->transparent_on(vol.value_of_code(f, r.min) - pad, vol.value_of_code(f, r.max) + pad);
