@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -211,21 +212,23 @@ class FieldEval {
       if (t.substr(0, t.find('=')) == field_) spec = t;
     so.tf = {spec};
     check_scene_options(so);
-    return make_frame_settings(so, info, path, reader, width_, height_);
+    FrameSettings s = make_frame_settings(so, info, path, reader, width_, height_);
+    // Every setting is drawn with the reference's transfer function: a preset placed again with
+    // a lossy archive's statistics would move a little, and dE would measure that, not the setting.
+    if (reference_tf_) s.fields.at(0).tf = *reference_tf_;
+    return s;
   }
 
   void reference_images() {
     const std::string path = reference_archive();
-    reference_path_ = path;
     auto reader = unwrap(archive::ArchiveReader::open(path));
     const auto info = read_archive_info(*reader, path);
     if (archive_mode_) {
-      field_index_ = -1;
-      for (size_t f = 0; f < info.fields.size(); ++f)
-        if (info.fields[f].name == field_) field_index_ = static_cast<int>(f);
-      if (field_index_ < 0) throw InputError(path + ": has no field \"" + field_ + "\"");
+      if (std::none_of(info.fields.begin(), info.fields.end(), [&](const ArchiveField& f) { return f.name == field_; }))
+        throw InputError(path + ": has no field \"" + field_ + "\"");
     }
     const FrameSettings s = default_settings(*reader, info, path);
+    reference_tf_ = s.fields.at(0).tf;
     FrameRenderer r(Backend::cpu);
     Progress p("reference frames of " + field_, static_cast<double>(frame_steps().size()), "frames", g_.quiet);
     for (size_t st : frame_steps()) {
@@ -568,9 +571,8 @@ class FieldEval {
   formats::Grid grid_;
   std::vector<std::vector<float>> features_;
   double lo_ = 0, hi_ = 0;
-  std::string reference_path_;
-  int field_index_ = 0;
   std::vector<formats::ImageRGBA> reference_;
+  std::optional<render::TransferFunction> reference_tf_;  // the reference frames' TF, used for every setting
   std::vector<std::string>* notes_ = nullptr;
 };
 
