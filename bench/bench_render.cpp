@@ -30,6 +30,7 @@
 #include <vector>
 
 #include "codec/block_codec.hpp"
+#include "eval/metrics.hpp"
 #include "codec/decoder.hpp"
 #include "archive/archive.hpp"
 #include "gpu/context.hpp"
@@ -171,11 +172,12 @@ Series& series() {
   return s;
 }
 
-render::Camera camera(const Series& s, int size) {
-  const auto& d = s.reader->layout().dims;
-  std::array<double, 3> lo = s.origin, hi, c;
+// The benchmark's view of a volume: from above, beside and downstream of its centre, 40°.
+render::Camera view_of(const std::array<int64_t, 3>& d, const std::array<double, 3>& origin, const std::array<double, 3>& spacing,
+                       int size) {
+  std::array<double, 3> lo = origin, hi, c;
   for (size_t a = 0; a < 3; ++a) {
-    hi[a] = lo[a] + static_cast<double>(d[a] - 1) * s.spacing[a];
+    hi[a] = lo[a] + static_cast<double>(d[a] - 1) * spacing[a];
     c[a] = 0.5 * (lo[a] + hi[a]);
   }
   const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
@@ -187,6 +189,8 @@ render::Camera camera(const Series& s, int size) {
   return cam;
 }
 
+render::Camera camera(const Series& s, int size) { return view_of(s.reader->layout().dims, s.origin, s.spacing, size); }
+
 render::RenderScene scene(const Series& s) {
   render::RenderScene sc;
   sc.tf = {&s.tf0, &s.tf1};
@@ -197,19 +201,11 @@ render::RenderScene scene(const Series& s) {
 struct Delta {
   double mean = 0, p99 = 0;
 };
+// ΔE over mid grey, as tvz eval measures it (eval::ImageDeltaE; p99 by nearest rank).
 Delta delta_e(const formats::ImageRGBA& a, const formats::ImageRGBA& b) {
-  const size_t n = static_cast<size_t>(a.width) * static_cast<size_t>(a.height);
-  std::vector<double> de(n);
-  const auto luv = [](const formats::ImageRGBA& img, size_t i) {
-    const float al = img.pixels[4 * i + 3];
-    double c[3];
-    for (size_t k = 0; k < 3; ++k) c[k] = std::clamp(static_cast<double>(img.pixels[4 * i + k] + (1 - al) * 0.5f), 0.0, 1.0);
-    return render::linear_srgb_to_luv(c[0], c[1], c[2]);
-  };
-  double sum = 0;
-  for (size_t i = 0; i < n; ++i) sum += de[i] = render::delta_e76(luv(a, i), luv(b, i));
-  std::sort(de.begin(), de.end());
-  return {n ? sum / static_cast<double>(n) : 0, n ? de[std::min(n - 1, static_cast<size_t>(0.99 * static_cast<double>(n)))] : 0};
+  eval::ImageDeltaE de({0.5f, 0.5f, 0.5f});
+  if (!de.add(a, b)) return {1e9, 1e9};
+  return {de.mean(), de.quantile(0.99)};
 }
 
 struct Row {
@@ -506,18 +502,7 @@ void BM_LodGoal(benchmark::State& state) {
   LodSet& s = lod_set(which);
   if (!s.error.empty()) return state.SkipWithError(s.error.c_str());
   if (gpu && s.renderers.size() != s.sel.size()) return state.SkipWithError("no GL context");
-  const auto& d = s.reader->layout().dims;
-  std::array<double, 3> lo = s.origin, hi, c;
-  for (size_t a = 0; a < 3; ++a) {
-    hi[a] = lo[a] + static_cast<double>(d[a] - 1) * s.spacing[a];
-    c[a] = 0.5 * (lo[a] + hi[a]);
-  }
-  const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
-  render::Camera cam;
-  cam.eye = {c[0] + 0.55 * ext, c[1] + 0.45 * ext, c[2] + 1.2 * ext};
-  cam.target = c;
-  cam.fov_y_degrees = 40;
-  cam.width = cam.height = 512;
+  const render::Camera cam = view_of(s.reader->layout().dims, s.origin, s.spacing, 512);
   render::RenderScene sc;
   sc.tf = {&s.tf[0], &s.tf[1]};
   sc.weight = 0.5;

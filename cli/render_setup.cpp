@@ -118,6 +118,22 @@ render::Camera make_camera(const ViewRequest& request, const Vec3& lo, const Vec
   return fit_camera(dir, up, request.projection, request.fov_degrees, lo, hi, width, height);
 }
 
+namespace {
+// The JSON document in `path` (its size already checked by the caller); InputErrors name
+// `where` (the option and file) and `what` ("camera file").
+nlohmann::json parse_json_file(const std::string& path, const std::string& where, const std::string& what) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(where + ": cannot open the " + what);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  try {
+    return nlohmann::json::parse(ss.str());
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(path + ": " + what + " is not valid JSON: " + e.what());
+  }
+}
+}  // namespace
+
 render::Camera load_camera_file(const std::string& path, int width, int height) {
   const std::string where = "--view " + path;
   std::error_code ec;
@@ -128,16 +144,7 @@ render::Camera load_camera_file(const std::string& path, int width, int height) 
     throw InputError(where + ": cannot read the camera file: " + ec.message());
   }
   if (size > (1u << 20)) throw InputError(where + ": camera file is larger than 1 MB");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(where + ": cannot open the camera file");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(ss.str());
-  } catch (const nlohmann::json::exception& e) {
-    throw InputError(path + ": camera file is not valid JSON: " + e.what());
-  }
+  const nlohmann::json j = parse_json_file(path, where, "camera file");
   return camera_from_json(j, path, "", width, height);
 }
 
@@ -408,16 +415,7 @@ StateFile load_state_file(const std::string& path) {
   const auto bytes = std::filesystem::file_size(path, ec);
   if (ec) throw InputError(where + ": " + (std::filesystem::exists(path) ? "cannot read the state file: " + ec.message() : "no such file"));
   if (bytes > (16u << 20)) throw InputError(where + ": state file is larger than 16 MB");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(where + ": cannot open the state file");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(ss.str());
-  } catch (const nlohmann::json::exception& e) {
-    throw InputError(path + ": state file is not valid JSON: " + e.what());
-  }
+  nlohmann::json j = parse_json_file(path, where, "state file");
   if (!j.is_object()) throw InputError(path + ": a state file holds a JSON object with \"tvz_state\": " + std::to_string(kStateVersion));
   StateFile st;
   st.path = path;
