@@ -46,6 +46,8 @@ struct ViewArgs {
   double upload_budget_mb = 0, decode_budget_ms = 0;  // per frame; 0: unlimited
   std::string hysteresis = "on";
   bool play = false, hidden = false, no_loop = false, no_vsync = false;
+  // The image overlay tvz render draws (render/overlay.hpp), drawn into each frame as shown.
+  bool legend = false, label = false, axes = false;
   std::string state, save_state;  // --state F.json read at start, --save-state F.json written at quit (and by w)
   std::string ui_script;          // --ui-script FILE: synthetic panel input, one action a frame (tests, captures)
   bool no_panel = false;
@@ -60,6 +62,7 @@ constexpr const char* kKeyHelp =
     "  home / end         first / last step\n"
     "  + / -              budget x1.5 / /1.5           b                          budget unlimited <-> last budget\n"
     "  i                  interblock <-> nearest       l                          light on / off\n"
+    "  g                  overlay (legend, step and time label, box and axes) on / off\n"
     "  [ / ]              weight of the first field -/+ 0.05 (two fields)\n"
     "  s                  screenshot to tvz_view_NNNN.png   h  this help           q / Esc  quit\n"
     "  tab                show / hide the panel (fields, transfer functions, time, settings)\n"
@@ -206,10 +209,10 @@ viewer::Key key_by_name(const std::string& name, const std::string& where) {
   using K = viewer::Key;
   static const std::pair<const char*, K> keys[] = {{"w", K::w}, {"s", K::s}, {"h", K::h}, {"tab", K::tab}, {"space", K::space},
                                                    {"left", K::left}, {"right", K::right}, {"l", K::l}, {"i", K::i}, {"r", K::r},
-                                                   {"home", K::home}, {"end", K::end}, {"b", K::b}, {"q", K::q}};
+                                                   {"home", K::home}, {"end", K::end}, {"b", K::b}, {"q", K::q}, {"g", K::g}};
   for (const auto& [n, k] : keys)
     if (name == n) return k;
-  throw InputError(where + ": unknown key \"" + name + "\" (w, s, h, tab, space, left, right, l, i, r, home, end, b, q)");
+  throw InputError(where + ": unknown key \"" + name + "\" (w, s, h, tab, space, left, right, l, i, r, home, end, b, q, g)");
 }
 
 void run_view(ViewArgs a, const GlobalOptions& g) {
@@ -339,6 +342,7 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
   bool have_report = false;
   std::array<int, 2> last_fb{0, 0};
   bool dirty = true, represent = false;
+  bool overlay_asked = a.legend || a.label || a.axes, overlay_on = overlay_asked;
   bool orbiting = false, panning = false;
   bool script_mouse_down = false;
   double script_x = 0, script_y = 0;
@@ -541,6 +545,13 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
                   (s.fields.size() < 2 ? " (applies when two --tf fields are shown)" : ""));
               dirty = s.fields.size() >= 2;
               break;
+            case K::g:
+              // With none asked for on the command line, g shows all three; otherwise it hides and shows those.
+              if (!overlay_asked) a.legend = a.label = a.axes = overlay_asked = true;
+              overlay_on = !overlay_on;
+              say(std::string("overlay ") + (overlay_on ? "on" : "off"));
+              dirty = true;
+              break;
             case K::s: screenshot_key = true; break;
             case K::w: save_state(a.save_state.empty() ? next_free_path("tvz_view_state_%04d.json") : a.save_state); break;
             case K::h: pctx.show_help = !pctx.show_help; break;
@@ -607,6 +618,10 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
       engine->set_playhead(playback.step(), +1, playback.loop());
       FrameReport rep;
       auto img = unwrap(engine->render(playback.step(), &rep));
+      // The overlay of the step shown (a stalled frame shows the previous step: so does its label).
+      if (overlay_on)
+        (void)unwrap(render::draw_overlay(img, overlay_request(s, info, rep.step, a.legend, a.label, a.axes),
+                                          render::overlay_style(img.width, img.height, bg.linear, bg.opaque)));
       const auto tp = std::chrono::steady_clock::now();
       check(presenter->present(img, fb[0], fb[1], bg_display));
       presenter->finish();
@@ -752,6 +767,9 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--fps", a->fps, "Playback rate in steps per second; a slow frame or a step not read yet delays the next step, no step is skipped")
       ->capture_default_str();
   cmd->add_flag("--play", a->play, "Start playing");
+  cmd->add_flag("--legend", a->legend, "Draw a colour legend per field into the frame, as tvz render --legend (g toggles the overlay)");
+  cmd->add_flag("--label", a->label, "Draw the step and time into the frame, as tvz render --label");
+  cmd->add_flag("--axes", a->axes, "Draw the box outline and the x, y, z axes into the frame, as tvz render --axes");
   cmd->add_option("--read-ahead", a->read_ahead,
                   "Steps a loader thread reads ahead of the playhead (plans them and reads their compressed bytes, one gathered read "
                   "per step), so playback does not wait for the file; 0: every step is read when it is shown")

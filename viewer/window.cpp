@@ -41,6 +41,7 @@ Key map_key(int key) {
     case GLFW_KEY_LEFT_BRACKET: return Key::bracket_left;
     case GLFW_KEY_RIGHT_BRACKET: return Key::bracket_right;
     case GLFW_KEY_B: return Key::b;
+    case GLFW_KEY_G: return Key::g;
     case GLFW_KEY_H: return Key::h;
     case GLFW_KEY_I: return Key::i;
     case GLFW_KEY_L: return Key::l;

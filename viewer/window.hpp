@@ -25,7 +25,7 @@ enum class Key {
   space, left, right, home, end,
   plus, minus,                     // '+' / '=' and keypad +; '-' and keypad -
   bracket_left, bracket_right,     // '[' and ']'
-  b, h, i, l, q, r, s, w, escape, tab,
+  b, g, h, i, l, q, r, s, w, escape, tab,
 };
 
 enum class MouseButton { left, right, middle };

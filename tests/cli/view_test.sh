@@ -166,6 +166,14 @@ expect_rc 0 "render --backend gpu --time 2 of the same scene" -- "$tvz" --quiet 
 check "screenshot = tvz render --backend gpu (two fields, white, front, step 2) within 1/255" -- \
   pngcmp "$work/shot2.png" "$work/ref2.png" 1 0.005 200 150
 
+# 2b. The overlay: tvz view --legend --label --axes draws into the frame what tvz render draws.
+expect_rc 0 "view with --legend --label --axes" -- xvfb "$tvz" view "$arch" --hidden --frames 1 --time 2 "${scene[@]}" \
+  --legend --label --axes --screenshot "$work/shot2o.png"
+expect_rc 0 "render --backend gpu --legend --label --axes of the same scene" -- "$tvz" --quiet render "$arch" --backend gpu --time 2 \
+  "${scene[@]}" --legend --label --axes --out "$work/ref2o.png"
+check "screenshot with the overlay = tvz render with it within 1/255" -- pngcmp "$work/shot2o.png" "$work/ref2o.png" 1 0.005 200 150
+check "the overlay is in the screenshot" -- bash -c "! cmp -s '$work/shot2o.png' '$work/shot2.png'"
+
 # 3. A window larger than --max-size renders smaller and shows it scaled, the screenshot keeps
 #    the window's size.
 expect_rc 0 "view with --max-size below the window" -- xvfb "$tvz" view "$arch" --hidden --frames 1 --size 200x100 --max-size 100x100 \
