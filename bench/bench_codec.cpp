@@ -1,5 +1,5 @@
-// Block codec against zfp 1.0 (fixed-accuracy mode) on the same float fields at the same
-// tolerance, single thread: bits/voxel (tvz including block headers and a 4-byte offset per
+// Block codec against zfp 1.0 (fixed-accuracy mode) and, where this build has it (eval/peers:
+// SZ3 from ../shared/peers), SZ3 at the same absolute bound, on the same float fields, single thread: bits/voxel (tvz including block headers and a 4-byte offset per
 // block), measured max error, PSNR, encode/decode throughput, lossless size against zstd -19 of
 // the 16-bit samples, and the bytes each extra level costs. Prints a table, then runs the Google
 // Benchmark timings of the decoders.
@@ -39,6 +39,7 @@
 #include "codec/block_codec.hpp"
 #include "codec/decoder.hpp"
 #include "codec/encoder.hpp"
+#include "eval/peers.hpp"
 #include "formats/dataset.hpp"
 #include "preprocess/preprocess.hpp"
 #include "synth/synth.hpp"
@@ -470,7 +471,11 @@ struct Prepared {
 std::vector<Prepared> g_prepared;
 
 void run_table() {
-  std::printf("tvz block codec vs zfp %s (fixed accuracy), single thread, 16^3 blocks, times: fastest of repeated runs\n", ZFP_VERSION_STRING);
+  std::string sz3_missing;
+  const bool sz3 = tvz::eval::peer_available(tvz::eval::Peer::sz3, &sz3_missing);
+  std::printf("tvz block codec vs zfp %s (fixed accuracy)%s, single thread, 16^3 blocks, times: fastest of repeated runs\n", ZFP_VERSION_STRING,
+              sz3 ? (" and " + tvz::eval::peer_version(tvz::eval::Peer::sz3) + " (absolute bound)").c_str() : "");
+  if (!sz3) std::printf("%s; SZ3 rows skipped\n", sz3_missing.c_str());
   std::printf("throughput: MB/s of the decoded output (tvz: 16-bit samples, zfp: float32) and Mvox/s;\n");
   std::printf("encode: MB/s of the input (tvz: 16-bit samples, quantization excluded; zfp: float32)\n");
   std::printf("tvz bits/voxel include block headers, a 4-byte offset per block and 16 bytes of range\n\n");
@@ -532,6 +537,21 @@ void run_table() {
                   32.0 / tvz_bits, zfp_bits / tvz_bits, ts.max_err <= E ? "" : "  BOUND VIOLATED");
       std::printf("%-8s %-5s %6s %10.3f %10.3g %7.2f %9.1f %9.1f %9.1f %9.2f\n", "", "zfp", "-", zfp_bits, zs.max_err,
                   zs.psnr, 4 * nvox / z_enc / 1e6, 4 * nvox / z_dec / 1e6, nvox / z_dec / 1e6, 32.0 / zfp_bits);
+      // SZ3 (eval/peers: built from ../shared/peers when present) at the same absolute bound; the
+      // last column is its size against tvz's.
+      if (tvz::eval::peer_available(tvz::eval::Peer::sz3)) {
+        auto sz = tvz::eval::run_peer(tvz::eval::Peer::sz3, f.v, {f.nx, f.ny, f.nz}, E, 3);
+        if (!sz.ok()) {
+          std::printf("%-8s sz3   %s\n", "", sz.error().message.c_str());
+        } else {
+          std::vector<double> sd(sz->decoded.begin(), sz->decoded.end());
+          const Stats ss = compare(f.v, sd, range);
+          const double sz_bits = 8.0 * double(sz->bytes) / nvox;
+          std::printf("%-8s %-5s %6s %10.3f %10.3g %7.2f %9.1f %9.1f %9.1f %9.2f %7.2f (sz3/tvz)\n", "", "sz3", "-", sz_bits, ss.max_err,
+                      ss.psnr, 4 * nvox / (sz->encode_ms * 1e3), 4 * nvox / (sz->decode_ms * 1e3), nvox / (sz->decode_ms * 1e3),
+                      32.0 / sz_bits, sz_bits / tvz_bits);
+        }
+      }
       // Would zstd as an outer layer pay? (Per block it is at most as good as on the whole
       // stream, which is measured here.)
       const long outer = zstd19_size(e.bytes.data(), e.bytes.size());
