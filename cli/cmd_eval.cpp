@@ -448,33 +448,35 @@ class FieldEval {
     struct Setting {
       std::string label, note;
       Backend backend = Backend::cpu;
-      std::function<void(FrameSettings&, uint64_t full_bytes)> apply;
+      // full_bytes() plans the frame (every visible block at full resolution); only the budget
+      // knob needs it, so it is computed on demand.
+      std::function<void(FrameSettings&, const std::function<uint64_t()>& full_bytes)> apply;
     };
     std::vector<Setting> settings;
     const auto num = [](double v) { return format_double(v, 4); };
     if (knob == "tau-t" || knob == "tau-s") {
       const std::vector<double> taus = a_.quick ? std::vector<double>{0, 0.01} : std::vector<double>{0, 0.001, 0.01, 0.05};
       for (double t : taus)
-        settings.push_back({num(t), "", Backend::cpu, [t, knob](FrameSettings& s, uint64_t) { (knob == "tau-t" ? s.tau_t : s.tau_s) = t; }});
+        settings.push_back({num(t), "", Backend::cpu, [t, knob](FrameSettings& s, const auto&) { (knob == "tau-t" ? s.tau_t : s.tau_s) = t; }});
     } else if (knob == "budget") {
       const std::vector<double> ratios = a_.quick ? std::vector<double>{1, 2.2, 4.4} : std::vector<double>{1, 2.2, 4.4, 8, 16};
       for (double q : ratios)
-        settings.push_back({q == 1 ? "none" : num(q), q == 1 ? "" : "budget = full / " + num(q), Backend::cpu, [q](FrameSettings& s, uint64_t full) {
-                              if (q > 1) s.budget_bytes = budget_for(full, q);
+        settings.push_back({q == 1 ? "none" : num(q), q == 1 ? "" : "budget = full / " + num(q), Backend::cpu, [q](FrameSettings& s, const auto& full) {
+                              if (q > 1) s.budget_bytes = budget_for(full(), q);
                             }});
     } else if (knob == "step") {
       for (double m : a_.quick ? std::vector<double>{1, 2} : std::vector<double>{0.5, 1, 2, 4})
-        settings.push_back({"", "x" + num(m) + " the default (half the smallest spacing)", Backend::cpu, [m](FrameSettings& s, uint64_t) { s.step *= m; }});
-      settings.push_back({"adaptive", "--adaptive-step", Backend::cpu, [](FrameSettings& s, uint64_t) { s.adaptive_step = true; }});
+        settings.push_back({"", "x" + num(m) + " the default (half the smallest spacing)", Backend::cpu, [m](FrameSettings& s, const auto&) { s.step *= m; }});
+      settings.push_back({"adaptive", "--adaptive-step", Backend::cpu, [](FrameSettings& s, const auto&) { s.adaptive_step = true; }});
     } else if (knob == "interp") {
-      settings.push_back({"interblock", "", Backend::cpu, [](FrameSettings& s, uint64_t) { s.mode = render::SampleMode::interblock; }});
-      settings.push_back({"nearest", "", Backend::cpu, [](FrameSettings& s, uint64_t) { s.mode = render::SampleMode::nearest_block; }});
+      settings.push_back({"interblock", "", Backend::cpu, [](FrameSettings& s, const auto&) { s.mode = render::SampleMode::interblock; }});
+      settings.push_back({"nearest", "", Backend::cpu, [](FrameSettings& s, const auto&) { s.mode = render::SampleMode::nearest_block; }});
     } else if (knob == "light") {
-      settings.push_back({"on", "", Backend::cpu, [](FrameSettings& s, uint64_t) { s.light = true; }});
-      settings.push_back({"off", "", Backend::cpu, [](FrameSettings& s, uint64_t) { s.light = false; }});
+      settings.push_back({"on", "", Backend::cpu, [](FrameSettings& s, const auto&) { s.light = true; }});
+      settings.push_back({"off", "", Backend::cpu, [](FrameSettings& s, const auto&) { s.light = false; }});
     } else if (knob == "backend") {
-      settings.push_back({"cpu", "", Backend::cpu, [](FrameSettings&, uint64_t) {}});
-      settings.push_back({"gpu", "", Backend::gpu, [](FrameSettings&, uint64_t) {}});
+      settings.push_back({"cpu", "", Backend::cpu, [](FrameSettings&, const auto&) {}});
+      settings.push_back({"gpu", "", Backend::gpu, [](FrameSettings&, const auto&) {}});
     }
     Progress p(field_ + ": " + knob, static_cast<double>(settings.size()), "settings", g_.quiet);
     for (size_t i = 0; i < settings.size(); ++i) {
@@ -483,9 +485,7 @@ class FieldEval {
       const Frames f = render_frames(path, st.backend, [&](archive::ArchiveReader& rd, const ArchiveInfo& info, size_t step) {
         FrameSettings s = default_settings(rd, info, path);
         if (knob == "step" && s.step == 0) s.step = default_step(info);
-        FrameReport plan_rep;
-        (void)unwrap(playback::plan_frame(rd, info, step, s, plan_rep));
-        st.apply(s, plan_rep.full_bytes);
+        st.apply(s, [&] { return full_bytes(rd, info, step, s); });
         if (label.empty()) label = num(s.step);  // the step knob: the world step, as --step takes it
         return s;
       });
@@ -547,10 +547,14 @@ class FieldEval {
   static uint64_t budget_for(uint64_t full_bytes, double q) {
     return std::max<uint64_t>(1, static_cast<uint64_t>(static_cast<double>(full_bytes) / q));
   }
-  static void apply_budget(archive::ArchiveReader& rd, const ArchiveInfo& info, size_t step, double q, FrameSettings& s) {
+  // The compressed bytes of every block visible under `s` at full resolution (a planned frame).
+  static uint64_t full_bytes(archive::ArchiveReader& rd, const ArchiveInfo& info, size_t step, const FrameSettings& s) {
     FrameReport plan_rep;
     (void)unwrap(playback::plan_frame(rd, info, step, s, plan_rep));
-    s.budget_bytes = budget_for(plan_rep.full_bytes, q);
+    return plan_rep.full_bytes;
+  }
+  static void apply_budget(archive::ArchiveReader& rd, const ArchiveInfo& info, size_t step, double q, FrameSettings& s) {
+    s.budget_bytes = budget_for(full_bytes(rd, info, step, s), q);
   }
 
   // Half the smallest spacing: what FrameSettings::step = 0 means, made explicit so the step

@@ -19,15 +19,6 @@ std::string fmt(double v) {
   return buf;
 }
 
-std::string tick_label(double v) {
-  char buf[32];
-  if (v == 0) return "0";
-  const double a = std::abs(v);
-  if (a >= 1e5 || a < 1e-3) std::snprintf(buf, sizeof buf, "%.0e", v);
-  else std::snprintf(buf, sizeof buf, "%.4g", v);
-  return buf;
-}
-
 bool usable(const std::array<double, 2>& p, bool log_x, bool log_y) {
   return std::isfinite(p[0]) && std::isfinite(p[1]) && (!log_x || p[0] > 0) && (!log_y || p[1] > 0);
 }
@@ -70,6 +61,31 @@ Axis make_axis(double lo, double hi, bool log) {
 }
 
 }  // namespace
+
+// Axis labels short and exact: integers as integers ("50000", not printf's "5e+04"), very large or
+// small values as a compact exponent ("2e5", "1e-5", "2.5e-4").
+std::string tick_label(double v) {
+  char buf[32];
+  if (v == 0) return "0";
+  const double a = std::abs(v);
+  if (a >= 1e6 || a < 1e-3) {
+    std::snprintf(buf, sizeof buf, "%.2g", v);
+    std::string s = buf;
+    const size_t e = s.find('e');
+    if (e == std::string::npos) return s;
+    std::string mant = s.substr(0, e), ex = s.substr(e + 1);
+    const bool neg = !ex.empty() && ex[0] == '-';
+    if (!ex.empty() && (ex[0] == '+' || ex[0] == '-')) ex.erase(0, 1);
+    while (ex.size() > 1 && ex[0] == '0') ex.erase(0, 1);
+    return mant + "e" + (neg ? "-" : "") + ex;
+  }
+  if (a >= 1 && v == std::round(v)) {
+    std::snprintf(buf, sizeof buf, "%.0f", v);
+    return buf;
+  }
+  std::snprintf(buf, sizeof buf, "%.4g", v);
+  return buf;
+}
 
 std::string xml_escape(const std::string& text) {
   std::string out;

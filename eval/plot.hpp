@@ -33,6 +33,10 @@ std::string plot_svg(const Plot& plot);
 // between them when the axis spans fewer than three decades) on a logarithmic one.
 std::vector<double> plot_ticks(double lo, double hi, bool log_axis);
 
+// A tick's label: integers as integers ("50000"), |v| ≥ 1e6 or < 1e-3 with a compact exponent
+// ("2e6", "1e-5"), else up to four significant digits.
+std::string tick_label(double v);
+
 // XML text escaping (&, <, >, ", ').
 std::string xml_escape(const std::string& text);
 

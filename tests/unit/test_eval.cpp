@@ -106,6 +106,18 @@ TEST(EvalPlot, TicksAreNiceAndCoverTheRange) {
   EXPECT_TRUE(plot_ticks(-1, 1, true).empty());
 }
 
+TEST(EvalPlot, TickLabelsAreShortAndExact) {
+  EXPECT_EQ(tick_label(0), "0");
+  EXPECT_EQ(tick_label(50000), "50000");  // printf's %g wrote "5e+04"
+  EXPECT_EQ(tick_label(200000), "200000");
+  EXPECT_EQ(tick_label(2e6), "2e6");
+  EXPECT_EQ(tick_label(1e-5), "1e-5");
+  EXPECT_EQ(tick_label(-2.5e-7), "-2.5e-7");
+  EXPECT_EQ(tick_label(0.25), "0.25");
+  EXPECT_EQ(tick_label(12.5), "12.5");
+  EXPECT_EQ(tick_label(0.002), "0.002");
+}
+
 TEST(EvalPlot, DrawsUsablePointsLegendAndFrontAsWellFormedSvg) {
   Plot p;
   p.title = "rate <vs> error & more";
