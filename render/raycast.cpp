@@ -141,6 +141,27 @@ Status MultiresVolume::set_block_from_full(int64_t block, int level, std::span<c
     std::vector<std::span<const uint16_t>> spans(out.begin(), out.end());
     return set_block(block, level, spans);
   }
+  if (cell_centred_ && level < block_size_) {
+    // Cell means over the padded block (voxels beyond the grid clamped copies), rounded half up.
+    const uint64_t n = static_cast<uint64_t>(s * s * s);
+    for (int k = 0; k < level; ++k)
+      for (int j = 0; j < level; ++j)
+        for (int i = 0; i < level; ++i)
+          for (size_t f = 0; f < full.size(); ++f) {
+            uint64_t sum = 0;
+            for (int64_t dz = 0; dz < s; ++dz)
+              for (int64_t dy = 0; dy < s; ++dy)
+                for (int64_t dx = 0; dx < s; ++dx) {
+                  const int64_t x = std::min(bx * block_size_ + i * s + dx, dims_[0] - 1);
+                  const int64_t y = std::min(by * block_size_ + j * s + dy, dims_[1] - 1);
+                  const int64_t z = std::min(bz * block_size_ + k * s + dz, dims_[2] - 1);
+                  sum += full[f][static_cast<size_t>(x + dims_[0] * (y + dims_[1] * z))];
+                }
+            out[f][static_cast<size_t>(i + level * (j + level * k))] = static_cast<uint16_t>((sum + n / 2) / n);
+          }
+    std::vector<std::span<const uint16_t>> spans(out.begin(), out.end());
+    return set_block(block, level, spans);
+  }
   for (int k = 0; k < level; ++k)
     for (int j = 0; j < level; ++j)
       for (int i = 0; i < level; ++i) {
@@ -165,12 +186,13 @@ double MultiresVolume::block_value(int64_t block, int field, const std::array<do
   const int level = levels_[static_cast<size_t>(block)];
   const uint16_t* d = samples_[static_cast<size_t>(field) * static_cast<size_t>(block_count()) + static_cast<size_t>(block)].data();
   if (level == 1) return d[0];
-  const double s = static_cast<double>(block_size_ / level);
+  const double s = static_cast<double>(block_size_ / level), o = sample_offset(level);
   int i0[3];
   double fr[3];
   for (int a = 0; a < 3; ++a) {
-    // Clamped to the block's own sample extent [0, λ − 1] (in sample units).
-    const double u = std::clamp((v[a] - static_cast<double>(bc[a] * block_size_)) / s, 0.0, static_cast<double>(level - 1));
+    // Clamped to the block's own sample extent [0, λ − 1] (in sample units), whose first sample
+    // lies o voxels above the lower face (o = 0: v1, bit for bit).
+    const double u = std::clamp((v[a] - (static_cast<double>(bc[a] * block_size_) + o)) / s, 0.0, static_cast<double>(level - 1));
     i0[a] = std::min(static_cast<int>(u), level - 2);
     fr[a] = u - i0[a];
   }
@@ -212,38 +234,49 @@ FieldSample MultiresVolume::sample_voxel(const std::array<double, 3>& v, SampleM
   if (l0 == 0) return out;
   out.valid = true;
   const int nf = field_count();
-  const double s0 = static_cast<double>(B / l0);
+  const double s0 = static_cast<double>(B / l0), o0 = sample_offset(l0), m = neighbourhood_offset();
 
-  // Per axis: is the point in the gap between the containing block's last sample plane and its
-  // upper face? If not along any axis, the block's own trilinear value is exact (fast path).
+  // Per axis: is the point beyond the containing block's last sample plane, or below c·B + m
+  // (where the neighbourhood reaches down; never when not cell-centred)? If not along any
+  // axis, the block's own trilinear value is exact (fast path).
   bool gap = false;
   if (mode == SampleMode::interblock)
-    for (int a = 0; a < 3; ++a) gap |= v[a] > static_cast<double>((c[a] + 1) * B) - s0;
+    for (int a = 0; a < 3; ++a)
+      gap |= v[a] > static_cast<double>((c[a] + 1) * B) - s0 + o0 || v[a] < static_cast<double>(c[a] * B) + m;
   if (!gap) {
     for (int f = 0; f < nf; ++f)
       if (fields & (1u << f)) out.value[static_cast<size_t>(f)] = code_to_value(f, block_value(b0, f, v, c));
     return out;
   }
 
-  // Interblock: the 2×2×2 neighbourhood c + {0,1}³, k = bit0 (x) | bit1 (y) | bit2 (z).
+  // Interblock: the 2×2×2 neighbourhood p + {0,1}³, k = bit0 (x) | bit1 (y) | bit2 (z); p = c
+  // except below c·B + m (cell-centred volumes), where it reaches down one block.
+  std::array<int64_t, 3> p;
+  for (int a = 0; a < 3; ++a) {
+    const bool down = v[a] < static_cast<double>(c[a] * B) + m;
+    p[a] = c[a] - (down ? 1 : 0);
+  }
   std::array<int64_t, 8> blk{};
   std::array<std::array<int64_t, 3>, 8> bcs{};
   std::array<bool, 8> present{};
-  std::array<double, 8> sp{};
+  std::array<double, 8> sp{}, of{};
   for (int k = 0; k < 8; ++k) {
-    std::array<int64_t, 3> bc{c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)};
+    std::array<int64_t, 3> bc{p[0] + (k & 1), p[1] + ((k >> 1) & 1), p[2] + ((k >> 2) & 1)};
     bcs[static_cast<size_t>(k)] = bc;
-    const bool inside = bc[0] < block_grid_[0] && bc[1] < block_grid_[1] && bc[2] < block_grid_[2];
+    const bool inside = bc[0] >= 0 && bc[1] >= 0 && bc[2] >= 0 && bc[0] < block_grid_[0] && bc[1] < block_grid_[1] &&
+                        bc[2] < block_grid_[2];
     blk[static_cast<size_t>(k)] = inside ? index(bc[0], bc[1], bc[2]) : -1;
     const int l = inside ? levels_[static_cast<size_t>(blk[static_cast<size_t>(k)])] : 0;
     present[static_cast<size_t>(k)] = l > 0;
     sp[static_cast<size_t>(k)] = l > 0 ? static_cast<double>(B / l) : s0;
+    of[static_cast<size_t>(k)] = l > 0 ? sample_offset(l) : o0;
   }
-  // Edge weight along axis a from lower block k: a ramp over the lower block's gap, 0 at its last
-  // sample plane, 1 on the face where the upper block's first sample plane lies.
+  // Edge weight along axis a from lower block k to its upper neighbour: a ramp over the gap
+  // between them, 0 at k's last sample plane, 1 at the neighbour's first (on the face when not
+  // cell-centred).
   const auto edge = [&](int k, int a) {
-    const double s = sp[static_cast<size_t>(k)];
-    return std::clamp((v[a] - (static_cast<double>((c[a] + 1) * B) - s)) / s, 0.0, 1.0);
+    const double s = sp[static_cast<size_t>(k)], o = of[static_cast<size_t>(k)], ou = of[static_cast<size_t>(k | (1 << a))];
+    return std::clamp((v[a] - ((static_cast<double>((p[a] + 1) * B) - s) + o)) / ((s - o) + ou), 0.0, 1.0);
   };
   // Nested form: x within each row, the y weight of a layer interpolated between its two rows'
   // y edges by the lower row's x weight, the z weight interpolated between the four z edges by
@@ -301,8 +334,8 @@ MultiresVolume::CodeRange MultiresVolume::code_range(int field, const std::array
   r.min = UINT16_MAX;
   const size_t nb = static_cast<size_t>(block_count());
   // Block k's clamped trilinear value over the box reads, per axis, the samples from
-  // floor(u(lo)) (at most λ − 2) to floor(u(hi)) + 1 (at most λ − 1), u = (v − bc·B)/s clamped
-  // to [0, λ − 1]: what block_value reads at any v in the box.
+  // floor(u(lo)) (at most λ − 2) to floor(u(hi)) + 1 (at most λ − 1), u = (v − bc·B − o)/s
+  // clamped to [0, λ − 1]: what block_value reads at any v in the box.
   const auto add = [&](int64_t blk, const std::array<int64_t, 3>& bc) {
     const int l = levels_[static_cast<size_t>(blk)];
     const uint16_t* d = samples_[static_cast<size_t>(field) * nb + static_cast<size_t>(blk)].data();
@@ -311,10 +344,10 @@ MultiresVolume::CodeRange MultiresVolume::code_range(int field, const std::array
       r.max = std::max(r.max, d[0]);
       return;
     }
-    const double s = static_cast<double>(B / l);
+    const double s = static_cast<double>(B / l), o = sample_offset(l);
     int i0[3], i1[3];
     for (int a = 0; a < 3; ++a) {
-      const double top = static_cast<double>(l - 1), base = static_cast<double>(bc[a] * B);
+      const double top = static_cast<double>(l - 1), base = static_cast<double>(bc[a] * B) + o;
       const double u0 = std::clamp((static_cast<double>(lo[a]) - base) / s, 0.0, top);
       const double u1 = std::clamp((static_cast<double>(hi[a]) - base) / s, 0.0, top);
       i0[a] = std::min(static_cast<int>(u0), l - 2);
@@ -331,34 +364,64 @@ MultiresVolume::CodeRange MultiresVolume::code_range(int field, const std::array
   };
   add(index(c[0], c[1], c[2]), c);
   if (mode != SampleMode::interblock) return r;
-  // Neighbour c + k (bit a of k: one block up along a) gets weight only where, along each axis a
-  // of k, the point lies in the gap of a lower block j (bit a of j clear): v_a > F_a − s_j
-  // (sample()'s edge weights; an unloaded block's edge uses the containing block's spacing).
-  std::array<double, 8> sp{};
-  std::array<int64_t, 8> blk{};
-  for (int k = 0; k < 8; ++k) {
-    const std::array<int64_t, 3> bc{c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)};
-    const bool inside = bc[0] < block_grid_[0] && bc[1] < block_grid_[1] && bc[2] < block_grid_[2];
-    blk[static_cast<size_t>(k)] = inside ? index(bc[0], bc[1], bc[2]) : -1;
-    const int l = inside ? levels_[static_cast<size_t>(blk[static_cast<size_t>(k)])] : 0;
-    sp[static_cast<size_t>(k)] = static_cast<double>(B / (l > 0 ? l : l0));
-  }
-  bool reach[3];
+  // Which neighbours c + d, d in {−1, 0, 1}³, sample() can weigh somewhere in the box (the
+  // containing block is c throughout: the box lies in it up to its upper faces). Along axis a,
+  // d_a = +1 needs a point beyond the last sample plane of some lower block L of a row (slab
+  // c_a) of the neighbourhood: hi_a > min last(L); d_a = −1 needs p_a = c_a − 1 and a point
+  // below the first sample plane of some upper block U (slab c_a): lo_a < max first(U). The
+  // rows range over c_b + {0, 1} along the other axes b, and c_b − 1 where the box reaches
+  // below c_b·B + m. An unloaded or missing block counts with the containing block's s and o
+  // (sample()'s edges). Not cell-centred: the rule of the 2×2×2 neighbourhood c + {0,1}³.
+  const double m = neighbourhood_offset(), s0 = static_cast<double>(B / l0), o0 = sample_offset(l0);
+  bool below[3];
+  for (int a = 0; a < 3; ++a) below[a] = static_cast<double>(lo[a]) < static_cast<double>(c[a] * B) + m;
+  const auto level_at = [&](int64_t x, int64_t y, int64_t z) {
+    if (x < 0 || y < 0 || z < 0 || x >= block_grid_[0] || y >= block_grid_[1] || z >= block_grid_[2]) return 0;
+    return static_cast<int>(levels_[static_cast<size_t>(index(x, y, z))]);
+  };
+  bool reach_up[3], reach_down[3];
   for (int a = 0; a < 3; ++a) {
-    double smax = 0;
-    for (int j = 0; j < 8; ++j)
-      if (!((j >> a) & 1)) smax = std::max(smax, sp[static_cast<size_t>(j)]);
-    reach[a] = static_cast<double>(hi[a]) > static_cast<double>((c[a] + 1) * B) - smax;
+    const int b1 = (a + 1) % 3, b2 = (a + 2) % 3;
+    double min_last = std::numeric_limits<double>::infinity(), max_first = -std::numeric_limits<double>::infinity();
+    for (int e1 = below[b1] ? -1 : 0; e1 <= 1; ++e1)
+      for (int e2 = below[b2] ? -1 : 0; e2 <= 1; ++e2) {
+        std::array<int64_t, 3> q = c;
+        q[b1] += e1;
+        q[b2] += e2;
+        const int l = level_at(q[0], q[1], q[2]);
+        const double s = l > 0 ? static_cast<double>(B / l) : s0, o = l > 0 ? sample_offset(l) : o0;
+        min_last = std::min(min_last, static_cast<double>((c[a] + 1) * B) - s + o);
+        max_first = std::max(max_first, static_cast<double>(c[a] * B) + o);
+      }
+    reach_up[a] = static_cast<double>(hi[a]) > min_last;
+    reach_down[a] = below[a] && static_cast<double>(lo[a]) < max_first;
   }
-  for (int k = 1; k < 8; ++k) {
-    const int64_t b = blk[static_cast<size_t>(k)];
-    if (b < 0 || levels_[static_cast<size_t>(b)] == 0) continue;
-    bool can = true;
-    for (int a = 0; a < 3; ++a)
-      if (((k >> a) & 1) && !reach[a]) can = false;
-    if (can) add(b, {c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)});
-  }
+  for (int dz = -1; dz <= 1; ++dz)
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int d[3] = {dx, dy, dz};
+        if (dx == 0 && dy == 0 && dz == 0) continue;
+        bool can = true;
+        for (int a = 0; a < 3; ++a)
+          if ((d[a] > 0 && !reach_up[a]) || (d[a] < 0 && !reach_down[a])) can = false;
+        if (!can) continue;
+        const std::array<int64_t, 3> q{c[0] + dx, c[1] + dy, c[2] + dz};
+        if (level_at(q[0], q[1], q[2]) == 0) continue;
+        add(index(q[0], q[1], q[2]), q);
+      }
   return r;
+}
+
+bool archive_cell_centred(archive::ArchiveReader& reader) {
+  if (reader.layout().fields < 1 || reader.layout().block_count() < 1) return false;
+  for (size_t n = 0; n < reader.nodes().size(); ++n) {
+    if (reader.mode(n, 0, 0) != archive::BlockMode::own) continue;
+    auto bytes = reader.read_block(n, 0, 0, 1);
+    if (!bytes || bytes->empty()) return false;
+    auto h = codec::read_block_header(bytes->data(), bytes->size(), reader.layout().block_size);
+    return h && h->version >= 2;
+  }
+  return false;
 }
 
 Result<uint16_t> level1_block_mean(const archive::ArchiveReader& reader, size_t node, int field, int64_t block) {
@@ -388,6 +451,7 @@ Result<MultiresVolume> load_multires_volume(archive::ArchiveReader& reader, size
   auto made = MultiresVolume::make(layout.dims, origin, spacing, layout.block_size, mappings);
   if (!made) return made.error();
   MultiresVolume vol = std::move(made).value();
+  vol.set_cell_centred(archive_cell_centred(reader));
   if (static_cast<int64_t>(lod.level.size()) != vol.block_count())
     return Error{ErrorCode::bad_argument, "load_multires_volume: selection has " + std::to_string(lod.level.size()) + " blocks, archive " +
                                               std::to_string(vol.block_count())};
@@ -558,11 +622,12 @@ struct Counters {
 // division per sample; values differ from sample()'s by rounding only (tests compare images).
 class FastSampler {
  public:
-  // One block: its level, its samples per field, s = B/λ and 1/s.
+  // One block: its level, its samples per field, s = B/λ, 1/s and the offset o of its first
+  // sample from its lower face (MultiresVolume::sample_offset).
   struct Blk {
     const uint16_t* d[kMaxRenderFields] = {nullptr, nullptr};
     int level = 0;
-    double s = 0, inv_s = 0;
+    double s = 0, inv_s = 0, o = 0;
   };
 
   FastSampler(const MultiresVolume& vol, SampleMode mode) : mode_(mode) {
@@ -571,6 +636,7 @@ class FastSampler {
     nb_ = vol.block_grid();
     nf_ = vol.field_count();
     for (int a = 0; a < 3; ++a) top_[a] = static_cast<double>(vol.dims()[a] - 1);
+    m_ = vol.neighbourhood_offset();
     blocks_.resize(static_cast<size_t>(vol.block_count()));
     for (int64_t b = 0; b < vol.block_count(); ++b) {
       Blk& k = blocks_[static_cast<size_t>(b)];
@@ -578,6 +644,7 @@ class FastSampler {
       if (k.level == 0) continue;
       k.s = static_cast<double>(B_ / k.level);
       k.inv_s = 1.0 / k.s;
+      k.o = vol.sample_offset(k.level);
       for (int f = 0; f < nf_; ++f) k.d[f] = vol.block_samples(f, b).data();
     }
   }
@@ -594,7 +661,8 @@ class FastSampler {
     if (k0.level == 0) return false;
     bool gap = false;
     if (mode_ == SampleMode::interblock)
-      for (int a = 0; a < 3; ++a) gap |= v[a] > static_cast<double>((c[a] + 1) * B_) - k0.s;
+      for (int a = 0; a < 3; ++a)
+        gap |= v[a] > static_cast<double>((c[a] + 1) * B_) - k0.s + k0.o || v[a] < static_cast<double>(c[a] * B_) + m_;
     if (!gap) {
       for (int f = 0; f < nf_; ++f)
         if (fields & (1u << f)) out[f] = block_value(k0, f, v, c);
@@ -626,11 +694,11 @@ class FastSampler {
       cur.k = &k0;
       for (int a = 0; a < 3; ++a) {
         cur.bc[a] = c[a];
-        cur.lo[a] = static_cast<double>(c[a] * B_);
-        // codes() takes the gap path where v > (c + 1)·B − s (interblock); in nearest mode
-        // the block holds v below (c + 1)·B.
+        // codes() takes the gap path where v > (c + 1)·B − s + o or v < c·B + m (interblock);
+        // in nearest mode the block holds v in [c·B, (c + 1)·B).
         const double face = static_cast<double>((c[a] + 1) * B_);
-        cur.hi[a] = mode_ == SampleMode::interblock ? face - k0.s : std::nextafter(face, 0.0);
+        cur.lo[a] = static_cast<double>(c[a] * B_) + (mode_ == SampleMode::interblock ? m_ : 0.0);
+        cur.hi[a] = mode_ == SampleMode::interblock ? face - k0.s + k0.o : std::nextafter(face, 0.0);
       }
     }
     return codes(v, fields, out);
@@ -655,7 +723,7 @@ class FastSampler {
     int i0[3];
     double fr[3];
     for (int a = 0; a < 3; ++a) {
-      const double u = std::clamp((v[a] - static_cast<double>(bc[a] * B_)) * k.inv_s, 0.0, static_cast<double>(level - 1));
+      const double u = std::clamp((v[a] - (static_cast<double>(bc[a] * B_) + k.o)) * k.inv_s, 0.0, static_cast<double>(level - 1));
       i0[a] = std::min(static_cast<int>(u), level - 2);
       fr[a] = u - i0[a];
     }
@@ -681,19 +749,27 @@ class FastSampler {
   bool blend_equal_levels(const Vec3& v, const int64_t* c, const Blk& k0, unsigned fields, double* out) const {
     const int level = k0.level;
     if (level < 2) return false;
-    int gap_axes = 0;
-    for (int a = 0; a < 3; ++a)
-      if (v[a] > static_cast<double>((c[a] + 1) * B_) - k0.s) gap_axes |= 1 << a;
+    // Per axis: up (beyond the last sample plane: corners c, c + 1), down (below the first,
+    // cell-centred volumes: corners c − 1, c) or inside (the block's own two planes). Between
+    // c·B + o and c·B + m the general blend reaches down but, the upper blocks having this
+    // level, puts all weight on slab c: the block's own planes.
+    int gap_axes = 0, down_axes = 0;
+    for (int a = 0; a < 3; ++a) {
+      if (v[a] > static_cast<double>((c[a] + 1) * B_) - k0.s + k0.o) gap_axes |= 1 << a;
+      else if (v[a] < static_cast<double>(c[a] * B_) + k0.o) gap_axes |= 1 << a, down_axes |= 1 << a;
+    }
     const Blk* blk[8];
     for (int m = 0; m < 8; ++m) {
       if ((m & gap_axes) != m) continue;  // only neighbours along gap axes carry weight
-      const int64_t bc[3] = {c[0] + (m & 1), c[1] + ((m >> 1) & 1), c[2] + ((m >> 2) & 1)};
-      if (bc[0] >= nb_[0] || bc[1] >= nb_[1] || bc[2] >= nb_[2]) return false;
+      int64_t bc[3];
+      for (int a = 0; a < 3; ++a) bc[a] = c[a] + ((m >> a) & 1) - ((down_axes >> a) & 1);
+      if (bc[0] < 0 || bc[1] < 0 || bc[2] < 0 || bc[0] >= nb_[0] || bc[1] >= nb_[1] || bc[2] >= nb_[2]) return false;
       blk[m] = &blocks_[static_cast<size_t>(bc[0] + nb_[0] * (bc[1] + nb_[1] * bc[2]))];
       if (blk[m]->level != level) return false;
     }
     // Per axis the two corner indices (into the lower and, in a gap, the upper block) and the
-    // fraction: in a gap the edge weight ramps from the last plane to the face.
+    // fraction: in a gap the edge weight ramps from the lower block's last plane to the upper's
+    // first, one sample spacing.
     int idx[3][2];
     double fr[3];
     for (int a = 0; a < 3; ++a) {
@@ -701,9 +777,10 @@ class FastSampler {
       if (gap_axes & (1 << a)) {
         idx[a][0] = level - 1;
         idx[a][1] = 0;
-        fr[a] = std::clamp((v[a] - (base + static_cast<double>(B_) - k0.s)) * k0.inv_s, 0.0, 1.0);
+        const double face = (down_axes & (1 << a)) ? base : base + static_cast<double>(B_);
+        fr[a] = std::clamp((v[a] - ((face - k0.s) + k0.o)) * k0.inv_s, 0.0, 1.0);
       } else {
-        const double u = std::clamp((v[a] - base) * k0.inv_s, 0.0, static_cast<double>(level - 1));
+        const double u = std::clamp((v[a] - (base + k0.o)) * k0.inv_s, 0.0, static_cast<double>(level - 1));
         const int i0 = std::min(static_cast<int>(u), level - 2);
         idx[a][0] = i0;
         idx[a][1] = i0 + 1;
@@ -730,23 +807,27 @@ class FastSampler {
   // The interblock blend of MultiresVolume::sample_voxel: same weights, same order of sums.
   bool blend(const Vec3& v, const int64_t* c, int64_t b0, unsigned fields, double* out) const {
     if (blend_equal_levels(v, c, blocks_[static_cast<size_t>(b0)], fields, out)) return true;
-    const double s0 = blocks_[static_cast<size_t>(b0)].s;
+    const Blk& own = blocks_[static_cast<size_t>(b0)];
+    const double s0 = own.s, o0 = own.o;
+    int64_t p[3];
+    for (int a = 0; a < 3; ++a) p[a] = c[a] - (v[a] < static_cast<double>(c[a] * B_) + m_ ? 1 : 0);
     const Blk* blk[8];
     int64_t bcs[8][3];
     bool present[8];
-    double sp[8];
+    double sp[8], of[8];
     static const Blk kNone{};
     for (int k = 0; k < 8; ++k) {
-      const int64_t bc[3] = {c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)};
+      const int64_t bc[3] = {p[0] + (k & 1), p[1] + ((k >> 1) & 1), p[2] + ((k >> 2) & 1)};
       for (int a = 0; a < 3; ++a) bcs[k][a] = bc[a];
-      const bool inside = bc[0] < nb_[0] && bc[1] < nb_[1] && bc[2] < nb_[2];
+      const bool inside = bc[0] >= 0 && bc[1] >= 0 && bc[2] >= 0 && bc[0] < nb_[0] && bc[1] < nb_[1] && bc[2] < nb_[2];
       blk[k] = inside ? &blocks_[static_cast<size_t>(bc[0] + nb_[0] * (bc[1] + nb_[1] * bc[2]))] : &kNone;
       present[k] = blk[k]->level > 0;
       sp[k] = present[k] ? blk[k]->s : s0;
+      of[k] = present[k] ? blk[k]->o : o0;
     }
     const auto edge = [&](int k, int a) {
-      const double s = sp[k];
-      return std::clamp((v[a] - (static_cast<double>((c[a] + 1) * B_) - s)) / s, 0.0, 1.0);
+      const double s = sp[k], o = of[k], ou = of[k | (1 << a)];
+      return std::clamp((v[a] - ((static_cast<double>((p[a] + 1) * B_) - s) + o)) / ((s - o) + ou), 0.0, 1.0);
     };
     double w[8];
     const double ex[4] = {edge(0, 0), edge(2, 0), edge(4, 0), edge(6, 0)};
@@ -775,7 +856,7 @@ class FastSampler {
           if (w[k] > 0) acc += w[k] * block_value(*blk[k], f, v, bcs[k]);
         acc /= sum;
       } else {
-        acc = block_value(*blk[0], f, v, c);
+        acc = block_value(own, f, v, c);
       }
       out[f] = acc;
     }
@@ -785,6 +866,7 @@ class FastSampler {
   SampleMode mode_;
   int64_t B_ = 1;
   int shift_ = 0;  // log2 B
+  double m_ = 0;   // MultiresVolume::neighbourhood_offset
   std::array<int64_t, 3> nb_{0, 0, 0};
   int nf_ = 0;
   double top_[3] = {0, 0, 0};

@@ -22,7 +22,7 @@
 // boundary-layer scene of bench/bench_render.cpp it cut the image ΔE of LOD against full
 // resolution at 2.2:1 from mean 7.3 / p99 82 to 2.1 / 42, and at 4.4:1 from 8.0 / 83 to
 // 3.4 / 56 (gpu/README.md "Measured"). It is placed like any level-1 sample, at the block's
-// lower corner, and held constant over the block (and blended across faces by interblock
+// lower corner (cell-centred volumes: at the block centre, below), and held constant over the block (and blended across faces by interblock
 // sampling like any other level).
 //
 // Reconstruction of a block between and beyond its samples:
@@ -50,6 +50,30 @@
 //                    weight 0 and the rest is renormalised (its edge uses the containing
 //                    block's spacing), so next to an unloaded block the field stays continuous
 //                    inside the loaded blocks and ends at the unloaded block's face.
+// Cell-centred volumes (bitstream version 2, codec/README.md "Averaged coarse levels";
+// MultiresVolume::set_cell_centred). A coarse level λ < B of a version-2 block holds the means of
+// its (B/λ)³ cells, and a mean belongs at its cell's centre: sample i sits at b·B + o + i·s,
+// o = (s − 1)/2, and the level-1 block mean at the block centre b·B + (B − 1)/2 (o = (B − 1)/2,
+// s = B). The full level (s = 1) has o = 0 in both versions. Everything above holds with the
+// sample extent [b·B + o, b·B + o + B − s] and a gap at the lower face too, (b·B, b·B + o):
+//   the edge weight from a lower block L to its upper neighbour U across face F ramps over the
+//   whole gap between them, e = clamp((x − (F − s_L + o_L)) / (s_L − o_L + o_U), 0, 1) (o = 0:
+//   the formula above, bit for bit);
+//   the 2×2×2 neighbourhood is p + {0,1}³ with p = c, or c − 1 along an axis where the point
+//   lies below c·B + m, m = (B − 1)/2 (m = 0 when not cell-centred: p = c, as above). m lies
+//   inside the sample extent of every level (o ≤ m ≤ B − s + o), so at x = p·B + m every lower
+//   edge of the neighbourhood is 0 and at x = (p + 1)·B + m every one is 1: the neighbourhoods
+//   on either side of the switch agree there, and the field is continuous across blocks of any
+//   levels. A point in a block's lower gap blends with its lower neighbours.
+//   Exactly the containing block's trilinear value inside its sample extent where p = c along
+//   every axis and wherever the neighbours along p's lower axes are not coarser; below c·B + m
+//   next to coarser neighbours, a point of a fine block's extent inside the coarser
+//   neighbours' lower gap blends them in (the price of continuity with one nesting order).
+//   Equal levels: plain trilinear across every face, as above. An unloaded or missing
+//   neighbour takes the containing block's s and o for its edges and drops out with weight 0;
+//   at the volume boundary (p = −1, or p + 1 beyond the grid) the edge samples are held.
+//   nearest_block: the clamped trilinear of the block's own lattice, so values are held over
+//   both gaps.
 // A point whose containing block has level 0 has no value in either mode (nothing is drawn
 // there). Edge blocks: samples beyond the grid are clamped copies (codec edge rule), used as they
 // are; positions are clamped into the box before sampling, so faces sample exactly.
@@ -114,8 +138,24 @@ class MultiresVolume {
   // trusted to hold voxel_count codes) by taking the point samples at b·B + i·s, clamped to the
   // grid, for level ≥ 2, and for level 1 the block mean over its voxels inside the grid, rounded
   // half up: exactly what load_multires_volume gives for a lossless archive of those volumes.
+  // Cell-centred volumes, 2 ≤ level < B: the mean of each s³ cell (voxels beyond the grid are
+  // clamped copies, the codec's edge rule), rounded half up: a version-2 archive's coarse level
+  // up to its coarse tolerance.
   // Errors as set_block.
   Status set_block_from_full(int64_t block, int level, std::span<const uint16_t* const> full);
+
+  // Whether coarse levels (λ < B, level 1 included) are cell means placed at their cells'
+  // centres (bitstream version 2, the top of this file) or point samples at the cells' lower
+  // corners (version 1, the default). A property of the whole volume, as an archive is written
+  // in one bitstream version (archive_cell_centred). Set before rendering; set_block_from_full
+  // then fills coarse levels with cell means.
+  void set_cell_centred(bool centred) { cell_centred_ = centred; }
+  bool cell_centred() const { return cell_centred_; }
+  // Voxel offset o of the first sample of a level-λ block from the block's lower face: (s − 1)/2
+  // when cell-centred (0 at λ = B), else 0; s = B/λ. λ a level 1..B.
+  double sample_offset(int level) const { return cell_centred_ ? 0.5 * static_cast<double>(block_size_ / level - 1) : 0.0; }
+  // m of the top of this file: (B − 1)/2 when cell-centred, else 0.
+  double neighbourhood_offset() const { return cell_centred_ ? 0.5 * static_cast<double>(block_size_ - 1) : 0.0; }
 
   const std::array<int64_t, 3>& dims() const { return dims_; }
   const std::array<double, 3>& origin() const { return origin_; }
@@ -170,6 +210,7 @@ class MultiresVolume {
   std::array<int64_t, 3> dims_{0, 0, 0};
   std::array<double, 3> origin_{0, 0, 0}, spacing_{1, 1, 1};
   int block_size_ = 16;
+  bool cell_centred_ = false;
   std::array<int64_t, 3> block_grid_{0, 0, 0};
   std::vector<FieldMapping> fields_;
   std::vector<uint8_t> levels_;
@@ -185,12 +226,19 @@ class MultiresVolume {
 // rejects a code above the field's bits.
 Result<uint16_t> level1_block_mean(const archive::ArchiveReader& reader, size_t node, int field, int64_t block);
 
+// Whether the archive's coarse levels are cell means (bitstream version 2): the version in the
+// tag byte of the first own block stream (field 0, block 0, the first node coding it itself;
+// tvz writes one bitstream version per archive, archive/FORMAT.md "Block bitstream"). False
+// when no node codes that block itself or its stream cannot be read (nothing to place then).
+bool archive_cell_centred(archive::ArchiveReader& reader);
+
 // Decodes, for archive node `node`, every block at the level `lod` chose (level 0 blocks stay
 // unloaded; level-1 blocks get their block mean, level1_block_mean, and read no payload) for the
 // archive's fields listed in `fields` (archive field indices, at most kMaxRenderFields), with
 // the given mappings (metadata of the archive). `block_nodes`, when not null, overrides `node`
 // per (field, block): entry i · block_count + b is the time node block b of fields[i] is loaded
 // from (archive::temporal_block_nodes gives one), for its samples and its level-1 mean alike.
+// The volume is cell-centred where archive_cell_centred says so.
 // Errors: whatever reading or decoding reports (truncated, corrupt, ...), bad_argument for a
 // mismatched selection, a node table of another size or naming a node outside the archive.
 Result<MultiresVolume> load_multires_volume(archive::ArchiveReader& reader, size_t node, const std::vector<int>& fields,
