@@ -750,22 +750,31 @@ class FastSampler {
     const int level = k0.level;
     if (level < 2) return false;
     // Per axis: up (beyond the last sample plane: corners c, c + 1), down (below the first,
-    // cell-centred volumes: corners c − 1, c) or inside (the block's own two planes). Between
-    // c·B + o and c·B + m the general blend reaches down but, the upper blocks having this
-    // level, puts all weight on slab c: the block's own planes.
-    int gap_axes = 0, down_axes = 0;
+    // cell-centred volumes: corners c − 1, c) or inside (the block's own two planes). Below
+    // c·B + m the general blend reaches down a block along the axis (reach), even inside the
+    // block's extent: there it puts all weight on slab c only if the blocks it can weigh have
+    // this level, so those (c − 1 along every reach axis, c + 1 along every up axis, and their
+    // combinations) must all have it. Then the blend is the trilinear on the uniform lattice.
+    int gap_axes = 0, down_axes = 0, reach_axes = 0;
     for (int a = 0; a < 3; ++a) {
       if (v[a] > static_cast<double>((c[a] + 1) * B_) - k0.s + k0.o) gap_axes |= 1 << a;
-      else if (v[a] < static_cast<double>(c[a] * B_) + k0.o) gap_axes |= 1 << a, down_axes |= 1 << a;
+      if (v[a] < static_cast<double>(c[a] * B_) + m_) reach_axes |= 1 << a;
+      if (v[a] < static_cast<double>(c[a] * B_) + k0.o) gap_axes |= 1 << a, down_axes |= 1 << a;
+    }
+    const int check_axes = gap_axes | reach_axes;
+    for (int m = 1; m < 8; ++m) {
+      if ((m & check_axes) != m) continue;
+      int64_t bc[3];
+      for (int a = 0; a < 3; ++a) bc[a] = c[a] + (((m >> a) & 1) ? ((reach_axes >> a) & 1 ? -1 : 1) : 0);
+      if (bc[0] < 0 || bc[1] < 0 || bc[2] < 0 || bc[0] >= nb_[0] || bc[1] >= nb_[1] || bc[2] >= nb_[2]) return false;
+      if (blocks_[static_cast<size_t>(bc[0] + nb_[0] * (bc[1] + nb_[1] * bc[2]))].level != level) return false;
     }
     const Blk* blk[8];
     for (int m = 0; m < 8; ++m) {
       if ((m & gap_axes) != m) continue;  // only neighbours along gap axes carry weight
       int64_t bc[3];
       for (int a = 0; a < 3; ++a) bc[a] = c[a] + ((m >> a) & 1) - ((down_axes >> a) & 1);
-      if (bc[0] < 0 || bc[1] < 0 || bc[2] < 0 || bc[0] >= nb_[0] || bc[1] >= nb_[1] || bc[2] >= nb_[2]) return false;
       blk[m] = &blocks_[static_cast<size_t>(bc[0] + nb_[0] * (bc[1] + nb_[1] * bc[2]))];
-      if (blk[m]->level != level) return false;
     }
     // Per axis the two corner indices (into the lower and, in a gap, the upper block) and the
     // fraction: in a gap the edge weight ramps from the lower block's last plane to the upper's
