@@ -685,6 +685,8 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
   mappings_ = mappings;
   loaded_ = need;
   origin_ = origin;
+  // Where the coarse samples sit (render::archive_cell_centred, as load_multires_volume decides).
+  cell_centred_ = render::archive_cell_centred(reader);
   spacing_ = spacing;
   valid_ = true;
   const auto c = cache_.counters();
@@ -834,7 +836,8 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
               0u};
   p.sizes = {static_cast<uint32_t>(kTfEntries), 0u, static_cast<uint32_t>(camera.width), static_cast<uint32_t>(camera.height)};
   p.codes = {static_cast<float>(table_per_code[0]), static_cast<float>(table_per_code[1]), 0.0f, 0.0f};
-  p.flags = {options.adaptive_step ? 1u : 0u, L.specular > 0 ? 1u : 0u, static_cast<uint32_t>(codec::level_count(block_size_) - 1), 0u};
+  p.flags = {options.adaptive_step ? 1u : 0u, L.specular > 0 ? 1u : 0u, static_cast<uint32_t>(codec::level_count(block_size_) - 1),
+             cell_centred_ ? 1u : 0u};
 
   VariantKey key;
   if (active_count == 2) (void)key.define("TWO_FIELDS");

@@ -229,6 +229,7 @@ class VolumeRenderer {
   // State of the last successful update.
   bool valid_ = false;
   std::array<double, 3> origin_{0, 0, 0}, spacing_{1, 1, 1};
+  bool cell_centred_ = false;  // bitstream-v2 coarse levels: samples at cell centres (raycast.comp)
   std::vector<render::FieldMapping> mappings_;
   std::vector<bool> loaded_;      // per volume field: bricks resident
   std::vector<uint32_t> index_;   // per (volume field, block): level | slot x, y, z << 8, 16, 24 in units of the level

@@ -69,6 +69,13 @@ float inf_f() { return uintBitsToFloat(0x7F800000u); }
 
 int block_size() { return P.dims.w; }
 int block_shift() { return int(P.flags.z); }  // log2(B)
+// Cell-centred volumes (bitstream version 2, render/raycast.hpp): a level-lambda block's first
+// sample lies o = (s - 1) / 2 voxels above its lower face (s = B / lambda; level 1: the block
+// centre), and the interblock neighbourhood reaches one block down below c * B + m,
+// m = (B - 1) / 2. Not cell-centred: o = m = 0. Multiples of 1/2: exact in float.
+bool cell_centred() { return P.flags.w != 0u; }
+float sample_offset(float sp) { return cell_centred() ? 0.5 * (sp - 1.0) : 0.0; }
+float neighbourhood_offset() { return cell_centred() ? 0.5 * float(block_size() - 1) : 0.0; }
 
 uint entry_of(int field, ivec3 c) {
   return texelFetch(brick_index, ivec3(c.x, c.y, c.z + int(field == 0 ? P.tables.x : P.tables.y)), 0).r;
@@ -84,7 +91,7 @@ float block_value(uint entry, vec3 v, ivec3 bc) {
   vec3 u = vec3(0.0);
   if (level > 1) {
     const float sp = float(B) / float(level);  // powers of two: exact
-    u = clamp((v - vec3(bc * B)) / sp, vec3(0.0), vec3(float(level - 1)));
+    u = clamp((v - (vec3(bc * B) + sample_offset(sp))) / sp, vec3(0.0), vec3(float(level - 1)));
   }
   const vec3 texel = vec3(s * uint(level)) + u + 0.5;
   return textureLod(atlas, texel * P.atlas_texels.xyz, 0.0).r * 65535.0;
@@ -106,20 +113,25 @@ bool sample_at(vec3 v, uint mask, out vec2 code) {
   const int l0 = int(e0 & 0xFFu);
   if (l0 == 0) return false;
 #ifdef INTERBLOCK
-  const float s0 = float(B) / float(l0);
-  if (any(greaterThan(v, vec3((c + 1) * B) - s0))) {
-    // The 2x2x2 neighbourhood c + {0,1}^3, k = bit0 (x) | bit1 (y) | bit2 (z).
+  const float s0 = float(B) / float(l0), o0 = sample_offset(s0);
+  const vec3 low = vec3(c * B) + neighbourhood_offset();
+  if (any(greaterThan(v, vec3((c + 1) * B) - s0 + o0)) || any(lessThan(v, low))) {
+    // The 2x2x2 neighbourhood p + {0,1}^3, k = bit0 (x) | bit1 (y) | bit2 (z); p = c, one block
+    // lower along an axis where v lies below c * B + m.
+    const ivec3 p = c - ivec3(lessThan(v, low));
     bool present[8];
-    float sp[8];
+    float sp[8], of[8];
     for (int k = 0; k < 8; ++k) {
-      const ivec3 bc = c + ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
-      const bool inside = all(lessThan(bc, P.block_grid.xyz));
+      const ivec3 bc = p + ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
+      const bool inside = all(greaterThanEqual(bc, ivec3(0))) && all(lessThan(bc, P.block_grid.xyz));
       const int l = inside ? int(entry_of(0, bc) & 0xFFu) : 0;
       present[k] = l > 0;
       sp[k] = l > 0 ? float(B) / float(l) : s0;
+      of[k] = l > 0 ? sample_offset(sp[k]) : o0;
     }
-    const vec3 face = vec3((c + 1) * B);
-#define EDGE(k, a) clamp((v[a] - (face[a] - sp[k])) / sp[k], 0.0, 1.0)
+    const vec3 face = vec3((p + 1) * B);
+    // Ramp from block k's last sample plane to its upper neighbour's first.
+#define EDGE(k, a) clamp((v[a] - ((face[a] - sp[k]) + of[k])) / ((sp[k] - of[k]) + of[(k) | (1 << (a))]), 0.0, 1.0)
     const float ex0 = EDGE(0, 0), ex1 = EDGE(2, 0), ex2 = EDGE(4, 0), ex3 = EDGE(6, 0);
     const float ey_lo = (1.0 - ex0) * EDGE(0, 1) + ex0 * EDGE(1, 1);
     const float ey_hi = (1.0 - ex2) * EDGE(4, 1) + ex2 * EDGE(5, 1);
@@ -146,7 +158,7 @@ bool sample_at(vec3 v, uint mask, out vec2 code) {
       if (sum > 1e-12) {
         for (int k = 0; k < 8; ++k)
           if (w[k] > 0.0) {
-            const ivec3 bc = c + ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
+            const ivec3 bc = p + ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
             acc += w[k] * block_value(entry_of(j, bc), v, bc);
           }
         acc /= sum;

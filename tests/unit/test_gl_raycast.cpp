@@ -65,9 +65,10 @@ fs::path failure_dir() {
   return d;
 }
 
-// A lossless archive of `nodes` nodes and `fields` fields whose codes are code(node, f, x, y, z).
+// A lossless archive of `nodes` nodes and `fields` fields whose codes are code(node, f, x, y, z),
+// in block bitstream `version` (2: coarse levels are cell means, rendered cell-centred).
 std::unique_ptr<archive::ArchiveReader> make_archive(const std::string& name, const std::array<int64_t, 3>& dims, int B, int fields,
-                                                     size_t nodes, const CodeFn& code) {
+                                                     size_t nodes, const CodeFn& code, int version = 1) {
   archive::ArchiveLayout layout;
   layout.dims = dims;
   layout.block_size = B;
@@ -95,7 +96,9 @@ std::unique_ptr<archive::ArchiveReader> make_archive(const std::string& name, co
             const auto extent = preprocess::extract_block(full.data(), dims, B, bx, by, bz, block.data());
             archive::BlockPayload p;
             codec::LevelOffsets ends;
-            EXPECT_TRUE(codec::encode_block(block.data(), B, 0, p.bytes, &ends).ok());
+            codec::EncodeOptions eo;
+            eo.version = version;
+            EXPECT_TRUE(codec::encode_block(block.data(), B, 0, eo, p.bytes, &ends).ok());
             for (int i = 0; i < ends.count; ++i) p.level_ends[static_cast<size_t>(i)] = ends.end[static_cast<size_t>(i)];
             p.stats = preprocess::block_stats(block.data(), B, extent);
             blocks[static_cast<size_t>(f)].push_back(std::move(p));
@@ -287,11 +290,12 @@ struct Scene {
   SampleMode mode = SampleMode::interblock;
   bool adaptive = false;
   Camera camera;
+  int bitstream = 1;  // of the scene archive; 2: cell-centred coarse levels
 };
 
 std::vector<Scene> all_scenes() {
   const Vec3 far_eye{kCentre[0] + 2.2, kCentre[1] + 1.4, kCentre[2] + 3.0};
-  return {
+  std::vector<Scene> v = {
       {"nearest_full_perspective", 1, false, false, false, SampleMode::nearest_block, false, perspective(far_eye, kCentre, 64, 64)},
       {"interblock_mixed_perspective", 1, false, false, true, SampleMode::interblock, false, perspective(far_eye, kCentre, 96, 72)},
       {"nearest_mixed_perspective", 1, false, false, true, SampleMode::nearest_block, false, perspective(far_eye, kCentre, 64, 64)},
@@ -306,19 +310,34 @@ std::vector<Scene> all_scenes() {
        perspective({kCentre[0] - 0.3, kCentre[1] + 0.1, kCentre[2] + 0.2}, {kCentre[0] + 1, kCentre[1], kCentre[2] - 0.3}, 64, 64, 70)},
       {"adaptive_step_mixed", 1, false, false, true, SampleMode::interblock, true, perspective(far_eye, kCentre, 64, 64)},
   };
+  // The same scenes over a bitstream-v2 archive: coarse samples at cell centres, the
+  // interblock neighbourhood reaching down, on both casters.
+  for (const char* n : {"interblock_mixed_perspective", "nearest_mixed_perspective", "interblock_mixed_ortho",
+                        "interblock_axis_parallel_ortho", "two_fields_weighted", "lit_one_field", "camera_inside",
+                        "adaptive_step_mixed"})
+    for (const Scene& s : std::vector<Scene>(v))
+      if (s.name == n) {
+        Scene c = s;
+        c.name += "_v2";
+        c.bitstream = 2;
+        v.push_back(c);
+      }
+  return v;
 }
 
-// The two-field archive every scene renders, written once per test program.
-archive::ArchiveReader* scene_archive() {
+// The two-field archive every scene renders, written once per test program and bitstream.
+archive::ArchiveReader* scene_archive(int bitstream = 1) {
   static std::unique_ptr<archive::ArchiveReader> reader = make_archive("scenes.tvz", kDims, 8, 2, 1, blob_code);
-  return reader.get();
+  static std::unique_ptr<archive::ArchiveReader> reader_v2 = make_archive("scenes_v2.tvz", kDims, 8, 2, 1, blob_code, 2);
+  return bitstream == 2 ? reader_v2.get() : reader.get();
 }
 
 class GlRaycastScene : public GlRaycast, public ::testing::WithParamInterface<Scene> {};
 
 TEST_P(GlRaycastScene, ImageAndCountersMatchTheCpuReference) {
-  archive::ArchiveReader* reader = scene_archive();
+  archive::ArchiveReader* reader = scene_archive(GetParam().bitstream);
   ASSERT_TRUE(reader);
+  ASSERT_EQ(render::archive_cell_centred(*reader), GetParam().bitstream == 2);
   const int64_t nb = reader->layout().block_count();
   const TransferFunction warm = tf_warm(), cool = tf_cool();
   renderer_ = make_renderer();
@@ -356,6 +375,18 @@ TEST_P(GlRaycastScene, ImageAndCountersMatchTheCpuReference) {
     }
     if (s.mixed) {
       EXPECT_GT(gs.blocks_skipped, 0) << "unloaded blocks are crossed and skipped";
+    }
+    if (s.bitstream == 2) {
+      // The tolerance tells the placements apart: the same v2 volume rendered corner-sampled
+      // (v1's placement) must fail the comparison the GPU's cell-centred image passes.
+      render::MultiresVolume corner = *cpu_vol;
+      ASSERT_TRUE(corner.cell_centred());
+      corner.set_cell_centred(false);
+      auto wrong = render::raycast(corner, s.camera, scene, opt);
+      ASSERT_TRUE(wrong.ok());
+      const Comparison c = compare(*actual, *wrong, nullptr);
+      EXPECT_TRUE(c.mean > 0.5 || c.p99 > 2.0) << s.name << ": corner vs cell-centred differ only by mean " << c.mean << ", p99 " << c.p99;
+      std::printf("[ image    ] %-28s vs CPU corner-sampled: mean ΔE %.3f  p99 %.3f (must exceed the tolerance)\n", s.name.c_str(), c.mean, c.p99);
     }
     if (s.mixed && s.mode == SampleMode::interblock && !s.adaptive) {
       // The tolerance tells the sampling modes apart: the CPU's nearest-block image of the same
