@@ -349,7 +349,13 @@ BENCHMARK(BM_DecodeCpu)->UseRealTime()->Unit(benchmark::kMillisecond)->Iteration
 //   old-gpu   significance order under the same GPU-memory budget
 // The byte budget is the full selection's compressed bytes actually read (level ≥ 2 prefixes)
 // / 4.4 for both old and new. Goals (issue #13): mean ΔE ≤ 1, p99 ≤ 10, frame ≥ 1.4× faster.
-constexpr double kGoalRatio = 4.4;
+// $TVZ_BENCH_GOAL_RATIO overrides the ratio (e.g. 2.2) and $TVZ_BENCH_BITSTREAM the archives'
+// block bitstream (2: averaged coarse levels, rendered cell-centred).
+const double kGoalRatio = std::getenv("TVZ_BENCH_GOAL_RATIO") ? std::atof(std::getenv("TVZ_BENCH_GOAL_RATIO")) : 4.4;
+std::string goal_bitstream_flag() {
+  const char* e = std::getenv("TVZ_BENCH_BITSTREAM");
+  return e ? std::string(" --bitstream ") + std::to_string(std::atoi(e)) : std::string();
+}
 constexpr const char* kGoalSelections[] = {"full", "old", "new", "new-gpu", "old-gpu"};
 
 struct LodSet {
@@ -401,7 +407,7 @@ LodSet make_lod_set(int which) {
     extra = " --block 8";
   }
   const std::string convert = "'" + tvz + "' convert '" + input + "' -o '" + (dir / "a.tvz").string() + "' --fields " + fields +
-                              " --error 1e-3r --temporal none" + extra + " > /dev/null 2>&1";
+                              " --error 1e-3r --temporal none" + extra + goal_bitstream_flag() + " > /dev/null 2>&1";
   if (std::system(convert.c_str()) != 0) {
     s.error = "could not convert " + input;
     return s;
