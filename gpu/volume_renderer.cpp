@@ -685,8 +685,18 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
   mappings_ = mappings;
   loaded_ = need;
   origin_ = origin;
-  // Where the coarse samples sit (render::archive_cell_centred, as load_multires_volume decides).
-  cell_centred_ = render::archive_cell_centred(reader);
+  // Where the coarse samples sit (render::archive_cell_centred, as load_multires_volume decides)
+  // and how far the interblock neighbourhood reaches down: 2m + 1, m the sample offset of the
+  // coarsest level shown in any field (render::MultiresVolume::neighbourhood_offset).
+  neighbourhood_code_ = 0;
+  if (render::archive_cell_centred(reader)) {
+    int coarsest = block_size_;
+    for (uint32_t e : index_) {
+      const int l = static_cast<int>(e & 0xFFu);
+      if (l > 0) coarsest = std::min(coarsest, l);
+    }
+    neighbourhood_code_ = static_cast<uint32_t>(block_size_ / coarsest - 1) + 1u;
+  }
   spacing_ = spacing;
   valid_ = true;
   const auto c = cache_.counters();
@@ -837,7 +847,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   p.sizes = {static_cast<uint32_t>(kTfEntries), 0u, static_cast<uint32_t>(camera.width), static_cast<uint32_t>(camera.height)};
   p.codes = {static_cast<float>(table_per_code[0]), static_cast<float>(table_per_code[1]), 0.0f, 0.0f};
   p.flags = {options.adaptive_step ? 1u : 0u, L.specular > 0 ? 1u : 0u, static_cast<uint32_t>(codec::level_count(block_size_) - 1),
-             cell_centred_ ? 1u : 0u};
+             neighbourhood_code_};
 
   VariantKey key;
   if (active_count == 2) (void)key.define("TWO_FIELDS");

@@ -229,7 +229,9 @@ class VolumeRenderer {
   // State of the last successful update.
   bool valid_ = false;
   std::array<double, 3> origin_{0, 0, 0}, spacing_{1, 1, 1};
-  bool cell_centred_ = false;  // bitstream-v2 coarse levels: samples at cell centres (raycast.comp)
+  // RaycastParams.flags.w: 0, or for bitstream-v2 coarse levels (samples at cell centres) 2m + 1
+  // (raycast.comp).
+  uint32_t neighbourhood_code_ = 0;
   std::vector<render::FieldMapping> mappings_;
   std::vector<bool> loaded_;      // per volume field: bricks resident
   std::vector<uint32_t> index_;   // per (volume field, block): level | slot x, y, z << 8, 16, 24 in units of the level

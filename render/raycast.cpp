@@ -85,7 +85,13 @@ Status MultiresVolume::set_block(int64_t block, int level, std::span<const std::
   if (block < 0 || block >= block_count())
     return Error{ErrorCode::bad_argument, "set_block: block " + std::to_string(block) + " outside 0.." + std::to_string(block_count() - 1)};
   const size_t nf = fields_.size(), nb = static_cast<size_t>(block_count()), b = static_cast<size_t>(block);
+  const auto log2_level = [](int l) {
+    int i = 0;
+    while ((1 << i) < l) ++i;
+    return static_cast<size_t>(i);
+  };
   if (level == 0) {
+    if (levels_[b] > 0) --level_blocks_[log2_level(levels_[b])];
     levels_[b] = 0;
     for (size_t f = 0; f < nf; ++f) std::vector<uint16_t>().swap(samples_[f * nb + b]);
     return {};
@@ -108,7 +114,9 @@ Status MultiresVolume::set_block(int64_t block, int level, std::span<const std::
                                                   std::to_string(samples[f][i]) + ", above " + std::to_string(max_code)};
   }
   for (size_t f = 0; f < nf; ++f) samples_[f * nb + b].assign(samples[f].begin(), samples[f].end());
+  if (levels_[b] > 0) --level_blocks_[log2_level(levels_[b])];
   levels_[b] = static_cast<uint8_t>(level);
+  ++level_blocks_[log2_level(level)];
   return {};
 }
 
@@ -174,6 +182,13 @@ Status MultiresVolume::set_block_from_full(int64_t block, int level, std::span<c
       }
   std::vector<std::span<const uint16_t>> spans(out.begin(), out.end());
   return set_block(block, level, spans);
+}
+
+double MultiresVolume::neighbourhood_offset() const {
+  if (!cell_centred_) return 0.0;
+  for (size_t i = 0; i < level_blocks_.size(); ++i)
+    if (level_blocks_[i] > 0) return sample_offset(1 << i);
+  return 0.0;
 }
 
 double MultiresVolume::code_to_value(int field, double code) const {

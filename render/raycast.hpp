@@ -60,8 +60,9 @@
 //   whole gap between them, e = clamp((x − (F − s_L + o_L)) / (s_L − o_L + o_U), 0, 1) (o = 0:
 //   the formula above, bit for bit);
 //   the 2×2×2 neighbourhood is p + {0,1}³ with p = c, or c − 1 along an axis where the point
-//   lies below c·B + m, m = (B − 1)/2 (m = 0 when not cell-centred: p = c, as above). m lies
-//   inside the sample extent of every level (o ≤ m ≤ B − s + o), so at x = p·B + m every lower
+//   lies below c·B + m, m = (s_max − 1)/2 the offset of the coarsest loaded level (m = 0 when
+//   not cell-centred or everything is at full resolution: p = c, as above). m lies inside the
+//   sample extent of every loaded level (o ≤ m ≤ B − s + o), so at x = p·B + m every lower
 //   edge of the neighbourhood is 0 and at x = (p + 1)·B + m every one is 1: the neighbourhoods
 //   on either side of the switch agree there, and the field is continuous across blocks of any
 //   levels. A point in a block's lower gap blends with its lower neighbours.
@@ -154,8 +155,11 @@ class MultiresVolume {
   // Voxel offset o of the first sample of a level-λ block from the block's lower face: (s − 1)/2
   // when cell-centred (0 at λ = B), else 0; s = B/λ. λ a level 1..B.
   double sample_offset(int level) const { return cell_centred_ ? 0.5 * static_cast<double>(block_size_ / level - 1) : 0.0; }
-  // m of the top of this file: (B − 1)/2 when cell-centred, else 0.
-  double neighbourhood_offset() const { return cell_centred_ ? 0.5 * static_cast<double>(block_size_ - 1) : 0.0; }
+  // m of the top of this file: when cell-centred, the sample offset of the coarsest level any
+  // block is loaded at ((B − 1)/2 with a level-1 block, 0 with every block at full resolution
+  // or none loaded), else 0. The smallest m that keeps the neighbourhoods consistent: the
+  // smaller it is, the more samples take the containing block's own trilinear.
+  double neighbourhood_offset() const;
 
   const std::array<int64_t, 3>& dims() const { return dims_; }
   const std::array<double, 3>& origin() const { return origin_; }
@@ -211,6 +215,7 @@ class MultiresVolume {
   std::array<double, 3> origin_{0, 0, 0}, spacing_{1, 1, 1};
   int block_size_ = 16;
   bool cell_centred_ = false;
+  std::array<int64_t, 7> level_blocks_{};  // loaded blocks per level 2^i (i = 0..6)
   std::array<int64_t, 3> block_grid_{0, 0, 0};
   std::vector<FieldMapping> fields_;
   std::vector<uint8_t> levels_;

@@ -76,8 +76,8 @@ TVZ_LAYOUT_STRUCT(DecodeParams, TVZ_DECODE_PARAMS_MEMBERS)
 //   codes          x, y: TF table position per code unit of active field 0 and 1
 //                  ((entries - 1) / max code); zw: unused
 //   flags          x: adaptive step (1) or not; y: 1 when lighting has a specular term;
-//                  z: log2 of the block size; w: 1 when coarse levels are cell-centred
-//                  (bitstream version 2, render::MultiresVolume::cell_centred)
+//                  z: log2 of the block size; w: 0, or when coarse levels are cell-centred
+//                  (bitstream version 2) 2m + 1, m = render::MultiresVolume::neighbourhood_offset
 #define TVZ_RAYCAST_PARAMS_MEMBERS(M) \
   M(vec4, eye)                        \
   M(vec4, forward)                    \

@@ -71,11 +71,12 @@ int block_size() { return P.dims.w; }
 int block_shift() { return int(P.flags.z); }  // log2(B)
 // Cell-centred volumes (bitstream version 2, render/raycast.hpp): a level-lambda block's first
 // sample lies o = (s - 1) / 2 voxels above its lower face (s = B / lambda; level 1: the block
-// centre), and the interblock neighbourhood reaches one block down below c * B + m,
-// m = (B - 1) / 2. Not cell-centred: o = m = 0. Multiples of 1/2: exact in float.
+// centre), and the interblock neighbourhood reaches one block down below c * B + m, m the
+// offset of the coarsest level shown (render::MultiresVolume::neighbourhood_offset), stored as
+// flags.w = 2m + 1. Not cell-centred: flags.w = 0, o = m = 0. Multiples of 1/2: exact in float.
 bool cell_centred() { return P.flags.w != 0u; }
 float sample_offset(float sp) { return cell_centred() ? 0.5 * (sp - 1.0) : 0.0; }
-float neighbourhood_offset() { return cell_centred() ? 0.5 * float(block_size() - 1) : 0.0; }
+float neighbourhood_offset() { return cell_centred() ? 0.5 * float(P.flags.w - 1u) : 0.0; }
 
 uint entry_of(int field, ivec3 c) {
   return texelFetch(brick_index, ivec3(c.x, c.y, c.z + int(field == 0 ? P.tables.x : P.tables.y)), 0).r;

@@ -291,6 +291,7 @@ struct Scene {
   bool adaptive = false;
   Camera camera;
   int bitstream = 1;  // of the scene archive; 2: cell-centred coarse levels
+  int min_level = 0;  // mixed levels below it raised to it (a coarsest level other than 1)
 };
 
 std::vector<Scene> all_scenes() {
@@ -321,6 +322,11 @@ std::vector<Scene> all_scenes() {
         c.name += "_v2";
         c.bitstream = 2;
         v.push_back(c);
+        if (c.name == "interblock_mixed_perspective_v2") {
+          c.name = "interblock_mixed_from_level2_v2";  // the neighbourhood reaches down less
+          c.min_level = 2;
+          v.push_back(c);
+        }
       }
   return v;
 }
@@ -347,7 +353,9 @@ TEST_P(GlRaycastScene, ImageAndCountersMatchTheCpuReference) {
     SCOPED_TRACE(s.name);
     const std::vector<int> fields = s.fields == 2 ? std::vector<int>{0, 1} : std::vector<int>{0};
     const std::vector<FieldMapping> maps(fields.size(), FieldMapping{0.0, 1.0, 16});
-    const LodSelection lod = s.mixed ? mixed_levels(nb) : full_levels(nb, 8);
+    LodSelection lod = s.mixed ? mixed_levels(nb) : full_levels(nb, 8);
+    for (auto& l : lod.level)
+      if (l > 0) l = std::max(l, s.min_level);
     auto cpu_vol = render::load_multires_volume(*reader, 0, fields, maps, kOrigin, kSpacing, lod);
     ASSERT_TRUE(cpu_vol.ok()) << cpu_vol.error().message;
     ASSERT_TRUE(renderer_->update(*reader, 0, fields, maps, kOrigin, kSpacing, lod).ok());

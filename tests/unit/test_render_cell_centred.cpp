@@ -65,7 +65,22 @@ TEST(CellCentred, OffsetsPlaceCoarseSamplesAtCellCentresAndLeaveTheFullLevelAndV
   EXPECT_EQ(v->sample_offset(4), 1.5);
   EXPECT_EQ(v->sample_offset(2), 3.5);
   EXPECT_EQ(v->sample_offset(1), 7.5) << "the level-1 mean at the block centre";
+  // The neighbourhood reaches down by the offset of the coarsest loaded level.
+  EXPECT_EQ(v->neighbourhood_offset(), 0.0) << "nothing loaded";
+  const std::vector<uint16_t> full(16 * 16 * 16, 7), four(64, 7), one(1, 7);
+  const std::span<const uint16_t> sf[1] = {full}, s4[1] = {four}, s1[1] = {one};
+  ASSERT_TRUE(v->set_block(0, 16, sf).ok());
+  EXPECT_EQ(v->neighbourhood_offset(), 0.0) << "full resolution: the v1 neighbourhood";
+  ASSERT_TRUE(v->set_block(1, 4, s4).ok());
+  EXPECT_EQ(v->neighbourhood_offset(), 1.5);
+  ASSERT_TRUE(v->set_block(0, 1, s1).ok());
   EXPECT_EQ(v->neighbourhood_offset(), 7.5);
+  EXPECT_FALSE(v->set_block(0, 3, s1).ok());
+  EXPECT_EQ(v->neighbourhood_offset(), 7.5) << "a rejected call changes nothing";
+  ASSERT_TRUE(v->set_block(0, 0, {}).ok());
+  EXPECT_EQ(v->neighbourhood_offset(), 1.5);
+  v->set_cell_centred(false);
+  EXPECT_EQ(v->neighbourhood_offset(), 0.0);
 }
 
 TEST(CellCentred, ConstantFieldIsExactEverywhereAtRandomLevelsWithUnloadedNeighbours) {
@@ -222,9 +237,11 @@ TEST(CellCentred, InterblockIsContinuousAcrossFacesBetweenLevelsFourAndSixteenAn
       const double l = pair.sample({16 - 1e-9, y, z}, SampleMode::interblock).value[0];
       const double r = pair.sample({16 + 1e-9, y, z}, SampleMode::interblock).value[0];
       EXPECT_NEAR(l, r, 1e-3) << y << " " << z;
-      // At a switch plane (the coarse block's centre plane, x = 7.5) too.
-      const double a = pair.sample({7.5 - 1e-9, y, z}, SampleMode::interblock).value[0];
-      const double b = pair.sample({7.5 + 1e-9, y, z}, SampleMode::interblock).value[0];
+      // At a switch plane (x = m, the coarsest level's first sample plane) too.
+      const double m = pair.neighbourhood_offset();
+      EXPECT_EQ(m, 1.5);
+      const double a = pair.sample({16 + m - 1e-9, y, z}, SampleMode::interblock).value[0];
+      const double b = pair.sample({16 + m + 1e-9, y, z}, SampleMode::interblock).value[0];
       EXPECT_NEAR(a, b, 1e-3) << y << " " << z;
     }
 }
