@@ -801,9 +801,13 @@ void vtk_side_by_side() {
 int main(int argc, char** argv) {
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  print_table();
-  print_goal_table();
+  // TVZ_BENCH_VTK_ONLY=1: only the side-by-side table (minutes less where only the casters'
+  // speed against VTK is being worked on).
+  if (!std::getenv("TVZ_BENCH_VTK_ONLY")) {
+    benchmark::RunSpecifiedBenchmarks();
+    print_table();
+    print_goal_table();
+  }
   vtk_side_by_side();
   benchmark::Shutdown();
   return 0;

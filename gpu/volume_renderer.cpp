@@ -22,12 +22,12 @@ using Vec3 = std::array<double, 3>;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
 // Binding points of raycast.comp.
-constexpr GLuint kParamsBinding = 0, kCounterBinding = 3, kImageUnit = 0, kAtlasUnit = 0, kIndexUnit = 1, kTfUnit = 2;
+constexpr GLuint kParamsBinding = 0, kCounterBinding = 3, kImageUnit = 0, kAtlasUnit = 0, kIndexUnit = 1, kTfUnit = 2, kSkipUnit = 3;
 // Entries of the TF table per field: one per 16 codes of a 16-bit field; the piecewise-linear
 // TF between entries is reconstructed by linear filtering (exact wherever no TF point falls
 // strictly between two entries).
 constexpr int kTfEntries = 4096;
-constexpr int kCounterCount = 6;
+constexpr int kCounterCount = 7;
 // The brick index packs level | slot x << 8 | slot y << 16 | slot z << 24, slot coordinates in
 // units of the brick's level: at most 256 slots per axis in each level's slot grid.
 constexpr uint64_t kMaxSlotsPerAxis = 256;
@@ -70,7 +70,7 @@ VolumeRenderer::~VolumeRenderer() {
   const GLuint buffers[] = {params_, counters_};
   for (GLuint b : buffers)
     if (b != 0) glDeleteBuffers(1, &b);
-  const GLuint textures[] = {atlas_, image_, index_tex_, tf_tex_};
+  const GLuint textures[] = {atlas_, image_, index_tex_, tf_tex_, skip_tex_};
   for (GLuint t : textures)
     if (t != 0) glDeleteTextures(1, &t);
 }
@@ -686,6 +686,7 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
   loaded_ = need;
   origin_ = origin;
   spacing_ = spacing;
+  cell_ranges_valid_ = false;  // recomputed from the new bricks at the next render
   valid_ = true;
   const auto c = cache_.counters();
   st.evictions = c.evictions - counters_before.evictions;
@@ -714,6 +715,132 @@ Result<std::vector<uint16_t>> VolumeRenderer::brick_samples(size_t field, int64_
                        static_cast<GLint>(e >> 24) * level, level, level, level, GL_RED, GL_UNSIGNED_SHORT,
                        static_cast<GLsizei>(out.size() * sizeof(uint16_t)), out.data());
   return out;
+}
+
+Status VolumeRenderer::compute_cell_ranges() {
+  const int64_t B = block_size_;
+  const std::array<int64_t, 3> grid{(dims_[0] + B - 1) / B, (dims_[1] + B - 1) / B, (dims_[2] + B - 1) / B};
+  const int64_t nb = grid[0] * grid[1] * grid[2];
+  for (int a = 0; a < 3; ++a) cells_[a] = (dims_[a] + kSkipCell - 1) / kSkipCell;
+  const size_t ncell = static_cast<size_t>(cells_[0] * cells_[1] * cells_[2]);
+  const size_t nf = loaded_.size();
+  // The bricks as the index shows them, read back once (level³ codes each, x fastest).
+  std::vector<std::vector<std::vector<uint16_t>>> bricks(nf);
+  glPixelStorei(GL_PACK_ALIGNMENT, 2);
+  for (size_t f = 0; f < nf; ++f) {
+    if (!loaded_[f]) continue;
+    bricks[f].resize(static_cast<size_t>(nb));
+    for (int64_t b = 0; b < nb; ++b) {
+      const uint32_t e = index_[f * static_cast<size_t>(nb) + static_cast<size_t>(b)];
+      const int level = static_cast<int>(e & 0xFFu);
+      if (level == 0) continue;
+      auto& out = bricks[f][static_cast<size_t>(b)];
+      out.resize(static_cast<size_t>(level) * level * level);
+      glGetTextureSubImage(atlas_, 0, static_cast<GLint>((e >> 8) & 0xFFu) * level, static_cast<GLint>((e >> 16) & 0xFFu) * level,
+                           static_cast<GLint>(e >> 24) * level, level, level, level, GL_RED, GL_UNSIGNED_SHORT,
+                           static_cast<GLsizei>(out.size() * sizeof(uint16_t)), out.data());
+    }
+  }
+  const auto level_of = [&](size_t f, int64_t b) { return static_cast<int>(index_[f * static_cast<size_t>(nb) + static_cast<size_t>(b)] & 0xFFu); };
+  const auto index = [&](int64_t x, int64_t y, int64_t z) { return x + grid[0] * (y + grid[1] * z); };
+  cell_ranges_.assign(nf, {});
+  for (size_t f = 0; f < nf; ++f) {
+    if (!loaded_[f]) continue;
+    CellRanges& cr = cell_ranges_[f];
+    cr.lo.assign(ncell, UINT16_MAX);
+    cr.hi.assign(ncell, 0);
+    cr.open.assign(ncell, 0);
+    cr.lo_nearest.assign(ncell, UINT16_MAX);
+    cr.hi_nearest.assign(ncell, 0);
+    cr.open_nearest.assign(ncell, 1);
+    for (int64_t z = 0; z < cells_[2]; ++z)
+      for (int64_t y = 0; y < cells_[1]; ++y)
+        for (int64_t x = 0; x < cells_[0]; ++x) {
+          const size_t cell = static_cast<size_t>(x + cells_[0] * (y + cells_[1] * z));
+          const std::array<int64_t, 3> cc{x, y, z};
+          std::array<int64_t, 3> lo, hi, c;
+          for (int a = 0; a < 3; ++a) {
+            lo[a] = cc[a] * kSkipCell;
+            hi[a] = std::min(lo[a] + kSkipCell, dims_[a] - 1);
+            c[a] = std::min(lo[a] / B, grid[a] - 1);
+          }
+          // The shader's weights and traversal follow field 0's levels (the index's first
+          // table); values come from field f's bricks at their own levels.
+          const int l0 = level_of(0, index(c[0], c[1], c[2]));
+          if (l0 == 0) {
+            cr.open[cell] = 1;  // never entered: the traversal passes over unloaded blocks
+            continue;
+          }
+          uint16_t rmin = UINT16_MAX, rmax = 0;
+          bool open = false;
+          // What raycast.comp's block_value reads of brick (f, blk) anywhere in the cell's box:
+          // per axis samples floor(u(lo)) (at most λ − 2) to floor(u(hi)) + 1 (at most λ − 1).
+          const auto add = [&](int64_t blk, const std::array<int64_t, 3>& bc) {
+            const int l = level_of(f, blk);
+            if (l == 0) {
+              open = true;
+              return;
+            }
+            const uint16_t* d = bricks[f][static_cast<size_t>(blk)].data();
+            if (l == 1) {
+              rmin = std::min(rmin, d[0]);
+              rmax = std::max(rmax, d[0]);
+              return;
+            }
+            const double s = static_cast<double>(B / l);
+            int i0[3], i1[3];
+            for (int a = 0; a < 3; ++a) {
+              const double top = static_cast<double>(l - 1), base = static_cast<double>(bc[a] * B);
+              i0[a] = std::min(static_cast<int>(std::clamp((static_cast<double>(lo[a]) - base) / s, 0.0, top)), l - 2);
+              i1[a] = std::min(static_cast<int>(std::clamp((static_cast<double>(hi[a]) - base) / s, 0.0, top)) + 1, l - 1);
+            }
+            for (int k = i0[2]; k <= i1[2]; ++k)
+              for (int j = i0[1]; j <= i1[1]; ++j)
+                for (int i = i0[0]; i <= i1[0]; ++i) {
+                  const uint16_t q = d[static_cast<size_t>(i + l * (j + l * k))];
+                  rmin = std::min(rmin, q);
+                  rmax = std::max(rmax, q);
+                }
+          };
+          add(index(c[0], c[1], c[2]), c);
+          cr.lo_nearest[cell] = rmin;  // nearest_block reads the containing block alone
+          cr.hi_nearest[cell] = rmax;
+          cr.open_nearest[cell] = open ? 1 : 0;
+          // Interblock: neighbour c + k weighs in only where, along each axis of k, the point
+          // lies in a lower block's gap (v_a > face − s, s of the lower block or s0 where that
+          // one is unloaded): render::MultiresVolume::code_range's reach.
+          std::array<double, 8> sp{};
+          std::array<int64_t, 8> blk{};
+          for (int k = 0; k < 8; ++k) {
+            const std::array<int64_t, 3> bc{c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)};
+            const bool inside = bc[0] < grid[0] && bc[1] < grid[1] && bc[2] < grid[2];
+            blk[static_cast<size_t>(k)] = inside ? index(bc[0], bc[1], bc[2]) : -1;
+            const int l = inside ? level_of(0, blk[static_cast<size_t>(k)]) : 0;
+            sp[static_cast<size_t>(k)] = static_cast<double>(B / (l > 0 ? l : l0));
+          }
+          bool reach[3];
+          for (int a = 0; a < 3; ++a) {
+            double smax = 0;
+            for (int j = 0; j < 8; ++j)
+              if (!((j >> a) & 1)) smax = std::max(smax, sp[static_cast<size_t>(j)]);
+            // One voxel of slack over the exact bound: float positions in the shader.
+            reach[a] = static_cast<double>(hi[a]) + 1e-3 > static_cast<double>((c[a] + 1) * B) - smax;
+          }
+          for (int k = 1; k < 8; ++k) {
+            const int64_t b = blk[static_cast<size_t>(k)];
+            if (b < 0 || level_of(0, b) == 0) continue;
+            bool can = true;
+            for (int a = 0; a < 3; ++a)
+              if (((k >> a) & 1) && !reach[a]) can = false;
+            if (can) add(b, {c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)});
+          }
+          cr.lo[cell] = rmin;
+          cr.hi[cell] = rmax;
+          cr.open[cell] = open ? 1 : 0;
+        }
+  }
+  cell_ranges_valid_ = true;
+  return {};
 }
 
 Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, const render::RenderScene& scene,
@@ -798,6 +925,54 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
     }
   }
 
+  // Empty-space skipping: a cell is skipped where, for every active field, no TF table entry the
+  // shader's linear lookup can reach from the cell's code range (one entry of slack each side
+  // for the float rounding of code · entries per code) has an opacity above 0. A skipped sample
+  // would have composited exactly nothing, so the image is the one without skipping.
+  const bool skip = options.skip_empty && active_count > 0;
+  if (skip) {
+    if (!cell_ranges_valid_) TVZ_TRY(compute_cell_ranges());
+    std::vector<int32_t> visible[render::kMaxRenderFields];  // prefix counts of entries with alpha > 0
+    for (int j = 0; j < active_count; ++j) {
+      visible[j].assign(kTfEntries + 1, 0);
+      for (int i = 0; i < kTfEntries; ++i)
+        visible[j][static_cast<size_t>(i) + 1] =
+            visible[j][static_cast<size_t>(i)] + (tf_data[(static_cast<size_t>(j) * kTfEntries + static_cast<size_t>(i)) * 4 + 3] > 0 ? 1 : 0);
+    }
+    const size_t ncell = static_cast<size_t>(cells_[0] * cells_[1] * cells_[2]);
+    std::vector<uint8_t> empty(ncell, 1);
+    for (int j = 0; j < active_count; ++j) {
+      const CellRanges& cr = cell_ranges_[static_cast<size_t>(active[j])];
+      const bool inter = options.mode == render::SampleMode::interblock;
+      const auto& rlo = inter ? cr.lo : cr.lo_nearest;
+      const auto& rhi = inter ? cr.hi : cr.hi_nearest;
+      const auto& ropen = inter ? cr.open : cr.open_nearest;
+      const double tpc = table_per_code[j];
+      for (size_t c = 0; c < ncell; ++c) {
+        if (!empty[c]) continue;
+        if (ropen[c]) {
+          empty[c] = 0;
+          continue;
+        }
+        const int64_t e0 = std::max<int64_t>(0, static_cast<int64_t>(std::floor(rlo[c] * tpc)) - 1);
+        const int64_t e1 = std::min<int64_t>(kTfEntries - 1, static_cast<int64_t>(std::floor(rhi[c] * tpc)) + 2);
+        if (visible[j][static_cast<size_t>(e1) + 1] - visible[j][static_cast<size_t>(e0)] > 0) empty[c] = 0;
+      }
+    }
+    if (skip_tex_ == 0 || skip_dims_ != cells_) {
+      if (skip_tex_ != 0) glDeleteTextures(1, &skip_tex_);
+      glCreateTextures(GL_TEXTURE_3D, 1, &skip_tex_);
+      glTextureStorage3D(skip_tex_, 1, GL_R8UI, static_cast<GLsizei>(cells_[0]), static_cast<GLsizei>(cells_[1]),
+                         static_cast<GLsizei>(cells_[2]));
+      glTextureParameteri(skip_tex_, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+      glTextureParameteri(skip_tex_, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+      skip_dims_ = cells_;
+    }
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    glTextureSubImage3D(skip_tex_, 0, 0, 0, 0, static_cast<GLsizei>(cells_[0]), static_cast<GLsizei>(cells_[1]),
+                        static_cast<GLsizei>(cells_[2]), GL_RED_INTEGER, GL_UNSIGNED_BYTE, empty.data());
+  }
+
   // Camera basis as render::camera_ray builds it, in double, then rounded once.
   const glm::dvec3 fwd = unit_or_zero(render::to_glm(camera.target) - render::to_glm(camera.eye));
   const glm::dvec3 right = unit_or_zero(glm::cross(fwd, render::to_glm(camera.up)));
@@ -840,6 +1015,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   if (active_count == 2) (void)key.define("TWO_FIELDS");
   if (L.enabled && active_count > 0) (void)key.define("LIGHTING");
   if (options.mode == render::SampleMode::interblock && active_count > 0) (void)key.define("INTERBLOCK");
+  if (skip) (void)key.define("SKIP");
   auto program = shaders_.program("raycast.comp", key);
   TVZ_TRY(program);
 
@@ -868,6 +1044,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   glBindTextureUnit(kAtlasUnit, atlas_);
   glBindTextureUnit(kIndexUnit, index_tex_);
   glBindTextureUnit(kTfUnit, tf_tex_);
+  if (skip) glBindTextureUnit(kSkipUnit, skip_tex_);
   glUseProgram(*program);
   glDispatchCompute(static_cast<GLuint>((camera.width + 7) / 8), static_cast<GLuint>((camera.height + 7) / 8), 1);
   glMemoryBarrier(GL_TEXTURE_UPDATE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
@@ -882,6 +1059,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   rs.gradient_evaluations = count(3);
   rs.blocks_skipped = count(4);
   rs.rays_terminated = count(5);
+  rs.samples_skipped = count(6);
   rs.wall_seconds = std::chrono::duration<double>(Clock::now() - start).count();
   if (stats) *stats = rs;
   return img;

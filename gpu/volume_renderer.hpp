@@ -244,6 +244,27 @@ class VolumeRenderer {
   const archive::ArchiveReader* shown_reader_ = nullptr;
   std::array<int64_t, 3> index_dims_{0, 0, 0};
 
+  // Empty-space skipping (the GPU twin of render::raycast's per-cell grid): per volume field and
+  // cell of kSkipCell³ voxels, the code range [lo, hi] every sample the shader can reconstruct
+  // there lies in (the bricks read back after each update, the reach of the trilinear and of the
+  // interblock blend included, as render::MultiresVolume::code_range; and for nearest_block), or open = 1 where the
+  // cell is never skipped (a brick it reads is not loaded for that field). Classified against
+  // the scene's transfer-function tables at each render() into skip_tex_ (r8ui, 1 = every
+  // active field is transparent there). Computed lazily at the first render after an update.
+  static constexpr int kSkipCell = 4;
+  struct CellRanges {
+    std::vector<uint16_t> lo, hi;  // interblock
+    std::vector<uint8_t> open;
+    std::vector<uint16_t> lo_nearest, hi_nearest;  // nearest_block: the containing block's brick alone
+    std::vector<uint8_t> open_nearest;
+  };
+  Status compute_cell_ranges();
+  std::vector<CellRanges> cell_ranges_;  // per volume field (empty: not loaded)
+  bool cell_ranges_valid_ = false;
+  std::array<int64_t, 3> cells_{0, 0, 0};
+  GLuint skip_tex_ = 0;
+  std::array<int64_t, 3> skip_dims_{0, 0, 0};
+
   // Ray casting.
   GLuint params_ = 0, counters_ = 0, image_ = 0, tf_tex_ = 0;
   int image_w_ = 0, image_h_ = 0;

@@ -10,6 +10,11 @@
 //   TWO_FIELDS  a second field is sampled and classified
 //   LIGHTING    gradients and shading
 //   INTERBLOCK  interblock reconstruction across block faces (else nearest_block)
+//   SKIP        empty-space skipping: skip_grid (r8ui, one texel per 4^3-voxel cell) is 1 where
+//               every active field's TF is transparent over every code the shader can
+//               reconstruct in the cell (VolumeRenderer::compute_cell_ranges, classified on the
+//               CPU per render); the samples of the ray's run through such a cell are counted
+//               and passed over at the same positions, so the image is the one without SKIP
 //
 // Precision: the CPU works in double, this shader in float. Where the two must take the same
 // branch the shader does what the CPU does on the same numbers: positions are clamped into the
@@ -44,6 +49,12 @@ layout(rgba32f, binding = 0) uniform writeonly image2D out_image;
 layout(binding = 0) uniform sampler3D atlas;
 layout(binding = 1) uniform usampler3D brick_index;
 layout(binding = 2) uniform sampler2D tf_table;
+#ifdef SKIP
+layout(binding = 3) uniform usampler3D skip_grid;
+// Distance (voxels) a skipped run keeps from its cell's faces: far above the float rounding of
+// sample positions (about 1e-5 voxels at a few hundred voxels), far below a step.
+const float kSkipMargin = 1e-3;
+#endif
 
 #ifdef TWO_FIELDS
 #define NF 2
@@ -52,14 +63,15 @@ layout(binding = 2) uniform sampler2D tf_table;
 #endif
 
 // Counters: rays_hit, samples, field_samples, gradient_evaluations, blocks_skipped,
-// rays_terminated; each a 64-bit count in two uints (low, high).
+// rays_terminated, samples_skipped; each a 64-bit count in two uints (low, high).
 #define C_HIT 0
 #define C_SAMPLES 1
 #define C_FIELD_SAMPLES 2
 #define C_GRADIENTS 3
 #define C_SKIPPED 4
 #define C_TERMINATED 5
-#define C_COUNT 6
+#define C_SAMPLES_SKIPPED 6
+#define C_COUNT 7
 shared uint group_count[C_COUNT];
 
 // Positions this far (in voxels) outside the box still sample its face (the CPU allows 1e-6 in
@@ -237,7 +249,7 @@ vec3 shade(vec4 rgba, vec3 v, int j, float code, vec3 view, inout uint gradients
 void main() {
   if (gl_LocalInvocationIndex < uint(C_COUNT)) group_count[gl_LocalInvocationIndex] = 0u;
   barrier();
-  uint n_hit = 0u, n_samples = 0u, n_field = 0u, n_grad = 0u, n_skipped = 0u, n_term = 0u;
+  uint n_hit = 0u, n_samples = 0u, n_field = 0u, n_grad = 0u, n_skipped = 0u, n_term = 0u, n_sskip = 0u;
 
   const ivec2 px = ivec2(gl_GlobalInvocationID.xy);
   const int W = int(P.sizes.z), H = int(P.sizes.w);
@@ -318,6 +330,33 @@ void main() {
               const float tm = t + (float(i) + 0.5) * ds;
               const vec3 v = ov + dv * tm;
               ++n_samples;
+#ifdef SKIP
+              {
+                // render::raycast's skip: the cell of the clamped position; where it is empty,
+                // the samples up to where the ray leaves the cell shrunk by kSkipMargin.
+                const vec3 vc = clamp(v, vec3(0.0), hi);
+                const ivec3 cc = min(ivec3(vc) >> 2, ((P.dims.xyz + 3) >> 2) - 1);
+                const bool inside = all(greaterThanEqual(v, vec3(-kBoxSlack))) && all(lessThanEqual(v, hi + kBoxSlack));
+                if (inside && texelFetch(skip_grid, cc, 0).r != 0u) {
+                  const vec3 clo = vec3(cc * 4) + kSkipMargin, chi = min(vec3(cc * 4 + 4), hi) - kSkipMargin;
+                  int next = i + 1;
+                  if (all(greaterThan(vc, clo)) && all(lessThan(vc, chi))) {
+                    float t_exit = inf_f();
+                    for (int a = 0; a < 3; ++a) {
+                      if (dv[a] > 0.0) t_exit = min(t_exit, (chi[a] - ov[a]) / dv[a]);
+                      else if (dv[a] < 0.0) t_exit = min(t_exit, (clo[a] - ov[a]) / dv[a]);
+                    }
+                    const float x = (t_exit - t) / ds - 0.5;
+                    if (x > float(i + 1)) next = int(ceil(min(x, float(n))));
+                  }
+                  n_samples += uint(next - i - 1);
+                  n_field += uint((next - i) * active_count);
+                  n_sskip += uint(next - i);
+                  i = next - 1;
+                  continue;
+                }
+              }
+#endif
               vec2 code;
               if (!sample_at(v, mask, code)) continue;
               n_field += uint(active_count);
@@ -362,6 +401,7 @@ void main() {
   if (n_grad > 0u) atomicAdd(group_count[C_GRADIENTS], n_grad);
   if (n_skipped > 0u) atomicAdd(group_count[C_SKIPPED], n_skipped);
   if (n_term > 0u) atomicAdd(group_count[C_TERMINATED], n_term);
+  if (n_sskip > 0u) atomicAdd(group_count[C_SAMPLES_SKIPPED], n_sskip);
   barrier();
   if (gl_LocalInvocationIndex < uint(C_COUNT)) {
     const uint i = gl_LocalInvocationIndex;

@@ -349,6 +349,24 @@ TEST_P(GlRaycastScene, ImageAndCountersMatchTheCpuReference) {
     ASSERT_TRUE(actual.ok()) << actual.error().message;
     expect_images_agree(*actual, *expected, s.name);
     expect_counters_close(gs, cs, s.name);
+    {
+      // Empty-space skipping passes over samples that would composite nothing: the image is
+      // bit for bit the one without it, and so are the sample counts.
+      RenderOptions no_skip = opt;
+      no_skip.skip_empty = false;
+      RenderStats ns;
+      auto plain = renderer_->render(s.camera, scene, no_skip, &ns);
+      ASSERT_TRUE(plain.ok()) << plain.error().message;
+      EXPECT_TRUE(plain->pixels == actual->pixels) << s.name << ": skipping changed the GPU image";
+      EXPECT_EQ(ns.samples, gs.samples);
+      EXPECT_EQ(ns.field_samples, gs.field_samples);
+      EXPECT_EQ(ns.samples_skipped, 0);
+      if (cs.samples_skipped > 0) {
+        EXPECT_GT(gs.samples_skipped, 0) << s.name << ": the CPU skips samples here, the GPU none";
+      }
+      std::printf("[ skip     ] %-28s samples skipped: GPU %lld, CPU %lld of %lld\n", s.name.c_str(),
+                  static_cast<long long>(gs.samples_skipped), static_cast<long long>(cs.samples_skipped), static_cast<long long>(cs.samples));
+    }
     if (s.lit) {
       EXPECT_GT(gs.gradient_evaluations, 0);
     } else {
