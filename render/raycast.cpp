@@ -1019,7 +1019,6 @@ struct Renderer {
             int m = 0;
             bool empty_next = false;
             Vec3 v_empty{0, 0, 0};
-            int64_t cell_empty = 0;
             for (; m < kBatch && i + m < n; ++m) {
               const double tm = t + (static_cast<double>(i + m) + 0.5) * ds;
               // Voxel coordinates along the ray in voxel units (MultiresVolume::sample divides
@@ -1040,7 +1039,6 @@ struct Renderer {
                 if (skip.empty[static_cast<size_t>(cell)]) {
                   empty_next = true;
                   v_empty = v;
-                  cell_empty = cell;
                   break;
                 }
               }
@@ -1089,28 +1087,43 @@ struct Renderer {
             // in this cell whatever the rounding of its own coordinates (about 10⁻¹² voxels). A
             // sample closer than the margin to a cell face only skips itself (rays running in
             // a face stay exact).
-            const Vec3& v = v_empty;
-            const int64_t cell = cell_empty;
-            int64_t next = i + 1;
-            const int64_t cx[3] = {cell % skip.n[0], (cell / skip.n[0]) % skip.n[1], cell / (skip.n[0] * skip.n[1])};
-            double t_exit = std::numeric_limits<double>::infinity();
-            bool clear = true;
-            for (int a = 0; a < 3; ++a) {
-              const double lo = static_cast<double>(cx[a] * skip.cs) + kSkipMargin;
-              const double hi = static_cast<double>(std::min((cx[a] + 1) * skip.cs, vol.dims()[a] - 1)) - kSkipMargin;
-              if (!(v[a] > lo && v[a] < hi)) clear = false;
-              if (dv[a] > 0) t_exit = std::min(t_exit, (hi - ov[a]) / dv[a]);
-              else if (dv[a] < 0) t_exit = std::min(t_exit, (lo - ov[a]) / dv[a]);
+            // Consecutive empty cells are passed over here, one after the other, without going
+            // back through the batch.
+            for (Vec3 v = v_empty;;) {
+              int64_t next = i + 1;
+              // The cell's coordinates from the clamped position (shifts, as cell_of: no integer
+              // division per skip).
+              int64_t cx[3];
+              for (int a = 0; a < 3; ++a) cx[a] = std::min(static_cast<int64_t>(v[a]) >> skip.shift, skip.n[a] - 1);
+              double t_exit = std::numeric_limits<double>::infinity();
+              bool clear = true;
+              for (int a = 0; a < 3; ++a) {
+                const double lo = static_cast<double>(cx[a] * skip.cs) + kSkipMargin;
+                const double hi = static_cast<double>(std::min((cx[a] + 1) * skip.cs, vol.dims()[a] - 1)) - kSkipMargin;
+                if (!(v[a] > lo && v[a] < hi)) clear = false;
+                if (dv[a] > 0) t_exit = std::min(t_exit, (hi - ov[a]) / dv[a]);
+                else if (dv[a] < 0) t_exit = std::min(t_exit, (lo - ov[a]) / dv[a]);
+              }
+              if (clear) {
+                // Samples k with t + (k + 0.5)·ds < t_exit are inside.
+                const double x = (t_exit - t) / ds - 0.5;
+                if (x > static_cast<double>(i + 1)) next = std::min<int64_t>(n, static_cast<int64_t>(std::ceil(x)));
+              }
+              cnt.samples += next - i;
+              cnt.field_samples += (next - i) * active_count;
+              cnt.samples_skipped += next - i;
+              i = next;
+              if (i >= n) break;
+              // The next sample: inside the box and in an empty cell too? (The batch's test.)
+              const double tm = t + (static_cast<double>(i) + 0.5) * ds;
+              bool inside = true;
+              for (int a = 0; a < 3; ++a) {
+                v[a] = ov[a] + tm * dv[a];
+                if (!(v[a] >= -kBoxSlack && v[a] <= top[a] + kBoxSlack)) inside = false;
+                v[a] = std::clamp(v[a], 0.0, top[a]);
+              }
+              if (!inside || !skip.empty[static_cast<size_t>(skip.cell_of(v))]) break;
             }
-            if (clear) {
-              // Samples k with t + (k + 0.5)·ds < t_exit are inside.
-              const double x = (t_exit - t) / ds - 0.5;
-              if (x > static_cast<double>(i + 1)) next = std::min<int64_t>(n, static_cast<int64_t>(std::ceil(x)));
-            }
-            cnt.samples += next - i;
-            cnt.field_samples += (next - i) * active_count;
-            cnt.samples_skipped += next - i;
-            i = next;
           }
         }
       }

@@ -293,6 +293,10 @@ std::vector<Scene> all_scenes() {
   const Vec3 far_eye{kCentre[0] + 2.2, kCentre[1] + 1.4, kCentre[2] + 3.0};
   return {
       {"nearest_full_perspective", 1, false, false, false, SampleMode::nearest_block, false, perspective(far_eye, kCentre, 64, 64)},
+      // Full resolution, interblock: every gap is between equal levels (the shader's
+      // blend_equal_levels path), lit and unlit.
+      {"interblock_full_perspective", 1, false, false, false, SampleMode::interblock, false, perspective(far_eye, kCentre, 64, 64)},
+      {"interblock_full_lit_two_fields", 2, true, true, false, SampleMode::interblock, false, perspective(far_eye, kCentre, 64, 64)},
       {"interblock_mixed_perspective", 1, false, false, true, SampleMode::interblock, false, perspective(far_eye, kCentre, 96, 72)},
       {"nearest_mixed_perspective", 1, false, false, true, SampleMode::nearest_block, false, perspective(far_eye, kCentre, 64, 64)},
       {"interblock_mixed_ortho", 1, false, false, true, SampleMode::interblock, false,
