@@ -756,8 +756,11 @@ void vtk_side_by_side() {
     int64_t samples = 0, skipped = 0;
   };
   Cell cells[2][2];  // [lit][gpu]
+  // TVZ_BENCH_VTK_ROUNDS=N: N rounds instead of kVtkRounds (1 for repeated runs under a deadline).
+  int rounds = kVtkRounds;
+  if (const char* e = std::getenv("TVZ_BENCH_VTK_ROUNDS")) rounds = std::max(1, std::atoi(e));
   double load_lo = 1e300, load_hi = 0;
-  for (int round = 0; round < kVtkRounds; ++round)
+  for (int round = 0; round < rounds; ++round)
     for (int lit = 0; lit < 2; ++lit)
       for (int g = 0; g < 2; ++g) {
         if (g && !gpu_r) continue;
@@ -766,7 +769,8 @@ void vtk_side_by_side() {
         load_hi = std::max(load_hi, l);
         Cell& c = cells[lit][g];
         render::RenderStats st;
-        const double t = tvz_ms(g != 0, lit != 0, &st), v = vtk_ms(g ? "gpu" : "cpu", lit != 0);
+        // TVZ_BENCH_TVZ_ONLY=1: tvz's columns alone (while working on the casters; no VTK run).
+        const double t = tvz_ms(g != 0, lit != 0, &st), v = std::getenv("TVZ_BENCH_TVZ_ONLY") ? -1.0 : vtk_ms(g ? "gpu" : "cpu", lit != 0);
         if (t >= 0) c.tvz = std::min(c.tvz, t);
         if (v >= 0) c.vtk = std::min(c.vtk, v);
         c.samples = st.samples;
@@ -774,9 +778,10 @@ void vtk_side_by_side() {
       }
   std::printf("isoturb64 step 0, lambda2 %lldx%lldx%lld, vortex preset over p0.5..p99.5 [%.4g, %.4g], step 0.5 voxel, %dx%d, full resolution,\n",
               static_cast<long long>(d[0]), static_cast<long long>(d[1]), static_cast<long long>(d[2]), lo, hi, kVtkSize, kVtkSize);
-  std::printf("  wall ms/frame (min of %d rounds of %d frames), %u threads, load average %.2f..%.2f during the runs\n", kVtkRounds,
+  std::printf("  wall ms/frame (min of %d rounds of %d frames), %u threads, load average %.2f..%.2f during the runs\n", rounds,
               kVtkFrames, thread_count(), load_lo, load_hi);
-  std::printf("%-6s %-5s %10s %10s %8s  %-36s %12s\n", "light", "tvz", "tvz ms", "VTK ms", "tvz/VTK", "VTK mapper", "tvz samples");
+  std::printf("%-6s %-5s %10s %10s %8s  %-36s %12s %12s\n", "light", "tvz", "tvz ms", "VTK ms", "tvz/VTK", "VTK mapper", "tvz samples",
+              "of them skip");
   for (int lit = 0; lit < 2; ++lit)
     for (int g = 0; g < 2; ++g) {
       const Cell& c = cells[lit][g];
@@ -786,8 +791,9 @@ void vtk_side_by_side() {
         continue;
       }
       const auto fmt = [](double x) { return x < 1e300 ? x : -1.0; };
-      std::printf("%-6s %-5s %10.1f %10.1f %7.2fx  %-36s %12lld\n", lit ? "on" : "off", g ? "gpu" : "cpu", fmt(c.tvz), fmt(c.vtk),
-                  c.tvz < 1e300 && c.vtk < 1e300 ? c.tvz / c.vtk : 0.0, mapper, static_cast<long long>(c.samples));
+      std::printf("%-6s %-5s %10.1f %10.1f %7.2fx  %-36s %12lld %12lld\n", lit ? "on" : "off", g ? "gpu" : "cpu", fmt(c.tvz), fmt(c.vtk),
+                  c.tvz < 1e300 && c.vtk < 1e300 ? c.tvz / c.vtk : 0.0, mapper, static_cast<long long>(c.samples),
+                  static_cast<long long>(c.skipped));
     }
   gpu_r.reset();
   shaders.reset();

@@ -102,61 +102,6 @@ float block_value(uint entry, vec3 v, ivec3 bc) {
   return textureLod(atlas, texel * P.atlas_texels.xyz, 0.0).r * 65535.0;
 }
 
-#ifdef INTERBLOCK
-// The interblock blend where every block that can weigh in (the neighbours along the gap axes)
-// has the containing block's level λ >= 2, for field 0's weights and field j's bricks alike:
-// then the nested edge weights are trilinear weights and each block contributes its face plane,
-// so the blend is one trilinear interpolation of 8 texels whose corners, along a gap axis, are
-// the containing brick's last sample plane and the upper neighbour's first (render::raycast's
-// blend_equal_levels, the same value up to rounding): 8 texel reads instead of up to 8 filtered
-// fetches. False (code untouched) where a level differs or a neighbour is outside the grid.
-bool blend_equal_levels(vec3 v, ivec3 c, int level, float s0, bvec3 gap, uint mask, inout vec2 code) {
-  const int B = block_size();
-  const ivec3 g = ivec3(gap);
-  ivec3 i0, i1;
-  vec3 fr;
-  for (int a = 0; a < 3; ++a) {
-    const float base = float(c[a] * B);
-    if (gap[a]) {
-      i0[a] = level - 1;
-      i1[a] = 0;
-      fr[a] = clamp((v[a] - (base + float(B) - s0)) / s0, 0.0, 1.0);
-    } else {
-      const float u = clamp((v[a] - base) / s0, 0.0, float(level - 1));
-      const int ii = min(int(u), level - 2);
-      i0[a] = ii;
-      i1[a] = ii + 1;
-      fr[a] = u - float(ii);
-    }
-  }
-  if (any(greaterThanEqual(c + g, P.block_grid.xyz))) return false;
-  for (int k = 1; k < 8; ++k) {
-    const ivec3 off = ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
-    if (any(greaterThan(off, g))) continue;  // only neighbours along gap axes carry weight
-    if (int(entry_of(0, c + off) & 0xFFu) != level) return false;
-  }
-  vec2 out_code = code;
-  for (int j = 0; j < NF; ++j) {
-    if ((mask & (1u << j)) == 0u) continue;
-    float q[8];
-    for (int k = 0; k < 8; ++k) {
-      const ivec3 bit = ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
-      const uint e = entry_of(j, c + bit * g);
-      if (int(e & 0xFFu) != level) return false;
-      const uvec3 slot = (uvec3(e) >> uvec3(8u, 16u, 24u)) & 0xFFu;
-      const ivec3 idx = ivec3(bit.x != 0 ? i1.x : i0.x, bit.y != 0 ? i1.y : i0.y, bit.z != 0 ? i1.z : i0.z);
-      q[k] = texelFetch(atlas, ivec3(slot * uint(level)) + idx, 0).r * 65535.0;
-    }
-    const float c00 = q[0] + fr.x * (q[1] - q[0]), c10 = q[2] + fr.x * (q[3] - q[2]);
-    const float c01 = q[4] + fr.x * (q[5] - q[4]), c11 = q[6] + fr.x * (q[7] - q[6]);
-    const float c0 = c00 + fr.y * (c10 - c00), c1 = c01 + fr.y * (c11 - c01);
-    out_code[j] = c0 + fr.z * (c1 - c0);
-  }
-  code = out_code;
-  return true;
-}
-#endif
-
 // Values (code units) of the fields in `mask` (bit j: active field j) at voxel position v
 // (render::MultiresVolume::sample). False outside the box or in an unloaded block.
 bool sample_at(vec3 v, uint mask, out vec2 code) {
@@ -174,9 +119,7 @@ bool sample_at(vec3 v, uint mask, out vec2 code) {
   if (l0 == 0) return false;
 #ifdef INTERBLOCK
   const float s0 = float(B) / float(l0);
-  const bvec3 gap = greaterThan(v, vec3((c + 1) * B) - s0);
-  if (any(gap)) {
-    if (l0 >= 2 && blend_equal_levels(v, c, l0, s0, gap, mask, code)) return true;
+  if (any(greaterThan(v, vec3((c + 1) * B) - s0))) {
     // The 2x2x2 neighbourhood c + {0,1}^3, k = bit0 (x) | bit1 (y) | bit2 (z).
     bool present[8];
     float sp[8];
