@@ -270,7 +270,8 @@ struct RenderOptions {
   // Empty-space skipping: samples in a 4³-voxel cell where every field's transfer function is
   // transparent over the values the cell can reconstruct (MultiresVolume::code_range) are passed
   // over without being reconstructed. They would composite nothing, so the image is the same
-  // bit for bit; false samples every position (tests compare the two).
+  // bit for bit; false samples every position (tests compare the two). gpu::VolumeRenderer
+  // skips the same cells (from its bricks read back, classified against its TF table).
   bool skip_empty = true;
 };
 
