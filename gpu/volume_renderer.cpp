@@ -8,6 +8,7 @@
 #include <string>
 
 #include "codec/block_codec.hpp"
+#include "core/parallel.hpp"
 #include "gpu/context.hpp"
 #include "gpu/layout.hpp"
 #include "archive/tsp.hpp"
@@ -753,91 +754,94 @@ Status VolumeRenderer::compute_cell_ranges() {
     cr.lo_nearest.assign(ncell, UINT16_MAX);
     cr.hi_nearest.assign(ncell, 0);
     cr.open_nearest.assign(ncell, 1);
-    for (int64_t z = 0; z < cells_[2]; ++z)
-      for (int64_t y = 0; y < cells_[1]; ++y)
-        for (int64_t x = 0; x < cells_[0]; ++x) {
-          const size_t cell = static_cast<size_t>(x + cells_[0] * (y + cells_[1] * z));
-          const std::array<int64_t, 3> cc{x, y, z};
-          std::array<int64_t, 3> lo, hi, c;
-          for (int a = 0; a < 3; ++a) {
-            lo[a] = cc[a] * kSkipCell;
-            hi[a] = std::min(lo[a] + kSkipCell, dims_[a] - 1);
-            c[a] = std::min(lo[a] / B, grid[a] - 1);
-          }
-          // The shader's weights and traversal follow field 0's levels (the index's first
-          // table); values come from field f's bricks at their own levels.
-          const int l0 = level_of(0, index(c[0], c[1], c[2]));
-          if (l0 == 0) {
-            cr.open[cell] = 1;  // never entered: the traversal passes over unloaded blocks
-            continue;
-          }
-          uint16_t rmin = UINT16_MAX, rmax = 0;
-          bool open = false;
-          // What raycast.comp's block_value reads of brick (f, blk) anywhere in the cell's box:
-          // per axis samples floor(u(lo)) (at most λ − 2) to floor(u(hi)) + 1 (at most λ − 1).
-          const auto add = [&](int64_t blk, const std::array<int64_t, 3>& bc) {
-            const int l = level_of(f, blk);
-            if (l == 0) {
-              open = true;
-              return;
-            }
-            const uint16_t* d = bricks[f][static_cast<size_t>(blk)].data();
-            if (l == 1) {
-              rmin = std::min(rmin, d[0]);
-              rmax = std::max(rmax, d[0]);
-              return;
-            }
-            const double s = static_cast<double>(B / l);
-            int i0[3], i1[3];
+    // Cells are independent (each writes its own entries): layers of cells on all cores.
+    parallel_for(cells_[2], 1, [&](int64_t z0, int64_t z1) {
+      for (int64_t z = z0; z < z1; ++z)
+        for (int64_t y = 0; y < cells_[1]; ++y)
+          for (int64_t x = 0; x < cells_[0]; ++x) {
+            const size_t cell = static_cast<size_t>(x + cells_[0] * (y + cells_[1] * z));
+            const std::array<int64_t, 3> cc{x, y, z};
+            std::array<int64_t, 3> lo, hi, c;
             for (int a = 0; a < 3; ++a) {
-              const double top = static_cast<double>(l - 1), base = static_cast<double>(bc[a] * B);
-              i0[a] = std::min(static_cast<int>(std::clamp((static_cast<double>(lo[a]) - base) / s, 0.0, top)), l - 2);
-              i1[a] = std::min(static_cast<int>(std::clamp((static_cast<double>(hi[a]) - base) / s, 0.0, top)) + 1, l - 1);
+              lo[a] = cc[a] * kSkipCell;
+              hi[a] = std::min(lo[a] + kSkipCell, dims_[a] - 1);
+              c[a] = std::min(lo[a] / B, grid[a] - 1);
             }
-            for (int k = i0[2]; k <= i1[2]; ++k)
-              for (int j = i0[1]; j <= i1[1]; ++j)
-                for (int i = i0[0]; i <= i1[0]; ++i) {
-                  const uint16_t q = d[static_cast<size_t>(i + l * (j + l * k))];
-                  rmin = std::min(rmin, q);
-                  rmax = std::max(rmax, q);
-                }
-          };
-          add(index(c[0], c[1], c[2]), c);
-          cr.lo_nearest[cell] = rmin;  // nearest_block reads the containing block alone
-          cr.hi_nearest[cell] = rmax;
-          cr.open_nearest[cell] = open ? 1 : 0;
-          // Interblock: neighbour c + k weighs in only where, along each axis of k, the point
-          // lies in a lower block's gap (v_a > face − s, s of the lower block or s0 where that
-          // one is unloaded): render::MultiresVolume::code_range's reach.
-          std::array<double, 8> sp{};
-          std::array<int64_t, 8> blk{};
-          for (int k = 0; k < 8; ++k) {
-            const std::array<int64_t, 3> bc{c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)};
-            const bool inside = bc[0] < grid[0] && bc[1] < grid[1] && bc[2] < grid[2];
-            blk[static_cast<size_t>(k)] = inside ? index(bc[0], bc[1], bc[2]) : -1;
-            const int l = inside ? level_of(0, blk[static_cast<size_t>(k)]) : 0;
-            sp[static_cast<size_t>(k)] = static_cast<double>(B / (l > 0 ? l : l0));
+            // The shader's weights and traversal follow field 0's levels (the index's first
+            // table); values come from field f's bricks at their own levels.
+            const int l0 = level_of(0, index(c[0], c[1], c[2]));
+            if (l0 == 0) {
+              cr.open[cell] = 1;  // never entered: the traversal passes over unloaded blocks
+              continue;
+            }
+            uint16_t rmin = UINT16_MAX, rmax = 0;
+            bool open = false;
+            // What raycast.comp's block_value reads of brick (f, blk) anywhere in the cell's box:
+            // per axis samples floor(u(lo)) (at most λ − 2) to floor(u(hi)) + 1 (at most λ − 1).
+            const auto add = [&](int64_t blk, const std::array<int64_t, 3>& bc) {
+              const int l = level_of(f, blk);
+              if (l == 0) {
+                open = true;
+                return;
+              }
+              const uint16_t* d = bricks[f][static_cast<size_t>(blk)].data();
+              if (l == 1) {
+                rmin = std::min(rmin, d[0]);
+                rmax = std::max(rmax, d[0]);
+                return;
+              }
+              const double s = static_cast<double>(B / l);
+              int i0[3], i1[3];
+              for (int a = 0; a < 3; ++a) {
+                const double top = static_cast<double>(l - 1), base = static_cast<double>(bc[a] * B);
+                i0[a] = std::min(static_cast<int>(std::clamp((static_cast<double>(lo[a]) - base) / s, 0.0, top)), l - 2);
+                i1[a] = std::min(static_cast<int>(std::clamp((static_cast<double>(hi[a]) - base) / s, 0.0, top)) + 1, l - 1);
+              }
+              for (int k = i0[2]; k <= i1[2]; ++k)
+                for (int j = i0[1]; j <= i1[1]; ++j)
+                  for (int i = i0[0]; i <= i1[0]; ++i) {
+                    const uint16_t q = d[static_cast<size_t>(i + l * (j + l * k))];
+                    rmin = std::min(rmin, q);
+                    rmax = std::max(rmax, q);
+                  }
+            };
+            add(index(c[0], c[1], c[2]), c);
+            cr.lo_nearest[cell] = rmin;  // nearest_block reads the containing block alone
+            cr.hi_nearest[cell] = rmax;
+            cr.open_nearest[cell] = open ? 1 : 0;
+            // Interblock: neighbour c + k weighs in only where, along each axis of k, the point
+            // lies in a lower block's gap (v_a > face − s, s of the lower block or s0 where that
+            // one is unloaded): render::MultiresVolume::code_range's reach.
+            std::array<double, 8> sp{};
+            std::array<int64_t, 8> blk{};
+            for (int k = 0; k < 8; ++k) {
+              const std::array<int64_t, 3> bc{c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)};
+              const bool inside = bc[0] < grid[0] && bc[1] < grid[1] && bc[2] < grid[2];
+              blk[static_cast<size_t>(k)] = inside ? index(bc[0], bc[1], bc[2]) : -1;
+              const int l = inside ? level_of(0, blk[static_cast<size_t>(k)]) : 0;
+              sp[static_cast<size_t>(k)] = static_cast<double>(B / (l > 0 ? l : l0));
+            }
+            bool reach[3];
+            for (int a = 0; a < 3; ++a) {
+              double smax = 0;
+              for (int j = 0; j < 8; ++j)
+                if (!((j >> a) & 1)) smax = std::max(smax, sp[static_cast<size_t>(j)]);
+              // One voxel of slack over the exact bound: float positions in the shader.
+              reach[a] = static_cast<double>(hi[a]) + 1e-3 > static_cast<double>((c[a] + 1) * B) - smax;
+            }
+            for (int k = 1; k < 8; ++k) {
+              const int64_t b = blk[static_cast<size_t>(k)];
+              if (b < 0 || level_of(0, b) == 0) continue;
+              bool can = true;
+              for (int a = 0; a < 3; ++a)
+                if (((k >> a) & 1) && !reach[a]) can = false;
+              if (can) add(b, {c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)});
+            }
+            cr.lo[cell] = rmin;
+            cr.hi[cell] = rmax;
+            cr.open[cell] = open ? 1 : 0;
           }
-          bool reach[3];
-          for (int a = 0; a < 3; ++a) {
-            double smax = 0;
-            for (int j = 0; j < 8; ++j)
-              if (!((j >> a) & 1)) smax = std::max(smax, sp[static_cast<size_t>(j)]);
-            // One voxel of slack over the exact bound: float positions in the shader.
-            reach[a] = static_cast<double>(hi[a]) + 1e-3 > static_cast<double>((c[a] + 1) * B) - smax;
-          }
-          for (int k = 1; k < 8; ++k) {
-            const int64_t b = blk[static_cast<size_t>(k)];
-            if (b < 0 || level_of(0, b) == 0) continue;
-            bool can = true;
-            for (int a = 0; a < 3; ++a)
-              if (((k >> a) & 1) && !reach[a]) can = false;
-            if (can) add(b, {c[0] + (k & 1), c[1] + ((k >> 1) & 1), c[2] + ((k >> 2) & 1)});
-          }
-          cr.lo[cell] = rmin;
-          cr.hi[cell] = rmax;
-          cr.open[cell] = open ? 1 : 0;
-        }
+    });
   }
   cell_ranges_valid_ = true;
   return {};
