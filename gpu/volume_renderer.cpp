@@ -8,6 +8,7 @@
 #include <string>
 
 #include "codec/block_codec.hpp"
+#include "core/parallel.hpp"
 #include "gpu/context.hpp"
 #include "gpu/layout.hpp"
 #include "archive/tsp.hpp"
@@ -22,12 +23,12 @@ using Vec3 = std::array<double, 3>;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
 // Binding points of raycast.comp.
-constexpr GLuint kParamsBinding = 0, kCounterBinding = 3, kImageUnit = 0, kAtlasUnit = 0, kIndexUnit = 1, kTfUnit = 2;
+constexpr GLuint kParamsBinding = 0, kCounterBinding = 3, kImageUnit = 0, kAtlasUnit = 0, kIndexUnit = 1, kTfUnit = 2, kSkipUnit = 3;
 // Entries of the TF table per field: one per 16 codes of a 16-bit field; the piecewise-linear
 // TF between entries is reconstructed by linear filtering (exact wherever no TF point falls
 // strictly between two entries).
 constexpr int kTfEntries = 4096;
-constexpr int kCounterCount = 6;
+constexpr int kCounterCount = 7;
 // The brick index packs level | slot x << 8 | slot y << 16 | slot z << 24, slot coordinates in
 // units of the brick's level: at most 256 slots per axis in each level's slot grid.
 constexpr uint64_t kMaxSlotsPerAxis = 256;
@@ -70,7 +71,7 @@ VolumeRenderer::~VolumeRenderer() {
   const GLuint buffers[] = {params_, counters_};
   for (GLuint b : buffers)
     if (b != 0) glDeleteBuffers(1, &b);
-  const GLuint textures[] = {atlas_, image_, index_tex_, tf_tex_};
+  const GLuint textures[] = {atlas_, image_, index_tex_, tf_tex_, skip_tex_};
   for (GLuint t : textures)
     if (t != 0) glDeleteTextures(1, &t);
 }
@@ -698,6 +699,7 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
     neighbourhood_code_ = static_cast<uint32_t>(block_size_ / coarsest - 1) + 1u;
   }
   spacing_ = spacing;
+  cell_ranges_valid_ = false;  // recomputed from the new bricks at the next render
   valid_ = true;
   const auto c = cache_.counters();
   st.evictions = c.evictions - counters_before.evictions;
@@ -726,6 +728,85 @@ Result<std::vector<uint16_t>> VolumeRenderer::brick_samples(size_t field, int64_
                        static_cast<GLint>(e >> 24) * level, level, level, level, GL_RED, GL_UNSIGNED_SHORT,
                        static_cast<GLsizei>(out.size() * sizeof(uint16_t)), out.data());
   return out;
+}
+
+Status VolumeRenderer::compute_cell_ranges() {
+  // The bricks as the index shows them, read back once into a render::MultiresVolume, so the
+  // reach of a cell is render::MultiresVolume::code_range itself (one rule for both casters,
+  // point-sampled and cell-centred levels alike): the shader's traversal and weights follow
+  // field 0's levels, and a LodSelection gives every loaded field of a block the same level.
+  const int64_t B = block_size_;
+  const std::array<int64_t, 3> grid{(dims_[0] + B - 1) / B, (dims_[1] + B - 1) / B, (dims_[2] + B - 1) / B};
+  const int64_t nb = grid[0] * grid[1] * grid[2];
+  for (int a = 0; a < 3; ++a) cells_[a] = (dims_[a] + kSkipCell - 1) / kSkipCell;
+  const size_t ncell = static_cast<size_t>(cells_[0] * cells_[1] * cells_[2]);
+  const size_t nf = loaded_.size();
+  std::vector<size_t> vol_field;  // volume field -> index of the loaded field
+  for (size_t f = 0; f < nf; ++f)
+    if (loaded_[f]) vol_field.push_back(f);
+  cell_ranges_.assign(nf, {});
+  cell_ranges_valid_ = true;
+  if (vol_field.empty()) return {};
+  const auto level_of = [&](size_t f, int64_t b) { return static_cast<int>(index_[f * static_cast<size_t>(nb) + static_cast<size_t>(b)] & 0xFFu); };
+  std::vector<render::FieldMapping> maps(vol_field.size());  // codes only: the mapping is not used
+  auto made = render::MultiresVolume::make(dims_, {0, 0, 0}, {1, 1, 1}, static_cast<int>(B), std::move(maps));
+  if (!made) return made.error();
+  render::MultiresVolume vol = std::move(made).value();
+  vol.set_cell_centred(neighbourhood_code_ != 0);
+  bool consistent = true;
+  glPixelStorei(GL_PACK_ALIGNMENT, 2);
+  std::vector<std::vector<uint16_t>> brick(vol_field.size());
+  std::vector<std::span<const uint16_t>> spans(vol_field.size());
+  for (int64_t b = 0; b < nb && consistent; ++b) {
+    const int level = level_of(vol_field[0], b);
+    for (size_t i = 0; i < vol_field.size(); ++i) {
+      const size_t f = vol_field[i];
+      if (level_of(f, b) != level) consistent = false;
+      const uint32_t e = index_[f * static_cast<size_t>(nb) + static_cast<size_t>(b)];
+      brick[i].resize(static_cast<size_t>(level) * level * level);
+      if (level > 0)
+        glGetTextureSubImage(atlas_, 0, static_cast<GLint>((e >> 8) & 0xFFu) * level, static_cast<GLint>((e >> 16) & 0xFFu) * level,
+                             static_cast<GLint>(e >> 24) * level, level, level, level, GL_RED, GL_UNSIGNED_SHORT,
+                             static_cast<GLsizei>(brick[i].size() * sizeof(uint16_t)), brick[i].data());
+      spans[i] = brick[i];
+    }
+    if (consistent) TVZ_TRY(vol.set_block(b, level, spans));
+  }
+  for (size_t i = 0; i < vol_field.size(); ++i) {
+    CellRanges& cr = cell_ranges_[vol_field[i]];
+    cr.lo.assign(ncell, 0);
+    cr.hi.assign(ncell, UINT16_MAX);
+    cr.open.assign(ncell, 1);  // open: never skipped
+    cr.lo_nearest = cr.lo;
+    cr.hi_nearest = cr.hi;
+    cr.open_nearest = cr.open;
+    if (!consistent) continue;  // fields at different levels (no selection does this): no skipping
+    // Cells are independent (each writes its own entries): layers of cells on all cores.
+    parallel_for(cells_[2], 1, [&](int64_t z0, int64_t z1) {
+      for (int64_t z = z0; z < z1; ++z)
+        for (int64_t y = 0; y < cells_[1]; ++y)
+          for (int64_t x = 0; x < cells_[0]; ++x) {
+            const size_t cell = static_cast<size_t>(x + cells_[0] * (y + cells_[1] * z));
+            const std::array<int64_t, 3> lo{x * kSkipCell, y * kSkipCell, z * kSkipCell};
+            std::array<int64_t, 3> hi;
+            for (int a = 0; a < 3; ++a) hi[a] = std::min(lo[a] + kSkipCell, dims_[a] - 1);
+            // A cell whose block is not loaded stays open: the traversal passes over it anyway.
+            const auto inter = vol.code_range(static_cast<int>(i), lo, hi, render::SampleMode::interblock);
+            if (inter.any) {
+              cr.lo[cell] = inter.min;
+              cr.hi[cell] = inter.max;
+              cr.open[cell] = 0;
+            }
+            const auto near = vol.code_range(static_cast<int>(i), lo, hi, render::SampleMode::nearest_block);
+            if (near.any) {
+              cr.lo_nearest[cell] = near.min;
+              cr.hi_nearest[cell] = near.max;
+              cr.open_nearest[cell] = 0;
+            }
+          }
+    });
+  }
+  return {};
 }
 
 Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, const render::RenderScene& scene,
@@ -810,6 +891,54 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
     }
   }
 
+  // Empty-space skipping: a cell is skipped where, for every active field, no TF table entry the
+  // shader's linear lookup can reach from the cell's code range (one entry of slack each side
+  // for the float rounding of code · entries per code) has an opacity above 0. A skipped sample
+  // would have composited exactly nothing, so the image is the one without skipping.
+  const bool skip = options.skip_empty && active_count > 0;
+  if (skip) {
+    if (!cell_ranges_valid_) TVZ_TRY(compute_cell_ranges());
+    std::vector<int32_t> visible[render::kMaxRenderFields];  // prefix counts of entries with alpha > 0
+    for (int j = 0; j < active_count; ++j) {
+      visible[j].assign(kTfEntries + 1, 0);
+      for (int i = 0; i < kTfEntries; ++i)
+        visible[j][static_cast<size_t>(i) + 1] =
+            visible[j][static_cast<size_t>(i)] + (tf_data[(static_cast<size_t>(j) * kTfEntries + static_cast<size_t>(i)) * 4 + 3] > 0 ? 1 : 0);
+    }
+    const size_t ncell = static_cast<size_t>(cells_[0] * cells_[1] * cells_[2]);
+    std::vector<uint8_t> empty(ncell, 1);
+    for (int j = 0; j < active_count; ++j) {
+      const CellRanges& cr = cell_ranges_[static_cast<size_t>(active[j])];
+      const bool inter = options.mode == render::SampleMode::interblock;
+      const auto& rlo = inter ? cr.lo : cr.lo_nearest;
+      const auto& rhi = inter ? cr.hi : cr.hi_nearest;
+      const auto& ropen = inter ? cr.open : cr.open_nearest;
+      const double tpc = table_per_code[j];
+      for (size_t c = 0; c < ncell; ++c) {
+        if (!empty[c]) continue;
+        if (ropen[c]) {
+          empty[c] = 0;
+          continue;
+        }
+        const int64_t e0 = std::max<int64_t>(0, static_cast<int64_t>(std::floor(rlo[c] * tpc)) - 1);
+        const int64_t e1 = std::min<int64_t>(kTfEntries - 1, static_cast<int64_t>(std::floor(rhi[c] * tpc)) + 2);
+        if (visible[j][static_cast<size_t>(e1) + 1] - visible[j][static_cast<size_t>(e0)] > 0) empty[c] = 0;
+      }
+    }
+    if (skip_tex_ == 0 || skip_dims_ != cells_) {
+      if (skip_tex_ != 0) glDeleteTextures(1, &skip_tex_);
+      glCreateTextures(GL_TEXTURE_3D, 1, &skip_tex_);
+      glTextureStorage3D(skip_tex_, 1, GL_R8UI, static_cast<GLsizei>(cells_[0]), static_cast<GLsizei>(cells_[1]),
+                         static_cast<GLsizei>(cells_[2]));
+      glTextureParameteri(skip_tex_, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+      glTextureParameteri(skip_tex_, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+      skip_dims_ = cells_;
+    }
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    glTextureSubImage3D(skip_tex_, 0, 0, 0, 0, static_cast<GLsizei>(cells_[0]), static_cast<GLsizei>(cells_[1]),
+                        static_cast<GLsizei>(cells_[2]), GL_RED_INTEGER, GL_UNSIGNED_BYTE, empty.data());
+  }
+
   // Camera basis as render::camera_ray builds it, in double, then rounded once.
   const glm::dvec3 fwd = unit_or_zero(render::to_glm(camera.target) - render::to_glm(camera.eye));
   const glm::dvec3 right = unit_or_zero(glm::cross(fwd, render::to_glm(camera.up)));
@@ -853,6 +982,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   if (active_count == 2) (void)key.define("TWO_FIELDS");
   if (L.enabled && active_count > 0) (void)key.define("LIGHTING");
   if (options.mode == render::SampleMode::interblock && active_count > 0) (void)key.define("INTERBLOCK");
+  if (skip) (void)key.define("SKIP");
   auto program = shaders_.program("raycast.comp", key);
   TVZ_TRY(program);
 
@@ -881,6 +1011,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   glBindTextureUnit(kAtlasUnit, atlas_);
   glBindTextureUnit(kIndexUnit, index_tex_);
   glBindTextureUnit(kTfUnit, tf_tex_);
+  if (skip) glBindTextureUnit(kSkipUnit, skip_tex_);
   glUseProgram(*program);
   glDispatchCompute(static_cast<GLuint>((camera.width + 7) / 8), static_cast<GLuint>((camera.height + 7) / 8), 1);
   glMemoryBarrier(GL_TEXTURE_UPDATE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
@@ -895,6 +1026,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   rs.gradient_evaluations = count(3);
   rs.blocks_skipped = count(4);
   rs.rays_terminated = count(5);
+  rs.samples_skipped = count(6);
   rs.wall_seconds = std::chrono::duration<double>(Clock::now() - start).count();
   if (stats) *stats = rs;
   return img;
