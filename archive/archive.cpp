@@ -2,6 +2,8 @@
 // archive/FORMAT.md is the normative description of every byte written here.
 #include "archive/archive.hpp"
 
+#include <nlohmann/json.hpp>
+
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -11,6 +13,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
+#include <stdexcept>
 #include <filesystem>
 
 #include "formats/io.hpp"
@@ -586,7 +589,7 @@ Status ArchiveWriter::finish() {
 
   uint8_t h[kHeaderBytes] = {};
   std::memcpy(h, kMagic, 8);
-  put32(h + 8, kArchiveFormatVersion);
+  put32(h + 8, wide_samples_ ? kArchiveWideFormatVersion : kArchiveFormatVersion);
   put32(h + 12, kHeaderBytes);
   put64(h + 16, file_end);
   encode_layout(layout_, static_cast<uint32_t>(nodes_.size()), h + 24);
@@ -687,9 +690,9 @@ Status ArchiveReader::parse() {
   if (std::memcmp(h, kMagic, 8) != 0) return {ErrorCode::bad_magic, p + ": not a .tvz archive (bad magic at offset 0)"};
   // The version comes before the checksum: a later version may lay its header out differently.
   const uint32_t version = hb->size() >= 12 ? get32(h + 8) : kArchiveFormatVersion;
-  if (version < kArchiveOldestReadVersion || version > kArchiveFormatVersion)
+  if (version < kArchiveOldestReadVersion || version > kArchiveNewestReadVersion)
     return {ErrorCode::bad_version, p + ": format version " + std::to_string(version) + ", this build reads versions " +
-                                        std::to_string(kArchiveOldestReadVersion) + " to " + std::to_string(kArchiveFormatVersion)};
+                                        std::to_string(kArchiveOldestReadVersion) + " to " + std::to_string(kArchiveNewestReadVersion)};
   version_ = version;
   if (hb->size() < kHeaderBytes) return {ErrorCode::truncated, p + ": header truncated"};
   if (get64(h + 120) != hash(h, 120)) return {ErrorCode::corrupt, p + ": header checksum mismatch (offset 120)"};
@@ -766,6 +769,22 @@ Status ArchiveReader::parse() {
   const uint8_t* t = tb->data();
   metadata_.assign(reinterpret_cast<const char*>(t), meta_size);
   if (metadata_.empty() || metadata_.front() != '{') return {ErrorCode::syntax, p + ": metadata is not a JSON object"};
+  if (version >= kArchiveWideFormatVersion) {
+    // Per-field sample widths (FORMAT.md, "Sample width"): the decoder must be told them.
+    sample_bits_.assign(static_cast<size_t>(layout_.fields), 16);
+    try {
+      const auto meta = nlohmann::json::parse(metadata_);
+      const auto& fl = meta.at("fields");
+      if (!fl.is_array() || fl.size() != static_cast<size_t>(layout_.fields)) throw std::runtime_error("field list");
+      for (size_t i = 0; i < fl.size(); ++i) {
+        const int w = fl[i].value("sample_bits", 16);
+        if (w < 16 || w > 24) return {ErrorCode::corrupt, p + ": field " + std::to_string(i) + " has sample_bits " + std::to_string(w)};
+        sample_bits_[i] = w;
+      }
+    } catch (const std::exception& e) {
+      return {ErrorCode::syntax, p + ": version-5 metadata without a readable field list: " + e.what()};
+    }
+  }
   const uint8_t* np = t + (nodes_off - meta_off);
   for (uint64_t i = 0; i < node_count; ++i) {
     nodes_.push_back(decode_node(np + i * kNodeBytes));

@@ -26,8 +26,14 @@
 
 namespace tvz::archive {
 
-inline constexpr uint32_t kArchiveFormatVersion = 4;     // written by this build
-inline constexpr uint32_t kArchiveOldestReadVersion = 1;  // readers accept 1, 2, 3 and 4
+inline constexpr uint32_t kArchiveFormatVersion = 4;     // written by this build (16-bit fields)
+inline constexpr uint32_t kArchiveOldestReadVersion = 1;  // readers accept 1 to 5
+// Version 5 = version 4 whose metadata fields may carry "sample_bits" 17 .. 24 (FORMAT.md, "Sample
+// width"): block streams of wider samples, which a reader of version 4 would decode as 16-bit
+// and misread. Written only by archives with such a field (ArchiveWriter::set_wide_samples), so
+// 16-bit archives stay version 4, byte for byte.
+inline constexpr uint32_t kArchiveWideFormatVersion = 5;
+inline constexpr uint32_t kArchiveNewestReadVersion = 5;
 // Version 4 checks payload bytes per verification unit (FORMAT.md "Verification units"): the
 // segments of one level region of a chunk, in chunk order, grouped until a unit holds at least
 // this many bytes, each with an XXH32. Small enough that a frame reads few bytes it does not use,
@@ -168,6 +174,9 @@ class ArchiveWriter {
 
   // Replaces the metadata written at finish (e.g. to add measured errors); before finish only.
   void set_metadata(std::string metadata_json) { metadata_ = std::move(metadata_json); }
+  // The archive holds a field of samples wider than 16 bits: finish writes format version 5
+  // (kArchiveWideFormatVersion) instead of 4. Before finish only.
+  void set_wide_samples(bool wide) { wide_samples_ = wide; }
   // Writes tables and header, fsyncs, renames "<path>.partial" to path, removes the journal.
   Status finish();
   uint64_t bytes_written() const { return data_end_; }
@@ -184,6 +193,7 @@ class ArchiveWriter {
   Status add_node_unchecked(const TimeNode& node, const std::vector<std::vector<BlockPayload>>& blocks,
                             const std::vector<std::vector<NodeErrors>>& errors);
   std::string path_, metadata_;
+  bool wide_samples_ = false;
   ArchiveLayout layout_;
   int fd_ = -1, journal_fd_ = -1;
   uint64_t data_end_ = 0;
@@ -245,6 +255,9 @@ class ArchiveReader {
   // Errors of (node, field, octree node); version 1 archives: all NaN. Unchecked indices.
   const NodeErrors& errors(size_t node, int field, int64_t octree_node) const;
   uint32_t format_version() const { return version_; }
+  // Sample width of `field`'s block streams (codec/README.md, "Sample width"): the metadata's
+  // fields[field].sample_bits in a version-5 archive, else 16. Unchecked index.
+  int sample_bits(int field) const { return sample_bits_.empty() ? 16 : sample_bits_[static_cast<size_t>(field)]; }
 
   // Byte count of the prefix for `level` (1, 2, ..., B) of one block, from the index alone.
   Result<uint64_t> level_size(size_t node, int field, int64_t block, int level) const;
@@ -335,6 +348,7 @@ class ArchiveReader {
   std::vector<BlockStats> stats_;
   std::vector<NodeErrors> errors_;
   uint32_t version_ = 0;
+  std::vector<int> sample_bits_;  // per field; empty: all 16
   std::vector<Unit> units_;
   mutable std::atomic<uint64_t> bytes_read_{0};
   // The payload cache: verified units, most recently used first.

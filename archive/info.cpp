@@ -31,6 +31,7 @@ Result<ArchiveInfo> read_info(const ArchiveReader& r, const std::string& path) {
       af.lo = f.at("lo").get<double>();
       af.hi = f.at("hi").get<double>();
       af.bits = f.at("bits").get<int>();
+      af.sample_bits = f.value("sample_bits", 16);
       af.tolerance = f.at("tolerance").get<uint32_t>();
       af.error_bound = f.at("error_bound").get<double>();
       af.mode = f.at("mode").get<std::string>();
@@ -54,6 +55,11 @@ Result<ArchiveInfo> read_info(const ArchiveReader& r, const std::string& path) {
     if (n.last_step >= info.times.size())
       return Error{ErrorCode::corrupt, path + ": a time node covers step " + std::to_string(n.last_step) + " but the metadata lists " +
                                            std::to_string(info.times.size()) + " time values"};
+  for (int i = 0; i < static_cast<int>(info.fields.size()); ++i)
+    if (info.fields[static_cast<size_t>(i)].sample_bits != r.sample_bits(i))
+      return Error{ErrorCode::corrupt, path + ": field " + info.fields[static_cast<size_t>(i)].name + " has sample_bits " +
+                                           std::to_string(info.fields[static_cast<size_t>(i)].sample_bits) +
+                                           " in an archive of format version " + std::to_string(r.format_version())};
   for (const auto& f : info.fields)
     if (!valid_mapping(f))
       return Error{ErrorCode::corrupt, path + ": field " + f.name + " has an invalid quantization mapping in the metadata"};

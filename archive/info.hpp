@@ -21,6 +21,10 @@ struct ArchiveField {
   std::string name, units, source;
   double lo = 0, hi = 0;
   int bits = 16;
+  // Width of the stored samples (FORMAT.md "Sample width"): 16, or 17 .. 24 in a version-5
+  // archive where the bound needed a finer grid than 2^bits codes over [lo, hi]. The stored
+  // codes c then stand for lo + c·(hi − lo)/codec::sample_levels(sample_bits).
+  int sample_bits = 16;
   uint32_t tolerance = 0;    // codec tolerance, sample units
   double error_bound = 0;    // guaranteed |decoded − feature| in physical units (quantization included)
   std::string mode;          // "lossless" or "error-bounded"

@@ -43,6 +43,14 @@ Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, 
   if (!chain.ok()) return chain.error();
   // From the block coded on its own down to `node`: own decodes, each residual adds.
   const size_t count = static_cast<size_t>(level) * level * level;
+  if (reader.sample_bits(field) > 16) {
+    auto wide = reconstruct_block_wide(reader, node, field, block, level, bytes_read);
+    if (!wide) return wide.error();
+    // The one place wide codes become 16-bit ones (render paths, playback, block statistics).
+    std::vector<uint16_t> out(count);
+    for (size_t i = 0; i < count; ++i) out[i] = codec::narrow_to_16((*wide)[i], reader.sample_bits(field));
+    return out;
+  }
   std::vector<uint16_t> out(count), r(count);
   uint64_t bytes = 0;
   for (size_t k = chain->size(); k-- > 0;) {
@@ -59,6 +67,35 @@ Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, 
       for (size_t i = 0; i < count; ++i) out[i] = archive::apply_residual(out[i], r[i]);
   }
   if (bytes_read) *bytes_read += bytes;
+  return out;
+}
+
+Result<std::vector<uint32_t>> reconstruct_block_wide(archive::ArchiveReader& reader, size_t node, int field, int64_t block,
+                                                     int level, uint64_t* bytes_read) {
+  const int w = reader.sample_bits(field);
+  if (w <= 16) {
+    auto n = reconstruct_block(reader, node, field, block, level, bytes_read);
+    if (!n) return n.error();
+    return std::vector<uint32_t>(n->begin(), n->end());
+  }
+  const int B = reader.layout().block_size;
+  if (level < 1 || level > B || (level & (level - 1)) != 0)
+    return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
+                                              " block " + std::to_string(block) + " level " + std::to_string(level)};
+  auto chain = coded_chain(reader, node, field, block);
+  if (!chain.ok()) return chain.error();
+  if (chain->size() != 1)
+    return Error{ErrorCode::bad_argument, "node " + std::to_string(node) + " field " + std::to_string(field) + " block " +
+                                              std::to_string(block) + ": a TSP residual chain in a field of " + std::to_string(w) +
+                                              "-bit samples (residuals are 16-bit only)"};
+  const size_t c = chain->front();
+  auto data = reader.read_block(c, field, block, level);
+  if (!data) return data.error();
+  std::vector<uint32_t> out(static_cast<size_t>(level) * level * level);
+  if (Status s = codec::decode_block(data->data(), data->size(), B, level, out.data(), w); !s.ok())
+    return Error{s.code(), "node " + std::to_string(c) + " field " + std::to_string(field) + " block " + std::to_string(block) + ": " +
+                               s.message()};
+  if (bytes_read) *bytes_read += data->size();
   return out;
 }
 

@@ -37,6 +37,16 @@ Result<std::vector<size_t>> coded_chain(const archive::ArchiveReader& reader, si
 // the tree depth in archives tvz writes; the reader guarantees parents precede children).
 Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
                                                 uint64_t* bytes_read = nullptr);
+// A field of samples wider than 16 bits (ArchiveReader::sample_bits > 16): the samples are the
+// 16-bit codes the wide ones stand for, codec::narrow_to_16 (what renderers show: 16-bit code
+// units over [lo, hi]); reconstruct_block_wide gives the full-width codes.
+
+// The full-width codes of (node, field, block) at `level` (what tvz decode and verify use, so
+// the bound holds at every voxel): level³ samples of reader.sample_bits(field) bits. A 16-bit
+// field gives reconstruct_block's samples widened. Errors: reconstruct_block's, and bad_argument
+// for a wide field whose chain holds a TSP residual link (residuals are 16-bit only).
+Result<std::vector<uint32_t>> reconstruct_block_wide(archive::ArchiveReader& reader, size_t node, int field, int64_t block,
+                                                     int level, uint64_t* bytes_read = nullptr);
 
 // Reads into the reader's cache, in one pass over the file (ArchiveReader::prefetch), what
 // reconstruct_block of every (node, field, block, level) in `blocks` will read: the own and

@@ -1,5 +1,7 @@
 #include "cli/archive_tools.hpp"
 
+#include "codec/block_codec.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <string>
@@ -35,7 +37,16 @@ DecodedVolume decode_volume(archive::ArchiveReader& r, const ArchiveInfo& info, 
   // Reconstruct serially (through the TSP parent chain; per-step archives: one decode per
   // block), scatter in parallel. The reads are gathered per batch of blocks (a quarter of the
   // reader's cache budget, so a batch stays cached until it is used): one pass over the file.
-  std::vector<std::vector<uint16_t>> blocks(static_cast<size_t>(layout.block_count()));
+  // Wide fields: the full-width codes (the bound holds on them), lo + c·(hi − lo)/levels.
+  const int w = r.sample_bits(field);
+  const double wlevels = static_cast<double>(codec::sample_levels(w));
+  auto value_of = [&](uint32_t c) -> double {
+    if (w <= 16) return q.dequantize(c);
+    if (!(q.hi > q.lo)) return q.lo;
+    if (c >= codec::sample_levels(w)) return q.hi;
+    return q.lo + (q.hi - q.lo) * (static_cast<double>(c) / wlevels);
+  };
+  std::vector<std::vector<uint32_t>> blocks(static_cast<size_t>(layout.block_count()));
   const uint64_t batch_bytes = std::max<uint64_t>(r.cache_budget() / 4, 1);
   for (int64_t b0 = 0; b0 < layout.block_count();) {
     std::vector<archive::BlockRef> batch, links;
@@ -50,7 +61,7 @@ DecodedVolume decode_volume(archive::ArchiveReader& r, const ArchiveInfo& info, 
     }
     check(archive::prefetch_blocks(r, batch));
     for (int64_t b = b0; b < b1; ++b) {
-      auto rec = archive::reconstruct_block(r, node, field, b, level, &out.compressed_bytes);
+      auto rec = archive::reconstruct_block_wide(r, node, field, b, level, &out.compressed_bytes);
       if (!rec) throw InputError("node " + std::to_string(node) + " field " + f.name + " block " + std::to_string(b) + ": " + rec.error().message);
       blocks[static_cast<size_t>(b)] = std::move(*rec);
     }
@@ -70,7 +81,7 @@ DecodedVolume decode_volume(archive::ArchiveReader& r, const ArchiveInfo& info, 
             const int64_t x = bx * level + i;
             if (x >= d[0]) break;
             out.values[static_cast<size_t>((z * d[1] + y) * d[0] + x)] =
-                static_cast<float>(q.dequantize(block[static_cast<size_t>((k * level + j) * level + i)]));
+                static_cast<float>(value_of(block[static_cast<size_t>((k * level + j) * level + i)]));
           }
         }
       }

@@ -107,7 +107,7 @@ ErrorSpec error_for(const std::vector<ErrorSpec>& errors, const std::string& nam
 // A bound finer than half a code step over [lo, hi] cannot be met: the 16-bit grid alone
 // rounds by up to Δ/2 = (hi − lo)/(2·(2^bits − 1)). The message gives the finest bound there is.
 [[noreturn]] void refuse_bound(const std::string& field, const ErrorSpec& e, double lo, double hi, int bits) {
-  const double levels = static_cast<double>((1u << bits) - 1u);
+  const double levels = static_cast<double>(codec::sample_levels(bits));
   const double finest_rel = 0.5 / levels;
   std::string asked = format_double(e.value) + (e.relative ? "r" : "");
   std::string finest = format_double(finest_rel * (1 + 1e-9), 3) + "r";
@@ -118,7 +118,8 @@ ErrorSpec error_for(const std::vector<ErrorSpec>& errors, const std::string& nam
   }
   throw InputError("--error " + (e.field.empty() ? std::string() : e.field + "=") + asked + ": field " + field + ": the " +
                    std::to_string(bits) + "-bit grid" + over + " cannot meet a bound that fine; the finest is " + finest +
-                   " (half a quantization step, what --lossless gives); use a larger --error or --lossless" +
+                   " (half a quantization step of the finest samples tvz stores, " + std::to_string(bits) +
+                   " bits); use a larger --error" + (bits > 16 ? std::string() : std::string(" or --lossless")) +
                    (e.relative ? std::string() : ", or a narrower --range " + field + "=LO:HI"));
 }
 
@@ -663,20 +664,22 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     for (size_t f = 0; f < nfeat; ++f) {
       const auto& name = popt.features[f].name;
       const ErrorSpec e = error_for(errors, name);
+      // 16-bit quantization may store wider samples (up to 24 bits) where the bound needs them.
+      const int finest = popt.bits == 16 ? codec::kMaxSampleBits : popt.bits;
       if (e.relative) {
-        if (!codec::integer_tolerance(e.value, 0.0, 1.0, popt.bits)) refuse_bound(name, e, 0, 0, popt.bits);
+        if (!codec::integer_tolerance(e.value, 0.0, 1.0, finest)) refuse_bound(name, e, 0, 0, finest);
         continue;
       }
       for (const auto& r : popt.ranges)
-        if (r.field == name && r.values_only() && r.hi > r.lo && !codec::integer_tolerance(e.value, r.lo, r.hi, popt.bits))
-          refuse_bound(name, e, r.lo, r.hi, popt.bits);
+        if (r.field == name && r.values_only() && r.hi > r.lo && !codec::integer_tolerance(e.value, r.lo, r.hi, finest))
+          refuse_bound(name, e, r.lo, r.hi, finest);
     }
 
   make_output_folder(o);
 
   // Leftovers of an interrupted run, and the state that makes a --temporal tsp run resumable,
   // are settled before any long pass; SIGINT/SIGTERM stop at the next durable point.
-  const bool tsp = uses_tsp(o, in.steps);
+  bool tsp = uses_tsp(o, in.steps);
   StopSignals stop_signals;
   const CrashHook crash = CrashHook::from_env();
   auto state = prepare_run(o, g, *ds, tsp);
@@ -711,8 +714,11 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
   }
   // Codec tolerance per field from --error / --lossless, refused here (before reading and
   // coding) when the measured range makes the bound too fine.
+  // Sample width per field: 16, or the smallest of 17 .. 24 whose grid over the full [lo, hi]
+  // meets the bound (codec::choose_sample_bits), so no voxel is clipped to meet it.
   std::vector<uint32_t> tolerance(nfeat, 0);
   std::vector<double> bound(nfeat, 0);
+  std::vector<int> sample_bits(nfeat, 16);
   for (size_t f = 0; f < nfeat; ++f) {
     const auto& q = quantizers[f];
     if (o.lossless) {
@@ -721,11 +727,18 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
       const ErrorSpec spec = error_for(errors, popt.features[f].name);
       const double E = spec.relative ? spec.value * (q.hi - q.lo) : spec.value;
       auto t = codec::integer_tolerance(E, q.lo, q.hi, q.bits);
+      if (!t && q.bits == 16) {
+        auto w = codec::choose_sample_bits(E, q.lo, q.hi);
+        if (!w) refuse_bound(popt.features[f].name, spec, q.lo, q.hi, codec::kMaxSampleBits);
+        sample_bits[f] = *w;
+        t = codec::integer_tolerance(E, q.lo, q.hi, *w);
+      }
       if (!t) refuse_bound(popt.features[f].name, spec, q.lo, q.hi, q.bits);
       tolerance[f] = *t;
     }
-    bound[f] = codec::tolerance_error(tolerance[f], q.lo, q.hi, q.bits);
+    bound[f] = codec::tolerance_error(tolerance[f], q.lo, q.hi, sample_bits[f] > 16 ? sample_bits[f] : q.bits);
   }
+  const bool any_wide = std::any_of(sample_bits.begin(), sample_bits.end(), [](int w) { return w > 16; });
 
   archive::ArchiveLayout layout;
   layout.dims = out_grid.dims;
@@ -752,6 +765,10 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
                               {"range_kind", preprocess::range_kind_name(ranges[f].kind)}});
   for (size_t f = 0; f < nfeat; ++f)
     if (!ranges[f].spec.empty()) meta["fields"][f]["range_spec"] = ranges[f].spec;
+  // Only wide fields carry the key (and make the archive format version 5): 16-bit archives stay
+  // what earlier builds wrote, byte for byte.
+  for (size_t f = 0; f < nfeat; ++f)
+    if (sample_bits[f] > 16) meta["fields"][f]["sample_bits"] = sample_bits[f];
   {
     const auto& times = ds->info().times;
     const size_t first = std::min(kept_steps.front(), times.size()), last = std::min(kept_steps.back() + 1, times.size());
@@ -770,6 +787,18 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     inputs.push_back({{"file", f}, {"bytes", sz ? *sz : 0}, {"xxh64", file_hash_hex(f)}});
   }
   meta["provenance"] = {{"tvz_version", kVersion}, {"command", o.command_line}, {"inputs", inputs}};
+  if (tsp && any_wide && o.temporal == "auto") {
+    // The TSP tree codes 16-bit samples only; auto picks per-step coding for wide fields (the
+    // state of the TSP run is removed at the end, DiscardState).
+    if (!g.quiet) std::fprintf(stderr, "tvz: a field needs samples wider than 16 bits for its bound: per-step coding\n");
+    tsp = false;
+  }
+  if (tsp && any_wide) {
+    const size_t f = static_cast<size_t>(std::find_if(sample_bits.begin(), sample_bits.end(), [](int w) { return w > 16; }) - sample_bits.begin());
+    throw InputError("--error: field " + popt.features[f].name + " needs " + std::to_string(sample_bits[f]) +
+                     "-bit samples for its bound over its full range, and the TSP tree codes 16-bit samples only; use "
+                     "--temporal per-step, a larger --error, or a narrower --range");
+  }
   if (tsp) {
     auto tsp_sum = run_convert_tsp(o, g, in, popt, quantizers, tolerance, bound, layout, meta, t_start, out_grid.voxel_count(), *state,
                                    crash, discard);
@@ -788,6 +817,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
       throw InputError(o.output + ": exists; use --force to replace it");
     writer = unwrap(archive::ArchiveWriter::create(o.output, layout, meta_text));
   }
+  writer->set_wide_samples(any_wide);
   const size_t skip = writer->node_count();
   // Resume: the steps already written are read and coded again, not written, so the clipped
   // voxels and errors in the metadata cover every step and the archive is byte-identical to
@@ -804,6 +834,7 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     sum.fields[f].hi = quantizers[f].hi;
     sum.fields[f].tolerance = tolerance[f];
     sum.fields[f].error_bound = bound[f];
+    sum.fields[f].sample_bits = sample_bits[f];
   }
   std::vector<std::vector<archive::BlockPayload>> node_blocks(nfeat);
   std::vector<std::vector<archive::NodeErrors>> node_errors(nfeat);
@@ -819,19 +850,54 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
     std::vector<preprocess::BlockErrorSums> sums(static_cast<size_t>(nblocks));
     double max_err = 0, max_err_all = 0;
     Status failure;
+    // A wide field: its samples quantized again from the float feature on the w-bit grid over
+    // the same [lo, hi] (the pipeline's 16-bit codes are not fine enough for the bound).
+    const int w = sample_bits[sf.feature];
+    const double wlo = sf.quantizer->lo, whi = sf.quantizer->hi, wlevels = static_cast<double>(codec::sample_levels(w));
+    auto wide_code = [&](double v) -> uint32_t {
+      if (!(whi > wlo)) return 0;
+      const double t = (v - wlo) / (whi - wlo);
+      if (!(t > 0)) return 0;
+      if (t >= 1) return codec::sample_levels(w);
+      return static_cast<uint32_t>(std::floor(t * wlevels + 0.5));
+    };
+    auto wide_value = [&](uint32_t c) -> double {
+      if (!(whi > wlo)) return wlo;
+      if (c >= codec::sample_levels(w)) return whi;
+      return wlo + (whi - wlo) * (static_cast<double>(c) / wlevels);
+    };
     parallel_for(nblocks, 4, [&](int64_t b0, int64_t b1) {
       std::vector<uint16_t> block(static_cast<size_t>(B) * B * B), back(block.size());
+      std::vector<uint32_t> wblock(w > 16 ? block.size() : 0), wback(wblock.size());
       double local_err = 0, local_err_all = 0;
       for (int64_t b = b0; b < b1; ++b) {
         const int64_t bx = b % bg[0], by = b / bg[0] % bg[1], bz = b / (bg[0] * bg[1]);
         const auto extent = preprocess::extract_block(codes.data(), layout.dims, B, bx, by, bz, block.data());
         auto& p = blocks[static_cast<size_t>(b)];
-        p.stats = preprocess::block_stats(block.data(), B, extent);
         codec::LevelOffsets ends;
         codec::EncodeOptions copt;
         copt.version = o.bitstream;
-        Status s = codec::encode_block(block.data(), B, tolerance[sf.feature], copt, p.bytes, &ends);
-        if (s.ok()) s = codec::decode_block(p.bytes.data(), p.bytes.size(), B, B, back.data());
+        Status s;
+        if (w > 16) {
+          // The same clamp padding as extract_block, on the wide codes.
+          for (int k = 0; k < B; ++k)
+            for (int j = 0; j < B; ++j)
+              for (int i = 0; i < B; ++i) {
+                const int64_t x = bx * B + std::min(i, extent[0] - 1), y = by * B + std::min(j, extent[1] - 1),
+                              z = bz * B + std::min(k, extent[2] - 1);
+                const size_t at = static_cast<size_t>((k * B + j) * B + i);
+                wblock[at] = wide_code(sf.values->values[static_cast<size_t>((z * layout.dims[1] + y) * layout.dims[0] + x)]);
+                block[at] = codec::narrow_to_16(wblock[at], w);  // statistics and LOD errors in 16-bit code units
+              }
+          copt.sample_bits = w;
+          s = codec::encode_block(wblock.data(), B, tolerance[sf.feature], copt, p.bytes, &ends);
+          if (s.ok()) s = codec::decode_block(p.bytes.data(), p.bytes.size(), B, B, wback.data(), w);
+          for (size_t i = 0; s.ok() && i < back.size(); ++i) back[i] = codec::narrow_to_16(wback[i], w);
+        } else {
+          s = codec::encode_block(block.data(), B, tolerance[sf.feature], copt, p.bytes, &ends);
+          if (s.ok()) s = codec::decode_block(p.bytes.data(), p.bytes.size(), B, B, back.data());
+        }
+        p.stats = preprocess::block_stats(block.data(), B, extent);
         if (!s.ok()) {
           std::lock_guard<std::mutex> lock(mutex);
           failure = s;
@@ -846,7 +912,8 @@ ConvertSummary run_convert(const ConvertOptions& o, const GlobalOptions& g) {
               const int64_t x = bx * B + i, y = by * B + j, z = bz * B + k;
               const double orig = sf.values->values[static_cast<size_t>((z * layout.dims[1] + y) * layout.dims[0] + x)];
               const double clamped = std::clamp(orig, sf.quantizer->lo, sf.quantizer->hi);
-              const double decoded = sf.quantizer->dequantize(back[static_cast<size_t>((k * B + j) * B + i)]);
+              const size_t at = static_cast<size_t>((k * B + j) * B + i);
+              const double decoded = w > 16 ? wide_value(wback[at]) : sf.quantizer->dequantize(back[at]);
               local_err = std::max(local_err, std::abs(decoded - clamped));
               local_err_all = std::max(local_err_all, std::abs(decoded - orig));
             }
@@ -951,6 +1018,10 @@ void print_convert_summary(const ConvertSummary& s, const std::string& output) {
                 8.0 * static_cast<double>(f.bytes) / (static_cast<double>(s.voxels) * static_cast<double>(s.steps - s.resumed_steps)),
                 f.clamped ? clipped : "0");
   }
+  for (const auto& f : s.fields)
+    if (f.sample_bits > 16)
+      std::printf("  %s: %d-bit samples (the bound is finer than half a step of the 16-bit grid over [lo, hi]; nothing clipped)\n",
+                  f.name.c_str(), f.sample_bits);
   if (s.temporal_tsp_tried) {
     std::printf("  temporal: TSP tree %s (%zu time nodes), per-step coding %s: wrote the %s layout%s\n",
                 format_bytes(static_cast<double>(s.tsp_bytes)).c_str(), s.steps * 2 - 1,

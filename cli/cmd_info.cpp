@@ -136,8 +136,10 @@ void run_archive_info(const std::string& path, bool as_json) {
               j["bits_per_voxel"].get<double>(), format_bytes(static_cast<double>(reader->table_bytes())).c_str());
   for (int f = 0; f < l.fields; ++f) {
     const auto& fi = info.fields[static_cast<size_t>(f)];
-    std::printf("  field   %s (%s): range [%s, %s], %d bits, %s, tolerance %u, error bound %s, %s\n", fi.name.c_str(),
-                fi.source.c_str(), format_double(fi.lo).c_str(), format_double(fi.hi).c_str(), fi.bits, fi.mode.c_str(),
+    // Wide fields say their stored width (the bound needed a finer grid than 16 bits).
+    const std::string width = fi.sample_bits > 16 ? std::to_string(fi.sample_bits) + "-bit samples" : std::to_string(fi.bits) + " bits";
+    std::printf("  field   %s (%s): range [%s, %s], %s, %s, tolerance %u, error bound %s, %s\n", fi.name.c_str(),
+                fi.source.c_str(), format_double(fi.lo).c_str(), format_double(fi.hi).c_str(), width.c_str(), fi.mode.c_str(),
                 fi.tolerance, format_double(fi.error_bound, 4).c_str(), format_bytes(static_cast<double>(field_bytes[static_cast<size_t>(f)])).c_str());
     {
       const std::string how = fi.range_kind.empty() ? std::string("range choice not recorded")

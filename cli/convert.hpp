@@ -40,6 +40,7 @@ struct ConvertFieldSummary {
   uint64_t clamped = 0;  // voxels outside [lo, hi], stored as lo or hi (clipped by a --range)
   uint64_t voxels = 0;   // voxels converted in this run
   std::string range;     // how [lo, hi] was chosen: "full", or the --range asked for ("p0.5:p99.5")
+  int sample_bits = 16;  // stored sample width: above 16 where the bound needs a finer grid (codec/README.md)
 };
 
 struct ConvertSummary {

@@ -32,6 +32,50 @@ inline constexpr int kQuad = 4;
 // Largest zig-zag code a valid stream holds: |residual code| ≤ 65535 (tolerance 0).
 inline constexpr uint32_t kMaxZigzag = 131070;
 
+// ---- Sample width w (codec/README.md, "Sample width"). Samples are w-bit unsigned integers,
+// 16 ≤ w ≤ 24; the width is not in the stream, the reader is told it (as it is told B). At
+// w = 16 every rule below is the 16-bit one above, so those streams are byte for byte the
+// same. Why 32-bit signed arithmetic suffices for w ≤ 24 (M = 2^w − 1 < 2^24; GLSL has only
+// 32-bit ints, and the CPU uses int32_t so that both wrap, or here: never overflow, alike):
+//   * point predictor: inputs in [0, M]; the largest term 9(b + c) + 8 ≤ 18M + 8 < 2^28.2, the
+//     smallest −a − d ≥ −2M > −2^25, the other cases (6b + 3c, 3b + 6c, 3b) below 9M < 2^27.2;
+//   * residual r = x − pred ∈ [−M, M]; code k = round(r / (2q + 1)), |k| ≤ (M + q)/(2q + 1) ≤ M;
+//     |k·(2q + 1)| ≤ |r| + q ≤ 2M < 2^25, so pred + k·(2q + 1) ∈ (−2^25, 2^26) before the clamp;
+//   * zig-zag u = 2|k| (or 2|k| − 1) ≤ 2M = max_zigzag(w) < 2^25 (uint32);
+//   * entropy stage: Rice k ≤ max_rice_k(w) = w + 1 (k = w + 1 stores any code with quotient 0),
+//     so low bits ≤ 25 bits (one 32-bit read spanning two words), quotients ≤ 2^25, and a
+//     segment's bit count ≤ 5·G + (w + 2)·n ≤ 160 + 26·32768 < 2^20, in uint32;
+//   * cell means (version 2): the encoder sums s³ ≤ 2^15 samples in uint64 (≤ 2^39); the
+//     decoder's mean predictor is written as b + (((o − b)(s − 1) + s) >> (l + 1)) (interpolation)
+//     and b + (((b − o)(s − 1) + s) >> (l + 1)) (extrapolation), the same integers as the
+//     product form (2s·b is a multiple of 2^(l+1)); starting from [0, M], each step widens the
+//     range by at most (s − 1)/2s ≤ 15/32 of its width on each side (s ≤ 16), so the inputs of
+//     the third step lie in (−1.5M, 2.5M), |Δ| < 4M, |Δ|·(s − 1) < 60M < 2^30, and the results
+//     in (−3.5M, 4.5M) before the final clamp.
+// 32-bit samples would not fit (9(b + c) alone overflows), so 24 is the widest.
+inline constexpr int kMinSampleBits = 16;
+inline constexpr int kMaxSampleBits = 24;
+inline constexpr bool valid_sample_bits(int w) { return w >= kMinSampleBits && w <= kMaxSampleBits; }
+// Largest sample value.
+inline constexpr int32_t max_sample(int w) { return static_cast<int32_t>((1u << w) - 1u); }
+// Largest zig-zag code: 2·max_sample (tolerance 0); 131070 at w = 16.
+inline constexpr uint32_t max_zigzag(int w) { return 2u * static_cast<uint32_t>(max_sample(w)); }
+// Largest Rice parameter: w + 1 (17 at w = 16).
+inline constexpr int max_rice_k(int w) { return w + 1; }
+// Group parameter h of Rice parameter k: 1 + k for k ≤ 17 (the 16-bit values), k + 4 for
+// 18 ≤ k ≤ w + 1 (h = 22 .. w + 5, i.e. up to 29 at w = 24; invalid at w = 16).
+inline constexpr int rice_h(int k) { return k <= kMaxRiceK ? 1 + k : k + 4; }
+inline constexpr int kWideRiceBase = kQuadBase + kMaxQuadK + 1;  // 22: first h of k = 18
+// Whether h is a quad group (19 .. 21), and the Rice k of a Rice group (h in 1..18 or 22..).
+inline constexpr bool is_quad_h(int h) { return h >= kQuadBase && h < kWideRiceBase; }
+inline constexpr int rice_k_of(int h) { return h < kQuadBase ? h - 1 : h - 4; }
+// Largest valid h at width w: 21 at w = 16, w + 5 above.
+inline constexpr int max_group_h(int w) { return w <= 16 ? kQuadBase + kMaxQuadK : w + 5; }
+// Varints in the header: 3 bytes at w = 16, 4 above (a tolerance up to 2^24 − 1).
+inline constexpr int max_varint_bytes(int w) { return w <= 16 ? 3 : 4; }
+// Bytes of the level-1 sample in the header: 2 at w = 16, 3 above.
+inline constexpr int first_sample_bytes(int w) { return w <= 16 ? 2 : 3; }
+
 inline int log2_exact(int v) {
   int l = 0;
   while ((1 << l) < v) ++l;
@@ -45,6 +89,8 @@ inline int32_t unzigzag(uint32_t u) { return static_cast<int32_t>(u >> 1) ^ -sta
 inline int level_new_samples(int level) { return level * level * level - (level / 2) * (level / 2) * (level / 2); }
 
 inline int32_t clamp16(int32_t v) { return std::clamp(v, int32_t{0}, int32_t{65535}); }
+// Clamp to [0, maxv], maxv = max_sample(w) (65535 for 16-bit samples, where this is clamp16).
+inline int32_t clampw(int32_t v, int32_t maxv) { return std::clamp(v, int32_t{0}, maxv); }
 
 // Prediction of the sample at position `pos` along one axis of a grid of extent `e` (grid
 // units), from the samples at
@@ -53,18 +99,22 @@ inline int32_t clamp16(int32_t v) { return std::clamp(v, int32_t{0}, int32_t{655
 // through the three that exist; right neighbour outside the block: linear extrapolation from the two
 // on the left, or a copy when only one exists. Integer only; `>>` of a negative int is floor
 // division (C++20 and GLSL agree).
-inline int32_t predict(const uint16_t* p, ptrdiff_t d, int pos, int u, int e) {
-  const int32_t b = p[-d];
+// T: uint16_t (w = 16) or uint32_t (any width); maxv = max_sample(w).
+template <class T>
+inline int32_t predict(const T* p, ptrdiff_t d, int pos, int u, int e, int32_t maxv) {
+  const int32_t b = static_cast<int32_t>(p[-d]);
   const bool has_a = pos - 3 * u >= 0;
   if (pos + u < e) {
-    const int32_t c = p[d];
+    const int32_t c = static_cast<int32_t>(p[d]);
     const bool has_d = pos + 3 * u < e;
-    if (has_a && has_d) return clamp16((9 * (b + c) - p[-3 * d] - p[3 * d] + 8) >> 4);
-    if (has_a) return clamp16((6 * b + 3 * c - p[-3 * d] + 4) >> 3);
-    if (has_d) return clamp16((3 * b + 6 * c - p[3 * d] + 4) >> 3);
+    const int32_t a = has_a ? static_cast<int32_t>(p[-3 * d]) : 0;
+    const int32_t dd = has_d ? static_cast<int32_t>(p[3 * d]) : 0;
+    if (has_a && has_d) return clampw((9 * (b + c) - a - dd + 8) >> 4, maxv);
+    if (has_a) return clampw((6 * b + 3 * c - a + 4) >> 3, maxv);
+    if (has_d) return clampw((3 * b + 6 * c - dd + 4) >> 3, maxv);
     return (b + c + 1) >> 1;
   }
-  if (has_a) return clamp16((3 * b - p[-3 * d] + 1) >> 1);
+  if (has_a) return clampw((3 * b - static_cast<int32_t>(p[-3 * d]) + 1) >> 1, maxv);
   return b;
 }
 
@@ -98,8 +148,8 @@ inline LevelLast level_last(const int extent[3], int block_size, int level, int 
 // after the level, by fill_padding). Within a pass no sample depends on another, so a GPU may do a pass in
 // parallel with a barrier between passes. Calls f(index, prediction) and expects it to store the
 // decoded sample at v[index] before the next call that may read it.
-template <class F>
-inline void for_each_new_sample(uint16_t* v, int n, int level, const LevelLast& l, F&& f) {
+template <class T, class F>
+inline void for_each_new_sample(T* v, int n, int level, const LevelLast& l, int32_t maxv, F&& f) {
   const int u = n / level;
   const int s = 2 * u;
   const ptrdiff_t sy = n;
@@ -107,18 +157,18 @@ inline void for_each_new_sample(uint16_t* v, int n, int level, const LevelLast& 
   const int lx = l.last[0], ly = l.last[1], lz = l.last[2];
   for (int z = 0; z <= lz; z += s)
     for (int y = 0; y <= ly; y += s) {
-      uint16_t* row = v + z * sz + y * sy;
-      for (int x = u; x <= lx; x += s) f(row + x - v, predict(row + x, u, x, u, lx + 1));
+      T* row = v + z * sz + y * sy;
+      for (int x = u; x <= lx; x += s) f(row + x - v, predict(row + x, u, x, u, lx + 1, maxv));
     }
   for (int z = 0; z <= lz; z += s)
     for (int y = u; y <= ly; y += s) {
-      uint16_t* row = v + z * sz + y * sy;
-      for (int x = 0; x <= lx; x += u) f(row + x - v, predict(row + x, u * sy, y, u, ly + 1));
+      T* row = v + z * sz + y * sy;
+      for (int x = 0; x <= lx; x += u) f(row + x - v, predict(row + x, u * sy, y, u, ly + 1, maxv));
     }
   for (int z = u; z <= lz; z += s)
     for (int y = 0; y <= ly; y += u) {
-      uint16_t* row = v + z * sz + y * sy;
-      for (int x = 0; x <= lx; x += u) f(row + x - v, predict(row + x, u * sz, z, u, lz + 1));
+      T* row = v + z * sz + y * sy;
+      for (int x = 0; x <= lx; x += u) f(row + x - v, predict(row + x, u * sz, z, u, lz + 1, maxv));
     }
 }
 
@@ -137,7 +187,8 @@ inline int level_code_count(int n, int level, const LevelLast& l) {
 // After level L: each new level-L sample beyond `last` becomes a copy of the level-L sample at its
 // position clamped to `last` per axis (already decoded). Samples of coarser levels never change,
 // so a coarse decode is always the same bits as those voxels of a finer one.
-inline void fill_padding(uint16_t* v, int n, int level, const LevelLast& l) {
+template <class T>
+inline void fill_padding(T* v, int n, int level, const LevelLast& l) {
   const int u = n / level;
   if (l.last[0] == n - u && l.last[1] == n - u && l.last[2] == n - u) return;
   const int coarse_mask = 2 * u - 1;  // u is a power of two: "a multiple of 2u" is a mask test
@@ -146,8 +197,8 @@ inline void fill_padding(uint16_t* v, int n, int level, const LevelLast& l) {
       // Inside the coded box in y and z, only x beyond last is padding: start there.
       const bool yz_inside = y <= l.last[1] && z <= l.last[2];
       const bool yz_coarse = ((y | z) & coarse_mask) == 0;
-      const uint16_t* src = v + (static_cast<ptrdiff_t>(std::min(z, l.last[2])) * n + std::min(y, l.last[1])) * n;
-      uint16_t* dst = v + (static_cast<ptrdiff_t>(z) * n + y) * n;
+      const T* src = v + (static_cast<ptrdiff_t>(std::min(z, l.last[2])) * n + std::min(y, l.last[1])) * n;
+      T* dst = v + (static_cast<ptrdiff_t>(z) * n + y) * n;
       for (int x = yz_inside ? l.last[0] + u : 0; x < n; x += u) {
         if (yz_coarse && (x & coarse_mask) == 0) continue;  // a coarser level's sample
         dst[x] = src[std::min(x, l.last[0])];
@@ -155,11 +206,11 @@ inline void fill_padding(uint16_t* v, int n, int level, const LevelLast& l) {
     }
 }
 
-// Decoded sample from a prediction and a residual code: clamp(pred + code·(2q + 1)) to 16 bits.
-// The clamp only ever moves a value towards the original (which lies in [0, 65535]), so the
-// error bound q survives it.
-inline uint16_t reconstruct(int32_t pred, int32_t code, int32_t step) {
-  return static_cast<uint16_t>(clamp16(pred + code * step));
+// Decoded sample from a prediction and a residual code: clamp(pred + code·(2q + 1)) to
+// [0, maxv]. The clamp only ever moves a value towards the original (which lies in [0, maxv]),
+// so the error bound q survives it.
+inline int32_t reconstruct(int32_t pred, int32_t code, int32_t step, int32_t maxv) {
+  return clampw(pred + code * step, maxv);
 }
 
 // Decoder fast path of for_each_new_sample + reconstruct: the same samples, predictions, codes
@@ -184,73 +235,82 @@ inline PredictorCase predictor_case(int pos, int u, int e) {
 
 // predict() for a known case; a = p[−3d], b = p[−d], c = p[d], d3 = p[3d] (unused ones ignored).
 template <PredictorCase K>
-inline int32_t predict_case(int32_t a, int32_t b, int32_t c, int32_t d3) {
-  if constexpr (K == PredictorCase::cubic) return clamp16((9 * (b + c) - a - d3 + 8) >> 4);
-  if constexpr (K == PredictorCase::no_right_far) return clamp16((6 * b + 3 * c - a + 4) >> 3);
-  if constexpr (K == PredictorCase::no_left_far) return clamp16((3 * b + 6 * c - d3 + 4) >> 3);
+inline int32_t predict_case(int32_t a, int32_t b, int32_t c, int32_t d3, int32_t maxv) {
+  if constexpr (K == PredictorCase::cubic) return clampw((9 * (b + c) - a - d3 + 8) >> 4, maxv);
+  if constexpr (K == PredictorCase::no_right_far) return clampw((6 * b + 3 * c - a + 4) >> 3, maxv);
+  if constexpr (K == PredictorCase::no_left_far) return clampw((3 * b + 6 * c - d3 + 4) >> 3, maxv);
   if constexpr (K == PredictorCase::two) return (b + c + 1) >> 1;
-  if constexpr (K == PredictorCase::extrapolate) return clamp16((3 * b - a + 1) >> 1);
+  if constexpr (K == PredictorCase::extrapolate) return clampw((3 * b - a + 1) >> 1, maxv);
   return b;
 }
 
 // One contiguous row of `count` samples predicted along another axis: the source rows (−3d, −d,
 // +d, +3d) are other rows of the block, never the destination row.
-template <PredictorCase K>
-inline void reconstruct_row_contiguous(uint16_t* __restrict dst, const uint16_t* __restrict m3, const uint16_t* __restrict m1,
-                                       const uint16_t* __restrict p1, const uint16_t* __restrict p3,
-                                       const int32_t* __restrict codes, int count, int32_t step) {
+template <PredictorCase K, class T>
+inline void reconstruct_row_contiguous(T* __restrict dst, const T* __restrict m3, const T* __restrict m1,
+                                       const T* __restrict p1, const T* __restrict p3,
+                                       const int32_t* __restrict codes, int count, int32_t step, int32_t maxv) {
   for (int i = 0; i < count; ++i) {
     int32_t a = 0, c = 0, d3 = 0;
-    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate) a = m3[i];
-    if constexpr (K != PredictorCase::extrapolate && K != PredictorCase::copy) c = p1[i];
-    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_left_far) d3 = p3[i];
-    dst[i] = static_cast<uint16_t>(clamp16(predict_case<K>(a, m1[i], c, d3) + codes[i] * step));
+    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate)
+      a = static_cast<int32_t>(m3[i]);
+    if constexpr (K != PredictorCase::extrapolate && K != PredictorCase::copy) c = static_cast<int32_t>(p1[i]);
+    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_left_far) d3 = static_cast<int32_t>(p3[i]);
+    dst[i] = static_cast<T>(clampw(predict_case<K>(a, static_cast<int32_t>(m1[i]), c, d3, maxv) + codes[i] * step, maxv));
   }
 }
 
 // Same for a row at stride `stride` (> 1: coarse levels).
-template <PredictorCase K>
-inline void reconstruct_row_strided(uint16_t* p, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes, int count, int32_t step) {
+template <PredictorCase K, class T>
+inline void reconstruct_row_strided(T* p, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes, int count, int32_t step,
+                                    int32_t maxv) {
   for (int i = 0; i < count; ++i, p += stride) {
     int32_t a = 0, c = 0, d3 = 0;
-    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate) a = p[-3 * d];
-    if constexpr (K != PredictorCase::extrapolate && K != PredictorCase::copy) c = p[d];
-    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_left_far) d3 = p[3 * d];
-    *p = static_cast<uint16_t>(clamp16(predict_case<K>(a, p[-d], c, d3) + codes[i] * step));
+    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate)
+      a = static_cast<int32_t>(p[-3 * d]);
+    if constexpr (K != PredictorCase::extrapolate && K != PredictorCase::copy) c = static_cast<int32_t>(p[d]);
+    if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_left_far) d3 = static_cast<int32_t>(p[3 * d]);
+    *p = static_cast<T>(clampw(predict_case<K>(a, static_cast<int32_t>(p[-d]), c, d3, maxv) + codes[i] * step, maxv));
   }
 }
 
-template <PredictorCase K>
-inline void reconstruct_row(uint16_t* row, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes, int count, int32_t step) {
+template <PredictorCase K, class T>
+inline void reconstruct_row(T* row, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes, int count, int32_t step,
+                            int32_t maxv) {
   // Rows whose far neighbours would lie outside the block are never asked for them (the case
   // says which exist), so the pointers below are only formed for rows that exist.
   constexpr bool far_left = K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate;
   constexpr bool near_right = K != PredictorCase::extrapolate && K != PredictorCase::copy;
   constexpr bool far_right = K == PredictorCase::cubic || K == PredictorCase::no_left_far;
   if (stride == 1) {
-    reconstruct_row_contiguous<K>(row, far_left ? row - 3 * d : row, row - d, near_right ? row + d : row,
-                                  far_right ? row + 3 * d : row, codes, count, step);
+    reconstruct_row_contiguous<K, T>(row, far_left ? row - 3 * d : row, row - d, near_right ? row + d : row,
+                                     far_right ? row + 3 * d : row, codes, count, step, maxv);
   } else {
-    reconstruct_row_strided<K>(row, stride, d, codes, count, step);
+    reconstruct_row_strided<K, T>(row, stride, d, codes, count, step, maxv);
   }
 }
 
-inline void reconstruct_row_case(PredictorCase k, uint16_t* row, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes,
-                                 int count, int32_t step) {
+template <class T>
+inline void reconstruct_row_case(PredictorCase k, T* row, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes,
+                                 int count, int32_t step, int32_t maxv) {
   switch (k) {
-    case PredictorCase::cubic: return reconstruct_row<PredictorCase::cubic>(row, stride, d, codes, count, step);
-    case PredictorCase::no_right_far: return reconstruct_row<PredictorCase::no_right_far>(row, stride, d, codes, count, step);
-    case PredictorCase::no_left_far: return reconstruct_row<PredictorCase::no_left_far>(row, stride, d, codes, count, step);
-    case PredictorCase::two: return reconstruct_row<PredictorCase::two>(row, stride, d, codes, count, step);
-    case PredictorCase::extrapolate: return reconstruct_row<PredictorCase::extrapolate>(row, stride, d, codes, count, step);
-    case PredictorCase::copy: return reconstruct_row<PredictorCase::copy>(row, stride, d, codes, count, step);
+    case PredictorCase::cubic: return reconstruct_row<PredictorCase::cubic, T>(row, stride, d, codes, count, step, maxv);
+    case PredictorCase::no_right_far:
+      return reconstruct_row<PredictorCase::no_right_far, T>(row, stride, d, codes, count, step, maxv);
+    case PredictorCase::no_left_far:
+      return reconstruct_row<PredictorCase::no_left_far, T>(row, stride, d, codes, count, step, maxv);
+    case PredictorCase::two: return reconstruct_row<PredictorCase::two, T>(row, stride, d, codes, count, step, maxv);
+    case PredictorCase::extrapolate:
+      return reconstruct_row<PredictorCase::extrapolate, T>(row, stride, d, codes, count, step, maxv);
+    case PredictorCase::copy: return reconstruct_row<PredictorCase::copy, T>(row, stride, d, codes, count, step, maxv);
   }
 }
 
 // Reconstructs the coded new samples of level L into v (grid of edge n) from `codes` (as many as
 // level_code_count), dequantizing with `step` = 2q + 1. Equal, bit for bit, to
-//   for_each_new_sample(v, n, L, l, [&](ptrdiff_t at, int32_t pred) { v[at] = reconstruct(pred, *codes++, step); })
-inline void reconstruct_level(uint16_t* v, int n, int level, const LevelLast& l, const int32_t* codes, int32_t step) {
+//   for_each_new_sample(v, n, L, l, maxv, [&](ptrdiff_t at, int32_t pred) { v[at] = reconstruct(pred, *codes++, step, maxv); })
+template <class T>
+inline void reconstruct_level(T* v, int n, int level, const LevelLast& l, const int32_t* codes, int32_t step, int32_t maxv) {
   const int u = n / level;
   const int s = 2 * u;
   const ptrdiff_t sy = n;
@@ -262,24 +322,28 @@ inline void reconstruct_level(uint16_t* v, int n, int level, const LevelLast& l,
   const int cubic_end = lx - 3 * u;  // last x (inclusive) of the cubic run, if ≥ 3u
   for (int z = 0; z <= lz; z += s)
     for (int y = 0; y <= ly; y += s) {
-      uint16_t* row = v + z * sz + y * sy;
+      T* row = v + z * sz + y * sy;
       int x = u;
-      for (; x <= lx && x < 3 * u; x += s) row[x] = reconstruct(predict(row + x, u, x, u, lx + 1), *codes++, step);
+      for (; x <= lx && x < 3 * u; x += s)
+        row[x] = static_cast<T>(reconstruct(predict(row + x, u, x, u, lx + 1, maxv), *codes++, step, maxv));
       for (; x <= cubic_end; x += s)
-        row[x] = reconstruct(predict_case<PredictorCase::cubic>(row[x - 3 * u], row[x - u], row[x + u], row[x + 3 * u]),
-                             *codes++, step);
-      for (; x <= lx; x += s) row[x] = reconstruct(predict(row + x, u, x, u, lx + 1), *codes++, step);
+        row[x] = static_cast<T>(reconstruct(
+            predict_case<PredictorCase::cubic>(static_cast<int32_t>(row[x - 3 * u]), static_cast<int32_t>(row[x - u]),
+                                               static_cast<int32_t>(row[x + u]), static_cast<int32_t>(row[x + 3 * u]), maxv),
+            *codes++, step, maxv));
+      for (; x <= lx; x += s)
+        row[x] = static_cast<T>(reconstruct(predict(row + x, u, x, u, lx + 1, maxv), *codes++, step, maxv));
     }
   const int row_count = lx / u + 1;  // samples per row in the y and z passes
   for (int z = 0; z <= lz; z += s)
     for (int y = u; y <= ly; y += s) {
-      reconstruct_row_case(predictor_case(y, u, ly + 1), v + z * sz + y * sy, u, u * sy, codes, row_count, step);
+      reconstruct_row_case(predictor_case(y, u, ly + 1), v + z * sz + y * sy, u, u * sy, codes, row_count, step, maxv);
       codes += row_count;
     }
   for (int z = u; z <= lz; z += s) {
     const PredictorCase k = predictor_case(z, u, lz + 1);
     for (int y = 0; y <= ly; y += u) {
-      reconstruct_row_case(k, v + z * sz + y * sy, u, u * sz, codes, row_count, step);
+      reconstruct_row_case(k, v + z * sz + y * sy, u, u * sz, codes, row_count, step, maxv);
       codes += row_count;
     }
   }
@@ -294,26 +358,30 @@ inline void reconstruct_level(uint16_t* v, int n, int level, const LevelLast& l,
 // Corrections are never used as predictions, so finer levels are exactly those of version 1.
 
 // Cell mean of the encoder's input rounded to nearest: (sum + s³/2) >> 3·log2(s).
-inline uint16_t cell_mean(const uint16_t* v, int block_size, int s, int x0, int y0, int z0) {
-  uint32_t sum = 0;
+// Summed in uint64: s³ ≤ 2^15 samples of up to 24 bits.
+template <class T>
+inline int32_t cell_mean(const T* v, int block_size, int s, int x0, int y0, int z0) {
+  uint64_t sum = 0;
   for (int z = z0; z < z0 + s; ++z)
     for (int y = y0; y < y0 + s; ++y) {
-      const uint16_t* row = v + (static_cast<ptrdiff_t>(z) * block_size + y) * block_size + x0;
+      const T* row = v + (static_cast<ptrdiff_t>(z) * block_size + y) * block_size + x0;
       for (int x = 0; x < s; ++x) sum += row[x];
     }
   const int shift = 3 * log2_exact(s);
-  return static_cast<uint16_t>(shift == 0 ? sum : (sum + (1u << (shift - 1))) >> shift);
+  return static_cast<int32_t>(shift == 0 ? sum : (sum + (uint64_t{1} << (shift - 1))) >> shift);
 }
 
 // One axis of the mean predictor: the value at the cell centre i·s + (s − 1)/2 (t = (s − 1)/2s
 // of the way to the next sample) from b = sample i and o = sample i + 1 (kind 1: linear
 // interpolation, weights (s + 1, s − 1)/2s) or sample i − 1 (kind 2: linear extrapolation,
 // (3s − 1, −(s − 1))/2s, the cell at the block's far edge); kind 0: b alone (one sample per
-// axis). Not clamped: only the final mean is (each step at most doubles a magnitude, so the
-// intermediates stay below 2^19 and their products with the weights below 2^25).
+// axis). Not clamped: only the final mean is. Written as b + ((Δ·(s − 1) + s) >> (l + 1)),
+// which is the same integer as (b·(s + 1) + o·(s − 1) + s) >> (l + 1) (resp.
+// (b·(3s − 1) − o·(s − 1) + s) >> (l + 1)) since 2s·b is a multiple of 2^(l+1), but whose
+// products stay below 2^30 at 24-bit samples (see "Sample width" above).
 inline int32_t mean_axis(int32_t b, int32_t o, int kind, int s, int l) {
-  if (kind == 1) return (b * (s + 1) + o * (s - 1) + s) >> (l + 1);
-  if (kind == 2) return (b * (3 * s - 1) - o * (s - 1) + s) >> (l + 1);
+  if (kind == 1) return b + (((o - b) * (s - 1) + s) >> (l + 1));
+  if (kind == 2) return b + (((b - o) * (s - 1) + s) >> (l + 1));
   return b;
 }
 
@@ -321,7 +389,8 @@ inline int32_t mean_axis(int32_t b, int32_t o, int kind, int s, int l) {
 // decoded point grid g (edge n, padding filled): per axis the neighbour i + 1 when it exists,
 // else i − 1, else none (n = 1); reduced along x, then y, then z, each step rounded to nearest
 // with floor shifts. Integer only (the GLSL decoder has the same function).
-inline uint16_t predict_mean(const uint16_t* g, int n, int s, int x, int y, int z) {
+template <class T>
+inline int32_t predict_mean(const T* g, int n, int s, int x, int y, int z, int32_t maxv) {
   const int l = log2_exact(s);
   int kind[3], off[3];
   const int c[3] = {x, y, z};
@@ -330,7 +399,7 @@ inline uint16_t predict_mean(const uint16_t* g, int n, int s, int x, int y, int 
     off[a] = kind[a] == 1 ? 1 : (kind[a] == 2 ? -1 : 0);
   }
   auto at = [&](int dx, int dy, int dz) -> int32_t {
-    return g[(static_cast<ptrdiff_t>(z + dz) * n + (y + dy)) * n + (x + dx)];
+    return static_cast<int32_t>(g[(static_cast<ptrdiff_t>(z + dz) * n + (y + dy)) * n + (x + dx)]);
   };
   int32_t yz[2][2];
   for (int j = 0; j < 2; ++j)
@@ -340,7 +409,7 @@ inline uint16_t predict_mean(const uint16_t* g, int n, int s, int x, int y, int 
     }
   const int32_t z0 = mean_axis(yz[0][0], yz[1][0], kind[1], s, l);
   const int32_t z1 = mean_axis(yz[0][1], yz[1][1], kind[1], s, l);
-  return static_cast<uint16_t>(clamp16(mean_axis(z0, z1, kind[2], s, l)));
+  return clampw(mean_axis(z0, z1, kind[2], s, l), maxv);
 }
 
 // Cells of level n whose mean is coded: the box of cells up to `last` per axis (level_last of
@@ -350,12 +419,14 @@ inline int mean_code_count(const LevelLast& l) { return (l.last[0] + 1) * (l.las
 
 // Turns the decoded point grid `points` of level n (n ≤ B/2, s = B/n) into cell means in `out`
 // (n³ samples): prediction + codes[i]·step for the coded box, then the clamped copy beyond it.
-inline void reconstruct_means(const uint16_t* points, int n, int s, const LevelLast& l, const int32_t* codes,
-                              int32_t step, uint16_t* out) {
+template <class T>
+inline void reconstruct_means(const T* points, int n, int s, const LevelLast& l, const int32_t* codes, int32_t step,
+                              int32_t maxv, T* out) {
   for (int z = 0; z <= l.last[2]; ++z)
     for (int y = 0; y <= l.last[1]; ++y)
       for (int x = 0; x <= l.last[0]; ++x)
-        out[(static_cast<ptrdiff_t>(z) * n + y) * n + x] = reconstruct(predict_mean(points, n, s, x, y, z), *codes++, step);
+        out[(static_cast<ptrdiff_t>(z) * n + y) * n + x] =
+            static_cast<T>(reconstruct(predict_mean(points, n, s, x, y, z, maxv), *codes++, step, maxv));
   if (l.last[0] == n - 1 && l.last[1] == n - 1 && l.last[2] == n - 1) return;
   for (int z = 0; z < n; ++z)
     for (int y = 0; y < n; ++y)

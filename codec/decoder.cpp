@@ -16,14 +16,13 @@ namespace {
 
 using detail::kGroupHeaderBits;
 using detail::kGroupSize;
-using detail::kMaxZigzag;
 
 Error corrupt(const std::string& what) { return Error{ErrorCode::corrupt, "block stream: " + what}; }
 
 // LEB128 of at most kMaxVarintBytes bytes.
-Status read_varint(const uint8_t* data, size_t size, size_t& pos, uint32_t& value, const char* what) {
+Status read_varint(const uint8_t* data, size_t size, size_t& pos, uint32_t& value, const char* what, int max_bytes) {
   value = 0;
-  for (int i = 0; i < detail::kMaxVarintBytes; ++i) {
+  for (int i = 0; i < max_bytes; ++i) {
     if (pos >= size)
       return Error{ErrorCode::truncated, std::string("block stream: header ends inside ") + what +
                                              " at byte " + std::to_string(pos)};
@@ -31,7 +30,8 @@ Status read_varint(const uint8_t* data, size_t size, size_t& pos, uint32_t& valu
     value |= static_cast<uint32_t>(b & 0x7f) << (7 * i);
     if ((b & 0x80) == 0) return {};
   }
-  return corrupt(std::string(what) + " varint longer than 3 bytes at byte " + std::to_string(pos));
+  return corrupt(std::string(what) + " varint longer than " + std::to_string(max_bytes) + " bytes at byte " +
+                 std::to_string(pos));
 }
 
 // Little-endian bit reads from a copy of one segment padded with zero bytes, so a read of up to
@@ -65,7 +65,8 @@ class SegmentBits {
 };
 
 // Decodes the `n` residual codes of one level segment into codes[0..n).
-Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t max_code,
+// w: the sample width (which group parameters exist, the largest quotient).
+Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t max_code, int w,
                       std::vector<uint8_t>& scratch, int32_t* codes, const char* kind = "segment") {
   // Built only on the error paths: a string per segment and block is measurable on sparse fields.
   const auto where = [level, kind] { return std::string(" in the ") + kind + " of level " + std::to_string(level); };
@@ -85,14 +86,14 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
   uint64_t low = header_bits;
   for (int g = 0; g < groups; ++g) {
     const int h = static_cast<int>(bits.get(static_cast<uint64_t>(g) * kGroupHeaderBits, kGroupHeaderBits));
-    if (h > detail::kQuadBase + detail::kMaxQuadK)
+    if (h > detail::max_group_h(w))
       return corrupt("group " + std::to_string(g) + " parameter " + std::to_string(h) + " is not defined" + where());
     hs[g] = h;
     low_at[g] = low;
     const int count = std::min(kGroupSize, n - g * kGroupSize);
     if (h == 0) continue;
-    if (h < detail::kQuadBase) {
-      low += static_cast<uint64_t>(count) * static_cast<uint64_t>(h - 1);
+    if (!detail::is_quad_h(h)) {
+      low += static_cast<uint64_t>(count) * static_cast<uint64_t>(detail::rice_k_of(h));
       continue;
     }
     const int quads = (count + detail::kQuad - 1) / detail::kQuad;
@@ -108,13 +109,14 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
   // Reads one Rice code: k low bits at `lo_pos`, the quotient in unary at `unary`. Returns
   // false on a damaged code and leaves the reason in `failure`; the message is made by the
   // caller, so the hot path carries no Status.
+  const uint32_t max_zigzag = detail::max_zigzag(w);
   enum class Failure { none, past_end, quotient, code };
   Failure failure = Failure::none;
   int32_t bad_code = 0;
   auto read_code = [&](int k, uint64_t& lo_pos, int32_t& code) -> bool {
     const uint32_t lo = bits.get(lo_pos, k);
     lo_pos += static_cast<uint64_t>(k);
-    const uint32_t max_quotient = kMaxZigzag >> k;
+    const uint32_t max_quotient = max_zigzag >> k;
     uint32_t quotient = 0;
     for (;;) {
       if (unary >= end) {
@@ -159,9 +161,10 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
     uint64_t lo_pos = low_at[g];
     if (h == 0) {
       std::memset(codes + first, 0, sizeof(int32_t) * static_cast<size_t>(count));
-    } else if (h < detail::kQuadBase) {
+    } else if (!detail::is_quad_h(h)) {
+      const int k = detail::rice_k_of(h);
       for (int i = 0; i < count; ++i)
-        if (!read_code(h - 1, lo_pos, codes[first + i])) return code_error(first + i);
+        if (!read_code(k, lo_pos, codes[first + i])) return code_error(first + i);
     } else {
       const int quads = (count + detail::kQuad - 1) / detail::kQuad;
       const uint64_t flags_at = lo_pos;
@@ -185,14 +188,20 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
 
 }  // namespace
 
-Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int block_size) {
+Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int block_size, int sample_bits) {
   if (!is_valid_block_size(block_size))
     return Error{ErrorCode::bad_argument,
                  "block size must be 8, 16 or 32, got " + std::to_string(block_size)};
+  if (!detail::valid_sample_bits(sample_bits))
+    return Error{ErrorCode::bad_argument, "sample width must be 16.." + std::to_string(detail::kMaxSampleBits) +
+                                              " bits, got " + std::to_string(sample_bits)};
+  const int vb = detail::max_varint_bytes(sample_bits);
+  const uint32_t max_q = max_tolerance(sample_bits);
   if (data == nullptr && size > 0) return Error{ErrorCode::bad_argument, "block stream: null data"};
   if (size < 1) return Error{ErrorCode::truncated, "block stream: empty (expected a tag byte)"};
   BlockHeader h;
   h.block_size = block_size;
+  h.sample_bits = sample_bits;
   const int version = data[0] >> 3;
   if (version < detail::kMinStreamVersion || version > detail::kStreamVersion)
     return Error{ErrorCode::bad_version, "block stream: version " + std::to_string(version) +
@@ -225,37 +234,40 @@ Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int bloc
     if (all_full) return corrupt("extent field present but the block is not an edge block");
     pos = 3;
   }
-  TVZ_TRY(read_varint(data, size, pos, h.tolerance, "tolerance"));
-  if (h.tolerance > kMaxTolerance)
-    return corrupt("tolerance " + std::to_string(h.tolerance) + " above " + std::to_string(kMaxTolerance));
+  TVZ_TRY(read_varint(data, size, pos, h.tolerance, "tolerance", vb));
+  if (h.tolerance > max_q)
+    return corrupt("tolerance " + std::to_string(h.tolerance) + " above " + std::to_string(max_q));
   if (version >= 2) {
-    TVZ_TRY(read_varint(data, size, pos, h.coarse_tolerance, "coarse tolerance"));
-    if (h.coarse_tolerance > kMaxTolerance)
-      return corrupt("coarse tolerance " + std::to_string(h.coarse_tolerance) + " above " +
-                     std::to_string(kMaxTolerance));
+    TVZ_TRY(read_varint(data, size, pos, h.coarse_tolerance, "coarse tolerance", vb));
+    if (h.coarse_tolerance > max_q)
+      return corrupt("coarse tolerance " + std::to_string(h.coarse_tolerance) + " above " + std::to_string(max_q));
   }
-  if (size - pos < 2)
+  const int fb = detail::first_sample_bytes(sample_bits);
+  if (size - pos < static_cast<size_t>(fb))
     return Error{ErrorCode::truncated, "block stream: header ends inside the level-1 sample at byte " +
                                            std::to_string(pos)};
-  h.first = static_cast<uint16_t>(data[pos] | (data[pos + 1] << 8));
-  pos += 2;
+  h.first = 0;
+  for (int b = 0; b < fb; ++b) h.first |= static_cast<uint32_t>(data[pos + static_cast<size_t>(b)]) << (8 * b);
+  if (h.first > max_q)
+    return corrupt("level-1 sample " + std::to_string(h.first) + " above the " + std::to_string(sample_bits) + "-bit range");
+  pos += static_cast<size_t>(fb);
   uint32_t lengths[kMaxLevels] = {};
   const int levels = level_count(block_size);
   for (int i = 1; i < levels; ++i) {
-    TVZ_TRY(read_varint(data, size, pos, lengths[i], "level length"));
-    if (lengths[i] > detail::segment_bound(1 << i))
+    TVZ_TRY(read_varint(data, size, pos, lengths[i], "level length", vb));
+    if (lengths[i] > detail::segment_bound(1 << i, sample_bits))
       return corrupt("segment of level " + std::to_string(1 << i) + " declared " +
                      std::to_string(lengths[i]) + " bytes, at most " +
-                     std::to_string(detail::segment_bound(1 << i)) + " possible");
+                     std::to_string(detail::segment_bound(1 << i, sample_bits)) + " possible");
   }
   uint32_t mean_lengths[kMaxLevels] = {};
   if (version >= 2)
     for (int i = 0; i + 1 < levels; ++i) {
-      TVZ_TRY(read_varint(data, size, pos, mean_lengths[i], "mean segment length"));
-      if (mean_lengths[i] > detail::mean_segment_bound(1 << i))
+      TVZ_TRY(read_varint(data, size, pos, mean_lengths[i], "mean segment length", vb));
+      if (mean_lengths[i] > detail::mean_segment_bound(1 << i, sample_bits))
         return corrupt("mean segment of level " + std::to_string(1 << i) + " declared " +
                        std::to_string(mean_lengths[i]) + " bytes, at most " +
-                       std::to_string(detail::mean_segment_bound(1 << i)) + " possible");
+                       std::to_string(detail::mean_segment_bound(1 << i, sample_bits)) + " possible");
     }
   h.header_bytes = pos;
   h.ends.count = levels;
@@ -273,62 +285,79 @@ Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int bloc
   return h;
 }
 
-Result<size_t> block_level_size(const uint8_t* data, size_t size, int block_size, int level) {
+Result<size_t> block_level_size(const uint8_t* data, size_t size, int block_size, int level, int sample_bits) {
   const int idx = level_index(block_size, level);
   if (idx < 0)
     return Error{ErrorCode::bad_argument, "level " + std::to_string(level) +
                                               " is not a power of two in 1.." + std::to_string(block_size)};
-  auto h = read_block_header(data, size, block_size);
+  auto h = read_block_header(data, size, block_size, sample_bits);
   TVZ_TRY(h);
   return static_cast<size_t>(h->ends.end[idx]);
 }
 
-Status decode_block(const uint8_t* data, size_t size, int block_size, int level, uint16_t* out) {
+namespace {
+
+template <class T>
+Status decode_impl(const uint8_t* data, size_t size, int block_size, int level, T* out, int sample_bits) {
   const int idx = level_index(block_size, level);
   if (idx < 0)
     return Error{ErrorCode::bad_argument, "level " + std::to_string(level) +
                                               " is not a power of two in 1.." + std::to_string(block_size)};
   if (out == nullptr) return Error{ErrorCode::bad_argument, "decode_block: null output"};
-  auto hr = read_block_header(data, size, block_size);
+  auto hr = read_block_header(data, size, block_size, sample_bits);
   TVZ_TRY(hr);
   const BlockHeader& h = *hr;
   if (size < h.ends.end[idx])
     return Error{ErrorCode::truncated, "block stream: level " + std::to_string(level) + " needs " +
                                            std::to_string(h.ends.end[idx]) + " bytes, got " +
                                            std::to_string(size)};
+  // For 16-bit output the bound is a constant, so the 16-bit path compiles to what it always was.
+  const int32_t maxv = sizeof(T) == 2 ? int32_t{65535} : detail::max_sample(sample_bits);
   const int32_t step = static_cast<int32_t>(2 * h.tolerance + 1);
-  // A valid encoder's residual is within ±65535, so its code within ±(65535 + q) / step.
-  const int32_t max_code = static_cast<int32_t>((65535 + h.tolerance) / static_cast<uint32_t>(step));
+  // A valid encoder's residual is within ±maxv, so its code within ±(maxv + q) / step.
+  const int32_t max_code = static_cast<int32_t>((static_cast<uint32_t>(maxv) + h.tolerance) / static_cast<uint32_t>(step));
   // Per thread, reused across blocks: two allocations per block were measurable on sparse fields.
   thread_local std::vector<int32_t> codes;
   thread_local std::vector<uint8_t> scratch;
   // A coarse level of version 2: the point samples go to a scratch grid, the means to `out`.
   const bool means = h.version >= 2 && level < block_size;
-  thread_local std::vector<uint16_t> points_scratch;
+  thread_local std::vector<T> points_scratch;
   if (means) points_scratch.resize(static_cast<size_t>(level) * level * level);
-  uint16_t* points = means ? points_scratch.data() : out;
-  points[0] = h.first;
+  T* points = means ? points_scratch.data() : out;
+  points[0] = static_cast<T>(h.first);
   for (int i = 1; i <= idx; ++i) {
     const int lv = 1 << i;
     const int count = detail::level_code_count(block_size, lv, detail::level_last(h.extent, block_size, lv, block_size));
     codes.resize(static_cast<size_t>(count));
-    TVZ_TRY(decode_segment(data + h.point_begin[i], h.point_length[i], lv, count, max_code, scratch, codes.data()));
+    TVZ_TRY(decode_segment(data + h.point_begin[i], h.point_length[i], lv, count, max_code, sample_bits, scratch,
+                           codes.data()));
     const int32_t* c = codes.data();
     const detail::LevelLast last = detail::level_last(h.extent, block_size, lv, level);
-    detail::reconstruct_level(points, level, lv, last, c, step);
+    detail::reconstruct_level(points, level, lv, last, c, step, maxv);
     detail::fill_padding(points, level, lv, last);
   }
   if (means) {
     const detail::LevelLast last = detail::level_last(h.extent, block_size, level, level);
     const int count = detail::mean_code_count(last);
     const int32_t cstep = static_cast<int32_t>(2 * h.coarse_tolerance + 1);
-    const int32_t max_mean_code = static_cast<int32_t>((65535 + h.coarse_tolerance) / static_cast<uint32_t>(cstep));
+    const int32_t max_mean_code =
+        static_cast<int32_t>((static_cast<uint32_t>(maxv) + h.coarse_tolerance) / static_cast<uint32_t>(cstep));
     codes.resize(static_cast<size_t>(count));
-    TVZ_TRY(decode_segment(data + h.mean_begin[idx], h.mean_length[idx], level, count, max_mean_code, scratch,
+    TVZ_TRY(decode_segment(data + h.mean_begin[idx], h.mean_length[idx], level, count, max_mean_code, sample_bits, scratch,
                            codes.data(), "mean segment"));
-    detail::reconstruct_means(points, level, block_size / level, last, codes.data(), cstep, out);
+    detail::reconstruct_means(points, level, block_size / level, last, codes.data(), cstep, maxv, out);
   }
   return {};
+}
+
+}  // namespace
+
+Status decode_block(const uint8_t* data, size_t size, int block_size, int level, uint16_t* out) {
+  return decode_impl(data, size, block_size, level, out, kDefaultSampleBits);
+}
+
+Status decode_block(const uint8_t* data, size_t size, int block_size, int level, uint32_t* out, int sample_bits) {
+  return decode_impl(data, size, block_size, level, out, sample_bits);
 }
 
 }  // namespace tvz::codec

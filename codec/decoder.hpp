@@ -24,7 +24,8 @@ struct BlockHeader {
   int version = 0;         // stream version: 1 (point-sample coarse levels) or 2 (cell means)
   uint32_t tolerance = 0;  // q: every decoded voxel is within q of the encoder's input
   uint32_t coarse_tolerance = 0;  // version 2: coded cell means are within it of the input's
-  uint16_t first = 0;      // the level-1 sample, voxel (0, 0, 0)
+  int sample_bits = 16;    // the width the caller said the block has (not in the stream)
+  uint32_t first = 0;      // the level-1 sample, voxel (0, 0, 0)
   int extent[3] = {0, 0, 0};  // samples at or beyond it along an axis are clamped copies (edge block)
   LevelOffsets ends;       // prefix length of each level, from the start of the block
   // Where each segment lies, from the start of the block: the point segment of level 2^i
@@ -34,18 +35,28 @@ struct BlockHeader {
   size_t header_bytes = 0;
 };
 
-// Parses the block header at `data` (at most kMaxHeaderBytes bytes are read), checking it against
-// the caller's block size. Needs only the header bytes to be present, not the levels.
-Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int block_size);
+// Parses the block header at `data` (at most max_header_bytes(version, sample_bits) bytes are
+// read), checking it against the caller's block size and sample width (16 .. 24; the stream
+// does not record it: 4-byte varints, a 3-byte level-1 sample and wider group parameters exist
+// only above 16, codec/README.md "Sample width"). Needs only the header bytes to be present.
+// Errors also: bad_argument for a width outside 16..24.
+Result<BlockHeader> read_block_header(const uint8_t* data, size_t size, int block_size,
+                                      int sample_bits = kDefaultSampleBits);
 
 // Number of bytes from the start of the block that decoding `level` needs (what a reader
 // must fetch); needs only the header bytes to be present.
-Result<size_t> block_level_size(const uint8_t* data, size_t size, int block_size, int level);
+Result<size_t> block_level_size(const uint8_t* data, size_t size, int block_size, int level,
+                                int sample_bits = kDefaultSampleBits);
 
 // Decodes level `level` (1, 2, 4, ..., block_size) of the block at `data` into `out`, which must
 // hold level³ samples, x fastest. Version 1 and the full level of version 2: the point samples;
 // a coarse level of version 2: the cell means. Needs block_level_size(...) bytes; on error `out` may have been
 // partly written.
 Status decode_block(const uint8_t* data, size_t size, int block_size, int level, uint16_t* out);
+
+// Same for a block of `sample_bits`-bit samples (16 .. 24), into 32-bit words: the full-width
+// codes (tvz decode and verify use these). At 16 the values equal the 16-bit call's. Errors
+// also: bad_argument for a width outside 16..24.
+Status decode_block(const uint8_t* data, size_t size, int block_size, int level, uint32_t* out, int sample_bits);
 
 }  // namespace tvz::codec

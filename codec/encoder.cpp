@@ -59,7 +59,7 @@ void put_varint(std::vector<uint8_t>& out, uint32_t v) {
 struct GroupChoice {
   int h = 0;
   int k = 0;
-  bool quad() const { return h >= detail::kQuadBase; }
+  bool quad() const { return detail::is_quad_h(h); }
 };
 
 // True when quad `qi` of the group holds a non-zero code.
@@ -70,19 +70,19 @@ bool quad_nonzero(const uint32_t* u, int count, int qi) {
 }
 
 // The header minimizing the group's bits.
-GroupChoice choose(const uint32_t* u, int count) {
+GroupChoice choose(const uint32_t* u, int count, int max_k) {
   uint32_t any = 0;
   for (int i = 0; i < count; ++i) any |= u[i];
   if (any == 0) return {0, 0};
   uint64_t best_cost = ~uint64_t{0};
   GroupChoice best;
-  const int top = std::min(kMaxRiceK, static_cast<int>(std::bit_width(any)));
+  const int top = std::min(max_k, static_cast<int>(std::bit_width(any)));
   for (int k = 0; k <= top; ++k) {
     uint64_t cost = static_cast<uint64_t>(count) * static_cast<uint64_t>(k + 1);
     for (int i = 0; i < count; ++i) cost += u[i] >> k;
     if (cost < best_cost) {
       best_cost = cost;
-      best = {k + 1, k};
+      best = {detail::rice_h(k), k};
     }
   }
   const int quads = (count + detail::kQuad - 1) / detail::kQuad;
@@ -103,12 +103,12 @@ GroupChoice choose(const uint32_t* u, int count) {
 
 // Appends the segment of one level (nothing when all codes are zero): all group headers, then
 // the fixed-width parts (quad flags, low bits) group by group, then the unary quotients.
-void encode_segment(const std::vector<uint32_t>& u, std::vector<uint8_t>& out) {
+void encode_segment(const std::vector<uint32_t>& u, int max_k, std::vector<uint8_t>& out) {
   const int n = static_cast<int>(u.size());
   if (std::all_of(u.begin(), u.end(), [](uint32_t v) { return v == 0; })) return;
   const int groups = detail::group_count(n);
   GroupChoice ch[kMaxBlockSize * kMaxBlockSize * kMaxBlockSize / kGroupSize];
-  for (int g = 0; g < groups; ++g) ch[g] = choose(u.data() + g * kGroupSize, std::min(kGroupSize, n - g * kGroupSize));
+  for (int g = 0; g < groups; ++g) ch[g] = choose(u.data() + g * kGroupSize, std::min(kGroupSize, n - g * kGroupSize), max_k);
   BitWriter w(out);
   for (int g = 0; g < groups; ++g) w.put(static_cast<uint32_t>(ch[g].h), kGroupHeaderBits);
   // Calls f(index) for every code of group g that is stored.
@@ -141,7 +141,8 @@ struct Extent {
   int e[3];
 };
 
-Extent detect_extent(const uint16_t* v, int n) {
+template <class T>
+Extent detect_extent(const T* v, int n) {
   Extent ext{{n, n, n}};
   const ptrdiff_t stride[3] = {1, n, ptrdiff_t{n} * n};
   for (int a = 0; a < 3; ++a) {
@@ -168,7 +169,8 @@ Extent detect_extent(const uint16_t* v, int n) {
 // the coarse levels with at least 8 cells (2 .. B/2), RMS distance of the level's point samples
 // to their cell means, never below q. Integer sums, one correctly rounded square root per level:
 // the same bytes on every platform.
-uint32_t auto_coarse_tolerance(const uint16_t* samples, int n, uint32_t q, int fraction) {
+template <class T>
+uint32_t auto_coarse_tolerance(const T* samples, int n, uint32_t q, int fraction, uint32_t max_q) {
   double alias = -1;
   for (int level = 2; level < n; level *= 2) {
     const int s = n / level;
@@ -185,18 +187,12 @@ uint32_t auto_coarse_tolerance(const uint16_t* samples, int n, uint32_t q, int f
     if (alias < 0 || rms < alias) alias = rms;
   }
   const uint64_t qc = static_cast<uint64_t>(alias * fraction) / 16;
-  return static_cast<uint32_t>(std::clamp<uint64_t>(qc, q, kMaxTolerance));
+  return static_cast<uint32_t>(std::clamp<uint64_t>(qc, q, max_q));
 }
 
-}  // namespace
-
-Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
-                    std::vector<uint8_t>& out, LevelOffsets* level_ends) {
-  return encode_block(samples, block_size, tolerance, EncodeOptions{}, out, level_ends);
-}
-
-Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance, const EncodeOptions& options,
-                    std::vector<uint8_t>& out, LevelOffsets* level_ends) {
+template <class T>
+Status encode_impl(const T* samples, int block_size, uint32_t tolerance, const EncodeOptions& options,
+                   std::vector<uint8_t>& out, LevelOffsets* level_ends) {
   if (!is_valid_block_size(block_size))
     return Error{ErrorCode::bad_argument,
                  "encode_block: block size must be 8, 16 or 32, got " + std::to_string(block_size)};
@@ -204,16 +200,30 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
   if (options.version < detail::kMinStreamVersion || options.version > detail::kStreamVersion)
     return Error{ErrorCode::bad_argument, "encode_block: stream version must be 1 or 2, got " +
                                               std::to_string(options.version)};
+  const int w = options.sample_bits;
+  if (!detail::valid_sample_bits(w) || (sizeof(T) == 2 && w != 16))
+    return Error{ErrorCode::bad_argument, "encode_block: sample width must be 16.." + std::to_string(detail::kMaxSampleBits) +
+                                              " bits (16 for 16-bit input), got " + std::to_string(w)};
+  // For 16-bit input the bound is a constant, so the 16-bit path compiles to what it always was.
+  const int32_t maxv = sizeof(T) == 2 ? int32_t{65535} : detail::max_sample(w);
+  const uint32_t max_q = static_cast<uint32_t>(maxv);
+  const int max_k = detail::max_rice_k(w);
+  const int n = block_size;
+  if constexpr (sizeof(T) > 2) {
+    for (size_t i = 0; i < static_cast<size_t>(n) * n * n; ++i)
+      if (samples[i] > static_cast<uint32_t>(maxv))
+        return Error{ErrorCode::bad_argument, "encode_block: sample " + std::to_string(samples[i]) + " at " + std::to_string(i) +
+                                                  " exceeds the " + std::to_string(w) + "-bit range"};
+  }
   const bool means = options.version >= 2;
-  const uint32_t q = std::min(tolerance, kMaxTolerance);
+  const uint32_t q = std::min(tolerance, max_q);
   const int32_t step = static_cast<int32_t>(2 * q + 1);
   const int32_t half = static_cast<int32_t>(q);
   const uint32_t qc = options.coarse_tolerance == EncodeOptions::kAutoCoarseTolerance
-                          ? auto_coarse_tolerance(samples, block_size, q, std::max(0, options.coarse_alias_fraction))
-                          : std::min(options.coarse_tolerance, kMaxTolerance);
+                          ? auto_coarse_tolerance(samples, block_size, q, std::max(0, options.coarse_alias_fraction), max_q)
+                          : std::min(options.coarse_tolerance, max_q);
   const int32_t cstep = static_cast<int32_t>(2 * qc + 1);
   const int32_t chalf = static_cast<int32_t>(qc);
-  const int n = block_size;
   const int levels = level_count(n);
 
   Extent ext = detect_extent(samples, n);
@@ -222,13 +232,13 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
   if (constant) ext = Extent{{n, n, n}};
   const bool edge = ext.e[0] < n || ext.e[1] < n || ext.e[2] < n;
 
-  std::vector<uint16_t> decoded(static_cast<size_t>(n) * n * n, 0);
+  std::vector<T> decoded(static_cast<size_t>(n) * n * n, 0);
   decoded[0] = samples[0];
   std::vector<uint8_t> segments;
   uint32_t lengths[kMaxLevels] = {};
   uint32_t mean_lengths[kMaxLevels] = {};  // [i]: mean segment of level 2^i (version 2, i < levels − 1)
   std::vector<uint32_t> u;
-  std::vector<uint16_t> grid;
+  std::vector<T> grid;
   // Mean segment of level 2^i: the corrections from the prediction (decoded point samples of the
   // level) to the input's cell means, never fed back into the point hierarchy.
   auto code_means = [&](int i) {
@@ -244,13 +254,13 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
     for (int z = 0; z <= last.last[2]; ++z)
       for (int y = 0; y <= last.last[1]; ++y)
         for (int x = 0; x <= last.last[0]; ++x) {
-          const int32_t r = static_cast<int32_t>(detail::cell_mean(samples, n, s, x * s, y * s, z * s)) -
-                            detail::predict_mean(grid.data(), level, s, x, y, z);
+          const int32_t r = detail::cell_mean(samples, n, s, x * s, y * s, z * s) -
+                            detail::predict_mean(grid.data(), level, s, x, y, z, maxv);
           const int32_t code = r >= 0 ? (r + chalf) / cstep : -((chalf - r) / cstep);
           u.push_back(detail::zigzag(code));
         }
     const size_t before = segments.size();
-    encode_segment(u, segments);
+    encode_segment(u, max_k, segments);
     mean_lengths[i] = static_cast<uint32_t>(segments.size() - before);
   };
   if (means) code_means(0);
@@ -258,15 +268,15 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
     const int level = 1 << i;
     u.clear();
     const detail::LevelLast last = detail::level_last(ext.e, n, level, n);
-    detail::for_each_new_sample(decoded.data(), n, level, last, [&](ptrdiff_t at, int32_t pred) {
+    detail::for_each_new_sample(decoded.data(), n, level, last, maxv, [&](ptrdiff_t at, int32_t pred) {
       const int32_t r = static_cast<int32_t>(samples[at]) - pred;
       const int32_t code = r >= 0 ? (r + half) / step : -((half - r) / step);
       u.push_back(detail::zigzag(code));
-      decoded[at] = detail::reconstruct(pred, code, step);
+      decoded[at] = static_cast<T>(detail::reconstruct(pred, code, step, maxv));
     });
     detail::fill_padding(decoded.data(), n, level, last);
     const size_t before = segments.size();
-    encode_segment(u, segments);
+    encode_segment(u, max_k, segments);
     lengths[i] = static_cast<uint32_t>(segments.size() - before);
     if (means && i < levels - 1) code_means(i);
   }
@@ -282,8 +292,7 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
   }
   put_varint(out, q);
   if (means) put_varint(out, qc);
-  out.push_back(static_cast<uint8_t>(samples[0] & 0xff));
-  out.push_back(static_cast<uint8_t>(samples[0] >> 8));
+  for (int b = 0; b < detail::first_sample_bytes(w); ++b) out.push_back(static_cast<uint8_t>(samples[0] >> (8 * b)));
   for (int i = 1; i < levels; ++i) put_varint(out, lengths[i]);
   if (means)
     for (int i = 0; i < levels - 1; ++i) put_varint(out, mean_lengths[i]);
@@ -299,6 +308,23 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
     }
   }
   return {};
+}
+
+}  // namespace
+
+Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
+                    std::vector<uint8_t>& out, LevelOffsets* level_ends) {
+  return encode_impl(samples, block_size, tolerance, EncodeOptions{}, out, level_ends);
+}
+
+Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance, const EncodeOptions& options,
+                    std::vector<uint8_t>& out, LevelOffsets* level_ends) {
+  return encode_impl(samples, block_size, tolerance, options, out, level_ends);
+}
+
+Status encode_block(const uint32_t* samples, int block_size, uint32_t tolerance, const EncodeOptions& options,
+                    std::vector<uint8_t>& out, LevelOffsets* level_ends) {
+  return encode_impl(samples, block_size, tolerance, options, out, level_ends);
 }
 
 }  // namespace tvz::codec

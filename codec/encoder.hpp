@@ -21,6 +21,9 @@ struct EncodeOptions {
   // and is corrected where they alias. The default fraction was chosen by measurement
   // (codec/README.md, "Averaged coarse levels").
   uint32_t coarse_tolerance = kAutoCoarseTolerance;
+  // Sample width w, 16 .. 24 (codec/README.md, "Sample width"): samples in [0, 2^w − 1]. The
+  // 16-bit overloads take only 16; the stream does not record w, the reader is told it.
+  int sample_bits = kDefaultSampleBits;
   int coarse_alias_fraction = kDefaultCoarseAliasFraction;  // sixteenths
   static constexpr uint32_t kAutoCoarseTolerance = 0xffffffffu;
   static constexpr int kDefaultCoarseAliasFraction = 12;
@@ -37,8 +40,15 @@ Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance,
                     std::vector<uint8_t>& out, LevelOffsets* level_ends = nullptr);
 
 // Same, in the stream version and with the coarse tolerance of `options` (the call above writes
-// version 1). Errors also: bad_argument for a version other than 1 or 2.
+// version 1). Errors also: bad_argument for a version other than 1 or 2, or options.sample_bits
+// other than 16.
 Status encode_block(const uint16_t* samples, int block_size, uint32_t tolerance, const EncodeOptions& options,
+                    std::vector<uint8_t>& out, LevelOffsets* level_ends = nullptr);
+
+// Samples of options.sample_bits (16 .. 24) bits held in 32-bit words; tolerances above
+// max_tolerance(w) act as it. At w = 16 the bytes equal the 16-bit overload's for the same
+// values. Errors also: bad_argument for a width outside 16..24 or a sample above 2^w − 1.
+Status encode_block(const uint32_t* samples, int block_size, uint32_t tolerance, const EncodeOptions& options,
                     std::vector<uint8_t>& out, LevelOffsets* level_ends = nullptr);
 
 }  // namespace tvz::codec

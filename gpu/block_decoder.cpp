@@ -175,7 +175,21 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
                                                 std::to_string(b) + " (one block size per call)"};
     if (requests[i].data == nullptr && requests[i].size > 0)
       return Error{ErrorCode::bad_argument, "GpuBlockDecoder: request " + std::to_string(i) + " has null data"};
+    if (requests[i].sample_bits != requests[0].sample_bits)
+      return Error{ErrorCode::bad_argument, "GpuBlockDecoder: request " + std::to_string(i) + " has sample width " +
+                                                std::to_string(requests[i].sample_bits) + ", request 0 has " +
+                                                std::to_string(requests[0].sample_bits) + " (one width per call)"};
   }
+  const int w = requests[0].sample_bits;
+  const bool wide = w > 16;
+  if (!codec::is_valid_sample_bits(w))
+    return Error{ErrorCode::bad_argument, "GpuBlockDecoder: sample width must be 16..24, got " + std::to_string(w)};
+  if (wide)
+    for (size_t i = 0; i < n; ++i)
+      if (requests[i].parent_slot != kNoParentSlot)
+        return Error{ErrorCode::bad_argument, "GpuBlockDecoder: request " + std::to_string(i) +
+                                                  " is a TSP residual block of " + std::to_string(w) +
+                                                  "-bit samples; residual blocks are 16-bit only"};
   GLint64 max_block = 0;
   glGetInteger64v(GL_MAX_SHADER_STORAGE_BLOCK_SIZE, &max_block);
   if (n > (uint64_t{1} << 30) / sizeof(BlockDescriptor) ||
@@ -233,7 +247,7 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
     const size_t i = order[k];
     const BlockRequest& r = requests[i];
     size_t size = r.size;
-    if (auto need = codec::block_level_size(r.data, r.size, b, r.level)) size = std::min(size, *need);
+    if (auto need = codec::block_level_size(r.data, r.size, b, r.level, w)) size = std::min(size, *need);
     if (total + size > static_cast<size_t>(std::min<int64_t>(max_block, int64_t{1} << 31)) - 4)
       return Error{ErrorCode::too_large, "GpuBlockDecoder: the batch holds more than " + std::to_string(max_block) +
                                              " compressed bytes (request " + std::to_string(i) + ")"};
@@ -251,7 +265,7 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
   const size_t payload_span = std::max<size_t>(total, 4);
   const size_t desc_bytes = n * sizeof(BlockDescriptor);
 
-  const size_t out_bytes = target == Target::buffer ? n * voxels(b) * 2 : 0;
+  const size_t out_bytes = target == Target::buffer ? n * voxels(b) * (wide ? 4 : 2) : 0;
   if (static_cast<int64_t>(out_bytes) > max_block)
     return Error{ErrorCode::too_large, "GpuBlockDecoder: " + std::to_string(n) + " blocks of " + std::to_string(b) +
                                            "³ samples exceed the buffer limit of " + std::to_string(max_block) +
@@ -305,6 +319,7 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
 
   VariantKey key;
   (void)key.define("BLOCK_SIZE", b);
+  if (wide) (void)key.define("SAMPLE_BITS", w);  // absent at 16: the 16-bit variant as before
   (void)key.define(target == Target::buffer ? "OUTPUT_BUFFER" : target == Target::r16ui ? "ATLAS_R16UI" : "ATLAS_UNORM16");
   auto program = cache_.program("decode_block.comp", key);
   TVZ_TRY(program);
@@ -403,7 +418,14 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
   }
   result.offsets[n] = samples;
   result.times.output_samples = samples;
-  if (target == Target::buffer) {
+  if (target == Target::buffer && wide) {
+    std::vector<uint32_t> all(n * voxels(b));
+    glGetNamedBufferSubData(output_, 0, static_cast<GLsizeiptr>(out_bytes), all.data());
+    result.wide_samples.resize(samples);
+    for (size_t i = 0; i < n; ++i)
+      std::copy_n(all.data() + i * voxels(b), result.offsets[i + 1] - result.offsets[i],
+                  result.wide_samples.data() + result.offsets[i]);
+  } else if (target == Target::buffer) {
     std::vector<uint16_t> all(n * voxels(b));
     glGetNamedBufferSubData(output_, 0, static_cast<GLsizeiptr>(out_bytes), all.data());
     result.samples.resize(samples);

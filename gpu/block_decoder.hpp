@@ -43,6 +43,11 @@ struct BlockRequest {
   // A residual block: the slot of its parent's brick at this level (decode_to_buffer: the index
   // of the request that decodes the parent). kNoParentSlot: a block coded on its own.
   uint32_t parent_slot = kNoParentSlot;
+  // Sample width of the stream, 16 .. 24 (codec/README.md, "Sample width"); the same for every
+  // request of one call. Wide requests decode to full-width codes in DecodeResult::wide_samples
+  // (buffer target) or, in an atlas, to the 16-bit code they stand for, codec::narrow_to_16.
+  // TSP residual requests must be 16-bit (bad_argument otherwise).
+  int sample_bits = 16;
 };
 
 // Wall-clock milliseconds of one call, measured with the CPU clock around glFinish (GL timer
@@ -64,7 +69,10 @@ struct DecodeResult {
   std::vector<ErrorCode> status;
   // decode_to_buffer: request i's level³ samples (x fastest) start at offsets[i]; a failed
   // request has none (offsets[i] == offsets[i + 1]). offsets has one entry more than requests.
+  // Calls at a width above 16 leave `samples` empty and return the full-width codes here
+  // instead, at the same offsets.
   std::vector<uint16_t> samples;
+  std::vector<uint32_t> wide_samples;
   std::vector<size_t> offsets;
   DecodeTimes times;
 };

@@ -326,13 +326,21 @@ Status VolumeRenderer::update(archive::ArchiveReader& reader, size_t node, const
     // One decode call per level (one slot size per atlas target); a residual's parent has the
     // residual's level, so each chain stays within one call.
     std::vector<ErrorCode> status(pending.size(), ErrorCode::ok);
-    for (int level = 2; level <= B; level *= 2) {
+    // Fields of wide samples (codec/README.md, "Sample width") go in calls of their own width;
+    // the decoder narrows them to the 16-bit codes the atlas holds.
+    std::vector<std::pair<int, int>> calls;  // (level, width)
+    for (int width = 16; width <= codec::kMaxSampleBits; ++width)
+      for (int level = 2; level <= B; level *= 2) calls.emplace_back(level, width);
+    for (const auto& [level, width] : calls) {
       std::vector<BlockRequest> req;
       std::vector<size_t> which;
       for (size_t i = 0; i < pending.size(); ++i) {
-        if (static_cast<int>(pending[i].key.level) != level) continue;
+        if (static_cast<int>(pending[i].key.level) != level ||
+            reader.sample_bits(static_cast<int>(pending[i].key.field)) != width)
+          continue;
         req.push_back({pending[i].bytes.data(), pending[i].bytes.size(), B, level, global_slot(level, pending[i].slot),
-                       pending[i].parent_slot == kNoParentSlot ? kNoParentSlot : global_slot(level, pending[i].parent_slot)});
+                       pending[i].parent_slot == kNoParentSlot ? kNoParentSlot : global_slot(level, pending[i].parent_slot),
+                       width});
         which.push_back(i);
       }
       if (req.empty()) continue;

@@ -28,8 +28,10 @@
 // is the ErrorCode the CPU returns. A block with an error writes no output. All loops are bounded
 // by sizes derived from B, never by payload values alone.
 //
-// Variant defines: BLOCK_SIZE = 8, 16 or 32 (required); outputs, at least one of
-//   OUTPUT_BUFFER  samples packed two per uint into binding 4, slot s at word s * B^3 / 2
+// Variant defines: BLOCK_SIZE = 8, 16 or 32 (required); SAMPLE_BITS = 17 .. 24 for wide samples
+// (codec/README.md, "Sample width"; absent: 16, the 16-bit shader unchanged); outputs, at least one of
+//   OUTPUT_BUFFER  samples packed two per uint into binding 4, slot s at word s * B^3 / 2; with
+//                  SAMPLE_BITS one sample per uint (the full-width code), slot s at word s * B^3
 //   ATLAS_R16UI    imageStore into an r16ui 3D image at image unit 0
 //   ATLAS_UNORM16  imageStore into an r16 (unorm) 3D image at image unit 0
 // Bindings: 0 DecodeParams, 1 BlockDescriptor[], 2 payload bytes as uint[], 3 status (word 0:
@@ -56,6 +58,38 @@
 #else
 #error "BLOCK_SIZE must be 8, 16 or 32"
 #endif
+// Sample width (codec/block_layout.hpp, "Sample width"): every intermediate of a 24-bit decode
+// fits in 32-bit ints, proved there. Wide samples go to a 16-bit atlas narrowed to the 16-bit
+// code they stand for, (c + 2^(w-17)) >> (w - 16) at most 65535 (codec::narrow_to_16).
+#if defined(SAMPLE_BITS)
+#if SAMPLE_BITS < 17 || SAMPLE_BITS > 24
+#error "SAMPLE_BITS must be 17 .. 24 (16 is the variant without it)"
+#endif
+const uint kSampleBits = uint(SAMPLE_BITS);
+const int kSampleMax = int((1u << kSampleBits) - 1u);
+const uint kMaxZigzagW = 2u * uint(kSampleMax);
+const uint kMaxGroupH = kSampleBits + 5u;     // Rice k = 18 .. w + 1 as h = k + 4
+const uint kMaxRiceKW = kSampleBits + 1u;
+const uint kVarintBytes = 4u;
+const uint kFirstBytes = 3u;
+const uint kMaxTol = uint(kSampleMax);
+#else
+const uint kSampleBits = 16u;
+const int kSampleMax = 65535;
+const uint kMaxZigzagW = kMaxZigzag;
+const uint kMaxGroupH = kQuadBase + kMaxQuadK;
+const uint kMaxRiceKW = kMaxRiceK;
+const uint kVarintBytes = kMaxVarintBytes;
+const uint kFirstBytes = 2u;
+const uint kMaxTol = kMaxTolerance;
+#endif
+// Whether h is a quad group (19 .. 21) and the Rice k of the others (1 .. 18: h - 1, 22 ..: h - 4).
+bool is_quad_h(uint h) { return h >= kQuadBase && h <= kQuadBase + kMaxQuadK; }
+uint rice_k_of(uint h) { return h < kQuadBase ? h - 1u : h - 4u; }
+int clampw(int v) { return clamp(v, 0, kSampleMax); }
+// Segment bounds at this width (stream_header.hpp, codes_bound).
+uint codes_bound(uint n) { return (((n + kGroupSize - 1u) / kGroupSize) * kGroupHeaderBits + n * (kMaxRiceKW + 1u) + 7u) / 8u; }
+
 #if !defined(OUTPUT_BUFFER) && !defined(ATLAS_R16UI) && !defined(ATLAS_UNORM16)
 #error "decode_block.comp needs OUTPUT_BUFFER, ATLAS_R16UI or ATLAS_UNORM16"
 #endif
@@ -177,7 +211,7 @@ uint header_byte(uint base, uint i) {
 
 uint read_varint(uint base, uint size, inout uint pos, out uint value) {
   value = 0u;
-  for (uint i = 0u; i < kMaxVarintBytes; ++i) {
+  for (uint i = 0u; i < kVarintBytes; ++i) {
     if (pos >= size) return kErrTruncated;
     const uint b = header_byte(base, pos);
     pos += 1u;
@@ -215,24 +249,27 @@ uint parse_header(uint base, uint size, uint level_index) {
   uint q;
   uint err = read_varint(base, size, pos, q);
   if (err != kErrOk) return err;
-  if (q > kMaxTolerance) return kErrCorrupt;
+  if (q > kMaxTol) return kErrCorrupt;
   s_qc = 0u;
   if (version >= 2u) {
     uint qc;
     err = read_varint(base, size, pos, qc);
     if (err != kErrOk) return err;
-    if (qc > kMaxTolerance) return kErrCorrupt;
+    if (qc > kMaxTol) return kErrCorrupt;
     s_qc = qc;
   }
-  if (size - pos < 2u) return kErrTruncated;
+  if (size - pos < kFirstBytes) return kErrTruncated;
   s_q = q;
-  s_first_sample = header_byte(base, pos) | (header_byte(base, pos + 1u) << 8u);
-  pos += 2u;
+  uint first = 0u;
+  for (uint i = 0u; i < kFirstBytes; ++i) first |= header_byte(base, pos + i) << (8u * i);
+  if (first > uint(kSampleMax)) return kErrCorrupt;
+  s_first_sample = first;
+  pos += kFirstBytes;
   for (uint i = 1u; i < kLevels; ++i) {
     uint len;
     err = read_varint(base, size, pos, len);
     if (err != kErrOk) return err;
-    if (len > segment_bound(1u << i)) return kErrCorrupt;
+    if (len > codes_bound(level_new_samples(1u << i))) return kErrCorrupt;
     s_plen[i] = len;
   }
   s_plen[0] = 0u;
@@ -242,7 +279,7 @@ uint parse_header(uint base, uint size, uint level_index) {
     for (uint i = 0u; i + 1u < kLevels; ++i) {
       err = read_varint(base, size, pos, mlen[i]);
       if (err != kErrOk) return err;
-      if (mlen[i] > mean_segment_bound(1u << i)) return kErrCorrupt;
+      if (mlen[i] > codes_bound((1u << i) * (1u << i) * (1u << i))) return kErrCorrupt;
     }
   }
   // Segment order: mean[1], points[2], mean[2], ..., mean[B/2], points[B] (v1: no mean segments).
@@ -304,20 +341,21 @@ int predict(uint at, uint d, uint pos, uint u, uint e) {
   if (pos + u < e) {
     const int c = GRID(at + d);
     const bool has_d = pos + 3u * u < e;
-    if (has_a && has_d) return clamp16((9 * (b + c) - GRID(at - 3u * d) - GRID(at + 3u * d) + 8) >> 4);
-    if (has_a) return clamp16((6 * b + 3 * c - GRID(at - 3u * d) + 4) >> 3);
-    if (has_d) return clamp16((3 * b + 6 * c - GRID(at + 3u * d) + 4) >> 3);
+    if (has_a && has_d) return clampw((9 * (b + c) - GRID(at - 3u * d) - GRID(at + 3u * d) + 8) >> 4);
+    if (has_a) return clampw((6 * b + 3 * c - GRID(at - 3u * d) + 4) >> 3);
+    if (has_d) return clampw((3 * b + 6 * c - GRID(at + 3u * d) + 4) >> 3);
     return (b + c + 1) >> 1;
   }
-  if (has_a) return clamp16((3 * b - GRID(at - 3u * d) + 1) >> 1);
+  if (has_a) return clampw((3 * b - GRID(at - 3u * d) + 1) >> 1);
   return b;
 }
 
 // codec/block_layout.hpp, mean_axis() and predict_mean(): the mean of cell (x, y, z) of the
 // level-n point grid (s = B/n voxels per cell, l = log2 s) predicted from its point samples.
+// The overflow-safe form of block_layout.hpp (the same integers as the product form).
 int mean_axis(int b, int o, uint kind, int s, uint l) {
-  if (kind == 1u) return (b * (s + 1) + o * (s - 1) + s) >> (l + 1u);
-  if (kind == 2u) return (b * (3 * s - 1) - o * (s - 1) + s) >> (l + 1u);
+  if (kind == 1u) return b + (((o - b) * (s - 1) + s) >> (l + 1u));
+  if (kind == 2u) return b + (((b - o) * (s - 1) + s) >> (l + 1u));
   return b;
 }
 
@@ -337,7 +375,7 @@ int predict_mean(uvec3 c, uint n, int s, uint l) {
     }
   const int z0 = mean_axis(yz[0], yz[2], kind[1], s, l);
   const int z1 = mean_axis(yz[1], yz[3], kind[1], s, l);
-  return clamp16(mean_axis(z0, z1, kind[2], s, l));
+  return clampw(mean_axis(z0, z1, kind[2], s, l));
 }
 
 uint group_count_of(uint g, uint ncodes) { return min(kGroupSize, ncodes - g * kGroupSize); }
@@ -346,7 +384,7 @@ uint group_count_of(uint g, uint ncodes) { return min(kGroupSize, ncodes - g * k
 // the flags for quad groups).
 uint static_bits(uint h, uint count) {
   if (h == 0u) return 0u;
-  if (h < kQuadBase) return count * (h - 1u);
+  if (!is_quad_h(h)) return count * rice_k_of(h);
   return (count + kQuad - 1u) / kQuad;
 }
 
@@ -361,7 +399,7 @@ uint quad_stored(uint flags, uint count) {
 uint stored_of(uint g, uint ncodes) {
   const uint h = s_h[g], count = group_count_of(g, ncodes);
   if (h == 0u) return 0u;
-  if (h < kQuadBase) return count;
+  if (!is_quad_h(h)) return count;
   return quad_stored(s_flags[g], count);
 }
 
@@ -376,8 +414,8 @@ void emit_code(uint sb, uint groups, uint ncodes, uint j, uint quotient, int max
   const uint r = j - s_first[g];
   const uint h = s_h[g];
   uint k, i, low_pos;
-  if (h < kQuadBase) {
-    k = h - 1u;
+  if (!is_quad_h(h)) {
+    k = rice_k_of(h);
     i = g * kGroupSize + r;
     low_pos = s_low[g] + r * k;
   } else {
@@ -388,7 +426,7 @@ void emit_code(uint sb, uint groups, uint ncodes, uint j, uint quotient, int max
     i = g * kGroupSize + kQuad * qi + r % kQuad;
     low_pos = s_low[g] + (group_count_of(g, ncodes) + kQuad - 1u) / kQuad + r * k;
   }
-  if (quotient > (kMaxZigzag >> k)) {
+  if (quotient > (kMaxZigzagW >> k)) {
     atomicOr(s_err, 1u);
     return;
   }
@@ -416,8 +454,8 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
   for (uint g = g0; g < g1; ++g) {
     const uint h = bits_at(sb + g * kGroupHeaderBits, kGroupHeaderBits);
     s_h[g] = h;
-    if (h > kQuadBase + kMaxQuadK) bad = 1u;
-    if (h > kQuadBase) walk = 1u;
+    if (h > kMaxGroupH) bad = 1u;
+    if (h > kQuadBase && is_quad_h(h)) walk = 1u;
     local_bits += static_bits(h, group_count_of(g, ncodes));
   }
   if (bad != 0u) atomicOr(s_err, 1u);
@@ -437,7 +475,7 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
       for (uint g = 0u; g < groups; ++g) {
         const uint h = s_h[g];
         s_low[g] += extra;
-        if (h > kQuadBase) {
+        if (h > kQuadBase && is_quad_h(h)) {
           const uint count = group_count_of(g, ncodes);
           const uint flags = bits_at(sb + s_low[g], (count + kQuad - 1u) / kQuad);
           extra += quad_stored(flags, count) * (h - kQuadBase);
@@ -451,7 +489,7 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
   uint local_stored = 0u;
   for (uint g = g0; g < g1; ++g) {
     const uint h = s_h[g], count = group_count_of(g, ncodes);
-    if (h >= kQuadBase) {
+    if (is_quad_h(h)) {
       const uint flags = bits_at(sb + s_low[g], (count + kQuad - 1u) / kQuad);
       s_flags[g] = flags;
       local_stored += quad_stored(flags, count);
@@ -468,8 +506,8 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
     const uint stored = stored_of(g, ncodes);
     first += stored;
     if (g == groups - 1u) {
-      const uint k = h >= kQuadBase ? h - kQuadBase : (h == 0u ? 0u : h - 1u);
-      s_unary = s_low[g] + static_bits(h, count) + (h > kQuadBase ? stored * k : 0u);
+      const uint k = is_quad_h(h) ? h - kQuadBase : (h == 0u ? 0u : rice_k_of(h));
+      s_unary = s_low[g] + static_bits(h, count) + (is_quad_h(h) && h > kQuadBase ? stored * k : 0u);
     }
   }
   if (t == 0u) {
@@ -486,7 +524,7 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
   // 3. Codes of groups that store nothing, then the unary part.
   for (uint i = t; i < ncodes; i += uint(WG_SIZE)) {
     const uint g = i / kGroupSize, h = s_h[g];
-    if (h == 0u || (h >= kQuadBase && ((s_flags[g] >> ((i % kGroupSize) / kQuad)) & 1u) == 0u))
+    if (h == 0u || (is_quad_h(h) && ((s_flags[g] >> ((i % kGroupSize) / kQuad)) & 1u) == 0u))
       GRID(code_position(i)) = 0;
   }
   const uint words = (end_bits - unary + 31u) / 32u;
@@ -521,8 +559,13 @@ void decode_codes(uint seg_byte, uint seg_len, uint ncodes, int max_code) {
 }
 
 #ifdef OUTPUT_BUFFER
+#if defined(SAMPLE_BITS)
+const uint kSlotWords = kVoxels;       // one full-width sample per word
+#else
+const uint kSlotWords = kVoxels / 2u;  // two 16-bit samples per word
+#endif
 bool buffer_slot_ok(uint slot) {
-  return slot < 0x7fffffffu / (kVoxels / 2u) && (slot + 1u) * (kVoxels / 2u) <= uint(out_words.length());
+  return slot < 0x7fffffffu / kSlotWords && (slot + 1u) * kSlotWords <= uint(out_words.length());
 }
 #endif
 
@@ -586,7 +629,7 @@ void decode_one(uint block_index) {
     const uint level_index = uint(findLSB(level));
     g_n = level;
     const int step = int(2u * s_q + 1u);
-    const int max_code = int((65535u + s_q) / (2u * s_q + 1u));
+    const int max_code = int((uint(kSampleMax) + s_q) / (2u * s_q + 1u));
     for (uint li = 1u; li <= level_index; ++li) {
       const uint lv = 1u << li;
       const uint u = g_n / lv;
@@ -614,7 +657,7 @@ void decode_one(uint block_index) {
           const uint at = pass_position(a, i, p);
           const int pred = predict(at, stride[a], p[a], u, g_last[a] + 1u);
           const int code = seg_len == 0u ? 0 : GRID(at);
-          GRID(at) = clamp16(pred + code * step);
+          GRID(at) = clampw(pred + code * step);
         }
         SYNC();
       }
@@ -641,7 +684,7 @@ void decode_one(uint block_index) {
       const uvec3 box = uvec3(last[0] + 1u, last[1] + 1u, last[2] + 1u);
       const uint count = box.x * box.y * box.z;
       const int cstep = int(2u * s_qc + 1u);
-      const int max_mean_code = int((65535u + s_qc) / (2u * s_qc + 1u));
+      const int max_mean_code = int((uint(kSampleMax) + s_qc) / (2u * s_qc + 1u));
       g_mean_mode = true;
       g_mean_codes = 2u * n3;
       if (s_mlen != 0u) decode_codes(d.payload_offset + s_mbeg, s_mlen, count, max_mean_code);
@@ -652,7 +695,7 @@ void decode_one(uint block_index) {
         for (uint i = t; i < count; i += uint(WG_SIZE)) {
           const uvec3 c = uvec3(i % box.x, (i / box.x) % box.y, i / (box.x * box.y));
           const int code = s_mlen == 0u ? 0 : GRID(g_mean_codes + i);
-          GRID(n3 + (c.z * n + c.y) * n + c.x) = clamp16(predict_mean(c, n, int(s), l) + code * cstep);
+          GRID(n3 + (c.z * n + c.y) * n + c.x) = clampw(predict_mean(c, n, int(s), l) + code * cstep);
         }
         SYNC();
         if (count != n3) {
@@ -671,7 +714,11 @@ void decode_one(uint block_index) {
   const uint status = s_status != kErrOk ? s_status : (s_err != 0u ? kErrCorrupt : kErrOk);
   if (status == kErrOk) {
     const uint n = d.level, nvox = n * n * n;
-#ifdef OUTPUT_BUFFER
+#if defined(OUTPUT_BUFFER) && defined(SAMPLE_BITS)
+    // Wide samples: the full-width codes, one per word (no residual blocks: the driver refuses them).
+    const uint base = d.atlas_slot * kSlotWords;
+    for (uint i = t; i < nvox; i += uint(WG_SIZE)) out_words[base + i] = uint(GRID(g_out + i));
+#elif defined(OUTPUT_BUFFER)
     const uint base = d.atlas_slot * (kVoxels / 2u);
     for (uint w = t; w < (nvox + 1u) / 2u; w += uint(WG_SIZE)) {
       int lo = GRID(g_out + 2u * w);
@@ -693,6 +740,10 @@ void decode_one(uint block_index) {
     for (uint i = t; i < nvox; i += uint(WG_SIZE)) {
       const ivec3 q = ivec3(i % n, (i / n) % n, i / (n * n));
       int v = GRID(g_out + i);
+#if defined(SAMPLE_BITS)
+      // Narrowed to the 16-bit code it stands for (codec::narrow_to_16).
+      v = min((v + (1 << (kSampleBits - 17u))) >> (kSampleBits - 16u), 65535);
+#endif
       if (residual) v = clamp16(parent_sample(parent_origin + q) + v - kResidualOffset);
 #ifdef ATLAS_R16UI
       imageStore(atlas, origin + q, uvec4(uint(v)));

@@ -191,7 +191,7 @@ TEST(Archive, FlippedBytesAreDetectedByChecksums) {
     EXPECT_EQ((*r)->verify_all().code(), ErrorCode::corrupt) << "flip at " << i << " went unnoticed";
   }
   std::vector<uint8_t> v = bytes;
-  v[8] = static_cast<uint8_t>(kArchiveFormatVersion + 1);  // a later version: refused by its number, before the checksum
+  v[8] = static_cast<uint8_t>(kArchiveNewestReadVersion + 1);  // a later version: refused by its number, before the checksum
   auto later = ArchiveReader::open_memory(v);
   ASSERT_FALSE(later.ok());
   EXPECT_EQ(later.error().code, ErrorCode::bad_version) << later.error().message;

@@ -266,9 +266,11 @@ TEST(CodecDecoderFastPath, ReconstructLevelEqualsTheReferenceWalkOnRandomBlocks)
         const int32_t step = static_cast<int32_t>(2 * (rng() % 40) + 1);
         for (auto& c : codes) c = static_cast<int32_t>(rng() % 2001) - 1000;
         const int32_t* c = codes.data();
-        d::for_each_new_sample(a.data(), n, level, last, [&](ptrdiff_t at, int32_t pred) { a[static_cast<size_t>(at)] = d::reconstruct(pred, *c++, step); });
+        d::for_each_new_sample(a.data(), n, level, last, 65535, [&](ptrdiff_t at, int32_t pred) {
+          a[static_cast<size_t>(at)] = static_cast<uint16_t>(d::reconstruct(pred, *c++, step, 65535));
+        });
         ASSERT_EQ(c, codes.data() + count) << "reference consumed a different number of codes";
-        d::reconstruct_level(b.data(), n, level, last, codes.data(), step);
+        d::reconstruct_level(b.data(), n, level, last, codes.data(), step, 65535);
         ASSERT_EQ(a, b) << "B " << B << " level " << level << " n " << n << " extent " << extent[0] << "," << extent[1] << "," << extent[2];
         ++cases;
       }

@@ -58,7 +58,9 @@ TEST(CodecTolerance, NonFiniteOrInvertedArgumentsAreRejected) {
   EXPECT_EQ(codec::integer_tolerance(-1, 0, 1).code(), ErrorCode::bad_argument);
   EXPECT_EQ(codec::integer_tolerance(1, 1, 0).code(), ErrorCode::bad_argument);
   EXPECT_EQ(codec::integer_tolerance(1, 0, 1, 0).code(), ErrorCode::bad_argument);
-  EXPECT_EQ(codec::integer_tolerance(1, 0, 1, 17).code(), ErrorCode::bad_argument);
+  // Widths 17 .. 24 are the wide sample grids (codec/README.md, "Sample width"); 25 is refused.
+  EXPECT_EQ(codec::integer_tolerance(1, 0, 1, 25).code(), ErrorCode::bad_argument);
+  EXPECT_TRUE(codec::integer_tolerance(1, 0, 1, 17).ok());
   // A range too wide for doubles.
   EXPECT_EQ(codec::integer_tolerance(1, -1.7e308, 1.7e308).code(), ErrorCode::bad_argument);
 }

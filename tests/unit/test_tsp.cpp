@@ -599,7 +599,7 @@ TEST(TspArchive, DamagedVersion2TablesAreRejectedWithTypedErrors) {
   }
   {
     auto v = good;
-    put32(v, 8, archive::kArchiveFormatVersion + 1);
+    put32(v, 8, archive::kArchiveNewestReadVersion + 1);
     reseal(v);
     EXPECT_EQ(archive::ArchiveReader::open_memory(v).code(), ErrorCode::bad_version);
   }
