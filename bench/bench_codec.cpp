@@ -20,6 +20,11 @@
 // Tolerance E = rel × (99.5th − 0.5th percentile) for rel = 1e-2, 1e-3, 1e-4. tvz quantizes to
 // 16 bits over the field's full [min, max] (no clipping, so the bound holds on every voxel) and
 // encodes 16³ blocks with q = integer_tolerance(E, min, max); zfp gets E as its tolerance.
+// Full-range rows (after the table; --full-range-only runs just them): E = rel × (max − min),
+// rel = 1e-5 and 1e-6, bounds that need samples wider than 16 bits; tvz quantizes to the
+// smallest width w that meets E over [min, max] (codec::choose_sample_bits, what tvz convert
+// picks) and also to 24 bits (q larger, the same bound), against zfp and SZ3 at the same E; max
+// error over every voxel, no clipping.
 #include <benchmark/benchmark.h>
 #include <zfp.h>
 
@@ -396,6 +401,7 @@ Stats compare(const std::vector<float>& a, const std::vector<double>& b, double 
 }
 
 bool g_coarse_sweep = false;
+bool g_full_range_only = false;
 bool g_only_new = false;  // default fields: only λ2 / |ω| / boundary layer (quicker sweeps)
 
 // Version 2 beside version 1 (`e1`, its full decode `dec1` and decode time `t1_dec`; `z_dec` zfp's):
@@ -588,6 +594,125 @@ void run_table() {
   std::fflush(stdout);
 }
 
+// One full-range row of tvz at sample width w: blocks of w-bit codes over [lo, hi], version 1,
+// q = integer_tolerance(E, lo, hi, w); bits/voxel, max error over every voxel, speeds.
+struct WideRow {
+  uint32_t q = 0;
+  double bits = 0, max_err = 0, psnr = 0, t_enc = 0, t_dec = 0;
+};
+
+WideRow wide_row(const Field& f, double lo, double hi, double E, int w) {
+  WideRow r;
+  r.q = codec::integer_tolerance(E, lo, hi, w).value();
+  const double levels = double(codec::sample_levels(w));
+  const double scale = hi > lo ? levels / (hi - lo) : 0;
+  const int bx = (f.nx + kBlock - 1) / kBlock, by = (f.ny + kBlock - 1) / kBlock, bz = (f.nz + kBlock - 1) / kBlock;
+  std::vector<std::vector<uint32_t>> blocks;
+  for (int k = 0; k < bz; ++k)
+    for (int j = 0; j < by; ++j)
+      for (int i = 0; i < bx; ++i) {
+        std::vector<uint32_t> blk(kBlock * kBlock * kBlock);
+        for (int z = 0; z < kBlock; ++z)
+          for (int y = 0; y < kBlock; ++y)
+            for (int x = 0; x < kBlock; ++x) {
+              const int gx = std::min(i * kBlock + x, f.nx - 1), gy = std::min(j * kBlock + y, f.ny - 1),
+                        gz = std::min(k * kBlock + z, f.nz - 1);
+              const double v = f.v[(size_t(gz) * f.ny + gy) * f.nx + gx];
+              blk[(z * kBlock + y) * kBlock + x] = uint32_t(std::clamp(std::floor((v - lo) * scale + 0.5), 0.0, levels));
+            }
+        blocks.push_back(std::move(blk));
+      }
+  codec::EncodeOptions opt;
+  opt.sample_bits = w;
+  std::vector<uint8_t> bytes;
+  std::vector<size_t> offsets;
+  r.t_enc = time_it([&] {
+    bytes.clear();
+    offsets.clear();
+    for (const auto& blk : blocks) {
+      offsets.push_back(bytes.size());
+      if (!codec::encode_block(blk.data(), kBlock, r.q, opt, bytes).ok()) std::abort();
+    }
+  });
+  const size_t per = size_t(kBlock) * kBlock * kBlock;
+  std::vector<uint32_t> dec(per * blocks.size());
+  r.t_dec = time_it([&] {
+    for (size_t i = 0; i < offsets.size(); ++i) {
+      const size_t end = i + 1 < offsets.size() ? offsets[i + 1] : bytes.size();
+      if (!codec::decode_block(bytes.data() + offsets[i], end - offsets[i], kBlock, kBlock, dec.data() + i * per, w).ok()) std::abort();
+    }
+  });
+  std::vector<double> rec(f.count());
+  for (int k = 0, bi = 0; k < bz; ++k)
+    for (int j = 0; j < by; ++j)
+      for (int i = 0; i < bx; ++i, ++bi)
+        for (int z = 0; z < kBlock; ++z)
+          for (int y = 0; y < kBlock; ++y)
+            for (int x = 0; x < kBlock; ++x) {
+              const int gx = i * kBlock + x, gy = j * kBlock + y, gz = k * kBlock + z;
+              if (gx >= f.nx || gy >= f.ny || gz >= f.nz) continue;
+              const uint32_t c = std::min<uint32_t>(dec[size_t(bi) * per + (z * kBlock + y) * kBlock + x], codec::sample_levels(w));
+              rec[(size_t(gz) * f.ny + gy) * f.nx + gx] = lo + double(c) / scale;
+            }
+  const Stats st = compare(f.v, rec, hi - lo);
+  r.max_err = st.max_err;
+  r.psnr = st.psnr;
+  r.bits = 8.0 * double(bytes.size() + 4 * offsets.size() + 16) / double(f.count());
+  return r;
+}
+
+// Bounds over the full range (no clipping) that 16-bit samples cannot meet.
+void run_full_range_table() {
+  std::printf("full-range bounds (E = rel x (max - min), no clipping; tvz at the smallest width that meets E, and at 24 bits):\n");
+  std::printf("%-12s %-8s %-8s %3s %8s %10s %10s %9s %9s %9s %9s\n", "field", "E/range", "codec", "w", "q", "bits/vox", "max err",
+              "enc Mv/s", "dec Mv/s", "sz3/tvz", "zfp/tvz");
+  for (const Field& f : g_fields) {
+    const auto [mn, mx] = std::minmax_element(f.v.begin(), f.v.end());
+    const double lo = *mn, hi = *mx, nvox = double(f.count());
+    for (double rel : {1e-5, 1e-6}) {
+      const double E = rel * (hi - lo);
+      auto w = codec::choose_sample_bits(E, lo, hi);
+      if (!w.ok()) {
+        std::printf("%-12s %-8.0e tvz      %s\n", f.name.substr(0, 12).c_str(), rel, w.error().message.c_str());
+        continue;
+      }
+      double sz_bits = -1, z_bits = -1;
+      ZfpResult zr;
+      const double z_enc = time_it([&] { zr = zfp_compress_field(f, E); });
+      std::vector<float> zout;
+      const double z_dec = time_it([&] { zfp_decompress_field(f, E, zr, zout); });
+      const Stats zs = compare(f.v, std::vector<double>(zout.begin(), zout.end()), hi - lo);
+      z_bits = 8.0 * double(zr.bytes) / nvox;
+      Stats ss;
+      double s_enc = 0, s_dec = 0;
+      if (tvz::eval::peer_available(tvz::eval::Peer::sz3)) {
+        auto sz = tvz::eval::run_peer(tvz::eval::Peer::sz3, f.v, {f.nx, f.ny, f.nz}, E, 3);
+        if (sz.ok()) {
+          ss = compare(f.v, std::vector<double>(sz->decoded.begin(), sz->decoded.end()), hi - lo);
+          sz_bits = 8.0 * double(sz->bytes) / nvox;
+          s_enc = sz->encode_ms * 1e-3;
+          s_dec = sz->decode_ms * 1e-3;
+        }
+      }
+      for (int width : {*w, 24}) {
+        if (width == 24 && *w == 24) continue;
+        const WideRow r = wide_row(f, lo, hi, E, width);
+        std::printf("%-12s %-8.0e %-8s %3d %8u %10.3f %10.3g %9.1f %9.1f %9s %9.2f%s\n", f.name.substr(0, 12).c_str(), rel,
+                    width == *w ? "tvz" : "tvz w24", width, r.q, r.bits, r.max_err, nvox / r.t_enc / 1e6, nvox / r.t_dec / 1e6,
+                    sz_bits > 0 ? std::to_string(sz_bits / r.bits).substr(0, 4).c_str() : "-", z_bits / r.bits,
+                    r.max_err <= E ? "" : "  BOUND VIOLATED");
+      }
+      std::printf("%-12s %-8s %-8s %3s %8s %10.3f %10.3g %9.1f %9.1f\n", "", "", "zfp", "-", "-", z_bits, zs.max_err, nvox / z_enc / 1e6,
+                  nvox / z_dec / 1e6);
+      if (sz_bits > 0)
+        std::printf("%-12s %-8s %-8s %3s %8s %10.3f %10.3g %9.1f %9.1f\n", "", "", "sz3", "-", "-", sz_bits, ss.max_err, nvox / s_enc / 1e6,
+                    nvox / s_dec / 1e6);
+    }
+  }
+  std::printf("\n");
+  std::fflush(stdout);
+}
+
 void BM_tvz_decode_full(benchmark::State& state) {
   const Prepared& p = g_prepared[size_t(state.range(0))];
   const Encoded e = encode_all(p.blocked, uint32_t(state.range(1)));
@@ -629,6 +754,7 @@ int main(int argc, char** argv) {
     else if (a == "--step") step = std::strtoul(next().c_str(), nullptr, 10);
     else if (a == "--coarse-sweep") g_coarse_sweep = true;
     else if (a == "--v2-only-new-fields") g_only_new = true;
+    else if (a == "--full-range-only") g_full_range_only = true;
     else rest.push_back(argv[i]);
   }
   if (!raw.empty()) {
@@ -654,7 +780,9 @@ int main(int argc, char** argv) {
     if (!g_only_new) g_fields.push_back(synthetic_turbulence(64));
     load_boundary_layer_lambda2(g_fields);
   }
-  run_table();
+  if (!g_full_range_only) run_table();
+  run_full_range_table();
+  if (g_full_range_only) return 0;
   int n = int(rest.size());
   benchmark::Initialize(&n, rest.data());
   for (size_t i = 0; i < g_prepared.size(); ++i)

@@ -73,6 +73,9 @@ set_tests_properties(cli_tsp PROPERTIES LABELS "unit")
 # error over every voxel in convert/info/verify, and the checks before any long pass.
 add_test(NAME cli_range COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/range_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_range PROPERTIES LABELS "unit")
+# Samples wider than 16 bits where the bound needs them: convert, info, verify, decode, render.
+add_test(NAME cli_wide COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/wide_test.sh $<TARGET_FILE:tvz>)
+set_tests_properties(cli_wide PROPERTIES LABELS "unit")
 # Interrupted conversions: SIGKILL in every phase, resume, byte-identical archives; SIGINT; leftovers.
 add_test(NAME cli_resume COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/resume_test.sh $<TARGET_FILE:tvz>)
 set_tests_properties(cli_resume PROPERTIES LABELS "unit")

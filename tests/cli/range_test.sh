@@ -72,16 +72,17 @@ for a, b in zip(i, v):
     m = max(s['max_abs_error_all_voxels'] for s in b['steps'])
     assert m <= a['max_error_all_voxels'] * (1 + 1e-6) + 1e-9, (m, a)"
 
-# 3. Bounds the 16-bit grid cannot meet: refused with the finest bound possible, before the
-#    range pass (relative, or absolute with a --range of values) or right after it.
-expect_rc 1 "--error 1e-6r" -- "$tvz" convert lo/dataset.json -o fine.tvz --fields lambda2 --error 1e-6r
-expect_grep err "finest is 7.63e-06r" "the message gives the finest relative bound"
+# 3. Bounds even 24-bit samples cannot meet (finer bounds down to that get wider samples,
+#    tests/cli/wide_test.sh): refused with the finest bound possible, before the range pass
+#    (relative, or absolute with a --range of values) or right after it.
+expect_rc 1 "--error 1e-9r" -- "$tvz" convert lo/dataset.json -o fine.tvz --fields lambda2 --error 1e-9r
+expect_grep err "finest is 2.98e-08r" "the message gives the finest relative bound"
 expect_grep err "lambda2" "the message names the field"
 check "refused before the range pass" -- bash -c "! grep -q 'ranges' '$work/err'"
-expect_rc 1 "an absolute bound finer than the grid over a --range of values" -- "$tvz" convert lo/dataset.json -o fine.tvz --fields lambda2 --error 1e-7 --range lambda2=-1:0
-expect_grep err "finest is 7.63e-06r = 7.63e-06" "the message gives the finest bound in physical units"
+expect_rc 1 "an absolute bound finer than the grid over a --range of values" -- "$tvz" convert lo/dataset.json -o fine.tvz --fields lambda2 --error 1e-9 --range lambda2=-1:0
+expect_grep err "finest is 2.98e-08r = 2.98e-08" "the message gives the finest bound in physical units"
 check "refused before the range pass" -- bash -c "! grep -q 'ranges' '$work/err'"
-expect_rc 1 "an absolute bound finer than the grid over the measured range" -- "$tvz" convert lo/dataset.json -o fine.tvz --fields lambda2 --error 1e-9 --temporal none
+expect_rc 1 "an absolute bound finer than the grid over the measured range" -- "$tvz" convert lo/dataset.json -o fine.tvz --fields lambda2 --error 1e-12 --temporal none
 expect_grep err "the finest is" "the message gives the finest bound"
 check "refused after the range pass, before reading and coding" -- bash -c "grep -q 'ranges' '$work/err' && ! grep -q '^convert' '$work/err'"
 [[ ! -e fine.tvz && ! -e fine.tvz.partial ]] && echo "ok: no output left by a refused bound" || { echo "FAIL: a refused bound left output"; fails=$((fails + 1)); }
