@@ -669,11 +669,14 @@ void run_full_range_table() {
   for (const Field& f : g_fields) {
     const auto [mn, mx] = std::minmax_element(f.v.begin(), f.v.end());
     const double lo = *mn, hi = *mx, nvox = double(f.count());
+    // "isoturb_0000.vti:lambda2" -> "lambda2 ...": the part after the colon names the field.
+    const size_t colon = f.name.rfind(':');
+    const std::string shown = (colon == std::string::npos ? f.name : f.name.substr(colon + 1)).substr(0, 12);
     for (double rel : {1e-5, 1e-6}) {
       const double E = rel * (hi - lo);
       auto w = codec::choose_sample_bits(E, lo, hi);
       if (!w.ok()) {
-        std::printf("%-12s %-8.0e tvz      %s\n", f.name.substr(0, 12).c_str(), rel, w.error().message.c_str());
+        std::printf("%-12s %-8.0e tvz      %s\n", shown.c_str(), rel, w.error().message.c_str());
         continue;
       }
       double sz_bits = -1, z_bits = -1;
@@ -697,7 +700,7 @@ void run_full_range_table() {
       for (int width : {*w, 24}) {
         if (width == 24 && *w == 24) continue;
         const WideRow r = wide_row(f, lo, hi, E, width);
-        std::printf("%-12s %-8.0e %-8s %3d %8u %10.3f %10.3g %9.1f %9.1f %9s %9.2f%s\n", f.name.substr(0, 12).c_str(), rel,
+        std::printf("%-12s %-8.0e %-8s %3d %8u %10.3f %10.3g %9.1f %9.1f %9s %9.2f%s\n", shown.c_str(), rel,
                     width == *w ? "tvz" : "tvz w24", width, r.q, r.bits, r.max_err, nvox / r.t_enc / 1e6, nvox / r.t_dec / 1e6,
                     sz_bits > 0 ? std::to_string(sz_bits / r.bits).substr(0, 4).c_str() : "-", z_bits / r.bits,
                     r.max_err <= E ? "" : "  BOUND VIOLATED");

@@ -4,6 +4,10 @@
 //   BM_GpuDecodeToBuffer  the whole call: upload, dispatch, glFinish, read back status + samples
 //   BM_GpuDecodeToAtlas   upload, dispatch into an R16 atlas texture, glFinish, read back status
 //   BM_CpuDecode          codec::decode_block for every block, one thread
+//   BM_GpuDecodeToAtlasWide, BM_CpuDecodeWide  the same field quantized to 24-bit samples
+//                         (codec/README.md, "Sample width") at the same physical bound
+//                         (q = 1919: (q + ½)·Δ24 ≤ 7.5·Δ16), into the same R16 atlas (narrowed)
+//                         and into 32-bit words: what wide samples cost the decoder
 // MB/s counts the 16-bit output (level³ × 2 bytes per block); blocks/s is items_per_second.
 // The decode_ms counter is the dispatch-to-glFinish part alone, per call; upload_ms packing and
 // uploading payload + descriptors until glFinish. Argument `persistent`: 0 uploads with
@@ -67,6 +71,18 @@ std::vector<uint16_t> make_field(bool turbulent) {
   return q;
 }
 
+// The same field on the 24-bit grid (sample_levels(24) = 65535·256 codes over [lo, hi]).
+std::vector<uint32_t> make_field_wide(bool turbulent) {
+  const std::vector<uint16_t> q16 = make_field(turbulent);
+  // Refine the 16-bit codes by 256 and add the sub-step detail a smooth field has: a
+  // deterministic low-amplitude ramp, so the 24-bit samples are not just shifted 16-bit ones.
+  std::vector<uint32_t> q(q16.size());
+  for (size_t i = 0; i < q.size(); ++i) q[i] = (uint32_t{q16[i]} << 8) | static_cast<uint32_t>((i * 37) & 0xff);
+  return q;
+}
+
+constexpr uint32_t kQWide = 1919;
+
 struct Corpus {
   std::vector<std::vector<uint8_t>> blocks;
   size_t compressed = 0;
@@ -88,6 +104,30 @@ const Corpus& corpus(bool turbulent) {
                   f[(static_cast<size_t>(bz + z) * kEdge + by + y) * kEdge + bx + x];
         k.blocks.emplace_back();
         if (!tvz::codec::encode_block(block.data(), kB, kQ, k.blocks.back()).ok()) std::abort();
+        k.compressed += k.blocks.back().size();
+      }
+  return k;
+}
+
+// 24-bit corpus of the same blocks (make_field_wide), coded at kQWide.
+const Corpus& corpus_wide(bool turbulent) {
+  static Corpus c[2];
+  Corpus& k = c[turbulent ? 1 : 0];
+  if (!k.blocks.empty()) return k;
+  const std::vector<uint32_t> f = make_field_wide(turbulent);
+  std::vector<uint32_t> block(static_cast<size_t>(kB) * kB * kB);
+  tvz::codec::EncodeOptions opt;
+  opt.sample_bits = 24;
+  for (int bz = 0; bz < kEdge; bz += kB)
+    for (int by = 0; by < kEdge; by += kB)
+      for (int bx = 0; bx < kEdge; bx += kB) {
+        for (int z = 0; z < kB; ++z)
+          for (int y = 0; y < kB; ++y)
+            for (int x = 0; x < kB; ++x)
+              block[(static_cast<size_t>(z) * kB + y) * kB + x] =
+                  f[(static_cast<size_t>(bz + z) * kEdge + by + y) * kEdge + bx + x];
+        k.blocks.emplace_back();
+        if (!tvz::codec::encode_block(block.data(), kB, kQWide, opt, k.blocks.back()).ok()) std::abort();
         k.compressed += k.blocks.back().size();
       }
   return k;
@@ -125,10 +165,13 @@ Gl& gl() {
   return g;
 }
 
-std::vector<tvz::gpu::BlockRequest> requests(const Corpus& c, int level) {
+std::vector<tvz::gpu::BlockRequest> requests(const Corpus& c, int level, int sample_bits = 16) {
   std::vector<tvz::gpu::BlockRequest> r;
   uint32_t slot = 0;
-  for (const auto& b : c.blocks) r.push_back({b.data(), b.size(), kB, level, slot++});
+  for (const auto& b : c.blocks) {
+    r.push_back({b.data(), b.size(), kB, level, slot++});
+    r.back().sample_bits = sample_bits;
+  }
   return r;
 }
 
@@ -164,13 +207,13 @@ void BM_GpuDecodeToBuffer(benchmark::State& state) {
   set_counters(state, c, level, decode_ms, upload_ms);
 }
 
-void BM_GpuDecodeToAtlas(benchmark::State& state) {
+void atlas_bench(benchmark::State& state, int sample_bits) {
   Gl& g = gl();
   if (!g.decoders[0]) return state.SkipWithError(("no GL: " + g.error).c_str());
   tvz::gpu::GpuBlockDecoder* decoder = g.decoders[state.range(2)].get();
-  const Corpus& c = corpus(state.range(0) != 0);
+  const Corpus& c = sample_bits > 16 ? corpus_wide(state.range(0) != 0) : corpus(state.range(0) != 0);
   const int level = static_cast<int>(state.range(1));
-  const auto req = requests(c, level);
+  const auto req = requests(c, level, sample_bits);
   constexpr int kSlots = kEdge / kB;  // 8 × 8 × 8 slots
   GLuint tex = 0;
   glCreateTextures(GL_TEXTURE_3D, 1, &tex);
@@ -190,6 +233,22 @@ void BM_GpuDecodeToAtlas(benchmark::State& state) {
   }
   glDeleteTextures(1, &tex);
   set_counters(state, c, level, decode_ms, upload_ms);
+}
+
+void BM_GpuDecodeToAtlas(benchmark::State& state) { atlas_bench(state, 16); }
+void BM_GpuDecodeToAtlasWide(benchmark::State& state) { atlas_bench(state, 24); }
+
+void BM_CpuDecodeWide(benchmark::State& state) {
+  const Corpus& c = corpus_wide(state.range(0) != 0);
+  const int level = static_cast<int>(state.range(1));
+  std::vector<uint32_t> out(static_cast<size_t>(level) * level * level);
+  for (auto _ : state) {
+    for (const auto& b : c.blocks)
+      if (!tvz::codec::decode_block(b.data(), b.size(), kB, level, out.data(), 24).ok())
+        return state.SkipWithError("CPU decode failed");
+    benchmark::DoNotOptimize(out.data());
+  }
+  set_counters(state, c, level, 0);
 }
 
 void BM_CpuDecode(benchmark::State& state) {
@@ -223,6 +282,8 @@ void gpu_args(benchmark::internal::Benchmark* b) {
 BENCHMARK(BM_GpuDecodeToBuffer)->Apply(gpu_args);
 BENCHMARK(BM_GpuDecodeToAtlas)->Apply(gpu_args);
 BENCHMARK(BM_CpuDecode)->Apply(args);
+BENCHMARK(BM_GpuDecodeToAtlasWide)->Apply(gpu_args);
+BENCHMARK(BM_CpuDecodeWide)->Apply(args);
 
 }  // namespace
 
