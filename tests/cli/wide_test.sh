@@ -48,6 +48,16 @@ expect_rc 0 "decode a wide step" -- "$tvz" --quiet decode w_none.tvz --time 1 --
 check "decoded raw file holds every voxel" -- test "$(stat -c %s w.raw)" -eq $((24 * 20 * 16 * 4))
 expect_rc 0 "render the wide archive (CPU, narrowed to 16-bit codes)" -- "$tvz" --quiet render w_none.tvz --backend cpu --size 48x32 --out w.png
 check "render wrote a PNG" -- test -s w.png
+# The GPU renderer decodes the wide field in calls of its own width, narrowed into the same R16
+# atlas: the same image as the CPU path (skipped where no OpenGL context can be made).
+"$tvz" --quiet render w_none.tvz --backend gpu --size 48x32 --out w_gpu.png >"$work/out" 2>"$work/err"
+if [[ $? -eq 0 ]]; then
+  check "GPU render of the wide archive equals the CPU render" -- cmp -s w.png w_gpu.png
+elif grep -qi "egl\|opengl\|context" "$work/err"; then
+  echo "skip: no GPU render here: $(head -1 "$work/err")"
+else
+  echo "FAIL: GPU render of the wide archive: $(head -1 "$work/err")"; fails=$((fails + 1))
+fi
 expect_rc 1 "--temporal tsp with a wide field" -- "$tvz" convert lo/dataset.json -o w_tsp.tvz --fields lambda2 --error 1e-6r --block 8 --temporal tsp --force
 expect_grep err "lambda2 needs 19-bit samples" "the message names the field and the width"
 [[ ! -e w_tsp.tvz.tsp.state ]] && echo "ok: no state left" || { echo "FAIL: state left"; fails=$((fails + 1)); }
