@@ -73,17 +73,20 @@ iso=$(dirname "$tvz")/../../shared/data/isoturb/isoturb.pvd
 [[ -e "$iso" ]] || iso=/work/shared/data/isoturb/isoturb.pvd
 if [[ -e "$iso" ]]; then
   expect_rc 0 "convert isoturb lambda2 at 1e-6r" -- "$tvz" --quiet convert "$iso" -o iso.tvz --fields lambda2 --steps 0:1 --error 1e-6r
-  expect_rc 0 "verify --json isoturb" -- "$tvz" --quiet verify --json iso.tvz --against "$iso"
-  check "isoturb lambda2: 1e-6 of the full range at every voxel, nothing clipped" -- /usr/bin/python3 -c "
-import json; j = json.load(open('$work/out')); f = j['fields'][0]
-assert j['within_bounds'], j
-E = None
-for s in f['steps']:
-    assert s['clamped_voxels'] == 0 and s['max_abs_error_all_voxels'] <= f['error_bound'] * (1 + 1e-6) + 1e-5, s"
   expect_rc 0 "info --json isoturb" -- "$tvz" info --json iso.tvz
+  cp out iso_info.json
   check "isoturb: more than 16 bits, bound <= 1e-6 of the full range" -- /usr/bin/python3 -c "
-import json; f = json.load(open('$work/out'))['fields'][0]
+import json; f = json.load(open('$work/iso_info.json'))['fields'][0]
 assert f['sample_bits'] > 16 and f['range_kind'] == 'full' and f['error_bound'] <= 1e-6 * (f['hi'] - f['lo']), f"
+  expect_rc 0 "verify --json isoturb" -- "$tvz" --quiet verify --json iso.tvz --against "$iso"
+  check "isoturb lambda2: within 1e-6 of the full range at every voxel of both steps, nothing clipped" -- /usr/bin/python3 -c "
+import json; j = json.load(open('$work/out')); f = j['fields'][0]
+i = json.load(open('$work/iso_info.json'))['fields'][0]
+E = 1e-6 * (i['hi'] - i['lo'])
+assert j['within_bounds'], j
+assert len(f['steps']) == 2
+for s in f['steps']:
+    assert s['clamped_voxels'] == 0 and s['max_abs_error_all_voxels'] <= E, (s, E)"
 else
   echo "skip: isoturb absent ($iso): the isoturb lambda2 rows"
 fi
