@@ -153,6 +153,27 @@ TEST(ArchiveWide, VersionFiveWithABadWidthIsRefused) {
   EXPECT_EQ(archive::ArchiveReader::open_memory(a.bytes).code(), ErrorCode::syntax);
 }
 
+// A version-5 archive written by the first build with wide samples (tvz convert of lamb-oseen
+// 24×20×16, λ2 at 1e-6 of its range, 19-bit samples) keeps reading, every block at every level.
+TEST(ArchiveWide, CommittedVersionFiveArchiveReads) {
+  const fs::path p = fs::path(TVZ_SOURCE_DIR) / "tests/fuzz/corpus/archive/wide_v5_b8.tvz";
+  auto r = archive::ArchiveReader::open_memory(file_bytes(p));
+  ASSERT_TRUE(r.ok()) << r.error().message;
+  EXPECT_EQ((*r)->format_version(), 5u);
+  EXPECT_EQ((*r)->sample_bits(0), 19);
+  ASSERT_TRUE((*r)->verify_all().ok());
+  auto info = archive::read_info(**r, p.string());
+  ASSERT_TRUE(info.ok()) << info.error().message;
+  const auto& l = (*r)->layout();
+  for (size_t n = 0; n < (*r)->nodes().size(); ++n)
+    for (int64_t b = 0; b < l.block_count(); ++b)
+      for (int level = 1; level <= l.block_size; level *= 2) {
+        auto w = archive::reconstruct_block_wide(**r, n, 0, b, level);
+        ASSERT_TRUE(w.ok()) << w.error().message;
+        for (uint32_t c : *w) ASSERT_LE(c, (1u << 19) - 1u);
+      }
+}
+
 TEST(ArchiveWide, SixteenBitWritersStillWriteVersionFour) {
   const WideArchive a = write_wide(meta_with_bits(16), false, 16, 3);
   ASSERT_GE(a.bytes.size(), 128u);
