@@ -89,8 +89,16 @@ inline int32_t unzigzag(uint32_t u) { return static_cast<int32_t>(u >> 1) ^ -sta
 inline int level_new_samples(int level) { return level * level * level - (level / 2) * (level / 2) * (level / 2); }
 
 inline int32_t clamp16(int32_t v) { return std::clamp(v, int32_t{0}, int32_t{65535}); }
-// Clamp to [0, maxv], maxv = max_sample(w) (65535 for 16-bit samples, where this is clamp16).
-inline int32_t clampw(int32_t v, int32_t maxv) { return std::clamp(v, int32_t{0}, maxv); }
+// The largest sample as a type: Max16 for 16-bit samples, a compile-time 65535, so that the
+// 16-bit decoder's clamps stay constants the compiler folds into saturating packs (a runtime
+// bound measured 7 % slower); int32_t max_sample(w) for wide samples. Every function below that
+// clamps takes it as `M maxv`.
+struct Max16 {
+  constexpr operator int32_t() const { return 65535; }
+};
+// Clamp to [0, maxv] (clamp16 for Max16).
+template <class M>
+inline int32_t clampw(int32_t v, M maxv) { return std::clamp(v, int32_t{0}, static_cast<int32_t>(maxv)); }
 
 // Prediction of the sample at position `pos` along one axis of a grid of extent `e` (grid
 // units), from the samples at
@@ -100,18 +108,17 @@ inline int32_t clampw(int32_t v, int32_t maxv) { return std::clamp(v, int32_t{0}
 // on the left, or a copy when only one exists. Integer only; `>>` of a negative int is floor
 // division (C++20 and GLSL agree).
 // T: uint16_t (w = 16) or uint32_t (any width); maxv = max_sample(w).
-template <class T>
-inline int32_t predict(const T* p, ptrdiff_t d, int pos, int u, int e, int32_t maxv) {
+template <class T, class M>
+inline int32_t predict(const T* p, ptrdiff_t d, int pos, int u, int e, M maxv) {
   const int32_t b = static_cast<int32_t>(p[-d]);
   const bool has_a = pos - 3 * u >= 0;
   if (pos + u < e) {
     const int32_t c = static_cast<int32_t>(p[d]);
     const bool has_d = pos + 3 * u < e;
-    const int32_t a = has_a ? static_cast<int32_t>(p[-3 * d]) : 0;
-    const int32_t dd = has_d ? static_cast<int32_t>(p[3 * d]) : 0;
-    if (has_a && has_d) return clampw((9 * (b + c) - a - dd + 8) >> 4, maxv);
-    if (has_a) return clampw((6 * b + 3 * c - a + 4) >> 3, maxv);
-    if (has_d) return clampw((3 * b + 6 * c - dd + 4) >> 3, maxv);
+    if (has_a && has_d)
+      return clampw((9 * (b + c) - static_cast<int32_t>(p[-3 * d]) - static_cast<int32_t>(p[3 * d]) + 8) >> 4, maxv);
+    if (has_a) return clampw((6 * b + 3 * c - static_cast<int32_t>(p[-3 * d]) + 4) >> 3, maxv);
+    if (has_d) return clampw((3 * b + 6 * c - static_cast<int32_t>(p[3 * d]) + 4) >> 3, maxv);
     return (b + c + 1) >> 1;
   }
   if (has_a) return clampw((3 * b - static_cast<int32_t>(p[-3 * d]) + 1) >> 1, maxv);
@@ -148,8 +155,8 @@ inline LevelLast level_last(const int extent[3], int block_size, int level, int 
 // after the level, by fill_padding). Within a pass no sample depends on another, so a GPU may do a pass in
 // parallel with a barrier between passes. Calls f(index, prediction) and expects it to store the
 // decoded sample at v[index] before the next call that may read it.
-template <class T, class F>
-inline void for_each_new_sample(T* v, int n, int level, const LevelLast& l, int32_t maxv, F&& f) {
+template <class T, class M, class F>
+inline void for_each_new_sample(T* v, int n, int level, const LevelLast& l, M maxv, F&& f) {
   const int u = n / level;
   const int s = 2 * u;
   const ptrdiff_t sy = n;
@@ -209,7 +216,8 @@ inline void fill_padding(T* v, int n, int level, const LevelLast& l) {
 // Decoded sample from a prediction and a residual code: clamp(pred + code·(2q + 1)) to
 // [0, maxv]. The clamp only ever moves a value towards the original (which lies in [0, maxv]),
 // so the error bound q survives it.
-inline int32_t reconstruct(int32_t pred, int32_t code, int32_t step, int32_t maxv) {
+template <class M>
+inline int32_t reconstruct(int32_t pred, int32_t code, int32_t step, M maxv) {
   return clampw(pred + code * step, maxv);
 }
 
@@ -234,8 +242,8 @@ inline PredictorCase predictor_case(int pos, int u, int e) {
 }
 
 // predict() for a known case; a = p[−3d], b = p[−d], c = p[d], d3 = p[3d] (unused ones ignored).
-template <PredictorCase K>
-inline int32_t predict_case(int32_t a, int32_t b, int32_t c, int32_t d3, int32_t maxv) {
+template <PredictorCase K, class M>
+inline int32_t predict_case(int32_t a, int32_t b, int32_t c, int32_t d3, M maxv) {
   if constexpr (K == PredictorCase::cubic) return clampw((9 * (b + c) - a - d3 + 8) >> 4, maxv);
   if constexpr (K == PredictorCase::no_right_far) return clampw((6 * b + 3 * c - a + 4) >> 3, maxv);
   if constexpr (K == PredictorCase::no_left_far) return clampw((3 * b + 6 * c - d3 + 4) >> 3, maxv);
@@ -246,10 +254,10 @@ inline int32_t predict_case(int32_t a, int32_t b, int32_t c, int32_t d3, int32_t
 
 // One contiguous row of `count` samples predicted along another axis: the source rows (−3d, −d,
 // +d, +3d) are other rows of the block, never the destination row.
-template <PredictorCase K, class T>
+template <PredictorCase K, class T, class M>
 inline void reconstruct_row_contiguous(T* __restrict dst, const T* __restrict m3, const T* __restrict m1,
                                        const T* __restrict p1, const T* __restrict p3,
-                                       const int32_t* __restrict codes, int count, int32_t step, int32_t maxv) {
+                                       const int32_t* __restrict codes, int count, int32_t step, M maxv) {
   for (int i = 0; i < count; ++i) {
     int32_t a = 0, c = 0, d3 = 0;
     if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate)
@@ -261,9 +269,9 @@ inline void reconstruct_row_contiguous(T* __restrict dst, const T* __restrict m3
 }
 
 // Same for a row at stride `stride` (> 1: coarse levels).
-template <PredictorCase K, class T>
+template <PredictorCase K, class T, class M>
 inline void reconstruct_row_strided(T* p, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes, int count, int32_t step,
-                                    int32_t maxv) {
+                                    M maxv) {
   for (int i = 0; i < count; ++i, p += stride) {
     int32_t a = 0, c = 0, d3 = 0;
     if constexpr (K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate)
@@ -274,43 +282,43 @@ inline void reconstruct_row_strided(T* p, ptrdiff_t stride, ptrdiff_t d, const i
   }
 }
 
-template <PredictorCase K, class T>
+template <PredictorCase K, class T, class M>
 inline void reconstruct_row(T* row, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes, int count, int32_t step,
-                            int32_t maxv) {
+                            M maxv) {
   // Rows whose far neighbours would lie outside the block are never asked for them (the case
   // says which exist), so the pointers below are only formed for rows that exist.
   constexpr bool far_left = K == PredictorCase::cubic || K == PredictorCase::no_right_far || K == PredictorCase::extrapolate;
   constexpr bool near_right = K != PredictorCase::extrapolate && K != PredictorCase::copy;
   constexpr bool far_right = K == PredictorCase::cubic || K == PredictorCase::no_left_far;
   if (stride == 1) {
-    reconstruct_row_contiguous<K, T>(row, far_left ? row - 3 * d : row, row - d, near_right ? row + d : row,
+    reconstruct_row_contiguous<K, T, M>(row, far_left ? row - 3 * d : row, row - d, near_right ? row + d : row,
                                      far_right ? row + 3 * d : row, codes, count, step, maxv);
   } else {
-    reconstruct_row_strided<K, T>(row, stride, d, codes, count, step, maxv);
+    reconstruct_row_strided<K, T, M>(row, stride, d, codes, count, step, maxv);
   }
 }
 
-template <class T>
+template <class T, class M>
 inline void reconstruct_row_case(PredictorCase k, T* row, ptrdiff_t stride, ptrdiff_t d, const int32_t* codes,
-                                 int count, int32_t step, int32_t maxv) {
+                                 int count, int32_t step, M maxv) {
   switch (k) {
-    case PredictorCase::cubic: return reconstruct_row<PredictorCase::cubic, T>(row, stride, d, codes, count, step, maxv);
+    case PredictorCase::cubic: return reconstruct_row<PredictorCase::cubic, T, M>(row, stride, d, codes, count, step, maxv);
     case PredictorCase::no_right_far:
-      return reconstruct_row<PredictorCase::no_right_far, T>(row, stride, d, codes, count, step, maxv);
+      return reconstruct_row<PredictorCase::no_right_far, T, M>(row, stride, d, codes, count, step, maxv);
     case PredictorCase::no_left_far:
-      return reconstruct_row<PredictorCase::no_left_far, T>(row, stride, d, codes, count, step, maxv);
-    case PredictorCase::two: return reconstruct_row<PredictorCase::two, T>(row, stride, d, codes, count, step, maxv);
+      return reconstruct_row<PredictorCase::no_left_far, T, M>(row, stride, d, codes, count, step, maxv);
+    case PredictorCase::two: return reconstruct_row<PredictorCase::two, T, M>(row, stride, d, codes, count, step, maxv);
     case PredictorCase::extrapolate:
-      return reconstruct_row<PredictorCase::extrapolate, T>(row, stride, d, codes, count, step, maxv);
-    case PredictorCase::copy: return reconstruct_row<PredictorCase::copy, T>(row, stride, d, codes, count, step, maxv);
+      return reconstruct_row<PredictorCase::extrapolate, T, M>(row, stride, d, codes, count, step, maxv);
+    case PredictorCase::copy: return reconstruct_row<PredictorCase::copy, T, M>(row, stride, d, codes, count, step, maxv);
   }
 }
 
 // Reconstructs the coded new samples of level L into v (grid of edge n) from `codes` (as many as
 // level_code_count), dequantizing with `step` = 2q + 1. Equal, bit for bit, to
 //   for_each_new_sample(v, n, L, l, maxv, [&](ptrdiff_t at, int32_t pred) { v[at] = reconstruct(pred, *codes++, step, maxv); })
-template <class T>
-inline void reconstruct_level(T* v, int n, int level, const LevelLast& l, const int32_t* codes, int32_t step, int32_t maxv) {
+template <class T, class M>
+inline void reconstruct_level(T* v, int n, int level, const LevelLast& l, const int32_t* codes, int32_t step, M maxv) {
   const int u = n / level;
   const int s = 2 * u;
   const ptrdiff_t sy = n;
@@ -389,8 +397,8 @@ inline int32_t mean_axis(int32_t b, int32_t o, int kind, int s, int l) {
 // decoded point grid g (edge n, padding filled): per axis the neighbour i + 1 when it exists,
 // else i − 1, else none (n = 1); reduced along x, then y, then z, each step rounded to nearest
 // with floor shifts. Integer only (the GLSL decoder has the same function).
-template <class T>
-inline int32_t predict_mean(const T* g, int n, int s, int x, int y, int z, int32_t maxv) {
+template <class T, class M>
+inline int32_t predict_mean(const T* g, int n, int s, int x, int y, int z, M maxv) {
   const int l = log2_exact(s);
   int kind[3], off[3];
   const int c[3] = {x, y, z};
@@ -419,9 +427,9 @@ inline int mean_code_count(const LevelLast& l) { return (l.last[0] + 1) * (l.las
 
 // Turns the decoded point grid `points` of level n (n ≤ B/2, s = B/n) into cell means in `out`
 // (n³ samples): prediction + codes[i]·step for the coded box, then the clamped copy beyond it.
-template <class T>
+template <class T, class M>
 inline void reconstruct_means(const T* points, int n, int s, const LevelLast& l, const int32_t* codes, int32_t step,
-                              int32_t maxv, T* out) {
+                              M maxv, T* out) {
   for (int z = 0; z <= l.last[2]; ++z)
     for (int y = 0; y <= l.last[1]; ++y)
       for (int x = 0; x <= l.last[0]; ++x)

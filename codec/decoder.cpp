@@ -6,6 +6,7 @@
 #include <bit>
 #include <cstring>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "codec/block_layout.hpp"
@@ -65,9 +66,14 @@ class SegmentBits {
 };
 
 // Decodes the `n` residual codes of one level segment into codes[0..n).
-// w: the sample width (which group parameters exist, the largest quotient).
+// w: the sample width (which group parameters exist, the largest quotient). kWide = w > 16; the
+// 16-bit instantiation uses the 16-bit constants (a runtime width measured 6 % slower there).
+template <bool kWide>
 Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t max_code, int w,
                       std::vector<uint8_t>& scratch, int32_t* codes, const char* kind = "segment") {
+  const int max_h = kWide ? detail::max_group_h(w) : detail::kQuadBase + detail::kMaxQuadK;
+  const auto is_quad = [](int h) { return kWide ? detail::is_quad_h(h) : h >= detail::kQuadBase; };
+  const auto rice_k = [](int h) { return kWide ? detail::rice_k_of(h) : h - 1; };
   // Built only on the error paths: a string per segment and block is measurable on sparse fields.
   const auto where = [level, kind] { return std::string(" in the ") + kind + " of level " + std::to_string(level); };
   if (len == 0) {
@@ -86,14 +92,14 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
   uint64_t low = header_bits;
   for (int g = 0; g < groups; ++g) {
     const int h = static_cast<int>(bits.get(static_cast<uint64_t>(g) * kGroupHeaderBits, kGroupHeaderBits));
-    if (h > detail::max_group_h(w))
+    if (h > max_h)
       return corrupt("group " + std::to_string(g) + " parameter " + std::to_string(h) + " is not defined" + where());
     hs[g] = h;
     low_at[g] = low;
     const int count = std::min(kGroupSize, n - g * kGroupSize);
     if (h == 0) continue;
-    if (!detail::is_quad_h(h)) {
-      low += static_cast<uint64_t>(count) * static_cast<uint64_t>(detail::rice_k_of(h));
+    if (!is_quad(h)) {
+      low += static_cast<uint64_t>(count) * static_cast<uint64_t>(rice_k(h));
       continue;
     }
     const int quads = (count + detail::kQuad - 1) / detail::kQuad;
@@ -109,7 +115,7 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
   // Reads one Rice code: k low bits at `lo_pos`, the quotient in unary at `unary`. Returns
   // false on a damaged code and leaves the reason in `failure`; the message is made by the
   // caller, so the hot path carries no Status.
-  const uint32_t max_zigzag = detail::max_zigzag(w);
+  const uint32_t max_zigzag = kWide ? detail::max_zigzag(w) : detail::kMaxZigzag;
   enum class Failure { none, past_end, quotient, code };
   Failure failure = Failure::none;
   int32_t bad_code = 0;
@@ -161,8 +167,8 @@ Status decode_segment(const uint8_t* seg, size_t len, int level, int n, int32_t 
     uint64_t lo_pos = low_at[g];
     if (h == 0) {
       std::memset(codes + first, 0, sizeof(int32_t) * static_cast<size_t>(count));
-    } else if (!detail::is_quad_h(h)) {
-      const int k = detail::rice_k_of(h);
+    } else if (!is_quad(h)) {
+      const int k = rice_k(h);
       for (int i = 0; i < count; ++i)
         if (!read_code(k, lo_pos, codes[first + i])) return code_error(first + i);
     } else {
@@ -311,11 +317,15 @@ Status decode_impl(const uint8_t* data, size_t size, int block_size, int level, 
     return Error{ErrorCode::truncated, "block stream: level " + std::to_string(level) + " needs " +
                                            std::to_string(h.ends.end[idx]) + " bytes, got " +
                                            std::to_string(size)};
-  // For 16-bit output the bound is a constant, so the 16-bit path compiles to what it always was.
-  const int32_t maxv = sizeof(T) == 2 ? int32_t{65535} : detail::max_sample(sample_bits);
+  // For 16-bit output the bound is a type (detail::Max16), so the 16-bit path compiles to what
+  // it always was.
+  using M = std::conditional_t<sizeof(T) == 2, detail::Max16, int32_t>;
+  M maxv{};
+  if constexpr (sizeof(T) > 2) maxv = detail::max_sample(sample_bits);
   const int32_t step = static_cast<int32_t>(2 * h.tolerance + 1);
   // A valid encoder's residual is within ±maxv, so its code within ±(maxv + q) / step.
-  const int32_t max_code = static_cast<int32_t>((static_cast<uint32_t>(maxv) + h.tolerance) / static_cast<uint32_t>(step));
+  const int32_t max_code =
+      static_cast<int32_t>((static_cast<uint32_t>(static_cast<int32_t>(maxv)) + h.tolerance) / static_cast<uint32_t>(step));
   // Per thread, reused across blocks: two allocations per block were measurable on sparse fields.
   thread_local std::vector<int32_t> codes;
   thread_local std::vector<uint8_t> scratch;
@@ -329,8 +339,10 @@ Status decode_impl(const uint8_t* data, size_t size, int block_size, int level, 
     const int lv = 1 << i;
     const int count = detail::level_code_count(block_size, lv, detail::level_last(h.extent, block_size, lv, block_size));
     codes.resize(static_cast<size_t>(count));
-    TVZ_TRY(decode_segment(data + h.point_begin[i], h.point_length[i], lv, count, max_code, sample_bits, scratch,
-                           codes.data()));
+    TVZ_TRY(sample_bits > 16 ? decode_segment<true>(data + h.point_begin[i], h.point_length[i], lv, count, max_code, sample_bits,
+                                                    scratch, codes.data())
+                             : decode_segment<false>(data + h.point_begin[i], h.point_length[i], lv, count, max_code, 16,
+                                                     scratch, codes.data()));
     const int32_t* c = codes.data();
     const detail::LevelLast last = detail::level_last(h.extent, block_size, lv, level);
     detail::reconstruct_level(points, level, lv, last, c, step, maxv);
@@ -341,10 +353,12 @@ Status decode_impl(const uint8_t* data, size_t size, int block_size, int level, 
     const int count = detail::mean_code_count(last);
     const int32_t cstep = static_cast<int32_t>(2 * h.coarse_tolerance + 1);
     const int32_t max_mean_code =
-        static_cast<int32_t>((static_cast<uint32_t>(maxv) + h.coarse_tolerance) / static_cast<uint32_t>(cstep));
+        static_cast<int32_t>((static_cast<uint32_t>(static_cast<int32_t>(maxv)) + h.coarse_tolerance) / static_cast<uint32_t>(cstep));
     codes.resize(static_cast<size_t>(count));
-    TVZ_TRY(decode_segment(data + h.mean_begin[idx], h.mean_length[idx], level, count, max_mean_code, sample_bits, scratch,
-                           codes.data(), "mean segment"));
+    TVZ_TRY(sample_bits > 16 ? decode_segment<true>(data + h.mean_begin[idx], h.mean_length[idx], level, count, max_mean_code,
+                                                    sample_bits, scratch, codes.data(), "mean segment")
+                             : decode_segment<false>(data + h.mean_begin[idx], h.mean_length[idx], level, count, max_mean_code,
+                                                     16, scratch, codes.data(), "mean segment"));
     detail::reconstruct_means(points, level, block_size / level, last, codes.data(), cstep, maxv, out);
   }
   return {};

@@ -7,6 +7,7 @@
 #include <bit>
 #include <cmath>
 #include <string>
+#include <type_traits>
 
 #include "codec/block_layout.hpp"
 #include "codec/stream_header.hpp"
@@ -204,14 +205,17 @@ Status encode_impl(const T* samples, int block_size, uint32_t tolerance, const E
   if (!detail::valid_sample_bits(w) || (sizeof(T) == 2 && w != 16))
     return Error{ErrorCode::bad_argument, "encode_block: sample width must be 16.." + std::to_string(detail::kMaxSampleBits) +
                                               " bits (16 for 16-bit input), got " + std::to_string(w)};
-  // For 16-bit input the bound is a constant, so the 16-bit path compiles to what it always was.
-  const int32_t maxv = sizeof(T) == 2 ? int32_t{65535} : detail::max_sample(w);
-  const uint32_t max_q = static_cast<uint32_t>(maxv);
+  // For 16-bit input the bound is a type (detail::Max16), so the 16-bit path compiles to what it
+  // always was.
+  using M = std::conditional_t<sizeof(T) == 2, detail::Max16, int32_t>;
+  M maxv{};
+  if constexpr (sizeof(T) > 2) maxv = detail::max_sample(w);
+  const uint32_t max_q = static_cast<uint32_t>(static_cast<int32_t>(maxv));
   const int max_k = detail::max_rice_k(w);
   const int n = block_size;
   if constexpr (sizeof(T) > 2) {
     for (size_t i = 0; i < static_cast<size_t>(n) * n * n; ++i)
-      if (samples[i] > static_cast<uint32_t>(maxv))
+      if (samples[i] > static_cast<uint32_t>(static_cast<int32_t>(maxv)))
         return Error{ErrorCode::bad_argument, "encode_block: sample " + std::to_string(samples[i]) + " at " + std::to_string(i) +
                                                   " exceeds the " + std::to_string(w) + "-bit range"};
   }
