@@ -51,6 +51,7 @@ struct ViewArgs {
   std::string state, save_state;  // --state F.json read at start, --save-state F.json written at quit (and by w)
   std::string ui_script;          // --ui-script FILE: synthetic panel input, one action a frame (tests, captures)
   bool no_panel = false;
+  std::string present = "texture";  // texture: the renderer's texture drawn on the GPU; readback: the frame via the CPU (to measure against)
   std::set<std::string> given;    // options given on the command line (they override --state)
 };
 
@@ -251,6 +252,7 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
   if (!(std::isfinite(a.decode_budget_ms) && a.decode_budget_ms >= 0 && a.decode_budget_ms <= 1e6))
     throw InputError("--decode-budget-ms " + format_double(a.decode_budget_ms) + ": expected milliseconds in [0, 1e6] (0: unlimited)");
   if (a.hysteresis != "on" && a.hysteresis != "off") throw InputError("--hysteresis " + a.hysteresis + ": expected on or off");
+  if (a.present != "texture" && a.present != "readback") throw InputError("--present " + a.present + ": expected texture or readback");
   if (!a.on_stall.empty() && a.on_stall != "wait" && a.on_stall != "show-resident")
     throw InputError("--on-stall " + a.on_stall + ": expected wait or show-resident");
   if (!a.screenshot.empty()) {
@@ -322,7 +324,22 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
   eo.read_ahead_bytes = static_cast<uint64_t>(a.read_ahead_mb * 1e6);
   eo.wait_for_data = a.on_stall.empty() ? a.frames > 0 || !script.empty() : a.on_stall == "wait";
   auto engine = unwrap(playback::Engine::create(*reader, info, Backend::gpu, GpuContextSource::adopt_current, eo));
+  const bool present_texture = a.present == "texture";
+  engine->set_gpu_read_back(!present_texture);
   engine->set_settings(s);
+  // The overlay layer's inputs (present texture): the step's label, the TFs of the legend (any
+  // panel edit), the camera of the axes, the size; empty: no layer.
+  std::vector<double> overlay_layer_key;
+  auto overlay_key = [&](size_t step, int w, int h) {
+    std::vector<double> k = {static_cast<double>(a.label ? step : 0), static_cast<double>(a.legend ? settings_version : 0),
+                             a.legend ? 1.0 : 0.0, a.label ? 1.0 : 0.0, a.axes ? 1.0 : 0.0, static_cast<double>(w), static_cast<double>(h)};
+    if (a.axes) {
+      const auto& c = s.camera;
+      k.insert(k.end(), {c.eye[0], c.eye[1], c.eye[2], c.target[0], c.target[1], c.target[2], c.up[0], c.up[1], c.up[2], c.fov_y_degrees,
+                         c.ortho_height, c.projection == render::Projection::orthographic ? 1.0 : 0.0});
+    }
+    return k;
+  };
   // What set_settings last received, but for the camera (which changes every orbit).
   auto scene_key = [&] { return std::make_tuple(s.budget_bytes, s.mode, s.light, s.weight, settings_version); };
   auto applied = scene_key();
@@ -337,7 +354,7 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
 
   const bool scripted = a.frames > 0;
   const std::array<float, 3> bg_display = bg.opaque ? bg.linear : std::array<float, 3>{0, 0, 0};  // a window has no alpha
-  std::optional<formats::ImageRGBA> last_image;
+  bool have_frame = false;  // a frame has been presented: the presenter can draw it again
   FrameReport last_report;
   bool have_report = false;
   std::array<int, 2> last_fb{0, 0};
@@ -369,9 +386,9 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
     window->set_title(buf);
   };
   auto screenshot = [&](const std::string& path) {
-    if (!last_image) throw InputError("screenshot " + path + ": no frame has been rendered");
+    if (!have_frame) throw InputError("screenshot " + path + ": no frame has been rendered");
     const auto fb = window->framebuffer_size();
-    check(presenter->present(*last_image, fb[0], fb[1], bg_display));
+    check(presenter->redraw(fb[0], fb[1], bg_display));
     auto shot = unwrap(presenter->read_back(fb[0], fb[1]));
     check(formats::write_png(path, shot));
     std::printf("screenshot %s (%dx%d)\n", path.c_str(), fb[0], fb[1]);
@@ -618,12 +635,35 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
       engine->set_playhead(playback.step(), +1, playback.loop());
       FrameReport rep;
       auto img = unwrap(engine->render(playback.step(), &rep));
+      const uint64_t presenter_bytes_before = presenter->bytes_uploaded();
       // The overlay of the step shown (a stalled frame shows the previous step: so does its label).
-      if (overlay_on)
-        (void)unwrap(render::draw_overlay(img, overlay_request(s, info, rep.step, a.legend, a.label, a.axes),
-                                          render::overlay_style(img.width, img.height, bg.linear, bg.opaque)));
       const auto tp = std::chrono::steady_clock::now();
-      check(presenter->present(img, fb[0], fb[1], bg_display));
+      if (present_texture) {
+        // The overlay as a layer of its own, drawn and uploaded only when what it shows changed;
+        // the frame itself stays in the renderer's texture.
+        if (overlay_on) {
+          const auto key = overlay_key(rep.step, img.width, img.height);
+          if (key != overlay_layer_key) {
+            formats::ImageRGBA layer;
+            layer.width = img.width;
+            layer.height = img.height;
+            layer.pixels.assign(static_cast<size_t>(img.width) * static_cast<size_t>(img.height) * 4, 0.0f);
+            (void)unwrap(render::draw_overlay(layer, overlay_request(s, info, rep.step, a.legend, a.label, a.axes),
+                                              render::overlay_style(img.width, img.height, bg.linear, bg.opaque)));
+            check(presenter->set_overlay(&layer));
+            overlay_layer_key = key;
+          }
+        } else if (!overlay_layer_key.empty()) {
+          check(presenter->set_overlay(nullptr));
+          overlay_layer_key.clear();
+        }
+        check(presenter->present_texture(engine->gpu_image_texture(), img.width, img.height, fb[0], fb[1], bg_display));
+      } else {
+        if (overlay_on)
+          (void)unwrap(render::draw_overlay(img, overlay_request(s, info, rep.step, a.legend, a.label, a.axes),
+                                            render::overlay_style(img.width, img.height, bg.linear, bg.opaque)));
+        check(presenter->present(img, fb[0], fb[1], bg_display));
+      }
       presenter->finish();
       const auto t1 = std::chrono::steady_clock::now();
       last_frame_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
@@ -639,6 +679,8 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
         auto j = frame_report_json(rep, reader->layout().block_size);
         j["frame_ms"] = last_frame_ms;
         j["timings_ms"]["present"] = present_ms;
+        j["present"] = a.present;
+        j["presenter_upload_bytes"] = presenter->bytes_uploaded() - presenter_bytes_before;
         j["render_size"] = {rs[0], rs[1]};
         j["framebuffer_size"] = {fb[0], fb[1]};
         j["budget_bytes"] = s.budget_bytes == UINT64_MAX ? nlohmann::json(nullptr) : nlohmann::json(s.budget_bytes);
@@ -647,7 +689,7 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
       }
       last_report = std::move(rep);
       have_report = true;
-      last_image = std::move(img);
+      have_frame = true;
       last_fb = fb;
       dirty = represent = false;
       // A stalled step is not shown yet: playback holds it (its display time starts when it
@@ -667,7 +709,7 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
       window->swap_buffers();
       title();
       if (done) break;
-    } else if ((represent || screenshot_key || ui_dirty || !capture_path.empty()) && last_image) {
+    } else if ((represent || screenshot_key || ui_dirty || !capture_path.empty()) && have_frame) {
       // The frame is unchanged (the panel, a window refresh): drawn again from its texture.
       check(presenter->redraw(fb[0], fb[1], bg_display));
       if (screenshot_key) screenshot(next_screenshot_path());
@@ -687,7 +729,7 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
   }
   // Quit before the --frames count (q, Esc, closing the window): the screenshot still gets the
   // last frame shown.
-  if (!a.screenshot.empty() && (!scripted || frames < a.frames) && last_image) screenshot(a.screenshot);
+  if (!a.screenshot.empty() && (!scripted || frames < a.frames) && have_frame) screenshot(a.screenshot);
   if (!a.save_state.empty()) save_state(a.save_state);
 
   const auto distinct = std::count(step_shown.begin(), step_shown.end(), true);
@@ -808,6 +850,10 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
                   "Drive the panel from a file of synthetic input, one action a frame (move/click/drag WIDGET FX FY, down, up, key "
                   "NAME, screenshot PATH, capture PATH with the panel, state PATH, wait N), then quit: tests and captures");
   cmd->add_flag("--no-panel", a->no_panel, "Start with the panel hidden (Tab shows it)");
+  cmd->add_option("--present", a->present,
+                  "texture: each frame is drawn to the window from the renderer's GPU texture (no readback, no upload); "
+                  "readback: read back to the CPU and uploaded again (the old path, to measure against)")
+      ->capture_default_str();
   cmd->add_option("--save-state", a->save_state,
                   "On quit, write the state shown (as --state reads it, and tvz render --state renders it) to this .json file; "
                   "the w key writes it at any time");

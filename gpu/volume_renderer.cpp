@@ -716,6 +716,17 @@ Result<std::vector<uint16_t>> VolumeRenderer::brick_samples(size_t field, int64_
   return out;
 }
 
+void VolumeRenderer::set_slice_uniforms(GLuint program, const render::Slices& slices) const {
+  float planes[12] = {};
+  for (int a = 0; a < 3; ++a) {
+    const auto& p = slices.plane[static_cast<size_t>(a)];
+    planes[4 * a] = p.on ? 1.0f : 0.0f;
+    planes[4 * a + 1] = static_cast<float>(p.position * static_cast<double>(dims_[static_cast<size_t>(a)] - 1));
+  }
+  glUniform4fv(glGetUniformLocation(program, "slice_planes"), 3, planes);
+  glUniform1f(glGetUniformLocation(program, "slice_opacity"), static_cast<float>(slices.opacity));
+}
+
 Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, const render::RenderScene& scene,
                                                   const render::RenderOptions& options, render::RenderStats* stats) {
   const auto start = Clock::now();
@@ -765,7 +776,7 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   formats::ImageRGBA img;
   img.width = camera.width;
   img.height = camera.height;
-  img.pixels.assign(static_cast<size_t>(camera.width) * static_cast<size_t>(camera.height) * 4, 0.0f);
+  if (read_back_) img.pixels.assign(static_cast<size_t>(camera.width) * static_cast<size_t>(camera.height) * 4, 0.0f);
   render::RenderStats rs;
   rs.rays = static_cast<int64_t>(camera.width) * camera.height;
   if (camera.width == 0 || camera.height == 0) {
@@ -840,6 +851,11 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   if (active_count == 2) (void)key.define("TWO_FIELDS");
   if (L.enabled && active_count > 0) (void)key.define("LIGHTING");
   if (options.mode == render::SampleMode::interblock && active_count > 0) (void)key.define("INTERBLOCK");
+  const bool slices = scene.slices.any() && active_count > 0;
+  if (slices) {
+    TVZ_TRY(render::validate_slices(scene.slices));
+    (void)key.define("SLICES");
+  }
   auto program = shaders_.program("raycast.comp", key);
   TVZ_TRY(program);
 
@@ -869,9 +885,11 @@ Result<formats::ImageRGBA> VolumeRenderer::render(const render::Camera& camera, 
   glBindTextureUnit(kIndexUnit, index_tex_);
   glBindTextureUnit(kTfUnit, tf_tex_);
   glUseProgram(*program);
+  if (slices) set_slice_uniforms(*program, scene.slices);
   glDispatchCompute(static_cast<GLuint>((camera.width + 7) / 8), static_cast<GLuint>((camera.height + 7) / 8), 1);
   glMemoryBarrier(GL_TEXTURE_UPDATE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
-  glGetTextureImage(image_, 0, GL_RGBA, GL_FLOAT, static_cast<GLsizei>(img.pixels.size() * sizeof(float)), img.pixels.data());
+  if (read_back_)
+    glGetTextureImage(image_, 0, GL_RGBA, GL_FLOAT, static_cast<GLsizei>(img.pixels.size() * sizeof(float)), img.pixels.data());
   uint32_t cnt[kCounterCount * 2] = {};
   glGetNamedBufferSubData(counters_, 0, sizeof(cnt), cnt);
   glUseProgram(0);

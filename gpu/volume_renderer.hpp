@@ -175,6 +175,17 @@ class VolumeRenderer {
   Result<formats::ImageRGBA> render(const render::Camera& camera, const render::RenderScene& scene,
                                     const render::RenderOptions& options, render::RenderStats* stats = nullptr);
 
+  // Whether render() reads its image back into the ImageRGBA it returns (the default). Off (the
+  // viewer, which shows image_texture() on the GPU): render() returns an image with its width
+  // and height but no pixels, and the counters as before; the frame stays in image_texture().
+  void set_read_back(bool on) { read_back_ = on; }
+  bool read_back() const { return read_back_; }
+  // The GL_RGBA32F 2D texture the last render() wrote (linear premultiplied RGBA, texel row 0
+  // the image's top row; 0 before the first render). Valid until the next render() with another
+  // image size; sample it through a sampler object of your own (the texture's own sampling state
+  // is left at GL's defaults) after glMemoryBarrier(GL_TEXTURE_FETCH_BARRIER_BIT).
+  GLuint image_texture() const { return image_; }
+
   // The level³ samples (x fastest) the brick index shows for fields[field] (of the last
   // successful update) and block `block`, read back from the atlas (tests, tools; slow). Errors:
   // bad_argument before a successful update, for an index outside the update's fields and
@@ -206,6 +217,8 @@ class VolumeRenderer {
   // out again (resident bricks copied over) when one does not or the atlas exceeds the budget.
   // too_large when the demand exceeds the budget or GL_MAX_3D_TEXTURE_SIZE.
   Status ensure_capacity(const std::vector<uint64_t>& demand, bool* laid_out);
+  // The slice planes' uniforms of the SLICES variant (gpu/shaders/slices.glsl); program current.
+  void set_slice_uniforms(GLuint program, const render::Slices& slices) const;
 
   ShaderCache& shaders_;
   VolumeRendererOptions options_;
@@ -247,6 +260,7 @@ class VolumeRenderer {
   // Ray casting.
   GLuint params_ = 0, counters_ = 0, image_ = 0, tf_tex_ = 0;
   int image_w_ = 0, image_h_ = 0;
+  bool read_back_ = true;
 };
 
 }  // namespace tvz::gpu

@@ -75,6 +75,11 @@ class Engine {
   // and whatever preparing or showing it reports (plan_frame, reading, decoding).
   Result<formats::ImageRGBA> render(size_t step, FrameReport* report);
 
+  // GPU: frames not read back, shown from gpu_image_texture() (FrameRenderer::set_gpu_read_back;
+  // render thread only).
+  void set_gpu_read_back(bool on) { renderer_.set_gpu_read_back(on); }
+  unsigned gpu_image_texture() const { return renderer_.gpu_image_texture(); }
+
   EngineCounters counters() const;
   // Steps prepared and waiting now.
   int64_t steps_ready() const;

@@ -251,9 +251,17 @@ Status FrameRenderer::ensure_gpu() {
   auto r = gpu::VolumeRenderer::create(*g->shaders);
   if (!r) return Error{r.error().code, "--backend gpu: " + r.error().message};
   g->renderer = std::move(r).value();
+  g->renderer->set_read_back(gpu_read_back_);
   gpu_ = std::move(g);
   return {};
 }
+
+void FrameRenderer::set_gpu_read_back(bool on) {
+  gpu_read_back_ = on;
+  if (gpu_) gpu_->renderer->set_read_back(on);
+}
+
+unsigned FrameRenderer::gpu_image_texture() const { return gpu_ ? gpu_->renderer->image_texture() : 0u; }
 
 Status FrameRenderer::gpu_update(archive::ArchiveReader& reader, const PreparedFrame& frame, FrameReport& rep) {
   const FramePlan& plan = frame.plan;

@@ -216,6 +216,12 @@ class FrameRenderer {
   // Errors: bad_argument before any frame was shown; while refining, those of show.
   Result<formats::ImageRGBA> show_resident(const render::Camera& camera, bool stalled, FrameReport* report);
   bool has_resident() const { return resident_ != nullptr; }
+  // GPU: whether frames are read back into the returned images (default on; gpu::VolumeRenderer::
+  // set_read_back). Off, an image has its size but no pixels and the frame is in
+  // gpu_image_texture() (tvz view shows it from there).
+  void set_gpu_read_back(bool on);
+  // GPU: the texture of the last frame rendered (0 before the first GPU frame).
+  unsigned gpu_image_texture() const;
 
  private:
   struct Gpu;
@@ -229,6 +235,7 @@ class FrameRenderer {
   std::unique_ptr<PreparedFrame> resident_;  // the last frame shown (its settings, plan, CPU volume)
   archive::ArchiveReader* resident_reader_ = nullptr;  // what resident_ was shown from
   int64_t resident_deferred_ = 0;                      // its bricks still deferred (GPU)
+  bool gpu_read_back_ = true;
 };
 
 // One frame with the CPU reference ray caster (a FrameRenderer(Backend::cpu) of its own).

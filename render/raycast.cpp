@@ -983,6 +983,9 @@ struct Renderer {
       c[a] = std::min(static_cast<int64_t>(v) / B, nb[a] - 1);
     }
     double t = hit.t_near;
+    SliceCrossings slices;  // the slice-plane hook: none unless the scene has planes
+    if (scene.slices.any())
+      slices = slice_crossings(scene.slices, {ov[0], ov[1], ov[2]}, {dv[0], dv[1], dv[2]}, {top[0], top[1], top[2]}, hit.t_near, hit.t_far);
     // Block-by-block traversal (3D DDA over the block grid): every crossing moves one axis one
     // block, so the loop is bounded by the block grid's extent.
     const int64_t max_iter = nb[0] + nb[1] + nb[2] + 4;
@@ -1075,6 +1078,7 @@ struct Renderer {
               cnt.field_samples += active_count;
               cnt.gradients += c.lit;
               if (c.state == 1) continue;
+              if (slices.count > 0 && composite_slices(slices, t + (static_cast<double>(i + q) + 0.5) * ds, ov, dv, top, acc, cnt)) return acc;
               composite_front_to_back(acc, {c.rgb[0], c.rgb[1], c.rgb[2], c.a1});
               if (acc[3] >= opt.termination) {
                 ++cnt.terminated;
@@ -1120,7 +1124,35 @@ struct Renderer {
       if (c[0] < 0 || c[1] < 0 || c[2] < 0 || c[0] >= nb[0] || c[1] >= nb[1] || c[2] >= nb[2]) break;
       t = t1;
     }
+    if (slices.count > 0) composite_slices(slices, std::numeric_limits<double>::infinity(), ov, dv, top, acc, cnt);
     return acc;
+  }
+
+  // The slice-plane hook (render/slices.hpp): composites every pending crossing nearer than
+  // t_limit; true when the ray terminated on one.
+  bool composite_slices(SliceCrossings& sc, double t_limit, const glm::dvec3& ov, const glm::dvec3& dv, const double* top,
+                        std::array<double, 4>& acc, Counters& cnt) const {
+    for (int k = sc.next_before(t_limit); k >= 0; k = sc.next_before(t_limit)) {
+      Vec3 v;
+      const auto ks = static_cast<size_t>(k);
+      for (int a = 0; a < 3; ++a) v[static_cast<size_t>(a)] = std::clamp(ov[a] + sc.t[ks] * dv[a], 0.0, top[a]);
+      v[static_cast<size_t>(sc.axis[ks])] = sc.coord[ks];
+      double codes[kMaxRenderFields];
+      FastSampler::Cursor cur;
+      if (!fast->codes(v, mask, codes, cur)) continue;
+      double rgb[3] = {0, 0, 0};
+      for (int j = 0; j < active_count; ++j) {
+        const auto rgba = (*ftf[static_cast<size_t>(active[j])])(codes[active[j]]);
+        for (int q = 0; q < 3; ++q) rgb[q] += weight[j] * rgba[static_cast<size_t>(q)];
+      }
+      const double op = scene.slices.opacity;
+      composite_front_to_back(acc, {rgb[0] * op, rgb[1] * op, rgb[2] * op, op});
+      if (acc[3] >= opt.termination) {
+        ++cnt.terminated;
+        return true;
+      }
+    }
+    return false;
   }
 };
 

@@ -61,6 +61,7 @@
 
 #include "core/status.hpp"
 #include "formats/image.hpp"
+#include "render/slices.hpp"
 #include "render/transfer_function.hpp"
 
 namespace tvz::formats {
@@ -259,6 +260,8 @@ struct RenderScene {
   // opacity = w·α0 + (1 − w)·α1 (premultiplied colours), before compositing (thesis §4.5.3).
   double weight = 0.5;
   Lighting lighting;
+  // Axis-aligned slice planes composited with the volume (render/slices.hpp); none by default.
+  Slices slices;
 };
 
 struct RenderOptions {

@@ -23,6 +23,8 @@ void main() {
 // framebuffer rounds to nearest like write_png's lround(v * 255).
 constexpr const char* kFragmentShader = R"(#version 450 core
 layout(binding = 0) uniform sampler2D frame;
+layout(binding = 1) uniform sampler2D overlay;  // premultiplied, composited over the frame
+uniform bool has_overlay;
 uniform vec3 background;  // linear RGB
 uniform vec4 viewport;    // x, y, width, height in framebuffer pixels
 out vec4 color;
@@ -36,6 +38,10 @@ void main() {
   uv.y = 1.0 - uv.y;  // the image's row 0 is its top row
   vec4 p = texture(frame, uv);
   vec3 c = p.rgb + (1.0 - clamp(p.a, 0.0, 1.0)) * background;
+  if (has_overlay) {
+    vec4 o = texture(overlay, uv);
+    c = o.rgb + (1.0 - clamp(o.a, 0.0, 1.0)) * c;
+  }
   color = vec4(encode(c.r), encode(c.g), encode(c.b), 1.0);
 }
 )";
@@ -124,13 +130,22 @@ Result<std::unique_ptr<Presenter>> Presenter::create() {
   }
   p->background_loc_ = glGetUniformLocation(p->program_, "background");
   p->viewport_loc_ = glGetUniformLocation(p->program_, "viewport");
+  p->overlay_loc_ = glGetUniformLocation(p->program_, "has_overlay");
   glCreateVertexArrays(1, &p->vao_);
+  // One sampler for the frame and the overlay: a renderer's texture keeps its own state.
+  glCreateSamplers(1, &p->sampler_);
+  glSamplerParameteri(p->sampler_, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+  glSamplerParameteri(p->sampler_, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  glSamplerParameteri(p->sampler_, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+  glSamplerParameteri(p->sampler_, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
   return p;
 }
 
 Presenter::~Presenter() {
   if (!gpu::context_is_current()) return;  // the context went first: its objects went with it
   if (texture_) glDeleteTextures(1, &texture_);
+  if (overlay_) glDeleteTextures(1, &overlay_);
+  if (sampler_) glDeleteSamplers(1, &sampler_);
   if (vao_) glDeleteVertexArrays(1, &vao_);
   if (program_) glDeleteProgram(program_);
 }
@@ -160,11 +175,57 @@ Status Presenter::present(const formats::ImageRGBA& image, int fw, int fh, const
   glPixelStorei(GL_UNPACK_ROW_LENGTH, 0);
   glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
   glTextureSubImage2D(texture_, 0, 0, 0, image.width, image.height, GL_RGBA, GL_FLOAT, image.pixels.data());
+  bytes_uploaded_ += image.pixels.size() * sizeof(float);
+  shown_ = texture_;
+  shown_w_ = image.width;
+  shown_h_ = image.height;
   return redraw(fw, fh, bg);
 }
 
+Status Presenter::present_texture(GLuint texture, int iw, int ih, int fw, int fh, const std::array<float, 3>& bg) {
+  GLint max_tex = 0;
+  glGetIntegerv(GL_MAX_TEXTURE_SIZE, &max_tex);
+  if (texture == 0 || iw < 1 || ih < 1 || iw > max_tex || ih > max_tex)
+    return Error{ErrorCode::bad_argument, "viewer presenter: texture " + std::to_string(texture) + " of " + std::to_string(iw) + "x" +
+                                              std::to_string(ih) + " pixels cannot be shown"};
+  if (fw < 1 || fh < 1) return Error{ErrorCode::bad_argument, "viewer presenter: empty framebuffer"};
+  shown_ = texture;
+  shown_w_ = iw;
+  shown_h_ = ih;
+  // The renderer wrote it with imageStore: make those writes visible to texture fetches.
+  glMemoryBarrier(GL_TEXTURE_FETCH_BARRIER_BIT);
+  return redraw(fw, fh, bg);
+}
+
+Status Presenter::set_overlay(const formats::ImageRGBA* layer) {
+  if (!layer) {
+    overlay_on_ = false;
+    return {};
+  }
+  GLint max_tex = 0;
+  glGetIntegerv(GL_MAX_TEXTURE_SIZE, &max_tex);
+  if (layer->width < 1 || layer->height < 1 || layer->width > max_tex || layer->height > max_tex ||
+      layer->pixels.size() != static_cast<size_t>(layer->width) * static_cast<size_t>(layer->height) * 4)
+    return Error{ErrorCode::bad_argument, "viewer presenter: overlay of " + std::to_string(layer->width) + "x" +
+                                              std::to_string(layer->height) + " pixels cannot be shown"};
+  if (layer->width != overlay_w_ || layer->height != overlay_h_) {
+    if (overlay_) glDeleteTextures(1, &overlay_);
+    glCreateTextures(GL_TEXTURE_2D, 1, &overlay_);
+    glTextureStorage2D(overlay_, 1, GL_RGBA32F, layer->width, layer->height);
+    overlay_w_ = layer->width;
+    overlay_h_ = layer->height;
+  }
+  glBindBuffer(GL_PIXEL_UNPACK_BUFFER, 0);
+  glPixelStorei(GL_UNPACK_ROW_LENGTH, 0);
+  glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
+  glTextureSubImage2D(overlay_, 0, 0, 0, layer->width, layer->height, GL_RGBA, GL_FLOAT, layer->pixels.data());
+  bytes_uploaded_ += layer->pixels.size() * sizeof(float);
+  overlay_on_ = true;
+  return {};
+}
+
 Status Presenter::redraw(int fw, int fh, const std::array<float, 3>& bg) {
-  if (!texture_) return Error{ErrorCode::bad_argument, "viewer presenter: no image has been presented"};
+  if (!shown_) return Error{ErrorCode::bad_argument, "viewer presenter: no image has been presented"};
   if (fw < 1 || fh < 1) return Error{ErrorCode::bad_argument, "viewer presenter: empty framebuffer"};
   glBindFramebuffer(GL_FRAMEBUFFER, 0);
   glDisable(GL_FRAMEBUFFER_SRGB);
@@ -176,14 +237,22 @@ Status Presenter::redraw(int fw, int fh, const std::array<float, 3>& bg) {
   glViewport(0, 0, fw, fh);
   glClearColor(srgb_encode_float(bg[0]), srgb_encode_float(bg[1]), srgb_encode_float(bg[2]), 1.0f);
   glClear(GL_COLOR_BUFFER_BIT);
-  const auto vp = letterbox(texture_w_, texture_h_, fw, fh);
+  const auto vp = letterbox(shown_w_, shown_h_, fw, fh);
   glViewport(vp[0], vp[1], vp[2], vp[3]);
   glUseProgram(program_);
   glUniform3f(background_loc_, bg[0], bg[1], bg[2]);
   glUniform4f(viewport_loc_, static_cast<float>(vp[0]), static_cast<float>(vp[1]), static_cast<float>(vp[2]), static_cast<float>(vp[3]));
-  glBindTextureUnit(0, texture_);
+  glUniform1i(overlay_loc_, overlay_on_ ? 1 : 0);
+  glBindTextureUnit(0, shown_);
+  glBindSampler(0, sampler_);
+  if (overlay_on_) {
+    glBindTextureUnit(1, overlay_);
+    glBindSampler(1, sampler_);
+  }
   glBindVertexArray(vao_);
   glDrawArrays(GL_TRIANGLES, 0, 3);
+  glBindSampler(0, 0);
+  glBindSampler(1, 0);
   glBindVertexArray(0);
   glUseProgram(0);
   return {};

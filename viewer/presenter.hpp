@@ -6,10 +6,14 @@
 // cli::write_frame does for PNG, so a screenshot of the window equals `tvz render`'s PNG of the
 // same image up to the 8-bit rounding (tested by tests/cli/view_test.sh).
 //
-// Why a round trip through the CPU image and not the renderer's texture: VolumeRenderer::render
-// hands back the image anyway (its counters and the --screenshot path need it), and at viewer
-// sizes the upload costs far less than the ray casting on llvmpipe; it keeps gpu's interface
-// unchanged.
+// Two ways in: present_texture() shows the texture gpu::VolumeRenderer rendered into, in the same
+// context (tvz view: no readback and no upload per frame; the frame stays on the GPU), and
+// present() uploads a CPU image (tests, and `tvz view --present readback`, the old path kept to
+// measure against). The render overlay (legend, label, axes) comes as a second texture,
+// set_overlay(): a premultiplied layer composited over the frame in the same fragment shader, so
+// (overlay over frame) over background is what tvz render writes after drawing the overlay into
+// its image (Porter-Duff over is associative; tested within 1/255 by tests/cli/view_test.sh).
+// The layer is uploaded only when it changes (its step label, TFs, camera for the axes, size).
 //
 // Every call needs the window's GL 4.5 context current.
 #include <epoxy/gl.h>
@@ -55,6 +59,23 @@ class Presenter {
   // match its size, or sizes outside 1..GL_MAX_TEXTURE_SIZE.
   Status present(const formats::ImageRGBA& image, int framebuffer_w, int framebuffer_h, const std::array<float, 3>& background_linear);
 
+  // As present(), from `texture` (a GL_RGBA32F 2D texture of image_w × image_h in this context,
+  // linear premultiplied, texel row 0 the image's top row, e.g. gpu::VolumeRenderer::
+  // image_texture()) without any copy: the presenter samples it through its own sampler object,
+  // so the texture's sampling state does not matter. The texture must stay alive while redraw()
+  // may draw it. Errors: bad_argument for texture 0 or sizes outside 1..GL_MAX_TEXTURE_SIZE.
+  Status present_texture(GLuint texture, int image_w, int image_h, int framebuffer_w, int framebuffer_h,
+                         const std::array<float, 3>& background_linear);
+
+  // The overlay composited over every following present/redraw: a linear premultiplied layer of
+  // the frame's size (transparent where nothing is drawn), uploaded once; nullptr removes it.
+  // A layer of another size than the frame is stretched over it. Errors: bad_argument for an
+  // image whose pixel count does not match its size or sizes outside 1..GL_MAX_TEXTURE_SIZE.
+  Status set_overlay(const formats::ImageRGBA* layer);
+  // Bytes uploaded since the presenter was made (present's images and overlay layers), so a test
+  // can see that presenting a texture uploads nothing.
+  uint64_t bytes_uploaded() const { return bytes_uploaded_; }
+
   // Draws the image of the last present() again, as present() drew it, without uploading it:
   // what the viewer does when only the panel changed (a mouse move over it), so input costs no
   // upload of the frame. Errors: bad_argument before any present() or for sizes < 1.
@@ -69,9 +90,14 @@ class Presenter {
 
  private:
   Presenter() = default;
-  GLuint program_ = 0, vao_ = 0, texture_ = 0;
-  GLint background_loc_ = -1, viewport_loc_ = -1;
-  int texture_w_ = 0, texture_h_ = 0;
+  GLuint program_ = 0, vao_ = 0, texture_ = 0, sampler_ = 0, overlay_ = 0;
+  GLint background_loc_ = -1, viewport_loc_ = -1, overlay_loc_ = -1;
+  int texture_w_ = 0, texture_h_ = 0;    // of texture_, the uploaded image
+  GLuint shown_ = 0;                     // what redraw draws: texture_ or a present_texture's
+  int shown_w_ = 0, shown_h_ = 0;
+  int overlay_w_ = 0, overlay_h_ = 0;
+  bool overlay_on_ = false;
+  uint64_t bytes_uploaded_ = 0;
 };
 
 }  // namespace tvz::viewer

@@ -10,6 +10,7 @@
 //   TWO_FIELDS  a second field is sampled and classified
 //   LIGHTING    gradients and shading
 //   INTERBLOCK  interblock reconstruction across block faces (else nearest_block)
+//   SLICES      axis-aligned slice planes composited in depth order (slices.glsl)
 //
 // Precision: the CPU works in double, this shader in float. Where the two must take the same
 // branch the shader does what the CPU does on the same numbers: positions are clamped into the
@@ -234,6 +235,8 @@ vec3 shade(vec4 rgba, vec3 v, int j, float code, vec3 view, inout uint gradients
   return col;
 }
 
+#include "slices.glsl"
+
 void main() {
   if (gl_LocalInvocationIndex < uint(C_COUNT)) group_count[gl_LocalInvocationIndex] = 0u;
   barrier();
@@ -294,6 +297,9 @@ void main() {
         c[a] = min(int(vv) >> block_shift(), nb[a] - 1);
       }
       float t = t_near;
+#ifdef SLICES
+      SliceHits slices = slice_crossings(ov, dv, t_near, t_far);
+#endif
       const int max_iter = nb.x + nb.y + nb.z + 4;
       bool done = false;
       for (int it = 0; it < max_iter && !done; ++it) {
@@ -335,6 +341,13 @@ void main() {
               if (!(alpha > 0.0)) continue;
               const float a1 = opacity_correction(alpha, ratio);
               const float k = a1 / alpha;
+#ifdef SLICES
+              if (composite_slices(slices, tm, ov, dv, mask, active_count, acc)) {
+                ++n_term;
+                done = true;
+                break;
+              }
+#endif
               acc += (1.0 - acc.a) * vec4(premult * k, a1);
               if (acc.a >= termination) {
                 ++n_term;
@@ -350,6 +363,9 @@ void main() {
         if (any(lessThan(c, ivec3(0))) || any(greaterThanEqual(c, nb))) break;
         t = t1;
       }
+#ifdef SLICES
+      if (!done && composite_slices(slices, inf_f(), ov, dv, mask, active_count, acc)) ++n_term;
+#endif
     }
     imageStore(out_image, px, acc);
   }

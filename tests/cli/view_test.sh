@@ -174,6 +174,33 @@ expect_rc 0 "render --backend gpu --legend --label --axes of the same scene" -- 
 check "screenshot with the overlay = tvz render with it within 1/255" -- pngcmp "$work/shot2o.png" "$work/ref2o.png" 1 0.005 200 150
 check "the overlay is in the screenshot" -- bash -c "! cmp -s '$work/shot2o.png' '$work/shot2.png'"
 
+# 2c. Presenting: the frame goes from the renderer's texture to the window, nothing uploaded per
+#     frame (the overlay layer only when it changes: once for three frames of one step); the old
+#     readback path (--present readback) shows the same pixels.
+expect_rc 0 "view --present texture with the overlay, 3 frames" -- xvfb "$tvz" view "$arch" --hidden --frames 3 --size 200x150 \
+  --tf lambda2=vortex --legend --label --axes --screenshot "$work/shot2t.png" --stats "$work/view2t.json"
+expect_rc 0 "view --present readback, the same" -- xvfb "$tvz" view "$arch" --hidden --frames 3 --size 200x150 \
+  --tf lambda2=vortex --legend --label --axes --present readback --screenshot "$work/shot2r.png" --stats "$work/view2r.json"
+check "texture and readback presenting show the same pixels (within 1/255)" -- pngcmp "$work/shot2t.png" "$work/shot2r.png" 1 0.005 200 150
+check "presenting a texture uploads only the overlay layer, once; readback uploads every frame" -- /usr/bin/python3 - \
+  "$work/view2t.json" "$work/view2r.json" <<'PY'
+import json, sys
+t = [f["presenter_upload_bytes"] for f in json.load(open(sys.argv[1]))["frames"]]
+r = [f["presenter_upload_bytes"] for f in json.load(open(sys.argv[2]))["frames"]]
+print("  texture:", t, "readback:", r)
+layer = 200 * 150 * 16
+assert t == [layer, 0, 0], t
+assert r == [layer] * 3, r
+PY
+expect_rc 0 "view --present texture without the overlay" -- xvfb "$tvz" view "$arch" --hidden --frames 2 --size 160x120 \
+  --tf lambda2=vortex --stats "$work/view1t.json"
+check "without the overlay nothing at all is uploaded to present" -- /usr/bin/python3 -c "
+import json, sys
+t = [f['presenter_upload_bytes'] for f in json.load(open('$work/view1t.json'))['frames']]
+sys.exit(0 if t == [0, 0] else 1)"
+expect_rc 1 "bad --present" -- "$tvz" view "$arch" --present cpu
+expect_grep err "\-\-present cpu" "the message names --present"
+
 # 3. A window larger than --max-size renders smaller and shows it scaled, the screenshot keeps
 #    the window's size.
 expect_rc 0 "view with --max-size below the window" -- xvfb "$tvz" view "$arch" --hidden --frames 1 --size 200x100 --max-size 100x100 \
