@@ -221,6 +221,7 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   cmd->add_option("--tau-s", a->scene.tau_s, kTauSHelp)->capture_default_str();
   cmd->add_option("--light", a->scene.light, "on or off: ambient + diffuse headlight from central-difference gradients")->capture_default_str();
+  cmd->add_option("--slice", a->scene.slice, kSliceHelp)->capture_default_str();
   cmd->add_option("--background", a->background, "PNG background: black, white, grey, transparent, #rrggbb or r,g,b (sRGB)")
       ->capture_default_str();
   cmd->add_flag("--legend", a->legend,

@@ -216,6 +216,32 @@ viewer::Key key_by_name(const std::string& name, const std::string& where) {
   throw InputError(where + ": unknown key \"" + name + "\" (w, s, h, tab, space, left, right, l, i, r, home, end, b, q, g)");
 }
 
+// The HUD's error line for the frame shown: per loaded field, the archive's guaranteed bound
+// (quantization included) holds where a block shows its full level; blocks shown coarser carry
+// no per-voxel bound ("coarse"), unless tau_s > 0 capped them within tau_s (hi - lo), which is
+// then their bound. E.g. "lambda2 <= 0.01545 (full level: 12 of 40 blocks; 28 coarse)".
+std::string error_bound_text(const FrameReport& r, const ArchiveInfo& info, int block_size) {
+  int full = 0;
+  while ((2 << full) <= block_size) ++full;
+  const size_t full_index = static_cast<size_t>(1 + full);
+  int64_t shown = 0, at_full = full_index < r.blocks_per_level.size() ? r.blocks_per_level[full_index] : 0;
+  for (size_t i = 1; i < r.blocks_per_level.size(); ++i) shown += r.blocks_per_level[i];
+  std::string out;
+  for (const auto& name : r.fields_loaded) {
+    const auto it = std::find_if(info.fields.begin(), info.fields.end(), [&](const ArchiveField& f) { return f.name == name; });
+    if (it == info.fields.end()) continue;
+    if (!out.empty()) out += "; ";
+    out += name + " <= " + format_double(it->error_bound, 4) + (it->units.empty() ? "" : " " + it->units);
+    if (at_full < shown) {
+      out += " (full level: " + std::to_string(at_full) + " of " + std::to_string(shown) + " blocks; " + std::to_string(shown - at_full) +
+             (r.tau_s > 0 ? " coarse <= " + format_double(r.tau_s * (it->hi - it->lo), 4) : std::string(" coarse")) + ")";
+    } else {
+      out += " (every block at full level)";
+    }
+  }
+  return out;
+}
+
 void run_view(ViewArgs a, const GlobalOptions& g) {
   std::optional<StateFile> state;
   if (!a.state.empty()) {
@@ -429,6 +455,7 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
     if (have_report) pctx.report = last_report;
     pctx.frame_ms = last_frame_ms;
     pctx.stalls = stalls;
+    pctx.error_bound = have_report ? error_bound_text(last_report, info, reader->layout().block_size) : std::string();
     ui->begin_frame();
     const auto act = panel.draw(*ui, s, pctx);
     ui->render();
@@ -680,6 +707,7 @@ void run_view(ViewArgs a, const GlobalOptions& g) {
         j["frame_ms"] = last_frame_ms;
         j["timings_ms"]["present"] = present_ms;
         j["present"] = a.present;
+        j["error_bound"] = error_bound_text(rep, info, reader->layout().block_size);
         j["presenter_upload_bytes"] = presenter->bytes_uploaded() - presenter_bytes_before;
         j["render_size"] = {rs[0], rs[1]};
         j["framebuffer_size"] = {fb[0], fb[1]};
@@ -803,6 +831,7 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   cmd->add_option("--tau-s", a->scene.tau_s, kTauSHelp)->capture_default_str();
   cmd->add_option("--light", a->scene.light, "on or off (l toggles)")->capture_default_str();
+  cmd->add_option("--slice", a->scene.slice, std::string(kSliceHelp) + " (the panel's Slices section changes them)")->capture_default_str();
   cmd->add_option("--background", a->background,
                   "black, white, grey, transparent, #rrggbb or r,g,b (sRGB); the window shows transparent as black")
       ->capture_default_str();

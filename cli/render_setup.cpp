@@ -311,6 +311,7 @@ std::vector<FieldChoice> parse_field_choices(const std::vector<std::string>& spe
 void check_scene_options(const SceneOptions& o) {
   if (o.interp != "interblock" && o.interp != "nearest") throw InputError("--interp " + o.interp + ": expected interblock or nearest");
   if (o.light != "on" && o.light != "off") throw InputError("--light " + o.light + ": expected on or off");
+  if (auto sl = render::parse_slices(o.slice); !sl) throw InputError("--slice " + o.slice + ": " + sl.error().message);
   if (o.projection != "perspective" && o.projection != "orthographic")
     throw InputError("--projection " + o.projection + ": expected perspective or orthographic");
   if (!(o.weight >= 0 && o.weight <= 1)) throw InputError("--weight " + format_double(o.weight) + ": expected a value in [0, 1]");
@@ -379,6 +380,7 @@ FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info
   s.mode = o.interp == "nearest" ? render::SampleMode::nearest_block : render::SampleMode::interblock;
   s.step = o.step;
   s.light = o.light == "on";
+  s.slices = render::parse_slices(o.slice).value();  // checked by check_scene_options
   s.adaptive_step = o.adaptive;
   s.tau_t = o.tau_t;
   s.tau_s = o.tau_s;
@@ -457,7 +459,7 @@ StateFile load_state_file(const std::string& path) {
     throw fail(key, list);
   };
   known(j, {"tvz_state", "archive", "size", "time", "background", "camera", "fields", "weight", "budget_mb", "step", "adaptive_step",
-            "interp", "light", "tau_t", "tau_s", "viewer"},
+            "interp", "light", "slice", "tau_t", "tau_s", "viewer"},
         "");
   if (!j.contains("tvz_state")) throw InputError(path + ": not a tvz state file: the key \"tvz_state\" (the format version) is missing");
   if (!j.at("tvz_state").is_number_integer() || j.at("tvz_state").get<int64_t>() < 1) throw fail("tvz_state", "the format version 1");
@@ -522,6 +524,11 @@ StateFile load_state_file(const std::string& path) {
   st.adaptive_step = boolean(j, "adaptive_step", "");
   st.interp = choice("interp", {"interblock", "nearest"});
   st.light = choice("light", {"on", "off"});
+  if (j.contains("slice")) {
+    if (!j.at("slice").is_string() || !render::parse_slices(j.at("slice").get<std::string>()))
+      throw fail("slice", "a --slice value (x=POS,y=POS,z=POS with POS in [0, 1], opacity=A; or none)");
+    st.slice = j.at("slice").get<std::string>();
+  }
   if (j.contains("viewer")) {
     const auto& v = j.at("viewer");
     if (!v.is_object()) throw fail("viewer", "an object {\"fps\", \"loop\", \"upload_budget_mb\", \"decode_budget_ms\", \"hysteresis\"}");
@@ -545,6 +552,7 @@ void apply_state(const StateFile& st, SceneOptions& o, const std::set<std::strin
   if (st.adaptive_step && use("--adaptive-step")) o.adaptive = *st.adaptive_step;
   if (st.interp && use("--interp")) o.interp = *st.interp;
   if (st.light && use("--light")) o.light = *st.light;
+  if (st.slice && use("--slice")) o.slice = *st.slice;
   if (st.budget_mb && use("--budget")) {
     o.budget_given = st.budget_mb->has_value();
     o.budget_mb = st.budget_mb->value_or(0);
@@ -584,6 +592,7 @@ nlohmann::json state_json(const FrameSettings& s, const std::array<int, 2>& size
       {"adaptive_step", s.adaptive_step},
       {"interp", s.mode == render::SampleMode::nearest_block ? "nearest" : "interblock"},
       {"light", s.light ? "on" : "off"},
+      {"slice", render::format_slices(s.slices)},
       {"tau_t", s.tau_t},
       {"tau_s", s.tau_s},
   };
@@ -728,6 +737,7 @@ nlohmann::json frame_report_json(const FrameReport& r, int block_size) {
         {"upload", r.upload_bytes}}},
       {"stalls", r.stalls},
       {"steps_ready", r.steps_ready},
+      {"blocks_changed", r.blocks_changed < 0 ? nlohmann::json(nullptr) : nlohmann::json(r.blocks_changed)},
       {"timings_ms", {{"lod", r.lod_ms}, {"decode", r.decode_ms}, {"render", r.render_ms}}},
       {"gpu",
        r.backend == "gpu" ? nlohmann::json{{"bricks_needed", r.bricks_needed},

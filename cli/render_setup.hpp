@@ -107,6 +107,7 @@ struct SceneOptions {
   std::string view = "diagonal", projection = "perspective", interp = "interblock", light = "on", lod_select = "gain-per-byte";
   double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0, tau_s = 0, gpu_memory_mb = 0;
   bool adaptive = false;
+  std::string slice = "none";  // --slice: slice planes (render::parse_slices)
   bool projection_given = false, fov_given = false, budget_given = false, gpu_memory_given = false;
   // Set by apply_state from a --state file: the camera (used unless --view was given) and the
   // fields with their transfer functions (used unless --tf was given), named as in the file.
@@ -123,6 +124,12 @@ inline constexpr const char* kLodSelectHelp =
     "LOD order: gain-per-byte (refine the block whose significance gain per byte of its next level is largest, level 1 "
     "free since it is drawn from the block statistics; Ljung et al.'s high-quality-first with cost) or seed (the "
     "seed's: most significant block first, level 1 charged its compressed prefix)";
+// Help text of --slice (both commands).
+inline constexpr const char* kSliceHelp =
+    "Axis-aligned slice planes through the volume, coloured by the transfer functions (the field's TF colour, unlit) and "
+    "composited in depth order with it: comma-separated x=POS, y=POS, z=POS (POS in [0, 1] across the box) and "
+    "opacity=A of the planes (default 1, opaque), e.g. x=0.5,z=0.25,opacity=0.8; none: no plane. Where a block is not "
+    "loaded (its TF is transparent there) a plane shows nothing";
 // Help text of --gpu-memory-mb (both commands).
 inline constexpr const char* kGpuMemoryHelp =
     "GPU-memory budget in MB (10^6 bytes) of the decoded bricks at their levels (a level-L brick takes L^3 x 2 bytes per "
@@ -178,7 +185,7 @@ struct StateFile {
   std::string path;
   std::optional<std::array<int, 2>> size;
   std::optional<size_t> time;
-  std::optional<std::string> background, interp, light;
+  std::optional<std::string> background, interp, light, slice;
   std::optional<nlohmann::json> camera;  // checked by camera_from_json when applied
   std::vector<SceneOptions::StateField> fields;
   std::optional<double> weight, step, tau_t, tau_s;

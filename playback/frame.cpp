@@ -176,6 +176,7 @@ Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive
   // The weight belongs to the first --tf field; with one field left it does not apply.
   plan.scene.weight = choice_of.size() == 2 ? s.weight : 0.5;
   plan.scene.lighting.enabled = s.light;
+  plan.scene.slices = s.slices;
   plan.options.mode = s.mode;
   plan.options.step = s.step;
   plan.options.adaptive_step = s.adaptive_step;
@@ -319,6 +320,8 @@ Result<formats::ImageRGBA> FrameRenderer::show(archive::ArchiveReader& reader, P
     out = std::move(img).value();
   }
   rep.read_bytes += archive::ArchiveReader::thread_bytes_read() - read_before;
+  if (resident_ && resident_->plan.load_sel.level.size() == plan.load_sel.level.size())
+    rep.blocks_changed = static_cast<int64_t>(render::changed_blocks(resident_->plan.load_sel, plan.load_sel).size());
   if (backend_ == Backend::cpu) resident_deferred_ = 0;
   resident_ = std::make_unique<PreparedFrame>(std::move(frame));
   resident_reader_ = &reader;

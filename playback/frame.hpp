@@ -54,6 +54,7 @@ struct FrameSettings {
   render::SampleMode mode = render::SampleMode::interblock;
   double step = 0;                   // world units; 0: half the smallest spacing
   bool light = true;                 // ambient + diffuse headlight
+  render::Slices slices;             // slice planes (render/slices.hpp; tvz render/view --slice)
   bool adaptive_step = false;
   // Temporal tolerance relative to each field's hi − lo, in [0, 1] (tvz render/view --tau-t): a
   // block keeps showing a time-averaged TSP node while that node is within tau_t · (hi − lo) of
@@ -128,6 +129,10 @@ struct FrameReport {
   // of the same step, goes on decoding them), and bricks kept finer by hysteresis.
   int64_t bricks_deferred = 0;
   int64_t bricks_kept = 0;
+  // Blocks whose selected level differs from the previous frame shown (render::changed_blocks;
+  // -1 for the first frame): after a TF edit, what the GPU must decode at most (per field), the
+  // other bricks being cache hits.
+  int64_t blocks_changed = -1;
   double reduction() const { return loaded_bytes > 0 ? static_cast<double>(full_bytes) / static_cast<double>(loaded_bytes) : 0.0; }
 };
 

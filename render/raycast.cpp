@@ -1163,6 +1163,7 @@ Result<formats::ImageRGBA> raycast(const MultiresVolume& volume, const Camera& c
   const auto start = std::chrono::steady_clock::now();
   TVZ_TRY(validate_camera(camera));
   if (!(scene.weight >= 0 && scene.weight <= 1)) return Error{ErrorCode::bad_argument, "raycast: field weight must lie in [0, 1]"};
+  TVZ_TRY(validate_slices(scene.slices));
   const double min_spacing = std::min({volume.spacing()[0], volume.spacing()[1], volume.spacing()[2]});
   Renderer r{volume, scene, options};
   r.step = options.step == 0 ? 0.5 * min_spacing : options.step;

@@ -288,6 +288,7 @@ PanelActions Panel::draw(Ui& ui, playback::FrameSettings& s, PanelContext& ctx) 
                   static_cast<long long>(r.cache_misses), static_cast<long long>(r.bricks_deferred));
       ImGui::Text("stalls %lld  steps ready %lld  tau_t %g  tau_s %g", static_cast<long long>(ctx.stalls),
                   static_cast<long long>(r.steps_ready), r.tau_t, r.tau_s);
+      if (!ctx.error_bound.empty()) ImGui::Text("error bound %s", ctx.error_bound.c_str());
     }
   }
   ImGui::End();
@@ -436,10 +437,39 @@ PanelActions Panel::draw(Ui& ui, playback::FrameSettings& s, PanelContext& ctx) 
       if (ImGui::Checkbox("light", &s.light)) act.settings_changed = true;
       ui.mark("light");
     }
+
     if (ImGui::Button("save state (w)")) act.save_state = true;
     ui.mark("save_state");
     ImGui::SameLine();
     if (ImGui::Button("screenshot (s)")) act.screenshot = true;
+    ImGui::EndTabItem();
+  }
+  // Slice planes (render/slices.hpp): per axis on/off and a position across the box, one opacity
+  // for all; the casters compile them in only while one is on.
+  const bool slice_tab = ImGui::BeginTabItem("Slices");
+  ui.mark("tab.slices");
+  if (slice_tab) {
+    static const char* axes[3] = {"x", "y", "z"};
+    for (int a = 0; a < 3; ++a) {
+      auto& p = s.slices.plane[static_cast<size_t>(a)];
+      ImGui::PushID(a);
+      if (ImGui::Checkbox(axes[a], &p.on)) act.settings_changed = true;
+      ui.mark(std::string("slice.") + axes[a]);
+      ImGui::SameLine();
+      float pos = static_cast<float>(p.position);
+      if (ImGui::SliderFloat("##pos", &pos, 0.0f, 1.0f, "%.3f")) {
+        p.position = std::clamp(static_cast<double>(pos), 0.0, 1.0);
+        act.settings_changed |= p.on;
+      }
+      ui.mark(std::string("slice.") + axes[a] + ".position");
+      ImGui::PopID();
+    }
+    float op = static_cast<float>(s.slices.opacity);
+    if (ImGui::SliderFloat("slice opacity", &op, 0.0f, 1.0f, "%.2f")) {
+      s.slices.opacity = std::clamp(static_cast<double>(op), 0.0, 1.0);
+      act.settings_changed |= s.slices.any();
+    }
+    ui.mark("slice.opacity");
     ImGui::EndTabItem();
   }
   ImGui::EndTabBar();

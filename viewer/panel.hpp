@@ -47,6 +47,7 @@ struct PanelContext {
   playback::FrameReport report;  // the last frame's
   double frame_ms = 0;
   int64_t stalls = 0;      // over the run
+  std::string error_bound;  // the HUD's error line for the levels shown (viewer::error_bound_text)
   bool show_help = false;  // the key help overlay (h)
   const char* help_text = "";
 };

@@ -122,6 +122,9 @@ assert f[0]["bytes"]["upload"] > 0 and f[1]["bytes"]["upload"] == 0, [x["bytes"]
 assert [x["step"] for x in f] == [0, 0]
 assert f[0]["render_size"] == [160, 120] and f[0]["framebuffer_size"] == [160, 120]
 assert all(x["frame_ms"] > 0 for x in f)
+import re
+assert all(re.match(r"lambda2 <= [0-9.e+-]+ \((every block at full level|full level: [0-9]+ of [0-9]+ blocks; [0-9]+ coarse)\)$", x["error_bound"]) for x in f), f[0]["error_bound"]
+print("  HUD error line:", f[0]["error_bound"])
 # The playback engine's counters: the first frame read its bytes from the file, the second (the
 # same step, resident) read nothing; a scripted run waits for its steps, so nothing stalled.
 assert f[0]["bytes"]["read"] > 0 and f[1]["bytes"]["read"] == 0, [x["bytes"]["read"] for x in f]
@@ -326,6 +329,20 @@ assert len(f) >= 2, len(f)
 assert f[-1]["fields_loaded"] == ["lambda2"], f[-1]["fields_loaded"]
 assert f[-1]["gpu"]["cache_hits"] > 0, f[-1]["gpu"]
 PY
+check "the TF edit re-selected only the blocks whose level changed: decoded bricks <= changed blocks, the rest hits" -- \
+  /usr/bin/python3 - "$work/ui1_stats.json" <<'PY'
+import json, sys
+f = json.load(open(sys.argv[1]))["frames"]
+assert f[0]["blocks_changed"] is None, f[0]["blocks_changed"]
+edits = [x for x in f if x["blocks_changed"]]
+assert edits, [x["blocks_changed"] for x in f]
+for x in edits:
+    print(f"  frame: {x['blocks_changed']} of {x['lod']['blocks']} blocks changed level, {x['gpu']['cache_misses']} bricks decoded, {x['gpu']['cache_hits']} hits")
+    assert 0 < x["blocks_changed"] < x["lod"]["blocks"], x["blocks_changed"]
+    assert x["gpu"]["cache_misses"] <= x["blocks_changed"], x["gpu"]
+    assert x["gpu"]["cache_hits"] > 0, x["gpu"]
+assert all(x["gpu"]["cache_misses"] == 0 for x in f[1:] if x["blocks_changed"] == 0), "an unchanged selection decodes nothing"
+PY
 expect_rc 0 "render --state of the edited TF (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --state "$work/ui_state1.json" \
   --out "$work/ui_render1.png"
 check "the viewer's screenshot after the TF edit = tvz render --state --backend gpu (every channel within 2)" -- \
@@ -387,6 +404,42 @@ expect_rc 0 "the w key writes a numbered state file" -- bash -c "cd '$work' && x
   --hidden --size 160x120 --ui-script ui_w.txt"
 check "w wrote tvz_view_state_0001.json, which tvz render reads" -- "$tvz" --quiet render "$arch" --state "$work/tvz_view_state_0001.json" \
   --out "$work/ui_w.png"
+
+# 5b. Slice planes: tvz view --slice shows what tvz render --slice --backend gpu writes (within
+#     1/255), on the CPU backend too within the casters' tolerance; the panel's Slices tab
+#     turns a plane on (the frame changes), the state keeps it and tvz render --state renders it.
+expect_rc 0 "view --slice" -- xvfb "$tvz" view "$arch" --hidden --frames 1 --size 200x150 --tf lambda2=vortex \
+  --slice x=0.5,z=0.4,opacity=0.8 --screenshot "$work/slice_view.png" --save-state "$work/slice_state.json"
+expect_rc 0 "render --slice (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --size 200x150 --tf lambda2=vortex \
+  --slice x=0.5,z=0.4,opacity=0.8 --out "$work/slice_gpu.png"
+expect_rc 0 "render --slice (cpu)" -- "$tvz" --quiet render "$arch" --backend cpu --size 200x150 --tf lambda2=vortex \
+  --slice x=0.5,z=0.4,opacity=0.8 --out "$work/slice_cpu.png"
+check "view --slice = render --slice --backend gpu within 1/255" -- pngcmp "$work/slice_view.png" "$work/slice_gpu.png" 1 0.005 200 150
+check "render --slice: gpu = cpu within 4/255 on at most 0.1 % of the channels (float vs double; the unit test bounds the dE)" -- \
+  pngcmp "$work/slice_gpu.png" "$work/slice_cpu.png" 4 0.001 200 150
+expect_rc 0 "render without --slice (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --size 200x150 --tf lambda2=vortex \
+  --out "$work/slice_none.png"
+check "the planes are in the image" -- bash -c "! cmp -s '$work/slice_gpu.png' '$work/slice_none.png'"
+check "the state file keeps the planes" -- grep -q '"slice": "x=0.5,z=0.4000000000000000[0-9]*,opacity=0.8' "$work/slice_state.json"
+expect_rc 1 "bad --slice" -- "$tvz" render "$arch" --slice w=0.5 --out "$work/x.png"
+expect_grep err "\-\-slice w=0.5" "the message names --slice"
+expect_rc 1 "a slice outside the box" -- "$tvz" view "$arch" --slice x=1.5
+expect_grep err "POS in \[0, 1\]" "the message says the range"
+cat > "$work/ui_slice.txt" <<UI
+screenshot $work/ui_slice_before.png
+click tab.slices
+click slice.y 0.1 0.5
+wait 2
+screenshot $work/ui_slice_after.png
+state $work/ui_slice_state.json
+UI
+expect_rc 0 "view --ui-script (slice on)" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui_slice.txt"
+check "turning a plane on in the panel changed the frame" -- bash -c "! cmp -s '$work/ui_slice_before.png' '$work/ui_slice_after.png'"
+check "the state has the y plane" -- grep -q '"slice": "y=0.5"' "$work/ui_slice_state.json"
+expect_rc 0 "render --state with the plane (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --state "$work/ui_slice_state.json" \
+  --out "$work/ui_slice_render.png"
+check "the viewer's screenshot with the plane = tvz render --state --backend gpu (every channel within 2)" -- \
+  pngcmp "$work/ui_slice_after.png" "$work/ui_slice_render.png" 2 1.0 400 300
 
 # 6. An idle viewer uses no CPU: once its first frame is shown (its CPU time stops growing), 5
 #    seconds left alone cost less than 0.05 s of CPU time (user + system over all its threads, from

@@ -456,6 +456,71 @@ LodInputs lod_inputs(archive::ArchiveReader& r, size_t node, int field) {
   return in;
 }
 
+// Slice planes (render/slices.hpp, the SLICES variant): one, two and three planes, opaque and
+// translucent, one and two fields, lit and not, over mixed levels with unloaded blocks; the GPU
+// image equals the CPU's within the scenes' ΔE and the counters agree; the planes change the
+// image (the comparison would prove nothing otherwise), and an opaque plane facing the camera
+// hides what lies behind it.
+TEST_F(GlRaycast, SlicePlanesMatchTheCpuReference) {
+  archive::ArchiveReader* reader = scene_archive();
+  ASSERT_TRUE(reader);
+  const int64_t nb = reader->layout().block_count();
+  const TransferFunction warm = tf_warm(), cool = tf_cool();
+  renderer_ = make_renderer();
+  ASSERT_TRUE(renderer_);
+  const std::vector<int> fields{0, 1};
+  const std::vector<FieldMapping> maps(2, FieldMapping{0.0, 1.0, 16});
+  const LodSelection lod = mixed_levels(nb);
+  auto vol = render::load_multires_volume(*reader, 0, fields, maps, kOrigin, kSpacing, lod);
+  ASSERT_TRUE(vol.ok()) << vol.error().message;
+  ASSERT_TRUE(renderer_->update(*reader, 0, fields, maps, kOrigin, kSpacing, lod).ok());
+  const Vec3 far_eye{kCentre[0] + 2.2, kCentre[1] + 1.4, kCentre[2] + 3.0};
+  struct Case {
+    std::string name, slices;
+    bool two, lit;
+  };
+  const Case cases[] = {{"slice_x_opaque", "x=0.5", false, false},
+                        {"slice_xz_translucent_lit", "x=0.3,z=0.6,opacity=0.5", false, true},
+                        {"slice_xyz_two_fields", "x=0.7,y=0.4,z=0.2,opacity=0.8", true, false},
+                        {"slice_y_two_fields_lit", "y=0.55", true, true}};
+  for (const Case& k : cases) {
+    SCOPED_TRACE(k.name);
+    RenderScene scene;
+    scene.tf[0] = &warm;
+    if (k.two) scene.tf[1] = &cool;
+    scene.weight = 0.3;
+    scene.lighting.enabled = k.lit;
+    scene.slices = render::parse_slices(k.slices).value();
+    const Camera cam = perspective(far_eye, kCentre, 64, 64);
+    RenderStats cs, gs;
+    auto e = render::raycast(*vol, cam, scene, {}, &cs);
+    auto g = renderer_->render(cam, scene, {}, &gs);
+    ASSERT_TRUE(e.ok() && g.ok());
+    expect_images_agree(*g, *e, k.name);
+    expect_counters_close(gs, cs, k.name);
+    RenderScene plain = scene;
+    plain.slices = {};
+    auto without = render::raycast(*vol, cam, plain, {});
+    ASSERT_TRUE(without.ok());
+    const Comparison c = compare(*e, *without, nullptr);
+    EXPECT_GT(c.mean, 0.5) << k.name << ": the planes must change the image";
+  }
+  // An opaque plane x = const seen head-on along -x covers the box's cross-section: every ray
+  // that meets it in a loaded block is opaque there.
+  RenderScene scene;
+  scene.tf[0] = &warm;
+  scene.slices = render::parse_slices("x=0.9").value();
+  const Camera head_on = orthographic({kCentre[0] + 5, kCentre[1], kCentre[2]}, kCentre, {0, 1, 0}, 1.0, 32, 32);
+  auto e = render::raycast(*vol, head_on, scene, {});
+  auto g = renderer_->render(head_on, scene, {});
+  ASSERT_TRUE(e.ok() && g.ok());
+  expect_images_agree(*g, *e, "slice_head_on", 0.5);
+  // Bad planes are refused by both.
+  scene.slices.plane[1] = {true, 1.5};
+  EXPECT_EQ(render::raycast(*vol, head_on, scene, {}).error().code, ErrorCode::bad_argument);
+  EXPECT_EQ(renderer_->render(head_on, scene, {}).error().code, ErrorCode::bad_argument);
+}
+
 TEST_F(GlRaycast, TfChangeUploadsOnlyChangedBlocksAndARepeatedFrameUploadsNothing) {
   auto reader = make_archive("tfchange.tvz", kDims, 8, 1, 1, blob_code);
   ASSERT_TRUE(reader);

@@ -955,3 +955,80 @@ TEST(RaycastSkipping, TheInterblockBandAcrossAFaceIsDrawnWithSkipping) {
   EXPECT_GT(amax, 0.5f) << "the blend band in the gap is visible";
   EXPECT_GT(s_on.samples_skipped, 0);
 }
+
+// ---------------------------------------------------------------------------------------------
+// Slice planes (render/slices.hpp)
+
+TEST(RaycastSlices, ParseFormatRoundTripAndErrorsNameTheItem) {
+  auto s = parse_slices("x=0.5,z=0.25,opacity=0.8");
+  ASSERT_TRUE(s.ok()) << s.error().message;
+  EXPECT_TRUE(s->plane[0].on && !s->plane[1].on && s->plane[2].on);
+  EXPECT_EQ(s->plane[2].position, 0.25);
+  EXPECT_EQ(s->opacity, 0.8);
+  EXPECT_EQ(format_slices(*s), "x=0.5,z=0.25,opacity=0.80000000000000004");
+  auto back = parse_slices(format_slices(*s));
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(back->plane[2].position, 0.25);
+  EXPECT_EQ(back->opacity, s->opacity);
+  EXPECT_FALSE(parse_slices("none")->any());
+  EXPECT_EQ(format_slices({}), "none");
+  for (const char* bad : {"w=0.5", "x=1.5", "x=", "x=0.5,opacity=2", "y=nan", "x=0.5x"}) {
+    auto r = parse_slices(bad);
+    ASSERT_FALSE(r.ok()) << bad;
+    EXPECT_EQ(r.error().code, ErrorCode::bad_argument);
+  }
+}
+
+TEST(RaycastSlices, CrossingsAreSortedAndParallelRaysMissThePlane) {
+  Slices s = parse_slices("x=0.5,y=0.25,z=0.75").value();
+  // A ray along (1, 1, 1) from the origin of a box [0, 8]^3.
+  const auto c = slice_crossings(s, {0, 0, 0}, {1, 1, 1}, {8, 8, 8}, 0, 8);
+  ASSERT_EQ(c.count, 3);
+  EXPECT_EQ(c.axis[0], 1);
+  EXPECT_EQ(c.axis[1], 0);
+  EXPECT_EQ(c.axis[2], 2);
+  EXPECT_DOUBLE_EQ(c.t[0], 2);
+  EXPECT_DOUBLE_EQ(c.t[1], 4);
+  EXPECT_DOUBLE_EQ(c.t[2], 6);
+  const auto p = slice_crossings(s, {1, 1, 1}, {1, 0, 0}, {8, 8, 8}, 0, 7);
+  ASSERT_EQ(p.count, 1) << "a ray along x crosses only the x plane";
+  EXPECT_EQ(p.axis[0], 0);
+  EXPECT_EQ(slice_crossings(s, {0, 0, 0}, {1, 1, 1}, {8, 8, 8}, 4.5, 5.5).count, 0) << "crossings outside [t_near, t_far]";
+}
+
+TEST(RaycastSlices, ATranslucentPlaneIsCompositedBetweenTheSamplesInFrontAndBehindIt) {
+  // Constant field, box 8 voxels along x; seen along -x, the plane x = 4 lies halfway: 8 samples
+  // of step 0.5 in front (alpha 1 - 0.9^4 together), the plane (TF colour, opacity 0.5), 8 behind.
+  auto vol = make_volume({9, 5, 7}, 16, [](int, int64_t, int64_t, int64_t) { return 30000.0; }, [](int64_t) { return 16; });
+  const auto tf = constant_tf({0.2f, 0.4f, 0.8f, 0.1f});
+  RenderScene scene;
+  scene.tf[0] = &tf;
+  scene.slices = parse_slices("x=0.5,opacity=0.5").value();
+  RenderOptions opt;
+  opt.termination = 2;
+  opt.step = 0.5;
+  const Camera cam = ortho_along(0, vol, 8, 6, 1.5);
+  auto img = raycast(vol, cam, scene, opt);
+  ASSERT_TRUE(img.ok()) << img.error().message;
+  const double A = 1 - std::pow(0.9, 4.0), o = 0.5;
+  const double alpha = A + (1 - A) * o + (1 - A) * (1 - o) * A;
+  const double red = 0.2 * A + (1 - A) * o * 0.2 + (1 - A) * (1 - o) * 0.2 * A;
+  for (size_t i = 0; i < img->pixels.size(); i += 4) {
+    EXPECT_NEAR(img->pixels[i + 3], alpha, 1e-5) << "pixel " << i / 4;
+    EXPECT_NEAR(img->pixels[i + 0], red, 1e-5);
+  }
+  // An opaque plane ends the ray there: early termination counts it.
+  scene.slices.opacity = 1;
+  opt.termination = 0.99;
+  RenderStats st;
+  auto opaque = raycast(vol, cam, scene, opt, &st);
+  ASSERT_TRUE(opaque.ok());
+  EXPECT_NEAR(opaque->pixels[3], 1.0, 1e-6);
+  EXPECT_NEAR(opaque->pixels[0], 0.2, 1e-6);
+  EXPECT_EQ(st.rays_terminated, 48);
+  // No plane: the samples alone (the scene without slices is the plain caster).
+  scene.slices = {};
+  auto plain = raycast(vol, cam, scene, opt);
+  ASSERT_TRUE(plain.ok());
+  EXPECT_NEAR(plain->pixels[3], 1 - std::pow(0.9, 8.0), 1e-5);
+}
