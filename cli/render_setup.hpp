@@ -128,8 +128,9 @@ inline constexpr const char* kLodSelectHelp =
 inline constexpr const char* kSliceHelp =
     "Axis-aligned slice planes through the volume, coloured by the transfer functions (the field's TF colour, unlit) and "
     "composited in depth order with it: comma-separated x=POS, y=POS, z=POS (POS in [0, 1] across the box) and "
-    "opacity=A of the planes (default 1, opaque), e.g. x=0.5,z=0.25,opacity=0.8; none: no plane. Where a block is not "
-    "loaded (its TF is transparent there) a plane shows nothing";
+    "opacity=A of the planes (default 1, opaque), e.g. x=0.5,z=0.25,opacity=0.8; none: no plane. Blocks a plane passes "
+    "through are loaded at least at level 1 (the block mean, no payload), so where the TF culls them the plane shows "
+    "their mean";
 // Help text of --gpu-memory-mb (both commands).
 inline constexpr const char* kGpuMemoryHelp =
     "GPU-memory budget in MB (10^6 bytes) of the decoded bricks at their levels (a level-L brick takes L^3 x 2 bytes per "

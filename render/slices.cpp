@@ -87,4 +87,28 @@ SliceCrossings slice_crossings(const Slices& s, const std::array<double, 3>& ov,
   return c;
 }
 
+std::vector<int64_t> slice_blocks(const Slices& s, const std::array<int64_t, 3>& dims, int block_size) {
+  std::vector<int64_t> out;
+  if (block_size < 1 || dims[0] < 1 || dims[1] < 1 || dims[2] < 1) return out;
+  const int64_t B = block_size;
+  const std::array<int64_t, 3> g{(dims[0] + B - 1) / B, (dims[1] + B - 1) / B, (dims[2] + B - 1) / B};
+  std::vector<bool> mark(static_cast<size_t>(g[0] * g[1] * g[2]), false);
+  for (int a = 0; a < 3; ++a) {
+    const auto& p = s.plane[static_cast<size_t>(a)];
+    if (!p.on) continue;
+    const double c = p.position * static_cast<double>(dims[static_cast<size_t>(a)] - 1);
+    const int64_t lo = std::clamp<int64_t>(static_cast<int64_t>(std::floor(c - 1)) / B, 0, g[static_cast<size_t>(a)] - 1);
+    const int64_t hi = std::clamp<int64_t>(static_cast<int64_t>(std::ceil(c + 1)) / B, 0, g[static_cast<size_t>(a)] - 1);
+    for (int64_t z = 0; z < g[2]; ++z)
+      for (int64_t y = 0; y < g[1]; ++y)
+        for (int64_t x = 0; x < g[0]; ++x) {
+          const int64_t k = a == 0 ? x : a == 1 ? y : z;
+          if (k >= lo && k <= hi) mark[static_cast<size_t>(x + g[0] * (y + g[1] * z))] = true;
+        }
+  }
+  for (size_t i = 0; i < mark.size(); ++i)
+    if (mark[i]) out.push_back(static_cast<int64_t>(i));
+  return out;
+}
+
 }  // namespace tvz::render

@@ -12,7 +12,9 @@
 // in unloaded blocks) need no hook, so the order is exact whatever the march skips. A plane sample
 // in a block that is not loaded (level 0) shows nothing, like the volume there.
 #include <array>
+#include <cstdint>
 #include <string>
+#include <vector>
 
 #include "core/status.hpp"
 
@@ -55,5 +57,12 @@ struct SliceCrossings {
 };
 SliceCrossings slice_crossings(const Slices& s, const std::array<double, 3>& ov, const std::array<double, 3>& dv,
                                const std::array<double, 3>& top, double t_near, double t_far);
+
+// The blocks (x fastest over the block grid of a dims volume with blocks of B voxels) the planes
+// that are on pass through, with the neighbours across a block face within one voxel of the plane
+// (interblock reconstruction reads them there); each block once, ascending. The frame planner
+// shows these blocks at least at level 1 (the block mean, which costs no payload), so a plane has
+// no hole where the transfer function culls a block.
+std::vector<int64_t> slice_blocks(const Slices& s, const std::array<int64_t, 3>& dims, int block_size);
 
 }  // namespace tvz::render

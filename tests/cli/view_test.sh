@@ -411,15 +411,24 @@ check "w wrote tvz_view_state_0001.json, which tvz render reads" -- "$tvz" --qui
 expect_rc 0 "view --slice" -- xvfb "$tvz" view "$arch" --hidden --frames 1 --size 200x150 --tf lambda2=vortex \
   --slice x=0.5,z=0.4,opacity=0.8 --screenshot "$work/slice_view.png" --save-state "$work/slice_state.json"
 expect_rc 0 "render --slice (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --size 200x150 --tf lambda2=vortex \
-  --slice x=0.5,z=0.4,opacity=0.8 --out "$work/slice_gpu.png"
+  --slice x=0.5,z=0.4,opacity=0.8 --out "$work/slice_gpu.png" --stats "$work/slice_gpu.json"
 expect_rc 0 "render --slice (cpu)" -- "$tvz" --quiet render "$arch" --backend cpu --size 200x150 --tf lambda2=vortex \
   --slice x=0.5,z=0.4,opacity=0.8 --out "$work/slice_cpu.png"
 check "view --slice = render --slice --backend gpu within 1/255" -- pngcmp "$work/slice_view.png" "$work/slice_gpu.png" 1 0.005 200 150
-check "render --slice: gpu = cpu within 4/255 on at most 0.1 % of the channels (float vs double; the unit test bounds the dE)" -- \
-  pngcmp "$work/slice_gpu.png" "$work/slice_cpu.png" 4 0.001 200 150
+# float against double: a plane's edge on a box face or a block face can round to the other side
+# (measured: 15 of 90000 channels differ, by up to 7/255); test_gl_raycast bounds the dE.
+check "render --slice: gpu = cpu within 8/255, at most 0.05 % of the channels differing" -- \
+  pngcmp "$work/slice_gpu.png" "$work/slice_cpu.png" 8 0.0005 200 150
 expect_rc 0 "render without --slice (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --size 200x150 --tf lambda2=vortex \
-  --out "$work/slice_none.png"
+  --out "$work/slice_none.png" --stats "$work/slice_none.json"
 check "the planes are in the image" -- bash -c "! cmp -s '$work/slice_gpu.png' '$work/slice_none.png'"
+check "blocks the planes pass through are loaded (at least their level-1 mean) where the TF culls them" -- /usr/bin/python3 - \
+  "$work/slice_gpu.json" "$work/slice_none.json" <<'PY'
+import json, sys
+a, b = (json.load(open(p))["frames"][0]["lod"]["blocks_per_level"] for p in sys.argv[1:3])
+print("  level-0 blocks with planes", a["0"], "without", b["0"], "; level-1 with", a["1"], "without", b["1"])
+assert a["0"] < b["0"] and a["1"] > b["1"], (a, b)
+PY
 check "the state file keeps the planes" -- grep -q '"slice": "x=0.5,z=0.4000000000000000[0-9]*,opacity=0.8' "$work/slice_state.json"
 expect_rc 1 "bad --slice" -- "$tvz" render "$arch" --slice w=0.5 --out "$work/x.png"
 expect_grep err "\-\-slice w=0.5" "the message names --slice"

@@ -5,6 +5,7 @@
 // fields, unloaded blocks).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -1031,4 +1032,29 @@ TEST(RaycastSlices, ATranslucentPlaneIsCompositedBetweenTheSamplesInFrontAndBehi
   auto plain = raycast(vol, cam, scene, opt);
   ASSERT_TRUE(plain.ok());
   EXPECT_NEAR(plain->pixels[3], 1 - std::pow(0.9, 8.0), 1e-5);
+}
+
+TEST(RaycastSlices, SliceBlocksAreTheBlocksAPlanePassesThroughAndTheirFaceNeighbours) {
+  // 40 x 32 x 24 voxels, B = 8: 5 x 4 x 3 blocks. x = 0.5 lies at voxel 19.5: block column 2 only
+  // (voxels 18.5..20.5); z = 0 at voxel 0: layer 0; x = 0.2 at 7.8: columns 0 and 1 (the face at 8).
+  const std::array<int64_t, 3> dims{40, 32, 24};
+  auto col = [](const std::vector<int64_t>& v, int64_t gx) {
+    std::vector<int64_t> xs;
+    for (int64_t b : v) xs.push_back(b % gx);
+    std::sort(xs.begin(), xs.end());
+    xs.erase(std::unique(xs.begin(), xs.end()), xs.end());
+    return xs;
+  };
+  const auto a = slice_blocks(parse_slices("x=0.5").value(), dims, 8);
+  EXPECT_EQ(a.size(), 12u);
+  EXPECT_EQ(col(a, 5), std::vector<int64_t>{2});
+  const auto b = slice_blocks(parse_slices("x=0.2").value(), dims, 8);
+  EXPECT_EQ(col(b, 5), (std::vector<int64_t>{0, 1}));
+  const auto c = slice_blocks(parse_slices("z=0").value(), dims, 8);
+  EXPECT_EQ(c.size(), 20u);
+  for (int64_t k : c) EXPECT_LT(k, 20) << "layer z = 0 only";
+  EXPECT_TRUE(slice_blocks(Slices{}, dims, 8).empty());
+  const auto both = slice_blocks(parse_slices("x=0.5,z=0").value(), dims, 8);
+  EXPECT_EQ(both.size(), 12u + 20u - 4u) << "each block once";
+  EXPECT_TRUE(std::is_sorted(both.begin(), both.end()));
 }
