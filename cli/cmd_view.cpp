@@ -219,7 +219,8 @@ viewer::Key key_by_name(const std::string& name, const std::string& where) {
 // The HUD's error line for the frame shown: per loaded field, the archive's guaranteed bound
 // (quantization included) holds where a block shows its full level; blocks shown coarser carry
 // no per-voxel bound ("coarse"), unless tau_s > 0 capped them within tau_s (hi - lo), which is
-// then their bound. E.g. "lambda2 <= 0.01545 (full level: 12 of 40 blocks; 28 coarse)".
+// then their bound. E.g. "lambda2 <= 0.01545 (full level: 12 of 40 blocks, 28 coarse)"; fields
+// are separated by "; ".
 std::string error_bound_text(const FrameReport& r, const ArchiveInfo& info, int block_size) {
   int full = 0;
   while ((2 << full) <= block_size) ++full;
@@ -233,7 +234,7 @@ std::string error_bound_text(const FrameReport& r, const ArchiveInfo& info, int 
     if (!out.empty()) out += "; ";
     out += name + " <= " + format_double(it->error_bound, 4) + (it->units.empty() ? "" : " " + it->units);
     if (at_full < shown) {
-      out += " (full level: " + std::to_string(at_full) + " of " + std::to_string(shown) + " blocks; " + std::to_string(shown - at_full) +
+      out += " (full level: " + std::to_string(at_full) + " of " + std::to_string(shown) + " blocks, " + std::to_string(shown - at_full) +
              (r.tau_s > 0 ? " coarse <= " + format_double(r.tau_s * (it->hi - it->lo), 4) : std::string(" coarse")) + ")";
     } else {
       out += " (every block at full level)";

@@ -288,7 +288,12 @@ PanelActions Panel::draw(Ui& ui, playback::FrameSettings& s, PanelContext& ctx) 
                   static_cast<long long>(r.cache_misses), static_cast<long long>(r.bricks_deferred));
       ImGui::Text("stalls %lld  steps ready %lld  tau_t %g  tau_s %g", static_cast<long long>(ctx.stalls),
                   static_cast<long long>(r.steps_ready), r.tau_t, r.tau_s);
-      if (!ctx.error_bound.empty()) ImGui::Text("error bound %s", ctx.error_bound.c_str());
+      // One line per field ("; " separates them in the text).
+      for (size_t at = 0, k = 0; at < ctx.error_bound.size(); ++k) {
+        const size_t end = std::min(ctx.error_bound.find("; ", at), ctx.error_bound.size());
+        ImGui::Text("%s %s", k == 0 ? "error bound" : "           ", ctx.error_bound.substr(at, end - at).c_str());
+        at = end + 2;
+      }
     }
   }
   ImGui::End();

@@ -123,7 +123,7 @@ assert [x["step"] for x in f] == [0, 0]
 assert f[0]["render_size"] == [160, 120] and f[0]["framebuffer_size"] == [160, 120]
 assert all(x["frame_ms"] > 0 for x in f)
 import re
-assert all(re.match(r"lambda2 <= [0-9.e+-]+ \((every block at full level|full level: [0-9]+ of [0-9]+ blocks; [0-9]+ coarse)\)$", x["error_bound"]) for x in f), f[0]["error_bound"]
+assert all(re.match(r"lambda2 <= [0-9.e+-]+ \((every block at full level|full level: [0-9]+ of [0-9]+ blocks, [0-9]+ coarse)\)$", x["error_bound"]) for x in f), f[0]["error_bound"]
 print("  HUD error line:", f[0]["error_bound"])
 # The playback engine's counters: the first frame read its bytes from the file, the second (the
 # same step, resident) read nothing; a scripted run waits for its steps, so nothing stalled.
