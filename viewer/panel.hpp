@@ -3,8 +3,9 @@
 // weight), a transfer-function editor per visible field drawn over the field's histogram (from
 // the archive's block statistics, render::FieldStatistics::histogram; linear or log scale), time
 // (slider with step and physical time, play/pause, loop, steps per second), the frame's
-// settings (budgets, τt, τs, step size, interpolation, light), a HUD with the playback engine's
-// counters of the last frame, and the key help as an overlay.
+// settings (budgets, τt, τs, step size, interpolation, light), slice planes (x, y, z on/off, their
+// positions, one opacity; render/slices.hpp), a HUD with the playback engine's counters of the
+// last frame and the error bound of the levels shown, and the key help as an overlay.
 //
 // The panel edits a playback::FrameSettings in place and says what changed; cmd_view hands the
 // settings to the playback engine, which re-plans the frame: the GPU brick cache keeps every
