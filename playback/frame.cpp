@@ -122,6 +122,17 @@ Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive
   lod_options.level1_free = s.lod_level1_free;
   FramePlan plan;
   plan.load_sel = render::select_lod(lod_fields, nb, B, lod_options);
+  if (s.slices.any()) {
+    // Slice planes show the TF colour where the TF is transparent too: the blocks they pass
+    // through are loaded at least at level 1 (the block mean from the statistics, no payload).
+    for (int64_t b : render::slice_blocks(s.slices, reader.layout().dims, B)) {
+      int& l = plan.load_sel.level[static_cast<size_t>(b)];
+      if (l != 0) continue;
+      l = 1;
+      --plan.load_sel.blocks_per_level[0];
+      ++plan.load_sel.blocks_per_level[1];
+    }
+  }
   const render::LodSelection& sel = plan.load_sel;
   rep.lod_ms = ms_since(t0);
   rep.selected_bytes = sel.bytes;
@@ -176,6 +187,7 @@ Result<FramePlan> plan_frame(const archive::ArchiveReader& reader, const archive
   // The weight belongs to the first --tf field; with one field left it does not apply.
   plan.scene.weight = choice_of.size() == 2 ? s.weight : 0.5;
   plan.scene.lighting.enabled = s.light;
+  plan.scene.slices = s.slices;
   plan.options.mode = s.mode;
   plan.options.step = s.step;
   plan.options.adaptive_step = s.adaptive_step;
@@ -251,9 +263,17 @@ Status FrameRenderer::ensure_gpu() {
   auto r = gpu::VolumeRenderer::create(*g->shaders);
   if (!r) return Error{r.error().code, "--backend gpu: " + r.error().message};
   g->renderer = std::move(r).value();
+  g->renderer->set_read_back(gpu_read_back_);
   gpu_ = std::move(g);
   return {};
 }
+
+void FrameRenderer::set_gpu_read_back(bool on) {
+  gpu_read_back_ = on;
+  if (gpu_) gpu_->renderer->set_read_back(on);
+}
+
+unsigned FrameRenderer::gpu_image_texture() const { return gpu_ ? gpu_->renderer->image_texture() : 0u; }
 
 Status FrameRenderer::gpu_update(archive::ArchiveReader& reader, const PreparedFrame& frame, FrameReport& rep) {
   const FramePlan& plan = frame.plan;
@@ -311,6 +331,8 @@ Result<formats::ImageRGBA> FrameRenderer::show(archive::ArchiveReader& reader, P
     out = std::move(img).value();
   }
   rep.read_bytes += archive::ArchiveReader::thread_bytes_read() - read_before;
+  if (resident_ && resident_->plan.load_sel.level.size() == plan.load_sel.level.size())
+    rep.blocks_changed = static_cast<int64_t>(render::changed_blocks(resident_->plan.load_sel, plan.load_sel).size());
   if (backend_ == Backend::cpu) resident_deferred_ = 0;
   resident_ = std::make_unique<PreparedFrame>(std::move(frame));
   resident_reader_ = &reader;

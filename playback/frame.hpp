@@ -54,6 +54,7 @@ struct FrameSettings {
   render::SampleMode mode = render::SampleMode::interblock;
   double step = 0;                   // world units; 0: half the smallest spacing
   bool light = true;                 // ambient + diffuse headlight
+  render::Slices slices;             // slice planes (render/slices.hpp; tvz render/view --slice)
   bool adaptive_step = false;
   // Temporal tolerance relative to each field's hi − lo, in [0, 1] (tvz render/view --tau-t): a
   // block keeps showing a time-averaged TSP node while that node is within tau_t · (hi − lo) of
@@ -128,6 +129,10 @@ struct FrameReport {
   // of the same step, goes on decoding them), and bricks kept finer by hysteresis.
   int64_t bricks_deferred = 0;
   int64_t bricks_kept = 0;
+  // Blocks whose selected level differs from the previous frame shown (render::changed_blocks;
+  // -1 for the first frame): after a TF edit, what the GPU must decode at most (per field), the
+  // other bricks being cache hits.
+  int64_t blocks_changed = -1;
   double reduction() const { return loaded_bytes > 0 ? static_cast<double>(full_bytes) / static_cast<double>(loaded_bytes) : 0.0; }
 };
 
@@ -216,6 +221,12 @@ class FrameRenderer {
   // Errors: bad_argument before any frame was shown; while refining, those of show.
   Result<formats::ImageRGBA> show_resident(const render::Camera& camera, bool stalled, FrameReport* report);
   bool has_resident() const { return resident_ != nullptr; }
+  // GPU: whether frames are read back into the returned images (default on; gpu::VolumeRenderer::
+  // set_read_back). Off, an image has its size but no pixels and the frame is in
+  // gpu_image_texture() (tvz view shows it from there).
+  void set_gpu_read_back(bool on);
+  // GPU: the texture of the last frame rendered (0 before the first GPU frame).
+  unsigned gpu_image_texture() const;
 
  private:
   struct Gpu;
@@ -229,6 +240,7 @@ class FrameRenderer {
   std::unique_ptr<PreparedFrame> resident_;  // the last frame shown (its settings, plan, CPU volume)
   archive::ArchiveReader* resident_reader_ = nullptr;  // what resident_ was shown from
   int64_t resident_deferred_ = 0;                      // its bricks still deferred (GPU)
+  bool gpu_read_back_ = true;
 };
 
 // One frame with the CPU reference ray caster (a FrameRenderer(Backend::cpu) of its own).

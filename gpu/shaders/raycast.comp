@@ -15,6 +15,7 @@
 //               reconstruct in the cell (VolumeRenderer::compute_cell_ranges, classified on the
 //               CPU per render); the samples of the ray's run through such a cell are counted
 //               and passed over at the same positions, so the image is the one without SKIP
+//   SLICES      axis-aligned slice planes composited in depth order (slices.glsl)
 //
 // Precision: the CPU works in double, this shader in float. Where the two must take the same
 // branch the shader does what the CPU does on the same numbers: positions are clamped into the
@@ -259,6 +260,8 @@ vec3 shade(vec4 rgba, vec3 v, int j, float code, vec3 view, inout uint gradients
   return col;
 }
 
+#include "slices.glsl"
+
 void main() {
   if (gl_LocalInvocationIndex < uint(C_COUNT)) group_count[gl_LocalInvocationIndex] = 0u;
   barrier();
@@ -319,6 +322,9 @@ void main() {
         c[a] = min(int(vv) >> block_shift(), nb[a] - 1);
       }
       float t = t_near;
+#ifdef SLICES
+      SliceHits slices = slice_crossings(ov, dv, t_near, t_far);
+#endif
       const int max_iter = nb.x + nb.y + nb.z + 4;
       bool done = false;
       for (int it = 0; it < max_iter && !done; ++it) {
@@ -387,6 +393,13 @@ void main() {
               if (!(alpha > 0.0)) continue;
               const float a1 = opacity_correction(alpha, ratio);
               const float k = a1 / alpha;
+#ifdef SLICES
+              if (composite_slices(slices, tm, ov, dv, mask, active_count, acc)) {
+                ++n_term;
+                done = true;
+                break;
+              }
+#endif
               acc += (1.0 - acc.a) * vec4(premult * k, a1);
               if (acc.a >= termination) {
                 ++n_term;
@@ -402,6 +415,9 @@ void main() {
         if (any(lessThan(c, ivec3(0))) || any(greaterThanEqual(c, nb))) break;
         t = t1;
       }
+#ifdef SLICES
+      if (!done && composite_slices(slices, inf_f(), ov, dv, mask, active_count, acc)) ++n_term;
+#endif
     }
     imageStore(out_image, px, acc);
   }

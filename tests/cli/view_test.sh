@@ -122,6 +122,9 @@ assert f[0]["bytes"]["upload"] > 0 and f[1]["bytes"]["upload"] == 0, [x["bytes"]
 assert [x["step"] for x in f] == [0, 0]
 assert f[0]["render_size"] == [160, 120] and f[0]["framebuffer_size"] == [160, 120]
 assert all(x["frame_ms"] > 0 for x in f)
+import re
+assert all(re.match(r"lambda2 <= [0-9.e+-]+ \((every block at full level|full level: [0-9]+ of [0-9]+ blocks, [0-9]+ coarse)\)$", x["error_bound"]) for x in f), f[0]["error_bound"]
+print("  HUD error line:", f[0]["error_bound"])
 # The playback engine's counters: the first frame read its bytes from the file, the second (the
 # same step, resident) read nothing; a scripted run waits for its steps, so nothing stalled.
 assert f[0]["bytes"]["read"] > 0 and f[1]["bytes"]["read"] == 0, [x["bytes"]["read"] for x in f]
@@ -173,6 +176,33 @@ expect_rc 0 "render --backend gpu --legend --label --axes of the same scene" -- 
   "${scene[@]}" --legend --label --axes --out "$work/ref2o.png"
 check "screenshot with the overlay = tvz render with it within 1/255" -- pngcmp "$work/shot2o.png" "$work/ref2o.png" 1 0.005 200 150
 check "the overlay is in the screenshot" -- bash -c "! cmp -s '$work/shot2o.png' '$work/shot2.png'"
+
+# 2c. Presenting: the frame goes from the renderer's texture to the window, nothing uploaded per
+#     frame (the overlay layer only when it changes: once for three frames of one step); the old
+#     readback path (--present readback) shows the same pixels.
+expect_rc 0 "view --present texture with the overlay, 3 frames" -- xvfb "$tvz" view "$arch" --hidden --frames 3 --size 200x150 \
+  --tf lambda2=vortex --legend --label --axes --screenshot "$work/shot2t.png" --stats "$work/view2t.json"
+expect_rc 0 "view --present readback, the same" -- xvfb "$tvz" view "$arch" --hidden --frames 3 --size 200x150 \
+  --tf lambda2=vortex --legend --label --axes --present readback --screenshot "$work/shot2r.png" --stats "$work/view2r.json"
+check "texture and readback presenting show the same pixels (within 1/255)" -- pngcmp "$work/shot2t.png" "$work/shot2r.png" 1 0.005 200 150
+check "presenting a texture uploads only the overlay layer, once; readback uploads every frame" -- /usr/bin/python3 - \
+  "$work/view2t.json" "$work/view2r.json" <<'PY'
+import json, sys
+t = [f["presenter_upload_bytes"] for f in json.load(open(sys.argv[1]))["frames"]]
+r = [f["presenter_upload_bytes"] for f in json.load(open(sys.argv[2]))["frames"]]
+print("  texture:", t, "readback:", r)
+layer = 200 * 150 * 16
+assert t == [layer, 0, 0], t
+assert r == [layer] * 3, r
+PY
+expect_rc 0 "view --present texture without the overlay" -- xvfb "$tvz" view "$arch" --hidden --frames 2 --size 160x120 \
+  --tf lambda2=vortex --stats "$work/view1t.json"
+check "without the overlay nothing at all is uploaded to present" -- /usr/bin/python3 -c "
+import json, sys
+t = [f['presenter_upload_bytes'] for f in json.load(open('$work/view1t.json'))['frames']]
+sys.exit(0 if t == [0, 0] else 1)"
+expect_rc 1 "bad --present" -- "$tvz" view "$arch" --present cpu
+expect_grep err "\-\-present cpu" "the message names --present"
 
 # 3. A window larger than --max-size renders smaller and shows it scaled, the screenshot keeps
 #    the window's size.
@@ -299,6 +329,20 @@ assert len(f) >= 2, len(f)
 assert f[-1]["fields_loaded"] == ["lambda2"], f[-1]["fields_loaded"]
 assert f[-1]["gpu"]["cache_hits"] > 0, f[-1]["gpu"]
 PY
+check "the TF edit re-selected only the blocks whose level changed: decoded bricks <= changed blocks, the rest hits" -- \
+  /usr/bin/python3 - "$work/ui1_stats.json" <<'PY'
+import json, sys
+f = json.load(open(sys.argv[1]))["frames"]
+assert f[0]["blocks_changed"] is None, f[0]["blocks_changed"]
+edits = [x for x in f if x["blocks_changed"]]
+assert edits, [x["blocks_changed"] for x in f]
+for x in edits:
+    print(f"  frame: {x['blocks_changed']} of {x['lod']['blocks']} blocks changed level, {x['gpu']['cache_misses']} bricks decoded, {x['gpu']['cache_hits']} hits")
+    assert 0 < x["blocks_changed"] < x["lod"]["blocks"], x["blocks_changed"]
+    assert x["gpu"]["cache_misses"] <= x["blocks_changed"], x["gpu"]
+    assert x["gpu"]["cache_hits"] > 0, x["gpu"]
+assert all(x["gpu"]["cache_misses"] == 0 for x in f[1:] if x["blocks_changed"] == 0), "an unchanged selection decodes nothing"
+PY
 expect_rc 0 "render --state of the edited TF (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --state "$work/ui_state1.json" \
   --out "$work/ui_render1.png"
 check "the viewer's screenshot after the TF edit = tvz render --state --backend gpu (every channel within 2)" -- \
@@ -360,6 +404,51 @@ expect_rc 0 "the w key writes a numbered state file" -- bash -c "cd '$work' && x
   --hidden --size 160x120 --ui-script ui_w.txt"
 check "w wrote tvz_view_state_0001.json, which tvz render reads" -- "$tvz" --quiet render "$arch" --state "$work/tvz_view_state_0001.json" \
   --out "$work/ui_w.png"
+
+# 5b. Slice planes: tvz view --slice shows what tvz render --slice --backend gpu writes (within
+#     1/255), on the CPU backend too within the casters' tolerance; the panel's Slices tab
+#     turns a plane on (the frame changes), the state keeps it and tvz render --state renders it.
+expect_rc 0 "view --slice" -- xvfb "$tvz" view "$arch" --hidden --frames 1 --size 200x150 --tf lambda2=vortex \
+  --slice x=0.5,z=0.4,opacity=0.8 --screenshot "$work/slice_view.png" --save-state "$work/slice_state.json"
+expect_rc 0 "render --slice (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --size 200x150 --tf lambda2=vortex \
+  --slice x=0.5,z=0.4,opacity=0.8 --out "$work/slice_gpu.png" --stats "$work/slice_gpu.json"
+expect_rc 0 "render --slice (cpu)" -- "$tvz" --quiet render "$arch" --backend cpu --size 200x150 --tf lambda2=vortex \
+  --slice x=0.5,z=0.4,opacity=0.8 --out "$work/slice_cpu.png"
+check "view --slice = render --slice --backend gpu within 1/255" -- pngcmp "$work/slice_view.png" "$work/slice_gpu.png" 1 0.005 200 150
+# float against double: a plane's edge on a box face or a block face can round to the other side
+# (measured: 15 of 90000 channels differ, by up to 7/255); test_gl_raycast bounds the dE.
+check "render --slice: gpu = cpu within 8/255, at most 0.05 % of the channels differing" -- \
+  pngcmp "$work/slice_gpu.png" "$work/slice_cpu.png" 8 0.0005 200 150
+expect_rc 0 "render without --slice (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --size 200x150 --tf lambda2=vortex \
+  --out "$work/slice_none.png" --stats "$work/slice_none.json"
+check "the planes are in the image" -- bash -c "! cmp -s '$work/slice_gpu.png' '$work/slice_none.png'"
+check "blocks the planes pass through are loaded (at least their level-1 mean) where the TF culls them" -- /usr/bin/python3 - \
+  "$work/slice_gpu.json" "$work/slice_none.json" <<'PY'
+import json, sys
+a, b = (json.load(open(p))["frames"][0]["lod"]["blocks_per_level"] for p in sys.argv[1:3])
+print("  level-0 blocks with planes", a["0"], "without", b["0"], "; level-1 with", a["1"], "without", b["1"])
+assert a["0"] < b["0"] and a["1"] > b["1"], (a, b)
+PY
+check "the state file keeps the planes" -- grep -q '"slice": "x=0.5,z=0.4000000000000000[0-9]*,opacity=0.8' "$work/slice_state.json"
+expect_rc 1 "bad --slice" -- "$tvz" render "$arch" --slice w=0.5 --out "$work/x.png"
+expect_grep err "\-\-slice w=0.5" "the message names --slice"
+expect_rc 1 "a slice outside the box" -- "$tvz" view "$arch" --slice x=1.5
+expect_grep err "POS in \[0, 1\]" "the message says the range"
+cat > "$work/ui_slice.txt" <<UI
+screenshot $work/ui_slice_before.png
+click tab.slices
+click slice.y 0.1 0.5
+wait 2
+screenshot $work/ui_slice_after.png
+state $work/ui_slice_state.json
+UI
+expect_rc 0 "view --ui-script (slice on)" -- xvfb "$tvz" view "$arch" "${ui_opts[@]}" --ui-script "$work/ui_slice.txt"
+check "turning a plane on in the panel changed the frame" -- bash -c "! cmp -s '$work/ui_slice_before.png' '$work/ui_slice_after.png'"
+check "the state has the y plane" -- grep -q '"slice": "y=0.5"' "$work/ui_slice_state.json"
+expect_rc 0 "render --state with the plane (gpu)" -- "$tvz" --quiet render "$arch" --backend gpu --state "$work/ui_slice_state.json" \
+  --out "$work/ui_slice_render.png"
+check "the viewer's screenshot with the plane = tvz render --state --backend gpu (every channel within 2)" -- \
+  pngcmp "$work/ui_slice_after.png" "$work/ui_slice_render.png" 2 1.0 400 300
 
 # 6. An idle viewer uses no CPU: once its first frame is shown (its CPU time stops growing), 5
 #    seconds left alone cost less than 0.05 s of CPU time (user + system over all its threads, from
