@@ -506,7 +506,10 @@ void run_table() {
       const double E = rel * range;
       auto qr = codec::integer_tolerance(E, lo, hi);
       if (!qr.ok()) {
-        std::printf("%-8.0e tvz   %s\n", rel, qr.error().message.c_str());
+        // These rows are 16-bit by design (the codec at tvz's default width); tvz convert would
+        // widen the samples for such a bound, as the full-range rows below do.
+        std::printf("%-8.0e tvz   %s: no 16-bit row (tvz convert stores wider samples here; see the full-range rows)\n", rel,
+                    qr.error().message.c_str());
         continue;
       }
       const uint32_t q = *qr;

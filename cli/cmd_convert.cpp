@@ -1065,14 +1065,17 @@ void add_convert_command(CLI::App& app, GlobalOptions& g) {
                   "Estimate ranges from every n-th step (values of the steps not read may fall outside: they are clipped "
                   "and counted)")
       ->capture_default_str();
-  cmd->add_option("--bits", o->bits, "Quantization bits (16; 12 matches the seed)")->check(CLI::IsMember({12, 16}))->capture_default_str();
+  cmd->add_option("--bits", o->bits, "Quantization bits (16; 12 matches the seed). With 16, a field whose --error is finer than half a 16-bit "
+                  "step over its range is stored with wider samples (17 to 24 bits, the fewest that meet the bound; tvz info "
+                  "shows the width), so no bound needs clipping")->check(CLI::IsMember({12, 16}))->capture_default_str();
   cmd->add_option("--nan", o->nan, "NaN/Inf in the input: reject (default) or a replacement value")->capture_default_str();
   cmd->add_option("--block", o->block_size, "Block edge: 8, 16 or 32")->check(CLI::IsMember({8, 16, 32}))->capture_default_str();
   cmd->add_option("--group", o->group_size, "Blocks per chunk edge (Group-Of-Blocks)")->check(CLI::Range(1, 16))->capture_default_str();
   auto* lossless = cmd->add_flag("--lossless", o->lossless, "Exact 16-bit samples at every level");
   cmd->add_option("--error", o->errors,
                   "Max abs error per voxel (quantization included): 1e-3r is relative to the field's range, 0.01 is in "
-                  "physical units; per field with name=, e.g. lambda2=1e-3r (default 1e-3r)")
+                  "physical units; per field with name=, e.g. lambda2=1e-3r (default 1e-3r). Holds at every voxel of every step; "
+                  "down to about 3e-8r (24-bit samples), finer bounds are refused naming the field and the finest bound possible")
       ->excludes(lossless);
   cmd->add_option("--temporal", o->temporal,
                   "Temporal coding: tsp (TSP tree: each block's time tree coded against decoded parents where that pays, "
