@@ -136,6 +136,7 @@ void run_demo(const std::string& out_dir, const GlobalOptions& g) {
     frame.fields = parse_field_choices({"lambda2=vortex", "udist=disturbance"}, info, rows[1].archive, *reader);
     frame.weight = 0.6;
     frame.light = true;
+    frame.adaptive_step = true;  // as tvz render draws by default (the step grows with the level)
     std::array<double, 3> lo = info.grid.origin, hi;
     for (int a = 0; a < 3; ++a) hi[a] = lo[a] + static_cast<double>(info.grid.dims[a] - 1) * info.grid.spacing[a];
     frame.camera = make_camera(ViewRequest{}, lo, hi, 320, 180);

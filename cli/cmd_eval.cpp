@@ -467,7 +467,8 @@ class FieldEval {
     } else if (knob == "step") {
       for (double m : a_.quick ? std::vector<double>{1, 2} : std::vector<double>{0.5, 1, 2, 4})
         settings.push_back({"", "x" + num(m) + " the default (half the smallest spacing)", Backend::cpu, [m](FrameSettings& s, const auto&) { s.step *= m; }});
-      settings.push_back({"adaptive", "--adaptive-step", Backend::cpu, [](FrameSettings& s, const auto&) { s.adaptive_step = true; }});
+      settings.push_back({"fixed", "--fixed-step (the default grows the step with the block's level)", Backend::cpu,
+                          [](FrameSettings& s, const auto&) { s.adaptive_step = false; }});
     } else if (knob == "interp") {
       settings.push_back({"interblock", "", Backend::cpu, [](FrameSettings& s, const auto&) { s.mode = render::SampleMode::interblock; }});
       settings.push_back({"nearest", "", Backend::cpu, [](FrameSettings& s, const auto&) { s.mode = render::SampleMode::nearest_block; }});

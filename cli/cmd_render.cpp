@@ -162,7 +162,7 @@ void run_render(RenderArgs a, const GlobalOptions& g) {
         {"interp", a.scene.interp},
         {"light", s.light},
         {"step", a.scene.step},
-        {"adaptive_step", a.scene.adaptive},
+        {"adaptive_step", a.scene.adaptive && !a.scene.fixed_step},
         {"tau_t", a.scene.tau_t},
         {"tau_s", a.scene.tau_s},
         {"frames", frames},
@@ -215,7 +215,9 @@ void add_render_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--interp", a->scene.interp, "interblock (continuous across blocks of different levels) or nearest (nearest block, the seed's)")
       ->capture_default_str();
   cmd->add_option("--step", a->scene.step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
-  cmd->add_flag("--adaptive-step", a->scene.adaptive, "Longer steps in coarse blocks (step x B/level)");
+  cmd->add_flag("--adaptive-step", a->scene.adaptive,
+                "Longer steps in coarse blocks (step x B/level), the default: in a level-l block the step is B/l times --step");
+  cmd->add_flag("--fixed-step", a->scene.fixed_step, "The same step in every block whatever its level (turns --adaptive-step off)");
   cmd->add_option("--tau-t", a->scene.tau_t,
                   kTauTHelp)
       ->capture_default_str();

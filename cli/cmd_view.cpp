@@ -826,7 +826,9 @@ void add_view_command(CLI::App& app, GlobalOptions& g) {
                                  "Byte budget of the LOD selection in MB (10^6 bytes); default no limit (+, - and b change it)");
   cmd->add_option("--interp", a->scene.interp, "interblock or nearest (i toggles)")->capture_default_str();
   cmd->add_option("--step", a->scene.step, "Sample distance along rays in world units (0: half the smallest voxel spacing)")->capture_default_str();
-  cmd->add_flag("--adaptive-step", a->scene.adaptive, "Longer steps in coarse blocks (step x B/level)");
+  cmd->add_flag("--adaptive-step", a->scene.adaptive,
+                "Longer steps in coarse blocks (step x B/level), the default: in a level-l block the step is B/l times --step");
+  cmd->add_flag("--fixed-step", a->scene.fixed_step, "The same step in every block whatever its level (turns --adaptive-step off)");
   cmd->add_option("--tau-t", a->scene.tau_t,
                   kTauTHelp)
       ->capture_default_str();

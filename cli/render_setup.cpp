@@ -381,7 +381,7 @@ FrameSettings make_frame_settings(const SceneOptions& o, const ArchiveInfo& info
   s.step = o.step;
   s.light = o.light == "on";
   s.slices = render::parse_slices(o.slice).value();  // checked by check_scene_options
-  s.adaptive_step = o.adaptive;
+  s.adaptive_step = o.adaptive && !o.fixed_step;
   s.tau_t = o.tau_t;
   s.tau_s = o.tau_s;
   std::array<double, 3> lo, hi;
@@ -549,7 +549,7 @@ void apply_state(const StateFile& st, SceneOptions& o, const std::set<std::strin
   if (st.step && use("--step")) o.step = *st.step;
   if (st.tau_t && use("--tau-t")) o.tau_t = *st.tau_t;
   if (st.tau_s && use("--tau-s")) o.tau_s = *st.tau_s;
-  if (st.adaptive_step && use("--adaptive-step")) o.adaptive = *st.adaptive_step;
+  if (st.adaptive_step && use("--adaptive-step") && use("--fixed-step")) o.adaptive = *st.adaptive_step;
   if (st.interp && use("--interp")) o.interp = *st.interp;
   if (st.light && use("--light")) o.light = *st.light;
   if (st.slice && use("--slice")) o.slice = *st.slice;

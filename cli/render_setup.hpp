@@ -106,7 +106,11 @@ struct SceneOptions {
   std::vector<std::string> tf;  // FIELD=PRESET|FILE, at most kMaxRenderFields
   std::string view = "diagonal", projection = "perspective", interp = "interblock", light = "on", lod_select = "gain-per-byte";
   double weight = 0.5, budget_mb = 0, step = 0, fov = 30, tau_t = 0, tau_s = 0, gpu_memory_mb = 0;
-  bool adaptive = false;
+  // Step growing with the block's level (step x B/level), the default: bench_render's LOD goal
+  // table measured it at +0.013 mean / +0.25 p99 dE for 1.9x faster budgeted frames; at full
+  // resolution it changes nothing. --fixed-step turns it off (it wins over --adaptive-step).
+  bool adaptive = true;
+  bool fixed_step = false;
   std::string slice = "none";  // --slice: slice planes (render::parse_slices)
   bool projection_given = false, fov_given = false, budget_given = false, gpu_memory_given = false;
   // Set by apply_state from a --state file: the camera (used unless --view was given) and the

@@ -174,6 +174,24 @@ for f in j["frames"]:
     assert f["output"].endswith("frame_%04d.png" % f["step"])
 PY
 then echo "ok: stats JSON has per-frame counters, bytes and timings"; else echo "FAIL: stats JSON content"; fails=$((fails + 1)); fi
+# The step grows with the block's level by default (--adaptive-step); --fixed-step turns that off.
+# Under a budget some blocks are coarse, so the fixed step takes more samples; the stats say which.
+for mode in adaptive fixed; do
+  flag=(); [[ $mode == fixed ]] && flag=(--fixed-step)
+  expect_rc 0 "render --budget, $mode step" -- "$tvz" --quiet render "$work/lo.tvz" --out "$work/r/step_$mode.png" --size 32x24 \
+    --tf lambda2=vortex --budget 0.0001 --stats "$work/r/step_$mode.json" "${flag[@]}"
+done
+if /usr/bin/python3 - "$work/r/step_adaptive.json" "$work/r/step_fixed.json" <<'PY'
+import json, sys
+a, f = (json.load(open(p)) for p in sys.argv[1:3])
+assert a["adaptive_step"] is True and f["adaptive_step"] is False, (a["adaptive_step"], f["adaptive_step"])
+levels = a["frames"][0]["lod"]["blocks_per_level"]
+coarse = sum(n for l, n in levels.items() if 0 < int(l) < 16)
+assert coarse > 0, levels
+sa, sf = a["frames"][0]["render"]["samples"], f["frames"][0]["render"]["samples"]
+assert sa < 0.8 * sf, ("adaptive steps fewer samples in coarse blocks", sa, sf)
+PY
+then echo "ok: the step grows with the level by default and --fixed-step keeps it fixed"; else echo "FAIL: adaptive step default"; fails=$((fails + 1)); fi
 expect_rc 0 "render with a camera file" -- bash -c "echo '{\"eye\": [2, 1, 6], \"target\": [0, 0, 0], \"up\": [0, 1, 0], \"fov\": 40}' > '$work/r/cam.json' && '$tvz' render '$work/lo.tvz' --view '$work/r/cam.json' --out '$work/r/cam.png' --size 24x16 --light off"
 expect_rc 1 "bad --size" -- "$tvz" render "$work/lo.tvz" --out "$work/r/x.png" --size 40by30
 expect_grep err "size" "the message names --size"
