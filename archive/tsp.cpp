@@ -33,12 +33,20 @@ Result<std::vector<size_t>> coded_chain(const archive::ArchiveReader& reader, si
   return coded;
 }
 
-Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
-                                                uint64_t* bytes_read) {
-  const int B = reader.layout().block_size;
+namespace {
+// reconstruct_block's level argument: a power of two in 1..B.
+Status check_level(int B, size_t node, int field, int64_t block, int level) {
   if (level < 1 || level > B || (level & (level - 1)) != 0)
     return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
                                               " block " + std::to_string(block) + " level " + std::to_string(level)};
+  return {};
+}
+}  // namespace
+
+Result<std::vector<uint16_t>> reconstruct_block(archive::ArchiveReader& reader, size_t node, int field, int64_t block, int level,
+                                                uint64_t* bytes_read) {
+  const int B = reader.layout().block_size;
+  TVZ_TRY(check_level(B, node, field, block, level));
   auto chain = coded_chain(reader, node, field, block);
   if (!chain.ok()) return chain.error();
   // From the block coded on its own down to `node`: own decodes, each residual adds.
@@ -79,9 +87,7 @@ Result<std::vector<uint32_t>> reconstruct_block_wide(archive::ArchiveReader& rea
     return std::vector<uint32_t>(n->begin(), n->end());
   }
   const int B = reader.layout().block_size;
-  if (level < 1 || level > B || (level & (level - 1)) != 0)
-    return Error{ErrorCode::bad_argument, "reconstruct_block: no node " + std::to_string(node) + " field " + std::to_string(field) +
-                                              " block " + std::to_string(block) + " level " + std::to_string(level)};
+  TVZ_TRY(check_level(B, node, field, block, level));
   auto chain = coded_chain(reader, node, field, block);
   if (!chain.ok()) return chain.error();
   if (chain->size() != 1)

@@ -14,6 +14,7 @@
 #include <chrono>
 #include <cstring>
 #include <string>
+#include <type_traits>
 #include <unordered_map>
 
 #include "codec/block_codec.hpp"
@@ -418,20 +419,17 @@ Result<DecodeResult> GpuBlockDecoder::run(std::span<const BlockRequest> requests
   }
   result.offsets[n] = samples;
   result.times.output_samples = samples;
-  if (target == Target::buffer && wide) {
-    std::vector<uint32_t> all(n * voxels(b));
+  // The buffer holds every block at B³ words of its sample type; packed out at each block's level.
+  const auto gather = [&](auto& dst) {
+    std::vector<typename std::decay_t<decltype(dst)>::value_type> all(n * voxels(b));
     glGetNamedBufferSubData(output_, 0, static_cast<GLsizeiptr>(out_bytes), all.data());
-    result.wide_samples.resize(samples);
+    dst.resize(samples);
     for (size_t i = 0; i < n; ++i)
-      std::copy_n(all.data() + i * voxels(b), result.offsets[i + 1] - result.offsets[i],
-                  result.wide_samples.data() + result.offsets[i]);
-  } else if (target == Target::buffer) {
-    std::vector<uint16_t> all(n * voxels(b));
-    glGetNamedBufferSubData(output_, 0, static_cast<GLsizeiptr>(out_bytes), all.data());
-    result.samples.resize(samples);
-    for (size_t i = 0; i < n; ++i)
-      std::copy_n(all.data() + i * voxels(b), result.offsets[i + 1] - result.offsets[i],
-                  result.samples.data() + result.offsets[i]);
+      std::copy_n(all.data() + i * voxels(b), result.offsets[i + 1] - result.offsets[i], dst.data() + result.offsets[i]);
+  };
+  if (target == Target::buffer) {
+    if (wide) gather(result.wide_samples);
+    else gather(result.samples);
   }
   result.times.readback_ms = ms_since(t_read);
   glUseProgram(0);
