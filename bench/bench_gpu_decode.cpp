@@ -88,12 +88,10 @@ struct Corpus {
   size_t compressed = 0;
 };
 
-const Corpus& corpus(bool turbulent) {
-  static Corpus c[2];
-  Corpus& k = c[turbulent ? 1 : 0];
-  if (!k.blocks.empty()) return k;
-  const std::vector<uint16_t> f = make_field(turbulent);
-  std::vector<uint16_t> block(static_cast<size_t>(kB) * kB * kB);
+// The field cut into kB³ blocks, each coded at tolerance q (16-bit or wide samples by T).
+template <typename T>
+void code_blocks(const std::vector<T>& f, uint32_t q, const tvz::codec::EncodeOptions& opt, Corpus& k) {
+  std::vector<T> block(static_cast<size_t>(kB) * kB * kB);
   for (int bz = 0; bz < kEdge; bz += kB)
     for (int by = 0; by < kEdge; by += kB)
       for (int bx = 0; bx < kEdge; bx += kB) {
@@ -103,9 +101,15 @@ const Corpus& corpus(bool turbulent) {
               block[(static_cast<size_t>(z) * kB + y) * kB + x] =
                   f[(static_cast<size_t>(bz + z) * kEdge + by + y) * kEdge + bx + x];
         k.blocks.emplace_back();
-        if (!tvz::codec::encode_block(block.data(), kB, kQ, k.blocks.back()).ok()) std::abort();
+        if (!tvz::codec::encode_block(block.data(), kB, q, opt, k.blocks.back()).ok()) std::abort();
         k.compressed += k.blocks.back().size();
       }
+}
+
+const Corpus& corpus(bool turbulent) {
+  static Corpus c[2];
+  Corpus& k = c[turbulent ? 1 : 0];
+  if (k.blocks.empty()) code_blocks(make_field(turbulent), kQ, tvz::codec::EncodeOptions{}, k);
   return k;
 }
 
@@ -113,23 +117,9 @@ const Corpus& corpus(bool turbulent) {
 const Corpus& corpus_wide(bool turbulent) {
   static Corpus c[2];
   Corpus& k = c[turbulent ? 1 : 0];
-  if (!k.blocks.empty()) return k;
-  const std::vector<uint32_t> f = make_field_wide(turbulent);
-  std::vector<uint32_t> block(static_cast<size_t>(kB) * kB * kB);
   tvz::codec::EncodeOptions opt;
   opt.sample_bits = 24;
-  for (int bz = 0; bz < kEdge; bz += kB)
-    for (int by = 0; by < kEdge; by += kB)
-      for (int bx = 0; bx < kEdge; bx += kB) {
-        for (int z = 0; z < kB; ++z)
-          for (int y = 0; y < kB; ++y)
-            for (int x = 0; x < kB; ++x)
-              block[(static_cast<size_t>(z) * kB + y) * kB + x] =
-                  f[(static_cast<size_t>(bz + z) * kEdge + by + y) * kEdge + bx + x];
-        k.blocks.emplace_back();
-        if (!tvz::codec::encode_block(block.data(), kB, kQWide, opt, k.blocks.back()).ok()) std::abort();
-        k.compressed += k.blocks.back().size();
-      }
+  if (k.blocks.empty()) code_blocks(make_field_wide(turbulent), kQWide, opt, k);
   return k;
 }
 
